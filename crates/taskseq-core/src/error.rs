@@ -1,0 +1,138 @@
+//! The one error type of taskseq-core.
+//!
+//! Every fallible function in the library returns [`Result`]. Each variant carries enough context
+//! (which file, field, component or value) for a shell (CLI or Python) to print one clear line and
+//! choose an exit code; nothing in the library panics on bad input.
+
+use std::path::PathBuf;
+
+/// Errors raised by taskseq-core.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A numeric argument is wrong: a shape mismatch, a non-finite value, an out-of-range setting.
+    #[error("{what}: {message}")]
+    InvalidInput {
+        /// What was wrong (argument or field name, e.g. `X` or `optimizer.rollouts`).
+        what: String,
+        /// What is wrong with it and, where possible, how to fix it.
+        message: String,
+    },
+
+    /// A covariance matrix that should be symmetric positive definite is not.
+    #[error("{context}: covariance is not positive definite ({hint})")]
+    NotPositiveDefinite {
+        /// Where it happened (e.g. `GMM component 3 of 5`).
+        context: String,
+        /// What to try (e.g. raise reg_covar).
+        hint: String,
+    },
+
+    /// The data do not support the requested model (e.g. fewer samples than components).
+    #[error("{0}")]
+    Data(String),
+
+    /// A URDF could not be read or does not describe the requested chain.
+    #[error("URDF{}: {message}", source_name.as_ref().map(|s| format!(" {s}")).unwrap_or_default())]
+    Urdf {
+        /// The file the URDF came from, when known.
+        source_name: Option<String>,
+        /// What is wrong (element, link or joint names included).
+        message: String,
+    },
+
+    /// A file's content is malformed; position is 1-based where known.
+    #[error("{}{}: {message}", path.display(), position.map(|(l, c)| format!(":{l}:{c}")).unwrap_or_default())]
+    Parse {
+        /// The offending file.
+        path: PathBuf,
+        /// Line and column (1-based) where known.
+        position: Option<(usize, usize)>,
+        /// What is wrong, naming the field or column.
+        message: String,
+    },
+
+    /// A schedule (plan configuration) is invalid: `field` is the dotted path of the offending field.
+    #[error("{}{field}: {message}", path.as_ref().map(|p| format!("{}: ", p.display())).unwrap_or_default())]
+    Config {
+        /// The schedule file, when the schedule came from one.
+        path: Option<PathBuf>,
+        /// Dotted path of the offending field, e.g. `optimizer.rollouts`.
+        field: String,
+        /// What is wrong and what is expected.
+        message: String,
+    },
+
+    /// An input file does not exist or cannot be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// The computation failed at run time (e.g. the IK diverged, every rollout failed).
+    #[error("{0}")]
+    Runtime(String),
+}
+
+impl Error {
+    /// Shorthand for [`Error::InvalidInput`].
+    pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::InvalidInput {
+            what: what.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Config`] without a file.
+    pub fn config(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Config {
+            path: None,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Urdf`].
+    pub fn urdf(source_name: Option<&str>, message: impl Into<String>) -> Self {
+        Error::Urdf {
+            source_name: source_name.map(str::to_owned),
+            message: message.into(),
+        }
+    }
+
+    /// True when the error is about the content of an input (schedule, CSV, URDF, numeric input),
+    /// as opposed to a missing file or a runtime failure. Shells map this to "bad input" exit codes.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Error::InvalidInput { .. }
+                | Error::NotPositiveDefinite { .. }
+                | Error::Data(_)
+                | Error::Urdf { .. }
+                | Error::Parse { .. }
+                | Error::Config { .. }
+        )
+    }
+
+    /// True when the error is a missing or unreadable input file.
+    pub fn is_missing_file(&self) -> bool {
+        matches!(self, Error::Io { .. })
+    }
+}
+
+/// The library's result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that every value is finite; `what` names the argument in the error.
+pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            what,
+            format!("value {} at flat index {i} is not finite", values[i]),
+        ));
+    }
+    Ok(())
+}

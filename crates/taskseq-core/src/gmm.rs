@@ -1,0 +1,910 @@
+//! Full-covariance Gaussian mixture models fitted by expectation-maximization (METHOD.md 2.1).
+//!
+//! The algorithm follows scikit-learn's `GaussianMixture(covariance_type="full")` step for step, so
+//! that, given the same initial weights, means and precisions, it reproduces scikit-learn's fitted
+//! parameters, iteration count and score: log-space E-step with upper-triangular precision Cholesky
+//! factors, `nk + 10 eps` in the M-step, `reg_covar` added to every covariance diagonal, convergence
+//! on the change of the mean log-likelihood. The `time` initialization (METHOD.md 2.1) is ours.
+//!
+//! Conditioning (GMR) lives in [`crate::gmr`].
+
+use nalgebra::{DMatrix, DVector};
+use rand::rngs::StdRng;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result, check_finite};
+use crate::gaussian::{LN_2PI, cholesky_lower};
+use crate::kmeans;
+
+/// How EM chooses its starting point (scikit-learn's `init_params`, plus `time`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InitMethod {
+    /// k-means++ seeded Lloyd, then one M-step from the hard labels.
+    #[default]
+    #[serde(rename = "kmeans")]
+    KMeans,
+    /// One-hot responsibilities on H points chosen by k-means++.
+    #[serde(rename = "k-means++")]
+    KMeansPlusPlus,
+    /// Uniform random responsibilities, normalized per sample.
+    Random,
+    /// One-hot responsibilities on H distinct random samples.
+    RandomFromData,
+    /// H equal bins over the range of the first (time) column; each bin gives one component.
+    Time,
+}
+
+impl InitMethod {
+    /// Parses scikit-learn's spelling (`kmeans`, `k-means++`, `random`, `random_from_data`) or `time`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "kmeans" => InitMethod::KMeans,
+            "k-means++" => InitMethod::KMeansPlusPlus,
+            "random" => InitMethod::Random,
+            "random_from_data" => InitMethod::RandomFromData,
+            "time" => InitMethod::Time,
+            other => {
+                return Err(Error::invalid(
+                    "init_params",
+                    format!(
+                        "unknown value '{other}'; expected one of kmeans, k-means++, random, random_from_data, time"
+                    ),
+                ));
+            }
+        })
+    }
+}
+
+/// EM settings. Defaults are scikit-learn's (`reg_covar` 1e-6, `tol` 1e-3, `max_iter` 100,
+/// `n_init` 1, `kmeans` init) with seed 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GmmConfig {
+    /// Number of components H (>= 1).
+    pub n_components: usize,
+    /// Added to the diagonal of every covariance (>= 0).
+    pub reg_covar: f64,
+    /// Convergence threshold on the change of the mean log-likelihood (>= 0).
+    pub tol: f64,
+    /// Maximum number of EM iterations per initialization (>= 1).
+    pub max_iter: usize,
+    /// Number of initializations; the one with the best final lower bound is kept (>= 1).
+    pub n_init: usize,
+    /// Initialization method, used for whatever the `*_init` fields below do not give.
+    pub init: InitMethod,
+    /// User-given initial weights (length H), scikit-learn's `weights_init`.
+    pub weights_init: Option<DVector<f64>>,
+    /// User-given initial means (H x D), scikit-learn's `means_init`.
+    pub means_init: Option<DMatrix<f64>>,
+    /// User-given initial precision matrices (H of D x D), scikit-learn's `precisions_init`.
+    pub precisions_init: Option<Vec<DMatrix<f64>>>,
+    /// Seed of the RNG used by the random initializations.
+    pub seed: u64,
+}
+
+impl Default for GmmConfig {
+    fn default() -> Self {
+        GmmConfig {
+            n_components: 1,
+            reg_covar: 1e-6,
+            tol: 1e-3,
+            max_iter: 100,
+            n_init: 1,
+            init: InitMethod::KMeans,
+            weights_init: None,
+            means_init: None,
+            precisions_init: None,
+            seed: 0,
+        }
+    }
+}
+
+/// A fitted (or given) full-covariance Gaussian mixture over D dimensions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gmm {
+    weights: DVector<f64>,
+    means: DMatrix<f64>,
+    covariances: Vec<DMatrix<f64>>,
+    /// Upper-triangular P_h with precision_h = P_h P_h' (scikit-learn's `precisions_cholesky_`).
+    precisions_chol: Vec<DMatrix<f64>>,
+    /// sum ln diag(P_h), i.e. -0.5 ln |Sigma_h|.
+    log_det_prec_chol: Vec<f64>,
+    converged: bool,
+    n_iter: usize,
+    lower_bound: f64,
+    lower_bound_history: Vec<f64>,
+}
+
+/// Row-major copy of a data matrix with its shape.
+struct Data {
+    x: Vec<f64>,
+    n: usize,
+    d: usize,
+}
+
+impl Data {
+    fn new(x: &DMatrix<f64>) -> Self {
+        let (n, d) = x.shape();
+        let mut v = Vec::with_capacity(n * d);
+        for i in 0..n {
+            for j in 0..d {
+                v.push(x[(i, j)]);
+            }
+        }
+        Data { x: v, n, d }
+    }
+    fn row(&self, i: usize) -> &[f64] {
+        &self.x[i * self.d..(i + 1) * self.d]
+    }
+}
+
+fn validate_data(x: &DMatrix<f64>, h: usize) -> Result<()> {
+    let (n, d) = x.shape();
+    if d == 0 {
+        return Err(Error::invalid("X", "data have no columns"));
+    }
+    check_finite("X", x.as_slice())?;
+    if n < h {
+        return Err(Error::Data(format!(
+            "{n} samples is fewer than the {h} components requested; use fewer components or more data"
+        )));
+    }
+    if n < 2 {
+        return Err(Error::Data("EM needs at least 2 samples".into()));
+    }
+    Ok(())
+}
+
+/// Upper-triangular precision Cholesky factor P = inv(L)' of a covariance, plus sum ln diag(P).
+fn precision_cholesky(
+    cov: &DMatrix<f64>,
+    context: impl FnOnce() -> String,
+) -> Result<(DMatrix<f64>, f64)> {
+    let l = cholesky_lower(cov, "").map_err(|e| match e {
+        Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
+            context: context(),
+            hint: format!("{hint}; fitting with a larger reg_covar usually fixes this"),
+        },
+        other => other,
+    })?;
+    let d = cov.nrows();
+    let inv_l = l
+        .solve_lower_triangular(&DMatrix::identity(d, d))
+        .ok_or_else(|| Error::Runtime("singular Cholesky factor".into()))?;
+    let p = inv_l.transpose();
+    let ld = (0..d).map(|i| p[(i, i)].ln()).sum();
+    Ok((p, ld))
+}
+
+/// Cholesky factor of a precision matrix in scikit-learn's convention (`_compute_precision_cholesky_from_precisions`).
+fn precision_cholesky_from_precision(prec: &DMatrix<f64>, h: usize) -> Result<(DMatrix<f64>, f64)> {
+    let l = cholesky_lower(prec, &format!("precisions_init[{h}]"))?;
+    let d = prec.nrows();
+    let ld = (0..d).map(|i| l[(i, i)].ln()).sum();
+    Ok((l, ld))
+}
+
+impl Gmm {
+    /// Builds a mixture from its parameters: `weights` (H, summing to 1 within 1e-6, renormalized),
+    /// `means` (H x D) and `covariances` (H of D x D, symmetric positive definite).
+    pub fn from_params(
+        weights: DVector<f64>,
+        means: DMatrix<f64>,
+        covariances: Vec<DMatrix<f64>>,
+    ) -> Result<Self> {
+        let h = weights.len();
+        if h == 0 {
+            return Err(Error::invalid(
+                "weights",
+                "a mixture needs at least one component",
+            ));
+        }
+        let d = means.ncols();
+        if means.nrows() != h || d == 0 {
+            return Err(Error::invalid(
+                "means",
+                format!("expected shape ({h}, D), got {:?}", means.shape()),
+            ));
+        }
+        if covariances.len() != h || covariances.iter().any(|c| c.shape() != (d, d)) {
+            return Err(Error::invalid(
+                "covariances",
+                format!("expected {h} matrices of shape ({d}, {d})"),
+            ));
+        }
+        check_finite("weights", weights.as_slice())?;
+        check_finite("means", means.as_slice())?;
+        for c in &covariances {
+            check_finite("covariances", c.as_slice())?;
+        }
+        if weights.iter().any(|&w| w < 0.0) || (weights.sum() - 1.0).abs() > 1e-6 {
+            return Err(Error::invalid(
+                "weights",
+                format!(
+                    "must be non-negative and sum to 1 (sum is {})",
+                    weights.sum()
+                ),
+            ));
+        }
+        let weights = &weights / weights.sum();
+        let mut precisions_chol = Vec::with_capacity(h);
+        let mut log_det_prec_chol = Vec::with_capacity(h);
+        for (k, c) in covariances.iter().enumerate() {
+            let (p, ld) = precision_cholesky(c, || format!("covariances[{k}]"))?;
+            precisions_chol.push(p);
+            log_det_prec_chol.push(ld);
+        }
+        Ok(Gmm {
+            weights,
+            means,
+            covariances,
+            precisions_chol,
+            log_det_prec_chol,
+            converged: false,
+            n_iter: 0,
+            lower_bound: f64::NEG_INFINITY,
+            lower_bound_history: Vec::new(),
+        })
+    }
+
+    /// Fits a mixture to the rows of `x` (n x D) by EM as configured.
+    pub fn fit(x: &DMatrix<f64>, config: &GmmConfig) -> Result<Self> {
+        let h = config.n_components;
+        if h == 0 {
+            return Err(Error::invalid("n_components", "must be at least 1"));
+        }
+        if !(config.reg_covar >= 0.0) || !config.reg_covar.is_finite() {
+            return Err(Error::invalid(
+                "reg_covar",
+                format!("must be finite and >= 0, got {}", config.reg_covar),
+            ));
+        }
+        if !(config.tol >= 0.0) {
+            return Err(Error::invalid(
+                "tol",
+                format!("must be >= 0, got {}", config.tol),
+            ));
+        }
+        if config.max_iter == 0 {
+            return Err(Error::invalid("max_iter", "must be at least 1"));
+        }
+        if config.n_init == 0 {
+            return Err(Error::invalid("n_init", "must be at least 1"));
+        }
+        validate_data(x, h)?;
+        let data = Data::new(x);
+        validate_inits(config, data.d)?;
+        let mut rng = StdRng::seed_from_u64(config.seed);
+        // When every parameter is user-given, every initialization is the same: run it once.
+        let all_given = config.weights_init.is_some()
+            && config.means_init.is_some()
+            && config.precisions_init.is_some();
+        let n_init = if all_given { 1 } else { config.n_init };
+        let mut best: Option<Gmm> = None;
+        for _ in 0..n_init {
+            let mut model = initialize(&data, config, &mut rng)?;
+            model.run_em(&data, config)?;
+            if best
+                .as_ref()
+                .is_none_or(|b| model.lower_bound > b.lower_bound)
+            {
+                best = Some(model);
+            }
+        }
+        Ok(best.expect("n_init >= 1"))
+    }
+
+    fn run_em(&mut self, data: &Data, config: &GmmConfig) -> Result<()> {
+        let h = self.n_components();
+        let mut resp = vec![0.0; data.n * h];
+        let mut lower_bound = f64::NEG_INFINITY;
+        self.converged = false;
+        self.lower_bound_history.clear();
+        for iter in 1..=config.max_iter {
+            let prev = lower_bound;
+            lower_bound = self.e_step(data, &mut resp);
+            if !lower_bound.is_finite() {
+                return Err(Error::Data(format!(
+                    "EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
+                )));
+            }
+            self.m_step(data, &resp, config.reg_covar, iter)?;
+            self.lower_bound_history.push(lower_bound);
+            self.n_iter = iter;
+            if (lower_bound - prev).abs() < config.tol {
+                self.converged = true;
+                break;
+            }
+        }
+        self.lower_bound = lower_bound;
+        Ok(())
+    }
+
+    /// Fills `out[n*H + h]` with ln(eta_h) + ln N(x_n | mu_h, Sigma_h); uses `y` as scratch (length D).
+    fn weighted_log_prob_row(&self, xrow: &[f64], out: &mut [f64], y: &mut [f64]) {
+        let d = xrow.len();
+        for (k, o) in out.iter_mut().enumerate() {
+            let p = &self.precisions_chol[k];
+            let mu = self.means.row(k);
+            // y = P' (x - mu), P upper triangular: y_j = sum_{i <= j} P_ij (x_i - mu_i)
+            let mut sq = 0.0;
+            for j in 0..d {
+                y[j] = xrow[j] - mu[j];
+            }
+            for j in 0..d {
+                let col = p.column(j);
+                let mut s = 0.0;
+                for i in 0..=j {
+                    s += col[i] * y[i];
+                }
+                sq += s * s;
+            }
+            *o = -0.5 * (d as f64 * LN_2PI + sq) + self.log_det_prec_chol[k] + self.weights[k].ln();
+        }
+    }
+
+    /// E-step: log responsibilities into `resp` (n x H, row-major, exponentiated); returns the mean
+    /// log-likelihood.
+    fn e_step(&self, data: &Data, resp: &mut [f64]) -> f64 {
+        let h = self.n_components();
+        let mut y = vec![0.0; data.d];
+        let mut total = 0.0;
+        for i in 0..data.n {
+            let r = &mut resp[i * h..(i + 1) * h];
+            self.weighted_log_prob_row(data.row(i), r, &mut y);
+            let lse = log_sum_exp(r);
+            total += lse;
+            for v in r.iter_mut() {
+                *v = (*v - lse).exp();
+            }
+        }
+        total / data.n as f64
+    }
+
+    /// M-step from responsibilities (n x H, row-major).
+    fn m_step(&mut self, data: &Data, resp: &[f64], reg_covar: f64, iter: usize) -> Result<()> {
+        let (weights, means, covs) =
+            estimate_parameters(data, resp, self.n_components(), reg_covar);
+        let sum = weights.sum();
+        self.weights = weights / sum;
+        self.means = means;
+        for (k, c) in covs.iter().enumerate() {
+            let h = self.n_components();
+            let (p, ld) = precision_cholesky(c, || {
+                format!("GMM component {k} of {h} (EM iteration {iter})")
+            })?;
+            self.precisions_chol[k] = p;
+            self.log_det_prec_chol[k] = ld;
+        }
+        self.covariances = covs;
+        Ok(())
+    }
+
+    /// Number of components H.
+    pub fn n_components(&self) -> usize {
+        self.weights.len()
+    }
+    /// Dimension D.
+    pub fn dim(&self) -> usize {
+        self.means.ncols()
+    }
+    /// Mixing weights (H).
+    pub fn weights(&self) -> &DVector<f64> {
+        &self.weights
+    }
+    /// Means (H x D).
+    pub fn means(&self) -> &DMatrix<f64> {
+        &self.means
+    }
+    /// Covariances (H of D x D).
+    pub fn covariances(&self) -> &[DMatrix<f64>] {
+        &self.covariances
+    }
+    /// Upper-triangular precision Cholesky factors P_h, precision_h = P_h P_h' (scikit-learn's `precisions_cholesky_`).
+    pub fn precisions_cholesky(&self) -> &[DMatrix<f64>] {
+        &self.precisions_chol
+    }
+    /// Precision matrices P_h P_h'.
+    pub fn precisions(&self) -> Vec<DMatrix<f64>> {
+        self.precisions_chol
+            .iter()
+            .map(|p| p * p.transpose())
+            .collect()
+    }
+    /// Whether EM stopped on the tolerance (false for a mixture built by [`Gmm::from_params`]).
+    pub fn converged(&self) -> bool {
+        self.converged
+    }
+    /// EM iterations run by the kept initialization.
+    pub fn n_iter(&self) -> usize {
+        self.n_iter
+    }
+    /// Final lower bound (mean log-likelihood of the last E-step) of the kept initialization.
+    pub fn lower_bound(&self) -> f64 {
+        self.lower_bound
+    }
+    /// Lower bound after each EM iteration of the kept initialization.
+    pub fn lower_bound_history(&self) -> &[f64] {
+        &self.lower_bound_history
+    }
+
+    fn check_x(&self, x: &DMatrix<f64>) -> Result<Data> {
+        if x.ncols() != self.dim() {
+            return Err(Error::invalid(
+                "X",
+                format!("expected {} columns, got {}", self.dim(), x.ncols()),
+            ));
+        }
+        check_finite("X", x.as_slice())?;
+        Ok(Data::new(x))
+    }
+
+    fn weighted_log_prob(&self, data: &Data) -> Vec<f64> {
+        let h = self.n_components();
+        let mut out = vec![0.0; data.n * h];
+        let mut y = vec![0.0; data.d];
+        for i in 0..data.n {
+            self.weighted_log_prob_row(data.row(i), &mut out[i * h..(i + 1) * h], &mut y);
+        }
+        out
+    }
+
+    /// Log-density of the mixture at each row of `x`.
+    pub fn score_samples(&self, x: &DMatrix<f64>) -> Result<DVector<f64>> {
+        let data = self.check_x(x)?;
+        let h = self.n_components();
+        let w = self.weighted_log_prob(&data);
+        Ok(DVector::from_iterator(
+            data.n,
+            (0..data.n).map(|i| log_sum_exp(&w[i * h..(i + 1) * h])),
+        ))
+    }
+
+    /// Mean log-likelihood of the rows of `x`.
+    pub fn score(&self, x: &DMatrix<f64>) -> Result<f64> {
+        let s = self.score_samples(x)?;
+        if s.is_empty() {
+            return Err(Error::invalid("X", "no samples"));
+        }
+        Ok(s.mean())
+    }
+
+    /// Posterior probability of each component for each row of `x` (n x H).
+    pub fn predict_proba(&self, x: &DMatrix<f64>) -> Result<DMatrix<f64>> {
+        let data = self.check_x(x)?;
+        let h = self.n_components();
+        let mut w = self.weighted_log_prob(&data);
+        for i in 0..data.n {
+            let r = &mut w[i * h..(i + 1) * h];
+            let lse = log_sum_exp(r);
+            r.iter_mut().for_each(|v| *v = (*v - lse).exp());
+        }
+        Ok(DMatrix::from_row_slice(data.n, h, &w))
+    }
+
+    /// Most probable component for each row of `x`.
+    pub fn predict(&self, x: &DMatrix<f64>) -> Result<Vec<usize>> {
+        let data = self.check_x(x)?;
+        let h = self.n_components();
+        let w = self.weighted_log_prob(&data);
+        Ok((0..data.n)
+            .map(|i| {
+                let r = &w[i * h..(i + 1) * h];
+                (0..h).fold(0, |best, k| if r[k] > r[best] { k } else { best })
+            })
+            .collect())
+    }
+
+    /// Number of free parameters p = H D(D+1)/2 + H D + H - 1.
+    pub fn n_parameters(&self) -> usize {
+        let (h, d) = (self.n_components(), self.dim());
+        h * d * (d + 1) / 2 + h * d + h - 1
+    }
+
+    /// Bayesian information criterion `-2 score n + p ln n`.
+    pub fn bic(&self, x: &DMatrix<f64>) -> Result<f64> {
+        let n = x.nrows() as f64;
+        Ok(-2.0 * self.score(x)? * n + self.n_parameters() as f64 * n.ln())
+    }
+
+    /// Akaike information criterion `-2 score n + 2 p`.
+    pub fn aic(&self, x: &DMatrix<f64>) -> Result<f64> {
+        let n = x.nrows() as f64;
+        Ok(-2.0 * self.score(x)? * n + 2.0 * self.n_parameters() as f64)
+    }
+
+    /// Draws `n` samples: counts per component from a multinomial over the weights, then each
+    /// component's samples in order (as scikit-learn does). Returns the samples (n x D) and labels.
+    pub fn sample<R: Rng + ?Sized>(
+        &self,
+        n: usize,
+        rng: &mut R,
+    ) -> Result<(DMatrix<f64>, Vec<usize>)> {
+        let h = self.n_components();
+        let d = self.dim();
+        let mut counts = vec![0usize; h];
+        for _ in 0..n {
+            let u: f64 = rng.random();
+            let mut acc = 0.0;
+            let mut pick = h - 1;
+            for k in 0..h {
+                acc += self.weights[k];
+                if u < acc {
+                    pick = k;
+                    break;
+                }
+            }
+            counts[pick] += 1;
+        }
+        let mut out = DMatrix::zeros(n, d);
+        let mut labels = Vec::with_capacity(n);
+        let mut row = 0;
+        let mut z = DVector::zeros(d);
+        for k in 0..h {
+            let l = cholesky_lower(&self.covariances[k], &format!("component {k}"))?;
+            for _ in 0..counts[k] {
+                for v in z.iter_mut() {
+                    *v = StandardNormal.sample(rng);
+                }
+                let s = self.means.row(k).transpose() + &l * &z;
+                out.row_mut(row).copy_from(&s.transpose());
+                labels.push(k);
+                row += 1;
+            }
+        }
+        Ok((out, labels))
+    }
+}
+
+/// ln sum exp(v), stable; -inf for an empty or all -inf slice.
+pub fn log_sum_exp(v: &[f64]) -> f64 {
+    let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    if m == f64::NEG_INFINITY {
+        return m;
+    }
+    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
+}
+
+/// scikit-learn's `_estimate_gaussian_parameters` for full covariances: (nk, means, covariances).
+fn estimate_parameters(
+    data: &Data,
+    resp: &[f64],
+    h: usize,
+    reg_covar: f64,
+) -> (DVector<f64>, DMatrix<f64>, Vec<DMatrix<f64>>) {
+    let d = data.d;
+    let eps10 = 10.0 * f64::EPSILON;
+    let mut nk = DVector::from_element(h, 0.0);
+    let mut means = DMatrix::zeros(h, d);
+    for i in 0..data.n {
+        let row = data.row(i);
+        for k in 0..h {
+            let r = resp[i * h + k];
+            nk[k] += r;
+            for j in 0..d {
+                means[(k, j)] += r * row[j];
+            }
+        }
+    }
+    for k in 0..h {
+        nk[k] += eps10;
+        for j in 0..d {
+            means[(k, j)] /= nk[k];
+        }
+    }
+    let mut covs = Vec::with_capacity(h);
+    let mut diff = vec![0.0; d];
+    for k in 0..h {
+        let mut c = DMatrix::zeros(d, d);
+        for i in 0..data.n {
+            let r = resp[i * h + k];
+            if r == 0.0 {
+                continue;
+            }
+            let row = data.row(i);
+            for j in 0..d {
+                diff[j] = row[j] - means[(k, j)];
+            }
+            for a in 0..d {
+                let ra = r * diff[a];
+                for b in 0..=a {
+                    c[(a, b)] += ra * diff[b];
+                }
+            }
+        }
+        for a in 0..d {
+            for b in 0..=a {
+                let v = c[(a, b)] / nk[k];
+                c[(a, b)] = v;
+                c[(b, a)] = v;
+            }
+            c[(a, a)] += reg_covar;
+        }
+        covs.push(c);
+    }
+    (nk, means, covs)
+}
+
+fn validate_inits(config: &GmmConfig, d: usize) -> Result<()> {
+    let h = config.n_components;
+    if let Some(w) = &config.weights_init {
+        if w.len() != h {
+            return Err(Error::invalid(
+                "weights_init",
+                format!("expected length {h}, got {}", w.len()),
+            ));
+        }
+        check_finite("weights_init", w.as_slice())?;
+        if w.iter().any(|&v| v < 0.0) || (w.sum() - 1.0).abs() > 1e-6 {
+            return Err(Error::invalid(
+                "weights_init",
+                format!("must be non-negative and sum to 1 (sum is {})", w.sum()),
+            ));
+        }
+    }
+    if let Some(m) = &config.means_init {
+        if m.shape() != (h, d) {
+            return Err(Error::invalid(
+                "means_init",
+                format!("expected shape ({h}, {d}), got {:?}", m.shape()),
+            ));
+        }
+        check_finite("means_init", m.as_slice())?;
+    }
+    if let Some(p) = &config.precisions_init {
+        if p.len() != h || p.iter().any(|m| m.shape() != (d, d)) {
+            return Err(Error::invalid(
+                "precisions_init",
+                format!("expected {h} matrices of shape ({d}, {d})"),
+            ));
+        }
+        for m in p {
+            check_finite("precisions_init", m.as_slice())?;
+        }
+    }
+    Ok(())
+}
+
+/// Initial responsibilities (n x H, row-major) for the configured method.
+fn initial_resp(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Vec<f64>> {
+    let (n, d, h) = (data.n, data.d, config.n_components);
+    let mut resp = vec![0.0; n * h];
+    match config.init {
+        InitMethod::KMeans => {
+            let labels = kmeans::kmeans_labels(&data.x, n, d, h, rng);
+            for (i, &l) in labels.iter().enumerate() {
+                resp[i * h + l] = 1.0;
+            }
+        }
+        InitMethod::KMeansPlusPlus => {
+            for (k, i) in kmeans::plusplus_indices(&data.x, n, d, h, rng)
+                .into_iter()
+                .enumerate()
+            {
+                resp[i * h + k] = 1.0;
+            }
+        }
+        InitMethod::Random => {
+            for i in 0..n {
+                let r = &mut resp[i * h..(i + 1) * h];
+                r.iter_mut().for_each(|v| *v = rng.random::<f64>());
+                let s: f64 = r.iter().sum();
+                r.iter_mut().for_each(|v| *v /= s);
+            }
+        }
+        InitMethod::RandomFromData => {
+            let idx = rand::seq::index::sample(rng, n, h);
+            for (k, i) in idx.into_iter().enumerate() {
+                resp[i * h + k] = 1.0;
+            }
+        }
+        InitMethod::Time => {
+            let (lo, hi) = (0..n).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+                let t = data.x[i * d];
+                (lo.min(t), hi.max(t))
+            });
+            if !(hi > lo) {
+                return Err(Error::Data(format!(
+                    "time init: the time column (column 0) is constant ({lo}); use init kmeans or give varying times"
+                )));
+            }
+            let mut counts = vec![0usize; h];
+            for i in 0..n {
+                let t = data.x[i * d];
+                let b = (((t - lo) / (hi - lo) * h as f64).floor() as usize).min(h - 1);
+                resp[i * h + b] = 1.0;
+                counts[b] += 1;
+            }
+            if let Some(b) = counts.iter().position(|&c| c < 2) {
+                return Err(Error::Data(format!(
+                    "time init: time bin {b} of {h} holds {} samples; use fewer components or init kmeans",
+                    counts[b]
+                )));
+            }
+        }
+    }
+    Ok(resp)
+}
+
+/// scikit-learn's `_initialize`: parameters from initial responsibilities, overridden by `*_init`.
+fn initialize(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Gmm> {
+    let h = config.n_components;
+    let all_given = config.weights_init.is_some()
+        && config.means_init.is_some()
+        && config.precisions_init.is_some();
+    let (mut weights, mut means, mut covs) = if all_given {
+        (
+            DVector::zeros(h),
+            DMatrix::zeros(h, data.d),
+            vec![DMatrix::zeros(data.d, data.d); h],
+        )
+    } else {
+        let resp = initial_resp(data, config, rng)?;
+        let (nk, m, c) = estimate_parameters(data, &resp, h, config.reg_covar);
+        (nk / data.n as f64, m, c)
+    };
+    if let Some(w) = &config.weights_init {
+        weights = w.clone();
+    }
+    if let Some(m) = &config.means_init {
+        means = m.clone();
+    }
+    let mut precisions_chol = Vec::with_capacity(h);
+    let mut log_det = Vec::with_capacity(h);
+    if let Some(precs) = &config.precisions_init {
+        for (k, p) in precs.iter().enumerate() {
+            let (pc, ld) = precision_cholesky_from_precision(p, k)?;
+            precisions_chol.push(pc);
+            log_det.push(ld);
+        }
+        covs = precs
+            .iter()
+            .map(|p| {
+                p.clone()
+                    .try_inverse()
+                    .unwrap_or_else(|| DMatrix::zeros(data.d, data.d))
+            })
+            .collect();
+    } else {
+        for (k, c) in covs.iter().enumerate() {
+            let (p, ld) =
+                precision_cholesky(c, || format!("GMM component {k} of {h} (initialization)"))?;
+            precisions_chol.push(p);
+            log_det.push(ld);
+        }
+    }
+    Ok(Gmm {
+        weights,
+        means,
+        covariances: covs,
+        precisions_chol,
+        log_det_prec_chol: log_det,
+        converged: false,
+        n_iter: 0,
+        lower_bound: f64::NEG_INFINITY,
+        lower_bound_history: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_blobs(n: usize) -> DMatrix<f64> {
+        let mut rng = StdRng::seed_from_u64(3);
+        DMatrix::from_fn(2 * n, 2, |i, j| {
+            let c = if i < n { -3.0 } else { 3.0 };
+            let z: f64 = StandardNormal.sample(&mut rng);
+            c + z * if j == 0 { 1.0 } else { 0.5 }
+        })
+    }
+
+    #[test]
+    fn em_recovers_two_separated_components_for_every_init() {
+        let x = two_blobs(400);
+        for init in [
+            InitMethod::KMeans,
+            InitMethod::KMeansPlusPlus,
+            InitMethod::Random,
+            InitMethod::RandomFromData,
+        ] {
+            let cfg = GmmConfig {
+                n_components: 2,
+                init,
+                max_iter: 5000,
+                n_init: 3,
+                tol: 1e-10,
+                ..Default::default()
+            };
+            let g = Gmm::fit(&x, &cfg).unwrap();
+            assert!(g.converged(), "{init:?}");
+            let mut m: Vec<f64> = (0..2).map(|k| g.means()[(k, 0)]).collect();
+            m.sort_by(f64::total_cmp);
+            assert!(
+                (m[0] + 3.0).abs() < 0.2 && (m[1] - 3.0).abs() < 0.2,
+                "{init:?} {m:?}"
+            );
+            assert!((g.weights()[0] - 0.5).abs() < 0.05);
+            let hist = g.lower_bound_history();
+            assert!(
+                hist.windows(2).all(|w| w[1] >= w[0] - 1e-9),
+                "EM must not decrease the bound"
+            );
+        }
+    }
+
+    #[test]
+    fn time_init_splits_the_time_range_in_equal_bins() {
+        let x = DMatrix::from_fn(100, 2, |i, j| {
+            if j == 0 {
+                i as f64
+            } else {
+                (i as f64 * 0.1).sin()
+            }
+        });
+        let cfg = GmmConfig {
+            n_components: 4,
+            init: InitMethod::Time,
+            max_iter: 1,
+            ..Default::default()
+        };
+        let g = Gmm::fit(&x, &cfg).unwrap();
+        assert_eq!(g.n_iter(), 1);
+        assert!(g.means()[(0, 0)] < g.means()[(1, 0)] && g.means()[(2, 0)] < g.means()[(3, 0)]);
+    }
+
+    #[test]
+    fn fewer_samples_than_components_is_a_clear_error() {
+        let x = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+        let e = Gmm::fit(
+            &x,
+            &GmmConfig {
+                n_components: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("fewer than the 3 components"), "{e}");
+    }
+
+    #[test]
+    fn identical_samples_without_regularization_name_the_component_and_the_fix() {
+        let x = DMatrix::from_element(10, 2, 1.0);
+        let cfg = GmmConfig {
+            n_components: 1,
+            reg_covar: 0.0,
+            ..Default::default()
+        };
+        let e = Gmm::fit(&x, &cfg).unwrap_err();
+        let s = e.to_string();
+        assert!(s.contains("component 0") && s.contains("reg_covar"), "{s}");
+    }
+
+    #[test]
+    fn bic_and_aic_follow_their_definitions() {
+        let x = two_blobs(100);
+        let g = Gmm::fit(
+            &x,
+            &GmmConfig {
+                n_components: 2,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let n = x.nrows() as f64;
+        let s = g.score(&x).unwrap();
+        assert_eq!(g.n_parameters(), 2 * 3 + 2 * 2 + 1);
+        assert!((g.bic(&x).unwrap() - (-2.0 * s * n + 11.0 * n.ln())).abs() < 1e-9);
+        assert!((g.aic(&x).unwrap() - (-2.0 * s * n + 22.0)).abs() < 1e-9);
+        let p = g.predict_proba(&x).unwrap();
+        assert!(p.row_iter().all(|r| (r.sum() - 1.0).abs() < 1e-12));
+    }
+
+    #[test]
+    fn log_sum_exp_is_stable() {
+        assert!((log_sum_exp(&[1000.0, 1000.0]) - (1000.0 + 2f64.ln())).abs() < 1e-12);
+        assert_eq!(log_sum_exp(&[f64::NEG_INFINITY]), f64::NEG_INFINITY);
+    }
+}

@@ -1,0 +1,29 @@
+//! # taskseq-core
+//!
+//! The algorithms of taskseq: learning several tasks from demonstrations and sequencing them on a
+//! redundant robot arm while imitating both the Cartesian path and the joint posture (Duan et al.,
+//! "Learning to Sequence Multiple Tasks with Competing Constraints", IROS 2019; the numerical
+//! specification is `METHOD.md`).
+//!
+//! The pipeline, bottom-up:
+//! - [`gaussian`]: a Gaussian with a cached Cholesky factor, its KL divergence;
+//! - [`gmm`]: full-covariance mixtures fitted by EM (scikit-learn-compatible);
+//! - [`gmr`]: Gaussian mixture regression, batched over query points;
+//! - [`blend`]: activation schedules, the weighted Gaussian product, the joint mixture;
+//! - [`kl`]: the variational KL of a mixture against a Gaussian;
+//! - [`kinematics`]: URDF chains, forward kinematics and Jacobians.
+//!
+//! This crate is a library: it does no terminal I/O and has no exit-code policy. Errors are values
+//! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
+//! package) turn them into one line. It never panics on bad input.
+
+pub mod blend;
+pub mod error;
+pub mod gaussian;
+pub mod gmm;
+pub mod gmr;
+pub mod kinematics;
+pub mod kl;
+mod kmeans;
+
+pub use error::{Error, Result};
