@@ -178,12 +178,15 @@ fn precision_cholesky(
     Ok((p, ld))
 }
 
-/// Cholesky factor of a precision matrix in scikit-learn's convention (`_compute_precision_cholesky_from_precisions`).
+/// Upper-triangular U with `prec = U U'` (scikit-learn's `_compute_precision_cholesky_from_precisions`):
+/// the lower Cholesky factor of the index-reversed matrix, reversed back.
 fn precision_cholesky_from_precision(prec: &DMatrix<f64>, h: usize) -> Result<(DMatrix<f64>, f64)> {
-    let l = cholesky_lower(prec, &format!("precisions_init[{h}]"))?;
     let d = prec.nrows();
-    let ld = (0..d).map(|i| l[(i, i)].ln()).sum();
-    Ok((l, ld))
+    let flipped = DMatrix::from_fn(d, d, |i, j| prec[(d - 1 - i, d - 1 - j)]);
+    let l = cholesky_lower(&flipped, &format!("precisions_init[{h}]"))?;
+    let u = DMatrix::from_fn(d, d, |i, j| l[(d - 1 - i, d - 1 - j)]);
+    let ld = (0..d).map(|i| u[(i, i)].ln()).sum();
+    Ok((u, ld))
 }
 
 impl Gmm {

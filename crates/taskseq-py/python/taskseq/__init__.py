@@ -1,0 +1,363 @@
+"""taskseq: learn several tasks from demonstrations and sequence them on a redundant robot arm.
+
+The Python face of the taskseq Rust core. Its names mirror the libraries users already know:
+
+- :class:`GaussianMixture` has scikit-learn's constructor arguments, attributes and methods, plus
+  :meth:`GaussianMixture.regress` (Gaussian mixture regression) and the ``"time"`` initialization;
+- :func:`gaussian_product`, :func:`kl_gaussian`, :func:`kl_variational` are the blending and cost
+  primitives of the method (METHOD.md sections 3.1 and 3.6);
+- :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched.
+
+Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
+with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
+``ValueError`` subclass. Computations release the GIL.
+"""
+
+from __future__ import annotations
+
+import numbers
+import secrets
+from typing import Optional, Sequence
+
+import numpy as np
+
+from . import _taskseq
+from ._taskseq import TaskseqError
+
+__version__ = _taskseq.__version__
+
+__all__ = [
+    "GaussianMixture",
+    "Robot",
+    "TaskseqError",
+    "gaussian_product",
+    "kl_gaussian",
+    "kl_variational",
+    "__version__",
+]
+
+
+def _array(value, name: str, ndim: int, shape: Optional[Sequence[Optional[int]]] = None, shape_text: str = "") -> np.ndarray:
+    """Converts `value` to a C-contiguous float64 array and checks its rank, shape and finiteness."""
+    try:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot convert to a float64 array ({exc})") from None
+    expected = shape_text or (f"({', '.join('n' if s is None else str(s) for s in shape)})" if shape else f"{ndim}-D")
+    if arr.ndim != ndim:
+        raise ValueError(f"{name}: expected an array of shape {expected}, got shape {arr.shape}")
+    if shape is not None:
+        for got, want in zip(arr.shape, shape):
+            if want is not None and got != want:
+                raise ValueError(f"{name}: expected an array of shape {expected}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise ValueError(f"{name}: value {arr[bad]} at index {bad} is not finite")
+    return arr
+
+
+def _seed(random_state) -> int:
+    """scikit-learn's random_state: None (fresh entropy), an int, or a numpy RandomState/Generator."""
+    if random_state is None:
+        return secrets.randbits(63)
+    if isinstance(random_state, numbers.Integral):
+        if random_state < 0:
+            raise ValueError(f"random_state: must be >= 0, got {random_state}")
+        return int(random_state)
+    if isinstance(random_state, np.random.RandomState):
+        return int(random_state.randint(0, 2**31 - 1))
+    if isinstance(random_state, np.random.Generator):
+        return int(random_state.integers(0, 2**63 - 1))
+    raise ValueError(f"random_state: expected None, an int, a RandomState or a Generator, got {type(random_state).__name__}")
+
+
+class GaussianMixture:
+    """Full-covariance Gaussian mixture fitted by EM, with scikit-learn's interface.
+
+    Given the same ``weights_init``, ``means_init`` and ``precisions_init``, :meth:`fit` reproduces
+    scikit-learn's ``GaussianMixture(covariance_type="full")`` (weights, means, covariances,
+    ``n_iter_`` and score) to rounding. ``init_params`` accepts scikit-learn's ``"kmeans"``,
+    ``"k-means++"``, ``"random"``, ``"random_from_data"`` and taskseq's ``"time"`` (equal bins over
+    the first column, the natural start for trajectory data). Random initializations draw from
+    taskseq's own generator, so they differ from scikit-learn's for the same ``random_state``.
+    """
+
+    def __init__(
+        self,
+        n_components: int = 1,
+        *,
+        covariance_type: str = "full",
+        tol: float = 1e-3,
+        reg_covar: float = 1e-6,
+        max_iter: int = 100,
+        n_init: int = 1,
+        init_params: str = "kmeans",
+        weights_init=None,
+        means_init=None,
+        precisions_init=None,
+        random_state=None,
+    ):
+        self.n_components = n_components
+        self.covariance_type = covariance_type
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.weights_init = weights_init
+        self.means_init = means_init
+        self.precisions_init = precisions_init
+        self.random_state = random_state
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor arguments, as scikit-learn estimators return them."""
+        names = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
+                 "weights_init", "means_init", "precisions_init", "random_state"]
+        return {n: getattr(self, n) for n in names}
+
+    def set_params(self, **params) -> "GaussianMixture":
+        """Sets constructor arguments; unknown names raise ValueError."""
+        valid = self.get_params()
+        for k, v in params.items():
+            if k not in valid:
+                raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(valid)}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        return f"GaussianMixture(n_components={self.n_components}, init_params={self.init_params!r})"
+
+    def _check_settings(self) -> None:
+        if self.covariance_type != "full":
+            raise ValueError(f"covariance_type: only 'full' is supported, got {self.covariance_type!r}")
+        for name in ("n_components", "max_iter", "n_init"):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Integral) or v < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+        for name in ("tol", "reg_covar"):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+
+    @classmethod
+    def from_params(cls, weights, means, covariances) -> "GaussianMixture":
+        """A fitted-looking mixture from its parameters: weights (H,), means (H, D), covariances (H, D, D)."""
+        means = _array(means, "means", 2)
+        h, d = means.shape
+        weights = _array(weights, "weights", 1, (h,))
+        covariances = _array(covariances, "covariances", 3, (h, d, d))
+        gm = cls(n_components=h)
+        # Validate (positive definiteness) and compute precisions through the core.
+        _taskseq.gmm_score_samples(weights, means, covariances, means[:1])
+        gm._set_fitted(weights, means, covariances)
+        gm.converged_ = False
+        gm.n_iter_ = 0
+        gm.lower_bound_ = -np.inf
+        gm.lower_bounds_ = []
+        return gm
+
+    def _set_fitted(self, weights, means, covariances) -> None:
+        self.weights_ = np.asarray(weights, dtype=np.float64)
+        self.means_ = np.asarray(means, dtype=np.float64)
+        self.covariances_ = np.asarray(covariances, dtype=np.float64)
+        chol = np.linalg.cholesky(self.covariances_)
+        eye = np.eye(self.means_.shape[1])
+        self.precisions_cholesky_ = np.stack([np.linalg.solve(c, eye).T for c in chol])
+        self.precisions_ = np.einsum("hij,hkj->hik", self.precisions_cholesky_, self.precisions_cholesky_)
+        self.n_features_in_ = self.means_.shape[1]
+
+    def fit(self, X, y=None) -> "GaussianMixture":
+        """Fits the mixture to X (n_samples, n_features) by EM; returns self."""
+        self._check_settings()
+        X = _array(X, "X", 2, shape_text="(n_samples, n_features)")
+        n, d = X.shape
+        h = int(self.n_components)
+        w0 = None if self.weights_init is None else _array(self.weights_init, "weights_init", 1, (h,))
+        m0 = None if self.means_init is None else _array(self.means_init, "means_init", 2, (h, d))
+        p0 = None if self.precisions_init is None else _array(self.precisions_init, "precisions_init", 3, (h, d, d))
+        out = _taskseq.gmm_fit(X, h, float(self.tol), float(self.reg_covar), int(self.max_iter), int(self.n_init),
+                               str(self.init_params), _seed(self.random_state), w0, m0, p0)
+        self.weights_ = out["weights"]
+        self.means_ = out["means"]
+        self.covariances_ = out["covariances"]
+        self.precisions_cholesky_ = out["precisions_cholesky"]
+        self.precisions_ = out["precisions"]
+        self.converged_ = bool(out["converged"])
+        self.n_iter_ = int(out["n_iter"])
+        self.lower_bound_ = float(out["lower_bound"])
+        self.lower_bounds_ = list(out["lower_bounds"])
+        self.n_features_in_ = d
+        return self
+
+    def fit_predict(self, X, y=None) -> np.ndarray:
+        """Fits, then returns the most probable component of each sample."""
+        return self.fit(X).predict(X)
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "means_"):
+            raise ValueError("this GaussianMixture is not fitted yet; call fit(X) or use from_params first")
+
+    def _x(self, X) -> np.ndarray:
+        self._check_fitted()
+        return _array(X, "X", 2, (None, self.means_.shape[1]), f"(n_samples, {self.means_.shape[1]})")
+
+    def score_samples(self, X) -> np.ndarray:
+        """Log-density of the mixture at each sample, shape (n_samples,)."""
+        return _taskseq.gmm_score_samples(self.weights_, self.means_, self.covariances_, self._x(X))
+
+    def score(self, X, y=None) -> float:
+        """Mean log-likelihood of the samples."""
+        return float(np.mean(self.score_samples(X)))
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Posterior probability of each component, shape (n_samples, n_components)."""
+        return _taskseq.gmm_predict_proba(self.weights_, self.means_, self.covariances_, self._x(X))
+
+    def predict(self, X) -> np.ndarray:
+        """Most probable component of each sample, shape (n_samples,)."""
+        return np.argmax(self.predict_proba(X), axis=1)
+
+    def _n_parameters(self) -> int:
+        h, d = self.means_.shape
+        return h * d * (d + 1) // 2 + h * d + h - 1
+
+    def bic(self, X) -> float:
+        """Bayesian information criterion on X (lower is better)."""
+        X = self._x(X)
+        return -2 * self.score(X) * X.shape[0] + self._n_parameters() * np.log(X.shape[0])
+
+    def aic(self, X) -> float:
+        """Akaike information criterion on X (lower is better)."""
+        X = self._x(X)
+        return -2 * self.score(X) * X.shape[0] + 2 * self._n_parameters()
+
+    def sample(self, n_samples: int = 1):
+        """Draws samples; returns (X (n_samples, n_features), labels (n_samples,)) grouped by component."""
+        self._check_fitted()
+        if not isinstance(n_samples, numbers.Integral) or n_samples < 1:
+            raise ValueError(f"n_samples: must be an integer >= 1, got {n_samples!r}")
+        return _taskseq.gmm_sample(self.weights_, self.means_, self.covariances_, int(n_samples), _seed(self.random_state))
+
+    def regress(self, X_in, in_dims=(0,), *, cov_jitter: float = 1e-8):
+        """Gaussian mixture regression: condition on the dimensions `in_dims` at each row of `X_in`.
+
+        `X_in` is (T, len(in_dims)) or, for one input dimension, (T,). Returns ``(mean (T, D_out),
+        cov (T, D_out, D_out))`` over the remaining dimensions in order: the moment-matched
+        conditional Gaussians, with `cov_jitter` added to each covariance diagonal (METHOD.md 2.2).
+        """
+        self._check_fitted()
+        in_dims = [int(i) for i in (in_dims if isinstance(in_dims, (list, tuple, np.ndarray)) else (in_dims,))]
+        X_in = np.asarray(X_in, dtype=np.float64)
+        if X_in.ndim == 1 and len(in_dims) == 1:
+            X_in = X_in[:, None]
+        X_in = _array(X_in, "X_in", 2, (None, len(in_dims)), f"(T, {len(in_dims)})")
+        if not np.isfinite(cov_jitter) or cov_jitter < 0:
+            raise ValueError(f"cov_jitter: must be finite and >= 0, got {cov_jitter}")
+        return _taskseq.gmr_predict(self.weights_, self.means_, self.covariances_, X_in, in_dims, float(cov_jitter))
+
+
+def gaussian_product(means, covariances, weights):
+    """Activation-weighted Gaussian product of K tasks at T steps (METHOD.md 3.1, precision form).
+
+    means (K, T, D), covariances (K, T, D, D), weights (K, T) >= 0 -> (mean (T, D), cov (T, D, D)).
+    A step where exactly one task has a non-zero weight returns that task's Gaussian unchanged.
+    """
+    means = _array(means, "means", 3, shape_text="(K, T, D)")
+    k, t, d = means.shape
+    covariances = _array(covariances, "covariances", 4, (k, t, d, d))
+    weights = _array(weights, "weights", 2, (k, t))
+    return _taskseq.gaussian_product(means, covariances, weights)
+
+
+def kl_gaussian(m0, S0, m1, S1) -> float:
+    """KL(N(m0, S0) || N(m1, S1)) in closed form."""
+    m0 = _array(m0, "m0", 1)
+    d = m0.shape[0]
+    return _taskseq.kl_gaussian(m0, _array(S0, "S0", 2, (d, d)), _array(m1, "m1", 1, (d,)), _array(S1, "S1", 2, (d, d)))
+
+
+def kl_variational(weights, means, covariances, m, S) -> float:
+    """Hershey-Olsen variational KL of sum_k w_k N(means[k], covariances[k]) against N(m, S) (METHOD.md 3.6)."""
+    means = _array(means, "means", 2, shape_text="(K, D)")
+    k, d = means.shape
+    return _taskseq.kl_variational(_array(weights, "weights", 1, (k,)), means, _array(covariances, "covariances", 3, (k, d, d)),
+                                   _array(m, "m", 1, (d,)), _array(S, "S", 2, (d, d)))
+
+
+class Robot:
+    """A serial chain from a URDF: forward kinematics and Jacobians in the base-link frame.
+
+    Build one with :meth:`from_urdf` (a file) or :meth:`from_urdf_string`. ``joints`` selects the
+    active joints (default: every movable joint between base and tip); chain joints that are not
+    active are locked at ``locked[name]``, else at 0 (or mid-limit where 0 is outside the limits).
+    """
+
+    def __init__(self, inner):
+        self._inner = inner
+
+    @classmethod
+    def from_urdf(cls, path, base: str, tip: str, joints=None, locked=None) -> "Robot":
+        """Loads the chain `base` -> `tip` from the URDF file at `path`."""
+        return cls(_taskseq.Robot.from_urdf(str(path), base, tip, None if joints is None else list(joints),
+                                            None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
+
+    @classmethod
+    def from_urdf_string(cls, text: str, base: str, tip: str, joints=None, locked=None) -> "Robot":
+        """Builds the chain `base` -> `tip` from URDF text."""
+        return cls(_taskseq.Robot.from_urdf_string(text, base, tip, None if joints is None else list(joints),
+                                                   None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
+
+    @property
+    def joint_names(self) -> list:
+        """Active joint names, base to tip."""
+        return self._inner.joint_names
+
+    @property
+    def dof(self) -> int:
+        """Number of active joints d."""
+        return self._inner.dof
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower joint limits (d,), -inf for continuous joints."""
+        return self._inner.lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper joint limits (d,), +inf for continuous joints."""
+        return self._inner.upper
+
+    @property
+    def base(self) -> str:
+        """Base link name."""
+        return self._inner.base
+
+    @property
+    def tip(self) -> str:
+        """Tip link name."""
+        return self._inner.tip
+
+    def _q(self, q) -> np.ndarray:
+        return _array(q, "q", 1, (self.dof,))
+
+    def _Q(self, Q) -> np.ndarray:
+        return _array(Q, "Q", 2, (None, self.dof), f"(n, {self.dof})")
+
+    def fk(self, q):
+        """Tip position (3,) and rotation (3, 3) in the base frame at joint positions q (d,)."""
+        return self._inner.fk(self._q(q))
+
+    def jacobian(self, q, full: bool = False) -> np.ndarray:
+        """Positional Jacobian (3, d), or with full=True the (6, d) Jacobian [linear; angular], at the tip."""
+        return self._inner.jacobian(self._q(q), bool(full))
+
+    def fk_batch(self, Q) -> np.ndarray:
+        """Tip positions (n, 3) for each row of Q (n, d)."""
+        return self._inner.fk_batch(self._Q(Q))
+
+    def jacobian_batch(self, Q, full: bool = False) -> np.ndarray:
+        """Jacobians (n, 3, d), or (n, 6, d) with full=True, for each row of Q (n, d)."""
+        return self._inner.jacobian_batch(self._Q(Q), bool(full))
+
+    def __repr__(self) -> str:
+        return repr(self._inner)

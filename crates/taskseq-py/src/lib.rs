@@ -1,0 +1,496 @@
+//! Python bindings of taskseq-core: the compiled module `taskseq._taskseq`.
+//!
+//! A thin shell: it converts numpy arrays to and from nalgebra, releases the GIL (`py.detach`)
+//! around every core computation, and maps every core error to `taskseq.TaskseqError` (a
+//! `ValueError` subclass). The scikit-learn-like classes and argument validation with friendly
+//! messages live in the pure-Python package `taskseq` (python/taskseq/__init__.py) on top of this.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{DMatrix, DVector};
+use numpy::ndarray::{Array1, Array2, Array3, ArrayView2, ArrayView3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rand::SeedableRng;
+
+use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::gmr::Regressor;
+use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::{Error, blend, gaussian, kl};
+
+create_exception!(
+    _taskseq,
+    TaskseqError,
+    PyValueError,
+    "An error raised by the taskseq core (bad input data, model or schedule)."
+);
+
+/// A pair of numpy arrays returned to Python, e.g. (mean, covariance).
+type Pair<'py, A, B> = PyResult<(Bound<'py, A>, Bound<'py, B>)>;
+
+/// One step of a batched Gaussian product: the tasks' means, covariances and weights.
+type ProductStep = (Vec<DVector<f64>>, Vec<DMatrix<f64>>, Vec<f64>);
+
+fn core_err(e: Error) -> PyErr {
+    TaskseqError::new_err(e.to_string())
+}
+
+fn mat(a: ArrayView2<'_, f64>) -> DMatrix<f64> {
+    DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a[[i, j]])
+}
+
+fn mats(a: ArrayView3<'_, f64>) -> Vec<DMatrix<f64>> {
+    let (k, r, c) = a.dim();
+    (0..k)
+        .map(|h| DMatrix::from_fn(r, c, |i, j| a[[h, i, j]]))
+        .collect()
+}
+
+fn arr2(m: &DMatrix<f64>) -> Array2<f64> {
+    Array2::from_shape_fn(m.shape(), |(i, j)| m[(i, j)])
+}
+
+fn arr3(ms: &[DMatrix<f64>], r: usize, c: usize) -> Array3<f64> {
+    Array3::from_shape_fn((ms.len(), r, c), |(h, i, j)| ms[h][(i, j)])
+}
+
+fn arr1(v: &[f64]) -> Array1<f64> {
+    Array1::from_vec(v.to_vec())
+}
+
+fn gmm_from(
+    weights: PyReadonlyArray1<'_, f64>,
+    means: PyReadonlyArray2<'_, f64>,
+    covariances: PyReadonlyArray3<'_, f64>,
+) -> PyResult<Gmm> {
+    Gmm::from_params(
+        DVector::from_iterator(weights.len()?, weights.as_array().iter().copied()),
+        mat(means.as_array()),
+        mats(covariances.as_array()),
+    )
+    .map_err(core_err)
+}
+
+/// Fits a full-covariance GMM by EM; returns a dict of the fitted attributes.
+#[pyfunction]
+#[pyo3(signature = (x, n_components, tol, reg_covar, max_iter, n_init, init_params, seed, weights_init=None, means_init=None, precisions_init=None))]
+#[allow(clippy::too_many_arguments)]
+fn gmm_fit<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray2<'py, f64>,
+    n_components: usize,
+    tol: f64,
+    reg_covar: f64,
+    max_iter: usize,
+    n_init: usize,
+    init_params: &str,
+    seed: u64,
+    weights_init: Option<PyReadonlyArray1<'py, f64>>,
+    means_init: Option<PyReadonlyArray2<'py, f64>>,
+    precisions_init: Option<PyReadonlyArray3<'py, f64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let config = GmmConfig {
+        n_components,
+        reg_covar,
+        tol,
+        max_iter,
+        n_init,
+        init: InitMethod::parse(init_params).map_err(core_err)?,
+        weights_init: weights_init
+            .map(|w| DVector::from_iterator(w.as_array().len(), w.as_array().iter().copied())),
+        means_init: means_init.map(|m| mat(m.as_array())),
+        precisions_init: precisions_init.map(|p| mats(p.as_array())),
+        seed,
+    };
+    let x = mat(x.as_array());
+    let g = py.detach(|| Gmm::fit(&x, &config)).map_err(core_err)?;
+    let d = g.dim();
+    let out = PyDict::new(py);
+    out.set_item("weights", arr1(g.weights().as_slice()).into_pyarray(py))?;
+    out.set_item("means", arr2(g.means()).into_pyarray(py))?;
+    out.set_item("covariances", arr3(g.covariances(), d, d).into_pyarray(py))?;
+    out.set_item(
+        "precisions_cholesky",
+        arr3(g.precisions_cholesky(), d, d).into_pyarray(py),
+    )?;
+    out.set_item("precisions", arr3(&g.precisions(), d, d).into_pyarray(py))?;
+    out.set_item("converged", g.converged())?;
+    out.set_item("n_iter", g.n_iter())?;
+    out.set_item("lower_bound", g.lower_bound())?;
+    out.set_item("lower_bounds", g.lower_bound_history().to_vec())?;
+    Ok(out)
+}
+
+/// Log-density of a GMM at each row of `x`.
+#[pyfunction]
+fn gmm_score_samples<'py>(
+    py: Python<'py>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    x: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let g = gmm_from(weights, means, covariances)?;
+    let x = mat(x.as_array());
+    let s = py.detach(|| g.score_samples(&x)).map_err(core_err)?;
+    Ok(arr1(s.as_slice()).into_pyarray(py))
+}
+
+/// Component posteriors (n x H) of a GMM at each row of `x`.
+#[pyfunction]
+fn gmm_predict_proba<'py>(
+    py: Python<'py>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    x: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let g = gmm_from(weights, means, covariances)?;
+    let x = mat(x.as_array());
+    let p = py.detach(|| g.predict_proba(&x)).map_err(core_err)?;
+    Ok(arr2(&p).into_pyarray(py))
+}
+
+/// Draws `n` samples from a GMM; returns (samples (n, D), labels (n,)).
+#[pyfunction]
+fn gmm_sample<'py>(
+    py: Python<'py>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    n: usize,
+    seed: u64,
+) -> Pair<'py, PyArray2<f64>, PyArray1<i64>> {
+    let g = gmm_from(weights, means, covariances)?;
+    let (x, labels) = py
+        .detach(|| {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            g.sample(n, &mut rng)
+        })
+        .map_err(core_err)?;
+    let labels: Vec<i64> = labels.into_iter().map(|l| l as i64).collect();
+    Ok((
+        arr2(&x).into_pyarray(py),
+        Array1::from_vec(labels).into_pyarray(py),
+    ))
+}
+
+/// GMR: conditions a GMM on `in_dims` at each row of `x_in`; returns (mean (T, D_out), cov (T, D_out, D_out)).
+#[pyfunction]
+#[pyo3(signature = (weights, means, covariances, x_in, in_dims, jitter))]
+fn gmr_predict<'py>(
+    py: Python<'py>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: PyReadonlyArray2<'py, f64>,
+    covariances: PyReadonlyArray3<'py, f64>,
+    x_in: PyReadonlyArray2<'py, f64>,
+    in_dims: Vec<usize>,
+    jitter: f64,
+) -> Pair<'py, PyArray2<f64>, PyArray3<f64>> {
+    let g = gmm_from(weights, means, covariances)?;
+    let x = mat(x_in.as_array());
+    let r = py
+        .detach(|| Regressor::new(&g, &in_dims, jitter).and_then(|r| r.predict(&x)))
+        .map_err(core_err)?;
+    let dout = r.mean.ncols();
+    Ok((
+        arr2(&r.mean).into_pyarray(py),
+        arr3(&r.covariances, dout, dout).into_pyarray(py),
+    ))
+}
+
+/// Activation-weighted Gaussian product over K tasks at T steps.
+#[pyfunction]
+fn gaussian_product<'py>(
+    py: Python<'py>,
+    means: numpy::PyReadonlyArray3<'py, f64>,
+    covariances: numpy::PyReadonlyArray4<'py, f64>,
+    weights: PyReadonlyArray2<'py, f64>,
+) -> Pair<'py, PyArray2<f64>, PyArray3<f64>> {
+    let (m, c, w) = (means.as_array(), covariances.as_array(), weights.as_array());
+    let (k, t, d) = m.dim();
+    if c.dim() != (k, t, d, d) || w.dim() != (k, t) {
+        return Err(PyValueError::new_err(format!(
+            "gaussian_product: expected covariances of shape ({k}, {t}, {d}, {d}) and weights ({k}, {t}), got {:?} and {:?}",
+            c.dim(),
+            w.dim()
+        )));
+    }
+    let per_step: Vec<ProductStep> = (0..t)
+        .map(|n| {
+            (
+                (0..k)
+                    .map(|j| DVector::from_fn(d, |a, _| m[[j, n, a]]))
+                    .collect(),
+                (0..k)
+                    .map(|j| DMatrix::from_fn(d, d, |a, b| c[[j, n, a, b]]))
+                    .collect(),
+                (0..k).map(|j| w[[j, n]]).collect(),
+            )
+        })
+        .collect();
+    let out = py
+        .detach(|| {
+            per_step
+                .iter()
+                .map(|(mu, s, pi)| blend::gaussian_product(mu, s, pi))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .map_err(core_err)?;
+    let mean = Array2::from_shape_fn((t, d), |(n, a)| out[n].0[a]);
+    let cov = Array3::from_shape_fn((t, d, d), |(n, a, b)| out[n].1[(a, b)]);
+    Ok((mean.into_pyarray(py), cov.into_pyarray(py)))
+}
+
+/// KL(N(m0, s0) || N(m1, s1)).
+#[pyfunction]
+fn kl_gaussian(
+    m0: PyReadonlyArray1<'_, f64>,
+    s0: PyReadonlyArray2<'_, f64>,
+    m1: PyReadonlyArray1<'_, f64>,
+    s1: PyReadonlyArray2<'_, f64>,
+) -> PyResult<f64> {
+    let g0 = gaussian::Gaussian::new(
+        DVector::from_iterator(m0.len()?, m0.as_array().iter().copied()),
+        mat(s0.as_array()),
+    )
+    .map_err(core_err)?;
+    let g1 = gaussian::Gaussian::new(
+        DVector::from_iterator(m1.len()?, m1.as_array().iter().copied()),
+        mat(s1.as_array()),
+    )
+    .map_err(core_err)?;
+    g0.kl(&g1).map_err(core_err)
+}
+
+/// Variational KL of a mixture against N(m, s).
+#[pyfunction]
+fn kl_variational(
+    weights: PyReadonlyArray1<'_, f64>,
+    means: PyReadonlyArray2<'_, f64>,
+    covariances: PyReadonlyArray3<'_, f64>,
+    m: PyReadonlyArray1<'_, f64>,
+    s: PyReadonlyArray2<'_, f64>,
+) -> PyResult<f64> {
+    let w: Vec<f64> = weights.as_array().iter().copied().collect();
+    let mm = mat(means.as_array());
+    let mu: Vec<DVector<f64>> = (0..mm.nrows()).map(|i| mm.row(i).transpose()).collect();
+    kl::kl_variational(
+        &w,
+        &mu,
+        &mats(covariances.as_array()),
+        &DVector::from_iterator(m.len()?, m.as_array().iter().copied()),
+        &mat(s.as_array()),
+    )
+    .map_err(core_err)
+}
+
+/// A serial kinematic chain from a URDF (see `taskseq.Robot`).
+#[pyclass(frozen, module = "taskseq._taskseq")]
+struct Robot {
+    chain: Chain,
+}
+
+fn options(joints: Option<Vec<String>>, locked: Option<BTreeMap<String, f64>>) -> ChainOptions {
+    ChainOptions {
+        joints,
+        locked: locked.unwrap_or_default(),
+    }
+}
+
+#[pymethods]
+impl Robot {
+    /// Loads the chain `base` -> `tip` from a URDF file.
+    #[staticmethod]
+    #[pyo3(signature = (path, base, tip, joints=None, locked=None))]
+    fn from_urdf(
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        base: &str,
+        tip: &str,
+        joints: Option<Vec<String>>,
+        locked: Option<BTreeMap<String, f64>>,
+    ) -> PyResult<Self> {
+        let opts = options(joints, locked);
+        let chain = py
+            .detach(|| Chain::from_urdf_file(&path, base, tip, &opts))
+            .map_err(core_err)?;
+        Ok(Robot { chain })
+    }
+
+    /// Builds the chain `base` -> `tip` from URDF text.
+    #[staticmethod]
+    #[pyo3(signature = (text, base, tip, joints=None, locked=None))]
+    fn from_urdf_string(
+        py: Python<'_>,
+        text: &str,
+        base: &str,
+        tip: &str,
+        joints: Option<Vec<String>>,
+        locked: Option<BTreeMap<String, f64>>,
+    ) -> PyResult<Self> {
+        let opts = options(joints, locked);
+        let chain = py
+            .detach(|| Chain::from_urdf_str(text, base, tip, &opts))
+            .map_err(core_err)?;
+        Ok(Robot { chain })
+    }
+
+    /// Active joint names, base to tip.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.chain.joint_names().to_vec()
+    }
+    /// Number of active joints.
+    #[getter]
+    fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+    /// Lower joint limits (-inf for continuous joints).
+    #[getter]
+    fn lower<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        arr1(self.chain.lower()).into_pyarray(py)
+    }
+    /// Upper joint limits (+inf for continuous joints).
+    #[getter]
+    fn upper<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        arr1(self.chain.upper()).into_pyarray(py)
+    }
+    /// Base link name.
+    #[getter]
+    fn base(&self) -> String {
+        self.chain.base().to_owned()
+    }
+    /// Tip link name.
+    #[getter]
+    fn tip(&self) -> String {
+        self.chain.tip().to_owned()
+    }
+
+    /// Tip position (3,) and rotation (3, 3) in the base frame.
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+    ) -> Pair<'py, PyArray1<f64>, PyArray2<f64>> {
+        let q: Vec<f64> = q.as_array().iter().copied().collect();
+        let mut ws = self.chain.workspace();
+        self.chain.fk(&q, &mut ws).map_err(core_err)?;
+        let r = Array2::from_shape_fn((3, 3), |(i, j)| ws.rotation[(i, j)]);
+        Ok((
+            arr1(ws.position.as_slice()).into_pyarray(py),
+            r.into_pyarray(py),
+        ))
+    }
+
+    /// Positional (3, d) or, with `full=True`, full (6, d) Jacobian at the tip.
+    #[pyo3(signature = (q, full=false))]
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray1<'py, f64>,
+        full: bool,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q: Vec<f64> = q.as_array().iter().copied().collect();
+        let mut ws = self.chain.workspace();
+        self.chain.fk_jacobian(&q, &mut ws).map_err(core_err)?;
+        let d = self.chain.dof();
+        let a = if full {
+            let j = ws.jacobian_full();
+            Array2::from_shape_fn((6, d), |(i, c)| j[(i, c)])
+        } else {
+            Array2::from_shape_fn((3, d), |(i, c)| ws.jacobian[(i, c)])
+        };
+        Ok(a.into_pyarray(py))
+    }
+
+    /// Tip positions (n, 3) for each row of `q` (n, d).
+    fn fk_batch<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let qa = q.as_array();
+        let (n, d) = qa.dim();
+        let flat: Vec<f64> = qa.iter().copied().collect();
+        let out = py
+            .detach(|| {
+                let mut ws = self.chain.workspace();
+                let mut out = Array2::zeros((n, 3));
+                for i in 0..n {
+                    self.chain.fk(&flat[i * d..(i + 1) * d], &mut ws)?;
+                    for a in 0..3 {
+                        out[[i, a]] = ws.position[a];
+                    }
+                }
+                Ok::<_, Error>(out)
+            })
+            .map_err(core_err)?;
+        Ok(out.into_pyarray(py))
+    }
+
+    /// Positional Jacobians (n, 3, d) or, with `full=True`, (n, 6, d) for each row of `q` (n, d).
+    #[pyo3(signature = (q, full=false))]
+    fn jacobian_batch<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        full: bool,
+    ) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let qa = q.as_array();
+        let (n, d) = qa.dim();
+        let flat: Vec<f64> = qa.iter().copied().collect();
+        let rows = if full { 6 } else { 3 };
+        let out = py
+            .detach(|| {
+                let mut ws = self.chain.workspace();
+                let mut out = Array3::zeros((n, rows, d));
+                for i in 0..n {
+                    self.chain.fk_jacobian(&flat[i * d..(i + 1) * d], &mut ws)?;
+                    for c in 0..d {
+                        for a in 0..3 {
+                            out[[i, a, c]] = ws.jacobian[(a, c)];
+                            if full {
+                                out[[i, 3 + a, c]] = ws.angular[(a, c)];
+                            }
+                        }
+                    }
+                }
+                Ok::<_, Error>(out)
+            })
+            .map_err(core_err)?;
+        Ok(out.into_pyarray(py))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Robot(base={:?}, tip={:?}, dof={}, joints={:?})",
+            self.chain.base(),
+            self.chain.tip(),
+            self.chain.dof(),
+            self.chain.joint_names()
+        )
+    }
+}
+
+/// The compiled core of the `taskseq` Python package.
+#[pymodule]
+fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("TaskseqError", m.py().get_type::<TaskseqError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_function(wrap_pyfunction!(gmm_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(gmm_score_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(gmm_predict_proba, m)?)?;
+    m.add_function(wrap_pyfunction!(gmm_sample, m)?)?;
+    m.add_function(wrap_pyfunction!(gmr_predict, m)?)?;
+    m.add_function(wrap_pyfunction!(gaussian_product, m)?)?;
+    m.add_function(wrap_pyfunction!(kl_gaussian, m)?)?;
+    m.add_function(wrap_pyfunction!(kl_variational, m)?)?;
+    m.add_class::<Robot>()?;
+    Ok(())
+}
