@@ -75,6 +75,16 @@ pub enum Error {
     /// The computation failed at run time (e.g. the IK diverged, every rollout failed).
     #[error("{0}")]
     Runtime(String),
+
+    /// Another error, with where it happened (e.g. `task 'cleaning': joint GMM`).
+    #[error("{context}: {source}")]
+    Context {
+        /// Where the inner error happened.
+        context: String,
+        /// The inner error.
+        #[source]
+        source: Box<Error>,
+    },
 }
 
 impl Error {
@@ -103,11 +113,27 @@ impl Error {
         }
     }
 
+    /// Wraps the error with where it happened.
+    pub fn context(self, context: impl Into<String>) -> Self {
+        Error::Context {
+            context: context.into(),
+            source: Box::new(self),
+        }
+    }
+
+    /// The innermost error (through [`Error::Context`] layers).
+    pub fn root(&self) -> &Error {
+        match self {
+            Error::Context { source, .. } => source.root(),
+            other => other,
+        }
+    }
+
     /// True when the error is about the content of an input (schedule, CSV, URDF, numeric input),
     /// as opposed to a missing file or a runtime failure. Shells map this to "bad input" exit codes.
     pub fn is_bad_input(&self) -> bool {
         matches!(
-            self,
+            self.root(),
             Error::InvalidInput { .. }
                 | Error::NotPositiveDefinite { .. }
                 | Error::Data(_)
@@ -119,7 +145,7 @@ impl Error {
 
     /// True when the error is a missing or unreadable input file.
     pub fn is_missing_file(&self) -> bool {
-        matches!(self, Error::Io { .. })
+        matches!(self.root(), Error::Io { .. })
     }
 }
 

@@ -11,7 +11,11 @@
 //! - [`gmr`]: Gaussian mixture regression, batched over query points;
 //! - [`blend`]: activation schedules, the weighted Gaussian product, the joint mixture;
 //! - [`kl`]: the variational KL of a mixture against a Gaussian;
-//! - [`kinematics`]: URDF chains, forward kinematics and Jacobians.
+//! - [`kinematics`]: URDF chains, forward kinematics and Jacobians;
+//! - [`schedule`] and [`demos`]: the schedule schema and demonstration files;
+//! - [`ik`]: null-space IK rollouts; [`cost`]: the variational-KL cost of a rollout;
+//! - [`optim`]: PI^2 and the rollout pool (parameter vectors and costs only);
+//! - [`plan`]: Algorithm 1 end to end.
 //!
 //! This crate is a library: it does no terminal I/O and has no exit-code policy. Errors are values
 //! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
@@ -23,12 +27,18 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod blend;
+pub mod cost;
+pub mod demos;
 pub mod error;
 pub mod gaussian;
 pub mod gmm;
 pub mod gmr;
+pub mod ik;
 pub mod kinematics;
 pub mod kl;
 mod kmeans;
+pub mod optim;
+pub mod plan;
+pub mod schedule;
 
 pub use error::{Error, Result};

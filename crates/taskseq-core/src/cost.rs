@@ -1,0 +1,532 @@
+//! The corrected variational-KL cost of a rollout (METHOD.md 3.5-3.6).
+//!
+//! `J_KL(Theta) = sum_{n=1..N-1} D_n`, `D_n = sum_k pi_k [LSE_k'(ln pi_k' - KL(q_k^J || q_k'^J)) +
+//! KL(q_k^J || N(q_n, Sigma^C_n))]`. Because KL against a Gaussian is linear in the mixture's
+//! second moments, `sum_k pi_k KL(q_k^J || N(q_n, S)) = KL(N(mu_mix, S_mix) || N(q_n, S)) +
+//! 0.5 (ld S_mix - sum_k pi_k ld Sigma_k^J)` exactly, so a step costs one Gaussian KL against the
+//! moment-matched joint mixture, whatever K is. Everything that does not depend on Theta — the LSE
+//! terms, `mu_mix`, `S_mix`, `inv(Sigma_bar)`, log-determinants — is precomputed once in
+//! [`CostTerms`].
+//!
+//! `Sigma^C_n = Jp Sigma_bar_n Jp' + sigma_n^2 P_N` is never formed: with the decomposition of
+//! `A = J J'` from the IK step, `inv(Sigma^C) = J' X J + P_N / sigma_n^2` with `X = W inv(Sigma_bar) W`,
+//! `W = I + delta^2 A^+` (`X = inv(Sigma_bar)` for delta = 0) and `ld(Sigma^C) = ld(Sigma_bar) + ld(A)
+//! - 2 ld(A + delta^2 I) + (d - 3) ln sigma_n^2`; on the rank-deficient path the same formulas hold on
+//! the kept eigen-directions of A. The `jitter` regularization (`+ 1e-6 I`) uses Woodbury's identity.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+use crate::error::{Error, Result};
+use crate::gaussian::{Gaussian, cholesky_lower, log_det_from_chol};
+use crate::gmm::log_sum_exp;
+use crate::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver, inverse_sym3};
+use crate::schedule::Regularization;
+
+/// Epsilon of the `jitter` regularization.
+pub const JITTER_EPS: f64 = 1e-6;
+
+/// Theta-independent parts of the cost, per grid point.
+#[derive(Debug, Clone)]
+pub struct CostTerms {
+    d: usize,
+    sigma2: f64,
+    damping: f64,
+    regularization: Regularization,
+    sbar: Vec<Matrix3<f64>>,
+    sbar_inv: Vec<Matrix3<f64>>,
+    sbar_chol: Vec<Matrix3<f64>>,
+    ld_sbar: Vec<f64>,
+    mu_mix: Vec<f64>,
+    s_mix: Vec<f64>,
+    tr_s_mix: Vec<f64>,
+    base: Vec<f64>,
+}
+
+/// The joint references of the K tasks at one grid point.
+#[derive(Debug, Clone)]
+pub struct JointReferences<'a> {
+    /// Activations pi_k (sum 1).
+    pub weights: &'a [f64],
+    /// Means mu_k^J.
+    pub means: &'a [DVector<f64>],
+    /// Covariances Sigma_k^J.
+    pub covariances: &'a [DMatrix<f64>],
+}
+
+impl CostTerms {
+    /// Precomputes the cost terms from the blended Cartesian covariances `sbar[n]` and a closure
+    /// giving the joint references at grid point n.
+    pub fn new<'a>(
+        sbar: &[Matrix3<f64>],
+        joint_refs: impl Fn(usize) -> JointReferences<'a>,
+        d: usize,
+        sigma2: f64,
+        damping: f64,
+        regularization: Regularization,
+    ) -> Result<Self> {
+        let n_steps = sbar.len();
+        let mut t = CostTerms {
+            d,
+            sigma2,
+            damping,
+            regularization,
+            sbar: sbar.to_vec(),
+            sbar_inv: Vec::with_capacity(n_steps),
+            sbar_chol: Vec::with_capacity(n_steps),
+            ld_sbar: Vec::with_capacity(n_steps),
+            mu_mix: Vec::with_capacity(n_steps * d),
+            s_mix: Vec::with_capacity(n_steps * d * d),
+            tr_s_mix: Vec::with_capacity(n_steps),
+            base: Vec::with_capacity(n_steps),
+        };
+        for (n, s) in sbar.iter().enumerate() {
+            let sd = DMatrix::from_fn(3, 3, |i, j| s[(i, j)]);
+            let l = cholesky_lower(
+                &sd,
+                &format!("blended Cartesian covariance at grid step {n}"),
+            )?;
+            t.ld_sbar.push(log_det_from_chol(&l));
+            t.sbar_chol.push(Matrix3::from_fn(|i, j| l[(i, j)]));
+            t.sbar_inv.push(inverse_sym3(s, s.determinant()));
+            let refs = joint_refs(n);
+            let gs: Vec<Option<Gaussian>> = refs
+                .weights
+                .iter()
+                .enumerate()
+                .map(|(k, &w)| {
+                    if w > 0.0 {
+                        Gaussian::new(refs.means[k].clone(), refs.covariances[k].clone()).map(Some).map_err(|e| match e {
+                            Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
+                                context: format!("joint reference covariance of task {k} at grid step {n}"),
+                                hint,
+                            },
+                            other => other,
+                        })
+                    } else {
+                        Ok(None)
+                    }
+                })
+                .collect::<Result<_>>()?;
+            let mut base = -0.5 * d as f64;
+            let mut terms = Vec::with_capacity(gs.len());
+            for (k, gk) in gs.iter().enumerate() {
+                let Some(gk) = gk else { continue };
+                terms.clear();
+                for (kk, gkk) in gs.iter().enumerate() {
+                    if let Some(gkk) = gkk {
+                        terms.push(refs.weights[kk].ln() - gk.kl(gkk)?);
+                    }
+                }
+                base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
+            }
+            let (mu, sm) =
+                crate::blend::mixture_moments(refs.means, refs.covariances, refs.weights);
+            t.mu_mix.extend_from_slice(mu.as_slice());
+            for i in 0..d {
+                for j in 0..d {
+                    t.s_mix.push(sm[(i, j)]);
+                }
+            }
+            t.tr_s_mix.push(sm.trace());
+            t.base.push(base);
+        }
+        Ok(t)
+    }
+
+    /// Grid length N.
+    pub fn n_steps(&self) -> usize {
+        self.base.len()
+    }
+
+    /// D_n for posture `q` (= q_n) with the geometry of J(q_{n-1}); `scratch` has length >= 3 d.
+    pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry, scratch: &mut [f64]) -> f64 {
+        let d = self.d;
+        let mu = &self.mu_mix[n * d..(n + 1) * d];
+        let s = &self.s_mix[n * d * d..(n + 1) * d * d];
+        let tr_s = self.tr_s_mix[n];
+        // e = q - mu_mix
+        let mut e2 = 0.0;
+        match self.regularization {
+            Regularization::NullIso => {
+                let mut je = Vector3::zeros();
+                for i in 0..d {
+                    let ei = q[i] - mu[i];
+                    e2 += ei * ei;
+                    je[0] += g.j[3 * i] * ei;
+                    je[1] += g.j[3 * i + 1] * ei;
+                    je[2] += g.j[3 * i + 2] * ei;
+                }
+                // JS = J S (3 x d) into scratch, then M = JS J'.
+                let js = &mut scratch[..3 * d];
+                js.iter_mut().for_each(|v| *v = 0.0);
+                for i in 0..d {
+                    let (j0, j1, j2) = (g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
+                    let row = &s[i * d..(i + 1) * d];
+                    for c in 0..d {
+                        let sv = row[c];
+                        js[3 * c] += j0 * sv;
+                        js[3 * c + 1] += j1 * sv;
+                        js[3 * c + 2] += j2 * sv;
+                    }
+                }
+                let mut m = Matrix3::zeros();
+                for c in 0..d {
+                    let (j0, j1, j2) = (g.j[3 * c], g.j[3 * c + 1], g.j[3 * c + 2]);
+                    for a in 0..3 {
+                        let v = js[3 * c + a];
+                        m[(a, 0)] += v * j0;
+                        m[(a, 1)] += v * j1;
+                        m[(a, 2)] += v * j2;
+                    }
+                }
+                let (x, ld_sc) = self.null_iso_x(n, g);
+                let tr_xm = (x.component_mul(&m.transpose())).sum();
+                let tr_am = (g.a_pinv.component_mul(&m.transpose())).sum();
+                let quad_x = je.dot(&(x * je));
+                let quad_a = je.dot(&(g.a_pinv * je));
+                let inv_s2 = 1.0 / self.sigma2;
+                let tr_c = tr_xm + (tr_s - tr_am) * inv_s2;
+                let quad = quad_x + (e2 - quad_a).max(0.0) * inv_s2;
+                self.base[n] + 0.5 * (tr_c + quad + ld_sc)
+            }
+            Regularization::Jitter => {
+                // G = Jp L (d x 3); K = eps I + G'G; Woodbury for inv(C), C = eps I + G G'.
+                let l = &self.sbar_chol[n];
+                let mut jptjp = Matrix3::zeros();
+                let mut jpe = Vector3::zeros();
+                let t = &mut scratch[..3 * d]; // T = S Jp (d x 3)
+                for i in 0..d {
+                    let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
+                    jptjp += jp * jp.transpose();
+                    let ei = q[i] - mu[i];
+                    e2 += ei * ei;
+                    jpe += jp * ei;
+                    let row = &s[i * d..(i + 1) * d];
+                    let mut acc = Vector3::zeros();
+                    for c in 0..d {
+                        acc += Vector3::new(g.jp[3 * c], g.jp[3 * c + 1], g.jp[3 * c + 2]) * row[c];
+                    }
+                    t[3 * i] = acc[0];
+                    t[3 * i + 1] = acc[1];
+                    t[3 * i + 2] = acc[2];
+                }
+                let mut jpsjp = Matrix3::zeros();
+                for i in 0..d {
+                    let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
+                    let ti = Vector3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
+                    jpsjp += jp * ti.transpose();
+                }
+                let eps = JITTER_EPS;
+                let gtg = l.transpose() * jptjp * l;
+                let k = Matrix3::identity() * eps + gtg;
+                let kdet = k.determinant();
+                let kinv = inverse_sym3(&k, kdet);
+                let gsg = l.transpose() * jpsjp * l;
+                let ge = l.transpose() * jpe;
+                let tr_c = (tr_s - (kinv.component_mul(&gsg.transpose())).sum()) / eps;
+                let quad = (e2 - ge.dot(&(kinv * ge))) / eps;
+                let ld_c = (d as f64 - 3.0) * eps.ln() + kdet.ln();
+                self.base[n] + 0.5 * (tr_c + quad + ld_c)
+            }
+        }
+    }
+
+    /// X (so that `inv(Sigma^C) = J' X J + P_N / sigma^2`) and `ld(Sigma^C)` for the null_iso regularization.
+    fn null_iso_x(&self, n: usize, g: &StepGeometry) -> (Matrix3<f64>, f64) {
+        let d = self.d as f64;
+        let ln_s2 = self.sigma2.ln();
+        let delta2 = self.damping * self.damping;
+        if !g.eigen_path {
+            let sinv = &self.sbar_inv[n];
+            if delta2 == 0.0 {
+                return (*sinv, self.ld_sbar[n] - g.ld_a + (d - 3.0) * ln_s2);
+            }
+            let w = Matrix3::identity() + g.a_pinv * delta2;
+            let ad = g.a + Matrix3::identity() * delta2;
+            return (
+                w * sinv * w,
+                self.ld_sbar[n] + g.ld_a - 2.0 * ad.determinant().ln() + (d - 3.0) * ln_s2,
+            );
+        }
+        // Kept eigen-directions U_r of A: X = U_r D inv(U_r' Sbar U_r) D U_r', D = diag((l + delta^2) / l).
+        let r = g.rank;
+        let u = &g.eig_vectors;
+        let sbar = &self.sbar[n];
+        let mut sr = Matrix3::identity();
+        for a in 0..r {
+            for b in 0..r {
+                sr[(a, b)] = u.column(a).dot(&(sbar * u.column(b)));
+            }
+        }
+        let sr_det = sr.determinant();
+        let sr_inv = inverse_sym3(&sr, sr_det);
+        let mut x = Matrix3::zeros();
+        let mut ld = sr_det.ln() + (d - r as f64) * ln_s2;
+        for a in 0..r {
+            let la = g.eig_values[a];
+            ld += la.ln() - 2.0 * (la + delta2).ln();
+            let da = (la + delta2) / la;
+            for b in 0..r {
+                let db = (g.eig_values[b] + delta2) / g.eig_values[b];
+                x += u.column(a) * u.column(b).transpose() * (da * sr_inv[(a, b)] * db);
+            }
+        }
+        (x, ld)
+    }
+}
+
+/// Observer that sums D_n over a rollout and aborts when the tracking error exceeds the tolerance.
+pub struct KlAccumulator<'a> {
+    terms: &'a CostTerms,
+    scratch: &'a mut [f64],
+    tolerance: f64,
+    /// Running sum of D_n.
+    pub total: f64,
+    /// Per-step costs, when recording.
+    pub per_step: Option<Vec<f64>>,
+}
+
+impl StepObserver for KlAccumulator<'_> {
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
+        let c = self.terms.step_cost(n, q, geo, self.scratch);
+        self.total += c;
+        if let Some(p) = self.per_step.as_mut() {
+            p.push(c);
+        }
+        c.is_finite()
+    }
+    fn tracking(&mut self, _n: usize, error: f64) -> bool {
+        error <= self.tolerance
+    }
+}
+
+/// Per-thread workspace of a cost evaluation: the IK workspace plus the cost's scratch.
+#[derive(Debug, Clone)]
+pub struct RolloutWorkspace {
+    /// IK scratch.
+    pub ik: IkWorkspace,
+    scratch: Vec<f64>,
+}
+
+/// The objective: an IK problem and its cost terms. `evaluate` is `Theta -> J_KL(Theta)`.
+#[derive(Debug, Clone)]
+pub struct Objective {
+    /// The rollout problem.
+    pub problem: IkProblem,
+    /// The precomputed cost terms.
+    pub terms: CostTerms,
+    /// Tracking tolerance in metres; a rollout beyond it costs +inf (a failed rollout).
+    pub tolerance: f64,
+}
+
+/// The result of one cost evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation {
+    /// J_KL, or +inf for a failed rollout.
+    pub cost: f64,
+    /// The rollout's summary.
+    pub rollout: RolloutSummary,
+}
+
+impl Objective {
+    /// A workspace for [`Objective::evaluate`].
+    pub fn workspace(&self) -> RolloutWorkspace {
+        RolloutWorkspace {
+            ik: self.problem.workspace(),
+            scratch: vec![0.0; 3 * self.problem.dof()],
+        }
+    }
+
+    /// J_KL(Theta); +inf when the rollout fails (tracking error above the tolerance or a
+    /// non-finite value).
+    pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
+        let mut acc = KlAccumulator {
+            terms: &self.terms,
+            scratch: &mut ws.scratch,
+            tolerance: self.tolerance,
+            total: 0.0,
+            per_step: None,
+        };
+        let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
+        let cost = if summary.completed && acc.total.is_finite() {
+            acc.total
+        } else {
+            f64::INFINITY
+        };
+        Evaluation {
+            cost,
+            rollout: summary,
+        }
+    }
+
+    /// J_KL(Theta) without the tracking guard, with the per-step costs D_1..D_{N-1}.
+    pub fn evaluate_per_step(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> (f64, Vec<f64>) {
+        let mut acc = KlAccumulator {
+            terms: &self.terms,
+            scratch: &mut ws.scratch,
+            tolerance: f64::INFINITY,
+            total: 0.0,
+            per_step: Some(Vec::new()),
+        };
+        self.problem.rollout(theta, &mut ws.ik, &mut acc);
+        (acc.total, acc.per_step.unwrap_or_default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ik::decompose;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn gauss(rng: &mut rand::rngs::StdRng) -> f64 {
+        StandardNormal.sample(rng)
+    }
+
+    fn random_matrix(rng: &mut rand::rngs::StdRng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| gauss(rng))
+    }
+
+    fn spd(rng: &mut rand::rngs::StdRng, n: usize, scale: f64) -> DMatrix<f64> {
+        let a = random_matrix(rng, n, n);
+        (&a * a.transpose() + DMatrix::identity(n, n) * 0.5) * scale
+    }
+
+    fn geometry(j: &DMatrix<f64>, damping: f64) -> StepGeometry {
+        let d = j.ncols();
+        let mut g = StepGeometry {
+            j: (0..d)
+                .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
+                .collect(),
+            a: Matrix3::zeros(),
+            a_pinv: Matrix3::zeros(),
+            rank: 0,
+            eig_vectors: Matrix3::identity(),
+            eig_values: [0.0; 3],
+            eigen_path: false,
+            ld_a: 0.0,
+            jp: vec![0.0; 3 * d],
+            jp0: vec![0.0; 3 * d],
+        };
+        decompose(&mut g, d, damping);
+        g
+    }
+
+    /// Sigma^C formed densely: Jp Sbar Jp' + sigma^2 P_N (or + eps I), with P_N from the SVD of J.
+    fn dense_sigma_c(
+        j: &DMatrix<f64>,
+        g: &StepGeometry,
+        sbar: &DMatrix<f64>,
+        sigma2: f64,
+        reg: Regularization,
+    ) -> DMatrix<f64> {
+        let d = j.ncols();
+        let jp = DMatrix::from_fn(d, 3, |i, a| g.jp[3 * i + a]);
+        let svd = j.clone().svd(true, true);
+        let vt = svd.v_t.unwrap();
+        let smax = svd.singular_values.max();
+        let mut p = DMatrix::identity(d, d);
+        for k in 0..svd.singular_values.len() {
+            if svd.singular_values[k] > 1e-6 * smax {
+                let v = vt.row(k).transpose();
+                p -= &v * v.transpose();
+            }
+        }
+        let base = &jp * sbar * jp.transpose();
+        match reg {
+            Regularization::NullIso => base + p * sigma2,
+            Regularization::Jitter => base + DMatrix::identity(d, d) * JITTER_EPS,
+        }
+    }
+
+    fn check(j: DMatrix<f64>, damping: f64, reg: Regularization, seed: u64) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let d = j.ncols();
+        let sbar = spd(&mut rng, 3, 1e-4);
+        let sbar3 = Matrix3::from_fn(|a, b| sbar[(a, b)]);
+        let (w, m, s) = (
+            [0.4, 0.6],
+            [
+                DVector::from_fn(d, |_, _| 0.1 * gauss(&mut rng)),
+                DVector::zeros(d),
+            ],
+            [spd(&mut rng, d, 0.01), spd(&mut rng, d, 0.02)],
+        );
+        let terms = CostTerms::new(
+            &[sbar3],
+            |_| JointReferences {
+                weights: &w,
+                means: &m,
+                covariances: &s,
+            },
+            d,
+            0.01,
+            damping,
+            reg,
+        )
+        .unwrap();
+        let g = geometry(&j, damping);
+        let q: Vec<f64> = (0..d).map(|_| 0.2 * gauss(&mut rng)).collect();
+        let mut scratch = vec![0.0; 3 * d];
+        let fast = terms.step_cost(0, &q, &g, &mut scratch);
+        let sc = dense_sigma_c(&j, &g, &sbar, 0.01, reg);
+        let slow =
+            crate::kl::kl_variational(&w, &m, &s, &DVector::from_column_slice(&q), &sc).unwrap();
+        assert!(
+            (fast - slow).abs() < 1e-8 * (1.0 + slow.abs()),
+            "{reg:?} damping {damping}: fast {fast} dense {slow}"
+        );
+    }
+
+    #[test]
+    fn closed_form_step_cost_equals_the_dense_variational_kl() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for seed in 0..5 {
+            let j = random_matrix(&mut rng, 3, 5) * 0.3;
+            check(j.clone(), 0.0, Regularization::NullIso, seed);
+            check(j.clone(), 0.05, Regularization::NullIso, seed);
+            check(j, 0.0, Regularization::Jitter, seed);
+        }
+    }
+
+    #[test]
+    fn rank_deficient_jacobians_use_the_kept_directions() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        // Rank 2: the third row is a combination of the first two; and a zero column.
+        let mut j = random_matrix(&mut rng, 3, 6) * 0.3;
+        for c in 0..6 {
+            j[(2, c)] = 0.5 * j[(0, c)] - 0.25 * j[(1, c)];
+        }
+        j.column_mut(4).fill(0.0);
+        let g = geometry(&j, 0.0);
+        assert!(g.eigen_path && g.rank == 2);
+        check(j.clone(), 0.0, Regularization::NullIso, 1);
+        check(j, 0.1, Regularization::NullIso, 2);
+    }
+
+    #[test]
+    fn projector_and_rank_properties_of_sigma_c() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let j = random_matrix(&mut rng, 3, 5);
+        let g = geometry(&j, 0.0);
+        let jp0 = DMatrix::from_fn(5, 3, |i, a| g.jp0[3 * i + a]);
+        let p = DMatrix::identity(5, 5) - &jp0 * &j;
+        assert!((&j * &p).abs().max() < 1e-12, "J P_N = 0");
+        assert!((&p * &p - &p).abs().max() < 1e-12, "P_N^2 = P_N");
+        let sbar = spd(&mut rng, 3, 1e-3);
+        let jp = DMatrix::from_fn(5, 3, |i, a| g.jp[3 * i + a]);
+        let rank3 = (&jp * &sbar * jp.transpose()).svd(false, false).rank(1e-12);
+        assert_eq!(rank3, 3);
+        // Closed forms of METHOD.md 3.5 against numeric inverse and log-determinant.
+        let sc = &jp * &sbar * jp.transpose() + &p * 0.01;
+        let inv_closed = j.transpose() * sbar.clone().try_inverse().unwrap() * &j + &p / 0.01;
+        assert!(
+            (sc.clone().try_inverse().unwrap() - inv_closed).abs().max()
+                < 1e-6 * sc.clone().try_inverse().unwrap().abs().max()
+        );
+        let ld_closed =
+            sbar.determinant().ln() - (&j * j.transpose()).determinant().ln() + 2.0 * 0.01f64.ln();
+        assert!((sc.determinant().ln() - ld_closed).abs() < 1e-9);
+    }
+}

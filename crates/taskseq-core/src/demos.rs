@@ -1,0 +1,326 @@
+//! Demonstration files (METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`.
+//!
+//! Columns may come in any order; the joint columns must be exactly the robot's active joints.
+//! Every problem is an [`Error::Parse`] naming the file, the 1-based line and column, and the
+//! column name where one applies.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// One demonstration: times (strictly increasing), positions x (N x 3) and joints q (N x d, in the
+/// order of the `joint_names` it was loaded with), stored row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Demonstration {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// Sample times in seconds.
+    pub t: Vec<f64>,
+    /// End-effector positions, N rows of 3.
+    pub x: Vec<[f64; 3]>,
+    /// Joint positions, N rows of d (flattened row-major).
+    pub q: Vec<f64>,
+    /// Number of joints d.
+    pub dof: usize,
+}
+
+impl Demonstration {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+    /// Joint row n.
+    pub fn q_row(&self, n: usize) -> &[f64] {
+        &self.q[n * self.dof..(n + 1) * self.dof]
+    }
+}
+
+fn parse_err(path: &Path, line: usize, col: usize, message: String) -> Error {
+    Error::Parse {
+        path: path.to_owned(),
+        position: Some((line, col)),
+        message,
+    }
+}
+
+/// Parses demonstration CSV text; `path` is used in error messages.
+pub fn parse_demonstration(
+    text: &str,
+    path: &Path,
+    joint_names: &[String],
+) -> Result<Demonstration> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((header_idx, header)) = lines.next() else {
+        return Err(Error::Parse {
+            path: path.to_owned(),
+            position: None,
+            message: "the file is empty; expected a header row t,x,y,z,<joint names>".into(),
+        });
+    };
+    let header = header.trim_start_matches('\u{feff}');
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let d = joint_names.len();
+    // Column index of t, x, y, z and of each joint.
+    let mut slots: Vec<Option<usize>> = vec![None; 4 + d];
+    let mut col_pos = 1;
+    for (c, name) in names.iter().enumerate() {
+        let slot = match *name {
+            "t" => Some(0),
+            "x" => Some(1),
+            "y" => Some(2),
+            "z" => Some(3),
+            other => joint_names.iter().position(|j| j == other).map(|i| 4 + i),
+        };
+        let Some(slot) = slot else {
+            return Err(parse_err(
+                path,
+                header_idx + 1,
+                col_pos,
+                format!(
+                    "unknown column '{name}'; expected t, x, y, z and the robot's active joints: {}",
+                    joint_names.join(", ")
+                ),
+            ));
+        };
+        if slots[slot].is_some() {
+            return Err(parse_err(
+                path,
+                header_idx + 1,
+                col_pos,
+                format!("column '{name}' appears twice"),
+            ));
+        }
+        slots[slot] = Some(c);
+        col_pos += name.len() + 1;
+    }
+    let missing: Vec<String> = slots
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.is_none())
+        .map(|(i, _)| match i {
+            0 => "t".to_owned(),
+            1 => "x".to_owned(),
+            2 => "y".to_owned(),
+            3 => "z".to_owned(),
+            _ => joint_names[i - 4].clone(),
+        })
+        .collect();
+    if !missing.is_empty() {
+        return Err(parse_err(
+            path,
+            header_idx + 1,
+            1,
+            format!("missing column(s): {}", missing.join(", ")),
+        ));
+    }
+    let slots: Vec<usize> = slots
+        .into_iter()
+        .map(|s| s.expect("checked above"))
+        .collect();
+    let mut demo = Demonstration {
+        path: path.to_owned(),
+        t: Vec::new(),
+        x: Vec::new(),
+        q: Vec::new(),
+        dof: d,
+    };
+    let mut cells: Vec<&str> = Vec::with_capacity(names.len());
+    let mut values = vec![0.0; names.len()];
+    for (idx, line) in lines {
+        cells.clear();
+        cells.extend(line.split(','));
+        if cells.len() != names.len() {
+            return Err(parse_err(
+                path,
+                idx + 1,
+                1,
+                format!(
+                    "expected {} cells like the header, found {}",
+                    names.len(),
+                    cells.len()
+                ),
+            ));
+        }
+        let mut col = 1;
+        for (c, cell) in cells.iter().enumerate() {
+            let v: f64 = cell.trim().parse().map_err(|_| {
+                parse_err(
+                    path,
+                    idx + 1,
+                    col,
+                    format!("column '{}': '{}' is not a number", names[c], cell.trim()),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(parse_err(
+                    path,
+                    idx + 1,
+                    col,
+                    format!("column '{}': value {v} is not finite", names[c]),
+                ));
+            }
+            values[c] = v;
+            col += cell.len() + 1;
+        }
+        let t = values[slots[0]];
+        if let Some(&prev) = demo.t.last()
+            && t <= prev
+        {
+            return Err(parse_err(
+                path,
+                idx + 1,
+                1,
+                format!(
+                    "column 't': {t} does not increase (previous sample is {prev}); t must be strictly increasing"
+                ),
+            ));
+        }
+        demo.t.push(t);
+        demo.x
+            .push([values[slots[1]], values[slots[2]], values[slots[3]]]);
+        for j in 0..d {
+            demo.q.push(values[slots[4 + j]]);
+        }
+    }
+    if demo.is_empty() {
+        return Err(Error::Parse {
+            path: path.to_owned(),
+            position: None,
+            message: "no data rows after the header".into(),
+        });
+    }
+    Ok(demo)
+}
+
+/// Reads and parses one demonstration file.
+pub fn load_demonstration(path: &Path, joint_names: &[String]) -> Result<Demonstration> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    parse_demonstration(&text, path, joint_names)
+}
+
+/// Expands file names and glob patterns (relative to `base_dir`) into a sorted, de-duplicated list.
+/// A pattern that matches nothing, or a plain path that does not exist, is an error.
+pub fn expand_patterns(patterns: &[String], base_dir: &Path, field: &str) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (i, p) in patterns.iter().enumerate() {
+        let full = if Path::new(p).is_absolute() {
+            PathBuf::from(p)
+        } else {
+            base_dir.join(p)
+        };
+        let is_pattern = p.contains(['*', '?', '[']);
+        if !is_pattern {
+            if !full.exists() {
+                return Err(Error::Io {
+                    path: full,
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::NotFound,
+                        format!("{field}[{i}]: demonstration file not found"),
+                    ),
+                });
+            }
+            out.push(full);
+            continue;
+        }
+        let text = full.to_string_lossy().into_owned();
+        let matches = glob::glob(&text).map_err(|e| {
+            Error::config(
+                format!("{field}[{i}]"),
+                format!("invalid glob pattern '{p}': {e}"),
+            )
+        })?;
+        let mut found: Vec<PathBuf> = matches
+            .filter_map(|m| m.ok())
+            .filter(|m| m.is_file())
+            .collect();
+        if found.is_empty() {
+            return Err(Error::Io {
+                path: full,
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("{field}[{i}]: the pattern '{p}' matches no file"),
+                ),
+            });
+        }
+        found.sort();
+        out.extend(found);
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names() -> Vec<String> {
+        vec!["j1".into(), "j2".into()]
+    }
+
+    #[test]
+    fn columns_in_any_order_are_mapped_by_name() {
+        let d = parse_demonstration(
+            "j2,t,z,y,x,j1\n0.2,0,3,2,1,0.1\n0.4,0.1,6,5,4,0.3\n",
+            Path::new("a.csv"),
+            &names(),
+        )
+        .unwrap();
+        assert_eq!(d.t, vec![0.0, 0.1]);
+        assert_eq!(d.x[1], [4.0, 5.0, 6.0]);
+        assert_eq!(d.q_row(0), &[0.1, 0.2]);
+    }
+
+    #[test]
+    fn errors_name_file_line_column_and_value() {
+        let p = Path::new("demo.csv");
+        let e = parse_demonstration("t,x,y,z,j1,j2\n0,1,2,3,4,abc\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "demo.csv:2:11: column 'j2': 'abc' is not a number");
+        let e = parse_demonstration("t,x,y,z,j1\n0,1,2,3,4\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing column(s): j2"), "{e}");
+        let e = parse_demonstration("t,x,y,z,j1,j2,j3\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("demo.csv:1:") && e.contains("unknown column 'j3'"),
+            "{e}"
+        );
+        let e = parse_demonstration("t,x,y,z,j1,j2\n0,1,2,3,4,5\n0,1,2,3,4,5\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("demo.csv:3:1") && e.contains("does not increase"),
+            "{e}"
+        );
+        let e = parse_demonstration("t,x,y,z,j1,j2\n0,1,2,NaN,4,5\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("column 'z'") && e.contains("not finite"), "{e}");
+        let e = parse_demonstration("", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("empty"), "{e}");
+        let e = parse_demonstration("t,x,y,z,j1,j2\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no data rows"), "{e}");
+        let e = parse_demonstration("t,x,y,z,j1,j2\n0,1,2\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected 6 cells"), "{e}");
+    }
+}

@@ -1,0 +1,433 @@
+//! Null-space inverse kinematics rollouts (METHOD.md 3.3-3.4).
+//!
+//! An [`IkProblem`] holds everything that does not depend on Theta: the chain, the blended
+//! Cartesian means on the grid, the basis functions Phi and the initial posture. A rollout runs
+//! `q_n = q_{n-1} + Jp r_n + P_N v(t_n) dt` with `J = J(q_{n-1})`, `v = Theta' Phi(t_n)`, and after
+//! every step hands the step's geometry ([`StepGeometry`]: J, the decomposition of J J', the
+//! pseudo-inverses) to a [`StepObserver`], which is how the cost ([`crate::cost`]) and the
+//! trajectory recorder see it without a second FK pass. Rollouts never allocate: all scratch lives
+//! in an [`IkWorkspace`], one per thread.
+//!
+//! Rank handling: `A = J J'` is inverted in closed form when `det(A) > 1e-12 tr(A)^3`; otherwise
+//! (near a singularity, or when joints do not move the tip) it is eigen-decomposed and directions
+//! with eigenvalue below `1e-9 * max eigenvalue` are dropped (SVD-equivalent pseudo-inverse), so
+//! `P_N = I - J' A^+ J` stays the exact projector onto the null space of J.
+
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+
+use crate::kinematics::{Chain, Workspace};
+use crate::schedule::IkMode;
+
+/// Relative determinant threshold below which `J J'` is treated as near-singular.
+pub const NEAR_SINGULAR_DET: f64 = 1e-12;
+/// Eigenvalues of `J J'` below this fraction of the largest are dropped.
+pub const RANK_RTOL: f64 = 1e-9;
+
+/// Normalized Gaussian basis functions Phi (N x O, row-major), METHOD.md 3.3: centres equally
+/// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
+/// max exponent subtracted so rows sum to 1 even far outside the centres.
+pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {
+    let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
+    let centres: Vec<f64> = if count == 1 {
+        vec![0.5 * (t0 + t1)]
+    } else {
+        (0..count)
+            .map(|i| t0 + (t1 - t0) * i as f64 / (count - 1) as f64)
+            .collect()
+    };
+    let h = width.unwrap_or_else(|| {
+        if count >= 2 && centres[1] > centres[0] {
+            4.0 * std::f64::consts::LN_2 / (centres[1] - centres[0]).powi(2)
+        } else {
+            1.0
+        }
+    });
+    let mut phi = vec![0.0; times.len() * count];
+    for (n, &t) in times.iter().enumerate() {
+        let row = &mut phi[n * count..(n + 1) * count];
+        let mut max = f64::NEG_INFINITY;
+        for (i, c) in centres.iter().enumerate() {
+            row[i] = -h * (t - c) * (t - c);
+            max = max.max(row[i]);
+        }
+        let mut sum = 0.0;
+        for v in row.iter_mut() {
+            *v = (*v - max).exp();
+            sum += *v;
+        }
+        for v in row.iter_mut() {
+            *v /= sum;
+        }
+    }
+    (phi, h)
+}
+
+/// Everything a rollout needs that does not depend on Theta.
+#[derive(Debug, Clone)]
+pub struct IkProblem {
+    /// The robot chain.
+    pub chain: Chain,
+    /// Grid step dt.
+    pub dt: f64,
+    /// Blended Cartesian mean per grid point.
+    pub mu_bar: Vec<Vector3<f64>>,
+    /// Basis functions, N x O row-major.
+    pub phi: Vec<f64>,
+    /// Number of basis functions O.
+    pub n_basis: usize,
+    /// Initial posture q_0.
+    pub q0: Vec<f64>,
+    /// Closed or open loop.
+    pub mode: IkMode,
+    /// Pseudo-inverse damping delta.
+    pub damping: f64,
+}
+
+/// The geometry of one IK step, shared with the observer. `J = J(q_{n-1})`.
+#[derive(Debug, Clone)]
+pub struct StepGeometry {
+    /// Positional Jacobian, column-major 3 x d (`j[3*i + a]` = row a, column i).
+    pub j: Vec<f64>,
+    /// `A = J J'`.
+    pub a: Matrix3<f64>,
+    /// `A^+` (the inverse when `rank == 3`).
+    pub a_pinv: Matrix3<f64>,
+    /// Rank kept (0..=3).
+    pub rank: usize,
+    /// Eigenvectors of A (columns; the first `rank` are kept) when `rank < 3` or from the slow path.
+    pub eig_vectors: Matrix3<f64>,
+    /// Eigenvalues of A matching `eig_vectors`.
+    pub eig_values: [f64; 3],
+    /// Whether the eigen-decomposition was used.
+    pub eigen_path: bool,
+    /// `ln det A` when `rank == 3`.
+    pub ld_a: f64,
+    /// Damped pseudo-inverse Jp (d x 3, row-major: `jp[3*i + a]`).
+    pub jp: Vec<f64>,
+    /// Undamped pseudo-inverse `J' A^+` (d x 3, row-major), defines `P_N = I - J' A^+ J`.
+    pub jp0: Vec<f64>,
+}
+
+/// Per-thread scratch space of a rollout.
+#[derive(Debug, Clone)]
+pub struct IkWorkspace {
+    /// Kinematics scratch.
+    pub kin: Workspace,
+    /// The step geometry handed to observers.
+    pub geo: StepGeometry,
+    /// q_{n-1}.
+    pub q_prev: Vec<f64>,
+    /// q_n.
+    pub q: Vec<f64>,
+    v: Vec<f64>,
+}
+
+/// Receives each step of a rollout. `step` returns false to abort the rollout early.
+pub trait StepObserver {
+    /// Called after `q_n` (n >= 1) is computed from `q_{n-1}`; `geo` is the geometry at `q_{n-1}`.
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool;
+    /// Called with every tracking error `|FK(q_n) - mu_bar_n|` (n = 0..N-1). Returns false to abort.
+    fn tracking(&mut self, _n: usize, _error: f64) -> bool {
+        true
+    }
+}
+
+/// What a rollout reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutSummary {
+    /// max_n |FK(q_n) - mu_bar_n| over the steps run.
+    pub tracking_error_max: f64,
+    /// False when the observer aborted or q became non-finite.
+    pub completed: bool,
+}
+
+impl IkProblem {
+    /// Degrees of freedom d.
+    pub fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+    /// Grid length N.
+    pub fn n_steps(&self) -> usize {
+        self.mu_bar.len()
+    }
+    /// Length of Theta (O * d).
+    pub fn n_params(&self) -> usize {
+        self.n_basis * self.dof()
+    }
+
+    /// A workspace sized for this problem.
+    pub fn workspace(&self) -> IkWorkspace {
+        let d = self.dof();
+        IkWorkspace {
+            kin: self.chain.workspace(),
+            geo: StepGeometry {
+                j: vec![0.0; 3 * d],
+                a: Matrix3::zeros(),
+                a_pinv: Matrix3::zeros(),
+                rank: 0,
+                eig_vectors: Matrix3::identity(),
+                eig_values: [0.0; 3],
+                eigen_path: false,
+                ld_a: 0.0,
+                jp: vec![0.0; 3 * d],
+                jp0: vec![0.0; 3 * d],
+            },
+            q_prev: vec![0.0; d],
+            q: vec![0.0; d],
+            v: vec![0.0; d],
+        }
+    }
+
+    /// Runs one rollout with null-space parameters `theta` (O x d row-major), calling `obs` at each
+    /// step. The final posture is left in `ws.q`.
+    pub fn rollout<O: StepObserver>(
+        &self,
+        theta: &[f64],
+        ws: &mut IkWorkspace,
+        obs: &mut O,
+    ) -> RolloutSummary {
+        let d = self.dof();
+        let nb = self.n_basis;
+        debug_assert_eq!(theta.len(), nb * d);
+        let n_steps = self.n_steps();
+        ws.q.copy_from_slice(&self.q0);
+        let mut track_max: f64 = 0.0;
+        for n in 1..n_steps {
+            std::mem::swap(&mut ws.q_prev, &mut ws.q);
+            self.chain.fk_jacobian_unchecked(&ws.q_prev, &mut ws.kin);
+            let err_prev = (ws.kin.position - self.mu_bar[n - 1]).norm();
+            track_max = track_max.max(err_prev);
+            if !obs.tracking(n - 1, err_prev) {
+                return RolloutSummary {
+                    tracking_error_max: track_max,
+                    completed: false,
+                };
+            }
+            // J, column-major.
+            for i in 0..d {
+                let c = ws.kin.jacobian.column(i);
+                ws.geo.j[3 * i] = c[0];
+                ws.geo.j[3 * i + 1] = c[1];
+                ws.geo.j[3 * i + 2] = c[2];
+            }
+            decompose(&mut ws.geo, d, self.damping);
+            // Task-space correction.
+            let r: Vector3<f64> = match self.mode {
+                IkMode::ClosedLoop => self.mu_bar[n] - ws.kin.position,
+                IkMode::OpenLoop => self.mu_bar[n] - self.mu_bar[n - 1],
+            };
+            // Null-space velocity v = Theta' Phi(t_n).
+            let phi = &self.phi[n * nb..(n + 1) * nb];
+            ws.v.iter_mut().for_each(|x| *x = 0.0);
+            for (i, &p) in phi.iter().enumerate() {
+                if p == 0.0 {
+                    continue;
+                }
+                let row = &theta[i * d..(i + 1) * d];
+                for j in 0..d {
+                    ws.v[j] += p * row[j];
+                }
+            }
+            // J v
+            let mut jv: Vector3<f64> = Vector3::zeros();
+            for i in 0..d {
+                let vi = ws.v[i];
+                jv[0] += ws.geo.j[3 * i] * vi;
+                jv[1] += ws.geo.j[3 * i + 1] * vi;
+                jv[2] += ws.geo.j[3 * i + 2] * vi;
+            }
+            let dt = self.dt;
+            let mut finite = true;
+            for i in 0..d {
+                let jp = &ws.geo.jp[3 * i..3 * i + 3];
+                let jp0 = &ws.geo.jp0[3 * i..3 * i + 3];
+                let task: f64 = jp[0] * r[0] + jp[1] * r[1] + jp[2] * r[2];
+                let pv: f64 = ws.v[i] - (jp0[0] * jv[0] + jp0[1] * jv[1] + jp0[2] * jv[2]);
+                let qi: f64 = ws.q_prev[i] + task + pv * dt;
+                finite &= qi.is_finite();
+                ws.q[i] = qi;
+            }
+            if !finite {
+                return RolloutSummary {
+                    tracking_error_max: f64::INFINITY,
+                    completed: false,
+                };
+            }
+            if !obs.step(n, &ws.q, &ws.geo) {
+                return RolloutSummary {
+                    tracking_error_max: track_max,
+                    completed: false,
+                };
+            }
+        }
+        self.chain.fk_unchecked(&ws.q, &mut ws.kin);
+        let err = (ws.kin.position - self.mu_bar[n_steps - 1]).norm();
+        track_max = track_max.max(err);
+        let completed = obs.tracking(n_steps - 1, err);
+        RolloutSummary {
+            tracking_error_max: track_max,
+            completed,
+        }
+    }
+}
+
+/// Fills A = J J', its (pseudo-)inverse and the pseudo-inverses Jp (damped) and J' A^+.
+pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
+    let mut a = Matrix3::zeros();
+    for i in 0..d {
+        let c = [g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]];
+        for r in 0..3 {
+            for s in r..3 {
+                a[(r, s)] += c[r] * c[s];
+            }
+        }
+    }
+    a[(1, 0)] = a[(0, 1)];
+    a[(2, 0)] = a[(0, 2)];
+    a[(2, 1)] = a[(1, 2)];
+    g.a = a;
+    let tr = a.trace();
+    let det = a.determinant();
+    let delta2 = damping * damping;
+    let (a_pinv, a_damped_inv);
+    if tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr {
+        g.rank = 3;
+        g.eigen_path = false;
+        g.ld_a = det.ln();
+        a_pinv = inverse_sym3(&a, det);
+        a_damped_inv = if delta2 > 0.0 {
+            let ad = a + Matrix3::identity() * delta2;
+            inverse_sym3(&ad, ad.determinant())
+        } else {
+            a_pinv
+        };
+    } else {
+        let eig = SymmetricEigen::new(a);
+        // Sort eigenpairs by decreasing eigenvalue.
+        let mut idx = [0usize, 1, 2];
+        idx.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
+        let lmax = eig.eigenvalues[idx[0]].max(0.0);
+        let mut u = Matrix3::zeros();
+        let mut lam = [0.0; 3];
+        let mut rank = 0;
+        for (k, &i) in idx.iter().enumerate() {
+            u.set_column(k, &eig.eigenvectors.column(i));
+            lam[k] = eig.eigenvalues[i];
+            if lmax > 0.0 && lam[k] > RANK_RTOL * lmax {
+                rank += 1;
+            }
+        }
+        let mut p = Matrix3::zeros();
+        let mut pd = Matrix3::zeros();
+        for k in 0..rank {
+            let uk = u.column(k);
+            p += uk * uk.transpose() / lam[k];
+            pd += uk * uk.transpose() / (lam[k] + delta2);
+        }
+        g.rank = rank;
+        g.eigen_path = true;
+        g.eig_vectors = u;
+        g.eig_values = lam;
+        g.ld_a = lam[..rank].iter().map(|l| l.ln()).sum();
+        a_pinv = p;
+        a_damped_inv = pd;
+    }
+    g.a_pinv = a_pinv;
+    for i in 0..d {
+        let c = Vector3::new(g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
+        let row0 = a_pinv * c; // (J' A^+)_i = (A^+ J_i)' since A^+ is symmetric
+        let rowd = a_damped_inv * c;
+        for k in 0..3 {
+            g.jp0[3 * i + k] = row0[k];
+            g.jp[3 * i + k] = rowd[k];
+        }
+    }
+}
+
+/// Inverse of a symmetric 3 x 3 matrix by its adjugate, given its determinant.
+#[inline]
+pub fn inverse_sym3(a: &Matrix3<f64>, det: f64) -> Matrix3<f64> {
+    let c00 = a[(1, 1)] * a[(2, 2)] - a[(1, 2)] * a[(1, 2)];
+    let c01 = a[(0, 2)] * a[(1, 2)] - a[(0, 1)] * a[(2, 2)];
+    let c02 = a[(0, 1)] * a[(1, 2)] - a[(0, 2)] * a[(1, 1)];
+    let c11 = a[(0, 0)] * a[(2, 2)] - a[(0, 2)] * a[(0, 2)];
+    let c12 = a[(0, 2)] * a[(0, 1)] - a[(0, 0)] * a[(1, 2)];
+    let c22 = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(0, 1)];
+    Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, c22) / det
+}
+
+/// Records the whole trajectory (N x d, row-major) of a rollout.
+#[derive(Debug, Clone)]
+pub struct TrajectoryRecorder {
+    /// Joint positions per grid point, row-major.
+    pub q: Vec<f64>,
+    /// Tracking error per grid point.
+    pub tracking: Vec<f64>,
+}
+
+impl TrajectoryRecorder {
+    /// A recorder for a problem, with q_0 already in place.
+    pub fn new(problem: &IkProblem) -> Self {
+        let mut q = Vec::with_capacity(problem.n_steps() * problem.dof());
+        q.extend_from_slice(&problem.q0);
+        TrajectoryRecorder {
+            q,
+            tracking: vec![0.0; problem.n_steps()],
+        }
+    }
+}
+
+impl StepObserver for TrajectoryRecorder {
+    fn step(&mut self, _n: usize, q: &[f64], _geo: &StepGeometry) -> bool {
+        self.q.extend_from_slice(q);
+        true
+    }
+    fn tracking(&mut self, n: usize, error: f64) -> bool {
+        self.tracking[n] = error;
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn basis_rows_sum_to_one_everywhere() {
+        let times: Vec<f64> = (0..101).map(|i| i as f64 * 0.1 - 50.0).collect();
+        let grid: Vec<f64> = (0..11).map(|i| i as f64).collect();
+        let (phi, h) = basis_functions(&grid, 5, None);
+        assert!((h - 4.0 * std::f64::consts::LN_2 / 2.5f64.powi(2)).abs() < 1e-12);
+        for n in 0..11 {
+            assert!((phi[n * 5..n * 5 + 5].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        }
+        let mut far = times.clone();
+        far.push(1e6);
+        let (phi, _) = basis_functions(&far, 4, Some(3.0));
+        for n in 0..far.len() {
+            let s: f64 = phi[n * 4..n * 4 + 4].iter().sum();
+            assert!((s - 1.0).abs() < 1e-12, "{n} {s}");
+        }
+    }
+
+    #[test]
+    fn equal_theta_rows_give_a_constant_null_space_velocity() {
+        let grid: Vec<f64> = (0..50).map(|i| i as f64 * 0.2).collect();
+        let (phi, _) = basis_functions(&grid, 6, None);
+        let row = [0.3, -1.2, 0.7];
+        let theta: Vec<f64> = (0..6).flat_map(|_| row).collect();
+        for n in 0..50 {
+            for j in 0..3 {
+                let v: f64 = (0..6).map(|i| phi[n * 6 + i] * theta[i * 3 + j]).sum();
+                assert!((v - row[j]).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn symmetric_inverse_by_adjugate() {
+        let a = Matrix3::new(2.0, 0.3, 0.1, 0.3, 1.5, -0.2, 0.1, -0.2, 1.0);
+        let inv = inverse_sym3(&a, a.determinant());
+        assert!((inv * a - Matrix3::identity()).abs().max() < 1e-14);
+    }
+}

@@ -1,0 +1,718 @@
+//! Algorithm 1 end to end: [`PlanConfig`] -> [`PlanResult`].
+//!
+//! 1. Load the URDF chain and each task's demonstrations; fit a Cartesian GMM on `[t, x]` and a
+//!    joint GMM on `[t, q]` per task (METHOD.md 2.1).
+//! 2. Regress each task on its local clock `tau_k(t) = clamp(t - s_k, 0, T_k)`, `T_k` the last
+//!    demonstration time of the task (METHOD.md 1, 2.2).
+//! 3. Blend the Cartesian references by the activation-weighted product; keep the joint references
+//!    as a mixture (METHOD.md 3.1-3.2); precompute the Theta-independent cost terms.
+//! 4. Optimize Theta with PI^2 on a rollout pool (METHOD.md 3.7) and return the plan of the best
+//!    Theta seen, next to the plain IK plan (Theta = 0).
+//!
+//! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use serde::Serialize;
+
+use crate::blend::{Keyframes, activations, gaussian_product};
+use crate::cost::{CostTerms, JointReferences, Objective};
+use crate::demos::{Demonstration, expand_patterns, load_demonstration};
+use crate::error::{Error, Result};
+use crate::gmm::{Gmm, GmmConfig};
+use crate::gmr::{DEFAULT_JITTER, Regressor};
+use crate::ik::{IkProblem, TrajectoryRecorder, basis_functions, inverse_sym3};
+use crate::kinematics::{Chain, ChainOptions};
+use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
+use crate::schedule::{IkMode, PlanConfig, TaskConfig};
+
+/// Run-time options that are not part of the schedule.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlanOptions {
+    /// Worker threads of the rollout pool (0: all cores).
+    pub threads: usize,
+    /// Overrides `optimizer.seed` when set.
+    pub seed: Option<u64>,
+}
+
+/// A task's fitted models and its references on the grid.
+#[derive(Debug, Clone)]
+pub struct TaskReference {
+    /// Task name.
+    pub name: String,
+    /// Demonstration files used.
+    pub demo_files: Vec<std::path::PathBuf>,
+    /// Demonstration duration T_k.
+    pub duration: f64,
+    /// Start offset s_k.
+    pub start: f64,
+    /// GMM on [t, x, y, z].
+    pub cartesian_gmm: Gmm,
+    /// GMM on [t, q].
+    pub joint_gmm: Gmm,
+    /// Cartesian GMR mean per grid point.
+    pub x_mean: Vec<Vector3<f64>>,
+    /// Cartesian GMR covariance per grid point.
+    pub x_cov: Vec<Matrix3<f64>>,
+    /// Joint GMR mean per grid point.
+    pub q_mean: Vec<DVector<f64>>,
+    /// Joint GMR covariance per grid point.
+    pub q_cov: Vec<DMatrix<f64>>,
+}
+
+/// Joint-limit violations of a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct LimitViolations {
+    /// Number of (grid point, joint) pairs outside the limits.
+    pub count: usize,
+    /// Largest excess beyond a limit (rad or m); 0 when there is none.
+    pub worst_excess: f64,
+}
+
+impl LimitViolations {
+    fn of(q: &[f64], d: usize, lower: &[f64], upper: &[f64]) -> Self {
+        let mut v = LimitViolations::default();
+        for row in q.chunks(d) {
+            for j in 0..d {
+                let ex = (lower[j] - row[j]).max(row[j] - upper[j]);
+                if ex > 0.0 {
+                    v.count += 1;
+                    v.worst_excess = v.worst_excess.max(ex);
+                }
+            }
+        }
+        v
+    }
+}
+
+/// Wall time of each phase, in seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Timings {
+    /// Loading the URDF and demonstrations.
+    pub load_s: f64,
+    /// Fitting the GMMs, regressing, blending and precomputing the cost.
+    pub model_s: f64,
+    /// Optimizing Theta.
+    pub optimize_s: f64,
+    /// Final rollouts and reports.
+    pub finish_s: f64,
+    /// Everything.
+    pub total_s: f64,
+}
+
+/// Everything a plan produces.
+#[derive(Debug, Clone)]
+pub struct PlanResult {
+    /// The chain planned for.
+    pub chain: Chain,
+    /// URDF text of the robot (for logs).
+    pub urdf_text: String,
+    /// Grid times t_n.
+    pub t: Vec<f64>,
+    /// Activations pi_k(t_n), N x K.
+    pub activations: DMatrix<f64>,
+    /// Per-task models and references.
+    pub tasks: Vec<TaskReference>,
+    /// Blended Cartesian mean per grid point.
+    pub x_ref: Vec<Vector3<f64>>,
+    /// Blended Cartesian covariance per grid point.
+    pub x_ref_cov: Vec<Matrix3<f64>>,
+    /// The optimized joint trajectory q* (N x d, row-major).
+    pub q: Vec<f64>,
+    /// FK(q*) per grid point.
+    pub x: Vec<Vector3<f64>>,
+    /// The plain IK trajectory (Theta = 0), N x d row-major.
+    pub q_ik: Vec<f64>,
+    /// FK(q_ik) per grid point.
+    pub x_ik: Vec<Vector3<f64>>,
+    /// Noise-free cost per repetition: J(Theta_0), then after each update.
+    pub cost_history: Vec<Vec<f64>>,
+    /// J(Theta = 0).
+    pub cost_initial: f64,
+    /// J of the returned plan (the best Theta seen).
+    pub cost_final: f64,
+    /// Repetition of the best Theta (0-based).
+    pub best_repetition: usize,
+    /// Update of the best Theta (0 = Theta_0).
+    pub best_update: usize,
+    /// The best Theta, O x d row-major.
+    pub theta: Vec<f64>,
+    /// Number of basis functions O.
+    pub n_basis: usize,
+    /// max_n |FK(q*_n) - x_ref_n|.
+    pub tracking_error_max: f64,
+    /// Same for plain IK.
+    pub tracking_error_max_ik: f64,
+    /// Largest per-step jump of the blended mean, and the time it happens.
+    pub blend_jump_max: (f64, f64),
+    /// Joint-limit violations of q*.
+    pub limits: LimitViolations,
+    /// Joint-limit violations of plain IK.
+    pub limits_ik: LimitViolations,
+    /// Cost evaluations spent.
+    pub evaluations: usize,
+    /// Failed rollouts (tracking error above tolerance or non-finite cost).
+    pub failed_rollouts: usize,
+    /// Worker threads used.
+    pub threads: usize,
+    /// Seed used.
+    pub seed: u64,
+    /// Wall time per phase.
+    pub timings: Timings,
+    /// Things the user should know (e.g. a large blend jump, an optimizer that did not improve).
+    pub warnings: Vec<String>,
+    /// The schedule as given (JSON), for logs.
+    pub schedule_json: String,
+}
+
+/// The stable summary of a plan (`summary.json`, `PlanResult.summary()` in Python).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// J(Theta = 0).
+    pub cost_initial: f64,
+    /// J of the returned plan.
+    pub cost_final: f64,
+    /// Noise-free cost per repetition, starting with the initial cost.
+    pub cost_history: Vec<Vec<f64>>,
+    /// max tracking error of q*, metres.
+    pub tracking_error_max_m: f64,
+    /// max tracking error of plain IK, metres.
+    pub tracking_error_max_ik_m: f64,
+    /// Largest per-step jump of the blended mean, metres.
+    pub blend_jump_max_m: f64,
+    /// Time of that jump, seconds.
+    pub blend_jump_max_t: f64,
+    /// (grid point, joint) pairs of q* outside the joint limits.
+    pub joint_limit_violations: usize,
+    /// Largest excess of q* beyond a limit.
+    pub joint_limit_worst_excess: f64,
+    /// Same count for plain IK.
+    pub joint_limit_violations_ik: usize,
+    /// Same worst excess for plain IK.
+    pub joint_limit_worst_excess_ik: f64,
+    /// Degrees of freedom d.
+    pub dof: usize,
+    /// Active joint names, chain order.
+    pub joint_names: Vec<String>,
+    /// Task names, schedule order.
+    pub tasks: Vec<String>,
+    /// Grid length N.
+    pub n_steps: usize,
+    /// Grid step.
+    pub dt: f64,
+    /// Worker threads.
+    pub threads: usize,
+    /// Noise seed.
+    pub seed: u64,
+    /// Repetition of the best Theta.
+    pub best_repetition: usize,
+    /// Update of the best Theta.
+    pub best_update: usize,
+    /// Optimizer used.
+    pub optimizer_method: String,
+    /// Cost evaluations spent.
+    pub evaluations: usize,
+    /// Failed rollouts.
+    pub failed_rollouts: usize,
+    /// Wall time, seconds.
+    pub elapsed_s: f64,
+    /// Wall time per phase.
+    pub timings: Timings,
+    /// Warnings.
+    pub warnings: Vec<String>,
+    /// taskseq version.
+    pub taskseq_version: String,
+}
+
+impl PlanResult {
+    /// Degrees of freedom.
+    pub fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+    /// Grid length.
+    pub fn n_steps(&self) -> usize {
+        self.t.len()
+    }
+    /// Row n of q*.
+    pub fn q_row(&self, n: usize) -> &[f64] {
+        &self.q[n * self.dof()..(n + 1) * self.dof()]
+    }
+
+    /// The stable summary.
+    pub fn summary(&self) -> Summary {
+        Summary {
+            cost_initial: self.cost_initial,
+            cost_final: self.cost_final,
+            cost_history: self.cost_history.clone(),
+            tracking_error_max_m: self.tracking_error_max,
+            tracking_error_max_ik_m: self.tracking_error_max_ik,
+            blend_jump_max_m: self.blend_jump_max.0,
+            blend_jump_max_t: self.blend_jump_max.1,
+            joint_limit_violations: self.limits.count,
+            joint_limit_worst_excess: self.limits.worst_excess,
+            joint_limit_violations_ik: self.limits_ik.count,
+            joint_limit_worst_excess_ik: self.limits_ik.worst_excess,
+            dof: self.dof(),
+            joint_names: self.chain.joint_names().to_vec(),
+            tasks: self.tasks.iter().map(|t| t.name.clone()).collect(),
+            n_steps: self.n_steps(),
+            dt: if self.t.len() > 1 {
+                self.t[1] - self.t[0]
+            } else {
+                0.0
+            },
+            threads: self.threads,
+            seed: self.seed,
+            best_repetition: self.best_repetition,
+            best_update: self.best_update,
+            optimizer_method: "pi2".into(),
+            evaluations: self.evaluations,
+            failed_rollouts: self.failed_rollouts,
+            elapsed_s: self.timings.total_s,
+            timings: self.timings,
+            warnings: self.warnings.clone(),
+            taskseq_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
+}
+
+fn load_task(
+    cfg: &PlanConfig,
+    k: usize,
+    task: &TaskConfig,
+    names: &[String],
+) -> Result<(Vec<std::path::PathBuf>, Vec<Demonstration>)> {
+    let files = expand_patterns(&task.demos, &cfg.base_dir, &format!("tasks[{k}].demos"))?;
+    let demos = files
+        .iter()
+        .map(|f| load_demonstration(f, names))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((files, demos))
+}
+
+fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm, Gmm, f64)> {
+    let n: usize = demos.iter().map(Demonstration::len).sum();
+    let mut xc = DMatrix::zeros(n, 4);
+    let mut xq = DMatrix::zeros(n, 1 + d);
+    let mut row = 0;
+    let mut duration: f64 = 0.0;
+    for demo in demos {
+        for i in 0..demo.len() {
+            xc[(row, 0)] = demo.t[i];
+            xq[(row, 0)] = demo.t[i];
+            for a in 0..3 {
+                xc[(row, 1 + a)] = demo.x[i][a];
+            }
+            for j in 0..d {
+                xq[(row, 1 + j)] = demo.q_row(i)[j];
+            }
+            row += 1;
+        }
+        duration = duration.max(*demo.t.last().expect("non-empty demonstration"));
+    }
+    let g = &task.gmm;
+    let config = GmmConfig {
+        n_components: g.components,
+        reg_covar: g.reg_covar,
+        tol: g.tol,
+        max_iter: g.max_iter,
+        n_init: g.n_init,
+        init: g.init,
+        seed: g.seed,
+        ..Default::default()
+    };
+    let cart = Gmm::fit(&xc, &config)
+        .map_err(|e| e.context(format!("task '{}': Cartesian GMM", task.name)))?;
+    let joint = Gmm::fit(&xq, &config)
+        .map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))?;
+    Ok((cart, joint, duration))
+}
+
+/// Runs the whole pipeline. `progress` is called after every PI^2 update (from the planning
+/// thread); pass `&|_| {}` for silence.
+pub fn plan(
+    cfg: &PlanConfig,
+    options: &PlanOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PlanResult> {
+    let start = Instant::now();
+    cfg.validate()?;
+    let mut warnings = Vec::new();
+    // 1. Robot and demonstrations.
+    let urdf_path = cfg.resolve(&cfg.robot.urdf);
+    let urdf_text = std::fs::read_to_string(&urdf_path).map_err(|source| Error::Io {
+        path: urdf_path.clone(),
+        source,
+    })?;
+    let chain_opts = ChainOptions {
+        joints: cfg.robot.joints.clone(),
+        locked: cfg.robot.locked.clone(),
+    };
+    let chain = Chain::from_urdf_str(&urdf_text, &cfg.robot.base, &cfg.robot.tip, &chain_opts)
+        .map_err(|e| match e {
+            Error::Urdf { message, .. } => Error::Urdf {
+                source_name: Some(urdf_path.display().to_string()),
+                message,
+            },
+            Error::Config { field, message, .. } => Error::Config {
+                path: cfg.source.clone(),
+                field,
+                message,
+            },
+            other => other,
+        })?;
+    let d = chain.dof();
+    if d == 0 {
+        return Err(Error::config(
+            "robot.joints",
+            format!(
+                "the chain {} -> {} has no active joint",
+                cfg.robot.base, cfg.robot.tip
+            ),
+        ));
+    }
+    let names = chain.joint_names().to_vec();
+    let loaded = cfg
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(k, t)| load_task(cfg, k, t, &names))
+        .collect::<Result<Vec<_>>>()?;
+    let t_load = start.elapsed().as_secs_f64();
+
+    // 2. Models and references.
+    let times = cfg.time.grid();
+    let n_steps = times.len();
+    let kf: Vec<Keyframes> = cfg
+        .tasks
+        .iter()
+        .map(|t| Keyframes {
+            task: t.name.clone(),
+            points: cfg.activation.keyframes[&t.name]
+                .iter()
+                .map(|p| (p[0], p[1]))
+                .collect(),
+        })
+        .collect();
+    let pi = activations(&kf, cfg.activation.interpolation, &times).map_err(|e| match e {
+        Error::Config { field, message, .. } => Error::Config {
+            path: cfg.source.clone(),
+            field,
+            message,
+        },
+        other => other,
+    })?;
+    let mut tasks = Vec::with_capacity(cfg.tasks.len());
+    for (task, (files, demos)) in cfg.tasks.iter().zip(loaded) {
+        let (cart, joint, duration) = fit_task(task, &demos, d)?;
+        let local = DMatrix::from_iterator(
+            n_steps,
+            1,
+            times.iter().map(|&t| (t - task.start).clamp(0.0, duration)),
+        );
+        let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
+        let rq = Regressor::new(&joint, &[0], DEFAULT_JITTER)?.predict(&local)?;
+        tasks.push(TaskReference {
+            name: task.name.clone(),
+            demo_files: files,
+            duration,
+            start: task.start,
+            x_mean: (0..n_steps)
+                .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
+                .collect(),
+            x_cov: rc
+                .covariances
+                .iter()
+                .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
+                .collect(),
+            q_mean: (0..n_steps).map(|n| rq.mean.row(n).transpose()).collect(),
+            q_cov: rq.covariances,
+            cartesian_gmm: cart,
+            joint_gmm: joint,
+        });
+    }
+    let k = tasks.len();
+    let mut x_ref = Vec::with_capacity(n_steps);
+    let mut x_ref_cov = Vec::with_capacity(n_steps);
+    for n in 0..n_steps {
+        let means: Vec<DVector<f64>> = tasks
+            .iter()
+            .map(|t| DVector::from_column_slice(t.x_mean[n].as_slice()))
+            .collect();
+        let covs: Vec<DMatrix<f64>> = tasks
+            .iter()
+            .map(|t| DMatrix::from_column_slice(3, 3, t.x_cov[n].as_slice()))
+            .collect();
+        let w: Vec<f64> = (0..k).map(|j| pi[(n, j)]).collect();
+        let (m, s) = gaussian_product(&means, &covs, &w)
+            .map_err(|e| e.context(format!("blending at t = {} s", times[n])))?;
+        x_ref.push(Vector3::new(m[0], m[1], m[2]));
+        x_ref_cov.push(Matrix3::from_fn(|i, j| s[(i, j)]));
+    }
+    let mut blend_jump_max = (0.0, 0.0);
+    for n in 1..n_steps {
+        let j = (x_ref[n] - x_ref[n - 1]).norm();
+        if j > blend_jump_max.0 {
+            blend_jump_max = (j, times[n]);
+        }
+    }
+    if blend_jump_max.0 > cfg.ik.blend_jump_warning {
+        warnings.push(format!(
+            "the blended Cartesian mean jumps {:.1} mm in one step at t = {:.2} s (threshold {:.1} mm): the tightest task dominates the product until its activation is nearly 0; use longer activation ramps",
+            blend_jump_max.0 * 1e3,
+            blend_jump_max.1,
+            cfg.ik.blend_jump_warning * 1e3
+        ));
+    }
+    let weights_row: Vec<Vec<f64>> = (0..n_steps)
+        .map(|n| (0..k).map(|j| pi[(n, j)]).collect())
+        .collect();
+    let q_means: Vec<Vec<DVector<f64>>> = (0..n_steps)
+        .map(|n| tasks.iter().map(|t| t.q_mean[n].clone()).collect())
+        .collect();
+    let q_covs: Vec<Vec<DMatrix<f64>>> = (0..n_steps)
+        .map(|n| tasks.iter().map(|t| t.q_cov[n].clone()).collect())
+        .collect();
+    let terms = CostTerms::new(
+        &x_ref_cov,
+        |n| JointReferences {
+            weights: &weights_row[n],
+            means: &q_means[n],
+            covariances: &q_covs[n],
+        },
+        d,
+        cfg.ik.null_variance,
+        cfg.ik.damping,
+        cfg.ik.regularization,
+    )?;
+    drop(q_covs);
+
+    // Initial posture.
+    let q0 = initial_posture(cfg, &chain, &tasks, &pi, &x_ref[0], &mut warnings)?;
+    let (phi, _h) = basis_functions(&times, cfg.optimizer.basis.count, cfg.optimizer.basis.width);
+    let problem = IkProblem {
+        chain: chain.clone(),
+        dt: cfg.time.dt,
+        mu_bar: x_ref.clone(),
+        phi,
+        n_basis: cfg.optimizer.basis.count,
+        q0,
+        mode: cfg.ik.mode,
+        damping: cfg.ik.damping,
+    };
+    let objective = Objective {
+        problem,
+        terms,
+        tolerance: cfg.ik.tracking_tolerance,
+    };
+    let t_model = start.elapsed().as_secs_f64();
+
+    // 3. Plain IK must track, or nothing can.
+    let mut ws = objective.workspace();
+    let zero = vec![0.0; objective.problem.n_params()];
+    let mut rec_ik = TrajectoryRecorder::new(&objective.problem);
+    let ik_summary = objective.problem.rollout(&zero, &mut ws.ik, &mut rec_ik);
+    if !ik_summary.completed || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance) {
+        let (n_worst, e_worst) = rec_ik
+            .tracking
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
+        return Err(Error::Runtime(format!(
+            "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+            e_worst, times[n_worst], cfg.ik.tracking_tolerance
+        )));
+    }
+
+    // 4. PI^2 on the rollout pool.
+    let seed = options.seed.unwrap_or(cfg.optimizer.seed);
+    let o = &cfg.optimizer;
+    let settings = Pi2Settings {
+        updates: o.updates,
+        rollouts: o.rollouts,
+        repetitions: o.repetitions,
+        temperature: o.temperature,
+        noise_variance: o.noise_variance,
+        weighting: o.weighting,
+        covariance_decay: o.covariance_decay,
+        seed,
+        patience: o.patience,
+    };
+    let pool = RolloutPool::new(
+        options.threads,
+        || objective.workspace(),
+        |theta: &[f64], ws: &mut crate::cost::RolloutWorkspace| objective.evaluate(theta, ws).cost,
+    )?;
+    let threads = pool.threads();
+    let res = pi2(objective.problem.n_params(), &settings, &pool, progress);
+    drop(pool);
+    let t_opt = start.elapsed().as_secs_f64();
+    if !res.best_cost.is_finite() {
+        return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
+    }
+    let improved = res
+        .history
+        .iter()
+        .filter(|h| h.iter().skip(1).any(|&c| c < h[0]))
+        .count();
+    if improved == 0 {
+        warnings.push(format!(
+            "PI^2 did not lower the cost in any of the {} repetitions (noise_variance = {}): with the paper weighting at this cost scale the update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); try a smaller optimizer.noise_variance (e.g. 1e-3) or weighting \"pi-bb\"",
+            o.repetitions, o.noise_variance, o.rollouts
+        ));
+    }
+    if res.failed_rollouts > 0 {
+        warnings.push(format!("{} of {} rollouts failed (tracking error above {} m or a non-finite cost) and got weight 0", res.failed_rollouts, res.evaluations, cfg.ik.tracking_tolerance));
+    }
+
+    // 5. The plan of the best Theta.
+    let mut rec = TrajectoryRecorder::new(&objective.problem);
+    let best = objective
+        .problem
+        .rollout(&res.best_theta, &mut ws.ik, &mut rec);
+    let mut kin = chain.workspace();
+    let fk_all = |q: &[f64], kin: &mut crate::kinematics::Workspace| -> Vec<Vector3<f64>> {
+        q.chunks(d)
+            .map(|row| {
+                chain.fk_unchecked(row, kin);
+                kin.position
+            })
+            .collect()
+    };
+    let x = fk_all(&rec.q, &mut kin);
+    let x_ik = fk_all(&rec_ik.q, &mut kin);
+    if rec.q.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
+    }
+    let limits = LimitViolations::of(&rec.q, d, chain.lower(), chain.upper());
+    let limits_ik = LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper());
+    let total = start.elapsed().as_secs_f64();
+    let cost_initial = res.history_initial();
+    Ok(PlanResult {
+        urdf_text,
+        t: times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        q: rec.q,
+        x,
+        q_ik: rec_ik.q,
+        x_ik,
+        cost_history: res.history,
+        cost_initial,
+        cost_final: res.best_cost,
+        best_repetition: res.best_repetition,
+        best_update: res.best_update,
+        theta: res.best_theta,
+        n_basis: cfg.optimizer.basis.count,
+        tracking_error_max: best.tracking_error_max,
+        tracking_error_max_ik: ik_summary.tracking_error_max,
+        blend_jump_max,
+        limits,
+        limits_ik,
+        evaluations: res.evaluations,
+        failed_rollouts: res.failed_rollouts,
+        threads,
+        seed,
+        timings: Timings {
+            load_s: t_load,
+            model_s: t_model - t_load,
+            optimize_s: t_opt - t_model,
+            finish_s: total - t_opt,
+            total_s: total,
+        },
+        warnings,
+        schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
+        chain,
+    })
+}
+
+/// METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until
+/// |FK(q) - mu_bar_0| < 1e-6; or the user's `ik.initial` (every active joint, used as given).
+fn initial_posture(
+    cfg: &PlanConfig,
+    chain: &Chain,
+    tasks: &[TaskReference],
+    pi: &DMatrix<f64>,
+    target: &Vector3<f64>,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f64>> {
+    let d = chain.dof();
+    let names = chain.joint_names();
+    if let Some(init) = &cfg.ik.initial {
+        for name in init.keys() {
+            if !names.contains(name) {
+                return Err(Error::Config {
+                    path: cfg.source.clone(),
+                    field: format!("ik.initial.{name}"),
+                    message: format!(
+                        "not an active joint; the active joints are: {}",
+                        names.join(", ")
+                    ),
+                });
+            }
+        }
+        return names
+            .iter()
+            .map(|n| {
+                init.get(n).copied().ok_or_else(|| Error::Config {
+                    path: cfg.source.clone(),
+                    field: "ik.initial".into(),
+                    message: format!(
+                        "gives no value for joint '{n}'; give every active joint or null"
+                    ),
+                })
+            })
+            .collect();
+    }
+    let mut q = vec![0.0; d];
+    for (k, t) in tasks.iter().enumerate() {
+        for j in 0..d {
+            q[j] += pi[(0, k)] * t.q_mean[0][j];
+        }
+    }
+    let mut ws = chain.workspace();
+    let mut converged = false;
+    for _ in 0..=50 {
+        chain.fk_jacobian_unchecked(&q, &mut ws);
+        let r = target - ws.position;
+        if r.norm() < 1e-6 {
+            converged = true;
+            break;
+        }
+        let j = &ws.jacobian;
+        let a = j * j.transpose();
+        let det = a.determinant();
+        if !(det > 1e-18) {
+            break;
+        }
+        let step = j.transpose() * (inverse_sym3(&a, det) * r);
+        for i in 0..d {
+            q[i] += step[i];
+        }
+    }
+    if !converged {
+        chain.fk_unchecked(&q, &mut ws);
+        warnings.push(format!(
+            "the initial posture reaches {:.2} mm from the blended start after 50 refinement steps; closed-loop IK corrects it in the first steps",
+            (target - ws.position).norm() * 1e3
+        ));
+    }
+    if cfg.ik.mode == IkMode::OpenLoop && !converged {
+        warnings.push("open-loop IK keeps the initial offset for the whole motion".into());
+    }
+    Ok(q)
+}
+
+impl crate::optim::Pi2Result {
+    /// J(Theta_0), the first entry of every repetition's history.
+    pub fn history_initial(&self) -> f64 {
+        self.history
+            .first()
+            .and_then(|h| h.first())
+            .copied()
+            .unwrap_or(self.best_cost)
+    }
+}

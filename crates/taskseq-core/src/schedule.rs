@@ -1,0 +1,585 @@
+//! The schedule file: [`PlanConfig`], the JSON schema of `taskseq plan --schedule FILE` and of
+//! `taskseq.plan(dict)`, with its defaults and validation.
+//!
+//! Only `robot`, `time`, `tasks` and `activation` are required; every other field has the default
+//! documented on it. Unknown fields are errors. Paths inside a schedule are relative to
+//! [`PlanConfig::base_dir`] (the schedule file's folder, or the current directory for a dict).
+//! Field names are a contract: they are extended, never renamed.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::blend::Interpolation;
+use crate::error::{Error, Result};
+use crate::gmm::InitMethod;
+
+/// A whole plan: robot, time grid, tasks, activations, IK and optimizer settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanConfig {
+    /// The robot chain (required).
+    pub robot: RobotConfig,
+    /// The time grid of the sequenced motion (required).
+    pub time: TimeConfig,
+    /// The tasks, K >= 1 (required). Their order is the order of every per-task output.
+    pub tasks: Vec<TaskConfig>,
+    /// When each task is active (required).
+    pub activation: ActivationConfig,
+    /// Inverse kinematics settings.
+    #[serde(default)]
+    pub ik: IkConfig,
+    /// Optimizer settings.
+    #[serde(default)]
+    pub optimizer: OptimizerConfig,
+    /// Folder that relative paths resolve against; not part of the file (set by the loader).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// The schedule file, when loaded from one; used in error messages.
+    #[serde(skip)]
+    pub source: Option<PathBuf>,
+}
+
+/// `robot`: which URDF chain to plan for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// URDF file, relative to the schedule's folder.
+    pub urdf: PathBuf,
+    /// Base link; positions are expressed in its frame.
+    pub base: String,
+    /// Tip (end-effector) link.
+    pub tip: String,
+    /// Active joints; `null` (default): every movable joint between base and tip.
+    #[serde(default)]
+    pub joints: Option<Vec<String>>,
+    /// Values of chain joints that are not active (default `{}`: 0, or mid-limit when 0 is outside the limits).
+    #[serde(default)]
+    pub locked: BTreeMap<String, f64>,
+}
+
+/// `time`: the grid `t_n = n dt` over `[0, duration]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeConfig {
+    /// Total duration in seconds (> 0, >= dt).
+    pub duration: f64,
+    /// Time step in seconds (> 0).
+    pub dt: f64,
+}
+
+impl TimeConfig {
+    /// Number of grid points N = floor(duration / dt + 1e-9) + 1.
+    pub fn n_steps(&self) -> usize {
+        (self.duration / self.dt + 1e-9).floor() as usize + 1
+    }
+    /// The grid times.
+    pub fn grid(&self) -> Vec<f64> {
+        (0..self.n_steps()).map(|n| n as f64 * self.dt).collect()
+    }
+}
+
+/// One task of `tasks`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Unique task name, used by `activation.keyframes` and in every output.
+    pub name: String,
+    /// Demonstration CSV files or glob patterns, relative to the schedule's folder.
+    pub demos: Vec<String>,
+    /// Start offset s_k in seconds (default 0): the task's local clock is `clamp(t - s_k, 0, T_k)`.
+    #[serde(default)]
+    pub start: f64,
+    /// EM settings of the task's Cartesian and joint GMMs.
+    #[serde(default)]
+    pub gmm: GmmSettings,
+}
+
+/// `tasks[].gmm`: EM settings (defaults: 5 components, `time` init, scikit-learn's EM defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GmmSettings {
+    /// Number of components H (default 5).
+    pub components: usize,
+    /// Initialization (default `time`).
+    pub init: InitMethod,
+    /// Covariance regularization (default 1e-6).
+    pub reg_covar: f64,
+    /// Convergence tolerance (default 1e-3).
+    pub tol: f64,
+    /// Maximum EM iterations (default 100).
+    pub max_iter: usize,
+    /// Number of initializations (default 1).
+    pub n_init: usize,
+    /// Seed of the random initializations (default 0).
+    pub seed: u64,
+}
+
+impl Default for GmmSettings {
+    fn default() -> Self {
+        GmmSettings {
+            components: 5,
+            init: InitMethod::Time,
+            reg_covar: 1e-6,
+            tol: 1e-3,
+            max_iter: 100,
+            n_init: 1,
+            seed: 0,
+        }
+    }
+}
+
+/// `activation`: keyframes `[t, value]` per task name.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActivationConfig {
+    /// Interpolation between keyframes (default `smoothstep`).
+    #[serde(default)]
+    pub interpolation: Interpolation,
+    /// Keyframes per task: every task needs an entry, and only tasks may have one.
+    pub keyframes: BTreeMap<String, Vec<[f64; 2]>>,
+}
+
+/// `ik.mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum IkMode {
+    /// `q_n = q_{n-1} + Jp (mu_n - FK(q_{n-1})) + P_N v dt` (default).
+    #[default]
+    ClosedLoop,
+    /// The paper's `q_n = q_{n-1} + Jp (mu_n - mu_{n-1}) + P_N v dt`.
+    OpenLoop,
+}
+
+/// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (METHOD.md 3.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Regularization {
+    /// `+ sigma_n^2 P_N` (default).
+    #[default]
+    NullIso,
+    /// `+ 1e-6 I`.
+    Jitter,
+}
+
+/// `ik`: the null-space inverse kinematics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IkConfig {
+    /// `closed_loop` (default) or `open_loop`.
+    pub mode: IkMode,
+    /// Damping delta of the pseudo-inverse `J' inv(J J' + delta^2 I)` (default 0).
+    pub damping: f64,
+    /// sigma_n^2, the null-space variance of `Sigma^C` in rad^2 (default 1e-2).
+    pub null_variance: f64,
+    /// A rollout whose tracking error exceeds this many metres fails (default 0.01).
+    pub tracking_tolerance: f64,
+    /// Initial posture by joint name; `null` (default): METHOD.md 3.4's blended, refined start.
+    pub initial: Option<BTreeMap<String, f64>>,
+    /// `null_iso` (default) or `jitter`.
+    pub regularization: Regularization,
+    /// Warn when the blended mean jumps more than this many metres in one step (default 0.02).
+    pub blend_jump_warning: f64,
+}
+
+impl Default for IkConfig {
+    fn default() -> Self {
+        IkConfig {
+            mode: IkMode::ClosedLoop,
+            damping: 0.0,
+            null_variance: 1e-2,
+            tracking_tolerance: 0.01,
+            initial: None,
+            regularization: Regularization::NullIso,
+            blend_jump_warning: 0.02,
+        }
+    }
+}
+
+/// `optimizer.method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OptimizerMethod {
+    /// PI^2 reward-weighted averaging (METHOD.md 3.7, the paper's optimizer).
+    #[default]
+    Pi2,
+}
+
+/// `optimizer.weighting`: how PI^2 turns costs into weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weighting {
+    /// `exp(-(J - min J) / temperature)` (the paper's eq. 19, min-shifted).
+    #[default]
+    Paper,
+    /// `exp(-10 (J - min J) / (max J - min J))`.
+    PiBb,
+}
+
+/// `optimizer.basis`: the Gaussian basis functions of the null-space velocity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BasisConfig {
+    /// Number of basis functions O (default 10).
+    pub count: usize,
+    /// Width h of `exp(-h (t - c)^2)`; `null` (default): `4 ln 2 / (c_2 - c_1)^2`.
+    pub width: Option<f64>,
+}
+
+impl Default for BasisConfig {
+    fn default() -> Self {
+        BasisConfig {
+            count: 10,
+            width: None,
+        }
+    }
+}
+
+/// `optimizer`: the search over Theta.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimizerConfig {
+    /// `pi2` (default).
+    pub method: OptimizerMethod,
+    /// Updates per repetition (default 20).
+    pub updates: usize,
+    /// Rollouts L per update (default 5).
+    pub rollouts: usize,
+    /// Independent repetitions of the whole learning (default 5).
+    pub repetitions: usize,
+    /// Temperature lambda of the paper weighting (default 0.3).
+    pub temperature: f64,
+    /// Exploration variance per Theta entry (default 1e-2).
+    pub noise_variance: f64,
+    /// `paper` (default) or `pi-bb`.
+    pub weighting: Weighting,
+    /// Factor applied to the exploration variance after each update (default 1, in (0, 1]).
+    pub covariance_decay: f64,
+    /// Basis functions.
+    pub basis: BasisConfig,
+    /// Seed of the exploration noise (default 0).
+    pub seed: u64,
+    /// Stop a repetition after this many updates without a new best cost; `null` (default): never.
+    pub patience: Option<usize>,
+}
+
+impl Default for OptimizerConfig {
+    fn default() -> Self {
+        OptimizerConfig {
+            method: OptimizerMethod::Pi2,
+            updates: 20,
+            rollouts: 5,
+            repetitions: 5,
+            temperature: 0.3,
+            noise_variance: 1e-2,
+            weighting: Weighting::Paper,
+            covariance_decay: 1.0,
+            basis: BasisConfig::default(),
+            seed: 0,
+            patience: None,
+        }
+    }
+}
+
+impl PlanConfig {
+    /// Parses schedule JSON. `source` names the file in errors; `base_dir` is where relative paths
+    /// resolve. Syntax and type errors carry the line and column.
+    pub fn from_json(text: &str, source: Option<&Path>, base_dir: &Path) -> Result<Self> {
+        let mut cfg: PlanConfig = serde_json::from_str(text).map_err(|e| Error::Parse {
+            path: source
+                .map(Path::to_owned)
+                .unwrap_or_else(|| PathBuf::from("<schedule>")),
+            position: (e.line() > 0).then(|| (e.line(), e.column())),
+            message: e
+                .to_string()
+                .split(" at line ")
+                .next()
+                .unwrap_or_default()
+                .to_owned(),
+        })?;
+        cfg.base_dir = base_dir.to_owned();
+        cfg.source = source.map(Path::to_owned);
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads and parses a schedule file; relative paths resolve against its folder.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let dir = path.parent().map(Path::to_owned).unwrap_or_default();
+        let dir = if dir.as_os_str().is_empty() {
+            PathBuf::from(".")
+        } else {
+            dir
+        };
+        Self::from_json(&text, Some(path), &dir)
+    }
+
+    /// Resolves a path of the schedule against [`PlanConfig::base_dir`].
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_owned()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> Error {
+        Error::Config {
+            path: self.source.clone(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Checks every value that does not depend on files (those are checked when loaded).
+    pub fn validate(&self) -> Result<()> {
+        let t = &self.time;
+        if !(t.dt > 0.0) || !t.dt.is_finite() {
+            return Err(self.err(
+                "time.dt",
+                format!("must be a finite number > 0, got {}", t.dt),
+            ));
+        }
+        if !(t.duration >= t.dt) || !t.duration.is_finite() {
+            return Err(self.err(
+                "time.duration",
+                format!(
+                    "must be finite and at least time.dt ({}), got {}",
+                    t.dt, t.duration
+                ),
+            ));
+        }
+        if t.n_steps() > 50_000_000 {
+            return Err(self.err(
+                "time",
+                format!("{} grid steps is too many; raise time.dt", t.n_steps()),
+            ));
+        }
+        if self.tasks.is_empty() {
+            return Err(self.err("tasks", "at least one task is needed"));
+        }
+        for (i, task) in self.tasks.iter().enumerate() {
+            let f = |s: &str| format!("tasks[{i}].{s}");
+            if task.name.trim().is_empty() {
+                return Err(self.err(f("name"), "must not be empty"));
+            }
+            if let Some(j) = self.tasks[..i].iter().position(|o| o.name == task.name) {
+                return Err(self.err(
+                    f("name"),
+                    format!(
+                        "'{}' is also the name of tasks[{j}]; task names must be unique",
+                        task.name
+                    ),
+                ));
+            }
+            if task.demos.is_empty() {
+                return Err(self.err(f("demos"), "lists no demonstration file"));
+            }
+            if !task.start.is_finite() {
+                return Err(self.err(f("start"), format!("must be finite, got {}", task.start)));
+            }
+            let g = &task.gmm;
+            if g.components == 0 {
+                return Err(self.err(f("gmm.components"), "must be at least 1"));
+            }
+            if !(g.reg_covar >= 0.0) || !g.reg_covar.is_finite() {
+                return Err(self.err(
+                    f("gmm.reg_covar"),
+                    format!("must be finite and >= 0, got {}", g.reg_covar),
+                ));
+            }
+            if !(g.tol >= 0.0) {
+                return Err(self.err(f("gmm.tol"), format!("must be >= 0, got {}", g.tol)));
+            }
+            if g.max_iter == 0 {
+                return Err(self.err(f("gmm.max_iter"), "must be at least 1"));
+            }
+            if g.n_init == 0 {
+                return Err(self.err(f("gmm.n_init"), "must be at least 1"));
+            }
+        }
+        for name in self.activation.keyframes.keys() {
+            if !self.tasks.iter().any(|t| &t.name == name) {
+                let names: Vec<&str> = self.tasks.iter().map(|t| t.name.as_str()).collect();
+                return Err(self.err(
+                    format!("activation.keyframes.{name}"),
+                    format!("names no task; the tasks are: {}", names.join(", ")),
+                ));
+            }
+        }
+        for task in &self.tasks {
+            if !self.activation.keyframes.contains_key(&task.name) {
+                return Err(self.err(
+                    format!("activation.keyframes.{}", task.name),
+                    "is missing: every task needs keyframes [[t, value], ...]",
+                ));
+            }
+        }
+        let ik = &self.ik;
+        if !(ik.damping >= 0.0) || !ik.damping.is_finite() {
+            return Err(self.err(
+                "ik.damping",
+                format!("must be finite and >= 0, got {}", ik.damping),
+            ));
+        }
+        if !(ik.null_variance > 0.0) || !ik.null_variance.is_finite() {
+            return Err(self.err(
+                "ik.null_variance",
+                format!("must be finite and > 0, got {}", ik.null_variance),
+            ));
+        }
+        if !(ik.tracking_tolerance > 0.0) {
+            return Err(self.err(
+                "ik.tracking_tolerance",
+                format!("must be > 0, got {}", ik.tracking_tolerance),
+            ));
+        }
+        if !(ik.blend_jump_warning > 0.0) {
+            return Err(self.err(
+                "ik.blend_jump_warning",
+                format!("must be > 0, got {}", ik.blend_jump_warning),
+            ));
+        }
+        if let Some(init) = &ik.initial {
+            for (name, v) in init {
+                if !v.is_finite() {
+                    return Err(self.err(
+                        format!("ik.initial.{name}"),
+                        format!("must be finite, got {v}"),
+                    ));
+                }
+            }
+        }
+        let o = &self.optimizer;
+        if o.updates == 0 {
+            return Err(self.err("optimizer.updates", "must be at least 1"));
+        }
+        if o.rollouts == 0 {
+            return Err(self.err("optimizer.rollouts", "must be at least 1"));
+        }
+        if o.repetitions == 0 {
+            return Err(self.err("optimizer.repetitions", "must be at least 1"));
+        }
+        if !(o.temperature > 0.0) || !o.temperature.is_finite() {
+            return Err(self.err(
+                "optimizer.temperature",
+                format!("must be finite and > 0, got {}", o.temperature),
+            ));
+        }
+        if !(o.noise_variance > 0.0) || !o.noise_variance.is_finite() {
+            return Err(self.err(
+                "optimizer.noise_variance",
+                format!("must be finite and > 0, got {}", o.noise_variance),
+            ));
+        }
+        if !(o.covariance_decay > 0.0 && o.covariance_decay <= 1.0) {
+            return Err(self.err(
+                "optimizer.covariance_decay",
+                format!("must be in (0, 1], got {}", o.covariance_decay),
+            ));
+        }
+        if o.basis.count == 0 {
+            return Err(self.err("optimizer.basis.count", "must be at least 1"));
+        }
+        if let Some(w) = o.basis.width
+            && (!(w > 0.0) || !w.is_finite())
+        {
+            return Err(self.err(
+                "optimizer.basis.width",
+                format!("must be finite and > 0, got {w}"),
+            ));
+        }
+        if o.patience == Some(0) {
+            return Err(self.err(
+                "optimizer.patience",
+                "must be at least 1 (or null for no early stop)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"{
+      "robot": {"urdf": "r.urdf", "base": "b", "tip": "t"},
+      "time": {"duration": 1.0, "dt": 0.01},
+      "tasks": [{"name": "a", "demos": ["a/*.csv"]}],
+      "activation": {"keyframes": {"a": [[0, 1]]}}
+    }"#;
+
+    #[test]
+    fn minimal_schedule_gets_the_documented_defaults() {
+        let c = PlanConfig::from_json(MINIMAL, None, Path::new("/x")).unwrap();
+        assert_eq!(c.time.n_steps(), 101);
+        assert_eq!(c.tasks[0].gmm.components, 5);
+        assert_eq!(c.tasks[0].gmm.init, InitMethod::Time);
+        assert_eq!(c.optimizer.rollouts, 5);
+        assert_eq!(c.optimizer.temperature, 0.3);
+        assert_eq!(c.ik.null_variance, 1e-2);
+        assert_eq!(c.resolve(Path::new("r.urdf")), PathBuf::from("/x/r.urdf"));
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let bad = |from: &str, to: &str| {
+            PlanConfig::from_json(
+                &MINIMAL.replace(from, to),
+                Some(Path::new("s.json")),
+                Path::new("."),
+            )
+            .unwrap_err()
+            .to_string()
+        };
+        assert!(bad(r#""dt": 0.01"#, r#""dt": 0"#).contains("time.dt"));
+        assert!(bad(r#""duration": 1.0"#, r#""duration": 0.001"#).contains("time.duration"));
+        let e = bad(r#""tip": "t""#, r#""tip": "t", "colour": 1"#);
+        assert!(
+            e.starts_with("s.json:2:") && e.contains("unknown field `colour`"),
+            "{e}"
+        );
+        let e = bad(r#""dt": 0.01"#, r#""dt": "fast""#);
+        assert!(e.contains("s.json:3:") && e.contains("invalid type"), "{e}");
+        assert!(bad(r#""a": [[0, 1]]"#, r#""b": [[0, 1]]"#).contains("activation.keyframes.b"));
+        assert!(
+            bad(
+                r#""activation""#,
+                r#""optimizer": {"rollouts": 0}, "activation""#
+            )
+            .contains("optimizer.rollouts")
+        );
+        assert!(
+            bad(
+                r#""activation""#,
+                r#""optimizer": {"temperature": -1}, "activation""#
+            )
+            .contains("optimizer.temperature")
+        );
+        let dup = MINIMAL.replace(
+            r#"[{"name": "a", "demos": ["a/*.csv"]}]"#,
+            r#"[{"name": "a", "demos": ["x"]}, {"name": "a", "demos": ["y"]}]"#,
+        );
+        let e = PlanConfig::from_json(&dup, None, Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tasks[1].name") && e.contains("unique"), "{e}");
+        assert!(
+            bad(
+                r#""tasks": [{"name": "a", "demos": ["a/*.csv"]}]"#,
+                r#""tasks": []"#
+            )
+            .contains("tasks: at least one")
+        );
+        let e = PlanConfig::from_json(&MINIMAL[..40], Some(Path::new("s.json")), Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("s.json:2:") && e.contains("EOF"), "{e}");
+    }
+}
