@@ -47,12 +47,22 @@ fn parse_err(path: &Path, line: usize, col: usize, message: String) -> Error {
     }
 }
 
-/// Parses demonstration CSV text; `path` is used in error messages.
-pub fn parse_demonstration(
-    text: &str,
-    path: &Path,
-    joint_names: &[String],
-) -> Result<Demonstration> {
+/// A numeric CSV table: header names and rows of finite numbers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    /// Column names from the header row, trimmed.
+    pub names: Vec<String>,
+    /// Rows, each as long as `names`.
+    pub rows: Vec<Vec<f64>>,
+    /// 1-based line number of the header (for messages).
+    pub header_line: usize,
+    /// 1-based line number of each row.
+    pub row_lines: Vec<usize>,
+}
+
+/// Parses a numeric CSV table: a header row, then rows of finite numbers with as many cells.
+/// Blank lines are skipped; a UTF-8 byte-order mark is accepted.
+pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     let mut lines = text
         .lines()
         .enumerate()
@@ -64,14 +74,83 @@ pub fn parse_demonstration(
             message: "the file is empty; expected a header row t,x,y,z,<joint names>".into(),
         });
     };
-    let header = header.trim_start_matches('\u{feff}');
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let names: Vec<String> = header
+        .trim_start_matches('\u{feff}')
+        .split(',')
+        .map(|s| s.trim().to_owned())
+        .collect();
+    let mut table = Table {
+        names,
+        rows: Vec::new(),
+        header_line: header_idx + 1,
+        row_lines: Vec::new(),
+    };
+    for (idx, line) in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != table.names.len() {
+            return Err(parse_err(
+                path,
+                idx + 1,
+                1,
+                format!(
+                    "expected {} cells like the header, found {}",
+                    table.names.len(),
+                    cells.len()
+                ),
+            ));
+        }
+        let mut row = Vec::with_capacity(cells.len());
+        let mut col = 1;
+        for (c, cell) in cells.iter().enumerate() {
+            let v: f64 = cell.trim().parse().map_err(|_| {
+                parse_err(
+                    path,
+                    idx + 1,
+                    col,
+                    format!(
+                        "column '{}': '{}' is not a number",
+                        table.names[c],
+                        cell.trim()
+                    ),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(parse_err(
+                    path,
+                    idx + 1,
+                    col,
+                    format!("column '{}': value {v} is not finite", table.names[c]),
+                ));
+            }
+            row.push(v);
+            col += cell.len() + 1;
+        }
+        table.rows.push(row);
+        table.row_lines.push(idx + 1);
+    }
+    if table.rows.is_empty() {
+        return Err(Error::Parse {
+            path: path.to_owned(),
+            position: None,
+            message: "no data rows after the header".into(),
+        });
+    }
+    Ok(table)
+}
+
+/// Parses demonstration CSV text; `path` is used in error messages.
+pub fn parse_demonstration(
+    text: &str,
+    path: &Path,
+    joint_names: &[String],
+) -> Result<Demonstration> {
+    let table = parse_table(text, path)?;
     let d = joint_names.len();
     // Column index of t, x, y, z and of each joint.
     let mut slots: Vec<Option<usize>> = vec![None; 4 + d];
     let mut col_pos = 1;
-    for (c, name) in names.iter().enumerate() {
-        let slot = match *name {
+    for (c, name) in table.names.iter().enumerate() {
+        let slot = match name.as_str() {
             "t" => Some(0),
             "x" => Some(1),
             "y" => Some(2),
@@ -81,7 +160,7 @@ pub fn parse_demonstration(
         let Some(slot) = slot else {
             return Err(parse_err(
                 path,
-                header_idx + 1,
+                table.header_line,
                 col_pos,
                 format!(
                     "unknown column '{name}'; expected t, x, y, z and the robot's active joints: {}",
@@ -92,7 +171,7 @@ pub fn parse_demonstration(
         if slots[slot].is_some() {
             return Err(parse_err(
                 path,
-                header_idx + 1,
+                table.header_line,
                 col_pos,
                 format!("column '{name}' appears twice"),
             ));
@@ -115,7 +194,7 @@ pub fn parse_demonstration(
     if !missing.is_empty() {
         return Err(parse_err(
             path,
-            header_idx + 1,
+            table.header_line,
             1,
             format!("missing column(s): {}", missing.join(", ")),
         ));
@@ -131,51 +210,14 @@ pub fn parse_demonstration(
         q: Vec::new(),
         dof: d,
     };
-    let mut cells: Vec<&str> = Vec::with_capacity(names.len());
-    let mut values = vec![0.0; names.len()];
-    for (idx, line) in lines {
-        cells.clear();
-        cells.extend(line.split(','));
-        if cells.len() != names.len() {
-            return Err(parse_err(
-                path,
-                idx + 1,
-                1,
-                format!(
-                    "expected {} cells like the header, found {}",
-                    names.len(),
-                    cells.len()
-                ),
-            ));
-        }
-        let mut col = 1;
-        for (c, cell) in cells.iter().enumerate() {
-            let v: f64 = cell.trim().parse().map_err(|_| {
-                parse_err(
-                    path,
-                    idx + 1,
-                    col,
-                    format!("column '{}': '{}' is not a number", names[c], cell.trim()),
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(parse_err(
-                    path,
-                    idx + 1,
-                    col,
-                    format!("column '{}': value {v} is not finite", names[c]),
-                ));
-            }
-            values[c] = v;
-            col += cell.len() + 1;
-        }
-        let t = values[slots[0]];
+    for (row, &line) in table.rows.iter().zip(&table.row_lines) {
+        let t = row[slots[0]];
         if let Some(&prev) = demo.t.last()
             && t <= prev
         {
             return Err(parse_err(
                 path,
-                idx + 1,
+                line,
                 1,
                 format!(
                     "column 't': {t} does not increase (previous sample is {prev}); t must be strictly increasing"
@@ -183,18 +225,8 @@ pub fn parse_demonstration(
             ));
         }
         demo.t.push(t);
-        demo.x
-            .push([values[slots[1]], values[slots[2]], values[slots[3]]]);
-        for j in 0..d {
-            demo.q.push(values[slots[4 + j]]);
-        }
-    }
-    if demo.is_empty() {
-        return Err(Error::Parse {
-            path: path.to_owned(),
-            position: None,
-            message: "no data rows after the header".into(),
-        });
+        demo.x.push([row[slots[1]], row[slots[2]], row[slots[3]]]);
+        demo.q.extend(slots[4..].iter().map(|&c| row[c]));
     }
     Ok(demo)
 }
@@ -292,7 +324,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("missing column(s): j2"), "{e}");
-        let e = parse_demonstration("t,x,y,z,j1,j2,j3\n", p, &names())
+        let e = parse_demonstration("t,x,y,z,j1,j2,j3\n0,1,2,3,4,5,6\n", p, &names())
             .unwrap_err()
             .to_string();
         assert!(

@@ -15,7 +15,7 @@
 //! - [`schedule`] and [`demos`]: the schedule schema and demonstration files;
 //! - [`ik`]: null-space IK rollouts; [`cost`]: the variational-KL cost of a rollout;
 //! - [`optim`]: PI^2 and the rollout pool (parameter vectors and costs only);
-//! - [`plan`]: Algorithm 1 end to end.
+//! - [`plan`]: Algorithm 1 end to end; [`log`]: its MCAP log.
 //!
 //! This crate is a library: it does no terminal I/O and has no exit-code policy. Errors are values
 //! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
@@ -37,6 +37,7 @@ pub mod ik;
 pub mod kinematics;
 pub mod kl;
 mod kmeans;
+pub mod log;
 pub mod optim;
 pub mod plan;
 pub mod schedule;

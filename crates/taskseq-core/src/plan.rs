@@ -551,15 +551,18 @@ pub fn plan(
     if !res.best_cost.is_finite() {
         return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
     }
-    let improved = res
+    let rose = res
         .history
         .iter()
-        .filter(|h| h.iter().skip(1).any(|&c| c < h[0]))
+        .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
         .count();
-    if improved == 0 {
+    if 2 * rose > res.history.len() {
         warnings.push(format!(
-            "PI^2 did not lower the cost in any of the {} repetitions (noise_variance = {}): with the paper weighting at this cost scale the update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); try a smaller optimizer.noise_variance (e.g. 1e-3) or weighting \"pi-bb\"",
-            o.repetitions, o.noise_variance, o.rollouts
+            "PI^2 ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); the plan uses the best Theta seen, but try a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            res.history.len(),
+            o.noise_variance,
+            o.weighting,
+            o.rollouts
         ));
     }
     if res.failed_rollouts > 0 {

@@ -1,0 +1,561 @@
+//! `taskseq`: the command-line shell around taskseq-core.
+//!
+//! It parses arguments, sets up logging and the progress bar, calls the core, writes outputs
+//! atomically and turns errors into one line and an exit code:
+//! 0 success, 2 usage error, 65 bad input content (schedule, CSV, URDF), 66 missing input file,
+//! 1 any other failure. It never panics on bad input.
+
+mod figures;
+mod output;
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use nalgebra::DMatrix;
+use serde_json::{Value, json};
+
+use taskseq_core::Error;
+use taskseq_core::demos::{expand_patterns, parse_table};
+use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::plan::{PlanOptions, plan};
+use taskseq_core::schedule::PlanConfig;
+
+/// Exit code for bad input content (sysexits EX_DATAERR).
+const EXIT_DATA: u8 = 65;
+/// Exit code for a missing input file (sysexits EX_NOINPUT).
+const EXIT_NOINPUT: u8 = 66;
+
+#[derive(Parser)]
+#[command(
+    name = "taskseq",
+    version,
+    about = "Learn several tasks from demonstrations and sequence them on a redundant robot arm",
+    long_about = "Learn several tasks from demonstrations and perform them one after another, imitating both the \
+Cartesian path and the joint posture (Duan et al., IROS 2019).\n\n\
+Start with the shipped iCub example:\n  taskseq plan --schedule assets/icub/pick_and_clean.json\n\n\
+Exit codes: 0 success, 2 usage error, 65 bad input content (schedule, CSV, URDF), 66 missing input file, 1 other failure."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+    /// Only print errors.
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Print debug information.
+    #[arg(short, long, global = true)]
+    verbose: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Optimize a multi-task plan from a schedule file and write its log, trajectory, summary and figures.
+    #[command(
+        long_about = "Runs Algorithm 1: fits a GMM per task and space, regresses the references, blends them by the \
+activation schedule, and optimizes the null-space motion with PI^2.\n\n\
+Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (open it in Foxglove), trajectory.csv \
+(t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost}.svg. \
+Nothing is left in DIR when the run fails.\n\n\
+Example:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json"
+    )]
+    Plan {
+        /// Schedule file (JSON); paths inside it are relative to its folder.
+        #[arg(long, value_name = "FILE")]
+        schedule: PathBuf,
+        /// Output folder [default: taskseq-out/<schedule file stem>].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Rollout threads [default: all cores]; results do not depend on it.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
+        threads: Option<u64>,
+        /// Override optimizer.seed.
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// Also print summary.json on stdout (and nothing else there).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Fit a full-covariance GMM to demonstration CSV files and print or save it as JSON.
+    #[command(
+        long_about = "Fits p(t, s) with s = x, y, z (--space cartesian) or the joint columns (--space joint) of the \
+demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demos/cleaning/*.csv' --space joint --components 5"
+    )]
+    Fit {
+        /// Demonstration files or glob patterns (quote them).
+        #[arg(long, value_name = "GLOB", num_args = 1.., required = true)]
+        demos: Vec<String>,
+        /// Which columns to model next to t.
+        #[arg(long, value_enum)]
+        space: Space,
+        /// Number of components H.
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+        components: u64,
+        /// Initialization: time, kmeans, k-means++, random or random_from_data.
+        #[arg(long, default_value = "time")]
+        init: String,
+        /// Covariance regularization.
+        #[arg(long, default_value_t = 1e-6)]
+        reg_covar: f64,
+        /// Seed of the random initializations.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write the model here instead of printing it.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+    /// Forward kinematics and Jacobians of a URDF chain at one configuration, as JSON.
+    #[command(
+        long_about = "Prints joint_names, position (3), rotation (3 x 3), jacobian (3 x d) and jacobian_full \
+(6 x d, rows [linear; angular]) in the base frame.\n\nExample:\n  taskseq fk --urdf assets/icub/model.urdf --base chest --tip r_hand --q 0,0.3,0,0.5,0,0,0"
+    )]
+    Fk {
+        /// URDF file.
+        #[arg(long, value_name = "FILE")]
+        urdf: PathBuf,
+        /// Base link.
+        #[arg(long)]
+        base: String,
+        /// Tip link.
+        #[arg(long)]
+        tip: String,
+        /// Joint values, comma-separated, in chain order.
+        #[arg(long, value_name = "V1,V2,...", allow_hyphen_values = true)]
+        q: String,
+    },
+    /// Summarize an MCAP log: channels, schemas, message counts, time range, metadata.
+    Inspect {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Space {
+    /// x, y, z.
+    Cartesian,
+    /// Every column other than t, x, y, z.
+    Joint,
+}
+
+/// A failure with its exit code.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+impl From<Error> for Failure {
+    fn from(e: Error) -> Self {
+        let code = if e.is_missing_file() {
+            EXIT_NOINPUT
+        } else if e.is_bad_input() {
+            EXIT_DATA
+        } else {
+            1
+        };
+        Failure {
+            code,
+            message: e.to_string(),
+        }
+    }
+}
+
+fn runtime(message: impl Into<String>) -> Failure {
+    Failure {
+        code: 1,
+        message: message.into(),
+    }
+}
+
+fn init_logging(quiet: bool, verbose: bool) {
+    let level = if quiet {
+        tracing::Level::ERROR
+    } else if verbose {
+        tracing::Level::DEBUG
+    } else {
+        tracing::Level::INFO
+    };
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_max_level(level)
+        .with_target(false)
+        .without_time()
+        .try_init();
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    init_logging(cli.quiet, cli.verbose);
+    let result = match cli.command {
+        Command::Plan {
+            schedule,
+            out,
+            threads,
+            seed,
+            json,
+        } => cmd_plan(&schedule, out, threads, seed, json, cli.quiet),
+        Command::Fit {
+            demos,
+            space,
+            components,
+            init,
+            reg_covar,
+            seed,
+            out,
+        } => cmd_fit(
+            &demos,
+            space,
+            components as usize,
+            &init,
+            reg_covar,
+            seed,
+            out,
+        ),
+        Command::Fk { urdf, base, tip, q } => cmd_fk(&urdf, &base, &tip, &q),
+        Command::Inspect { file, json } => cmd_inspect(&file, json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", f.message);
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+fn print_json(v: &Value) -> Result<(), Failure> {
+    let text =
+        serde_json::to_string_pretty(v).map_err(|e| runtime(format!("encoding JSON: {e}")))?;
+    println!("{text}");
+    Ok(())
+}
+
+fn cmd_plan(
+    schedule: &Path,
+    out: Option<PathBuf>,
+    threads: Option<u64>,
+    seed: Option<u64>,
+    json: bool,
+    quiet: bool,
+) -> Result<(), Failure> {
+    let cfg = PlanConfig::from_file(schedule)?;
+    let stem = schedule
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "plan".into());
+    let out = out.unwrap_or_else(|| PathBuf::from("taskseq-out").join(stem));
+    // Fail fast on an unusable output folder, before the (possibly long) plan.
+    let staging = output::Staging::new(&out)?;
+    tracing::info!(
+        "planning {} task(s) from {}",
+        cfg.tasks.len(),
+        schedule.display()
+    );
+    let total = (cfg.optimizer.repetitions * cfg.optimizer.updates) as u64;
+    let bar = if quiet || !std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(total);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} PI2 [{bar:30}] {pos}/{len} updates, {msg} ({elapsed}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b
+    };
+    let options = PlanOptions {
+        threads: threads.map(|t| t as usize).unwrap_or(0),
+        seed,
+    };
+    let result = plan(&cfg, &options, &|p| {
+        bar.set_position((p.repetition * cfg.optimizer.updates + p.update) as u64);
+        bar.set_message(format!(
+            "repetition {} cost {:.1}",
+            p.repetition + 1,
+            p.cost
+        ));
+    });
+    bar.finish_and_clear();
+    let result = result?;
+    for w in &result.warnings {
+        tracing::warn!("{w}");
+    }
+    let summary = serde_json::to_value(result.summary())
+        .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
+    staging.write_all(&result, &summary)?;
+    staging.commit()?;
+    tracing::info!(
+        "cost {:.1} -> {:.1} (best: repetition {}, update {}); tracking error {:.2} mm; {} joint-limit violation(s); wrote {}",
+        result.cost_initial,
+        result.cost_final,
+        result.best_repetition + 1,
+        result.best_update,
+        result.tracking_error_max * 1e3,
+        result.limits.count,
+        out.display()
+    );
+    if json {
+        print_json(&summary)?;
+    }
+    Ok(())
+}
+
+fn cmd_fit(
+    patterns: &[String],
+    space: Space,
+    components: usize,
+    init: &str,
+    reg_covar: f64,
+    seed: u64,
+    out: Option<PathBuf>,
+) -> Result<(), Failure> {
+    let init = InitMethod::parse(init)?;
+    let files = expand_patterns(patterns, Path::new("."), "--demos")?;
+    let mut columns: Option<Vec<String>> = None;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).map_err(|source| Error::Io {
+            path: f.clone(),
+            source,
+        })?;
+        let table = parse_table(&text, f)?;
+        let wanted: Vec<String> = match space {
+            Space::Cartesian => vec!["t".into(), "x".into(), "y".into(), "z".into()],
+            Space::Joint => std::iter::once("t".to_owned())
+                .chain(
+                    table
+                        .names
+                        .iter()
+                        .filter(|n| !["t", "x", "y", "z"].contains(&n.as_str()))
+                        .cloned(),
+                )
+                .collect(),
+        };
+        let idx: Vec<usize> = wanted
+            .iter()
+            .map(|w| {
+                table
+                    .names
+                    .iter()
+                    .position(|n| n == w)
+                    .ok_or_else(|| Error::Parse {
+                        path: f.clone(),
+                        position: Some((table.header_line, 1)),
+                        message: format!("missing column '{w}'"),
+                    })
+            })
+            .collect::<Result<_, _>>()?;
+        match &columns {
+            None => columns = Some(wanted.clone()),
+            Some(c) if *c != wanted => {
+                return Err(Error::Parse {
+                    path: f.clone(),
+                    position: Some((table.header_line, 1)),
+                    message: format!(
+                        "columns {} differ from the first file's {}",
+                        wanted.join(","),
+                        c.join(",")
+                    ),
+                }
+                .into());
+            }
+            _ => {}
+        }
+        rows.extend(
+            table
+                .rows
+                .iter()
+                .map(|r| idx.iter().map(|&i| r[i]).collect::<Vec<f64>>()),
+        );
+    }
+    let columns = columns.unwrap_or_default();
+    let x = DMatrix::from_fn(rows.len(), columns.len(), |i, j| rows[i][j]);
+    let cfg = GmmConfig {
+        n_components: components,
+        init,
+        reg_covar,
+        seed,
+        ..Default::default()
+    };
+    let g = Gmm::fit(&x, &cfg)?;
+    let mat = |m: &DMatrix<f64>| -> Value {
+        Value::Array(
+            (0..m.nrows())
+                .map(|i| json!((0..m.ncols()).map(|j| m[(i, j)]).collect::<Vec<_>>()))
+                .collect(),
+        )
+    };
+    let model = json!({
+        "columns": columns,
+        "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+        "n_samples": rows.len(),
+        "weights": g.weights().as_slice(),
+        "means": mat(g.means()),
+        "covariances": g.covariances().iter().map(mat).collect::<Vec<_>>(),
+        "n_iter": g.n_iter(),
+        "converged": g.converged(),
+        "score": g.score(&x)?,
+        "bic": g.bic(&x)?,
+        "aic": g.aic(&x)?,
+    });
+    match out {
+        Some(path) => {
+            let text = serde_json::to_string_pretty(&model)
+                .map_err(|e| runtime(format!("encoding JSON: {e}")))?;
+            output::write_file_atomic(&path, text.as_bytes())?;
+            tracing::info!(
+                "fitted {} components on {} samples from {} file(s); wrote {}",
+                components,
+                rows.len(),
+                files.len(),
+                path.display()
+            );
+            Ok(())
+        }
+        None => print_json(&model),
+    }
+}
+
+fn cmd_fk(urdf: &Path, base: &str, tip: &str, q: &str) -> Result<(), Failure> {
+    let chain = Chain::from_urdf_file(urdf, base, tip, &ChainOptions::default())?;
+    let values: Vec<f64> = q
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .enumerate()
+        .map(|(i, s)| {
+            s.trim().parse::<f64>().map_err(|_| Failure {
+                code: 2,
+                message: format!("--q: value {} ('{}') is not a number", i + 1, s.trim()),
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let mut ws = chain.workspace();
+    chain.fk_jacobian(&values, &mut ws).map_err(|e| Failure {
+        code: 2,
+        message: format!("--q: {e}"),
+    })?;
+    let rows = |m: &dyn Fn(usize, usize) -> f64, r: usize, c: usize| -> Value {
+        Value::Array(
+            (0..r)
+                .map(|i| json!((0..c).map(|j| m(i, j)).collect::<Vec<_>>()))
+                .collect(),
+        )
+    };
+    let d = chain.dof();
+    let full = ws.jacobian_full();
+    print_json(&json!({
+        "joint_names": chain.joint_names(),
+        "position": ws.position.as_slice(),
+        "rotation": rows(&|i, j| ws.rotation[(i, j)], 3, 3),
+        "jacobian": rows(&|i, j| ws.jacobian[(i, j)], 3, d),
+        "jacobian_full": rows(&|i, j| full[(i, j)], 6, d),
+    }))
+}
+
+fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
+    let bytes = std::fs::read(file).map_err(|source| Error::Io {
+        path: file.to_owned(),
+        source,
+    })?;
+    let bad = |m: String| Failure {
+        code: EXIT_DATA,
+        message: format!("{}: {m}", file.display()),
+    };
+    let summary = mcap::Summary::read(&bytes)
+        .map_err(|e| bad(format!("not a readable MCAP file ({e})")))?
+        .ok_or_else(|| bad("the MCAP file has no summary section".into()))?;
+    let stats = summary
+        .stats
+        .clone()
+        .ok_or_else(|| bad("the MCAP file has no statistics record".into()))?;
+    let mut channels: Vec<_> = summary.channels.values().collect();
+    channels.sort_by_key(|c| c.id);
+    let mut schemas: Vec<_> = summary.schemas.values().collect();
+    schemas.sort_by_key(|s| s.id);
+    let mut metadata = Vec::new();
+    for idx in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&bytes, idx)
+            .map_err(|e| bad(format!("reading metadata '{}': {e}", idx.name)))?;
+        metadata.push(m);
+    }
+    let report = json!({
+        "file": file.display().to_string(),
+        "message_count": stats.message_count,
+        "start_time_ns": stats.message_start_time,
+        "end_time_ns": stats.message_end_time,
+        "duration_s": (stats.message_end_time.saturating_sub(stats.message_start_time)) as f64 * 1e-9,
+        "chunks": stats.chunk_count,
+        "channels": channels.iter().map(|c| json!({
+            "id": c.id,
+            "topic": c.topic,
+            "schema": c.schema.as_ref().map(|s| s.name.clone()),
+            "message_encoding": c.message_encoding,
+            "messages": stats.channel_message_counts.get(&c.id).copied().unwrap_or(0),
+        })).collect::<Vec<_>>(),
+        "schemas": schemas.iter().map(|s| json!({"id": s.id, "name": s.name, "encoding": s.encoding, "bytes": s.data.len()})).collect::<Vec<_>>(),
+        "metadata": metadata.iter().map(|m| json!({"name": m.name, "entries": m.metadata})).collect::<Vec<_>>(),
+    });
+    if as_json {
+        return print_json(&report);
+    }
+    println!("{}", file.display());
+    println!(
+        "  messages: {} in {} chunk(s)",
+        stats.message_count, stats.chunk_count
+    );
+    println!(
+        "  time: {:.3} s .. {:.3} s",
+        stats.message_start_time as f64 * 1e-9,
+        stats.message_end_time as f64 * 1e-9
+    );
+    println!("  channels:");
+    for c in &channels {
+        println!(
+            "    {:<32} {:<30} {:>7} msgs",
+            c.topic,
+            c.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("-"),
+            stats
+                .channel_message_counts
+                .get(&c.id)
+                .copied()
+                .unwrap_or(0)
+        );
+    }
+    println!(
+        "  schemas: {}",
+        schemas
+            .iter()
+            .map(|s| s.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for m in &metadata {
+        println!("  metadata '{}':", m.name);
+        for (k, v) in &m.metadata {
+            let shown: String = if v.chars().count() > 60 {
+                format!(
+                    "{}... ({} bytes)",
+                    v.chars().take(60).collect::<String>(),
+                    v.len()
+                )
+            } else {
+                v.clone()
+            };
+            println!("    {k}: {shown}");
+        }
+    }
+    Ok(())
+}

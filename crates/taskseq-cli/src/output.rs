@@ -1,0 +1,139 @@
+//! Writing a plan's outputs atomically: everything goes into a hidden staging folder beside the
+//! target, which replaces the target only once every file is complete. On any failure (including
+//! a full disk) the staging folder is removed, so the target is either the old one or the new one.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use taskseq_core::plan::PlanResult;
+
+use crate::{Failure, figures, runtime};
+
+fn io_fail(what: &str, path: &Path, e: std::io::Error) -> Failure {
+    runtime(format!("{what} {}: {e}", path.display()))
+}
+
+/// A staging folder for the outputs of one run.
+pub struct Staging {
+    target: PathBuf,
+    tmp: PathBuf,
+    committed: bool,
+}
+
+fn sibling(target: &Path, tag: &str) -> PathBuf {
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    target.with_file_name(format!(".{name}.{tag}-{}", std::process::id()))
+}
+
+impl Staging {
+    /// Creates the staging folder beside `target` (and `target`'s parents).
+    pub fn new(target: &Path) -> Result<Self, Failure> {
+        let target = if target.file_name().is_none() {
+            target.join(".")
+        } else {
+            target.to_owned()
+        };
+        if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| io_fail("cannot create the output folder", parent, e))?;
+        }
+        let tmp = sibling(&target, "tmp");
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(tmp.join("figures"))
+            .map_err(|e| io_fail("cannot write into the output folder", &tmp, e))?;
+        Ok(Staging {
+            target,
+            tmp,
+            committed: false,
+        })
+    }
+
+    fn file(&self, rel: &str, bytes: &[u8]) -> Result<(), Failure> {
+        let path = self.tmp.join(rel);
+        let mut f = std::fs::File::create(&path).map_err(|e| io_fail("cannot create", &path, e))?;
+        f.write_all(bytes)
+            .map_err(|e| io_fail("cannot write", &path, e))?;
+        f.sync_all().map_err(|e| io_fail("cannot write", &path, e))
+    }
+
+    /// Writes plan.mcap, trajectory.csv, summary.json and the figures into the staging folder.
+    pub fn write_all(&self, result: &PlanResult, summary: &Value) -> Result<(), Failure> {
+        let mcap_path = self.tmp.join("plan.mcap");
+        let file = std::fs::File::create(&mcap_path)
+            .map_err(|e| io_fail("cannot create", &mcap_path, e))?;
+        let w = taskseq_core::log::write_mcap(result, std::io::BufWriter::new(file))
+            .map_err(|e| runtime(format!("{}: {e}", mcap_path.display())))?;
+        let file = w
+            .into_inner()
+            .map_err(|e| io_fail("cannot write", &mcap_path, e.into_error()))?;
+        file.sync_all()
+            .map_err(|e| io_fail("cannot write", &mcap_path, e))?;
+        self.file(
+            "trajectory.csv",
+            taskseq_core::log::trajectory_csv(result).as_bytes(),
+        )?;
+        let text = serde_json::to_string_pretty(summary)
+            .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
+        self.file("summary.json", text.as_bytes())?;
+        for (name, svg) in
+            figures::all(result).map_err(|e| runtime(format!("drawing the figures: {e}")))?
+        {
+            self.file(&format!("figures/{name}"), svg.as_bytes())?;
+        }
+        Ok(())
+    }
+
+    /// Moves the staging folder into place, replacing an earlier output folder.
+    pub fn commit(mut self) -> Result<(), Failure> {
+        let old = sibling(&self.target, "old");
+        let had_old = self.target.exists();
+        if had_old {
+            let _ = std::fs::remove_dir_all(&old);
+            std::fs::rename(&self.target, &old)
+                .map_err(|e| io_fail("cannot replace", &self.target, e))?;
+        }
+        if let Err(e) = std::fs::rename(&self.tmp, &self.target) {
+            if had_old {
+                let _ = std::fs::rename(&old, &self.target);
+            }
+            return Err(io_fail("cannot move the outputs into", &self.target, e));
+        }
+        self.committed = true;
+        if had_old {
+            let _ = std::fs::remove_dir_all(&old);
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// Writes one file atomically (a temporary file beside it, then a rename).
+pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| io_fail("cannot create the folder", parent, e))?;
+    }
+    let tmp = sibling(path, "tmp");
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io_fail("cannot write", path, e));
+    }
+    Ok(())
+}

@@ -1,0 +1,284 @@
+//! The MCAP log of a plan ([`write_mcap`]), shared by the CLI and the Python package.
+//!
+//! JSON messages with JSON Schema schemas, zstd-compressed chunks, summary, statistics and
+//! indexes. Log time is plan time in nanoseconds (`round(t_n * 1e9)`), non-decreasing per channel.
+//! Channels (a contract: extend, never rename):
+//!
+//! | topic | schema | content |
+//! | --- | --- | --- |
+//! | `/robot_description` | `taskseq.RobotDescription` | URDF text in `data`, once at t = 0 |
+//! | `/tf` | `foxglove.FrameTransforms` | `world` -> base, then parent -> child link for each chain joint, per step |
+//! | `/joint_states` | `foxglove.JointStates` | q* per step |
+//! | `/joint_states/ik` | `foxglove.JointStates` | the plain IK plan (Theta = 0) per step |
+//! | `/cartesian/blended` | `taskseq.GaussianStamped` | blended mean and covariance per step |
+//! | `/cartesian/achieved` | `foxglove.PoseInFrame` | FK(q*) per step, in the base frame |
+//! | `/reference/cartesian/<task>` | `taskseq.GaussianStamped` | the task's Cartesian GMR per step |
+//! | `/reference/joints/<task>` | `taskseq.JointGaussianStamped` | the task's joint GMR per step |
+//! | `/activation` | `taskseq.Activation` | `[{task, value}]` per step |
+//! | `/optimizer/cost` | `taskseq.OptimizerCost` | one per (repetition, update), stamped 1 ms apart in that order |
+//!
+//! A metadata record `taskseq` holds the version, seed, thread count and schedule text.
+//! The output is deterministic: compression is single-threaded and no wall-clock value is logged.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+use serde_json::{Value, json};
+
+use crate::error::{Error, Result};
+use crate::plan::PlanResult;
+
+/// Schema texts: (name, JSON Schema).
+pub const SCHEMAS: [(&str, &str); 8] = [
+    (
+        "foxglove.FrameTransforms",
+        include_str!("log_schemas/foxglove.FrameTransforms.json"),
+    ),
+    (
+        "foxglove.JointStates",
+        include_str!("log_schemas/foxglove.JointStates.json"),
+    ),
+    (
+        "foxglove.PoseInFrame",
+        include_str!("log_schemas/foxglove.PoseInFrame.json"),
+    ),
+    (
+        "taskseq.GaussianStamped",
+        include_str!("log_schemas/taskseq.GaussianStamped.json"),
+    ),
+    (
+        "taskseq.JointGaussianStamped",
+        include_str!("log_schemas/taskseq.JointGaussianStamped.json"),
+    ),
+    (
+        "taskseq.Activation",
+        include_str!("log_schemas/taskseq.Activation.json"),
+    ),
+    (
+        "taskseq.OptimizerCost",
+        include_str!("log_schemas/taskseq.OptimizerCost.json"),
+    ),
+    (
+        "taskseq.RobotDescription",
+        include_str!("log_schemas/taskseq.RobotDescription.json"),
+    ),
+];
+
+fn mcap_err(e: mcap::McapError) -> Error {
+    Error::Runtime(format!("writing MCAP: {e}"))
+}
+
+fn stamp(ns: u64) -> Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn quat(r: &Matrix3<f64>) -> Value {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    json!({"x": q.i, "y": q.j, "z": q.k, "w": q.w})
+}
+
+fn row_major3(m: &Matrix3<f64>) -> Vec<f64> {
+    (0..3)
+        .flat_map(|i| (0..3).map(move |j| m[(i, j)]))
+        .collect()
+}
+
+struct Log<W: Write + Seek> {
+    w: mcap::Writer<W>,
+    schema_ids: BTreeMap<&'static str, u16>,
+    sequence: BTreeMap<u16, u32>,
+}
+
+impl<W: Write + Seek> Log<W> {
+    fn channel(&mut self, topic: &str, schema: &str) -> Result<u16> {
+        let sid = self.schema_ids[schema];
+        self.w
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(mcap_err)
+    }
+    fn write(&mut self, channel: u16, log_time: u64, msg: &Value) -> Result<()> {
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time,
+            publish_time: log_time,
+        };
+        let data = serde_json::to_vec(msg)
+            .map_err(|e| Error::Runtime(format!("encoding a message: {e}")))?;
+        self.w
+            .write_to_known_channel(&header, &data)
+            .map_err(mcap_err)
+    }
+}
+
+/// Writes the MCAP log of `plan` to `w` (any `Write + Seek`: a file, a `Cursor<Vec<u8>>`).
+pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
+    let options = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .use_chunks(true)
+        .emit_summary_records(true)
+        .emit_message_indexes(true)
+        .emit_chunk_indexes(true)
+        .emit_statistics(true)
+        .profile("")
+        .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
+    let writer = options.create(w).map_err(mcap_err)?;
+    let mut log = Log {
+        w: writer,
+        schema_ids: BTreeMap::new(),
+        sequence: BTreeMap::new(),
+    };
+    for (name, text) in SCHEMAS {
+        let id = log
+            .w
+            .add_schema(name, "jsonschema", text.as_bytes())
+            .map_err(mcap_err)?;
+        log.schema_ids.insert(name, id);
+    }
+    let chain = &plan.chain;
+    let names = chain.joint_names().to_vec();
+    let d = chain.dof();
+    let base = chain.base().to_owned();
+    let times_ns: Vec<u64> = plan.t.iter().map(|t| (t * 1e9).round() as u64).collect();
+
+    let c_robot = log.channel("/robot_description", "taskseq.RobotDescription")?;
+    log.write(
+        c_robot,
+        0,
+        &json!({"timestamp": stamp(0), "data": plan.urdf_text}),
+    )?;
+
+    let c_tf = log.channel("/tf", "foxglove.FrameTransforms")?;
+    let c_js = log.channel("/joint_states", "foxglove.JointStates")?;
+    let c_js_ik = log.channel("/joint_states/ik", "foxglove.JointStates")?;
+    let c_blend = log.channel("/cartesian/blended", "taskseq.GaussianStamped")?;
+    let c_ach = log.channel("/cartesian/achieved", "foxglove.PoseInFrame")?;
+    let c_ref_x: Vec<u16> = plan
+        .tasks
+        .iter()
+        .map(|t| {
+            log.channel(
+                &format!("/reference/cartesian/{}", t.name),
+                "taskseq.GaussianStamped",
+            )
+        })
+        .collect::<Result<_>>()?;
+    let c_ref_q: Vec<u16> = plan
+        .tasks
+        .iter()
+        .map(|t| {
+            log.channel(
+                &format!("/reference/joints/{}", t.name),
+                "taskseq.JointGaussianStamped",
+            )
+        })
+        .collect::<Result<_>>()?;
+    let c_act = log.channel("/activation", "taskseq.Activation")?;
+    let c_cost = log.channel("/optimizer/cost", "taskseq.OptimizerCost")?;
+
+    let mut kin = chain.workspace();
+    for (n, &ns) in times_ns.iter().enumerate() {
+        let ts = stamp(ns);
+        let q = plan.q_row(n);
+        // /tf: world -> base, then each joint of the path.
+        let mut transforms = vec![json!({
+            "timestamp": ts, "parent_frame_id": "world", "child_frame_id": base,
+            "translation": {"x": 0.0, "y": 0.0, "z": 0.0}, "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+        })];
+        for (info, tr) in chain.path().iter().zip(chain.link_transforms(q)) {
+            transforms.push(json!({
+                "timestamp": ts, "parent_frame_id": info.parent, "child_frame_id": info.child,
+                "translation": {"x": tr.p[0], "y": tr.p[1], "z": tr.p[2]}, "rotation": quat(&tr.r)
+            }));
+        }
+        log.write(c_tf, ns, &json!({"transforms": transforms}))?;
+        let joints = |row: &[f64]| -> Value {
+            Value::Array(
+                names
+                    .iter()
+                    .zip(row)
+                    .map(|(name, v)| json!({"name": name, "position": v}))
+                    .collect(),
+            )
+        };
+        log.write(c_js, ns, &json!({"timestamp": ts, "joints": joints(q)}))?;
+        log.write(
+            c_js_ik,
+            ns,
+            &json!({"timestamp": ts, "joints": joints(&plan.q_ik[n * d..(n + 1) * d])}),
+        )?;
+        let m = &plan.x_ref[n];
+        log.write(c_blend, ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&plan.x_ref_cov[n])}))?;
+        chain.fk_unchecked(q, &mut kin);
+        let p = kin.position;
+        log.write(c_ach, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
+        for (k, task) in plan.tasks.iter().enumerate() {
+            let m = &task.x_mean[n];
+            log.write(c_ref_x[k], ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&task.x_cov[n])}))?;
+            let qc = &task.q_cov[n];
+            let cov: Vec<f64> = (0..d)
+                .flat_map(|i| (0..d).map(move |j| qc[(i, j)]))
+                .collect();
+            log.write(c_ref_q[k], ns, &json!({"timestamp": ts, "names": names, "mean": task.q_mean[n].as_slice(), "covariance": cov}))?;
+        }
+        let weights: Vec<Value> = plan
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(k, t)| json!({"task": t.name, "value": plan.activations[(n, k)]}))
+            .collect();
+        log.write(c_act, ns, &json!({"timestamp": ts, "weights": weights}))?;
+    }
+    let mut k: u64 = 0;
+    for (rep, hist) in plan.cost_history.iter().enumerate() {
+        for (update, cost) in hist.iter().enumerate() {
+            let ns = k * 1_000_000;
+            log.write(
+                c_cost,
+                ns,
+                &json!({"timestamp": stamp(ns), "repetition": rep, "update": update, "cost": cost}),
+            )?;
+            k += 1;
+        }
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
+    meta.insert("seed".to_owned(), plan.seed.to_string());
+    meta.insert("threads".to_owned(), plan.threads.to_string());
+    meta.insert("schedule".to_owned(), plan.schedule_json.clone());
+    log.w
+        .write_metadata(&mcap::records::Metadata {
+            name: "taskseq".into(),
+            metadata: meta,
+        })
+        .map_err(mcap_err)?;
+    log.w.finish().map_err(mcap_err)?;
+    Ok(log.w.into_inner())
+}
+
+/// The trajectory CSV of a plan: header `t,<joint names in chain order>,x,y,z,ref_x,ref_y,ref_z`
+/// (x, y, z = FK(q*); ref = the blended mean), one row per grid point, shortest round-trip floats.
+pub fn trajectory_csv(plan: &PlanResult) -> String {
+    let names = plan.chain.joint_names();
+    let mut out = String::with_capacity(plan.n_steps() * (names.len() + 7) * 20);
+    out.push_str("t,");
+    out.push_str(&names.join(","));
+    out.push_str(",x,y,z,ref_x,ref_y,ref_z\n");
+    for n in 0..plan.n_steps() {
+        out.push_str(&plan.t[n].to_string());
+        for v in plan.q_row(n) {
+            out.push(',');
+            out.push_str(&v.to_string());
+        }
+        for v in plan.x[n].iter().chain(plan.x_ref[n].iter()) {
+            out.push(',');
+            out.push_str(&v.to_string());
+        }
+        out.push('\n');
+    }
+    out
+}
