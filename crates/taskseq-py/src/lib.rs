@@ -478,6 +478,202 @@ impl Robot {
     }
 }
 
+/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// The result of `taskseq.plan` (see `taskseq.PlanResult`).
+#[pyclass(frozen, module = "taskseq._taskseq")]
+struct PlanResult {
+    inner: taskseq_core::plan::PlanResult,
+}
+
+fn rows_of(flat: &[f64], n: usize, d: usize) -> Array2<f64> {
+    Array2::from_shape_fn((n, d), |(i, j)| flat[i * d + j])
+}
+
+#[pymethods]
+impl PlanResult {
+    /// Grid times (N,).
+    #[getter]
+    fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        arr1(&self.inner.t).into_pyarray(py)
+    }
+    /// Optimized joint trajectory q* (N, d).
+    #[getter]
+    fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.inner.q, self.inner.n_steps(), self.inner.dof()).into_pyarray(py)
+    }
+    /// Plain IK trajectory, Theta = 0 (N, d).
+    #[getter]
+    fn q_ik<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.inner.q_ik, self.inner.n_steps(), self.inner.dof()).into_pyarray(py)
+    }
+    /// FK(q*) (N, 3).
+    #[getter]
+    fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| self.inner.x[n][a])
+            .into_pyarray(py)
+    }
+    /// Blended Cartesian mean (N, 3).
+    #[getter]
+    fn x_ref<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| self.inner.x_ref[n][a])
+            .into_pyarray(py)
+    }
+    /// Blended Cartesian covariance (N, 3, 3).
+    #[getter]
+    fn x_ref_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        Array3::from_shape_fn((self.inner.n_steps(), 3, 3), |(n, a, b)| {
+            self.inner.x_ref_cov[n][(a, b)]
+        })
+        .into_pyarray(py)
+    }
+    /// Activations (N, K), rows sum to 1.
+    #[getter]
+    fn activations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        arr2(&self.inner.activations).into_pyarray(py)
+    }
+    /// Noise-free cost (repetitions, updates + 1); NaN after an early stop.
+    #[getter]
+    fn cost_history<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let h = &self.inner.cost_history;
+        let cols = h.iter().map(Vec::len).max().unwrap_or(0);
+        Array2::from_shape_fn((h.len(), cols), |(r, u)| {
+            h[r].get(u).copied().unwrap_or(f64::NAN)
+        })
+        .into_pyarray(py)
+    }
+    /// J_KL of Theta = 0.
+    #[getter]
+    fn cost_initial(&self) -> f64 {
+        self.inner.cost_initial
+    }
+    /// J_KL of the returned plan (the best Theta seen).
+    #[getter]
+    fn cost_final(&self) -> f64 {
+        self.inner.cost_final
+    }
+    /// max_n |FK(q*_n) - x_ref_n| in metres.
+    #[getter]
+    fn tracking_error_max(&self) -> f64 {
+        self.inner.tracking_error_max
+    }
+    /// Best Theta (O, d).
+    #[getter]
+    fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.inner.theta, self.inner.n_basis, self.inner.dof()).into_pyarray(py)
+    }
+    /// Active joint names, chain order.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.chain.joint_names().to_vec()
+    }
+    /// Task names, schedule order.
+    #[getter]
+    fn task_names(&self) -> Vec<String> {
+        self.inner.tasks.iter().map(|t| t.name.clone()).collect()
+    }
+    /// Per-task references: {name: {"x_mean" (N,3), "x_cov" (N,3,3), "q_mean" (N,d), "q_cov" (N,d,d)}}.
+    fn task_references<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let out = PyDict::new(py);
+        let (n, d) = (self.inner.n_steps(), self.inner.dof());
+        for t in &self.inner.tasks {
+            let r = PyDict::new(py);
+            r.set_item(
+                "x_mean",
+                Array2::from_shape_fn((n, 3), |(i, a)| t.x_mean[i][a]).into_pyarray(py),
+            )?;
+            r.set_item(
+                "x_cov",
+                Array3::from_shape_fn((n, 3, 3), |(i, a, b)| t.x_cov[i][(a, b)]).into_pyarray(py),
+            )?;
+            r.set_item(
+                "q_mean",
+                Array2::from_shape_fn((n, d), |(i, a)| t.q_mean[i][a]).into_pyarray(py),
+            )?;
+            r.set_item(
+                "q_cov",
+                Array3::from_shape_fn((n, d, d), |(i, a, b)| t.q_cov[i][(a, b)]).into_pyarray(py),
+            )?;
+            out.set_item(&t.name, r)?;
+        }
+        Ok(out)
+    }
+    /// The summary as JSON text (the CLI's summary.json).
+    fn summary_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.inner.summary())
+            .map_err(|e| TaskseqError::new_err(format!("encoding the summary: {e}")))
+    }
+    /// Writes the MCAP log (the CLI's plan.mcap) to `path`, atomically.
+    fn write_mcap(&self, py: Python<'_>, path: std::path::PathBuf) -> PyResult<()> {
+        let bytes = py
+            .detach(|| taskseq_core::log::write_mcap(&self.inner, std::io::Cursor::new(Vec::new())))
+            .map_err(core_err)?
+            .into_inner();
+        write_atomic(&path, &bytes)
+            .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))
+    }
+    /// Writes the trajectory CSV (the CLI's trajectory.csv) to `path`, atomically.
+    fn write_csv(&self, path: std::path::PathBuf) -> PyResult<()> {
+        let text = taskseq_core::log::trajectory_csv(&self.inner);
+        write_atomic(&path, text.as_bytes())
+            .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "PlanResult(tasks={:?}, dof={}, n_steps={}, cost_initial={:.1}, cost_final={:.1}, tracking_error_max={:.2e})",
+            self.task_names(),
+            self.inner.dof(),
+            self.inner.n_steps(),
+            self.inner.cost_initial,
+            self.inner.cost_final,
+            self.inner.tracking_error_max
+        )
+    }
+}
+
+/// Runs the planner. `schedule_json` is the schedule text; `path` is the schedule file (None for a
+/// dict) and `base_dir` where relative paths resolve.
+#[pyfunction]
+#[pyo3(signature = (schedule_json, path, base_dir, threads=None, seed=None))]
+fn plan(
+    py: Python<'_>,
+    schedule_json: &str,
+    path: Option<std::path::PathBuf>,
+    base_dir: std::path::PathBuf,
+    threads: Option<usize>,
+    seed: Option<u64>,
+) -> PyResult<PlanResult> {
+    let cfg =
+        taskseq_core::schedule::PlanConfig::from_json(schedule_json, path.as_deref(), &base_dir)
+            .map_err(core_err)?;
+    let options = taskseq_core::plan::PlanOptions {
+        threads: threads.unwrap_or(0),
+        seed,
+    };
+    let inner = py
+        .detach(|| taskseq_core::plan::plan(&cfg, &options, &|_| {}))
+        .map_err(core_err)?;
+    Ok(PlanResult { inner })
+}
+
 /// The compiled core of the `taskseq` Python package.
 #[pymodule]
 fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -492,5 +688,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kl_gaussian, m)?)?;
     m.add_function(wrap_pyfunction!(kl_variational, m)?)?;
     m.add_class::<Robot>()?;
+    m.add_class::<PlanResult>()?;
+    m.add_function(wrap_pyfunction!(plan, m)?)?;
     Ok(())
 }

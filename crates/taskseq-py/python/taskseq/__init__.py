@@ -6,7 +6,9 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   :meth:`GaussianMixture.regress` (Gaussian mixture regression) and the ``"time"`` initialization;
 - :func:`gaussian_product`, :func:`kl_gaussian`, :func:`kl_variational` are the blending and cost
   primitives of the method (METHOD.md sections 3.1 and 3.6);
-- :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched.
+- :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
+- :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
+  :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -15,7 +17,9 @@ with a ``ValueError`` naming the argument. Errors from the core raise :class:`Ta
 
 from __future__ import annotations
 
+import json
 import numbers
+import os
 import secrets
 from typing import Optional, Sequence
 
@@ -28,6 +32,8 @@ __version__ = _taskseq.__version__
 
 __all__ = [
     "GaussianMixture",
+    "PlanResult",
+    "plan",
     "Robot",
     "TaskseqError",
     "gaussian_product",
@@ -361,3 +367,79 @@ class Robot:
 
     def __repr__(self) -> str:
         return repr(self._inner)
+
+
+class PlanResult:
+    """The outcome of :func:`plan`: the optimized and plain-IK trajectories, references and costs.
+
+    Arrays: ``t`` (N,), ``q`` (N, d) the optimized joints q*, ``x`` (N, 3) = FK(q*), ``x_ref`` (N, 3)
+    and ``x_ref_cov`` (N, 3, 3) the blended Cartesian reference, ``q_ik`` (N, d) plain IK (Theta = 0),
+    ``activations`` (N, K), ``cost_history`` (repetitions, updates + 1), ``theta`` (O, d).
+    Floats: ``cost_initial`` (Theta = 0), ``cost_final`` (the returned plan), ``tracking_error_max``.
+    """
+
+    def __init__(self, inner):
+        self._inner = inner
+
+    t = property(lambda self: self._inner.t, doc="Grid times (N,).")
+    q = property(lambda self: self._inner.q, doc="Optimized joint trajectory q* (N, d).")
+    x = property(lambda self: self._inner.x, doc="Achieved positions FK(q*) (N, 3).")
+    x_ref = property(lambda self: self._inner.x_ref, doc="Blended Cartesian mean (N, 3).")
+    x_ref_cov = property(lambda self: self._inner.x_ref_cov, doc="Blended Cartesian covariance (N, 3, 3).")
+    q_ik = property(lambda self: self._inner.q_ik, doc="Plain IK trajectory, Theta = 0 (N, d).")
+    activations = property(lambda self: self._inner.activations, doc="Task activations (N, K); rows sum to 1.")
+    cost_history = property(lambda self: self._inner.cost_history, doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop.")
+    theta = property(lambda self: self._inner.theta, doc="The best null-space parameters Theta (O, d).")
+    cost_initial = property(lambda self: self._inner.cost_initial, doc="J_KL of Theta = 0 (plain IK).")
+    cost_final = property(lambda self: self._inner.cost_final, doc="J_KL of the returned plan.")
+    tracking_error_max = property(lambda self: self._inner.tracking_error_max, doc="max |FK(q*) - x_ref| in metres.")
+    joint_names = property(lambda self: self._inner.joint_names, doc="Active joint names, chain order.")
+    task_names = property(lambda self: self._inner.task_names, doc="Task names, schedule order.")
+
+    def task_references(self) -> dict:
+        """Per-task GMR references: ``{task: {"x_mean", "x_cov", "q_mean", "q_cov"}}`` as numpy arrays."""
+        return self._inner.task_references()
+
+    def summary(self) -> dict:
+        """The same dict as the CLI's summary.json."""
+        return json.loads(self._inner.summary_json())
+
+    def write_mcap(self, path) -> None:
+        """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically."""
+        self._inner.write_mcap(os.fspath(path))
+
+    def write_csv(self, path) -> None:
+        """Writes the CLI's trajectory CSV (t, joints, x, y, z, ref_x, ref_y, ref_z) to `path`, atomically."""
+        self._inner.write_csv(os.fspath(path))
+
+    def __repr__(self) -> str:
+        return repr(self._inner)
+
+
+def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None) -> PlanResult:
+    """Runs the whole method on a schedule and returns a :class:`PlanResult`.
+
+    `schedule` is a path to a schedule JSON file (relative paths inside resolve against its folder)
+    or a dict of the same schema (relative paths resolve against the current directory). `threads`
+    sets the rollout pool size (default: all cores; results do not depend on it); `seed` overrides
+    ``optimizer.seed``. The GIL is released while planning, so plans can run in parallel threads.
+    """
+    if threads is not None and (not isinstance(threads, numbers.Integral) or threads < 1):
+        raise ValueError(f"threads: must be an integer >= 1 or None, got {threads!r}")
+    if seed is not None and (not isinstance(seed, numbers.Integral) or seed < 0):
+        raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+    if isinstance(schedule, dict):
+        try:
+            text = json.dumps(schedule, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"schedule: cannot encode the dict as JSON ({exc})") from None
+        inner = _taskseq.plan(text, None, os.getcwd(), threads, seed)
+    elif isinstance(schedule, (str, os.PathLike)):
+        path = os.fspath(schedule)
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        base = os.path.dirname(os.path.abspath(path))
+        inner = _taskseq.plan(text, path, base, threads, seed)
+    else:
+        raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+    return PlanResult(inner)
