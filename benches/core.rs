@@ -1,1 +1,317 @@
-fn main() {}
+//! Criterion benches of taskseq-core (`cargo bench -p taskseq-core`; BENCHMARKS.md reports them).
+//!
+//! Groups: `em` (5 demonstrations x 1000 samples, D = 4 and D = 11, H = 5), `gmr` (1000 query times),
+//! `blend` (K = 2 over 1500 steps), `kinematics` (FK + 3 x d Jacobian, iCub 10 joints), `rollout`
+//! (one cost evaluation, iCub, N = 1500, K = 2) and its scaling in N, d and K, `pi2_update` (L = 5 at
+//! 1 and 2 threads, and in L), and `experiment` (the paper's 5 x 20 x 5 on 2 threads).
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use nalgebra::{DMatrix, DVector};
+
+use taskseq_core::demos::load_demonstration;
+use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::gmr::{DEFAULT_JITTER, Regressor};
+use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::optim::{Pi2Settings, RolloutPool, pi2};
+use taskseq_core::plan::{PlanOptions, Prepared, plan, prepare};
+use taskseq_core::schedule::{PlanConfig, Weighting};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn icub_schedule() -> PlanConfig {
+    PlanConfig::from_file(&root().join("assets/icub/pick_and_clean.json"))
+        .expect("the shipped schedule loads")
+}
+
+fn icub_chain() -> Chain {
+    Chain::from_urdf_file(
+        root().join("assets/icub/model.urdf"),
+        "root_link",
+        "r_hand",
+        &ChainOptions::default(),
+    )
+    .expect("iCub loads")
+}
+
+/// Rows [t, x, y, z] and [t, q] of the first 1000 samples of the 5 pick-and-place demonstrations.
+fn em_data() -> (DMatrix<f64>, DMatrix<f64>) {
+    let chain = icub_chain();
+    let mut cart = Vec::new();
+    let mut joint = Vec::new();
+    for m in 0..5 {
+        let d = load_demonstration(
+            &root().join(format!("assets/icub/demos/pick_and_place/demo_{m}.csv")),
+            chain.joint_names(),
+        )
+        .unwrap();
+        for i in 0..1000 {
+            cart.push([d.t[i], d.x[i][0], d.x[i][1], d.x[i][2]]);
+            joint.push(
+                std::iter::once(d.t[i])
+                    .chain(d.q_row(i).iter().copied())
+                    .collect::<Vec<_>>(),
+            );
+        }
+    }
+    (
+        DMatrix::from_fn(cart.len(), 4, |i, j| cart[i][j]),
+        DMatrix::from_fn(joint.len(), 11, |i, j| joint[i][j]),
+    )
+}
+
+fn bench_em_gmr(c: &mut Criterion) {
+    let (cart, joint) = em_data();
+    let cfg = GmmConfig {
+        n_components: 5,
+        init: InitMethod::Time,
+        ..Default::default()
+    };
+    let mut g = c.benchmark_group("em");
+    g.sample_size(20);
+    g.bench_function("fit_5000x4_h5", |b| {
+        b.iter(|| Gmm::fit(black_box(&cart), &cfg).unwrap())
+    });
+    g.bench_function("fit_5000x11_h5", |b| {
+        b.iter(|| Gmm::fit(black_box(&joint), &cfg).unwrap())
+    });
+    g.finish();
+    let gmm = Gmm::fit(&joint, &cfg).unwrap();
+    let ts = DMatrix::from_fn(1000, 1, |i, _| i as f64 * 0.015);
+    let mut g = c.benchmark_group("gmr");
+    g.bench_function("mean_cov_1000_d10_h5", |b| {
+        b.iter(|| {
+            Regressor::new(&gmm, &[0], DEFAULT_JITTER)
+                .unwrap()
+                .predict(black_box(&ts))
+                .unwrap()
+        })
+    });
+    g.finish();
+}
+
+fn bench_blend(c: &mut Criterion) {
+    let mk = |s: f64| {
+        (0..1500)
+            .map(|n| {
+                (
+                    DVector::from_vec(vec![s, n as f64 * 1e-3, 0.1]),
+                    DMatrix::from_row_slice(
+                        3,
+                        3,
+                        &[1e-4 * s, 1e-5, 0.0, 1e-5, 2e-4, 0.0, 0.0, 0.0, 3e-4],
+                    ),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let (a, b2) = (mk(1.0), mk(2.0));
+    c.bench_function("blend/product_k2_1500", |b| {
+        b.iter(|| {
+            for n in 0..1500 {
+                let w = (n as f64 / 1500.0).clamp(0.0, 1.0);
+                black_box(
+                    taskseq_core::blend::gaussian_product(
+                        &[a[n].0.clone(), b2[n].0.clone()],
+                        &[a[n].1.clone(), b2[n].1.clone()],
+                        &[w, 1.0 - w],
+                    )
+                    .unwrap(),
+                );
+            }
+        })
+    });
+}
+
+fn bench_kinematics(c: &mut Criterion) {
+    let chain = icub_chain();
+    let mut ws = chain.workspace();
+    let q = [0.1, -0.05, 0.2, -0.8, 0.4, 0.3, 1.0, 0.1, -0.2, 0.05];
+    c.bench_function("kinematics/icub10_fk_jacobian", |b| {
+        b.iter(|| chain.fk_jacobian_unchecked(black_box(&q), &mut ws))
+    });
+}
+
+/// The iCub problem with the schedule modified by `edit`.
+fn prepared(edit: impl FnOnce(&mut PlanConfig)) -> Prepared {
+    let mut cfg = icub_schedule();
+    edit(&mut cfg);
+    prepare(&cfg).expect("the benchmark schedule prepares")
+}
+
+fn bench_rollout(c: &mut Criterion) {
+    let p = prepared(|_| {});
+    let theta: Vec<f64> = (0..p.objective.problem.n_params())
+        .map(|i| 0.05 * ((i as f64) * 0.7).sin())
+        .collect();
+    let mut ws = p.objective.workspace();
+    let mut g = c.benchmark_group("rollout");
+    g.bench_function("icub_n1500_k2", |b| {
+        b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+    });
+    for n in [500usize, 1000, 2000, 4000] {
+        let p = prepared(|c| c.time.dt = 15.0 / (n - 1) as f64);
+        let mut ws = p.objective.workspace();
+        g.bench_with_input(BenchmarkId::new("icub_k2_n", n), &n, |b, _| {
+            b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+        });
+    }
+    for k in [1usize, 2, 3] {
+        let p = prepared(|c| {
+            if k == 1 {
+                c.tasks.truncate(1);
+                c.activation
+                    .keyframes
+                    .retain(|name, _| name == "pick_and_place");
+            }
+            if k == 3 {
+                let mut extra = c.tasks[1].clone();
+                extra.name = "cleaning_again".into();
+                extra.start = 9.0;
+                c.tasks.push(extra);
+                c.activation.keyframes.insert(
+                    "cleaning_again".into(),
+                    vec![
+                        [0.0, 0.0],
+                        [9.0, 0.0],
+                        [10.0, 0.5],
+                        [13.0, 0.5],
+                        [14.0, 0.0],
+                    ],
+                );
+            }
+        });
+        let mut ws = p.objective.workspace();
+        g.bench_with_input(BenchmarkId::new("icub_n1500_k", k), &k, |b, _| {
+            b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+        });
+    }
+    // d = 7: the arm alone from the chest (torso locked at 0), demonstrations re-expressed by FK.
+    let dir = std::env::temp_dir().join(format!("taskseq-bench-d7-{}", std::process::id()));
+    let arm = Chain::from_urdf_file(
+        root().join("assets/icub/model.urdf"),
+        "chest",
+        "r_hand",
+        &ChainOptions::default(),
+    )
+    .unwrap();
+    let full = icub_chain();
+    let mut kin = arm.workspace();
+    for task in ["pick_and_place", "cleaning"] {
+        std::fs::create_dir_all(dir.join(task)).unwrap();
+        for m in 0..5 {
+            let d = load_demonstration(
+                &root().join(format!("assets/icub/demos/{task}/demo_{m}.csv")),
+                full.joint_names(),
+            )
+            .unwrap();
+            let mut text = format!("t,x,y,z,{}\n", arm.joint_names().join(","));
+            for i in 0..d.len() {
+                let q = &d.q_row(i)[3..];
+                arm.fk(q, &mut kin).unwrap();
+                let row: Vec<String> = [d.t[i], kin.position[0], kin.position[1], kin.position[2]]
+                    .iter()
+                    .chain(q)
+                    .map(|v| v.to_string())
+                    .collect();
+                text.push_str(&row.join(","));
+                text.push('\n');
+            }
+            std::fs::write(dir.join(format!("{task}/demo_{m}.csv")), text).unwrap();
+        }
+    }
+    let p7 = prepared(|c| {
+        c.robot.urdf = root().join("assets/icub/model.urdf");
+        c.robot.base = "chest".into();
+        c.tasks[0].demos = vec![dir.join("pick_and_place/*.csv").display().to_string()];
+        c.tasks[1].demos = vec![dir.join("cleaning/*.csv").display().to_string()];
+    });
+    let theta7: Vec<f64> = (0..p7.objective.problem.n_params())
+        .map(|i| 0.05 * ((i as f64) * 0.7).sin())
+        .collect();
+    let mut ws7 = p7.objective.workspace();
+    g.bench_function("icub_n1500_k2_d7", |b| {
+        b.iter(|| p7.objective.evaluate(black_box(&theta7), &mut ws7))
+    });
+    g.finish();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn settings(rollouts: usize) -> Pi2Settings {
+    Pi2Settings {
+        updates: 1,
+        rollouts,
+        repetitions: 1,
+        temperature: 0.3,
+        noise_variance: 1e-2,
+        weighting: Weighting::Paper,
+        covariance_decay: 1.0,
+        seed: 0,
+        patience: None,
+    }
+}
+
+fn bench_pi2(c: &mut Criterion) {
+    let p = prepared(|_| {});
+    let obj = &p.objective;
+    let mut g = c.benchmark_group("pi2_update");
+    g.sample_size(20);
+    for threads in [1usize, 2] {
+        let pool = RolloutPool::new(
+            threads,
+            || obj.workspace(),
+            |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
+        )
+        .unwrap();
+        g.bench_with_input(BenchmarkId::new("l5_threads", threads), &threads, |b, _| {
+            b.iter(|| pi2(obj.problem.n_params(), &settings(5), &pool, &|_| {}))
+        });
+    }
+    let pool = RolloutPool::new(
+        2,
+        || obj.workspace(),
+        |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
+    )
+    .unwrap();
+    for l in [2usize, 5, 10, 20] {
+        g.bench_with_input(BenchmarkId::new("threads2_l", l), &l, |b, &l| {
+            b.iter(|| pi2(obj.problem.n_params(), &settings(l), &pool, &|_| {}))
+        });
+    }
+    g.finish();
+}
+
+fn bench_experiment(c: &mut Criterion) {
+    let cfg = icub_schedule();
+    let mut g = c.benchmark_group("experiment");
+    g.sample_size(10);
+    g.bench_function("icub_paper_5x20x5_threads2", |b| {
+        b.iter(|| {
+            plan(
+                &cfg,
+                &PlanOptions {
+                    threads: 2,
+                    seed: None,
+                },
+                &|_| {},
+            )
+            .unwrap()
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_em_gmr,
+    bench_blend,
+    bench_kinematics,
+    bench_rollout,
+    bench_pi2,
+    bench_experiment
+);
+criterion_main!(benches);

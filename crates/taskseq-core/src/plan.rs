@@ -329,13 +329,48 @@ fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm
     Ok((cart, joint, duration))
 }
 
-/// Runs the whole pipeline. `progress` is called after every PI^2 update (from the planning
-/// thread); pass `&|_| {}` for silence.
+/// Runs the whole pipeline: [`prepare`] then [`optimize`]. `progress` is called after every PI^2
+/// update (from the planning thread); pass `&|_| {}` for silence.
 pub fn plan(
     cfg: &PlanConfig,
     options: &PlanOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
+    optimize(prepare(cfg)?, options, progress)
+}
+
+/// Everything before the optimization: models, references, the objective `Theta -> J_KL`.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The schedule.
+    pub config: PlanConfig,
+    /// The chain.
+    pub chain: Chain,
+    /// URDF text.
+    pub urdf_text: String,
+    /// Grid times.
+    pub times: Vec<f64>,
+    /// Activations, N x K.
+    pub activations: DMatrix<f64>,
+    /// Per-task models and references.
+    pub tasks: Vec<TaskReference>,
+    /// Blended Cartesian mean per grid point.
+    pub x_ref: Vec<Vector3<f64>>,
+    /// Blended Cartesian covariance per grid point.
+    pub x_ref_cov: Vec<Matrix3<f64>>,
+    /// Largest per-step jump of the blended mean and its time.
+    pub blend_jump_max: (f64, f64),
+    /// The objective the optimizers minimize.
+    pub objective: Objective,
+    /// Warnings so far.
+    pub warnings: Vec<String>,
+    start: Instant,
+    t_load: f64,
+    t_model: f64,
+}
+
+/// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
+pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
     let start = Instant::now();
     cfg.validate()?;
     let mut warnings = Vec::new();
@@ -507,6 +542,49 @@ pub fn plan(
         tolerance: cfg.ik.tracking_tolerance,
     };
     let t_model = start.elapsed().as_secs_f64();
+
+    Ok(Prepared {
+        config: cfg.clone(),
+        chain,
+        urdf_text,
+        times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        blend_jump_max,
+        objective,
+        warnings,
+        start,
+        t_load,
+        t_model,
+    })
+}
+
+/// Optimizes Theta on the prepared objective and builds the [`PlanResult`].
+pub fn optimize(
+    prep: Prepared,
+    options: &PlanOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PlanResult> {
+    let Prepared {
+        config,
+        chain,
+        urdf_text,
+        times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        blend_jump_max,
+        objective,
+        mut warnings,
+        start,
+        t_load,
+        t_model,
+    } = prep;
+    let cfg = &config;
+    let d = chain.dof();
 
     // 3. Plain IK must track, or nothing can.
     let mut ws = objective.workspace();
