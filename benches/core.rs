@@ -164,9 +164,10 @@ fn bench_rollout(c: &mut Criterion) {
         let p = prepared(|c| {
             if k == 1 {
                 c.tasks.truncate(1);
+                c.activation.keyframes.clear();
                 c.activation
                     .keyframes
-                    .retain(|name, _| name == "pick_and_place");
+                    .insert("pick_and_place".into(), vec![[0.0, 1.0]]);
             }
             if k == 3 {
                 let mut extra = c.tasks[1].clone();

@@ -143,6 +143,7 @@ enum Space {
 }
 
 /// A failure with its exit code.
+#[derive(Debug)]
 struct Failure {
     code: u8,
     message: String,

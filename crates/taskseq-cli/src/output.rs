@@ -137,3 +137,62 @@ pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("taskseq-output-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_staging_folder_that_is_not_committed_leaves_nothing() {
+        let dir = temp("drop");
+        let target = dir.join("out");
+        {
+            let s = Staging::new(&target).unwrap();
+            s.file("summary.json", b"{}").unwrap();
+            // A failure here (e.g. a full disk while writing plan.mcap) drops the staging folder.
+        }
+        assert!(!target.exists());
+        assert_eq!(
+            std::fs::read_dir(&dir).unwrap().count(),
+            0,
+            "staging folder left behind"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn commit_replaces_an_earlier_output_folder_whole() {
+        let dir = temp("commit");
+        let target = dir.join("out");
+        std::fs::create_dir_all(target.join("figures")).unwrap();
+        std::fs::write(target.join("stale.txt"), b"old").unwrap();
+        let s = Staging::new(&target).unwrap();
+        s.file("summary.json", b"{\"new\": true}").unwrap();
+        s.commit().unwrap();
+        assert!(!target.join("stale.txt").exists());
+        assert_eq!(
+            std::fs::read(target.join("summary.json")).unwrap(),
+            b"{\"new\": true}"
+        );
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn write_file_atomic_reports_an_unwritable_place() {
+        let dir = temp("atomic");
+        std::fs::write(dir.join("file"), b"x").unwrap();
+        let e = write_file_atomic(&dir.join("file").join("model.json"), b"{}")
+            .err()
+            .unwrap();
+        assert!(e.message.contains("cannot"), "{}", e.message);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

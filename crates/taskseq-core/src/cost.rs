@@ -42,23 +42,24 @@ pub struct CostTerms {
     base: Vec<f64>,
 }
 
-/// The joint references of the K tasks at one grid point.
+/// The joint references of the K tasks at one grid point (built on demand, one step at a time,
+/// so that precomputing the cost never holds a second copy of every reference).
 #[derive(Debug, Clone)]
-pub struct JointReferences<'a> {
+pub struct JointReferences {
     /// Activations pi_k (sum 1).
-    pub weights: &'a [f64],
+    pub weights: Vec<f64>,
     /// Means mu_k^J.
-    pub means: &'a [DVector<f64>],
+    pub means: Vec<DVector<f64>>,
     /// Covariances Sigma_k^J.
-    pub covariances: &'a [DMatrix<f64>],
+    pub covariances: Vec<DMatrix<f64>>,
 }
 
 impl CostTerms {
     /// Precomputes the cost terms from the blended Cartesian covariances `sbar[n]` and a closure
     /// giving the joint references at grid point n.
-    pub fn new<'a>(
+    pub fn new(
         sbar: &[Matrix3<f64>],
-        joint_refs: impl Fn(usize) -> JointReferences<'a>,
+        joint_refs: impl Fn(usize) -> JointReferences,
         d: usize,
         sigma2: f64,
         damping: f64,
@@ -120,7 +121,7 @@ impl CostTerms {
                 base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
             }
             let (mu, sm) =
-                crate::blend::mixture_moments(refs.means, refs.covariances, refs.weights);
+                crate::blend::mixture_moments(&refs.means, &refs.covariances, &refs.weights);
             t.mu_mix.extend_from_slice(mu.as_slice());
             for i in 0..d {
                 for j in 0..d {
@@ -456,9 +457,9 @@ mod tests {
         let terms = CostTerms::new(
             &[sbar3],
             |_| JointReferences {
-                weights: &w,
-                means: &m,
-                covariances: &s,
+                weights: w.to_vec(),
+                means: m.to_vec(),
+                covariances: s.to_vec(),
             },
             d,
             0.01,

@@ -117,11 +117,32 @@ pub struct Gmm {
     lower_bound_history: Vec<f64>,
 }
 
-/// Row-major copy of a data matrix with its shape.
+/// A data matrix, column-major (for the BLAS-like kernels) and row-major (for per-sample loops).
 struct Data {
+    cols: DMatrix<f64>,
     x: Vec<f64>,
     n: usize,
     d: usize,
+}
+
+/// Scratch matrices of the E-step, allocated once per fit.
+struct Scratch {
+    /// X P_k, n x D.
+    y: DMatrix<f64>,
+    /// Weighted log-probabilities, n x H.
+    lp: DMatrix<f64>,
+    /// sqrt(r_k) (X - mu_k), n x D.
+    w: DMatrix<f64>,
+}
+
+impl Scratch {
+    fn new(n: usize, d: usize, h: usize) -> Self {
+        Scratch {
+            y: DMatrix::zeros(n, d),
+            lp: DMatrix::zeros(n, h),
+            w: DMatrix::zeros(n, d),
+        }
+    }
 }
 
 impl Data {
@@ -133,7 +154,12 @@ impl Data {
                 v.push(x[(i, j)]);
             }
         }
-        Data { x: v, n, d }
+        Data {
+            cols: x.clone(),
+            x: v,
+            n,
+            d,
+        }
     }
     fn row(&self, i: usize) -> &[f64] {
         &self.x[i * self.d..(i + 1) * self.d]
@@ -302,18 +328,19 @@ impl Gmm {
     fn run_em(&mut self, data: &Data, config: &GmmConfig) -> Result<()> {
         let h = self.n_components();
         let mut resp = vec![0.0; data.n * h];
+        let mut scratch = Scratch::new(data.n, data.d, h);
         let mut lower_bound = f64::NEG_INFINITY;
         self.converged = false;
         self.lower_bound_history.clear();
         for iter in 1..=config.max_iter {
             let prev = lower_bound;
-            lower_bound = self.e_step(data, &mut resp);
+            lower_bound = self.e_step(data, &mut resp, &mut scratch);
             if !lower_bound.is_finite() {
                 return Err(Error::Data(format!(
                     "EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
                 )));
             }
-            self.m_step(data, &resp, config.reg_covar, iter)?;
+            self.m_step(data, &resp, config.reg_covar, iter, &mut scratch.w)?;
             self.lower_bound_history.push(lower_bound);
             self.n_iter = iter;
             if (lower_bound - prev).abs() < config.tol {
@@ -325,51 +352,67 @@ impl Gmm {
         Ok(())
     }
 
-    /// Fills `out[n*H + h]` with ln(eta_h) + ln N(x_n | mu_h, Sigma_h); uses `y` as scratch (length D).
-    fn weighted_log_prob_row(&self, xrow: &[f64], out: &mut [f64], y: &mut [f64]) {
-        let d = xrow.len();
-        for (k, o) in out.iter_mut().enumerate() {
+    /// Fills column h of `lp` (n x H) with ln(eta_h) + ln N(x_n | mu_h, Sigma_h) for every row of
+    /// `x`: `|X P_h - mu_h' P_h|^2` row by row, with `X P_h` by a blocked matrix product.
+    fn log_prob_into(&self, x: &DMatrix<f64>, lp: &mut DMatrix<f64>, y: &mut DMatrix<f64>) {
+        let (n, d) = x.shape();
+        let base = -0.5 * d as f64 * LN_2PI;
+        for k in 0..self.n_components() {
             let p = &self.precisions_chol[k];
-            let mu = self.means.row(k);
-            // y = P' (x - mu), P upper triangular: y_j = sum_{i <= j} P_ij (x_i - mu_i)
-            let mut sq = 0.0;
+            y.gemm(1.0, x, p, 0.0);
+            let offset = self.means.row(k) * p;
+            let col = &mut lp.as_mut_slice()[k * n..(k + 1) * n];
+            col.iter_mut().for_each(|v| *v = 0.0);
+            let ys = y.as_slice();
             for j in 0..d {
-                y[j] = xrow[j] - mu[j];
-            }
-            for j in 0..d {
-                let col = p.column(j);
-                let mut s = 0.0;
-                for i in 0..=j {
-                    s += col[i] * y[i];
+                let o = offset[j];
+                for (c, &v) in col.iter_mut().zip(&ys[j * n..(j + 1) * n]) {
+                    let e = v - o;
+                    *c += e * e;
                 }
-                sq += s * s;
             }
-            *o = -0.5 * (d as f64 * LN_2PI + sq) + self.log_det_prec_chol[k] + self.weights[k].ln();
+            let add = base + self.log_det_prec_chol[k] + self.weights[k].ln();
+            col.iter_mut().for_each(|v| *v = -0.5 * *v + add);
         }
     }
 
-    /// E-step: log responsibilities into `resp` (n x H, row-major, exponentiated); returns the mean
-    /// log-likelihood.
-    fn e_step(&self, data: &Data, resp: &mut [f64]) -> f64 {
+    /// E-step: responsibilities into `resp` (n x H, row-major); returns the mean log-likelihood.
+    fn e_step(&self, data: &Data, resp: &mut [f64], scratch: &mut Scratch) -> f64 {
         let h = self.n_components();
-        let mut y = vec![0.0; data.d];
+        let n = data.n;
+        self.log_prob_into(&data.cols, &mut scratch.lp, &mut scratch.y);
+        let lp = scratch.lp.as_slice();
         let mut total = 0.0;
-        for i in 0..data.n {
+        for i in 0..n {
             let r = &mut resp[i * h..(i + 1) * h];
-            self.weighted_log_prob_row(data.row(i), r, &mut y);
-            let lse = log_sum_exp(r);
-            total += lse;
-            for v in r.iter_mut() {
-                *v = (*v - lse).exp();
+            let mut m = f64::NEG_INFINITY;
+            for k in 0..h {
+                r[k] = lp[k * n + i];
+                m = m.max(r[k]);
             }
+            let mut sum = 0.0;
+            for v in r.iter_mut() {
+                *v = (*v - m).exp();
+                sum += *v;
+            }
+            total += m + sum.ln();
+            let inv = 1.0 / sum;
+            r.iter_mut().for_each(|v| *v *= inv);
         }
-        total / data.n as f64
+        total / n as f64
     }
 
     /// M-step from responsibilities (n x H, row-major).
-    fn m_step(&mut self, data: &Data, resp: &[f64], reg_covar: f64, iter: usize) -> Result<()> {
+    fn m_step(
+        &mut self,
+        data: &Data,
+        resp: &[f64],
+        reg_covar: f64,
+        iter: usize,
+        w: &mut DMatrix<f64>,
+    ) -> Result<()> {
         let (weights, means, covs) =
-            estimate_parameters(data, resp, self.n_components(), reg_covar);
+            estimate_parameters(data, resp, self.n_components(), reg_covar, w);
         let sum = weights.sum();
         self.weights = weights / sum;
         self.means = means;
@@ -444,12 +487,17 @@ impl Gmm {
         Ok(Data::new(x))
     }
 
+    /// Weighted log-probabilities, n x H row-major.
     fn weighted_log_prob(&self, data: &Data) -> Vec<f64> {
         let h = self.n_components();
+        let mut lp = DMatrix::zeros(data.n, h);
+        let mut y = DMatrix::zeros(data.n, data.d);
+        self.log_prob_into(&data.cols, &mut lp, &mut y);
         let mut out = vec![0.0; data.n * h];
-        let mut y = vec![0.0; data.d];
         for i in 0..data.n {
-            self.weighted_log_prob_row(data.row(i), &mut out[i * h..(i + 1) * h], &mut y);
+            for k in 0..h {
+                out[i * h + k] = lp[(i, k)];
+            }
         }
         out
     }
@@ -571,60 +619,76 @@ pub fn log_sum_exp(v: &[f64]) -> f64 {
 }
 
 /// scikit-learn's `_estimate_gaussian_parameters` for full covariances: (nk, means, covariances).
+/// The covariance `sum_n r_nk (x_n - mu_k)(x_n - mu_k)' / nk` is `W' W / nk` with the rows of
+/// `W = sqrt(r_k) (X - mu_k)`, computed by a blocked matrix product; `w` is n x D scratch.
 fn estimate_parameters(
     data: &Data,
     resp: &[f64],
     h: usize,
     reg_covar: f64,
+    w: &mut DMatrix<f64>,
 ) -> (DVector<f64>, DMatrix<f64>, Vec<DMatrix<f64>>) {
-    let d = data.d;
+    let (n, d) = (data.n, data.d);
     let eps10 = 10.0 * f64::EPSILON;
     let mut nk = DVector::from_element(h, 0.0);
-    let mut means = DMatrix::zeros(h, d);
-    for i in 0..data.n {
+    let mut sums = vec![0.0; h * d];
+    for i in 0..n {
         let row = data.row(i);
+        let r = &resp[i * h..(i + 1) * h];
         for k in 0..h {
-            let r = resp[i * h + k];
-            nk[k] += r;
-            for j in 0..d {
-                means[(k, j)] += r * row[j];
-            }
-        }
-    }
-    for k in 0..h {
-        nk[k] += eps10;
-        for j in 0..d {
-            means[(k, j)] /= nk[k];
-        }
-    }
-    let mut covs = Vec::with_capacity(h);
-    let mut diff = vec![0.0; d];
-    for k in 0..h {
-        let mut c = DMatrix::zeros(d, d);
-        for i in 0..data.n {
-            let r = resp[i * h + k];
-            if r == 0.0 {
-                continue;
-            }
-            let row = data.row(i);
-            for j in 0..d {
-                diff[j] = row[j] - means[(k, j)];
-            }
-            for a in 0..d {
-                let ra = r * diff[a];
-                for b in 0..=a {
-                    c[(a, b)] += ra * diff[b];
+            let rk = r[k];
+            nk[k] += rk;
+            if rk != 0.0 {
+                for j in 0..d {
+                    sums[k * d + j] += rk * row[j];
                 }
             }
         }
-        for a in 0..d {
-            for b in 0..=a {
-                let v = c[(a, b)] / nk[k];
-                c[(a, b)] = v;
-                c[(b, a)] = v;
-            }
-            c[(a, a)] += reg_covar;
+    }
+    let mut means = DMatrix::zeros(h, d);
+    for k in 0..h {
+        nk[k] += eps10;
+        for j in 0..d {
+            means[(k, j)] = sums[k * d + j] / nk[k];
         }
+    }
+    let mut covs = Vec::with_capacity(h);
+    let xs = data.cols.as_slice();
+    let mut sqrt_r = vec![0.0; n];
+    let mut wt = DMatrix::zeros(d, n);
+    for k in 0..h {
+        for i in 0..n {
+            sqrt_r[i] = resp[i * h + k].sqrt();
+        }
+        {
+            let ws = w.as_mut_slice();
+            for j in 0..d {
+                let mu = means[(k, j)];
+                for ((o, &x), &s) in ws[j * n..(j + 1) * n]
+                    .iter_mut()
+                    .zip(&xs[j * n..(j + 1) * n])
+                    .zip(&sqrt_r)
+                {
+                    *o = s * (x - mu);
+                }
+            }
+        }
+        // W' as an owned D x n matrix, so the product runs on contiguous storage.
+        {
+            let ws = w.as_slice();
+            let wts = wt.as_mut_slice();
+            for j in 0..d {
+                for i in 0..n {
+                    wts[i * d + j] = ws[j * n + i];
+                }
+            }
+        }
+        let mut c = DMatrix::zeros(d, d);
+        c.gemm(1.0 / nk[k], &wt, &*w, 0.0);
+        let c = DMatrix::from_fn(d, d, |a, b| {
+            let v = 0.5 * (c[(a, b)] + c[(b, a)]);
+            if a == b { v + reg_covar } else { v }
+        });
         covs.push(c);
     }
     (nk, means, covs)
@@ -745,7 +809,8 @@ fn initialize(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Gmm> 
         )
     } else {
         let resp = initial_resp(data, config, rng)?;
-        let (nk, m, c) = estimate_parameters(data, &resp, h, config.reg_covar);
+        let mut w = DMatrix::zeros(data.n, data.d);
+        let (nk, m, c) = estimate_parameters(data, &resp, h, config.reg_covar, &mut w);
         (nk / data.n as f64, m, c)
     };
     if let Some(w) = &config.weights_init {

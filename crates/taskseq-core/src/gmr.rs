@@ -203,27 +203,36 @@ impl Regressor {
         check_finite("X_in", x_in.as_slice())?;
         let t = x_in.nrows();
         let dout = self.out_dims.len();
+        let din = self.in_dims.len();
         let hn = self.components.len();
         let mut mean = DMatrix::zeros(t, dout);
         let mut covs = Vec::with_capacity(t);
         let mut logw = vec![0.0; hn];
         let mut m_h: Vec<DVector<f64>> = vec![DVector::zeros(dout); hn];
-        let mut diff = DVector::zeros(self.in_dims.len());
+        let mut diff = DVector::zeros(din);
+        let mut z = DVector::zeros(din);
+        let mut mu = DVector::zeros(dout);
+        let mut dm = DVector::zeros(dout);
+        // Everything is accumulated in place: no allocation per component or query but the output.
         for i in 0..t {
             for (h, c) in self.components.iter().enumerate() {
-                for a in 0..diff.len() {
+                for a in 0..din {
                     diff[a] = x_in[(i, a)] - c.mu_in[a];
                 }
-                let z = c
-                    .chol_in
-                    .solve_lower_triangular(&diff)
-                    .expect("positive diagonal");
-                logw[h] = c.log_weight + c.log_norm_in - 0.5 * z.norm_squared();
+                let quad = if din == 1 {
+                    let v = diff[0] / c.chol_in[(0, 0)];
+                    v * v
+                } else {
+                    z.copy_from(&diff);
+                    c.chol_in.solve_lower_triangular_mut(&mut z);
+                    z.norm_squared()
+                };
+                logw[h] = c.log_weight + c.log_norm_in - 0.5 * quad;
                 m_h[h].copy_from(&c.mu_out);
                 m_h[h].gemv(1.0, &c.gain, &diff, 1.0);
             }
             let lse = log_sum_exp(&logw);
-            let mut mu = DVector::zeros(dout);
+            mu.fill(0.0);
             for h in 0..hn {
                 logw[h] = (logw[h] - lse).exp();
                 mu.axpy(logw[h], &m_h[h], 1.0);
@@ -234,8 +243,11 @@ impl Regressor {
                 if w == 0.0 {
                     continue;
                 }
-                let dm = &m_h[h] - &mu;
-                cov += &c.cond_cov * w;
+                dm.copy_from(&m_h[h]);
+                dm -= &mu;
+                for (o, &v) in cov.as_mut_slice().iter_mut().zip(c.cond_cov.as_slice()) {
+                    *o += w * v;
+                }
                 cov.ger(w, &dm, &dm, 1.0);
             }
             mean.row_mut(i).copy_from(&mu.transpose());

@@ -222,8 +222,41 @@ pub fn pi2(
         let mut since_best = 0;
         let mut batch: Vec<Vec<f64>> = Vec::with_capacity(s.rollouts + 1);
         let mut eps: Vec<Vec<f64>> = vec![vec![0.0; dim]; s.rollouts];
+        // The noise-free cost of Theta_i is evaluated in the same batch as update i's rollouts
+        // (one parallel batch of L + 1 per update); `record` logs it as the result of update i - 1.
+        let mut record = |j: f64,
+                          theta: &[f64],
+                          update: usize,
+                          res: &mut Pi2Result,
+                          hist: &mut Vec<f64>|
+         -> bool {
+            hist.push(j);
+            if j < res.best_cost || !res.best_cost.is_finite() && j.is_finite() {
+                res.best_cost = j;
+                res.best_theta = theta.to_vec();
+                res.best_repetition = rep;
+                res.best_update = update;
+            }
+            progress(Progress {
+                repetition: rep,
+                update,
+                cost: j,
+                total,
+            });
+            if j < rep_best {
+                rep_best = j;
+                since_best = 0;
+            } else {
+                since_best += 1;
+            }
+            s.patience.is_some_and(|p| since_best >= p)
+        };
+        let mut stopped = false;
         for update in 0..s.updates {
             batch.clear();
+            if update > 0 {
+                batch.push(theta.clone());
+            }
             let sd = var.sqrt();
             for (l, e) in eps.iter_mut().enumerate() {
                 let mut rng = noise_stream(s.seed, rep, update, l);
@@ -233,10 +266,19 @@ pub fn pi2(
                 }
                 batch.push(theta.iter().zip(e.iter()).map(|(t, e)| t + e).collect());
             }
-            let costs = eval.evaluate(&batch);
-            res.evaluations += costs.len();
+            let all = eval.evaluate(&batch);
+            res.evaluations += all.len();
+            let costs = if update > 0 {
+                if record(all[0], &theta, update, &mut res, &mut hist) {
+                    stopped = true;
+                    break;
+                }
+                &all[1..]
+            } else {
+                &all[..]
+            };
             res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
-            match pi2_weights(&costs, s.weighting, s.temperature) {
+            match pi2_weights(costs, s.weighting, s.temperature) {
                 Some(w) => {
                     for (l, e) in eps.iter().enumerate() {
                         if w[l] == 0.0 {
@@ -250,30 +292,11 @@ pub fn pi2(
                 None => res.skipped_updates += 1,
             }
             var *= s.covariance_decay;
+        }
+        if !stopped {
             let j = eval.evaluate(std::slice::from_ref(&theta))[0];
             res.evaluations += 1;
-            hist.push(j);
-            if j < res.best_cost || !res.best_cost.is_finite() && j.is_finite() {
-                res.best_cost = j;
-                res.best_theta.clone_from(&theta);
-                res.best_repetition = rep;
-                res.best_update = update + 1;
-            }
-            progress(Progress {
-                repetition: rep,
-                update: update + 1,
-                cost: j,
-                total,
-            });
-            if j < rep_best {
-                rep_best = j;
-                since_best = 0;
-            } else {
-                since_best += 1;
-            }
-            if s.patience.is_some_and(|p| since_best >= p) {
-                break;
-            }
+            record(j, &theta, s.updates, &mut res, &mut hist);
         }
         res.history.push(hist);
         res.final_thetas.push(theta);

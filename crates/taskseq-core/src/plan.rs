@@ -500,28 +500,18 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
             cfg.ik.blend_jump_warning * 1e3
         ));
     }
-    let weights_row: Vec<Vec<f64>> = (0..n_steps)
-        .map(|n| (0..k).map(|j| pi[(n, j)]).collect())
-        .collect();
-    let q_means: Vec<Vec<DVector<f64>>> = (0..n_steps)
-        .map(|n| tasks.iter().map(|t| t.q_mean[n].clone()).collect())
-        .collect();
-    let q_covs: Vec<Vec<DMatrix<f64>>> = (0..n_steps)
-        .map(|n| tasks.iter().map(|t| t.q_cov[n].clone()).collect())
-        .collect();
     let terms = CostTerms::new(
         &x_ref_cov,
         |n| JointReferences {
-            weights: &weights_row[n],
-            means: &q_means[n],
-            covariances: &q_covs[n],
+            weights: (0..k).map(|j| pi[(n, j)]).collect(),
+            means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
+            covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
         },
         d,
         cfg.ik.null_variance,
         cfg.ik.damping,
         cfg.ik.regularization,
     )?;
-    drop(q_covs);
 
     // Initial posture.
     let q0 = initial_posture(cfg, &chain, &tasks, &pi, &x_ref[0], &mut warnings)?;

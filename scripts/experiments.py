@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""Regenerates the tables of EXPERIMENTS.md on the shipped iCub example.
+
+For each optimizer setting: the Theta = 0 cost, the final cost of each repetition (mean and std),
+the returned plan's cost and its ratio to Theta = 0, tracking error, the RMS distance of q* (and of
+plain IK) to the active task's demonstrated joint mean, joint-limit violations and wall time.
+
+    .venv/bin/python scripts/experiments.py            (after scripts/test.sh installed the wheel)
+"""
+
+import copy
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import taskseq
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BASE = ROOT / "assets" / "icub" / "pick_and_clean.json"
+
+
+def rms_to_active_task(r, q):
+    """RMS over steps and joints of q minus the joint GMR mean of the most active task."""
+    refs = r.task_references()
+    names = r.task_names
+    active = np.argmax(r.activations, axis=1)
+    target = np.stack([refs[names[k]]["q_mean"][n] for n, k in enumerate(active)])
+    return float(np.sqrt(np.mean((q - target) ** 2)))
+
+
+def run(label, edit, threads=2):
+    cfg = json.loads(BASE.read_text())
+    cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
+    for t in cfg["tasks"]:
+        t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]
+    edit(cfg["optimizer"])
+    t0 = time.perf_counter()
+    r = taskseq.plan(cfg, threads=threads)
+    wall = time.perf_counter() - t0
+    s = r.summary()
+    finals = [h[-1] for h in s["cost_history"]]
+    return {
+        "label": label,
+        "initial": r.cost_initial,
+        "final_mean": statistics.mean(finals),
+        "final_std": statistics.pstdev(finals),
+        "best": r.cost_final,
+        "ratio": r.cost_final / r.cost_initial,
+        "tracking_mm": r.tracking_error_max * 1e3,
+        "rms_opt": rms_to_active_task(r, r.q),
+        "rms_ik": rms_to_active_task(r, r.q_ik),
+        "viol": s["joint_limit_violations"],
+        "viol_ik": s["joint_limit_violations_ik"],
+        "wall_s": wall,
+        "optimize_s": s["timings"]["optimize_s"],
+    }
+
+
+def main():
+    rows = [
+        run("paper: Sigma_eps = 1e-2 I, paper weighting", lambda o: None),
+        run("Sigma_eps = 1e-3 I, paper weighting", lambda o: o.update(noise_variance=1e-3)),
+        run("Sigma_eps = 1e-4 I, paper weighting", lambda o: o.update(noise_variance=1e-4)),
+        run("Sigma_eps = 1e-3 I, pi-bb weighting", lambda o: o.update(noise_variance=1e-3, weighting="pi-bb")),
+    ]
+    print("| setting | J(Theta=0) | final J per repetition (mean ± std) | returned J | ratio | tracking [mm] | RMS q* to active task [rad] | RMS plain IK [rad] | limit violations q* / IK | wall [s] |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for x in rows:
+        print(f"| {x['label']} | {x['initial']:.0f} | {x['final_mean']:.0f} ± {x['final_std']:.0f} | {x['best']:.0f} | {x['ratio']:.3f} | {x['tracking_mm']:.3f} | {x['rms_opt']:.4f} | {x['rms_ik']:.4f} | {x['viol']} / {x['viol_ik']} | {x['wall_s']:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""Bad input through the Python API: each raises TaskseqError (or ValueError/OSError) naming the
+file, field or value, and nothing is written."""
+
+import json
+
+import numpy as np
+import pytest
+
+import taskseq
+from conftest import write_two_task_problem
+
+
+@pytest.fixture
+def problem(tmp_path):
+    schedule = write_two_task_problem(tmp_path, '{"updates": 1, "rollouts": 2, "repetitions": 1}')
+    return tmp_path, schedule
+
+
+def edit_schedule(schedule, fn):
+    cfg = json.loads(schedule.read_text())
+    fn(cfg)
+    schedule.write_text(json.dumps(cfg))
+
+
+def edit_demo(folder, rel, fn):
+    p = folder / "demos" / rel
+    p.write_text(fn(p.read_text()))
+
+
+def set_cell(text, line, col, value):
+    """Replaces cell `col` (0-based) on line `line` (1-based)."""
+    lines = text.splitlines()
+    cells = lines[line - 1].split(",")
+    cells[col] = value
+    lines[line - 1] = ",".join(cells)
+    return "\n".join(lines) + "\n"
+
+
+CASES = [
+    ("dt <= 0", lambda f, s: edit_schedule(s, lambda c: c["time"].update(dt=-0.01)), "time.dt"),
+    ("negative activation", lambda f, s: edit_schedule(s, lambda c: c["activation"]["keyframes"]["wipe"].__setitem__(0, [0, -2])), "negative"),
+    ("activation zero everywhere", lambda f, s: edit_schedule(s, lambda c: c["activation"]["keyframes"].update(reach=[[0, 0]], wipe=[[0, 0]])), "every task's activation is 0"),
+    ("unknown joint in ik.initial", lambda f, s: edit_schedule(s, lambda c: c.setdefault("ik", {}).update(initial={"yawn": 0.0})), "ik.initial.yawn"),
+    ("zero updates", lambda f, s: edit_schedule(s, lambda c: c["optimizer"].update(updates=0)), "optimizer.updates"),
+    ("unknown weighting", lambda f, s: edit_schedule(s, lambda c: c["optimizer"].update(weighting="greedy")), "unknown variant `greedy`"),
+    ("csv inf", lambda f, s: edit_demo(f, "reach/demo_1.csv", lambda t: set_cell(t, 7, 0, "inf")), "demo_1.csv:7:1"),
+    ("csv non-numeric", lambda f, s: edit_demo(f, "wipe/demo_2.csv", lambda t: set_cell(t, 4, 2, "four")), "column 'y': 'four' is not a number"),
+    ("csv missing joint column", lambda f, s: edit_demo(f, "wipe/demo_0.csv", lambda t: t.replace(",wrist", ",wrist_typo", 1)), "unknown column 'wrist_typo'"),
+    ("csv empty", lambda f, s: edit_demo(f, "wipe/demo_0.csv", lambda t: ""), "empty"),
+    ("urdf not xml", lambda f, s: (f / "arm5.urdf").write_text("<robot"), "malformed URDF"),
+    ("urdf unknown tip", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(tip="tol")), "did you mean tool"),
+    ("missing demonstration files", lambda f, s: edit_schedule(s, lambda c: c["tasks"][0].update(demos=["nowhere/*.csv"])), "matches no file"),
+]
+
+
+@pytest.mark.parametrize("name,breaker,needle", CASES, ids=[c[0] for c in CASES])
+def test_bad_plans_raise_taskseq_error_with_a_precise_message(problem, name, breaker, needle):
+    folder, schedule = problem
+    breaker(folder, schedule)
+    before = sorted(p.name for p in folder.iterdir())
+    with pytest.raises(taskseq.TaskseqError) as err:
+        taskseq.plan(schedule, threads=1)
+    assert needle in str(err.value)
+    assert "panicked" not in str(err.value)
+    assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def test_writing_into_an_unwritable_place_raises_oserror_and_leaves_nothing(problem):
+    folder, schedule = problem
+    r = taskseq.plan(schedule, threads=1)
+    (folder / "file").write_text("x")
+    with pytest.raises(OSError, match="file/plan.mcap"):
+        r.write_mcap(folder / "file" / "plan.mcap")
+    with pytest.raises(OSError):
+        r.write_csv(folder / "file" / "t.csv")
+    assert not any(".tmp-" in p.name for p in folder.iterdir())
+
+
+def test_nan_never_reaches_the_core():
+    with pytest.raises(ValueError, match="X_in: value inf"):
+        taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [np.eye(2)]).regress([0.0, np.inf])
+    with pytest.raises(ValueError, match="q: value nan"):
+        taskseq.Robot.from_urdf_string(open(__file__.replace("test_bad_input.py", "../fixtures/arm5.urdf")).read(), "base", "tool").fk([0, 0, np.nan, 0, 0])
+    with pytest.raises(taskseq.TaskseqError, match="not positive definite"):
+        taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [[[1.0, 2.0], [2.0, 1.0]]])

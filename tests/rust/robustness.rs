@@ -1,0 +1,210 @@
+//! Determinism and numerical robustness of the planner (no output files here; see bad_input.rs).
+
+mod common;
+
+use std::io::Cursor;
+
+use taskseq_core::log::write_mcap;
+use taskseq_core::plan::{PlanOptions, PlanResult, plan};
+use taskseq_core::schedule::PlanConfig;
+
+const OPTIMIZER: &str =
+    r#"{"updates": 4, "rollouts": 5, "repetitions": 2, "noise_variance": 0.001, "seed": 5}"#;
+
+fn run(cfg: &PlanConfig, threads: usize, seed: Option<u64>) -> PlanResult {
+    plan(cfg, &PlanOptions { threads, seed }, &|_| {}).unwrap()
+}
+
+fn mcap_bytes(r: &PlanResult) -> Vec<u8> {
+    write_mcap(r, Cursor::new(Vec::new())).unwrap().into_inner()
+}
+
+#[test]
+fn plans_are_bit_identical_across_thread_counts_and_runs_and_differ_across_seeds() {
+    let dir = common::temp_dir("determinism");
+    let cfg = PlanConfig::from_file(&common::two_task_problem(&dir, OPTIMIZER)).unwrap();
+    let r1 = run(&cfg, 1, None);
+    let mut reference = mcap_bytes(&r1);
+    for threads in [2, 4] {
+        let mut r = run(&cfg, threads, None);
+        assert_eq!(r.q, r1.q, "q* differs with {threads} threads");
+        assert_eq!(r.cost_history, r1.cost_history);
+        assert_eq!(r.theta, r1.theta);
+        // The MCAP metadata records the thread count; everything else must be byte-identical.
+        assert_eq!(r.threads, threads);
+        r.threads = r1.threads;
+        assert_eq!(
+            mcap_bytes(&r),
+            reference,
+            "MCAP bytes differ with {threads} threads"
+        );
+    }
+    let again = run(&cfg, 2, None);
+    assert_eq!(again.q, r1.q);
+    let other = run(&cfg, 2, Some(6));
+    assert_ne!(other.cost_history, r1.cost_history);
+    assert_ne!(other.q, r1.q);
+    reference.clear();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn long_schedules_finish_without_non_finite_values() {
+    // N = 100001 grid points (1000 s at 10 ms); task references hold their last value past their end.
+    let dir = common::temp_dir("long");
+    let path = common::two_task_problem(&dir, r#"{"updates": 1, "rollouts": 2, "repetitions": 1}"#);
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(r#""duration": 4.0"#, r#""duration": 1000.0"#);
+    std::fs::write(&path, text).unwrap();
+    let cfg = PlanConfig::from_file(&path).unwrap();
+    let r = run(&cfg, 2, None);
+    assert_eq!(r.n_steps(), 100_001);
+    assert!(r.q.iter().all(|v| v.is_finite()));
+    assert!(r.x.iter().all(|v| v.iter().all(|c| c.is_finite())));
+    assert!(r.tracking_error_max < cfg.ik.tracking_tolerance);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_demonstration_dimension_with_zero_variance_is_regularized() {
+    // The wrist is held at exactly 0.4 rad in every reach demonstration.
+    let dir = common::temp_dir("zerovar");
+    let path = common::two_task_problem(&dir, r#"{"updates": 2, "rollouts": 3, "repetitions": 1}"#);
+    for m in 0..4 {
+        let p = dir.join(format!("demos/reach/demo_{m}.csv"));
+        let text = std::fs::read_to_string(&p).unwrap();
+        let out: String = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| {
+                let mut cells: Vec<String> = l.split(',').map(str::to_owned).collect();
+                if i > 0 {
+                    // Keep x = FK(q) consistent enough for the test: change only the last joint
+                    // and let the GMM see a constant column.
+                    cells[8] = "0.4".into();
+                }
+                cells.join(",") + "\n"
+            })
+            .collect();
+        std::fs::write(&p, out).unwrap();
+    }
+    let cfg = PlanConfig::from_file(&path).unwrap();
+    let r = run(&cfg, 2, None);
+    assert!(r.q.iter().all(|v| v.is_finite()));
+    assert!(r.cost_initial.is_finite() && r.cost_final <= r.cost_initial);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_nearly_fully_extended_arm_plans_without_non_finite_values() {
+    // Both tasks keep the elbow within 0.05 rad of straight: J J' is near-singular along the arm.
+    let dir = common::temp_dir("extended");
+    let path = common::two_task_problem(&dir, r#"{"updates": 2, "rollouts": 3, "repetitions": 1}"#);
+    let urdf = common::fixture("arm5.urdf");
+    let chain =
+        taskseq_core::kinematics::Chain::from_urdf_file(&urdf, "base", "tool", &Default::default())
+            .unwrap();
+    let mut ws = chain.workspace();
+    for (task, n, amp) in [("reach", 201usize, 0.3), ("wipe", 101, 0.2)] {
+        for m in 0..4 {
+            let mut text = format!("t,x,y,z,{}\n", chain.joint_names().join(","));
+            for i in 0..n {
+                let t = i as f64 * 0.02;
+                let u = (t + 0.1 * m as f64).sin();
+                let q = [
+                    amp * u,
+                    0.3 + 0.05 * u,
+                    0.02 + 0.03 * u * u,
+                    0.1 * u,
+                    0.01 * u,
+                ];
+                chain.fk(&q, &mut ws).unwrap();
+                let p = ws.position;
+                let row: Vec<String> = [t, p[0], p[1], p[2]]
+                    .iter()
+                    .chain(q.iter())
+                    .map(|v| v.to_string())
+                    .collect();
+                text.push_str(&(row.join(",") + "\n"));
+            }
+            std::fs::write(dir.join(format!("demos/{task}/demo_{m}.csv")), text).unwrap();
+        }
+    }
+    let cfg = PlanConfig::from_file(&path).unwrap();
+    match plan(
+        &cfg,
+        &PlanOptions {
+            threads: 2,
+            seed: None,
+        },
+        &|_| {},
+    ) {
+        Ok(r) => {
+            assert!(r.q.iter().all(|v| v.is_finite()), "NaN in q*");
+            assert!(r.cost_final.is_finite());
+        }
+        // Refusing to plan is acceptable only with a clear tracking message, never a NaN or panic.
+        Err(e) => assert!(e.to_string().contains("tracking error"), "{e}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A writer that fails with "no space left on device" after `limit` bytes, like a full disk.
+struct FullDisk {
+    inner: Cursor<Vec<u8>>,
+    limit: usize,
+}
+
+impl std::io::Write for FullDisk {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.inner.get_ref().len() + buf.len() > self.limit {
+            return Err(std::io::Error::from_raw_os_error(28)); // ENOSPC
+        }
+        self.inner.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for FullDisk {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(pos)
+    }
+}
+
+#[test]
+fn a_full_disk_while_logging_is_an_error_not_a_panic() {
+    let dir = common::temp_dir("fulldisk");
+    let cfg = PlanConfig::from_file(&common::two_task_problem(
+        &dir,
+        r#"{"updates": 1, "rollouts": 2, "repetitions": 1}"#,
+    ))
+    .unwrap();
+    let r = run(&cfg, 2, None);
+    let full_size = mcap_bytes(&r).len();
+    for limit in [0, 100, 5_000, full_size / 2, full_size - 1] {
+        let e = write_mcap(
+            &r,
+            FullDisk {
+                inner: Cursor::new(Vec::new()),
+                limit,
+            },
+        )
+        .err()
+        .unwrap_or_else(|| panic!("limit {limit}: writing succeeded"));
+        assert!(e.to_string().contains("writing MCAP"), "{e}");
+    }
+    assert!(
+        write_mcap(
+            &r,
+            FullDisk {
+                inner: Cursor::new(Vec::new()),
+                limit: full_size
+            }
+        )
+        .is_ok()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
