@@ -272,6 +272,29 @@ fn bench_pi2(c: &mut Criterion) {
             b.iter(|| pi2(obj.problem.n_params(), &settings(5), &pool, &|_| {}))
         });
     }
+    // Throughput of the pool alone: 8 rollouts per batch.
+    let thetas: Vec<Vec<f64>> = (0..8)
+        .map(|l| {
+            (0..obj.problem.n_params())
+                .map(|i| 0.01 * ((i * (l + 1)) as f64).sin())
+                .collect()
+        })
+        .collect();
+    for threads in [1usize, 2] {
+        let pool = RolloutPool::new(
+            threads,
+            || obj.workspace(),
+            |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
+        )
+        .unwrap();
+        g.bench_with_input(
+            BenchmarkId::new("pool_batch8_threads", threads),
+            &threads,
+            |b, _| {
+                b.iter(|| taskseq_core::optim::BatchEvaluator::evaluate(&pool, black_box(&thetas)))
+            },
+        );
+    }
     let pool = RolloutPool::new(
         2,
         || obj.workspace(),

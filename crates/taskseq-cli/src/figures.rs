@@ -22,6 +22,12 @@ const BLEND: RGBColor = RGBColor(20, 160, 60);
 const OPT: RGBColor = RGBColor(0, 0, 0);
 const IK: RGBColor = RGBColor(140, 140, 140);
 
+/// Plot at most about 3000 points per series: long plans are thinned evenly (the files stay small;
+/// every sample is in trajectory.csv and plan.mcap).
+fn stride(plan: &PlanResult) -> usize {
+    plan.t.len().div_ceil(3000).max(1)
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -88,7 +94,11 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
             // The blended path first, wide and light, so the task references stay visible on top of it.
             chart
                 .draw_series(LineSeries::new(
-                    plan.t.iter().zip(&plan.x_ref).map(|(t, m)| (*t, m[axis])),
+                    plan.t
+                        .iter()
+                        .zip(&plan.x_ref)
+                        .step_by(stride(plan))
+                        .map(|(t, m)| (*t, m[axis])),
                     BLEND.mix(0.55).stroke_width(6),
                 ))
                 .map_err(err)?
@@ -100,7 +110,11 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                 let c = TASK_COLORS[k % TASK_COLORS.len()];
                 chart
                     .draw_series(LineSeries::new(
-                        plan.t.iter().zip(&task.x_mean).map(|(t, m)| (*t, m[axis])),
+                        plan.t
+                            .iter()
+                            .zip(&task.x_mean)
+                            .step_by(stride(plan))
+                            .map(|(t, m)| (*t, m[axis])),
                         c.stroke_width(2),
                     ))
                     .map_err(err)?
@@ -150,6 +164,7 @@ fn activation(plan: &PlanResult) -> Res<String> {
                     plan.t
                         .iter()
                         .enumerate()
+                        .step_by(stride(plan))
                         .map(|(n, t)| (*t, plan.activations[(n, k)])),
                     c.stroke_width(2),
                 ))
@@ -210,13 +225,17 @@ fn joints(plan: &PlanResult) -> Res<String> {
                 let c = TASK_COLORS[k % TASK_COLORS.len()];
                 chart
                     .draw_series(LineSeries::new(
-                        plan.t.iter().zip(&task.q_mean).map(|(t, m)| (*t, m[j])),
+                        plan.t
+                            .iter()
+                            .zip(&task.q_mean)
+                            .step_by(stride(plan))
+                            .map(|(t, m)| (*t, m[j])),
                         c.mix(0.35).stroke_width(1),
                     ))
                     .map_err(err)?;
                 // Thick where the task is active (pi_k > 0.5).
                 let mut seg: Vec<(f64, f64)> = Vec::new();
-                for n in 0..plan.n_steps() {
+                for n in (0..plan.n_steps()).step_by(stride(plan)) {
                     if plan.activations[(n, k)] > 0.5 {
                         seg.push((plan.t[n], task.q_mean[n][j]));
                     } else if !seg.is_empty() {
@@ -236,13 +255,13 @@ fn joints(plan: &PlanResult) -> Res<String> {
             }
             chart
                 .draw_series(LineSeries::new(
-                    plan.t.iter().copied().zip(q_ik),
+                    plan.t.iter().copied().zip(q_ik).step_by(stride(plan)),
                     IK.stroke_width(2),
                 ))
                 .map_err(err)?;
             chart
                 .draw_series(LineSeries::new(
-                    plan.t.iter().copied().zip(q_opt),
+                    plan.t.iter().copied().zip(q_opt).step_by(stride(plan)),
                     OPT.stroke_width(2),
                 ))
                 .map_err(err)?;
