@@ -253,6 +253,7 @@ fn settings(rollouts: usize) -> Pi2Settings {
         covariance_decay: 1.0,
         seed: 0,
         patience: None,
+        max_evaluations: None,
     }
 }
 

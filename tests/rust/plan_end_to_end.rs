@@ -128,3 +128,143 @@ fn one_task_without_null_space_ignores_theta() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn every_method_honours_the_budget_and_is_thread_count_independent() {
+    let dir = common::temp_dir("methods");
+    let schedule = common::two_task_problem(&dir, OPTIMIZER);
+    let base = std::fs::read_to_string(&schedule).unwrap();
+    for (method, rollouts) in [("pi2", 5), ("pi2-cma", 5), ("cmaes", 6)] {
+        let text = base.replace(OPTIMIZER, &format!(r#"{{"method": "{method}", "updates": 50, "rollouts": {rollouts}, "repetitions": 2, "noise_variance": 0.001, "max_evaluations": 30, "seed": 2}}"#));
+        std::fs::write(&schedule, text).unwrap();
+        let cfg = PlanConfig::from_file(&schedule).unwrap();
+        let a = plan(
+            &cfg,
+            &PlanOptions {
+                threads: 1,
+                seed: None,
+            },
+            &|_| {},
+        )
+        .unwrap();
+        let b = plan(
+            &cfg,
+            &PlanOptions {
+                threads: 2,
+                seed: None,
+            },
+            &|_| {},
+        )
+        .unwrap();
+        assert_eq!(a.q, b.q, "{method}");
+        assert_eq!(a.cost_history, b.cost_history, "{method}");
+        let s = a.summary();
+        assert_eq!(s.optimizer_method, method);
+        for h in &s.cost_history_evaluations {
+            assert!(*h.last().unwrap() <= 30, "{method}: {h:?}");
+            assert!(
+                *h.last().unwrap() + rollouts > 30,
+                "{method} stopped early: {h:?}"
+            );
+        }
+        assert_eq!(
+            s.evaluations,
+            s.cost_history_evaluations
+                .iter()
+                .map(|h| h.last().unwrap())
+                .sum::<usize>()
+        );
+        assert!(a.cost_final <= a.cost_initial, "{method}");
+        assert!(
+            (s.kl_final + s.limit_penalty_final - a.cost_final).abs() <= 1e-9 * a.cost_final.abs()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
+    let dir = common::temp_dir("limits");
+    let schedule = common::two_task_problem(&dir, OPTIMIZER);
+    let opt = r#"{"method": "cmaes", "updates": 40, "rollouts": 8, "repetitions": 1, "noise_variance": 0.01, "seed": 1}"#;
+    let base = std::fs::read_to_string(&schedule)
+        .unwrap()
+        .replace(OPTIMIZER, opt);
+    let run = |mode: &str| {
+        std::fs::write(
+            &schedule,
+            base.replace(
+                r#""ik": {"tracking_tolerance": 0.01}"#,
+                &format!(r#""ik": {{"tracking_tolerance": 0.01, "joint_limits": "{mode}"}}"#),
+            ),
+        )
+        .unwrap();
+        plan(
+            &PlanConfig::from_file(&schedule).unwrap(),
+            &PlanOptions {
+                threads: 2,
+                seed: None,
+            },
+            &|_| {},
+        )
+        .unwrap()
+    };
+    // Find the joint plain IK moves most (the base yaw aside: the task fixes it) and put a limit
+    // across the last quarter of its excursion, away from q_0.
+    let free = run("ignore");
+    let d = free.dof();
+    let (mut best, mut lo_hi) = (1, (0.0, 0.0));
+    for j in 1..d {
+        let col: Vec<f64> = free.q_ik.chunks(d).map(|r| r[j]).collect();
+        let (mn, mx) = col
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        if mx - mn > lo_hi.1 - lo_hi.0 {
+            best = j;
+            lo_hi = (mn, mx);
+        }
+    }
+    let name = free.chain.joint_names()[best].clone();
+    let q0 = free.q_ik[best];
+    let (mn, mx) = lo_hi;
+    let (lower, upper) = if q0 - mn < mx - q0 {
+        (mn - 0.5, mn + 0.75 * (mx - mn))
+    } else {
+        (mx - 0.75 * (mx - mn), mx + 0.5)
+    };
+    let urdf = dir.join("arm5.urdf");
+    let text = std::fs::read_to_string(&urdf).unwrap();
+    let start = text.find(&format!(r#"<joint name="{name}""#)).unwrap();
+    let l0 = start + text[start..].find("<limit").unwrap();
+    let l1 = l0 + text[l0..].find("/>").unwrap() + 2;
+    let text = format!(
+        r#"{}<limit lower="{lower}" upper="{upper}" effort="10" velocity="2"/>{}"#,
+        &text[..l0],
+        &text[l1..]
+    );
+    std::fs::write(&urdf, text).unwrap();
+    let ignore = run("ignore");
+    let avoid = run("avoid");
+    assert!(
+        ignore.limits_ik.count > 0,
+        "plain IK should cross the tightened limit of {name}"
+    );
+    // A penalty cannot promise zero (the null space may lack the authority early in the motion),
+    // but it must remove nearly every violation and shrink the worst one.
+    assert!(
+        avoid.limits.count * 10 <= ignore.limits.count
+            && avoid.limits.worst_excess * 10.0 <= ignore.limits.worst_excess,
+        "avoid: {} violations (worst {}) vs ignore: {} (worst {}) on {name}",
+        avoid.limits.count,
+        avoid.limits.worst_excess,
+        ignore.limits.count,
+        ignore.limits.worst_excess
+    );
+    assert!(
+        avoid.kl_final.1 < avoid.kl_initial.1,
+        "the limit term should fall"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -276,13 +276,72 @@ impl CostTerms {
     }
 }
 
-/// Observer that sums D_n over a rollout and aborts when the tracking error exceeds the tolerance.
+/// The joint-limit avoidance term of `ik.joint_limits = "avoid"` (see [`crate::schedule::JointLimits`]):
+/// with `u = (q - hi_inner) / margin` above `hi_inner = hi - margin` (the same below
+/// `lo_inner = lo + margin`), `weight * (u^2 + (100 max(0, u - 1))^2)`, summed over joints and
+/// steps n >= 1: quadratic inside the margin, a steep wall past the limit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LimitPenalty {
+    lo_inner: Vec<f64>,
+    hi_inner: Vec<f64>,
+    margin: Vec<f64>,
+    weight: f64,
+}
+
+impl LimitPenalty {
+    /// The term for limits `lower`/`upper` (infinite ones add nothing), a margin as a fraction
+    /// of each range, and a weight.
+    pub fn new(lower: &[f64], upper: &[f64], margin_fraction: f64, weight: f64) -> Self {
+        let mut p = LimitPenalty {
+            lo_inner: Vec::new(),
+            hi_inner: Vec::new(),
+            margin: Vec::new(),
+            weight,
+        };
+        for (&lo, &hi) in lower.iter().zip(upper) {
+            if lo.is_finite() && hi.is_finite() && hi > lo {
+                let m = margin_fraction * (hi - lo);
+                p.lo_inner.push(lo + m);
+                p.hi_inner.push(hi - m);
+                p.margin.push(m);
+            } else {
+                p.lo_inner.push(f64::NEG_INFINITY);
+                p.hi_inner.push(f64::INFINITY);
+                p.margin.push(1.0);
+            }
+        }
+        p
+    }
+
+    /// The term for one posture.
+    #[inline]
+    pub fn of(&self, q: &[f64]) -> f64 {
+        let mut s = 0.0;
+        for j in 0..q.len() {
+            let over = (q[j] - self.hi_inner[j]).max(self.lo_inner[j] - q[j]);
+            if over > 0.0 {
+                let u = over / self.margin[j];
+                // Quadratic inside the margin; beyond the limit itself (u > 1) a hundredfold
+                // steeper wall, so that crossing is never cheaper than a small KL increase.
+                let beyond = (u - 1.0).max(0.0) * 100.0;
+                s += u * u + beyond * beyond;
+            }
+        }
+        self.weight * s
+    }
+}
+
+/// Observer that sums D_n (and the limit term) over a rollout and aborts when the tracking
+/// error exceeds the tolerance.
 pub struct KlAccumulator<'a> {
     terms: &'a CostTerms,
     scratch: &'a mut [f64],
     tolerance: f64,
+    limits: Option<&'a LimitPenalty>,
     /// Running sum of D_n.
     pub total: f64,
+    /// Running sum of the limit term.
+    pub penalty: f64,
     /// Per-step costs, when recording.
     pub per_step: Option<Vec<f64>>,
 }
@@ -291,6 +350,9 @@ impl StepObserver for KlAccumulator<'_> {
     fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
         let c = self.terms.step_cost(n, q, geo, self.scratch);
         self.total += c;
+        if let Some(l) = self.limits {
+            self.penalty += l.of(q);
+        }
         if let Some(p) = self.per_step.as_mut() {
             p.push(c);
         }
@@ -318,13 +380,19 @@ pub struct Objective {
     pub terms: CostTerms,
     /// Tracking tolerance in metres; a rollout beyond it costs +inf (a failed rollout).
     pub tolerance: f64,
+    /// The joint-limit avoidance term, when `ik.joint_limits = "avoid"`.
+    pub limits: Option<LimitPenalty>,
 }
 
 /// The result of one cost evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Evaluation {
-    /// J_KL, or +inf for a failed rollout.
+    /// The optimized objective J_KL + limit term, or +inf for a failed rollout.
     pub cost: f64,
+    /// J_KL alone.
+    pub kl: f64,
+    /// The limit term alone (0 when limits are ignored).
+    pub penalty: f64,
     /// The rollout's summary.
     pub rollout: RolloutSummary,
 }
@@ -338,24 +406,28 @@ impl Objective {
         }
     }
 
-    /// J_KL(Theta); +inf when the rollout fails (tracking error above the tolerance or a
-    /// non-finite value).
+    /// The objective J_KL(Theta) (+ the limit term); +inf when the rollout fails (tracking error
+    /// above the tolerance or a non-finite value).
     pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
         let mut acc = KlAccumulator {
             terms: &self.terms,
             scratch: &mut ws.scratch,
             tolerance: self.tolerance,
+            limits: self.limits.as_ref(),
             total: 0.0,
+            penalty: 0.0,
             per_step: None,
         };
         let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
         let cost = if summary.completed && acc.total.is_finite() {
-            acc.total
+            acc.total + acc.penalty
         } else {
             f64::INFINITY
         };
         Evaluation {
             cost,
+            kl: acc.total,
+            penalty: acc.penalty,
             rollout: summary,
         }
     }
@@ -366,7 +438,9 @@ impl Objective {
             terms: &self.terms,
             scratch: &mut ws.scratch,
             tolerance: f64::INFINITY,
+            limits: None,
             total: 0.0,
+            penalty: 0.0,
             per_step: Some(Vec::new()),
         };
         self.problem.rollout(theta, &mut ws.ik, &mut acc);

@@ -27,6 +27,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod blend;
+pub mod cmaes;
 pub mod cost;
 pub mod demos;
 pub mod error;

@@ -153,6 +153,8 @@ pub struct Pi2Settings {
     pub seed: u64,
     /// Early stop after this many updates without a new best (per repetition).
     pub patience: Option<usize>,
+    /// Budget of exploration rollouts per repetition (None: `updates x rollouts`).
+    pub max_evaluations: Option<usize>,
 }
 
 /// Progress reported after each update.
@@ -168,9 +170,9 @@ pub struct Progress {
     pub total: usize,
 }
 
-/// What PI^2 found.
+/// What an optimizer found (every method returns this).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Pi2Result {
+pub struct OptimResult {
     /// Noise-free cost per repetition, starting with J(Theta_0) and then after each update run.
     pub history: Vec<Vec<f64>>,
     /// The best Theta seen (Theta_0 included).
@@ -189,7 +191,16 @@ pub struct Pi2Result {
     pub skipped_updates: usize,
     /// The last Theta of each repetition.
     pub final_thetas: Vec<Vec<f64>>,
+    /// Exploration rollouts spent (the budget `max_evaluations` counts these, per repetition;
+    /// the noise-free evaluations of the history are not counted).
+    pub rollouts: usize,
+    /// Per repetition: the exploration rollouts spent in that repetition when each `history`
+    /// entry was recorded (0 for Theta_0).
+    pub history_rollouts: Vec<Vec<usize>>,
 }
+
+/// The result of [`pi2`] (the common [`OptimResult`]).
+pub type Pi2Result = OptimResult;
 
 /// PI^2 reward-weighted averaging (METHOD.md 3.7, Algorithm 1 corrected): in each update, L
 /// perturbations `Theta_i + eps_l` are evaluated (in one batch) and
@@ -212,11 +223,15 @@ pub fn pi2(
         failed_rollouts: 0,
         skipped_updates: 0,
         final_thetas: Vec::with_capacity(s.repetitions),
+        rollouts: 0,
+        history_rollouts: Vec::with_capacity(s.repetitions),
     };
     let total = s.repetitions * s.updates;
     for rep in 0..s.repetitions {
         let mut theta = theta0.clone();
         let mut hist = vec![j0];
+        let mut hist_rollouts = vec![0usize];
+        let mut spent = 0usize;
         let mut var = s.noise_variance;
         let mut rep_best = j0;
         let mut since_best = 0;
@@ -228,9 +243,12 @@ pub fn pi2(
                           theta: &[f64],
                           update: usize,
                           res: &mut Pi2Result,
-                          hist: &mut Vec<f64>|
+                          hist: &mut Vec<f64>,
+                          hist_rollouts: &mut Vec<usize>,
+                          spent: usize|
          -> bool {
             hist.push(j);
+            hist_rollouts.push(spent);
             if j < res.best_cost || !res.best_cost.is_finite() && j.is_finite() {
                 res.best_cost = j;
                 res.best_theta = theta.to_vec();
@@ -253,6 +271,9 @@ pub fn pi2(
         };
         let mut stopped = false;
         for update in 0..s.updates {
+            if s.max_evaluations.is_some_and(|b| spent + s.rollouts > b) {
+                break;
+            }
             batch.clear();
             if update > 0 {
                 batch.push(theta.clone());
@@ -269,7 +290,15 @@ pub fn pi2(
             let all = eval.evaluate(&batch);
             res.evaluations += all.len();
             let costs = if update > 0 {
-                if record(all[0], &theta, update, &mut res, &mut hist) {
+                if record(
+                    all[0],
+                    &theta,
+                    update,
+                    &mut res,
+                    &mut hist,
+                    &mut hist_rollouts,
+                    spent,
+                ) {
                     stopped = true;
                     break;
                 }
@@ -278,6 +307,8 @@ pub fn pi2(
                 &all[..]
             };
             res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+            spent += costs.len();
+            res.rollouts += costs.len();
             match pi2_weights(costs, s.weighting, s.temperature) {
                 Some(w) => {
                     for (l, e) in eps.iter().enumerate() {
@@ -296,9 +327,19 @@ pub fn pi2(
         if !stopped {
             let j = eval.evaluate(std::slice::from_ref(&theta))[0];
             res.evaluations += 1;
-            record(j, &theta, s.updates, &mut res, &mut hist);
+            let done = hist.len();
+            record(
+                j,
+                &theta,
+                done,
+                &mut res,
+                &mut hist,
+                &mut hist_rollouts,
+                spent,
+            );
         }
         res.history.push(hist);
+        res.history_rollouts.push(hist_rollouts);
         res.final_thetas.push(theta);
     }
     res
@@ -353,6 +394,7 @@ mod tests {
                 covariance_decay: 1.0,
                 seed,
                 patience: None,
+                max_evaluations: None,
             };
             let r = pi2(2, &s, &f, &|_| {});
             let th = &r.final_thetas[0];
@@ -382,6 +424,7 @@ mod tests {
             covariance_decay: 0.9,
             seed: 9,
             patience: None,
+            max_evaluations: None,
         };
         let a = pi2(2, &s, &p1, &|_| {});
         let b = pi2(2, &s, &p3, &|_| {});

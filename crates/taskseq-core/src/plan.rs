@@ -17,6 +17,8 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::Serialize;
 
 use crate::blend::{Keyframes, activations, gaussian_product};
+use crate::cmaes::{BlackBoxSettings, cmaes, pi2_cma};
+use crate::cost::LimitPenalty;
 use crate::cost::{CostTerms, JointReferences, Objective};
 use crate::demos::{Demonstration, expand_patterns, load_demonstration};
 use crate::error::{Error, Result};
@@ -25,7 +27,7 @@ use crate::gmr::{DEFAULT_JITTER, Regressor};
 use crate::ik::{IkProblem, TrajectoryRecorder, basis_functions, inverse_sym3};
 use crate::kinematics::{Chain, ChainOptions};
 use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
-use crate::schedule::{IkMode, PlanConfig, TaskConfig};
+use crate::schedule::{IkMode, JointLimits, OptimizerMethod, PlanConfig, TaskConfig};
 
 /// Run-time options that are not part of the schedule.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -150,8 +152,18 @@ pub struct PlanResult {
     pub limits: LimitViolations,
     /// Joint-limit violations of plain IK.
     pub limits_ik: LimitViolations,
-    /// Cost evaluations spent.
+    /// The optimizer used (`pi2`, `pi2-cma`, `cmaes`).
+    pub optimizer_method: &'static str,
+    /// Exploration rollouts spent (what `optimizer.max_evaluations` limits, summed over repetitions).
     pub evaluations: usize,
+    /// Every cost evaluation, the noise-free ones of `cost_history` included.
+    pub evaluations_total: usize,
+    /// Per repetition, the exploration rollouts spent when each `cost_history` entry was recorded.
+    pub cost_history_evaluations: Vec<Vec<usize>>,
+    /// J_KL and the joint-limit term of Theta = 0 (their sum is `cost_initial`).
+    pub kl_initial: (f64, f64),
+    /// J_KL and the joint-limit term of the returned plan (their sum is `cost_final`).
+    pub kl_final: (f64, f64),
     /// Failed rollouts (tracking error above tolerance or non-finite cost).
     pub failed_rollouts: usize,
     /// Worker threads used.
@@ -211,8 +223,18 @@ pub struct Summary {
     pub best_update: usize,
     /// Optimizer used.
     pub optimizer_method: String,
-    /// Cost evaluations spent.
+    /// Exploration rollouts spent (summed over repetitions).
     pub evaluations: usize,
+    /// Every cost evaluation, the noise-free ones included.
+    pub evaluations_total: usize,
+    /// Per repetition, exploration rollouts spent at each `cost_history` entry.
+    pub cost_history_evaluations: Vec<Vec<usize>>,
+    /// J_KL of Theta = 0 (`cost_initial` minus the joint-limit term).
+    pub kl_initial: f64,
+    /// J_KL of the returned plan.
+    pub kl_final: f64,
+    /// Joint-limit avoidance term of the returned plan (0 with `ik.joint_limits = "ignore"`).
+    pub limit_penalty_final: f64,
     /// Failed rollouts.
     pub failed_rollouts: usize,
     /// Wall time, seconds.
@@ -266,8 +288,13 @@ impl PlanResult {
             seed: self.seed,
             best_repetition: self.best_repetition,
             best_update: self.best_update,
-            optimizer_method: "pi2".into(),
+            optimizer_method: self.optimizer_method.into(),
             evaluations: self.evaluations,
+            evaluations_total: self.evaluations_total,
+            cost_history_evaluations: self.cost_history_evaluations.clone(),
+            kl_initial: self.kl_initial.0,
+            kl_final: self.kl_final.0,
+            limit_penalty_final: self.kl_final.1,
             failed_rollouts: self.failed_rollouts,
             elapsed_s: self.timings.total_s,
             timings: self.timings,
@@ -526,10 +553,20 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         mode: cfg.ik.mode,
         damping: cfg.ik.damping,
     };
+    let limits = match cfg.ik.joint_limits {
+        JointLimits::Avoid => Some(LimitPenalty::new(
+            chain.lower(),
+            chain.upper(),
+            cfg.ik.limit_margin,
+            cfg.ik.limit_weight,
+        )),
+        JointLimits::Ignore => None,
+    };
     let objective = Objective {
         problem,
         terms,
         tolerance: cfg.ik.tracking_tolerance,
+        limits,
     };
     let t_model = start.elapsed().as_secs_f64();
 
@@ -606,6 +643,15 @@ pub fn optimize(
         covariance_decay: o.covariance_decay,
         seed,
         patience: o.patience,
+        max_evaluations: o.max_evaluations,
+    };
+    let black_box = BlackBoxSettings {
+        generations: o.updates,
+        population: o.rollouts,
+        repetitions: o.repetitions,
+        initial_variance: o.noise_variance,
+        seed,
+        max_evaluations: o.max_evaluations,
     };
     let pool = RolloutPool::new(
         options.threads,
@@ -613,7 +659,12 @@ pub fn optimize(
         |theta: &[f64], ws: &mut crate::cost::RolloutWorkspace| objective.evaluate(theta, ws).cost,
     )?;
     let threads = pool.threads();
-    let res = pi2(objective.problem.n_params(), &settings, &pool, progress);
+    let dim = objective.problem.n_params();
+    let res = match o.method {
+        OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
+        OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
+        OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
+    };
     drop(pool);
     let t_opt = start.elapsed().as_secs_f64();
     if !res.best_cost.is_finite() {
@@ -624,9 +675,10 @@ pub fn optimize(
         .iter()
         .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
         .count();
-    if 2 * rose > res.history.len() {
+    if o.method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
         warnings.push(format!(
-            "PI^2 ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); the plan uses the best Theta seen, but try a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); the plan uses the best Theta seen, but try a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            o.method.name(),
             res.history.len(),
             o.noise_variance,
             o.weighting,
@@ -660,6 +712,8 @@ pub fn optimize(
     let limits_ik = LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper());
     let total = start.elapsed().as_secs_f64();
     let cost_initial = res.history_initial();
+    let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
+    let e1 = objective.evaluate(&res.best_theta, &mut ws);
     Ok(PlanResult {
         urdf_text,
         t: times,
@@ -683,7 +737,12 @@ pub fn optimize(
         blend_jump_max,
         limits,
         limits_ik,
-        evaluations: res.evaluations,
+        optimizer_method: o.method.name(),
+        evaluations: res.rollouts,
+        evaluations_total: res.evaluations,
+        cost_history_evaluations: res.history_rollouts,
+        kl_initial: (e0.kl, e0.penalty),
+        kl_final: (e1.kl, e1.penalty),
         failed_rollouts: res.failed_rollouts,
         threads,
         seed,

@@ -181,6 +181,12 @@ pub struct IkConfig {
     pub regularization: Regularization,
     /// Warn when the blended mean jumps more than this many metres in one step (default 0.02).
     pub blend_jump_warning: f64,
+    /// `avoid` (default) or `ignore` (the paper).
+    pub joint_limits: JointLimits,
+    /// Margin of the limit-avoidance term, as a fraction of each joint's range (default 0.05).
+    pub limit_margin: f64,
+    /// Weight of the limit-avoidance term per joint and step at the limit (default 1000).
+    pub limit_weight: f64,
 }
 
 impl Default for IkConfig {
@@ -193,6 +199,9 @@ impl Default for IkConfig {
             initial: None,
             regularization: Regularization::NullIso,
             blend_jump_warning: 0.02,
+            joint_limits: JointLimits::Avoid,
+            limit_margin: 0.05,
+            limit_weight: 1000.0,
         }
     }
 }
@@ -204,6 +213,37 @@ pub enum OptimizerMethod {
     /// PI^2 reward-weighted averaging (METHOD.md 3.7, the paper's optimizer).
     #[default]
     Pi2,
+    /// PI^BB with covariance adaptation (dmpbbo's UpdaterCovarAdaptation); `rollouts` per update.
+    Pi2Cma,
+    /// CMA-ES; `rollouts` is the population lambda, `updates` the generations,
+    /// sqrt(`noise_variance`) the initial step size.
+    Cmaes,
+}
+
+impl OptimizerMethod {
+    /// The schedule spelling (`pi2`, `pi2-cma`, `cmaes`).
+    pub fn name(self) -> &'static str {
+        match self {
+            OptimizerMethod::Pi2 => "pi2",
+            OptimizerMethod::Pi2Cma => "pi2-cma",
+            OptimizerMethod::Cmaes => "cmaes",
+        }
+    }
+}
+
+/// `ik.joint_limits`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum JointLimits {
+    /// The paper: limits are only reported.
+    Ignore,
+    /// Default: the optimized objective adds, for every joint inside the margin
+    /// `m_j = limit_margin * (hi_j - lo_j)` of a limit, `limit_weight * (u^2 + (100 max(0, u - 1))^2)`
+    /// with `u = (q_nj - (hi_j - m_j)) / m_j` (the same below `lo_j + m_j`): quadratic in the
+    /// margin, a steep wall past the limit; joints without finite limits add nothing. The term is
+    /// reported apart from J_KL (`kl_final`, `limit_penalty_final`).
+    #[default]
+    Avoid,
 }
 
 /// `optimizer.weighting`: how PI^2 turns costs into weights.
@@ -262,6 +302,9 @@ pub struct OptimizerConfig {
     pub seed: u64,
     /// Stop a repetition after this many updates without a new best cost; `null` (default): never.
     pub patience: Option<usize>,
+    /// Exploration rollouts a repetition may spend (`null`, default: `updates x rollouts`); every
+    /// method stops before a batch that would exceed it.
+    pub max_evaluations: Option<usize>,
 }
 
 impl Default for OptimizerConfig {
@@ -278,6 +321,7 @@ impl Default for OptimizerConfig {
             basis: BasisConfig::default(),
             seed: 0,
             patience: None,
+            max_evaluations: None,
         }
     }
 }
@@ -492,6 +536,32 @@ impl PlanConfig {
             return Err(self.err(
                 "optimizer.basis.width",
                 format!("must be finite and > 0, got {w}"),
+            ));
+        }
+        if let Some(m) = o.max_evaluations
+            && m < o.rollouts
+        {
+            return Err(self.err(
+                "optimizer.max_evaluations",
+                format!("{m} is fewer than one update's {} rollouts", o.rollouts),
+            ));
+        }
+        if o.method == OptimizerMethod::Cmaes && o.rollouts < 2 {
+            return Err(self.err(
+                "optimizer.rollouts",
+                "cmaes needs a population of at least 2",
+            ));
+        }
+        if !(ik.limit_margin > 0.0 && ik.limit_margin < 0.5) {
+            return Err(self.err(
+                "ik.limit_margin",
+                format!("must be in (0, 0.5), got {}", ik.limit_margin),
+            ));
+        }
+        if !(ik.limit_weight >= 0.0) || !ik.limit_weight.is_finite() {
+            return Err(self.err(
+                "ik.limit_weight",
+                format!("must be finite and >= 0, got {}", ik.limit_weight),
             ));
         }
         if o.patience == Some(0) {

@@ -1,0 +1,370 @@
+//! Black-box optimizers beyond the paper's PI²: CMA-ES and PI^BB with covariance adaptation
+//! ("pi2-cma"). Like [`crate::optim::pi2`] they see parameter vectors and costs only, evaluate
+//! each generation's candidates as one batch on the rollout pool, draw the noise of (seed,
+//! repetition, generation, candidate) from its own stream ([`crate::optim::noise_stream`]) and so
+//! give bit-identical results for any thread count. Each history entry is the noise-free cost of
+//! the distribution mean, evaluated in the same batch as the next generation (not counted in the
+//! `max_evaluations` budget, which counts exploration rollouts per repetition).
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream, pi2_weights};
+use crate::schedule::Weighting;
+
+/// Settings shared by the black-box methods.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlackBoxSettings {
+    /// Generations (updates) per repetition.
+    pub generations: usize,
+    /// Candidates (rollouts) per generation, lambda.
+    pub population: usize,
+    /// Independent repetitions.
+    pub repetitions: usize,
+    /// Initial variance per parameter (sigma_0^2).
+    pub initial_variance: f64,
+    /// Noise seed.
+    pub seed: u64,
+    /// Exploration rollouts per repetition (None: generations x population).
+    pub max_evaluations: Option<usize>,
+}
+
+/// Bookkeeping shared by the loops: best Theta, history, counters.
+struct Run<'a> {
+    res: OptimResult,
+    progress: &'a (dyn Fn(Progress) + Sync),
+    total: usize,
+}
+
+impl<'a> Run<'a> {
+    fn new(
+        dim: usize,
+        j0: f64,
+        s: &BlackBoxSettings,
+        progress: &'a (dyn Fn(Progress) + Sync),
+    ) -> Run<'a> {
+        Run {
+            res: OptimResult {
+                history: Vec::new(),
+                best_theta: vec![0.0; dim],
+                best_cost: j0,
+                best_repetition: 0,
+                best_update: 0,
+                evaluations: 1,
+                failed_rollouts: 0,
+                skipped_updates: 0,
+                final_thetas: Vec::new(),
+                rollouts: 0,
+                history_rollouts: Vec::new(),
+            },
+            progress,
+            total: s.repetitions * s.generations,
+        }
+    }
+
+    /// Logs the noise-free cost `j` of `theta` after `generation`, with `spent` rollouts so far.
+    fn record(
+        &mut self,
+        (rep, generation): (usize, usize),
+        j: f64,
+        theta: &DVector<f64>,
+        hist: &mut Vec<f64>,
+        hist_rollouts: &mut Vec<usize>,
+        spent: usize,
+    ) {
+        hist.push(j);
+        hist_rollouts.push(spent);
+        if j < self.res.best_cost || !self.res.best_cost.is_finite() && j.is_finite() {
+            self.res.best_cost = j;
+            self.res.best_theta = theta.as_slice().to_vec();
+            self.res.best_repetition = rep;
+            self.res.best_update = generation;
+        }
+        (self.progress)(Progress {
+            repetition: rep,
+            update: generation,
+            cost: j,
+            total: self.total,
+        });
+    }
+}
+
+/// Standard normal vector of one (seed, repetition, generation, candidate) stream.
+fn gaussian(seed: u64, rep: usize, generation: usize, k: usize, dim: usize) -> DVector<f64> {
+    let mut rng = noise_stream(seed ^ 0xC3A5_C85C_97CB_3127, rep, generation, k);
+    DVector::from_fn(dim, |_, _| {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        z
+    })
+}
+
+/// (mu/mu_w, lambda)-CMA-ES (Hansen's tutorial defaults; lambda = `population`), started at
+/// Theta = 0 with step size sigma_0 = sqrt(initial_variance). Failed candidates rank last.
+pub fn cmaes(
+    dim: usize,
+    s: &BlackBoxSettings,
+    eval: &dyn BatchEvaluator,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> OptimResult {
+    let n = dim as f64;
+    let lambda = s.population.max(2);
+    let mu = lambda / 2;
+    let raw: Vec<f64> = (0..mu)
+        .map(|i| (mu as f64 + 0.5).ln() - ((i + 1) as f64).ln())
+        .collect();
+    let wsum: f64 = raw.iter().sum();
+    let w: Vec<f64> = raw.iter().map(|v| v / wsum).collect();
+    let mu_eff = 1.0 / w.iter().map(|v| v * v).sum::<f64>();
+    let c_sigma = (mu_eff + 2.0) / (n + mu_eff + 5.0);
+    let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (n + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
+    let c_c = (4.0 + mu_eff / n) / (n + 4.0 + 2.0 * mu_eff / n);
+    let c_1 = 2.0 / ((n + 1.3).powi(2) + mu_eff);
+    let c_mu = (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((n + 2.0).powi(2) + mu_eff));
+    let chi_n = n.sqrt() * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n));
+
+    let zero = DVector::zeros(dim);
+    let j0 = eval.evaluate(&[zero.as_slice().to_vec()])[0];
+    let mut run = Run::new(dim, j0, s, progress);
+    for rep in 0..s.repetitions {
+        let mut mean = zero.clone();
+        let mut sigma = s.initial_variance.sqrt();
+        let mut c = DMatrix::<f64>::identity(dim, dim);
+        let mut b = DMatrix::<f64>::identity(dim, dim);
+        let mut dvec = DVector::from_element(dim, 1.0);
+        let mut p_sigma = DVector::zeros(dim);
+        let mut p_c = DVector::zeros(dim);
+        let mut hist = vec![j0];
+        let mut hist_rollouts = vec![0];
+        let mut spent = 0;
+        for generation in 0..s.generations {
+            if s.max_evaluations.is_some_and(|m| spent + lambda > m) {
+                break;
+            }
+            let ys: Vec<DVector<f64>> = (0..lambda)
+                .map(|k| {
+                    let z = gaussian(s.seed, rep, generation, k, dim);
+                    &b * z.component_mul(&dvec)
+                })
+                .collect();
+            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(lambda + 1);
+            if generation > 0 {
+                batch.push(mean.as_slice().to_vec());
+            }
+            batch.extend(ys.iter().map(|y| (&mean + y * sigma).as_slice().to_vec()));
+            let all = eval.evaluate(&batch);
+            run.res.evaluations += all.len();
+            let costs = if generation > 0 {
+                run.record(
+                    (rep, generation),
+                    all[0],
+                    &mean,
+                    &mut hist,
+                    &mut hist_rollouts,
+                    spent,
+                );
+                &all[1..]
+            } else {
+                &all[..]
+            };
+            spent += lambda;
+            run.res.rollouts += lambda;
+            run.res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+            if costs.iter().all(|c| !c.is_finite()) {
+                run.res.skipped_updates += 1;
+                sigma *= 0.5;
+                continue;
+            }
+            let mut order: Vec<usize> = (0..lambda).collect();
+            order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
+            let mut y_w = DVector::zeros(dim);
+            for (i, &k) in order.iter().take(mu).enumerate() {
+                y_w.axpy(w[i], &ys[k], 1.0);
+            }
+            mean.axpy(sigma, &y_w, 1.0);
+            // C^{-1/2} y_w = B D^{-1} B' y_w
+            let inv_sqrt_y = &b * (b.transpose() * &y_w).component_div(&dvec);
+            p_sigma = &p_sigma * (1.0 - c_sigma)
+                + inv_sqrt_y * (c_sigma * (2.0 - c_sigma) * mu_eff).sqrt();
+            let gen1 = (generation + 1) as f64;
+            let h_sigma =
+                if p_sigma.norm() / (1.0 - (1.0 - c_sigma).powf(2.0 * gen1)).sqrt() / chi_n
+                    < 1.4 + 2.0 / (n + 1.0)
+                {
+                    1.0
+                } else {
+                    0.0
+                };
+            p_c = &p_c * (1.0 - c_c) + &y_w * (h_sigma * (c_c * (2.0 - c_c) * mu_eff).sqrt());
+            let mut rank_mu = DMatrix::zeros(dim, dim);
+            for (i, &k) in order.iter().take(mu).enumerate() {
+                rank_mu.ger(w[i], &ys[k], &ys[k], 1.0);
+            }
+            c = &c * (1.0 - c_1 - c_mu + (1.0 - h_sigma) * c_1 * c_c * (2.0 - c_c))
+                + (&p_c * p_c.transpose()) * c_1
+                + rank_mu * c_mu;
+            c = (&c + c.transpose()) * 0.5;
+            sigma *= ((c_sigma / d_sigma) * (p_sigma.norm() / chi_n - 1.0)).exp();
+            let eig = SymmetricEigen::new(c.clone());
+            b = eig.eigenvectors;
+            dvec = eig.eigenvalues.map(|l| l.max(1e-20).sqrt());
+        }
+        let j = eval.evaluate(&[mean.as_slice().to_vec()])[0];
+        run.res.evaluations += 1;
+        let done = hist.len();
+        run.record((rep, done), j, &mean, &mut hist, &mut hist_rollouts, spent);
+        run.res.history.push(hist);
+        run.res.history_rollouts.push(hist_rollouts);
+        run.res.final_thetas.push(mean.as_slice().to_vec());
+    }
+    run.res
+}
+
+/// PI^BB with covariance adaptation, in the manner of dmpbbo's `UpdaterCovarAdaptation`:
+/// candidates `Theta_i + eps_l`, `eps_l ~ N(0, Sigma)`; weights `exp(-10 (J - min) / (max - min))`;
+/// `Theta_{i+1} = Theta_i + sum w_l eps_l`; `Sigma <- (1 - eta) Sigma + eta sum w_l eps_l eps_l'`
+/// with learning rate eta = 0.5, and every eigenvalue kept within [1e-3, 10] x the initial variance
+/// so that a few samples in many dimensions can neither collapse nor blow up the search.
+pub fn pi2_cma(
+    dim: usize,
+    s: &BlackBoxSettings,
+    eval: &dyn BatchEvaluator,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> OptimResult {
+    const ETA: f64 = 0.5;
+    let v0 = s.initial_variance;
+    let zero = DVector::zeros(dim);
+    let j0 = eval.evaluate(&[zero.as_slice().to_vec()])[0];
+    let mut run = Run::new(dim, j0, s, progress);
+    let l = s.population.max(1);
+    for rep in 0..s.repetitions {
+        let mut theta = zero.clone();
+        let mut sigma = DMatrix::<f64>::identity(dim, dim) * v0;
+        let mut chol = DMatrix::<f64>::identity(dim, dim) * v0.sqrt();
+        let mut hist = vec![j0];
+        let mut hist_rollouts = vec![0];
+        let mut spent = 0;
+        for generation in 0..s.generations {
+            if s.max_evaluations.is_some_and(|m| spent + l > m) {
+                break;
+            }
+            let eps: Vec<DVector<f64>> = (0..l)
+                .map(|k| &chol * gaussian(s.seed, rep, generation, k, dim))
+                .collect();
+            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(l + 1);
+            if generation > 0 {
+                batch.push(theta.as_slice().to_vec());
+            }
+            batch.extend(eps.iter().map(|e| (&theta + e).as_slice().to_vec()));
+            let all = eval.evaluate(&batch);
+            run.res.evaluations += all.len();
+            let costs = if generation > 0 {
+                run.record(
+                    (rep, generation),
+                    all[0],
+                    &theta,
+                    &mut hist,
+                    &mut hist_rollouts,
+                    spent,
+                );
+                &all[1..]
+            } else {
+                &all[..]
+            };
+            spent += l;
+            run.res.rollouts += l;
+            run.res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+            let Some(w) = pi2_weights(costs, Weighting::PiBb, 1.0) else {
+                run.res.skipped_updates += 1;
+                continue;
+            };
+            let mut cov = DMatrix::zeros(dim, dim);
+            for (k, e) in eps.iter().enumerate() {
+                if w[k] > 0.0 {
+                    theta.axpy(w[k], e, 1.0);
+                    cov.ger(w[k], e, e, 1.0);
+                }
+            }
+            sigma = &sigma * (1.0 - ETA) + cov * ETA;
+            let eig = SymmetricEigen::new((&sigma + sigma.transpose()) * 0.5);
+            let clipped = eig.eigenvalues.map(|v| v.clamp(1e-3 * v0, 10.0 * v0));
+            sigma =
+                &eig.eigenvectors * DMatrix::from_diagonal(&clipped) * eig.eigenvectors.transpose();
+            // A symmetric square root serves as the sampling factor (Sigma = R R').
+            chol = &eig.eigenvectors
+                * DMatrix::from_diagonal(&clipped.map(f64::sqrt))
+                * eig.eigenvectors.transpose();
+        }
+        let j = eval.evaluate(&[theta.as_slice().to_vec()])[0];
+        run.res.evaluations += 1;
+        let done = hist.len();
+        run.record((rep, done), j, &theta, &mut hist, &mut hist_rollouts, spent);
+        run.res.history.push(hist);
+        run.res.history_rollouts.push(hist_rollouts);
+        run.res.final_thetas.push(theta.as_slice().to_vec());
+    }
+    run.res
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(seed: u64) -> BlackBoxSettings {
+        BlackBoxSettings {
+            generations: 150,
+            population: 10,
+            repetitions: 1,
+            initial_variance: 0.25,
+            seed,
+            max_evaluations: None,
+        }
+    }
+
+    fn rosenbrock_like(ts: &[Vec<f64>]) -> Vec<f64> {
+        ts.iter()
+            .map(|t| {
+                t.iter()
+                    .enumerate()
+                    .map(|(i, v)| (i as f64 + 1.0) * (v - 0.5).powi(2))
+                    .sum()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cmaes_minimizes_an_ill_conditioned_quadratic() {
+        let r = cmaes(8, &settings(1), &rosenbrock_like, &|_| {});
+        assert!(r.best_cost < 1e-6, "best {}", r.best_cost);
+        assert!(r.best_theta.iter().all(|v| (v - 0.5).abs() < 1e-3));
+        assert_eq!(r.rollouts, 150 * 10);
+    }
+
+    #[test]
+    fn pi2_cma_lowers_a_quadratic_and_honours_the_budget() {
+        let mut s = settings(2);
+        s.max_evaluations = Some(300);
+        let r = pi2_cma(8, &s, &rosenbrock_like, &|_| {});
+        assert_eq!(r.rollouts, 300);
+        let j0 = rosenbrock_like(&[vec![0.0; 8]])[0];
+        assert!(r.best_cost < 0.1 * j0, "{} vs {j0}", r.best_cost);
+        assert_eq!(*r.history_rollouts[0].last().unwrap(), 300);
+    }
+
+    #[test]
+    fn black_box_methods_do_not_depend_on_the_thread_count() {
+        use crate::optim::RolloutPool;
+        let f = |t: &[f64], _: &mut ()| t.iter().map(|v| (v - 0.3).powi(2)).sum::<f64>();
+        let p1 = RolloutPool::new(1, || (), f).unwrap();
+        let p2 = RolloutPool::new(2, || (), f).unwrap();
+        let s = BlackBoxSettings {
+            generations: 10,
+            population: 6,
+            repetitions: 2,
+            initial_variance: 0.1,
+            seed: 3,
+            max_evaluations: None,
+        };
+        assert_eq!(cmaes(5, &s, &p1, &|_| {}), cmaes(5, &s, &p2, &|_| {}));
+        assert_eq!(pi2_cma(5, &s, &p1, &|_| {}), pi2_cma(5, &s, &p2, &|_| {}));
+    }
+}
