@@ -28,6 +28,7 @@ METHODS = [
     ("pi2 (1e-4, paper weighting)", {"method": "pi2", "rollouts": 5, "noise_variance": 1e-4, "weighting": "paper"}),
     ("pi2-cma (1e-4, L = 5)", {"method": "pi2-cma", "rollouts": 5, "noise_variance": 1e-4}),
     ("cmaes (sigma0 = 1e-2, lambda = 10)", {"method": "cmaes", "rollouts": 10, "noise_variance": 1e-4}),
+    ("lbfgs (exact gradient, first step 0.1)", {"method": "lbfgs", "rollouts": 5, "noise_variance": 1e-4}),
 ]
 
 

@@ -134,7 +134,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
     let dir = common::temp_dir("methods");
     let schedule = common::two_task_problem(&dir, OPTIMIZER);
     let base = std::fs::read_to_string(&schedule).unwrap();
-    for (method, rollouts) in [("pi2", 5), ("pi2-cma", 5), ("cmaes", 6)] {
+    for (method, rollouts) in [("pi2", 5), ("pi2-cma", 5), ("cmaes", 6), ("lbfgs", 5)] {
         let text = base.replace(OPTIMIZER, &format!(r#"{{"method": "{method}", "updates": 50, "rollouts": {rollouts}, "repetitions": 2, "noise_variance": 0.001, "max_evaluations": 30, "seed": 2}}"#));
         std::fs::write(&schedule, text).unwrap();
         let cfg = PlanConfig::from_file(&schedule).unwrap();
@@ -267,4 +267,80 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
         "the limit term should fall"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_exact_gradient_matches_central_finite_differences() {
+    let dir = common::temp_dir("gradient");
+    let schedule = common::two_task_problem(&dir, OPTIMIZER);
+    let base = std::fs::read_to_string(&schedule).unwrap();
+    for (mode, limits) in [
+        ("closed_loop", "ignore"),
+        ("closed_loop", "avoid"),
+        ("open_loop", "ignore"),
+    ] {
+        std::fs::write(&schedule, base.replace(r#""ik": {"tracking_tolerance": 0.01}"#, &format!(r#""ik": {{"tracking_tolerance": 0.05, "mode": "{mode}", "joint_limits": "{limits}", "limit_margin": 0.45}}"#))).unwrap();
+        let cfg = PlanConfig::from_file(&schedule).unwrap();
+        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+        let obj = &prep.objective;
+        obj.gradient_supported().unwrap();
+        let n = obj.problem.n_params();
+        let theta: Vec<f64> = (0..n).map(|i| 0.05 * ((i as f64) * 1.7).sin()).collect();
+        let (c, g) = obj.evaluate_with_gradient(&theta);
+        let mut ws = obj.workspace();
+        let ev = obj.evaluate(&theta, &mut ws);
+        let c_ref = ev.cost;
+        assert_eq!(
+            ev.penalty > 0.0,
+            limits == "avoid",
+            "{mode}/{limits}: the limit term should be active exactly when avoiding"
+        );
+        assert!(
+            (c - c_ref).abs() <= 1e-9 * c_ref.abs(),
+            "{mode}/{limits}: cost {c} vs {c_ref}"
+        );
+        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(gmax > 0.0);
+        for i in 0..n {
+            let h = 1e-5;
+            let (mut tp, mut tm) = (theta.clone(), theta.clone());
+            tp[i] += h;
+            tm[i] -= h;
+            let fd =
+                (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
+            assert!(
+                (fd - g[i]).abs() <= 1e-6 * gmax.max(fd.abs()),
+                "{mode}/{limits}: d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
+                g[i]
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_exact_gradient_matches_finite_differences_on_the_icub_example() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/icub/pick_and_clean.json");
+    let mut cfg = PlanConfig::from_file(&path).unwrap();
+    cfg.time.dt = 0.05;
+    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+    let obj = &prep.objective;
+    let n = obj.problem.n_params();
+    let theta: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.9).cos()).collect();
+    let (_, g) = obj.evaluate_with_gradient(&theta);
+    let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut ws = obj.workspace();
+    for i in (0..n).step_by(7) {
+        let h = 1e-5;
+        let (mut tp, mut tm) = (theta.clone(), theta.clone());
+        tp[i] += h;
+        tm[i] -= h;
+        let fd = (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
+        assert!(
+            (fd - g[i]).abs() <= 1e-6 * gmax,
+            "d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
+            g[i]
+        );
+    }
 }

@@ -28,18 +28,18 @@ pub const JITTER_EPS: f64 = 1e-6;
 /// Theta-independent parts of the cost, per grid point.
 #[derive(Debug, Clone)]
 pub struct CostTerms {
-    d: usize,
-    sigma2: f64,
-    damping: f64,
-    regularization: Regularization,
-    sbar: Vec<Matrix3<f64>>,
-    sbar_inv: Vec<Matrix3<f64>>,
-    sbar_chol: Vec<Matrix3<f64>>,
-    ld_sbar: Vec<f64>,
-    mu_mix: Vec<f64>,
-    s_mix: Vec<f64>,
-    tr_s_mix: Vec<f64>,
-    base: Vec<f64>,
+    pub(crate) d: usize,
+    pub(crate) sigma2: f64,
+    pub(crate) damping: f64,
+    pub(crate) regularization: Regularization,
+    pub(crate) sbar: Vec<Matrix3<f64>>,
+    pub(crate) sbar_inv: Vec<Matrix3<f64>>,
+    pub(crate) sbar_chol: Vec<Matrix3<f64>>,
+    pub(crate) ld_sbar: Vec<f64>,
+    pub(crate) mu_mix: Vec<f64>,
+    pub(crate) s_mix: Vec<f64>,
+    pub(crate) tr_s_mix: Vec<f64>,
+    pub(crate) base: Vec<f64>,
 }
 
 /// The joint references of the K tasks at one grid point (built on demand, one step at a time,
@@ -311,6 +311,23 @@ impl LimitPenalty {
             }
         }
         p
+    }
+
+    /// Adds the gradient of the term at `q` to `g`.
+    pub(crate) fn add_gradient(&self, q: &[f64], g: &mut [f64]) {
+        for j in 0..q.len() {
+            let (over, sign) = if q[j] > self.hi_inner[j] {
+                (q[j] - self.hi_inner[j], 1.0)
+            } else if q[j] < self.lo_inner[j] {
+                (self.lo_inner[j] - q[j], -1.0)
+            } else {
+                continue;
+            };
+            let m = self.margin[j];
+            let u = over / m;
+            let beyond = (u - 1.0).max(0.0);
+            g[j] += sign * self.weight * (2.0 * u + 2.0 * 1e4 * beyond) / m;
+        }
     }
 
     /// The term for one posture.

@@ -132,6 +132,16 @@ pub struct Workspace {
 }
 
 impl Workspace {
+    /// Unit axes of the active joints in the base frame, from the last FK + Jacobian pass.
+    pub fn axes(&self) -> &[Vector3<f64>] {
+        &self.axes
+    }
+
+    /// Origins of the active joints in the base frame, from the last FK + Jacobian pass.
+    pub fn origins(&self) -> &[Vector3<f64>] {
+        &self.origins
+    }
+
     /// The full 6 x d Jacobian `[linear; angular]` (allocates; use the fields in hot loops).
     pub fn jacobian_full(&self) -> Matrix6xX<f64> {
         let d = self.jacobian.ncols();
@@ -547,6 +557,11 @@ impl Chain {
             upper,
             path: infos,
         })
+    }
+
+    /// Kinds of the active joints, chain order.
+    pub fn kinds(&self) -> Vec<JointKind> {
+        self.joints.iter().map(|j| j.kind).collect()
     }
 
     /// Number of active joints d.

@@ -26,6 +26,7 @@ use crate::gmm::{Gmm, GmmConfig};
 use crate::gmr::{DEFAULT_JITTER, Regressor};
 use crate::ik::{IkProblem, TrajectoryRecorder, basis_functions, inverse_sym3};
 use crate::kinematics::{Chain, ChainOptions};
+use crate::lbfgs::{LbfgsSettings, lbfgs};
 use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
 use crate::schedule::{IkMode, JointLimits, OptimizerMethod, PlanConfig, TaskConfig};
 
@@ -664,6 +665,27 @@ pub fn optimize(
         OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
         OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
         OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
+        OptimizerMethod::Lbfgs => {
+            objective.gradient_supported().map_err(|e| match e {
+                Error::Config { field, message, .. } => Error::Config {
+                    path: cfg.source.clone(),
+                    field,
+                    message,
+                },
+                other => other,
+            })?;
+            let ls = LbfgsSettings {
+                max_evaluations: o.max_evaluations.unwrap_or(o.updates * o.rollouts),
+                initial_step: (o.noise_variance * dim as f64).sqrt(),
+                memory: 10,
+            };
+            lbfgs(
+                dim,
+                &ls,
+                &|theta: &[f64]| objective.evaluate_with_gradient(theta),
+                progress,
+            )
+        }
     };
     drop(pool);
     let t_opt = start.elapsed().as_secs_f64();

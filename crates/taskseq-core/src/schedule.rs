@@ -218,6 +218,10 @@ pub enum OptimizerMethod {
     /// CMA-ES; `rollouts` is the population lambda, `updates` the generations,
     /// sqrt(`noise_variance`) the initial step size.
     Cmaes,
+    /// L-BFGS with the exact gradient of the objective (crate::gradient); deterministic, so it runs
+    /// once; its first step has length sqrt(`noise_variance` x O x d). Needs revolute joints,
+    /// `ik.damping` = 0 and the `null_iso` regularization.
+    Lbfgs,
 }
 
 impl OptimizerMethod {
@@ -227,6 +231,7 @@ impl OptimizerMethod {
             OptimizerMethod::Pi2 => "pi2",
             OptimizerMethod::Pi2Cma => "pi2-cma",
             OptimizerMethod::Cmaes => "cmaes",
+            OptimizerMethod::Lbfgs => "lbfgs",
         }
     }
 }
