@@ -117,6 +117,10 @@ pub struct Gmm {
     lower_bound_history: Vec<f64>,
 }
 
+/// Above this dimension the products go through nalgebra's gemm (matrixmultiply, with runtime
+/// SIMD dispatch); at or below it nalgebra uses an unblocked path, so small D has its own loops.
+const GEMM_MIN_DIM: usize = 5;
+
 /// A data matrix, column-major (for the BLAS-like kernels) and row-major (for per-sample loops).
 struct Data {
     cols: DMatrix<f64>,
@@ -359,7 +363,24 @@ impl Gmm {
         let base = -0.5 * d as f64 * LN_2PI;
         for k in 0..self.n_components() {
             let p = &self.precisions_chol[k];
-            y.gemm(1.0, x, p, 0.0);
+            if d > GEMM_MIN_DIM {
+                y.gemm(1.0, x, p, 0.0);
+            } else {
+                // Small D: P is upper triangular, so column j of X P is sum_{i <= j} P_ij X_i
+                // (contiguous axpys that vectorize; nalgebra's small-matrix path does not).
+                let xs = x.as_slice();
+                let ys = y.as_mut_slice();
+                for j in 0..d {
+                    let yj = &mut ys[j * n..(j + 1) * n];
+                    yj.iter_mut().for_each(|v| *v = 0.0);
+                    for i in 0..=j {
+                        let pij = p[(i, j)];
+                        for (o, &xv) in yj.iter_mut().zip(&xs[i * n..(i + 1) * n]) {
+                            *o += pij * xv;
+                        }
+                    }
+                }
+            }
             let offset = self.means.row(k) * p;
             let col = &mut lp.as_mut_slice()[k * n..(k + 1) * n];
             col.iter_mut().for_each(|v| *v = 0.0);
@@ -674,7 +695,7 @@ fn estimate_parameters(
             }
         }
         // W' as an owned D x n matrix, so the product runs on contiguous storage.
-        {
+        if d > GEMM_MIN_DIM {
             let ws = w.as_slice();
             let wts = wt.as_mut_slice();
             for j in 0..d {
@@ -684,7 +705,30 @@ fn estimate_parameters(
             }
         }
         let mut c = DMatrix::zeros(d, d);
-        c.gemm(1.0 / nk[k], &wt, &*w, 0.0);
+        if d > GEMM_MIN_DIM {
+            c.gemm(1.0 / nk[k], &wt, &*w, 0.0);
+        } else {
+            // Small D: lower-triangle dot products of W's columns, four partial sums each.
+            let ws = w.as_slice();
+            for a in 0..d {
+                for b in 0..=a {
+                    let (ca, cb) = (&ws[a * n..(a + 1) * n], &ws[b * n..(b + 1) * n]);
+                    let mut acc = [0.0f64; 4];
+                    let chunks = n / 4;
+                    for t in 0..chunks {
+                        for l in 0..4 {
+                            acc[l] += ca[4 * t + l] * cb[4 * t + l];
+                        }
+                    }
+                    let mut sum = acc[0] + acc[1] + acc[2] + acc[3];
+                    for t in 4 * chunks..n {
+                        sum += ca[t] * cb[t];
+                    }
+                    c[(a, b)] = sum / nk[k];
+                    c[(b, a)] = sum / nk[k];
+                }
+            }
+        }
         let c = DMatrix::from_fn(d, d, |a, b| {
             let v = 0.5 * (c[(a, b)] + c[(b, a)]);
             if a == b { v + reg_covar } else { v }
