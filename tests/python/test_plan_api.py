@@ -130,3 +130,14 @@ def test_blending_and_kl_primitives_match_the_analytic_cases():
     assert abs(taskseq.kl_gaussian([0.0], [[1.0]], [1.0], [[2.0]]) - 0.5 * np.log(2)) < 1e-12
     d = taskseq.kl_variational([0.5, 0.5], [[-1.0], [1.0]], [[[1.0]], [[1.0]]], [0.0], [[2.0]])
     assert abs(d - (0.5 * np.log(2) + np.log(0.5 + 0.5 * np.exp(-2)))) < 1e-12
+
+
+@pytest.mark.parametrize("method", ["pi2-cma", "cmaes", "lbfgs"])
+def test_every_optimizer_runs_from_python_within_its_budget(tmp_path, method):
+    schedule = write_two_task_problem(tmp_path, '{"method": "%s", "updates": 20, "rollouts": 4, "repetitions": 1, "noise_variance": 0.001, "max_evaluations": 12}' % method)
+    r = taskseq.plan(schedule, threads=2)
+    s = r.summary()
+    assert s["optimizer_method"] == method
+    assert s["evaluations"] <= 12
+    assert r.cost_final <= r.cost_initial
+    assert abs(s["kl_final"] + s["limit_penalty_final"] - r.cost_final) <= 1e-9 * abs(r.cost_final)

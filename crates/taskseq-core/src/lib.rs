@@ -21,6 +21,7 @@
 //! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
 //! package) turn them into one line. It never panics on bad input.
 
+#![warn(missing_docs)]
 // `!(x > 0.0)` is used on purpose: unlike `x <= 0.0` it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 // Index loops over several parallel arrays read closer to the formulas of METHOD.md.
