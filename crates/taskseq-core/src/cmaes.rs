@@ -89,6 +89,44 @@ impl<'a> Run<'a> {
     }
 }
 
+impl Run<'_> {
+    /// Evaluates one generation as one batch: the noise-free cost of `center` (logged as the
+    /// result of the previous generation, from generation 1 on) and the candidates
+    /// `center + scale * step`; counts the rollouts and returns the candidates' costs.
+    #[allow(clippy::too_many_arguments)]
+    fn generation(
+        &mut self,
+        eval: &dyn BatchEvaluator,
+        at: (usize, usize),
+        center: &DVector<f64>,
+        steps: &[DVector<f64>],
+        scale: f64,
+        hist: &mut Vec<f64>,
+        hist_rollouts: &mut Vec<usize>,
+        spent: &mut usize,
+    ) -> Vec<f64> {
+        let mut batch: Vec<Vec<f64>> = Vec::with_capacity(steps.len() + 1);
+        if at.1 > 0 {
+            batch.push(center.as_slice().to_vec());
+        }
+        batch.extend(
+            steps
+                .iter()
+                .map(|y| (center + y * scale).as_slice().to_vec()),
+        );
+        let mut all = eval.evaluate(&batch);
+        self.res.evaluations += all.len();
+        if at.1 > 0 {
+            let j = all.remove(0);
+            self.record(at, j, center, hist, hist_rollouts, *spent);
+        }
+        *spent += steps.len();
+        self.res.rollouts += steps.len();
+        self.res.failed_rollouts += all.iter().filter(|c| !c.is_finite()).count();
+        all
+    }
+}
+
 /// Standard normal vector of one (seed, repetition, generation, candidate) stream.
 fn gaussian(seed: u64, rep: usize, generation: usize, k: usize, dim: usize) -> DVector<f64> {
     let mut rng = noise_stream(seed ^ 0xC3A5_C85C_97CB_3127, rep, generation, k);
@@ -146,29 +184,16 @@ pub fn cmaes(
                     &b * z.component_mul(&dvec)
                 })
                 .collect();
-            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(lambda + 1);
-            if generation > 0 {
-                batch.push(mean.as_slice().to_vec());
-            }
-            batch.extend(ys.iter().map(|y| (&mean + y * sigma).as_slice().to_vec()));
-            let all = eval.evaluate(&batch);
-            run.res.evaluations += all.len();
-            let costs = if generation > 0 {
-                run.record(
-                    (rep, generation),
-                    all[0],
-                    &mean,
-                    &mut hist,
-                    &mut hist_rollouts,
-                    spent,
-                );
-                &all[1..]
-            } else {
-                &all[..]
-            };
-            spent += lambda;
-            run.res.rollouts += lambda;
-            run.res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+            let costs = run.generation(
+                eval,
+                (rep, generation),
+                &mean,
+                &ys,
+                sigma,
+                &mut hist,
+                &mut hist_rollouts,
+                &mut spent,
+            );
             if costs.iter().all(|c| !c.is_finite()) {
                 run.res.skipped_updates += 1;
                 sigma *= 0.5;
@@ -250,30 +275,17 @@ pub fn pi2_cma(
             let eps: Vec<DVector<f64>> = (0..l)
                 .map(|k| &chol * gaussian(s.seed, rep, generation, k, dim))
                 .collect();
-            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(l + 1);
-            if generation > 0 {
-                batch.push(theta.as_slice().to_vec());
-            }
-            batch.extend(eps.iter().map(|e| (&theta + e).as_slice().to_vec()));
-            let all = eval.evaluate(&batch);
-            run.res.evaluations += all.len();
-            let costs = if generation > 0 {
-                run.record(
-                    (rep, generation),
-                    all[0],
-                    &theta,
-                    &mut hist,
-                    &mut hist_rollouts,
-                    spent,
-                );
-                &all[1..]
-            } else {
-                &all[..]
-            };
-            spent += l;
-            run.res.rollouts += l;
-            run.res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
-            let Some(w) = pi2_weights(costs, Weighting::PiBb, 1.0) else {
+            let costs = run.generation(
+                eval,
+                (rep, generation),
+                &theta,
+                &eps,
+                1.0,
+                &mut hist,
+                &mut hist_rollouts,
+                &mut spent,
+            );
+            let Some(w) = pi2_weights(&costs, Weighting::PiBb, 1.0) else {
                 run.res.skipped_updates += 1;
                 continue;
             };

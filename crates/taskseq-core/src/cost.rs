@@ -468,7 +468,6 @@ impl Objective {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ik::decompose;
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
 
@@ -487,22 +486,10 @@ mod tests {
 
     fn geometry(j: &DMatrix<f64>, damping: f64) -> StepGeometry {
         let d = j.ncols();
-        let mut g = StepGeometry {
-            j: (0..d)
-                .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
-                .collect(),
-            a: Matrix3::zeros(),
-            a_pinv: Matrix3::zeros(),
-            rank: 0,
-            eig_vectors: Matrix3::identity(),
-            eig_values: [0.0; 3],
-            eigen_path: false,
-            ld_a: 0.0,
-            jp: vec![0.0; 3 * d],
-            jp0: vec![0.0; 3 * d],
-        };
-        decompose(&mut g, d, damping);
-        g
+        let flat: Vec<f64> = (0..d)
+            .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
+            .collect();
+        StepGeometry::from_jacobian(&flat, damping)
     }
 
     /// Sigma^C formed densely: Jp Sbar Jp' + sigma^2 P_N (or + eps I), with P_N from the SVD of J.

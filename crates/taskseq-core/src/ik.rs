@@ -108,6 +108,34 @@ pub struct StepGeometry {
     pub jp0: Vec<f64>,
 }
 
+impl StepGeometry {
+    /// Zeroed geometry for d joints.
+    pub fn new(d: usize) -> Self {
+        StepGeometry {
+            j: vec![0.0; 3 * d],
+            a: Matrix3::zeros(),
+            a_pinv: Matrix3::zeros(),
+            rank: 0,
+            eig_vectors: Matrix3::identity(),
+            eig_values: [0.0; 3],
+            eigen_path: false,
+            ld_a: 0.0,
+            jp: vec![0.0; 3 * d],
+            jp0: vec![0.0; 3 * d],
+        }
+    }
+
+    /// Geometry of a given Jacobian (3 x d, `j[3 * i + a]` = row a of column i), decomposed as in
+    /// a rollout step.
+    pub fn from_jacobian(j: &[f64], damping: f64) -> Self {
+        let d = j.len() / 3;
+        let mut g = StepGeometry::new(d);
+        g.j.copy_from_slice(j);
+        decompose(&mut g, d, damping);
+        g
+    }
+}
+
 /// Per-thread scratch space of a rollout.
 #[derive(Debug, Clone)]
 pub struct IkWorkspace {
@@ -160,18 +188,7 @@ impl IkProblem {
         let d = self.dof();
         IkWorkspace {
             kin: self.chain.workspace(),
-            geo: StepGeometry {
-                j: vec![0.0; 3 * d],
-                a: Matrix3::zeros(),
-                a_pinv: Matrix3::zeros(),
-                rank: 0,
-                eig_vectors: Matrix3::identity(),
-                eig_values: [0.0; 3],
-                eigen_path: false,
-                ld_a: 0.0,
-                jp: vec![0.0; 3 * d],
-                jp0: vec![0.0; 3 * d],
-            },
+            geo: StepGeometry::new(d),
             q_prev: vec![0.0; d],
             q: vec![0.0; d],
             v: vec![0.0; d],
