@@ -200,63 +200,153 @@ impl Regressor {
                 ),
             ));
         }
-        check_finite("X_in", x_in.as_slice())?;
-        let t = x_in.nrows();
-        let dout = self.out_dims.len();
-        let din = self.in_dims.len();
-        let hn = self.components.len();
-        let mut mean = DMatrix::zeros(t, dout);
-        let mut covs = Vec::with_capacity(t);
+        let (t, din, dout) = (x_in.nrows(), self.in_dims.len(), self.out_dims.len());
+        let rows: Vec<f64> = (0..t)
+            .flat_map(|i| (0..din).map(move |a| x_in[(i, a)]))
+            .collect();
+        let mut mean = vec![0.0; t * dout];
+        let mut cov = vec![0.0; t * dout * dout];
+        self.predict_into(&rows, &mut mean, &mut cov)?;
+        Ok(Regression {
+            mean: DMatrix::from_row_slice(t, dout, &mean),
+            covariances: cov
+                .chunks(dout * dout)
+                .map(|c| DMatrix::from_row_slice(dout, dout, c))
+                .collect(),
+        })
+    }
+
+    /// [`Regressor::predict`] on flat row-major buffers: `x_in` is T x d_in, `mean` receives
+    /// T x D_out and `cov` T x D_out x D_out. No allocation per query.
+    pub fn predict_into(&self, x_in: &[f64], mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
+        let (din, dout, hn) = (
+            self.in_dims.len(),
+            self.out_dims.len(),
+            self.components.len(),
+        );
+        if din == 0 || !x_in.len().is_multiple_of(din) {
+            return Err(Error::invalid(
+                "X_in",
+                format!("expected rows of {din} input values"),
+            ));
+        }
+        let t = x_in.len() / din;
+        if mean.len() != t * dout || cov.len() != t * dout * dout {
+            return Err(Error::invalid(
+                "predict_into",
+                "output buffers do not match the number of queries",
+            ));
+        }
+        check_finite("X_in", x_in)?;
+        // Flat copies of the per-component terms, row-major.
+        let gains: Vec<f64> = self
+            .components
+            .iter()
+            .flat_map(|c| (0..dout).flat_map(move |a| (0..din).map(move |b| c.gain[(a, b)])))
+            .collect();
+        let conds: Vec<f64> = self
+            .components
+            .iter()
+            .flat_map(|c| (0..dout).flat_map(move |a| (0..dout).map(move |b| c.cond_cov[(a, b)])))
+            .collect();
+        let mu_ins: Vec<f64> = self
+            .components
+            .iter()
+            .flat_map(|c| c.mu_in.iter().copied())
+            .collect();
+        let mu_outs: Vec<f64> = self
+            .components
+            .iter()
+            .flat_map(|c| c.mu_out.iter().copied())
+            .collect();
+        let chols: Vec<f64> = self
+            .components
+            .iter()
+            .flat_map(|c| (0..din).flat_map(move |a| (0..din).map(move |b| c.chol_in[(a, b)])))
+            .collect();
+        let consts: Vec<f64> = self
+            .components
+            .iter()
+            .map(|c| c.log_weight + c.log_norm_in)
+            .collect();
         let mut logw = vec![0.0; hn];
-        let mut m_h: Vec<DVector<f64>> = vec![DVector::zeros(dout); hn];
-        let mut diff = DVector::zeros(din);
-        let mut z = DVector::zeros(din);
-        let mut mu = DVector::zeros(dout);
-        let mut dm = DVector::zeros(dout);
-        // Everything is accumulated in place: no allocation per component or query but the output.
+        let mut m_h = vec![0.0; hn * dout];
+        let mut diff = vec![0.0; din];
+        let mut z = vec![0.0; din];
+        let mut mu = vec![0.0; dout];
+        let mut dm = vec![0.0; dout];
         for i in 0..t {
-            for (h, c) in self.components.iter().enumerate() {
-                for a in 0..din {
-                    diff[a] = x_in[(i, a)] - c.mu_in[a];
-                }
-                let quad = if din == 1 {
-                    let v = diff[0] / c.chol_in[(0, 0)];
-                    v * v
-                } else {
-                    z.copy_from(&diff);
-                    c.chol_in.solve_lower_triangular_mut(&mut z);
-                    z.norm_squared()
-                };
-                logw[h] = c.log_weight + c.log_norm_in - 0.5 * quad;
-                m_h[h].copy_from(&c.mu_out);
-                m_h[h].gemv(1.0, &c.gain, &diff, 1.0);
-            }
-            let lse = log_sum_exp(&logw);
-            mu.fill(0.0);
+            let x = &x_in[i * din..(i + 1) * din];
             for h in 0..hn {
-                logw[h] = (logw[h] - lse).exp();
-                mu.axpy(logw[h], &m_h[h], 1.0);
+                let mi = &mu_ins[h * din..(h + 1) * din];
+                let l = &chols[h * din * din..(h + 1) * din * din];
+                for a in 0..din {
+                    diff[a] = x[a] - mi[a];
+                }
+                // Forward substitution with the input block's Cholesky factor.
+                let mut quad = 0.0;
+                for a in 0..din {
+                    let mut v = diff[a];
+                    for b in 0..a {
+                        v -= l[a * din + b] * z[b];
+                    }
+                    z[a] = v / l[a * din + a];
+                    quad += z[a] * z[a];
+                }
+                logw[h] = consts[h] - 0.5 * quad;
+                let g = &gains[h * dout * din..(h + 1) * dout * din];
+                let mo = &mu_outs[h * dout..(h + 1) * dout];
+                let m = &mut m_h[h * dout..(h + 1) * dout];
+                for a in 0..dout {
+                    let mut v = mo[a];
+                    for b in 0..din {
+                        v += g[a * din + b] * diff[b];
+                    }
+                    m[a] = v;
+                }
             }
-            let mut cov = DMatrix::from_diagonal_element(dout, dout, self.jitter);
-            for (h, c) in self.components.iter().enumerate() {
+            // Normalized weights with one exp per component (max-shifted; e^-700 and below is 0).
+            let m = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let mut sum = 0.0;
+            for lw in logw.iter_mut() {
+                let e = *lw - m;
+                *lw = if e < -700.0 { 0.0 } else { e.exp() };
+                sum += *lw;
+            }
+            mu.iter_mut().for_each(|v| *v = 0.0);
+            for h in 0..hn {
+                logw[h] /= sum;
+                for a in 0..dout {
+                    mu[a] += logw[h] * m_h[h * dout + a];
+                }
+            }
+            let out = &mut cov[i * dout * dout..(i + 1) * dout * dout];
+            out.iter_mut().for_each(|v| *v = 0.0);
+            for h in 0..hn {
                 let w = logw[h];
                 if w == 0.0 {
                     continue;
                 }
-                dm.copy_from(&m_h[h]);
-                dm -= &mu;
-                for (o, &v) in cov.as_mut_slice().iter_mut().zip(c.cond_cov.as_slice()) {
-                    *o += w * v;
+                for a in 0..dout {
+                    dm[a] = m_h[h * dout + a] - mu[a];
                 }
-                cov.ger(w, &dm, &dm, 1.0);
+                let cc = &conds[h * dout * dout..(h + 1) * dout * dout];
+                for a in 0..dout {
+                    let wa = w * dm[a];
+                    for b in a..dout {
+                        out[a * dout + b] += w * cc[a * dout + b] + wa * dm[b];
+                    }
+                }
             }
-            mean.row_mut(i).copy_from(&mu.transpose());
-            covs.push(cov);
+            for a in 0..dout {
+                out[a * dout + a] += self.jitter;
+                for b in a + 1..dout {
+                    out[b * dout + a] = out[a * dout + b];
+                }
+            }
+            mean[i * dout..(i + 1) * dout].copy_from_slice(&mu);
         }
-        Ok(Regression {
-            mean,
-            covariances: covs,
-        })
+        Ok(())
     }
 }
 

@@ -193,15 +193,24 @@ fn gmr_predict<'py>(
     jitter: f64,
 ) -> Pair<'py, PyArray2<f64>, PyArray3<f64>> {
     let g = gmm_from(weights, means, covariances)?;
-    let x = mat(x_in.as_array());
-    let r = py
-        .detach(|| Regressor::new(&g, &in_dims, jitter).and_then(|r| r.predict(&x)))
+    let xa = x_in.as_array();
+    let t = xa.nrows();
+    let rows: Vec<f64> = xa.iter().copied().collect();
+    let (mean, cov, dout) = py
+        .detach(|| {
+            let r = Regressor::new(&g, &in_dims, jitter)?;
+            let dout = r.out_dims().len();
+            let mut mean = vec![0.0; t * dout];
+            let mut cov = vec![0.0; t * dout * dout];
+            r.predict_into(&rows, &mut mean, &mut cov)?;
+            Ok::<_, Error>((mean, cov, dout))
+        })
         .map_err(core_err)?;
-    let dout = r.mean.ncols();
-    Ok((
-        arr2(&r.mean).into_pyarray(py),
-        arr3(&r.covariances, dout, dout).into_pyarray(py),
-    ))
+    let mean = Array2::from_shape_vec((t, dout), mean)
+        .map_err(|e| TaskseqError::new_err(e.to_string()))?;
+    let cov = Array3::from_shape_vec((t, dout, dout), cov)
+        .map_err(|e| TaskseqError::new_err(e.to_string()))?;
+    Ok((mean.into_pyarray(py), cov.into_pyarray(py)))
 }
 
 /// Activation-weighted Gaussian product over K tasks at T steps.
