@@ -359,8 +359,6 @@ pub struct KlAccumulator<'a> {
     pub total: f64,
     /// Running sum of the limit term.
     pub penalty: f64,
-    /// Per-step costs, when recording.
-    pub per_step: Option<Vec<f64>>,
 }
 
 impl StepObserver for KlAccumulator<'_> {
@@ -369,9 +367,6 @@ impl StepObserver for KlAccumulator<'_> {
         self.total += c;
         if let Some(l) = self.limits {
             self.penalty += l.of(q);
-        }
-        if let Some(p) = self.per_step.as_mut() {
-            p.push(c);
         }
         c.is_finite()
     }
@@ -433,7 +428,6 @@ impl Objective {
             limits: self.limits.as_ref(),
             total: 0.0,
             penalty: 0.0,
-            per_step: None,
         };
         let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
         let cost = if summary.completed && acc.total.is_finite() {
@@ -447,21 +441,6 @@ impl Objective {
             penalty: acc.penalty,
             rollout: summary,
         }
-    }
-
-    /// J_KL(Theta) without the tracking guard, with the per-step costs D_1..D_{N-1}.
-    pub fn evaluate_per_step(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> (f64, Vec<f64>) {
-        let mut acc = KlAccumulator {
-            terms: &self.terms,
-            scratch: &mut ws.scratch,
-            tolerance: f64::INFINITY,
-            limits: None,
-            total: 0.0,
-            penalty: 0.0,
-            per_step: Some(Vec::new()),
-        };
-        self.problem.rollout(theta, &mut ws.ik, &mut acc);
-        (acc.total, acc.per_step.unwrap_or_default())
     }
 }
 

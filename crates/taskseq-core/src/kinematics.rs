@@ -396,7 +396,13 @@ impl Chain {
             ) {
                 return Err(Error::urdf(
                     source,
-                    format!("joint '{}' between '{}' and '{}' is {:?}; only revolute, continuous, prismatic and fixed joints can be on the chain", j.name, j.parent.link, j.child.link, j.joint_type).to_lowercase_type(),
+                    format!(
+                        "joint '{}' between '{}' and '{}' is {}; only revolute, continuous, prismatic and fixed joints can be on the chain",
+                        j.name,
+                        j.parent.link,
+                        j.child.link,
+                        format!("{:?}", j.joint_type).to_lowercase()
+                    ),
                 ));
             }
         }
@@ -730,18 +736,6 @@ impl Chain {
                 j.origin.then(&motion)
             })
             .collect()
-    }
-}
-
-trait LowercaseType {
-    fn to_lowercase_type(self) -> String;
-}
-impl LowercaseType for String {
-    /// `{:?}` of urdf-rs joint types is `Floating`; messages read better as `floating`.
-    fn to_lowercase_type(self) -> String {
-        self.replace("is Floating", "is floating")
-            .replace("is Planar", "is planar")
-            .replace("is Spherical", "is spherical")
     }
 }
 

@@ -199,6 +199,17 @@ pub struct OptimResult {
     pub history_rollouts: Vec<Vec<usize>>,
 }
 
+impl OptimResult {
+    /// J(Theta_0), the first entry of every repetition's history.
+    pub fn history_initial(&self) -> f64 {
+        self.history
+            .first()
+            .and_then(|h| h.first())
+            .copied()
+            .unwrap_or(self.best_cost)
+    }
+}
+
 /// The result of [`pi2`] (the common [`OptimResult`]).
 pub type Pi2Result = OptimResult;
 

@@ -857,14 +857,3 @@ fn initial_posture(
     }
     Ok(q)
 }
-
-impl crate::optim::Pi2Result {
-    /// J(Theta_0), the first entry of every repetition's history.
-    pub fn history_initial(&self) -> f64 {
-        self.history
-            .first()
-            .and_then(|h| h.first())
-            .copied()
-            .unwrap_or(self.best_cost)
-    }
-}
