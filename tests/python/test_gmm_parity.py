@@ -43,6 +43,8 @@ CASES = [
     ("trajectory_D11", lambda: trajectory_data(10, seed=1), 5),
     ("blobs_D2", lambda: blob_data(2, 3, 600, 2), 3),
     ("blobs_D6", lambda: blob_data(6, 4, 2000, 3), 4),
+    # Above the vectorized kernel's largest dimension (16): the blocked-matrix-product path.
+    ("blobs_D20", lambda: blob_data(20, 3, 1500, 4), 3),
 ]
 
 

@@ -14,6 +14,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::em_kernel::{Blocks, EmKernel, Moments, packed_upper};
 use crate::error::{Error, Result, check_finite};
 use crate::gaussian::{LN_2PI, cholesky_lower};
 use crate::kmeans;
@@ -283,7 +284,15 @@ impl Gmm {
     }
 
     /// Fits a mixture to the rows of `x` (n x D) by EM as configured.
+    ///
+    /// For D <= 16 each iteration is one fused, vectorized pass over the data
+    /// ([`crate::em_kernel`]); above, a blocked-matrix-product E-step and M-step. Both compute
+    /// scikit-learn's quantities (tested against each other and against scikit-learn).
     pub fn fit(x: &DMatrix<f64>, config: &GmmConfig) -> Result<Self> {
+        Self::fit_impl(x, config, true)
+    }
+
+    fn fit_impl(x: &DMatrix<f64>, config: &GmmConfig, allow_fused: bool) -> Result<Self> {
         let h = config.n_components;
         if h == 0 {
             return Err(Error::invalid("n_components", "must be at least 1"));
@@ -318,7 +327,7 @@ impl Gmm {
         let mut best: Option<Gmm> = None;
         for _ in 0..n_init {
             let mut model = initialize(&data, config, &mut rng)?;
-            model.run_em(&data, config)?;
+            model.run_em(&data, config, allow_fused)?;
             if best
                 .as_ref()
                 .is_none_or(|b| model.lower_bound > b.lower_bound)
@@ -329,22 +338,45 @@ impl Gmm {
         Ok(best.expect("n_init >= 1"))
     }
 
-    fn run_em(&mut self, data: &Data, config: &GmmConfig) -> Result<()> {
+    fn run_em(&mut self, data: &Data, config: &GmmConfig, allow_fused: bool) -> Result<()> {
         let h = self.n_components();
-        let mut resp = vec![0.0; data.n * h];
-        let mut scratch = Scratch::new(data.n, data.d, h);
+        // D <= MAX_DIM: one fused, vectorized pass per iteration (crate::em_kernel); larger D: the
+        // E-step and M-step below, on blocked matrix products.
+        let mut fused = EmKernel::new(h, data.d)
+            .filter(|_| allow_fused)
+            .map(|k| (k, Blocks::new(&data.cols)));
+        let mut moments = Moments {
+            nk: Vec::new(),
+            s1: Vec::new(),
+            s2: Vec::new(),
+        };
+        let (mut resp, mut scratch) = if fused.is_some() {
+            (Vec::new(), Scratch::new(0, 0, 0))
+        } else {
+            (vec![0.0; data.n * h], Scratch::new(data.n, data.d, h))
+        };
         let mut lower_bound = f64::NEG_INFINITY;
         self.converged = false;
         self.lower_bound_history.clear();
         for iter in 1..=config.max_iter {
             let prev = lower_bound;
-            lower_bound = self.e_step(data, &mut resp, &mut scratch);
+            lower_bound = match &mut fused {
+                Some((kernel, blocks)) => {
+                    let (means, chol, consts) = self.kernel_params();
+                    kernel.pass(blocks, &means, &chol, &consts, &mut moments) / data.n as f64
+                }
+                None => self.e_step(data, &mut resp, &mut scratch),
+            };
             if !lower_bound.is_finite() {
                 return Err(Error::Data(format!(
                     "EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
                 )));
             }
-            self.m_step(data, &resp, config.reg_covar, iter, &mut scratch.w)?;
+            if fused.is_some() {
+                self.m_step_from_moments(&moments, config.reg_covar, iter)?;
+            } else {
+                self.m_step(data, &resp, config.reg_covar, iter, &mut scratch.w)?;
+            }
             self.lower_bound_history.push(lower_bound);
             self.n_iter = iter;
             if (lower_bound - prev).abs() < config.tol {
@@ -353,6 +385,77 @@ impl Gmm {
             }
         }
         self.lower_bound = lower_bound;
+        Ok(())
+    }
+
+    /// The current parameters in the fused kernel's layout: means (H x D row-major), precision
+    /// Cholesky factors packed column by column, and `ln w_k + ln |P_k| - D/2 ln 2 pi`.
+    fn kernel_params(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let (h, d) = (self.n_components(), self.dim());
+        let means = (0..h)
+            .flat_map(|k| (0..d).map(move |i| (k, i)))
+            .map(|(k, i)| self.means[(k, i)])
+            .collect();
+        let mut chol = Vec::with_capacity(h * d * (d + 1) / 2);
+        for p in &self.precisions_chol {
+            for j in 0..d {
+                for i in 0..=j {
+                    chol.push(p[(i, j)]);
+                }
+            }
+        }
+        let base = -0.5 * d as f64 * LN_2PI;
+        let consts = (0..h)
+            .map(|k| base + self.log_det_prec_chol[k] + self.weights[k].ln())
+            .collect();
+        (means, chol, consts)
+    }
+
+    /// The M-step from the fused pass's sums around the current means mu: with `N = sum r`,
+    /// `nk = N + 10 eps` (scikit-learn's guard), `delta = (S1 - 10 eps mu) / nk` is the change of
+    /// the mean (so the new mean `mu + delta` equals `sum r x / nk`), and
+    /// `sum r (x - mu - delta)(x - mu - delta)' = S2 - S1 delta' - delta S1' + N delta delta'`.
+    fn m_step_from_moments(&mut self, m: &Moments, reg_covar: f64, iter: usize) -> Result<()> {
+        let (h, d) = (self.n_components(), self.dim());
+        let t = d * (d + 1) / 2;
+        let eps10 = 10.0 * f64::EPSILON;
+        let mut nk = DVector::zeros(h);
+        let mut means = DMatrix::zeros(h, d);
+        let mut covs = Vec::with_capacity(h);
+        for k in 0..h {
+            let n_raw = m.nk[k];
+            nk[k] = n_raw + eps10;
+            let s1 = &m.s1[k * d..(k + 1) * d];
+            let s2 = &m.s2[k * t..(k + 1) * t];
+            let delta: Vec<f64> = (0..d)
+                .map(|i| (s1[i] - eps10 * self.means[(k, i)]) / nk[k])
+                .collect();
+            for i in 0..d {
+                means[(k, i)] = self.means[(k, i)] + delta[i];
+            }
+            let mut c = DMatrix::zeros(d, d);
+            for i in 0..d {
+                for j in i..d {
+                    let v = (s2[packed_upper(d, i, j)] - s1[i] * delta[j] - delta[i] * s1[j]
+                        + n_raw * delta[i] * delta[j])
+                        / nk[k];
+                    c[(i, j)] = v;
+                    c[(j, i)] = v;
+                }
+                c[(i, i)] += reg_covar;
+            }
+            covs.push(c);
+        }
+        self.weights = &nk / nk.sum();
+        self.means = means;
+        for (k, c) in covs.iter().enumerate() {
+            let (p, ld) = precision_cholesky(c, || {
+                format!("GMM component {k} of {h} (EM iteration {iter})")
+            })?;
+            self.precisions_chol[k] = p;
+            self.log_det_prec_chol[k] = ld;
+        }
+        self.covariances = covs;
         Ok(())
     }
 
@@ -944,6 +1047,39 @@ mod tests {
                 hist.windows(2).all(|w| w[1] >= w[0] - 1e-9),
                 "EM must not decrease the bound"
             );
+        }
+    }
+
+    #[test]
+    fn fused_kernel_and_matrix_product_paths_fit_the_same_mixture() {
+        let mut rng = StdRng::seed_from_u64(9);
+        for (d, h, n) in [(1, 2, 301), (4, 5, 997), (11, 5, 1203), (16, 3, 640)] {
+            let x = DMatrix::from_fn(n, d, |i, j| {
+                let c = (i % h) as f64 * 2.5;
+                c * (1.0 + 0.1 * j as f64) + rng.sample::<f64, _>(StandardNormal)
+            });
+            for init in [InitMethod::KMeans, InitMethod::Random] {
+                let cfg = GmmConfig {
+                    n_components: h,
+                    init,
+                    tol: 1e-8,
+                    seed: 3,
+                    ..Default::default()
+                };
+                let a = Gmm::fit_impl(&x, &cfg, true).unwrap();
+                let b = Gmm::fit_impl(&x, &cfg, false).unwrap();
+                assert_eq!(a.n_iter(), b.n_iter(), "d {d} {init:?}");
+                assert!((a.lower_bound() - b.lower_bound()).abs() < 1e-10);
+                for (p, q) in a.means().iter().zip(b.means().iter()) {
+                    assert!((p - q).abs() < 1e-8, "d {d} {init:?}: mean {p} vs {q}");
+                }
+                for (c, e) in a.covariances().iter().zip(b.covariances()) {
+                    assert!((c - e).amax() < 1e-8, "d {d} {init:?}");
+                }
+                for (p, q) in a.weights().iter().zip(b.weights().iter()) {
+                    assert!((p - q).abs() < 1e-10);
+                }
+            }
         }
     }
 
