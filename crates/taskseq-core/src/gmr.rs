@@ -10,6 +10,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::error::{Error, Result, check_finite};
 use crate::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
 use crate::gmm::{Gmm, log_sum_exp};
+use crate::lanes::{Isa, LANES, Simd, V, dispatch};
 
 /// The conditional mixture at one query point: weights w_h, means m_h and covariances C_h.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +55,51 @@ pub struct Regressor {
     out_dims: Vec<usize>,
     components: Vec<Component>,
     jitter: f64,
+    flat: Flat,
+}
+
+/// The per-component terms as flat row-major arrays, for the batched kernel.
+#[derive(Debug, Clone)]
+struct Flat {
+    /// mu_in (H x d_in).
+    mu_in: Vec<f64>,
+    /// inv(L_ii), lower triangular (H x d_in x d_in): `|inv(L) (x - mu)|^2` is the input quadratic.
+    linv: Vec<f64>,
+    /// ln w_h + the input marginal's normalizer (H).
+    consts: Vec<f64>,
+    /// mu_out (H x D_out).
+    mu_out: Vec<f64>,
+    /// The gains (H x D_out x d_in).
+    gains: Vec<f64>,
+    /// The conditional covariances (H x D_out x D_out).
+    conds: Vec<f64>,
+}
+
+impl Flat {
+    fn new(components: &[Component]) -> Self {
+        let mut f = Flat {
+            mu_in: Vec::new(),
+            linv: Vec::new(),
+            consts: Vec::new(),
+            mu_out: Vec::new(),
+            gains: Vec::new(),
+            conds: Vec::new(),
+        };
+        for c in components {
+            let di = c.mu_in.len();
+            let linv = c
+                .chol_in
+                .solve_lower_triangular(&DMatrix::identity(di, di))
+                .expect("positive diagonal");
+            f.mu_in.extend(c.mu_in.iter());
+            f.linv.extend(linv.transpose().iter());
+            f.consts.push(c.log_weight + c.log_norm_in);
+            f.mu_out.extend(c.mu_out.iter());
+            f.gains.extend(c.gain.transpose().iter());
+            f.conds.extend(c.cond_cov.transpose().iter());
+        }
+        f
+    }
 }
 
 /// Default jitter added to the moment-matched covariance diagonal (METHOD.md 2.2).
@@ -63,7 +109,59 @@ impl Regressor {
     /// Prepares `gmm` for conditioning on `in_dims` (distinct, in range, not all dimensions).
     /// `jitter` (>= 0) is added to the diagonal of the moment-matched covariance.
     pub fn new(gmm: &Gmm, in_dims: &[usize], jitter: f64) -> Result<Self> {
-        let d = gmm.dim();
+        Self::from_parts(
+            gmm.weights().as_slice(),
+            gmm.means(),
+            gmm.covariances(),
+            in_dims,
+            jitter,
+        )
+    }
+
+    /// [`Regressor::new`] straight from a mixture's parameters, without the precision factors a
+    /// [`Gmm`] computes: `weights` (H, non-negative, summing to 1 within 1e-6; renormalized),
+    /// `means` (H x D), `covariances` (H of D x D). Each covariance must be positive definite,
+    /// which is checked as its input block and the conditional covariance (the Schur complement)
+    /// both having a Cholesky factor.
+    pub fn from_parts(
+        weights: &[f64],
+        means: &DMatrix<f64>,
+        covariances: &[DMatrix<f64>],
+        in_dims: &[usize],
+        jitter: f64,
+    ) -> Result<Self> {
+        let h_n = weights.len();
+        if h_n == 0 {
+            return Err(Error::invalid(
+                "weights",
+                "a mixture needs at least one component",
+            ));
+        }
+        let d = means.ncols();
+        if means.nrows() != h_n || d == 0 {
+            return Err(Error::invalid(
+                "means",
+                format!("expected shape ({h_n}, D), got {:?}", means.shape()),
+            ));
+        }
+        if covariances.len() != h_n || covariances.iter().any(|c| c.shape() != (d, d)) {
+            return Err(Error::invalid(
+                "covariances",
+                format!("expected {h_n} matrices of shape ({d}, {d})"),
+            ));
+        }
+        check_finite("weights", weights)?;
+        check_finite("means", means.as_slice())?;
+        for c in covariances {
+            check_finite("covariances", c.as_slice())?;
+        }
+        let w_sum: f64 = weights.iter().sum();
+        if weights.iter().any(|&w| w < 0.0) || (w_sum - 1.0).abs() > 1e-6 {
+            return Err(Error::invalid(
+                "weights",
+                format!("must be non-negative and sum to 1 (sum is {w_sum})"),
+            ));
+        }
         if in_dims.is_empty() {
             return Err(Error::invalid(
                 "in_dims",
@@ -100,10 +198,10 @@ impl Regressor {
             ));
         }
         let (di, dout) = (in_dims.len(), out_dims.len());
-        let mut components = Vec::with_capacity(gmm.n_components());
-        for h in 0..gmm.n_components() {
-            let mean = gmm.means().row(h);
-            let s = &gmm.covariances()[h];
+        let mut components = Vec::with_capacity(h_n);
+        for h in 0..h_n {
+            let mean = means.row(h);
+            let s = &covariances[h];
             let mu_in = DVector::from_iterator(di, in_dims.iter().map(|&i| mean[i]));
             let mu_out = DVector::from_iterator(dout, out_dims.iter().map(|&i| mean[i]));
             let s_ii = DMatrix::from_fn(di, di, |a, b| s[(in_dims[a], in_dims[b])]);
@@ -121,9 +219,11 @@ impl Regressor {
             let gain = xt.transpose();
             let mut cond_cov = &s_oo - &gain * s_oi.transpose();
             cond_cov = (&cond_cov + cond_cov.transpose()) * 0.5;
+            // S positive definite <=> S_ii and its Schur complement are.
+            cholesky_lower(&cond_cov, &format!("covariances[{h}]"))?;
             let log_norm_in = -0.5 * (di as f64 * LN_2PI + log_det_from_chol(&chol_in));
             components.push(Component {
-                log_weight: gmm.weights()[h].ln(),
+                log_weight: (weights[h] / w_sum).ln(),
                 mu_in,
                 mu_out,
                 chol_in,
@@ -135,6 +235,7 @@ impl Regressor {
         Ok(Regressor {
             in_dims: in_dims.to_vec(),
             out_dims,
+            flat: Flat::new(&components),
             components,
             jitter,
         })
@@ -219,6 +320,16 @@ impl Regressor {
     /// [`Regressor::predict`] on flat row-major buffers: `x_in` is T x d_in, `mean` receives
     /// T x D_out and `cov` T x D_out x D_out. No allocation per query.
     pub fn predict_into(&self, x_in: &[f64], mean: &mut [f64], cov: &mut [f64]) -> Result<()> {
+        self.predict_into_with(Isa::detect(), x_in, mean, cov)
+    }
+
+    fn predict_into_with(
+        &self,
+        isa: Isa,
+        x_in: &[f64],
+        mean: &mut [f64],
+        cov: &mut [f64],
+    ) -> Result<()> {
         let (din, dout, hn) = (
             self.in_dims.len(),
             self.out_dims.len(),
@@ -238,115 +349,146 @@ impl Regressor {
             ));
         }
         check_finite("X_in", x_in)?;
-        // Flat copies of the per-component terms, row-major.
-        let gains: Vec<f64> = self
-            .components
-            .iter()
-            .flat_map(|c| (0..dout).flat_map(move |a| (0..din).map(move |b| c.gain[(a, b)])))
-            .collect();
-        let conds: Vec<f64> = self
-            .components
-            .iter()
-            .flat_map(|c| (0..dout).flat_map(move |a| (0..dout).map(move |b| c.cond_cov[(a, b)])))
-            .collect();
-        let mu_ins: Vec<f64> = self
-            .components
-            .iter()
-            .flat_map(|c| c.mu_in.iter().copied())
-            .collect();
-        let mu_outs: Vec<f64> = self
-            .components
-            .iter()
-            .flat_map(|c| c.mu_out.iter().copied())
-            .collect();
-        let chols: Vec<f64> = self
-            .components
-            .iter()
-            .flat_map(|c| (0..din).flat_map(move |a| (0..din).map(move |b| c.chol_in[(a, b)])))
-            .collect();
-        let consts: Vec<f64> = self
-            .components
-            .iter()
-            .map(|c| c.log_weight + c.log_norm_in)
-            .collect();
-        let mut logw = vec![0.0; hn];
-        let mut m_h = vec![0.0; hn * dout];
-        let mut diff = vec![0.0; din];
-        let mut z = vec![0.0; din];
-        let mut mu = vec![0.0; dout];
-        let mut dm = vec![0.0; dout];
-        for i in 0..t {
-            let x = &x_in[i * din..(i + 1) * din];
-            for h in 0..hn {
-                let mi = &mu_ins[h * din..(h + 1) * din];
-                let l = &chols[h * din * din..(h + 1) * din * din];
-                for a in 0..din {
-                    diff[a] = x[a] - mi[a];
-                }
-                // Forward substitution with the input block's Cholesky factor.
-                let mut quad = 0.0;
-                for a in 0..din {
-                    let mut v = diff[a];
-                    for b in 0..a {
-                        v -= l[a * din + b] * z[b];
-                    }
-                    z[a] = v / l[a * din + a];
-                    quad += z[a] * z[a];
-                }
-                logw[h] = consts[h] - 0.5 * quad;
-                let g = &gains[h * dout * din..(h + 1) * dout * din];
-                let mo = &mu_outs[h * dout..(h + 1) * dout];
-                let m = &mut m_h[h * dout..(h + 1) * dout];
-                for a in 0..dout {
-                    let mut v = mo[a];
-                    for b in 0..din {
-                        v += g[a * din + b] * diff[b];
-                    }
-                    m[a] = v;
-                }
-            }
-            // Normalized weights with one exp per component (max-shifted; e^-700 and below is 0).
-            let m = logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let mut sum = 0.0;
-            for lw in logw.iter_mut() {
-                let e = *lw - m;
-                *lw = if e < -700.0 { 0.0 } else { e.exp() };
-                sum += *lw;
-            }
-            mu.iter_mut().for_each(|v| *v = 0.0);
-            for h in 0..hn {
-                logw[h] /= sum;
-                for a in 0..dout {
-                    mu[a] += logw[h] * m_h[h * dout + a];
-                }
-            }
-            let out = &mut cov[i * dout * dout..(i + 1) * dout * dout];
-            out.iter_mut().for_each(|v| *v = 0.0);
-            for h in 0..hn {
-                let w = logw[h];
-                if w == 0.0 {
-                    continue;
-                }
-                for a in 0..dout {
-                    dm[a] = m_h[h * dout + a] - mu[a];
-                }
-                let cc = &conds[h * dout * dout..(h + 1) * dout * dout];
-                for a in 0..dout {
-                    let wa = w * dm[a];
-                    for b in a..dout {
-                        out[a * dout + b] += w * cc[a * dout + b] + wa * dm[b];
-                    }
-                }
-            }
-            for a in 0..dout {
-                out[a * dout + a] += self.jitter;
-                for b in a + 1..dout {
-                    out[b * dout + a] = out[a * dout + b];
-                }
-            }
-            mean[i * dout..(i + 1) * dout].copy_from_slice(&mu);
-        }
+        let mut job = Job {
+            f: &self.flat,
+            din,
+            dout,
+            hn,
+            jitter: self.jitter,
+            x_in,
+            mean,
+            cov,
+        };
+        let job = &mut job;
+        dispatch!(isa, (), |job: &mut Job| predict_body);
         Ok(())
+    }
+}
+
+/// Inputs and outputs of one batched prediction (see [`predict_body`]).
+struct Job<'a> {
+    f: &'a Flat,
+    din: usize,
+    dout: usize,
+    hn: usize,
+    jitter: f64,
+    x_in: &'a [f64],
+    mean: &'a mut [f64],
+    cov: &'a mut [f64],
+}
+
+/// The batched prediction, eight queries per vector lane, for one instruction set
+/// ([`crate::lanes`]). Per block of queries: the input quadratic form and conditional mean of each
+/// component, the weights (max-shifted, one vectorized exp per component; weights below e^-460 of
+/// the largest are 0), the mixture mean, and the centred covariance
+/// `sum_h w_h (C_h + (m_h - mu)(m_h - mu)')`, upper triangle then mirrored, written straight into
+/// the row-major outputs. Components with zero weight in every lane of a block are skipped.
+#[inline(always)]
+fn predict_body<S: Simd>(job: &mut Job) {
+    let (din, dout, hn) = (job.din, job.dout, job.hn);
+    let f = job.f;
+    let t = job.x_in.len() / din;
+    let dd = dout * dout;
+    let mut x = vec![V::default(); din];
+    let mut diff = vec![V::default(); din];
+    let mut w = vec![V::default(); hn];
+    let mut m = vec![V::default(); hn * dout];
+    let mut cov_blk = vec![V::default(); dd];
+    let mut active = Vec::with_capacity(hn);
+    let mut tmp = V::default();
+    for q0 in (0..t).step_by(LANES) {
+        let valid = LANES.min(t - q0);
+        for a in 0..din {
+            for l in 0..LANES {
+                x[a].0[l] = job.x_in[(q0 + l.min(valid - 1)) * din + a];
+            }
+        }
+        let mut lmax = S::splat(f64::NEG_INFINITY);
+        for h in 0..hn {
+            for a in 0..din {
+                S::store(
+                    S::sub(S::load(&x[a]), S::splat(f.mu_in[h * din + a])),
+                    &mut diff[a],
+                );
+            }
+            let l = &f.linv[h * din * din..(h + 1) * din * din];
+            let mut quad = S::splat(0.0);
+            for a in 0..din {
+                let mut z = S::splat(0.0);
+                for b in 0..=a {
+                    z = S::fma(S::splat(l[a * din + b]), S::load(&diff[b]), z);
+                }
+                quad = S::fma(z, z, quad);
+            }
+            let lw = S::fma(S::splat(-0.5), quad, S::splat(f.consts[h]));
+            lmax = S::max(lmax, lw);
+            S::store(lw, &mut w[h]);
+            let g = &f.gains[h * dout * din..(h + 1) * dout * din];
+            for o in 0..dout {
+                let mut v = S::splat(f.mu_out[h * dout + o]);
+                for a in 0..din {
+                    v = S::fma(S::splat(g[o * din + a]), S::load(&diff[a]), v);
+                }
+                S::store(v, &mut m[h * dout + o]);
+            }
+        }
+        let mut sum = S::splat(0.0);
+        for wh in w.iter_mut() {
+            let e = S::exp_nonpos(S::sub(S::load(wh), lmax));
+            sum = S::add(sum, e);
+            S::store(e, wh);
+        }
+        active.clear();
+        for h in 0..hn {
+            let wh = S::div(S::load(&w[h]), sum);
+            S::store(wh, &mut w[h]);
+            if !S::all_zero(wh) {
+                active.push(h);
+            }
+        }
+        for o in 0..dout {
+            let mut mu = S::splat(0.0);
+            for &h in &active {
+                mu = S::fma(S::load(&w[h]), S::load(&m[h * dout + o]), mu);
+            }
+            S::store(mu, &mut tmp);
+            for l in 0..valid {
+                job.mean[(q0 + l) * dout + o] = tmp.0[l];
+            }
+            // From here on, m holds the deviations m_h - mu.
+            for &h in &active {
+                let i = h * dout + o;
+                S::store(S::sub(S::load(&m[i]), mu), &mut m[i]);
+            }
+        }
+        // The covariances of the block, entry-major (entry a * D_out + b, eight queries each):
+        // the upper triangle row by row, component by component, then mirrored.
+        for a in 0..dout {
+            let row = &mut cov_blk[a * dout + a..(a + 1) * dout];
+            row.iter_mut().for_each(|v| *v = V::default());
+            for &h in &active {
+                let wh = S::load(&w[h]);
+                let dev = &m[h * dout + a..(h + 1) * dout];
+                let wdm = S::mul(wh, S::load(&dev[0]));
+                let c = &f.conds[h * dd + a * dout + a..h * dd + (a + 1) * dout];
+                for ((acc, &c), d) in row.iter_mut().zip(c).zip(dev) {
+                    let v = S::fma(wh, S::splat(c), S::load(acc));
+                    S::store(S::fma(wdm, S::load(d), v), acc);
+                }
+            }
+            let diag = &mut cov_blk[a * dout + a];
+            S::store(S::add(S::load(diag), S::splat(job.jitter)), diag);
+            for b in a + 1..dout {
+                cov_blk[b * dout + a] = cov_blk[a * dout + b];
+            }
+        }
+        // Transposed out: each query's D_out x D_out block is contiguous in the output.
+        for l in 0..valid {
+            let out = &mut job.cov[(q0 + l) * dd..(q0 + l + 1) * dd];
+            for (o, v) in out.iter_mut().zip(&cov_blk) {
+                *o = v.0[l];
+            }
+        }
     }
 }
 
@@ -383,6 +525,89 @@ mod tests {
         assert!(m.weights[1] > 0.999);
         let p = r.predict(&DMatrix::from_element(1, 1, 1e6)).unwrap();
         assert!(p.mean.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn every_simd_build_gives_the_moments_of_the_mixture_at_every_query() {
+        // Two input dimensions, three outputs, 3 components, 21 queries (a partial last block),
+        // some far from every centre.
+        let mut cov = Vec::new();
+        for (a, b) in [(0.5, 0.1), (0.8, -0.2), (1.1, 0.05)] {
+            let l = DMatrix::from_fn(5, 5, |i, j| {
+                if i == j {
+                    a + 0.1 * i as f64
+                } else if i > j {
+                    b * (1 + i + j) as f64 / 5.0
+                } else {
+                    0.0
+                }
+            });
+            cov.push(&l * l.transpose());
+        }
+        let means = DMatrix::from_fn(3, 5, |h, j| (h as f64 - 1.0) * 2.0 + 0.3 * j as f64);
+        let g = Gmm::from_params(DVector::from_vec(vec![0.2, 0.5, 0.3]), means, cov).unwrap();
+        let r = Regressor::new(&g, &[3, 0], 1e-6).unwrap();
+        let queries: Vec<[f64; 2]> = (0..21)
+            .map(|q| {
+                [
+                    q as f64 * 0.4 - 4.0,
+                    if q == 20 { 1e4 } else { 0.7 - 0.2 * q as f64 },
+                ]
+            })
+            .collect();
+        let x: Vec<f64> = queries.iter().flatten().copied().collect();
+        for isa in Isa::all_available() {
+            let mut mean = vec![0.0; 21 * 3];
+            let mut covs = vec![0.0; 21 * 9];
+            r.predict_into_with(isa, &x, &mut mean, &mut covs).unwrap();
+            for (q, xq) in queries.iter().enumerate() {
+                let mix = r.mixture(xq).unwrap();
+                let mu: DVector<f64> = mix
+                    .means
+                    .iter()
+                    .zip(mix.weights.iter())
+                    .map(|(m, w)| m * *w)
+                    .sum();
+                let mut s = DMatrix::identity(3, 3) * 1e-6;
+                for h in 0..3 {
+                    let dm = &mix.means[h] - &mu;
+                    s += (&mix.covariances[h] + &dm * dm.transpose()) * mix.weights[h];
+                }
+                for a in 0..3 {
+                    assert!(
+                        (mean[q * 3 + a] - mu[a]).abs() < 1e-12 * (1.0 + mu[a].abs()),
+                        "{isa:?} q {q}"
+                    );
+                    for b in 0..3 {
+                        let got = covs[q * 9 + a * 3 + b];
+                        assert!(
+                            (got - s[(a, b)]).abs() < 1e-12,
+                            "{isa:?} q {q} ({a}, {b}): {got} vs {}",
+                            s[(a, b)]
+                        );
+                        assert_eq!(got, covs[q * 9 + b * 3 + a], "exactly symmetric");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_covariance_that_is_not_positive_definite_is_named_even_with_a_good_input_block() {
+        // Input block [1] is fine; the whole matrix has determinant 1 * 1 - 2 * 2 < 0.
+        let c = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let err =
+            Regressor::from_parts(&[1.0], &DMatrix::zeros(1, 2), &[c], &[0], 0.0).unwrap_err();
+        assert!(err.to_string().contains("covariances[0]"), "{err}");
+        let err = Regressor::from_parts(
+            &[0.5],
+            &DMatrix::zeros(1, 2),
+            &[DMatrix::identity(2, 2)],
+            &[0],
+            0.0,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("weights"), "{err}");
     }
 
     #[test]

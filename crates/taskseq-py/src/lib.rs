@@ -192,13 +192,14 @@ fn gmr_predict<'py>(
     in_dims: Vec<usize>,
     jitter: f64,
 ) -> Pair<'py, PyArray2<f64>, PyArray3<f64>> {
-    let g = gmm_from(weights, means, covariances)?;
+    let w: Vec<f64> = weights.as_array().iter().copied().collect();
+    let (m, c) = (mat(means.as_array()), mats(covariances.as_array()));
     let xa = x_in.as_array();
     let t = xa.nrows();
     let rows: Vec<f64> = xa.iter().copied().collect();
     let (mean, cov, dout) = py
         .detach(|| {
-            let r = Regressor::new(&g, &in_dims, jitter)?;
+            let r = Regressor::from_parts(&w, &m, &c, &in_dims, jitter)?;
             let dout = r.out_dims().len();
             let mut mean = vec![0.0; t * dout];
             let mut cov = vec![0.0; t * dout * dout];
