@@ -456,6 +456,35 @@ mod tests {
         (total, m)
     }
 
+    /// Every SIMD build's pass equals [`reference`] to 1e-11 relative.
+    fn assert_pass_matches_reference(
+        x: &DMatrix<f64>,
+        means: &[f64],
+        chol: &[f64],
+        consts: &[f64],
+        h: usize,
+    ) {
+        let (want, m_ref) = reference(x, means, chol, consts, h);
+        let blocks = Blocks::new(x);
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-11 * (1.0 + b.abs());
+        let shape = x.shape();
+        for isa in Isa::all_available() {
+            let mut kernel = EmKernel::new(h, shape.1).unwrap().with_isa(isa);
+            let mut m = Moments {
+                nk: vec![],
+                s1: vec![],
+                s2: vec![],
+            };
+            let got = kernel.pass(&blocks, means, chol, consts, &mut m);
+            assert!(close(got, want), "{shape:?} h {h} {isa:?}: {got} vs {want}");
+            let pairs = m.nk.iter().zip(&m_ref.nk);
+            let pairs = pairs.chain(m.s1.iter().zip(&m_ref.s1));
+            for (a, b) in pairs.chain(m.s2.iter().zip(&m_ref.s2)) {
+                assert!(close(*a, *b), "{shape:?} h {h} {isa:?}: {a} vs {b}");
+            }
+        }
+    }
+
     #[test]
     fn packed_upper_enumerates_the_triangle_row_by_row() {
         let d = 5;
@@ -492,30 +521,7 @@ mod tests {
                     })
                     .collect();
                 let consts: Vec<f64> = (0..h).map(|_| -rng.random::<f64>() * 3.0).collect();
-                let (want, m_ref) = reference(&x, &means, &chol, &consts, h);
-                let blocks = Blocks::new(&x);
-                for isa in Isa::all_available() {
-                    let mut kernel = EmKernel::new(h, d).unwrap().with_isa(isa);
-                    let mut m = Moments {
-                        nk: vec![],
-                        s1: vec![],
-                        s2: vec![],
-                    };
-                    let got = kernel.pass(&blocks, &means, &chol, &consts, &mut m);
-                    let close = |a: f64, b: f64| (a - b).abs() <= 1e-11 * (1.0 + b.abs());
-                    assert!(
-                        close(got, want),
-                        "d {d} n {n} h {h} {isa:?}: {got} vs {want}"
-                    );
-                    for (a, b) in
-                        m.nk.iter()
-                            .zip(&m_ref.nk)
-                            .chain(m.s1.iter().zip(&m_ref.s1))
-                            .chain(m.s2.iter().zip(&m_ref.s2))
-                    {
-                        assert!(close(*a, *b), "d {d} n {n} h {h} {isa:?}: {a} vs {b}");
-                    }
-                }
+                assert_pass_matches_reference(&x, &means, &chol, &consts, h);
             }
         }
     }
@@ -541,32 +547,7 @@ mod tests {
                 .collect();
             assert_eq!(chol.len(), h * t);
             let consts = vec![-1.0; h];
-            let (want, m_ref) = reference(&x, &means, &chol, &consts, h);
-            let blocks = Blocks::new(&x);
-            for isa in Isa::all_available() {
-                let mut kernel = EmKernel::new(h, d).unwrap().with_isa(isa);
-                let mut m = Moments {
-                    nk: vec![],
-                    s1: vec![],
-                    s2: vec![],
-                };
-                let got = kernel.pass(&blocks, &means, &chol, &consts, &mut m);
-                assert!(
-                    (got - want).abs() <= 1e-11 * want.abs(),
-                    "d {d} {isa:?}: {got} vs {want}"
-                );
-                for (a, b) in
-                    m.nk.iter()
-                        .zip(&m_ref.nk)
-                        .chain(m.s1.iter().zip(&m_ref.s1))
-                        .chain(m.s2.iter().zip(&m_ref.s2))
-                {
-                    assert!(
-                        (a - b).abs() <= 1e-11 * (1.0 + b.abs()),
-                        "d {d} {isa:?}: {a} vs {b}"
-                    );
-                }
-            }
+            assert_pass_matches_reference(&x, &means, &chol, &consts, h);
         }
     }
 

@@ -228,40 +228,8 @@ impl Gmm {
         means: DMatrix<f64>,
         covariances: Vec<DMatrix<f64>>,
     ) -> Result<Self> {
+        validate_params(weights.as_slice(), &means, &covariances)?;
         let h = weights.len();
-        if h == 0 {
-            return Err(Error::invalid(
-                "weights",
-                "a mixture needs at least one component",
-            ));
-        }
-        let d = means.ncols();
-        if means.nrows() != h || d == 0 {
-            return Err(Error::invalid(
-                "means",
-                format!("expected shape ({h}, D), got {:?}", means.shape()),
-            ));
-        }
-        if covariances.len() != h || covariances.iter().any(|c| c.shape() != (d, d)) {
-            return Err(Error::invalid(
-                "covariances",
-                format!("expected {h} matrices of shape ({d}, {d})"),
-            ));
-        }
-        check_finite("weights", weights.as_slice())?;
-        check_finite("means", means.as_slice())?;
-        for c in &covariances {
-            check_finite("covariances", c.as_slice())?;
-        }
-        if weights.iter().any(|&w| w < 0.0) || (weights.sum() - 1.0).abs() > 1e-6 {
-            return Err(Error::invalid(
-                "weights",
-                format!(
-                    "must be non-negative and sum to 1 (sum is {})",
-                    weights.sum()
-                ),
-            ));
-        }
         let weights = &weights / weights.sum();
         let mut precisions_chol = Vec::with_capacity(h);
         let mut log_det_prec_chol = Vec::with_capacity(h);
@@ -446,6 +414,19 @@ impl Gmm {
             }
             covs.push(c);
         }
+        self.set_parameters(nk, means, covs, iter)
+    }
+
+    /// The end of an M-step: weights `nk / sum nk`, the new means and covariances, and their
+    /// precision Cholesky factors (an error naming the component if one is not positive definite).
+    fn set_parameters(
+        &mut self,
+        nk: DVector<f64>,
+        means: DMatrix<f64>,
+        covs: Vec<DMatrix<f64>>,
+        iter: usize,
+    ) -> Result<()> {
+        let h = self.n_components();
         self.weights = &nk / nk.sum();
         self.means = means;
         for (k, c) in covs.iter().enumerate() {
@@ -537,19 +518,7 @@ impl Gmm {
     ) -> Result<()> {
         let (weights, means, covs) =
             estimate_parameters(data, resp, self.n_components(), reg_covar, w);
-        let sum = weights.sum();
-        self.weights = weights / sum;
-        self.means = means;
-        for (k, c) in covs.iter().enumerate() {
-            let h = self.n_components();
-            let (p, ld) = precision_cholesky(c, || {
-                format!("GMM component {k} of {h} (EM iteration {iter})")
-            })?;
-            self.precisions_chol[k] = p;
-            self.log_det_prec_chol[k] = ld;
-        }
-        self.covariances = covs;
-        Ok(())
+        self.set_parameters(weights, means, covs, iter)
     }
 
     /// Number of components H.
@@ -839,6 +808,48 @@ fn estimate_parameters(
         covs.push(c);
     }
     (nk, means, covs)
+}
+
+/// Checks a mixture's parameters (shapes, finite values, weights non-negative summing to 1 within
+/// 1e-6) before they are used; positive definiteness is left to the factorizations.
+pub(crate) fn validate_params(
+    weights: &[f64],
+    means: &DMatrix<f64>,
+    covariances: &[DMatrix<f64>],
+) -> Result<()> {
+    let h = weights.len();
+    if h == 0 {
+        return Err(Error::invalid(
+            "weights",
+            "a mixture needs at least one component",
+        ));
+    }
+    let d = means.ncols();
+    if means.nrows() != h || d == 0 {
+        return Err(Error::invalid(
+            "means",
+            format!("expected shape ({h}, D), got {:?}", means.shape()),
+        ));
+    }
+    if covariances.len() != h || covariances.iter().any(|c| c.shape() != (d, d)) {
+        return Err(Error::invalid(
+            "covariances",
+            format!("expected {h} matrices of shape ({d}, {d})"),
+        ));
+    }
+    check_finite("weights", weights)?;
+    check_finite("means", means.as_slice())?;
+    for c in covariances {
+        check_finite("covariances", c.as_slice())?;
+    }
+    let sum: f64 = weights.iter().sum();
+    if weights.iter().any(|&w| w < 0.0) || (sum - 1.0).abs() > 1e-6 {
+        return Err(Error::invalid(
+            "weights",
+            format!("must be non-negative and sum to 1 (sum is {sum})"),
+        ));
+    }
+    Ok(())
 }
 
 fn validate_inits(config: &GmmConfig, d: usize) -> Result<()> {

@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result, check_finite};
 use crate::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
-use crate::gmm::{Gmm, log_sum_exp};
+use crate::gmm::{Gmm, log_sum_exp, validate_params};
 use crate::lanes::{Isa, LANES, Simd, V, dispatch};
 
 /// The conditional mixture at one query point: weights w_h, means m_h and covariances C_h.
@@ -130,38 +130,9 @@ impl Regressor {
         in_dims: &[usize],
         jitter: f64,
     ) -> Result<Self> {
-        let h_n = weights.len();
-        if h_n == 0 {
-            return Err(Error::invalid(
-                "weights",
-                "a mixture needs at least one component",
-            ));
-        }
-        let d = means.ncols();
-        if means.nrows() != h_n || d == 0 {
-            return Err(Error::invalid(
-                "means",
-                format!("expected shape ({h_n}, D), got {:?}", means.shape()),
-            ));
-        }
-        if covariances.len() != h_n || covariances.iter().any(|c| c.shape() != (d, d)) {
-            return Err(Error::invalid(
-                "covariances",
-                format!("expected {h_n} matrices of shape ({d}, {d})"),
-            ));
-        }
-        check_finite("weights", weights)?;
-        check_finite("means", means.as_slice())?;
-        for c in covariances {
-            check_finite("covariances", c.as_slice())?;
-        }
+        validate_params(weights, means, covariances)?;
+        let (h_n, d) = (weights.len(), means.ncols());
         let w_sum: f64 = weights.iter().sum();
-        if weights.iter().any(|&w| w < 0.0) || (w_sum - 1.0).abs() > 1e-6 {
-            return Err(Error::invalid(
-                "weights",
-                format!("must be non-negative and sum to 1 (sum is {w_sum})"),
-            ));
-        }
         if in_dims.is_empty() {
             return Err(Error::invalid(
                 "in_dims",
@@ -496,6 +467,23 @@ fn predict_body<S: Simd>(job: &mut Job) {
 mod tests {
     use super::*;
 
+    /// Mean and covariance (plus `jitter` on the diagonal) of a conditional mixture, directly.
+    fn moments(mix: &ConditionalMixture, jitter: f64) -> (DVector<f64>, DMatrix<f64>) {
+        let mu: DVector<f64> = mix
+            .means
+            .iter()
+            .zip(mix.weights.iter())
+            .map(|(m, w)| m * *w)
+            .sum();
+        let d = mu.len();
+        let mut s = DMatrix::identity(d, d) * jitter;
+        for (h, m) in mix.means.iter().enumerate() {
+            let dm = m - &mu;
+            s += (&mix.covariances[h] + &dm * dm.transpose()) * mix.weights[h];
+        }
+        (mu, s)
+    }
+
     #[test]
     fn one_component_matches_the_analytic_conditional() {
         let g = Gmm::from_params(
@@ -561,18 +549,7 @@ mod tests {
             let mut covs = vec![0.0; 21 * 9];
             r.predict_into_with(isa, &x, &mut mean, &mut covs).unwrap();
             for (q, xq) in queries.iter().enumerate() {
-                let mix = r.mixture(xq).unwrap();
-                let mu: DVector<f64> = mix
-                    .means
-                    .iter()
-                    .zip(mix.weights.iter())
-                    .map(|(m, w)| m * *w)
-                    .sum();
-                let mut s = DMatrix::identity(3, 3) * 1e-6;
-                for h in 0..3 {
-                    let dm = &mix.means[h] - &mu;
-                    s += (&mix.covariances[h] + &dm * dm.transpose()) * mix.weights[h];
-                }
+                let (mu, s) = moments(&r.mixture(xq).unwrap(), 1e-6);
                 for a in 0..3 {
                     assert!(
                         (mean[q * 3 + a] - mu[a]).abs() < 1e-12 * (1.0 + mu[a].abs()),
@@ -623,19 +600,8 @@ mod tests {
         .unwrap();
         let r = Regressor::new(&g, &[0], 0.0).unwrap();
         let t = 0.4;
-        let mix = r.mixture(&[t]).unwrap();
+        let (mu, s) = moments(&r.mixture(&[t]).unwrap(), 0.0);
         let p = r.predict(&DMatrix::from_element(1, 1, t)).unwrap();
-        let mu: DVector<f64> = mix
-            .means
-            .iter()
-            .zip(mix.weights.iter())
-            .map(|(m, w)| m * *w)
-            .sum();
-        let mut s = DMatrix::zeros(2, 2);
-        for h in 0..2 {
-            let dm = &mix.means[h] - &mu;
-            s += (&mix.covariances[h] + &dm * dm.transpose()) * mix.weights[h];
-        }
         assert!((p.mean.row(0).transpose() - mu).abs().max() < 1e-12);
         assert!((&p.covariances[0] - s).abs().max() < 1e-12);
     }
