@@ -91,6 +91,16 @@ fn bench_em_gmr(c: &mut Criterion) {
                 .unwrap()
         })
     });
+    // The flat API the Python package uses: no per-query matrices.
+    let (mut mean, mut cov) = (vec![0.0; 1000 * 10], vec![0.0; 1000 * 100]);
+    g.bench_function("predict_into_1000_d10_h5", |b| {
+        b.iter(|| {
+            Regressor::new(&gmm, &[0], DEFAULT_JITTER)
+                .unwrap()
+                .predict_into(black_box(ts.as_slice()), &mut mean, &mut cov)
+                .unwrap()
+        })
+    });
     g.finish();
 }
 
