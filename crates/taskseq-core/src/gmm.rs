@@ -254,7 +254,7 @@ impl Gmm {
     /// Fits a mixture to the rows of `x` (n x D) by EM as configured.
     ///
     /// For D <= 16 each iteration is one fused, vectorized pass over the data
-    /// ([`crate::em_kernel`]); above, a blocked-matrix-product E-step and M-step. Both compute
+    /// (`em_kernel.rs`); above, a blocked-matrix-product E-step and M-step. Both compute
     /// scikit-learn's quantities (tested against each other and against scikit-learn).
     pub fn fit(x: &DMatrix<f64>, config: &GmmConfig) -> Result<Self> {
         Self::fit_impl(x, config, true)

@@ -1,9 +1,11 @@
 //! Gaussian mixture regression (METHOD.md 2.2): condition a [`Gmm`] on some of its dimensions.
 //!
-//! A [`Regressor`] precomputes, once per component, the inverse input covariance (by Cholesky), the
-//! regression matrix `S_oi inv(S_ii)` and the conditional covariance `S_oo - S_oi inv(S_ii) S_io`;
-//! then each query costs one small solve per component. Weights are computed in the log domain, so
-//! they stay finite for queries far from every component centre.
+//! A [`Regressor`] precomputes, once per component, the inverse of the input block's Cholesky
+//! factor, the regression matrix `S_oi inv(S_ii)` and the conditional covariance
+//! `S_oo - S_oi inv(S_ii) S_io`. Batched prediction ([`Regressor::predict_into`]) then runs eight
+//! queries per vector lane (see `predict_body`). Weights are computed in the log domain, max-shifted,
+//! so they stay finite for queries far from every component centre; a weight below e^-460 of the
+//! largest is 0 (it could not change the moments by one ulp).
 
 use nalgebra::{DMatrix, DVector};
 
