@@ -501,7 +501,7 @@ mod tests {
     fn pass_matches_the_per_sample_reference_for_every_dimension_and_isa() {
         let mut rng = StdRng::seed_from_u64(11);
         for d in 1..=MAX_DIM {
-            for (n, h) in [(1, 1), (13, 3), (64, 2), (101, 5)] {
+            for (n, h) in [(1, 1), (13, 3), (64, 2), (101, 5), (37, 17)] {
                 let x = DMatrix::from_fn(n, d, |_, _| rng.random::<f64>() * 4.0 - 2.0);
                 let t = d * (d + 1) / 2;
                 let means: Vec<f64> = (0..h * d).map(|_| rng.random::<f64>() - 0.5).collect();
@@ -549,6 +549,19 @@ mod tests {
             let consts = vec![-1.0; h];
             assert_pass_matches_reference(&x, &means, &chol, &consts, h);
         }
+    }
+
+    /// With many components the running product of the per-sample sums is renormalized
+    /// (every 121 blocks for H = 200; 376 blocks here would overflow it otherwise).
+    #[test]
+    fn many_components_renormalize_the_log_likelihood_product() {
+        let mut rng = StdRng::seed_from_u64(2);
+        let (n, d, h) = (3001, 2, 200);
+        let x = DMatrix::from_fn(n, d, |_, _| rng.random::<f64>() * 2.0 - 1.0);
+        let means: Vec<f64> = (0..h * d).map(|_| rng.random::<f64>() - 0.5).collect();
+        let chol: Vec<f64> = (0..h).flat_map(|_| [2.0, 0.3, 1.5]).collect();
+        let consts: Vec<f64> = (0..h).map(|_| -(h as f64).ln()).collect();
+        assert_pass_matches_reference(&x, &means, &chol, &consts, h);
     }
 
     #[test]
