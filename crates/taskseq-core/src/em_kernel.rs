@@ -10,11 +10,18 @@
 //! Centering on the current means keeps the one-pass formula free of cancellation: `delta` is the
 //! mean's change in one iteration, small next to the component's spread.
 //!
-//! D is a const generic (1..=16), so every loop over dimensions unrolls and the deviations and
-//! Cholesky products live in registers; samples go across the eight lanes. The exponentials are
-//! [`crate::lanes::exp_nonpos`]; the log-likelihood `sum_n ln s_n` is taken as the log of running
-//! products of the `s_n` (each in [1, H]), renormalized before they can overflow, so there is one
-//! `ln` per lane every few hundred blocks instead of one per sample.
+//! D is a const generic (1..=16) and the triangular loop nests are unrolled by `seq!`, so the data
+//! and the Cholesky products live in registers; samples go across the eight lanes. The
+//! exponentials are [`crate::lanes::exp_nonpos`], flushed to 0 below e^-460 (see
+//! `lanes::EXP_CUTOFF`); the log-likelihood `sum_n ln s_n` is taken as the log of running products
+//! of the `s_n` (each in [1, H]), renormalized before they can overflow, so there is one `ln` per
+//! lane every few hundred blocks instead of one per sample.
+//!
+//! Two exact shortcuts: a component that, after half of its Mahalanobis columns, is already more
+//! than [`FLUSH`] nats below the best component in all eight lanes would be flushed to 0 whatever
+//! the remaining (non-negative) terms, so the rest is skipped; and a component with no
+//! responsibility in a whole chunk adds nothing to the M-step sums, so they are skipped. Both pay
+//! off on separated components (demonstrations), not on overlapping ones (BENCHMARKS.md).
 
 use nalgebra::DMatrix;
 

@@ -1,10 +1,15 @@
 //! Eight-lane f64 building blocks for the hot loops of EM and GMR.
 //!
-//! The kernels are written once, over `[f64; 8]` lanes that LLVM turns into vector instructions,
-//! and compiled several times with different target features (AVX-512, AVX2+FMA, the baseline),
-//! chosen at run time ([`Isa::detect`]). Eight lanes on every instruction set keep the summation
-//! order the same everywhere; only the fused multiply-add (one rounding instead of two) differs
-//! between the FMA and the baseline builds.
+//! The kernels are written once, generic over a [`Simd`] register type, `#[inline(always)]`, and
+//! compiled three times by [`dispatch!`]: AVX-512 (one zmm register per eight lanes), AVX2+FMA (two
+//! ymm registers) and a portable build (plain arrays, no fused multiply-add), chosen at run time
+//! ([`Isa::detect`]). Eight lanes on every instruction set keep the summation order the same
+//! everywhere; only the fused multiply-add (one rounding instead of two) differs between builds.
+//!
+//! Pitfall: a closure inside a kernel that calls [`Simd`] methods is compiled without the
+//! wrapper's target features, so its intrinsics become function calls (a `lmax.map(|..| ..)` made
+//! the EM pass 2x slower). Use loops, or `std::array::from_fn` with one-intrinsic closures, which
+//! LLVM inlines.
 
 /// Lanes per vector: 8 doubles (one AVX-512 register, two AVX2 registers).
 pub(crate) const LANES: usize = 8;
