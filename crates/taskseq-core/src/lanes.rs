@@ -46,14 +46,20 @@ pub(crate) enum Isa {
     Baseline,
 }
 
+/// Environment variable that caps the instruction set the kernels use: `avx512`, `avx2` or
+/// `portable` (for benchmarking a build against another, or ruling a SIMD path out when
+/// debugging). A set the CPU lacks is never used; an unknown value is ignored.
+pub const SIMD_ENV: &str = "TASKSEQ_SIMD";
+
 impl Isa {
-    /// Every version this CPU runs, best first (for tests that compare them).
-    #[cfg(test)]
+    /// Every version this CPU runs, best first.
     pub(crate) fn all_available() -> Vec<Isa> {
         let mut v = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
-            if Isa::detect() == Isa::Avx512 {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
                 v.push(Isa::Avx512);
             }
             if std::arch::is_x86_feature_detected!("avx2")
@@ -66,22 +72,29 @@ impl Isa {
         v
     }
 
-    /// The best version this CPU runs.
+    /// The best version this CPU runs, capped by [`SIMD_ENV`] if set; decided once per process.
     pub(crate) fn detect() -> Isa {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Isa::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Isa::Avx2;
-            }
+        static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+        *CHOSEN.get_or_init(|| {
+            Isa::choose(
+                &Isa::all_available(),
+                std::env::var(SIMD_ENV).ok().as_deref(),
+            )
+        })
+    }
+
+    /// The first of `available` (best first, never empty), or the one `cap` names if available.
+    fn choose(available: &[Isa], cap: Option<&str>) -> Isa {
+        let wanted = match cap {
+            #[cfg(target_arch = "x86_64")]
+            Some("avx2") => Some(Isa::Avx2),
+            Some("portable") => Some(Isa::Baseline),
+            _ => None,
+        };
+        match wanted {
+            Some(w) if available.contains(&w) => w,
+            _ => available[0],
         }
-        Isa::Baseline
     }
 }
 
@@ -543,6 +556,28 @@ mod tests {
             let xs = xs.as_slice();
             let worst = dispatch!(isa, f64, |xs: &[V]| simd_exp_worst);
             assert!(worst < 4.5e-16, "{isa:?}: worst relative error {worst:e}");
+        }
+    }
+
+    #[test]
+    fn the_environment_caps_the_instruction_set_but_never_beyond_the_cpu() {
+        assert_eq!(Isa::choose(&[Isa::Baseline], None), Isa::Baseline);
+        assert_eq!(Isa::choose(&[Isa::Baseline], Some("avx2")), Isa::Baseline);
+        assert_eq!(
+            Isa::choose(&[Isa::Baseline], Some("nonsense")),
+            Isa::Baseline
+        );
+        #[cfg(target_arch = "x86_64")]
+        {
+            let all = [Isa::Avx512, Isa::Avx2, Isa::Baseline];
+            assert_eq!(Isa::choose(&all, None), Isa::Avx512);
+            assert_eq!(Isa::choose(&all, Some("avx512")), Isa::Avx512);
+            assert_eq!(Isa::choose(&all, Some("avx2")), Isa::Avx2);
+            assert_eq!(Isa::choose(&all, Some("portable")), Isa::Baseline);
+            assert_eq!(
+                Isa::choose(&[Isa::Avx2, Isa::Baseline], Some("avx512")),
+                Isa::Avx2
+            );
         }
     }
 

@@ -17,6 +17,9 @@
 //! - [`optim`]: PI^2 and the rollout pool (parameter vectors and costs only);
 //! - [`plan`]: Algorithm 1 end to end; [`log`]: its MCAP log.
 //!
+//! EM and GMR run vectorized kernels compiled for AVX-512, AVX2+FMA and a portable build, the best
+//! the CPU has chosen at run time; the environment variable [`SIMD_ENV`] (`TASKSEQ_SIMD`) caps it.
+//!
 //! This crate is a library: it does no terminal I/O and has no exit-code policy. Errors are values
 //! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
 //! package) turn them into one line. It never panics on bad input.
@@ -49,3 +52,4 @@ pub mod plan;
 pub mod schedule;
 
 pub use error::{Error, Result};
+pub use lanes::SIMD_ENV;
