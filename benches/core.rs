@@ -270,15 +270,18 @@ fn settings(rollouts: usize) -> Pi2Settings {
 fn bench_pi2(c: &mut Criterion) {
     let p = prepared(|_| {});
     let obj = &p.objective;
-    let mut g = c.benchmark_group("pi2_update");
-    g.sample_size(20);
-    for threads in [1usize, 2] {
-        let pool = RolloutPool::new(
+    let pool_of = |threads: usize| {
+        RolloutPool::new(
             threads,
             || obj.workspace(),
             |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
         )
-        .unwrap();
+        .unwrap()
+    };
+    let mut g = c.benchmark_group("pi2_update");
+    g.sample_size(20);
+    for threads in [1usize, 2] {
+        let pool = pool_of(threads);
         g.bench_with_input(BenchmarkId::new("l5_threads", threads), &threads, |b, _| {
             b.iter(|| pi2(obj.problem.n_params(), &settings(5), &pool, &|_| {}))
         });
@@ -292,12 +295,7 @@ fn bench_pi2(c: &mut Criterion) {
         })
         .collect();
     for threads in [1usize, 2] {
-        let pool = RolloutPool::new(
-            threads,
-            || obj.workspace(),
-            |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
-        )
-        .unwrap();
+        let pool = pool_of(threads);
         g.bench_with_input(
             BenchmarkId::new("pool_batch8_threads", threads),
             &threads,
@@ -306,12 +304,7 @@ fn bench_pi2(c: &mut Criterion) {
             },
         );
     }
-    let pool = RolloutPool::new(
-        2,
-        || obj.workspace(),
-        |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
-    )
-    .unwrap();
+    let pool = pool_of(2);
     for l in [2usize, 5, 10, 20] {
         g.bench_with_input(BenchmarkId::new("threads2_l", l), &l, |b, &l| {
             b.iter(|| pi2(obj.problem.n_params(), &settings(l), &pool, &|_| {}))

@@ -44,19 +44,7 @@ impl<'a> Run<'a> {
         progress: &'a (dyn Fn(Progress) + Sync),
     ) -> Run<'a> {
         Run {
-            res: OptimResult {
-                history: Vec::new(),
-                best_theta: vec![0.0; dim],
-                best_cost: j0,
-                best_repetition: 0,
-                best_update: 0,
-                evaluations: 1,
-                failed_rollouts: 0,
-                skipped_updates: 0,
-                final_thetas: Vec::new(),
-                rollouts: 0,
-                history_rollouts: Vec::new(),
-            },
+            res: OptimResult::start(dim, j0),
             progress,
             total: s.repetitions * s.generations,
         }

@@ -34,19 +34,8 @@ pub fn lbfgs(
     let mut x = vec![0.0; dim];
     let (mut fx, mut g) = f(&x);
     let mut spent = 1usize;
-    let mut res = OptimResult {
-        history: Vec::new(),
-        best_theta: x.clone(),
-        best_cost: fx,
-        best_repetition: 0,
-        best_update: 0,
-        evaluations: 1,
-        failed_rollouts: usize::from(!fx.is_finite()),
-        skipped_updates: 0,
-        final_thetas: Vec::new(),
-        rollouts: 0,
-        history_rollouts: Vec::new(),
-    };
+    let mut res = OptimResult::start(dim, fx);
+    res.failed_rollouts = usize::from(!fx.is_finite());
     let mut hist = vec![fx];
     let mut hist_evals = vec![spent];
     let mut mem: std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)> =

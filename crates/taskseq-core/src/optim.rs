@@ -200,6 +200,24 @@ pub struct OptimResult {
 }
 
 impl OptimResult {
+    /// The state before any update: Theta_0 = 0 (dimension `dim`), evaluated once at cost `j0`,
+    /// is the best so far; no history yet.
+    pub(crate) fn start(dim: usize, j0: f64) -> Self {
+        OptimResult {
+            history: Vec::new(),
+            best_theta: vec![0.0; dim],
+            best_cost: j0,
+            best_repetition: 0,
+            best_update: 0,
+            evaluations: 1,
+            failed_rollouts: 0,
+            skipped_updates: 0,
+            final_thetas: Vec::new(),
+            rollouts: 0,
+            history_rollouts: Vec::new(),
+        }
+    }
+
     /// J(Theta_0), the first entry of every repetition's history.
     pub fn history_initial(&self) -> f64 {
         self.history
@@ -224,19 +242,7 @@ pub fn pi2(
 ) -> Pi2Result {
     let theta0 = vec![0.0; dim];
     let j0 = eval.evaluate(std::slice::from_ref(&theta0))[0];
-    let mut res = Pi2Result {
-        history: Vec::with_capacity(s.repetitions),
-        best_theta: theta0.clone(),
-        best_cost: j0,
-        best_repetition: 0,
-        best_update: 0,
-        evaluations: 1,
-        failed_rollouts: 0,
-        skipped_updates: 0,
-        final_thetas: Vec::with_capacity(s.repetitions),
-        rollouts: 0,
-        history_rollouts: Vec::with_capacity(s.repetitions),
-    };
+    let mut res = Pi2Result::start(dim, j0);
     let total = s.repetitions * s.updates;
     for rep in 0..s.repetitions {
         let mut theta = theta0.clone();
