@@ -7,7 +7,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_finite, check_symmetric};
 use crate::gaussian::cholesky_lower;
 
 /// How activation values are interpolated between keyframes.
@@ -165,6 +165,7 @@ pub fn gaussian_product(
                 format!("task {j}: expected mean ({d},) and covariance ({d}, {d})"),
             ));
         }
+        check_symmetric(&format!("covariances[{j}]"), &covariances[j])?;
     }
     if active.len() == 1 {
         let j = active[0];

@@ -124,6 +124,33 @@ fn gaussian(seed: u64, rep: usize, generation: usize, k: usize, dim: usize) -> D
     })
 }
 
+/// The recombination weights of one generation: the `best` candidates (the mu best, in rank
+/// order) with their weights `w`, where a failed candidate (non-finite cost, which ranks last but
+/// is among the mu best when fewer than mu succeeded) gets weight 0 and the successful ones are
+/// renormalized to sum to 1, so a failed point never pulls the mean, the evolution paths or the
+/// covariance. Returns `(candidate, weight)` pairs and the generation's variance-effective
+/// selection mass `1 / sum w^2` (`mu_eff` unchanged when every selected candidate succeeded).
+fn recombination(
+    best: &[usize],
+    costs: &[f64],
+    w: &[f64],
+    mu_eff: f64,
+) -> (Vec<(usize, f64)>, f64) {
+    let ok: Vec<(usize, f64)> = best
+        .iter()
+        .zip(w)
+        .filter(|(k, _)| costs[**k].is_finite())
+        .map(|(&k, &wk)| (k, wk))
+        .collect();
+    if ok.len() == best.len() {
+        return (ok, mu_eff);
+    }
+    let sum: f64 = ok.iter().map(|x| x.1).sum();
+    let ok: Vec<(usize, f64)> = ok.into_iter().map(|(k, wk)| (k, wk / sum)).collect();
+    let mu_eff_gen = 1.0 / ok.iter().map(|x| x.1 * x.1).sum::<f64>();
+    (ok, mu_eff_gen)
+}
+
 /// (mu/mu_w, lambda)-CMA-ES (Hansen's tutorial defaults; lambda = `population`), started at
 /// Theta = 0 with step size sigma_0 = sqrt(initial_variance). Failed candidates rank last.
 pub fn cmaes(
@@ -189,15 +216,16 @@ pub fn cmaes(
             }
             let mut order: Vec<usize> = (0..lambda).collect();
             order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
+            let (selected, mu_eff_gen) = recombination(&order[..mu], &costs, &w, mu_eff);
             let mut y_w = DVector::zeros(dim);
-            for (i, &k) in order.iter().take(mu).enumerate() {
-                y_w.axpy(w[i], &ys[k], 1.0);
+            for &(k, wk) in &selected {
+                y_w.axpy(wk, &ys[k], 1.0);
             }
             mean.axpy(sigma, &y_w, 1.0);
             // C^{-1/2} y_w = B D^{-1} B' y_w
             let inv_sqrt_y = &b * (b.transpose() * &y_w).component_div(&dvec);
             p_sigma = &p_sigma * (1.0 - c_sigma)
-                + inv_sqrt_y * (c_sigma * (2.0 - c_sigma) * mu_eff).sqrt();
+                + inv_sqrt_y * (c_sigma * (2.0 - c_sigma) * mu_eff_gen).sqrt();
             let gen1 = (generation + 1) as f64;
             let h_sigma =
                 if p_sigma.norm() / (1.0 - (1.0 - c_sigma).powf(2.0 * gen1)).sqrt() / chi_n
@@ -207,10 +235,10 @@ pub fn cmaes(
                 } else {
                     0.0
                 };
-            p_c = &p_c * (1.0 - c_c) + &y_w * (h_sigma * (c_c * (2.0 - c_c) * mu_eff).sqrt());
+            p_c = &p_c * (1.0 - c_c) + &y_w * (h_sigma * (c_c * (2.0 - c_c) * mu_eff_gen).sqrt());
             let mut rank_mu = DMatrix::zeros(dim, dim);
-            for (i, &k) in order.iter().take(mu).enumerate() {
-                rank_mu.ger(w[i], &ys[k], &ys[k], 1.0);
+            for &(k, wk) in &selected {
+                rank_mu.ger(wk, &ys[k], &ys[k], 1.0);
             }
             c = &c * (1.0 - c_1 - c_mu + (1.0 - h_sigma) * c_1 * c_c * (2.0 - c_c))
                 + (&p_c * p_c.transpose()) * c_1
@@ -348,6 +376,47 @@ mod tests {
         let j0 = rosenbrock_like(&[vec![0.0; 8]])[0];
         assert!(r.best_cost < 0.1 * j0, "{} vs {j0}", r.best_cost);
         assert_eq!(*r.history_rollouts[0].last().unwrap(), 300);
+    }
+
+    #[test]
+    fn cmaes_gives_failed_candidates_weight_zero() {
+        // The cost fails (+inf) on the half-space theta_0 > 0, which holds every candidate half of
+        // the time at the start. The feasible set is convex, so a mean recombined from successful
+        // candidates only stays feasible: every noise-free cost of the mean must be finite. With
+        // failed candidates among the mu best in the recombination, the mean walks into the
+        // failing half-space.
+        let f = |ts: &[Vec<f64>]| -> Vec<f64> {
+            ts.iter()
+                .map(|t| {
+                    if t[0] > 0.0 {
+                        f64::INFINITY
+                    } else {
+                        (t[0] - 1.0).powi(2) + (t[1] + 0.5).powi(2) + t[2] * t[2]
+                    }
+                })
+                .collect()
+        };
+        for seed in 0..10 {
+            let s = BlackBoxSettings {
+                generations: 40,
+                population: 8,
+                repetitions: 2,
+                initial_variance: 0.25,
+                seed,
+                max_evaluations: None,
+            };
+            let r = cmaes(3, &s, &f, &|_| {});
+            assert!(r.failed_rollouts > 0, "the test must exercise failures");
+            for h in &r.history {
+                assert!(
+                    h.iter().all(|c| c.is_finite()),
+                    "seed {seed}: the mean left the feasible set: {h:?}"
+                );
+            }
+            for t in &r.final_thetas {
+                assert!(t[0] <= 0.0, "seed {seed}: {t:?}");
+            }
+        }
     }
 
     #[test]

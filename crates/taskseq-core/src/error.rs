@@ -152,6 +152,31 @@ impl Error {
 /// The library's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// Relative tolerance of [`check_symmetric`]: `|A_ij - A_ji| <= SYMMETRY_RTOL * max |A|`.
+pub(crate) const SYMMETRY_RTOL: f64 = 1e-10;
+
+/// Checks that a square matrix is symmetric up to rounding ([`SYMMETRY_RTOL`] relative to its
+/// largest entry). Cholesky factorizations read one triangle only, so an asymmetric covariance
+/// would otherwise be used silently as if its other triangle did not exist.
+pub(crate) fn check_symmetric(what: &str, a: &nalgebra::DMatrix<f64>) -> Result<()> {
+    let n = a.nrows();
+    let scale = a.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    for j in 0..n {
+        for i in (j + 1)..n {
+            let (lo, up) = (a[(i, j)], a[(j, i)]);
+            if (lo - up).abs() > SYMMETRY_RTOL * scale {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "is not symmetric: entry ({i}, {j}) is {lo} but ({j}, {i}) is {up}; pass a symmetric matrix, e.g. (S + S') / 2"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Checks that every value is finite; `what` names the argument in the error.
 pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_finite, check_symmetric};
 
 /// ln(2 pi).
 pub const LN_2PI: f64 = 1.837_877_066_409_345_3;
@@ -26,7 +26,7 @@ pub struct Gaussian {
 
 impl Gaussian {
     /// Builds N(mean, covariance). Fails when the shapes disagree, a value is not finite, or the
-    /// covariance is not symmetric positive definite.
+    /// covariance is not symmetric (up to rounding) positive definite.
     pub fn new(mean: DVector<f64>, covariance: DMatrix<f64>) -> Result<Self> {
         let d = mean.len();
         if d == 0 {
@@ -47,6 +47,7 @@ impl Gaussian {
         }
         check_finite("mean", mean.as_slice())?;
         check_finite("covariance", covariance.as_slice())?;
+        check_symmetric("covariance", &covariance)?;
         let chol = cholesky_lower(&covariance, "Gaussian covariance")?;
         let log_det = log_det_from_chol(&chol);
         Ok(Gaussian {
@@ -202,6 +203,55 @@ mod tests {
 
     fn g1(m: f64, v: f64) -> Gaussian {
         Gaussian::new(DVector::from_element(1, m), DMatrix::from_element(1, 1, v)).unwrap()
+    }
+
+    #[test]
+    fn asymmetric_covariances_are_rejected_by_every_public_constructor() {
+        // Cholesky reads the lower triangle only: before the check, the upper 0.9 was ignored and
+        // these matrices were used as if they were [[2, 0.3], [0.3, 1]].
+        let bad = DMatrix::from_row_slice(2, 2, &[2.0, 0.9, 0.3, 1.0]);
+        let good = DMatrix::from_row_slice(2, 2, &[2.0, 0.3, 0.3, 1.0]);
+        let m = DVector::from_vec(vec![0.0, 1.0]);
+        let msg = |e: Error| e.to_string();
+        let e = msg(Gaussian::new(m.clone(), bad.clone()).unwrap_err());
+        assert!(e.contains("not symmetric") && e.contains("(1, 0)"), "{e}");
+        let means = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 1.0, 0.0]);
+        let e = msg(crate::gmm::Gmm::from_params(
+            DVector::from_vec(vec![0.5, 0.5]),
+            means.clone(),
+            vec![good.clone(), bad.clone()],
+        )
+        .unwrap_err());
+        assert!(
+            e.contains("covariances[1]") && e.contains("not symmetric"),
+            "{e}"
+        );
+        let e = msg(crate::gmr::Regressor::from_parts(
+            &[0.5, 0.5],
+            &means,
+            &[bad.clone(), good.clone()],
+            &[0],
+            0.0,
+        )
+        .unwrap_err());
+        assert!(
+            e.contains("covariances[0]") && e.contains("not symmetric"),
+            "{e}"
+        );
+        let e = msg(crate::blend::gaussian_product(
+            &[m.clone(), m.clone()],
+            &[good.clone(), bad.clone()],
+            &[0.5, 0.5],
+        )
+        .unwrap_err());
+        assert!(
+            e.contains("covariances[1]") && e.contains("not symmetric"),
+            "{e}"
+        );
+        // Rounding-level asymmetry is accepted.
+        let mut near = good.clone();
+        near[(0, 1)] += 1e-15;
+        assert!(Gaussian::new(m, near).is_ok());
     }
 
     #[test]

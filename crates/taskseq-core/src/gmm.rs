@@ -15,7 +15,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::em_kernel::{Blocks, EmKernel, Moments, packed_upper};
-use crate::error::{Error, Result, check_finite};
+use crate::error::{Error, Result, check_finite, check_symmetric};
 use crate::gaussian::{LN_2PI, cholesky_lower};
 use crate::kmeans;
 
@@ -839,8 +839,9 @@ pub(crate) fn validate_params(
     }
     check_finite("weights", weights)?;
     check_finite("means", means.as_slice())?;
-    for c in covariances {
+    for (k, c) in covariances.iter().enumerate() {
         check_finite("covariances", c.as_slice())?;
+        check_symmetric(&format!("covariances[{k}]"), c)?;
     }
     let sum: f64 = weights.iter().sum();
     if weights.iter().any(|&w| w < 0.0) || (sum - 1.0).abs() > 1e-6 {
@@ -885,8 +886,9 @@ fn validate_inits(config: &GmmConfig, d: usize) -> Result<()> {
                 format!("expected {h} matrices of shape ({d}, {d})"),
             ));
         }
-        for m in p {
+        for (k, m) in p.iter().enumerate() {
             check_finite("precisions_init", m.as_slice())?;
+            check_symmetric(&format!("precisions_init[{k}]"), m)?;
         }
     }
     Ok(())
