@@ -24,7 +24,7 @@ fn root() -> PathBuf {
 }
 
 fn icub_schedule() -> PlanConfig {
-    PlanConfig::from_file(&root().join("assets/icub/pick_and_clean.json"))
+    PlanConfig::from_file(&root().join("assets/icub/pick_and_clean_paper.json"))
         .expect("the shipped schedule loads")
 }
 

@@ -33,7 +33,7 @@ METHODS = [
 
 
 def icub():
-    cfg = json.loads((ROOT / "assets" / "icub" / "pick_and_clean.json").read_text())
+    cfg = json.loads((ROOT / "assets" / "icub" / "pick_and_clean_paper.json").read_text())
     cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
     for t in cfg["tasks"]:
         t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]

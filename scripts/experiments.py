@@ -20,7 +20,7 @@ import numpy as np
 import taskseq
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-BASE = ROOT / "assets" / "icub" / "pick_and_clean.json"
+BASE = ROOT / "assets" / "icub" / "pick_and_clean_paper.json"
 
 
 def rms_to_active_task(r, q):

@@ -22,7 +22,7 @@ from common import ICUB, report
 
 
 def reduced_schedule():
-    cfg = json.loads((ICUB / "pick_and_clean.json").read_text())
+    cfg = json.loads((ICUB / "pick_and_clean_paper.json").read_text())
     cfg["robot"]["urdf"] = str(ICUB / "model.urdf")
     for t in cfg["tasks"]:
         t["demos"] = [str(ICUB / d) for d in t["demos"]]

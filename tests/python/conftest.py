@@ -33,7 +33,7 @@ def taskseq_bin() -> pathlib.Path:
     return path
 
 
-def write_two_task_problem(folder: pathlib.Path, optimizer: str = '{"updates": 3, "rollouts": 4, "repetitions": 2, "noise_variance": 0.001}') -> pathlib.Path:
+def write_two_task_problem(folder: pathlib.Path, optimizer: str = '{"method": "pi2", "updates": 3, "rollouts": 4, "repetitions": 2, "noise_variance": 0.001}') -> pathlib.Path:
     """A small two-task problem on the 5-joint test arm, demonstrations made by FK; returns the schedule path."""
     import numpy as np
 

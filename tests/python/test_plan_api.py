@@ -11,6 +11,7 @@ import taskseq
 from conftest import ROOT, taskseq_bin, write_two_task_problem
 
 ICUB = ROOT / "assets" / "icub" / "pick_and_clean.json"
+ICUB_PAPER = ROOT / "assets" / "icub" / "pick_and_clean_paper.json"
 WALL_CLOCK = {"elapsed_s", "timings"}
 
 
@@ -35,7 +36,7 @@ def test_plan_on_the_shipped_example_gives_the_cli_summary_and_files(cli_icub, t
 
 
 def test_plan_result_arrays_have_documented_shapes():
-    r = taskseq.plan(ICUB, threads=1, seed=0)
+    r = taskseq.plan(ICUB_PAPER, threads=1, seed=0)
     n, d = len(r.t), len(r.joint_names)
     assert (n, d) == (1501, 10)
     assert r.q.shape == r.q_ik.shape == (n, d)
@@ -45,7 +46,9 @@ def test_plan_result_arrays_have_documented_shapes():
     np.testing.assert_allclose(r.activations.sum(axis=1), 1.0, atol=1e-15)
     assert r.cost_history.shape == (5, 21)
     assert r.cost_history[0, 0] == r.cost_initial
-    assert r.cost_final <= r.cost_initial
+    # Paper-mode PI² with seed 0 finds one better Theta (after the first update of repetition 3).
+    assert r.cost_final < r.cost_initial
+    assert r.cost_final == r.cost_history.min()
     assert r.tracking_error_max < 0.005
     assert r.theta.shape == (10, d)
     robot = taskseq.Robot.from_urdf(ROOT / "assets" / "icub" / "model.urdf", "root_link", "r_hand")
@@ -139,5 +142,5 @@ def test_every_optimizer_runs_from_python_within_its_budget(tmp_path, method):
     s = r.summary()
     assert s["optimizer_method"] == method
     assert s["evaluations"] <= 12
-    assert r.cost_final <= r.cost_initial
+    assert r.cost_final < r.cost_initial, (r.cost_final, r.cost_initial)
     assert abs(s["kl_final"] + s["limit_penalty_final"] - r.cost_final) <= 1e-9 * abs(r.cost_final)

@@ -6,8 +6,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const OPTIMIZER: &str =
-    r#"{"updates": 4, "rollouts": 4, "repetitions": 2, "noise_variance": 0.001, "seed": 1}"#;
+const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 4, "rollouts": 4, "repetitions": 2, "noise_variance": 0.001, "seed": 1}"#;
 
 fn taskseq(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_taskseq"))

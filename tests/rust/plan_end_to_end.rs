@@ -5,7 +5,7 @@ mod common;
 use taskseq_core::plan::{PlanOptions, plan};
 use taskseq_core::schedule::PlanConfig;
 
-const OPTIMIZER: &str = r#"{"updates": 12, "rollouts": 5, "repetitions": 2, "noise_variance": 0.01, "weighting": "pi-bb", "seed": 3}"#;
+const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 12, "rollouts": 5, "repetitions": 2, "noise_variance": 0.01, "weighting": "pi-bb", "seed": 3}"#;
 
 #[test]
 fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent() {
@@ -174,7 +174,21 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
                 .map(|h| h.last().unwrap())
                 .sum::<usize>()
         );
-        assert!(a.cost_final <= a.cost_initial, "{method}");
+        assert!(
+            a.cost_final < a.cost_initial,
+            "{method} did not improve on plain IK: {} vs {}",
+            a.cost_final,
+            a.cost_initial
+        );
+        // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
+        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+        let mut ws = prep.objective.workspace();
+        let again = prep.objective.evaluate(&a.theta, &mut ws).cost;
+        assert!(
+            (again - a.cost_final).abs() <= 1e-9 * a.cost_final.abs(),
+            "{method}: reported {} but Theta costs {again}",
+            a.cost_final
+        );
         assert!(
             (s.kl_final + s.limit_penalty_final - a.cost_final).abs() <= 1e-9 * a.cost_final.abs()
         );
@@ -343,4 +357,52 @@ fn the_exact_gradient_matches_finite_differences_on_the_icub_example() {
             g[i]
         );
     }
+}
+
+#[test]
+fn lbfgs_on_a_rollout_with_a_singular_jjt_falls_back_to_cmaes_and_auto_chooses_it_quietly() {
+    // Review bug: the plain-IK rollout takes the IK's rank-dropping eigen path, the exact gradient
+    // is undefined there, and L-BFGS used to fail with "every evaluation failed, including plain
+    // IK; this is a bug".
+    let dir = common::temp_dir("singular");
+    let run = |method: &str| {
+        let schedule = common::planar_problem(
+            &dir,
+            &format!(r#"{{"method": "{method}", "updates": 10, "rollouts": 6, "seed": 2}}"#),
+        );
+        let cfg = PlanConfig::from_file(&schedule).unwrap();
+        plan(&cfg, &PlanOptions::default(), &|_| {}).unwrap()
+    };
+    let explicit = run("lbfgs");
+    let s = explicit.summary();
+    assert!(
+        s.near_singular_steps_ik > 0,
+        "the scenario must be singular"
+    );
+    assert_eq!(s.optimizer_requested, "lbfgs");
+    assert_eq!(s.optimizer_method, "cmaes");
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.contains("near-singular J J'") && w.contains("CMA-ES ran instead")),
+        "{:?}",
+        s.warnings
+    );
+    assert!(
+        explicit.cost_final < explicit.cost_initial,
+        "the fallback must improve on plain IK: {} vs {}",
+        explicit.cost_final,
+        explicit.cost_initial
+    );
+    let auto = run("auto");
+    let s = auto.summary();
+    assert_eq!(s.optimizer_method, "cmaes");
+    assert!(
+        s.optimizer_reason.contains("near-singular"),
+        "{}",
+        s.optimizer_reason
+    );
+    assert!(s.warnings.is_empty(), "{:?}", s.warnings);
+    assert_eq!(auto.q, explicit.q, "the same method on the same budget");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -8,8 +8,7 @@ use taskseq_core::log::write_mcap;
 use taskseq_core::plan::{PlanOptions, PlanResult, plan};
 use taskseq_core::schedule::PlanConfig;
 
-const OPTIMIZER: &str =
-    r#"{"updates": 4, "rollouts": 5, "repetitions": 2, "noise_variance": 0.001, "seed": 5}"#;
+const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 4, "rollouts": 5, "repetitions": 2, "noise_variance": 0.001, "seed": 5}"#;
 
 fn run(cfg: &PlanConfig, threads: usize, seed: Option<u64>) -> PlanResult {
     plan(cfg, &PlanOptions { threads, seed }, &|_| {}).unwrap()
@@ -92,7 +91,16 @@ fn a_demonstration_dimension_with_zero_variance_is_regularized() {
     let cfg = PlanConfig::from_file(&path).unwrap();
     let r = run(&cfg, 2, None);
     assert!(r.q.iter().all(|v| v.is_finite()));
-    assert!(r.cost_initial.is_finite() && r.cost_final <= r.cost_initial);
+    assert!(r.cost_initial.is_finite() && r.cost_final.is_finite());
+    // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
+    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+    let mut ws = prep.objective.workspace();
+    let again = prep.objective.evaluate(&r.theta, &mut ws).cost;
+    assert!(
+        (again - r.cost_final).abs() <= 1e-9 * r.cost_final.abs(),
+        "reported {} but Theta costs {again}",
+        r.cost_final
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -54,13 +54,14 @@ enum Command {
     /// Optimize a multi-task plan from a schedule file and write its log, trajectory, summary and figures.
     #[command(
         long_about = "Runs Algorithm 1: fits a GMM per task and space, regresses the references, blends them by the \
-activation schedule, and optimizes the null-space motion with the schedule's optimizer.method: pi2 \
-(the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
+activation schedule, and optimizes the null-space motion with the schedule's optimizer.method: auto \
+(the default: lbfgs where the exact gradient exists, otherwise cmaes; summary.json says which ran and why), \
+pi2 (the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
 Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (open it in Foxglove), trajectory.csv \
 (t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost}.svg. \
 Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
-taskseq plan --schedule assets/icub/pick_and_clean_lbfgs.json --out taskseq-out/lbfgs"
+taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)"
     )]
     Plan {
         /// Schedule file (JSON); paths inside it are relative to its folder.

@@ -380,6 +380,10 @@ pub struct TrajectoryRecorder {
     pub q: Vec<f64>,
     /// Tracking error per grid point.
     pub tracking: Vec<f64>,
+    /// Steps whose J J' was near-singular, so its rank was dropped (the eigen path).
+    pub near_singular_steps: usize,
+    /// The first few of those grid points n (at most 16), in order.
+    pub near_singular_at: Vec<usize>,
 }
 
 impl TrajectoryRecorder {
@@ -390,13 +394,21 @@ impl TrajectoryRecorder {
         TrajectoryRecorder {
             q,
             tracking: vec![0.0; problem.n_steps()],
+            near_singular_steps: 0,
+            near_singular_at: Vec::new(),
         }
     }
 }
 
 impl StepObserver for TrajectoryRecorder {
-    fn step(&mut self, _n: usize, q: &[f64], _geo: &StepGeometry) -> bool {
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
         self.q.extend_from_slice(q);
+        if geo.eigen_path {
+            self.near_singular_steps += 1;
+            if self.near_singular_at.len() < 16 {
+                self.near_singular_at.push(n - 1);
+            }
+        }
         true
     }
     fn tracking(&mut self, n: usize, error: f64) -> bool {

@@ -24,7 +24,7 @@ use crate::demos::{Demonstration, expand_patterns, load_demonstration};
 use crate::error::{Error, Result};
 use crate::gmm::{Gmm, GmmConfig};
 use crate::gmr::{DEFAULT_JITTER, Regressor};
-use crate::ik::{IkProblem, TrajectoryRecorder, basis_functions, inverse_sym3};
+use crate::ik::{IkProblem, StepGeometry, TrajectoryRecorder, basis_functions, inverse_sym3};
 use crate::kinematics::{Chain, ChainOptions};
 use crate::lbfgs::{LbfgsSettings, lbfgs};
 use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
@@ -153,8 +153,16 @@ pub struct PlanResult {
     pub limits: LimitViolations,
     /// Joint-limit violations of plain IK.
     pub limits_ik: LimitViolations,
-    /// The optimizer used (`pi2`, `pi2-cma`, `cmaes`).
+    /// The optimizer used (`pi2`, `pi2-cma`, `cmaes`, `lbfgs`; never `auto`).
     pub optimizer_method: &'static str,
+    /// `optimizer.method` as the schedule gives it (`auto` by default).
+    pub optimizer_requested: &'static str,
+    /// Why `optimizer_method` ran (what `auto` found, or "requested").
+    pub optimizer_reason: String,
+    /// Steps of q* whose J J' was near-singular, so the IK dropped its rank (eigen path).
+    pub near_singular_steps: usize,
+    /// Same for plain IK.
+    pub near_singular_steps_ik: usize,
     /// Exploration rollouts spent (what `optimizer.max_evaluations` limits, summed over repetitions).
     pub evaluations: usize,
     /// Every cost evaluation, the noise-free ones of `cost_history` included.
@@ -222,8 +230,16 @@ pub struct Summary {
     pub best_repetition: usize,
     /// Update of the best Theta.
     pub best_update: usize,
-    /// Optimizer used.
+    /// Optimizer used (never `auto`).
     pub optimizer_method: String,
+    /// `optimizer.method` as requested (`auto` by default).
+    pub optimizer_requested: String,
+    /// Why `optimizer_method` ran.
+    pub optimizer_reason: String,
+    /// Steps of q* where J J' was near-singular and the IK dropped its rank.
+    pub near_singular_steps: usize,
+    /// Same for plain IK.
+    pub near_singular_steps_ik: usize,
     /// Exploration rollouts spent (summed over repetitions).
     pub evaluations: usize,
     /// Every cost evaluation, the noise-free ones included.
@@ -290,6 +306,10 @@ impl PlanResult {
             best_repetition: self.best_repetition,
             best_update: self.best_update,
             optimizer_method: self.optimizer_method.into(),
+            optimizer_requested: self.optimizer_requested.into(),
+            optimizer_reason: self.optimizer_reason.clone(),
+            near_singular_steps: self.near_singular_steps,
+            near_singular_steps_ik: self.near_singular_steps_ik,
             evaluations: self.evaluations,
             evaluations_total: self.evaluations_total,
             cost_history_evaluations: self.cost_history_evaluations.clone(),
@@ -661,19 +681,14 @@ pub fn optimize(
     )?;
     let threads = pool.threads();
     let dim = objective.problem.n_params();
-    let res = match o.method {
+    let choice = choose_method(cfg, &objective, &rec_ik, &times)?;
+    warnings.extend(choice.warning.iter().cloned());
+    let res = match choice.method {
         OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
         OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
         OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
+        OptimizerMethod::Auto => unreachable!("choose_method resolves auto"),
         OptimizerMethod::Lbfgs => {
-            objective.gradient_supported().map_err(|e| match e {
-                Error::Config { field, message, .. } => Error::Config {
-                    path: cfg.source.clone(),
-                    field,
-                    message,
-                },
-                other => other,
-            })?;
             let ls = LbfgsSettings {
                 max_evaluations: o.max_evaluations.unwrap_or(o.updates * o.rollouts),
                 initial_step: (o.noise_variance * dim as f64).sqrt(),
@@ -697,10 +712,10 @@ pub fn optimize(
         .iter()
         .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
         .count();
-    if o.method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
+    if choice.method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
         warnings.push(format!(
-            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (METHOD.md 3.7); the plan uses the best Theta seen, but try a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
-            o.method.name(),
+            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (docs/METHOD.md 3.7); the plan uses the best Theta seen, but try optimizer.method \"auto\", a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            choice.method.name(),
             res.history.len(),
             o.noise_variance,
             o.weighting,
@@ -759,7 +774,11 @@ pub fn optimize(
         blend_jump_max,
         limits,
         limits_ik,
-        optimizer_method: o.method.name(),
+        optimizer_method: choice.method.name(),
+        optimizer_requested: o.method.name(),
+        optimizer_reason: choice.reason,
+        near_singular_steps: rec.near_singular_steps,
+        near_singular_steps_ik: rec_ik.near_singular_steps,
         evaluations: res.rollouts,
         evaluations_total: res.evaluations,
         cost_history_evaluations: res.history_rollouts,
@@ -778,6 +797,94 @@ pub fn optimize(
         warnings,
         schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
         chain,
+    })
+}
+
+/// The optimizer a plan runs, resolved from `optimizer.method` (docs/METHOD.md 6.4).
+struct MethodChoice {
+    /// Never [`OptimizerMethod::Auto`].
+    method: OptimizerMethod,
+    /// Why this method (`summary.json`'s `optimizer_reason`).
+    reason: String,
+    /// Set when an explicitly requested method could not run and another ran instead.
+    warning: Option<String>,
+}
+
+/// Resolves `auto`, and checks that `lbfgs` can run: its exact gradient needs a revolute chain,
+/// `ik.damping` = 0 and `null_iso` (checked statically; a schedule asking for `lbfgs` without them
+/// is an error) and a plain-IK rollout whose J J' keeps full rank (the rank-dropping eigen path
+/// of a near-singular step has no gradient). Where the gradient is missing, `auto` and `lbfgs`
+/// run CMA-ES at the same budget; `lbfgs` says so in a warning.
+fn choose_method(
+    cfg: &PlanConfig,
+    objective: &Objective,
+    plain_ik: &TrajectoryRecorder,
+    times: &[f64],
+) -> Result<MethodChoice> {
+    let requested = cfg.optimizer.method;
+    let fixed = |method: OptimizerMethod| MethodChoice {
+        method,
+        reason: format!("requested (optimizer.method = \"{}\")", method.name()),
+        warning: None,
+    };
+    if !matches!(requested, OptimizerMethod::Auto | OptimizerMethod::Lbfgs) {
+        return Ok(fixed(requested));
+    }
+    let fallback = OptimizerMethod::Cmaes;
+    if let Err(e) = objective.gradient_supported() {
+        if requested == OptimizerMethod::Lbfgs {
+            return Err(match e {
+                Error::Config { field, message, .. } => Error::Config {
+                    path: cfg.source.clone(),
+                    field,
+                    message,
+                },
+                other => other,
+            });
+        }
+        let why = match e {
+            Error::Config { field, message, .. } => format!("{field}: {message}"),
+            other => other.to_string(),
+        };
+        return Ok(MethodChoice {
+            method: fallback,
+            reason: format!(
+                "auto: no exact gradient ({why}), so CMA-ES, the sampling method that adapts its own step size, at the same budget"
+            ),
+            warning: None,
+        });
+    }
+    if let Some(&n) = plain_ik.near_singular_at.first() {
+        let where_ = format!(
+            "the plain-IK rollout passes a near-singular J J' at t = {:.2} s ({} steps with a dropped rank), where the exact gradient is not defined",
+            times[n], plain_ik.near_singular_steps
+        );
+        return Ok(if requested == OptimizerMethod::Lbfgs {
+            MethodChoice {
+                method: fallback,
+                reason: format!("lbfgs requested, but {where_}: CMA-ES at the same budget"),
+                warning: Some(format!(
+                    "optimizer.method \"lbfgs\" cannot run: {where_}; CMA-ES ran instead at the same budget (set optimizer.method to \"auto\" to choose this without a warning, or add ik.damping > 0 and pick a sampling method)"
+                )),
+            }
+        } else {
+            MethodChoice {
+                method: fallback,
+                reason: format!(
+                    "auto: {where_}, so CMA-ES, the sampling method that adapts its own step size, at the same budget"
+                ),
+                warning: None,
+            }
+        });
+    }
+    Ok(MethodChoice {
+        method: OptimizerMethod::Lbfgs,
+        reason: if requested == OptimizerMethod::Auto {
+            "auto: L-BFGS on the exact gradient (revolute chain, ik.damping = 0, null_iso regularization, and plain IK keeps J J' at full rank)".into()
+        } else {
+            fixed(OptimizerMethod::Lbfgs).reason
+        },
+        warning: None,
     })
 }
 
@@ -837,12 +944,24 @@ fn initial_posture(
         let j = &ws.jacobian;
         let a = j * j.transpose();
         let det = a.determinant();
-        if !(det > 1e-18) {
-            break;
-        }
-        let step = j.transpose() * (inverse_sym3(&a, det) * r);
-        for i in 0..d {
-            q[i] += step[i];
+        if det > 1e-18 {
+            let step = j.transpose() * (inverse_sym3(&a, det) * r);
+            for i in 0..d {
+                q[i] += step[i];
+            }
+        } else {
+            // Near a singularity (or on a chain whose tip cannot leave a plane) step with the
+            // rank-dropping pseudo-inverse the rollout uses.
+            let flat: Vec<f64> = (0..d)
+                .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
+                .collect();
+            let g = StepGeometry::from_jacobian(&flat, 0.0);
+            if g.rank == 0 {
+                break;
+            }
+            for i in 0..d {
+                q[i] += (0..3).map(|k| g.jp0[3 * i + k] * r[k]).sum::<f64>();
+            }
         }
     }
     if !converged {

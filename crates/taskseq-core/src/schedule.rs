@@ -210,8 +210,15 @@ impl Default for IkConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum OptimizerMethod {
-    /// PI^2 reward-weighted averaging (METHOD.md 3.7, the paper's optimizer).
+    /// The default: the best method that applies (docs/METHOD.md 6.4). L-BFGS on the exact
+    /// gradient when the gradient exists (revolute or continuous joints, `ik.damping` = 0, the
+    /// `null_iso` regularization, and a plain-IK rollout whose J J' keeps full rank); otherwise
+    /// CMA-ES at the same budget (`updates` generations of `rollouts` candidates), the sampling
+    /// method that adapts its own step size. `summary.json` names the method chosen
+    /// (`optimizer_method`) and why (`optimizer_reason`).
     #[default]
+    Auto,
+    /// PI^2 reward-weighted averaging (docs/METHOD.md 3.7, the paper's optimizer).
     Pi2,
     /// PI^BB with covariance adaptation (dmpbbo's UpdaterCovarAdaptation); `rollouts` per update.
     Pi2Cma,
@@ -220,14 +227,17 @@ pub enum OptimizerMethod {
     Cmaes,
     /// L-BFGS with the exact gradient of the objective (crate::gradient); deterministic, so it runs
     /// once; its first step has length sqrt(`noise_variance` x O x d). Needs revolute joints,
-    /// `ik.damping` = 0 and the `null_iso` regularization.
+    /// `ik.damping` = 0 and the `null_iso` regularization (a schedule without them is an error).
+    /// Where the plain-IK rollout passes a near-singular J J' (rank dropped), the gradient is not
+    /// defined: the plan falls back to CMA-ES at the same budget and says so in a warning.
     Lbfgs,
 }
 
 impl OptimizerMethod {
-    /// The schedule spelling (`pi2`, `pi2-cma`, `cmaes`).
+    /// The schedule spelling (`auto`, `pi2`, `pi2-cma`, `cmaes`, `lbfgs`).
     pub fn name(self) -> &'static str {
         match self {
+            OptimizerMethod::Auto => "auto",
             OptimizerMethod::Pi2 => "pi2",
             OptimizerMethod::Pi2Cma => "pi2-cma",
             OptimizerMethod::Cmaes => "cmaes",
@@ -285,7 +295,7 @@ impl Default for BasisConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OptimizerConfig {
-    /// `pi2` (default).
+    /// `auto` (default), `pi2`, `pi2-cma`, `cmaes` or `lbfgs`.
     pub method: OptimizerMethod,
     /// Updates per repetition (default 20).
     pub updates: usize,
@@ -315,7 +325,7 @@ pub struct OptimizerConfig {
 impl Default for OptimizerConfig {
     fn default() -> Self {
         OptimizerConfig {
-            method: OptimizerMethod::Pi2,
+            method: OptimizerMethod::Auto,
             updates: 20,
             rollouts: 5,
             repetitions: 5,

@@ -113,3 +113,46 @@ pub fn two_task_problem(dir: &Path, optimizer: &str) -> PathBuf {
     std::fs::write(&path, schedule).unwrap();
     path
 }
+
+/// A one-task problem whose J J' is singular at every step: the 5-joint arm with `yaw` and
+/// `forearm_roll` locked at 0 leaves three pitch joints about parallel axes, so the tip moves in
+/// the x-z plane only and J (3 x 3) has rank 2 everywhere. Plain IK tracks the planar path on the
+/// IK's rank-dropping eigen path; the exact gradient is not defined there. 4 demonstrations of
+/// 3 s at 50 Hz; `schedule.json` with the given optimizer JSON object. Returns the schedule path.
+pub fn planar_problem(dir: &Path, optimizer: &str) -> PathBuf {
+    let urdf = fixture("arm5.urdf");
+    std::fs::copy(&urdf, dir.join("arm5.urdf")).unwrap();
+    let options = ChainOptions {
+        joints: Some(vec!["shoulder".into(), "elbow".into(), "wrist".into()]),
+        ..Default::default()
+    };
+    let chain = Chain::from_urdf_file(&urdf, "base", "tool", &options).unwrap();
+    std::fs::create_dir_all(dir.join("demos/fold")).unwrap();
+    for m in 0..4 {
+        let s = m as f64;
+        let t: Vec<f64> = (0..=150).map(|i| i as f64 * 0.02).collect();
+        write_demo(
+            &chain,
+            &dir.join(format!("demos/fold/demo_{m}.csv")),
+            &t,
+            |t| {
+                let u = (t / 3.0 * std::f64::consts::PI + 0.05 * s).sin();
+                vec![0.3 + 0.3 * u, 0.8 - 0.3 * u + 0.02 * s, 0.4 + 0.2 * u]
+            },
+        );
+    }
+    let schedule = format!(
+        r#"{{
+  "robot": {{"urdf": "arm5.urdf", "base": "base", "tip": "tool",
+             "joints": ["shoulder", "elbow", "wrist"], "locked": {{"yaw": 0.0, "forearm_roll": 0.0}}}},
+  "time": {{"duration": 3.0, "dt": 0.01}},
+  "tasks": [{{"name": "fold", "demos": ["demos/fold/*.csv"], "gmm": {{"components": 3}}}}],
+  "activation": {{"keyframes": {{"fold": [[0, 1], [3, 1]]}}}},
+  "ik": {{"tracking_tolerance": 0.01}},
+  "optimizer": {optimizer}
+}}"#
+    );
+    let path = dir.join("schedule.json");
+    std::fs::write(&path, schedule).unwrap();
+    path
+}
