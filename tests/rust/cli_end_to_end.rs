@@ -92,6 +92,7 @@ fn plan_writes_every_output_and_json_stdout_is_the_summary_alone() {
         "figures/activation.svg",
         "figures/joints.svg",
         "figures/cost.svg",
+        "figures/path3d.svg",
     ] {
         let p = out.join(f);
         assert!(
@@ -99,12 +100,33 @@ fn plan_writes_every_output_and_json_stdout_is_the_summary_alone() {
             "{f} is missing or empty"
         );
     }
-    for f in ["cartesian", "activation", "joints", "cost"] {
+    for f in ["cartesian", "activation", "joints", "cost", "path3d"] {
         let svg = std::fs::read_to_string(out.join(format!("figures/{f}.svg"))).unwrap();
         assert!(
             svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
             "{f}.svg is not a complete SVG"
         );
+        // Ticks are short: no "100000.0" or "-2.776e-17" style labels.
+        for text in svg.split("<text").skip(1) {
+            let label = text
+                .split('>')
+                .nth(1)
+                .unwrap_or("")
+                .split('<')
+                .next()
+                .unwrap_or("");
+            assert!(
+                !label.ends_with(".0") && !label.contains("e-1"),
+                "{f}.svg has the tick label {label:?}"
+            );
+        }
+    }
+    // The paper's figures: demonstrations and bands behind the references.
+    for f in ["cartesian", "joints"] {
+        let svg = std::fs::read_to_string(out.join(format!("figures/{f}.svg"))).unwrap();
+        for needle in ["demonstrations", "GMR mean ± 2σ", "<polygon"] {
+            assert!(svg.contains(needle), "{f}.svg lacks {needle}");
+        }
     }
     // trajectory.csv re-parses and agrees with the summary.
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();

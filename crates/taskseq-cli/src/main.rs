@@ -58,7 +58,7 @@ activation schedule, and optimizes the null-space motion with the schedule's opt
 (the default: lbfgs where the exact gradient exists, otherwise cmaes; summary.json says which ran and why), \
 pi2 (the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
 Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (open it in Foxglove), trajectory.csv \
-(t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost}.svg. \
+(t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost,path3d}.svg (the paper's Fig. 5-7 and the 3-D hand path). \
 Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
 taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)"

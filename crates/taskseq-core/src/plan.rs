@@ -46,6 +46,8 @@ pub struct TaskReference {
     pub name: String,
     /// Demonstration files used.
     pub demo_files: Vec<std::path::PathBuf>,
+    /// The demonstrations as loaded (on the task's own clock, t = 0 at its start), for figures.
+    pub demos: Vec<Demonstration>,
     /// Demonstration duration T_k.
     pub duration: f64,
     /// Start offset s_k.
@@ -499,6 +501,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         tasks.push(TaskReference {
             name: task.name.clone(),
             demo_files: files,
+            demos,
             duration,
             start: task.start,
             x_mean: (0..n_steps)
