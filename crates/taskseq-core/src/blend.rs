@@ -1,4 +1,4 @@
-//! Task sequencing (METHOD.md 3.1-3.2): activation schedules pi_k(t) from keyframes, the
+//! Task sequencing (docs/METHOD.md 3.1-3.2): activation schedules pi_k(t) from keyframes, the
 //! activation-weighted Gaussian product that blends Cartesian references, and the joint-space
 //! reference mixture with its moments.
 //!
@@ -88,7 +88,7 @@ impl Keyframes {
 }
 
 /// Activations of K tasks evaluated on a grid and renormalized to sum to 1 at every point
-/// (METHOD.md 1). Returns an N x K matrix. A grid point where every task is 0 is an error.
+/// (docs/METHOD.md 1). Returns an N x K matrix. A grid point where every task is 0 is an error.
 pub fn activations(
     keyframes: &[Keyframes],
     interpolation: Interpolation,
@@ -127,7 +127,7 @@ pub fn activations(
     Ok(out)
 }
 
-/// Activation-weighted Gaussian product in precision form (METHOD.md 3.1):
+/// Activation-weighted Gaussian product in precision form (docs/METHOD.md 3.1):
 /// `Lambda = sum pi_k inv(S_k)`, `S = inv(Lambda)`, `mu = S sum pi_k inv(S_k) mu_k`, over tasks with
 /// pi_k > 0. When exactly one task is active its Gaussian is returned unchanged.
 pub fn gaussian_product(
@@ -189,7 +189,7 @@ pub fn gaussian_product(
     Ok((mu, (&sigma + sigma.transpose()) * 0.5))
 }
 
-/// Moments of the mixture `sum_k pi_k N(mu_k, S_k)` (METHOD.md 3.2):
+/// Moments of the mixture `sum_k pi_k N(mu_k, S_k)` (docs/METHOD.md 3.2):
 /// `mu = sum pi_k mu_k`, `S = sum pi_k (S_k + (mu_k - mu)(mu_k - mu)')`.
 pub fn mixture_moments(
     means: &[DVector<f64>],

@@ -1,4 +1,4 @@
-//! The corrected variational-KL cost of a rollout (METHOD.md 3.5-3.6).
+//! The corrected variational-KL cost of a rollout (docs/METHOD.md 3.5-3.6).
 //!
 //! `J_KL(Theta) = sum_{n=1..N-1} D_n`, `D_n = sum_k pi_k [LSE_k'(ln pi_k' - KL(q_k^J || q_k'^J)) +
 //! KL(q_k^J || N(q_n, Sigma^C_n))]`. Because KL against a Gaussian is linear in the mixture's
@@ -576,7 +576,7 @@ mod tests {
         let jp = DMatrix::from_fn(5, 3, |i, a| g.jp[3 * i + a]);
         let rank3 = (&jp * &sbar * jp.transpose()).svd(false, false).rank(1e-12);
         assert_eq!(rank3, 3);
-        // Closed forms of METHOD.md 3.5 against numeric inverse and log-determinant.
+        // Closed forms of docs/METHOD.md 3.5 against numeric inverse and log-determinant.
         let sc = &jp * &sbar * jp.transpose() + &p * 0.01;
         let inv_closed = j.transpose() * sbar.clone().try_inverse().unwrap() * &j + &p / 0.01;
         assert!(

@@ -1,4 +1,4 @@
-//! Demonstration files (METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`.
+//! Demonstration files (docs/METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`.
 //!
 //! Columns may come in any order; the joint columns must be exactly the robot's active joints.
 //! Every problem is an [`Error::Parse`] naming the file, the 1-based line and column, and the

@@ -1,5 +1,5 @@
 //! A multivariate Gaussian with a cached Cholesky factor, and the closed-form quantities built on it:
-//! log-density, sampling, entropy and the KL divergence between two Gaussians (METHOD.md 3.6).
+//! log-density, sampling, entropy and the KL divergence between two Gaussians (docs/METHOD.md 3.6).
 //!
 //! Mixtures live in [`crate::gmm`]; the variational KL of a mixture lives in [`crate::kl`].
 
@@ -119,7 +119,7 @@ impl Gaussian {
         out
     }
 
-    /// KL(self || other), closed form (METHOD.md 3.6):
+    /// KL(self || other), closed form (docs/METHOD.md 3.6):
     /// `0.5 [tr(inv(S1) S0) + (m1-m0)' inv(S1) (m1-m0) + ld(S1) - ld(S0) - d]`.
     pub fn kl(&self, other: &Gaussian) -> Result<f64> {
         if self.dim() != other.dim() {

@@ -1,10 +1,10 @@
-//! Full-covariance Gaussian mixture models fitted by expectation-maximization (METHOD.md 2.1).
+//! Full-covariance Gaussian mixture models fitted by expectation-maximization (docs/METHOD.md 2.1).
 //!
 //! The algorithm follows scikit-learn's `GaussianMixture(covariance_type="full")` step for step, so
 //! that, given the same initial weights, means and precisions, it reproduces scikit-learn's fitted
 //! parameters, iteration count and score: log-space E-step with upper-triangular precision Cholesky
 //! factors, `nk + 10 eps` in the M-step, `reg_covar` added to every covariance diagonal, convergence
-//! on the change of the mean log-likelihood. The `time` initialization (METHOD.md 2.1) is ours.
+//! on the change of the mean log-likelihood. The `time` initialization (docs/METHOD.md 2.1) is ours.
 //!
 //! Conditioning (GMR) lives in [`crate::gmr`].
 

@@ -1,4 +1,4 @@
-//! Gaussian mixture regression (METHOD.md 2.2): condition a [`Gmm`] on some of its dimensions.
+//! Gaussian mixture regression (docs/METHOD.md 2.2): condition a [`Gmm`] on some of its dimensions.
 //!
 //! A [`Regressor`] precomputes, once per component, the inverse of the input block's Cholesky
 //! factor, the regression matrix `S_oi inv(S_ii)` and the conditional covariance
@@ -104,7 +104,7 @@ impl Flat {
     }
 }
 
-/// Default jitter added to the moment-matched covariance diagonal (METHOD.md 2.2).
+/// Default jitter added to the moment-matched covariance diagonal (docs/METHOD.md 2.2).
 pub const DEFAULT_JITTER: f64 = 1e-8;
 
 impl Regressor {

@@ -1,4 +1,4 @@
-//! Null-space inverse kinematics rollouts (METHOD.md 3.3-3.4).
+//! Null-space inverse kinematics rollouts (docs/METHOD.md 3.3-3.4).
 //!
 //! An [`IkProblem`] holds everything that does not depend on Theta: the chain, the blended
 //! Cartesian means on the grid, the basis functions Phi and the initial posture. A rollout runs
@@ -23,7 +23,7 @@ pub const NEAR_SINGULAR_DET: f64 = 1e-12;
 /// Eigenvalues of `J J'` below this fraction of the largest are dropped.
 pub const RANK_RTOL: f64 = 1e-9;
 
-/// Normalized Gaussian basis functions Phi (N x O, row-major), METHOD.md 3.3: centres equally
+/// Normalized Gaussian basis functions Phi (N x O, row-major), docs/METHOD.md 3.3: centres equally
 /// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
 /// max exponent subtracted so rows sum to 1 even far outside the centres.
 pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {

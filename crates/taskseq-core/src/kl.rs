@@ -1,4 +1,4 @@
-//! The Hershey-Olsen variational approximation of KL(mixture || Gaussian) (METHOD.md 3.6,
+//! The Hershey-Olsen variational approximation of KL(mixture || Gaussian) (docs/METHOD.md 3.6,
 //! corrected eq. 17): `D = sum_k pi_k [ LSE_k'(ln pi_k' - KL(f_k || f_k')) + KL(f_k || g) ]` over
 //! components with pi_k > 0.
 //!

@@ -1,4 +1,4 @@
-//! L-BFGS on a cost with an exact gradient (METHOD.md section 6): two-loop recursion with a
+//! L-BFGS on a cost with an exact gradient (docs/METHOD.md section 6): two-loop recursion with a
 //! memory of 10 pairs and a backtracking Armijo line search. The optimizer sees parameter vectors,
 //! costs and gradients only; one evaluation of the cost with its gradient counts as one against
 //! the budget. It is deterministic (no sampling), so it runs once whatever `repetitions` says.

@@ -3,7 +3,7 @@
 //! The algorithms of taskseq: learning several tasks from demonstrations and sequencing them on a
 //! redundant robot arm while imitating both the Cartesian path and the joint posture (Duan et al.,
 //! "Learning to Sequence Multiple Tasks with Competing Constraints", IROS 2019; the numerical
-//! specification is `METHOD.md`).
+//! specification is `docs/METHOD.md`).
 //!
 //! The pipeline, bottom-up:
 //! - [`gaussian`]: a Gaussian with a cached Cholesky factor, its KL divergence;
@@ -27,7 +27,7 @@
 #![warn(missing_docs)]
 // `!(x > 0.0)` is used on purpose: unlike `x <= 0.0` it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
-// Index loops over several parallel arrays read closer to the formulas of METHOD.md.
+// Index loops over several parallel arrays read closer to the formulas of docs/METHOD.md.
 #![allow(clippy::needless_range_loop)]
 
 pub mod blend;

@@ -101,7 +101,7 @@ pub fn noise_stream(seed: u64, repetition: usize, update: usize, rollout: usize)
     StdRng::seed_from_u64(k)
 }
 
-/// Reward weights of PI^2 from costs (METHOD.md 3.7): min-shifted, so finite for any cost scale.
+/// Reward weights of PI^2 from costs (docs/METHOD.md 3.7): min-shifted, so finite for any cost scale.
 /// Non-finite costs (failed rollouts) get weight 0. Returns None when every cost is non-finite.
 pub fn pi2_weights(costs: &[f64], weighting: Weighting, temperature: f64) -> Option<Vec<f64>> {
     let finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
@@ -231,7 +231,7 @@ impl OptimResult {
 /// The result of [`pi2`] (the common [`OptimResult`]).
 pub type Pi2Result = OptimResult;
 
-/// PI^2 reward-weighted averaging (METHOD.md 3.7, Algorithm 1 corrected): in each update, L
+/// PI^2 reward-weighted averaging (docs/METHOD.md 3.7, Algorithm 1 corrected): in each update, L
 /// perturbations `Theta_i + eps_l` are evaluated (in one batch) and
 /// `Theta_{i+1} = Theta_i + sum_l w_l eps_l`. Repetitions restart from Theta_0 = 0.
 pub fn pi2(

@@ -1,12 +1,12 @@
 //! Algorithm 1 end to end: [`PlanConfig`] -> [`PlanResult`].
 //!
 //! 1. Load the URDF chain and each task's demonstrations; fit a Cartesian GMM on `[t, x]` and a
-//!    joint GMM on `[t, q]` per task (METHOD.md 2.1).
+//!    joint GMM on `[t, q]` per task (docs/METHOD.md 2.1).
 //! 2. Regress each task on its local clock `tau_k(t) = clamp(t - s_k, 0, T_k)`, `T_k` the last
-//!    demonstration time of the task (METHOD.md 1, 2.2).
+//!    demonstration time of the task (docs/METHOD.md 1, 2.2).
 //! 3. Blend the Cartesian references by the activation-weighted product; keep the joint references
-//!    as a mixture (METHOD.md 3.1-3.2); precompute the Theta-independent cost terms.
-//! 4. Optimize Theta with PI^2 on a rollout pool (METHOD.md 3.7) and return the plan of the best
+//!    as a mixture (docs/METHOD.md 3.1-3.2); precompute the Theta-independent cost terms.
+//! 4. Optimize Theta with PI^2 on a rollout pool (docs/METHOD.md 3.7) and return the plan of the best
 //!    Theta seen, next to the plain IK plan (Theta = 0).
 //!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
@@ -891,7 +891,7 @@ fn choose_method(
     })
 }
 
-/// METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until
+/// docs/METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until
 /// |FK(q) - mu_bar_0| < 1e-6; or the user's `ik.initial` (every active joint, used as given).
 fn initial_posture(
     cfg: &PlanConfig,

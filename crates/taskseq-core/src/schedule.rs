@@ -152,7 +152,7 @@ pub enum IkMode {
     OpenLoop,
 }
 
-/// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (METHOD.md 3.5).
+/// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (docs/METHOD.md 3.5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Regularization {
@@ -175,7 +175,7 @@ pub struct IkConfig {
     pub null_variance: f64,
     /// A rollout whose tracking error exceeds this many metres fails (default 0.01).
     pub tracking_tolerance: f64,
-    /// Initial posture by joint name; `null` (default): METHOD.md 3.4's blended, refined start.
+    /// Initial posture by joint name; `null` (default): docs/METHOD.md 3.4's blended, refined start.
     pub initial: Option<BTreeMap<String, f64>>,
     /// `null_iso` (default) or `jitter`.
     pub regularization: Regularization,

@@ -5,7 +5,7 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
 - :class:`GaussianMixture` has scikit-learn's constructor arguments, attributes and methods, plus
   :meth:`GaussianMixture.regress` (Gaussian mixture regression) and the ``"time"`` initialization;
 - :func:`gaussian_product`, :func:`kl_gaussian`, :func:`kl_variational` are the blending and cost
-  primitives of the method (METHOD.md sections 3.1 and 3.6);
+  primitives of the method (docs/METHOD.md sections 3.1 and 3.6);
 - :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
 - :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
   :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV.
@@ -249,7 +249,7 @@ class GaussianMixture:
 
         `X_in` is (T, len(in_dims)) or, for one input dimension, (T,). Returns ``(mean (T, D_out),
         cov (T, D_out, D_out))`` over the remaining dimensions in order: the moment-matched
-        conditional Gaussians, with `cov_jitter` added to each covariance diagonal (METHOD.md 2.2).
+        conditional Gaussians, with `cov_jitter` added to each covariance diagonal (docs/METHOD.md 2.2).
         """
         self._check_fitted()
         in_dims = [int(i) for i in (in_dims if isinstance(in_dims, (list, tuple, np.ndarray)) else (in_dims,))]
@@ -263,7 +263,7 @@ class GaussianMixture:
 
 
 def gaussian_product(means, covariances, weights):
-    """Activation-weighted Gaussian product of K tasks at T steps (METHOD.md 3.1, precision form).
+    """Activation-weighted Gaussian product of K tasks at T steps (docs/METHOD.md 3.1, precision form).
 
     means (K, T, D), covariances (K, T, D, D), weights (K, T) >= 0 -> (mean (T, D), cov (T, D, D)).
     A step where exactly one task has a non-zero weight returns that task's Gaussian unchanged.
@@ -283,7 +283,7 @@ def kl_gaussian(m0, S0, m1, S1) -> float:
 
 
 def kl_variational(weights, means, covariances, m, S) -> float:
-    """Hershey-Olsen variational KL of sum_k w_k N(means[k], covariances[k]) against N(m, S) (METHOD.md 3.6)."""
+    """Hershey-Olsen variational KL of sum_k w_k N(means[k], covariances[k]) against N(m, S) (docs/METHOD.md 3.6)."""
     means = _array(means, "means", 2, shape_text="(K, D)")
     k, d = means.shape
     return _taskseq.kl_variational(_array(weights, "weights", 1, (k,)), means, _array(covariances, "covariances", 3, (k, d, d)),
