@@ -406,3 +406,57 @@ fn lbfgs_on_a_rollout_with_a_singular_jjt_falls_back_to_cmaes_and_auto_chooses_i
     assert_eq!(auto.q, explicit.q, "the same method on the same budget");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
+    let dir = common::temp_dir("multistart");
+    let schedule = common::two_task_problem(
+        &dir,
+        r#"{"method": "lbfgs", "repetitions": 4, "max_evaluations": 25, "seed": 3}"#,
+    );
+    let cfg = PlanConfig::from_file(&schedule).unwrap();
+    let run = |threads| {
+        plan(
+            &cfg,
+            &PlanOptions {
+                threads,
+                seed: None,
+            },
+            &|_| {},
+        )
+        .unwrap()
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.q, b.q);
+    assert_eq!(a.cost_history, b.cost_history);
+    let s = a.summary();
+    assert_eq!(s.starts.len(), 4);
+    assert_eq!(
+        s.starts[0].initial_cost, a.cost_initial,
+        "start 0 is Theta = 0"
+    );
+    for st in &s.starts[1..] {
+        assert_ne!(
+            st.initial_cost, a.cost_initial,
+            "start {} is random",
+            st.start
+        );
+    }
+    assert_eq!(
+        s.evaluations,
+        s.starts.iter().map(|st| st.evaluations).sum::<usize>()
+    );
+    assert!(
+        s.starts
+            .iter()
+            .all(|st| st.evaluations <= 25 && st.iterations > 0)
+    );
+    let best = &s.starts[s.best_repetition];
+    assert_eq!(best.final_cost, a.cost_final);
+    assert!(
+        s.starts.iter().all(|st| st.final_cost >= a.cost_final),
+        "the best start is returned"
+    );
+    assert!(a.cost_final < a.cost_initial);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -273,7 +273,7 @@ fn cmd_plan(
         let b = indicatif::ProgressBar::new(total);
         b.set_style(
             indicatif::ProgressStyle::with_template(
-                "{spinner} PI2 [{bar:30}] {pos}/{len} updates, {msg} ({elapsed}, eta {eta})",
+                "{spinner} optimizing [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
@@ -285,9 +285,10 @@ fn cmd_plan(
         seed,
     };
     let result = plan(&cfg, &options, &|p| {
-        bar.set_position((p.repetition * cfg.optimizer.updates + p.update) as u64);
+        bar.set_length(p.total as u64);
+        bar.set_position(p.done as u64);
         bar.set_message(format!(
-            "repetition {} cost {:.1}",
+            "(repetition or start {}: cost {:.1})",
             p.repetition + 1,
             p.cost
         ));

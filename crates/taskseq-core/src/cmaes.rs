@@ -34,6 +34,7 @@ struct Run<'a> {
     res: OptimResult,
     progress: &'a (dyn Fn(Progress) + Sync),
     total: usize,
+    generations: usize,
 }
 
 impl<'a> Run<'a> {
@@ -47,6 +48,7 @@ impl<'a> Run<'a> {
             res: OptimResult::start(dim, j0),
             progress,
             total: s.repetitions * s.generations,
+            generations: s.generations,
         }
     }
 
@@ -73,6 +75,7 @@ impl<'a> Run<'a> {
             update: generation,
             cost: j,
             total: self.total,
+            done: (rep * self.generations + generation).min(self.total),
         });
     }
 }

@@ -1,19 +1,36 @@
-//! L-BFGS on a cost with an exact gradient (docs/METHOD.md section 6): two-loop recursion with a
+//! L-BFGS on a cost with an exact gradient (docs/METHOD.md 6.3, 6.5): two-loop recursion with a
 //! memory of 10 pairs and a backtracking Armijo line search. The optimizer sees parameter vectors,
 //! costs and gradients only; one evaluation of the cost with its gradient counts as one against
-//! the budget. It is deterministic (no sampling), so it runs once whatever `repetitions` says.
+//! the budget.
+//!
+//! A descent is deterministic, so more than one is only useful from other starts: [`lbfgs`] runs
+//! one descent from Theta = 0 and, for `starts` > 1, `starts - 1` more from seeded random points
+//! `N(0, start_std² I)`, concurrently on a [`ParallelJobs`] runner. Each start's result depends on
+//! its start point only, so the combined result is the same for any thread count and finishing
+//! order; the best is the lowest cost, ties going to the lower start index.
 
-use crate::optim::{OptimResult, Progress};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::optim::{OptimResult, ParallelJobs, Progress, noise_stream};
 
 /// L-BFGS settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LbfgsSettings {
-    /// Evaluations (cost + gradient) it may spend, the one at Theta = 0 included.
+    /// Evaluations (cost + gradient) each start may spend, the one at its start point included.
     pub max_evaluations: usize,
     /// Length of the first step (along the steepest descent), in parameter units.
     pub initial_step: f64,
     /// Number of (s, y) pairs kept.
     pub memory: usize,
+    /// Number of descents: one from Theta = 0, the others from random points (at least 1).
+    pub starts: usize,
+    /// Standard deviation per parameter of the random start points.
+    pub start_std: f64,
+    /// Seed of the random start points.
+    pub seed: u64,
 }
 
 /// A cost with its gradient: Theta -> (J, dJ/dTheta); J = +inf marks a failed point.
@@ -23,18 +40,92 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Minimizes `f` (returning the cost and its gradient; `+inf` marks a failed point) from 0.
+/// The start point of descent `k`: 0 for k = 0, else `N(0, std² I)` from its own random stream.
+pub fn start_point(dim: usize, k: usize, std: f64, seed: u64) -> Vec<f64> {
+    if k == 0 {
+        return vec![0.0; dim];
+    }
+    let mut rng = noise_stream(seed ^ 0x5EED_57A2_7B0F_F5E7, k, 0, 0);
+    (0..dim)
+        .map(|_| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            std * z
+        })
+        .collect()
+}
+
+/// Minimizes `f` (returning the cost and its gradient; `+inf` marks a failed point) from
+/// `s.starts` start points run as concurrent jobs on `jobs` (see the module docs). The result has
+/// one history per start (`history[k]`, `history_rollouts[k]`, `final_thetas[k]`), summed
+/// counters, and the best point over all starts (`best_repetition` is its start).
 pub fn lbfgs(
     dim: usize,
     s: &LbfgsSettings,
     f: &CostWithGradient<'_>,
+    jobs: &dyn ParallelJobs,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> OptimResult {
+    let starts = s.starts.max(1);
+    let done = AtomicUsize::new(0);
+    let total = starts * s.max_evaluations;
+    let slots: Vec<Mutex<Option<OptimResult>>> = (0..starts).map(|_| Mutex::new(None)).collect();
+    jobs.run_jobs(starts, &|k| {
+        let x0 = start_point(dim, k, s.start_std, s.seed);
+        let r = descent(x0, s, f, &|spent, cost| {
+            let d = done.fetch_add(spent, Ordering::Relaxed) + spent;
+            progress(Progress {
+                repetition: k,
+                update: spent,
+                cost,
+                total,
+                done: d.min(total),
+            });
+        });
+        *slots[k].lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+    });
+    let mut runs = slots
+        .into_iter()
+        .map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner()));
+    let mut res = runs.next().flatten().expect("the first start always runs");
+    for (k, r) in runs.enumerate() {
+        let r = r.expect("every start runs");
+        let k = k + 1;
+        if r.best_cost < res.best_cost || !res.best_cost.is_finite() && r.best_cost.is_finite() {
+            res.best_cost = r.best_cost;
+            res.best_theta = r.best_theta;
+            res.best_repetition = k;
+            res.best_update = r.best_update;
+        }
+        res.evaluations += r.evaluations;
+        res.rollouts += r.rollouts;
+        res.failed_rollouts += r.failed_rollouts;
+        res.skipped_updates += r.skipped_updates;
+        res.history.extend(r.history);
+        res.history_rollouts.extend(r.history_rollouts);
+        res.start_evaluations.extend(r.start_evaluations);
+        res.final_thetas.extend(r.final_thetas);
+    }
+    res
+}
+
+/// One descent from `x0`; `report(new evaluations, cost)` after every accepted iteration.
+fn descent(
+    x0: Vec<f64>,
+    s: &LbfgsSettings,
+    f: &CostWithGradient<'_>,
+    report: &dyn Fn(usize, f64),
+) -> OptimResult {
     const C1: f64 = 1e-4;
-    let mut x = vec![0.0; dim];
+    let dim = x0.len();
+    let mut x = x0;
     let (mut fx, mut g) = f(&x);
     let mut spent = 1usize;
+    let mut reported = 0usize;
     let mut res = OptimResult::start(dim, fx);
+    res.best_theta.clone_from(&x);
+    if !fx.is_finite() {
+        res.best_cost = f64::INFINITY;
+    }
     res.failed_rollouts = usize::from(!fx.is_finite());
     let mut hist = vec![fx];
     let mut hist_evals = vec![spent];
@@ -115,17 +206,15 @@ pub fn lbfgs(
             res.best_theta.clone_from(&x);
             res.best_update = iteration;
         }
-        progress(Progress {
-            repetition: 0,
-            update: spent.min(s.max_evaluations),
-            cost: fx,
-            total: s.max_evaluations,
-        });
+        report(spent - reported, fx);
+        reported = spent;
         if improvement <= 1e-12 * fx.abs().max(1.0) {
             break;
         }
     }
+    report(spent - reported, fx);
     res.rollouts = spent;
+    res.start_evaluations.push(spent);
     res.history.push(hist);
     res.history_rollouts.push(hist_evals);
     res.final_thetas.push(x);
@@ -135,6 +224,91 @@ pub fn lbfgs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two wells: from 0 the gradient points into the shallow one at x = -1 (f = 0.2); the deep
+    /// one at x = 2 (f = -0.4) is found only from another start. The second coordinate is a bowl.
+    fn two_wells(x: &[f64]) -> (f64, Vec<f64>) {
+        let (a, b) = (x[0], x[1]);
+        let w = (a + 1.0) * (a - 2.0);
+        let c = w * w / 4.0 - 0.2 * a + b * b;
+        let dw = 2.0 * a - 1.0;
+        (c, vec![w * dw / 2.0 - 0.2, 2.0 * b])
+    }
+
+    fn settings(starts: usize) -> LbfgsSettings {
+        LbfgsSettings {
+            max_evaluations: 60,
+            initial_step: 0.1,
+            memory: 10,
+            starts,
+            start_std: 2.0,
+            seed: 7,
+        }
+    }
+
+    #[test]
+    fn more_starts_escape_the_local_minimum_and_every_start_is_reported() {
+        let one = lbfgs(
+            2,
+            &settings(1),
+            &two_wells,
+            &crate::optim::Sequential,
+            &|_| {},
+        );
+        assert!(
+            (one.best_theta[0] + 1.0).abs() < 0.1,
+            "{:?}",
+            one.best_theta
+        );
+        let eight = lbfgs(
+            2,
+            &settings(8),
+            &two_wells,
+            &crate::optim::Sequential,
+            &|_| {},
+        );
+        assert!(
+            (eight.best_theta[0] - 2.0).abs() < 0.1,
+            "{:?}",
+            eight.best_theta
+        );
+        assert!(eight.best_cost < one.best_cost - 0.5);
+        assert_ne!(eight.best_repetition, 0);
+        assert_eq!(eight.history.len(), 8);
+        assert_eq!(
+            eight.history[0], one.history[0],
+            "start 0 is the single start"
+        );
+        // Budget per start, counters summed.
+        for e in &eight.history_rollouts {
+            assert!(*e.last().unwrap() <= 60);
+        }
+        let per_start: usize = eight
+            .history_rollouts
+            .iter()
+            .map(|e| e.last().unwrap())
+            .sum();
+        assert_eq!(eight.rollouts, per_start);
+        assert_eq!(eight.evaluations, per_start);
+        // Start k > 0 begins at its seeded random point.
+        for k in 1..8 {
+            assert_eq!(eight.history[k][0], two_wells(&start_point(2, k, 2.0, 7)).0);
+        }
+    }
+
+    #[test]
+    fn multi_start_results_do_not_depend_on_the_thread_count() {
+        let pool2 = crate::optim::RolloutPool::new(2, || (), |_: &[f64], _: &mut ()| 0.0).unwrap();
+        let a = lbfgs(
+            2,
+            &settings(6),
+            &two_wells,
+            &crate::optim::Sequential,
+            &|_| {},
+        );
+        let b = lbfgs(2, &settings(6), &two_wells, &pool2, &|_| {});
+        assert_eq!(a, b);
+    }
 
     #[test]
     fn lbfgs_minimizes_a_rosenbrock_valley_within_its_budget() {
@@ -153,8 +327,11 @@ mod tests {
             max_evaluations: 200,
             initial_step: 0.1,
             memory: 10,
+            starts: 1,
+            start_std: 0.0,
+            seed: 0,
         };
-        let r = lbfgs(2, &s, &f, &|_| {});
+        let r = lbfgs(2, &s, &f, &crate::optim::Sequential, &|_| {});
         assert!(r.best_cost < 1e-8, "{}", r.best_cost);
         assert!(r.rollouts <= 200);
         assert!(

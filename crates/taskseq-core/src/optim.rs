@@ -67,6 +67,31 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
     }
 }
 
+/// Runs independent jobs `f(0), ..., f(n - 1)` concurrently (e.g. the starts of a multi-start
+/// optimizer). An implementation may run them in any order on any threads; callers write each
+/// job's result into its own slot, so results never depend on the order.
+pub trait ParallelJobs: Sync {
+    /// Runs `f(i)` for every i in `0..n` and returns when all are done.
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync));
+}
+
+/// One job after the other on the calling thread.
+pub struct Sequential;
+
+impl ParallelJobs for Sequential {
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        (0..n).for_each(f);
+    }
+}
+
+impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> ParallelJobs for RolloutPool<W, F> {
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        use rayon::prelude::*;
+        self.pool
+            .install(|| (0..n).into_par_iter().with_max_len(1).for_each(f));
+    }
+}
+
 impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> BatchEvaluator for RolloutPool<W, F> {
     fn evaluate(&self, thetas: &[Vec<f64>]) -> Vec<f64> {
         use rayon::prelude::*;
@@ -166,8 +191,11 @@ pub struct Progress {
     pub update: usize,
     /// Noise-free cost after the update.
     pub cost: f64,
-    /// Total updates to run (repetitions x updates), for progress bars.
+    /// Total work units to run (repetitions x updates; for L-BFGS starts x max_evaluations), for
+    /// progress bars.
     pub total: usize,
+    /// Work units done so far over every repetition or start (at most `total`), for progress bars.
+    pub done: usize,
 }
 
 /// What an optimizer found (every method returns this).
@@ -197,6 +225,9 @@ pub struct OptimResult {
     /// Per repetition: the exploration rollouts spent in that repetition when each `history`
     /// entry was recorded (0 for Theta_0).
     pub history_rollouts: Vec<Vec<usize>>,
+    /// L-BFGS only: the evaluations each start spent in all (its last line search included, which
+    /// `history_rollouts` does not see when no step was accepted).
+    pub start_evaluations: Vec<usize>,
 }
 
 impl OptimResult {
@@ -215,6 +246,7 @@ impl OptimResult {
             final_thetas: Vec::new(),
             rollouts: 0,
             history_rollouts: Vec::new(),
+            start_evaluations: Vec::new(),
         }
     }
 
@@ -277,6 +309,7 @@ pub fn pi2(
                 update,
                 cost: j,
                 total,
+                done: rep * s.updates + update,
             });
             if j < rep_best {
                 rep_best = j;

@@ -161,6 +161,8 @@ pub struct PlanResult {
     pub optimizer_requested: &'static str,
     /// Why `optimizer_method` ran (what `auto` found, or "requested").
     pub optimizer_reason: String,
+    /// Per L-BFGS start (empty for the other methods).
+    pub starts: Vec<StartReport>,
     /// Steps of q* whose J J' was near-singular, so the IK dropped its rank (eigen path).
     pub near_singular_steps: usize,
     /// Same for plain IK.
@@ -238,6 +240,9 @@ pub struct Summary {
     pub optimizer_requested: String,
     /// Why `optimizer_method` ran.
     pub optimizer_reason: String,
+    /// Per L-BFGS start: start, initial and final cost, evaluations, iterations (empty for the
+    /// sampling methods, whose repetitions are in `cost_history`).
+    pub starts: Vec<StartReport>,
     /// Steps of q* where J J' was near-singular and the IK dropped its rank.
     pub near_singular_steps: usize,
     /// Same for plain IK.
@@ -310,6 +315,7 @@ impl PlanResult {
             optimizer_method: self.optimizer_method.into(),
             optimizer_requested: self.optimizer_requested.into(),
             optimizer_reason: self.optimizer_reason.clone(),
+            starts: self.starts.clone(),
             near_singular_steps: self.near_singular_steps,
             near_singular_steps_ik: self.near_singular_steps_ik,
             evaluations: self.evaluations,
@@ -696,17 +702,26 @@ pub fn optimize(
                 max_evaluations: o.max_evaluations.unwrap_or(o.updates * o.rollouts),
                 initial_step: (o.noise_variance * dim as f64).sqrt(),
                 memory: 10,
+                starts: o.repetitions,
+                start_std: o.noise_variance.sqrt(),
+                seed,
             };
             lbfgs(
                 dim,
                 &ls,
                 &|theta: &[f64]| objective.evaluate_with_gradient(theta),
+                &pool,
                 progress,
             )
         }
     };
     drop(pool);
     let t_opt = start.elapsed().as_secs_f64();
+    let starts = if choice.method == OptimizerMethod::Lbfgs {
+        start_reports(&res)
+    } else {
+        Vec::new()
+    };
     if !res.best_cost.is_finite() {
         return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
     }
@@ -780,6 +795,7 @@ pub fn optimize(
         optimizer_method: choice.method.name(),
         optimizer_requested: o.method.name(),
         optimizer_reason: choice.reason,
+        starts,
         near_singular_steps: rec.near_singular_steps,
         near_singular_steps_ik: rec_ik.near_singular_steps,
         evaluations: res.rollouts,
@@ -801,6 +817,36 @@ pub fn optimize(
         schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
         chain,
     })
+}
+
+/// One L-BFGS descent of a multi-start run (docs/METHOD.md 6.5), as `summary.json` reports it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StartReport {
+    /// Start index: 0 is Theta = 0, the others seeded random points.
+    pub start: usize,
+    /// Cost at the start point.
+    pub initial_cost: f64,
+    /// Lowest cost the descent reached.
+    pub final_cost: f64,
+    /// Cost-with-gradient evaluations it spent (at most `optimizer.max_evaluations`).
+    pub evaluations: usize,
+    /// Accepted iterations.
+    pub iterations: usize,
+}
+
+fn start_reports(res: &crate::optim::OptimResult) -> Vec<StartReport> {
+    res.history
+        .iter()
+        .zip(&res.start_evaluations)
+        .enumerate()
+        .map(|(k, (h, &evaluations))| StartReport {
+            start: k,
+            initial_cost: h[0],
+            final_cost: h.iter().copied().fold(f64::INFINITY, f64::min),
+            evaluations,
+            iterations: h.len() - 1,
+        })
+        .collect()
 }
 
 /// The optimizer a plan runs, resolved from `optimizer.method` (docs/METHOD.md 6.4).

@@ -301,7 +301,10 @@ pub struct OptimizerConfig {
     pub updates: usize,
     /// Rollouts L per update (default 5).
     pub rollouts: usize,
-    /// Independent repetitions of the whole learning (default 5).
+    /// Independent repetitions of the whole learning (default 5). For `lbfgs` (and `auto` when it
+    /// picks L-BFGS): the number of descents, one from Theta = 0 and `repetitions - 1` from seeded
+    /// random starts `N(0, noise_variance I)`, run concurrently on the rollout pool; the best plan
+    /// is returned and every start is reported (`starts` in summary.json).
     pub repetitions: usize,
     /// Temperature lambda of the paper weighting (default 0.3).
     pub temperature: f64,
@@ -318,7 +321,8 @@ pub struct OptimizerConfig {
     /// Stop a repetition after this many updates without a new best cost; `null` (default): never.
     pub patience: Option<usize>,
     /// Exploration rollouts a repetition may spend (`null`, default: `updates x rollouts`); every
-    /// method stops before a batch that would exceed it.
+    /// method stops before a batch that would exceed it. For L-BFGS it is per start (one cost with
+    /// its gradient counts as one); `evaluations` in summary.json is the total over starts.
     pub max_evaluations: Option<usize>,
 }
 
