@@ -21,6 +21,7 @@ import taskseq
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BASE = ROOT / "assets" / "icub" / "pick_and_clean_paper.json"
+DEFAULT = ROOT / "assets" / "icub" / "pick_and_clean.json"
 
 
 def rms_to_active_task(r, q):
@@ -32,10 +33,12 @@ def rms_to_active_task(r, q):
     return float(np.sqrt(np.mean((q - target) ** 2)))
 
 
-def run(label, edit, threads=2, limits=None):
-    cfg = json.loads(BASE.read_text())
+def run(label, edit, threads=2, limits=None, base=BASE):
+    cfg = json.loads(base.read_text())
     if limits:
         cfg["ik"]["joint_limits"] = limits
+    cfg.setdefault("ik", {})
+    cfg.setdefault("optimizer", {})
     cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
     for t in cfg["tasks"]:
         t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]
@@ -68,7 +71,8 @@ def main():
         run("Sigma_eps = 1e-3 I, paper weighting", lambda o: o.update(noise_variance=1e-3)),
         run("Sigma_eps = 1e-4 I, paper weighting", lambda o: o.update(noise_variance=1e-4)),
         run("Sigma_eps = 1e-3 I, pi-bb weighting", lambda o: o.update(noise_variance=1e-3, weighting="pi-bb")),
-        run("lbfgs, exact gradient, 100 evaluations, joint limits avoided", lambda o: o.update(method="lbfgs", noise_variance=1e-4, max_evaluations=100), limits="avoid"),
+        run("lbfgs, exact gradient, 1 start, 100 evaluations, joint limits avoided", lambda o: o.update(method="lbfgs", noise_variance=1e-4, max_evaluations=100, repetitions=1), limits="avoid"),
+        run("default (`pick_and_clean.json`): auto chose lbfgs, 5 starts x 100 evaluations, joint limits avoided", lambda o: None, base=DEFAULT),
     ]
     print("| setting | J(Theta=0) | final J per repetition (mean ± std) | returned J | ratio | tracking [mm] | RMS q* to active task [rad] | RMS plain IK [rad] | limit violations q* / IK | wall [s] |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
