@@ -83,3 +83,18 @@ def test_nan_never_reaches_the_core():
         taskseq.Robot.from_urdf_string(open(__file__.replace("test_bad_input.py", "../fixtures/arm5.urdf")).read(), "base", "tool").fk([0, 0, np.nan, 0, 0])
     with pytest.raises(taskseq.TaskseqError, match="not positive definite"):
         taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [[[1.0, 2.0], [2.0, 1.0]]])
+
+
+def test_asymmetric_covariances_are_refused_not_read_by_one_triangle():
+    bad = [[2.0, 0.9], [0.3, 1.0]]
+    good = [[2.0, 0.3], [0.3, 1.0]]
+    with pytest.raises(taskseq.TaskseqError, match=r"covariances\[0\]: is not symmetric"):
+        taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [bad])
+    with pytest.raises(taskseq.TaskseqError, match="not symmetric"):
+        taskseq.kl_gaussian([0.0, 0.0], bad, [0.0, 0.0], good)
+    with pytest.raises(taskseq.TaskseqError, match=r"covariances\[1\]: is not symmetric"):
+        taskseq.gaussian_product(np.zeros((2, 1, 2)), np.array([[good], [bad]]), np.full((2, 1), 0.5))
+    # Rounding-level asymmetry is fine.
+    near = np.array(good)
+    near[0, 1] += 1e-15
+    taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [near]).regress([0.0])
