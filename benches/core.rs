@@ -11,13 +11,13 @@ use std::path::{Path, PathBuf};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{DMatrix, DVector};
 
-use taskseq_core::demos::load_demonstration;
-use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
-use taskseq_core::gmr::{DEFAULT_JITTER, Regressor};
-use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use taskseq_core::optim::{Pi2Settings, RolloutPool, pi2};
+use taskseq_core::plan::schedule::{PlanConfig, Weighting};
 use taskseq_core::plan::{PlanOptions, Prepared, plan, prepare};
-use taskseq_core::schedule::{PlanConfig, Weighting};
+use taskseq_core::robot::{Chain, ChainOptions};
+use taskseq_core::sequence::demos::load_demonstration;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -125,7 +125,7 @@ fn bench_blend(c: &mut Criterion) {
             for n in 0..1500 {
                 let w = (n as f64 / 1500.0).clamp(0.0, 1.0);
                 black_box(
-                    taskseq_core::blend::gaussian_product(
+                    taskseq_core::sequence::blend::gaussian_product(
                         &[a[n].0.clone(), b2[n].0.clone()],
                         &[a[n].1.clone(), b2[n].1.clone()],
                         &[w, 1.0 - w],
@@ -274,7 +274,9 @@ fn bench_pi2(c: &mut Criterion) {
         RolloutPool::new(
             threads,
             || obj.workspace(),
-            |t: &[f64], ws: &mut taskseq_core::cost::RolloutWorkspace| obj.evaluate(t, ws).cost,
+            |t: &[f64], ws: &mut taskseq_core::rollout::cost::RolloutWorkspace| {
+                obj.evaluate(t, ws).cost
+            },
         )
         .unwrap()
     };

@@ -2,8 +2,8 @@
 
 mod common;
 
+use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, plan};
-use taskseq_core::schedule::PlanConfig;
 
 const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 12, "rollouts": 5, "repetitions": 2, "noise_variance": 0.01, "weighting": "pi-bb", "seed": 3}"#;
 

@@ -5,8 +5,8 @@ mod common;
 use std::io::Cursor;
 
 use taskseq_core::log::write_mcap;
+use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, PlanResult, plan};
-use taskseq_core::schedule::PlanConfig;
 
 const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 4, "rollouts": 5, "repetitions": 2, "noise_variance": 0.001, "seed": 5}"#;
 
@@ -111,7 +111,7 @@ fn a_nearly_fully_extended_arm_plans_without_non_finite_values() {
     let path = common::two_task_problem(&dir, r#"{"updates": 2, "rollouts": 3, "repetitions": 1}"#);
     let urdf = common::fixture("arm5.urdf");
     let chain =
-        taskseq_core::kinematics::Chain::from_urdf_file(&urdf, "base", "tool", &Default::default())
+        taskseq_core::robot::Chain::from_urdf_file(&urdf, "base", "tool", &Default::default())
             .unwrap();
     let mut ws = chain.workspace();
     for (task, n, amp) in [("reach", 201usize, 0.3), ("wipe", 101, 0.2)] {

@@ -16,8 +16,8 @@
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use taskseq_core::kinematics::JointKind;
 use taskseq_core::plan::PlanResult;
+use taskseq_core::robot::JointKind;
 
 type Res<T> = Result<T, String>;
 

@@ -17,11 +17,11 @@ use nalgebra::DMatrix;
 use serde_json::{Value, json};
 
 use taskseq_core::Error;
-use taskseq_core::demos::{expand_patterns, parse_table};
-use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
-use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, plan};
-use taskseq_core::schedule::PlanConfig;
+use taskseq_core::robot::{Chain, ChainOptions};
+use taskseq_core::sequence::demos::{expand_patterns, parse_table};
 
 /// Exit code for bad input content (sysexits EX_DATAERR).
 const EXIT_DATA: u8 = 65;

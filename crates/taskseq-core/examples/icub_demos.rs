@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 
-use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::robot::{Chain, ChainOptions};
 
 const RATE_HZ: f64 = 100.0;
 const N_DEMOS: usize = 5;

@@ -30,26 +30,16 @@
 // Index loops over several parallel arrays read closer to the formulas of docs/METHOD.md.
 #![allow(clippy::needless_range_loop)]
 
-pub mod blend;
-pub mod cmaes;
-pub mod cost;
-pub mod demos;
-mod em_kernel;
 pub mod error;
-pub mod gaussian;
-pub mod gmm;
-pub mod gmr;
-pub mod gradient;
-pub mod ik;
-pub mod kinematics;
-pub mod kl;
-mod kmeans;
-mod lanes;
-pub mod lbfgs;
 pub mod log;
+pub mod math;
+pub mod mixture;
 pub mod optim;
 pub mod plan;
-pub mod schedule;
+pub mod robot;
+pub mod rollout;
+pub mod sequence;
+mod simd;
 
 pub use error::{Error, Result};
-pub use lanes::SIMD_ENV;
+pub use simd::SIMD_ENV;

@@ -18,10 +18,13 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
 
-use taskseq_core::gmm::{Gmm, GmmConfig, InitMethod};
-use taskseq_core::gmr::Regressor;
-use taskseq_core::kinematics::{Chain, ChainOptions};
-use taskseq_core::{Error, blend, gaussian, kl};
+use taskseq_core::Error;
+use taskseq_core::math::gaussian;
+use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::mixture::gmr::Regressor;
+use taskseq_core::mixture::kl;
+use taskseq_core::robot::{Chain, ChainOptions};
+use taskseq_core::sequence::blend;
 
 create_exception!(
     _taskseq,
@@ -671,9 +674,12 @@ fn plan(
     threads: Option<usize>,
     seed: Option<u64>,
 ) -> PyResult<PlanResult> {
-    let cfg =
-        taskseq_core::schedule::PlanConfig::from_json(schedule_json, path.as_deref(), &base_dir)
-            .map_err(core_err)?;
+    let cfg = taskseq_core::plan::schedule::PlanConfig::from_json(
+        schedule_json,
+        path.as_deref(),
+        &base_dir,
+    )
+    .map_err(core_err)?;
     let options = taskseq_core::plan::PlanOptions {
         threads: threads.unwrap_or(0),
         seed,

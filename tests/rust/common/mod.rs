@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use taskseq_core::kinematics::{Chain, ChainOptions};
+use taskseq_core::robot::{Chain, ChainOptions};
 
 /// Path of a fixture file.
 pub fn fixture(name: &str) -> PathBuf {

@@ -10,9 +10,10 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result, check_finite};
-use crate::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
-use crate::gmm::{Gmm, log_sum_exp, validate_params};
-use crate::lanes::{Isa, LANES, Simd, V, dispatch};
+use crate::math::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
+use crate::math::log_sum_exp;
+use crate::mixture::gmm::{Gmm, validate_params};
+use crate::simd::{Isa, LANES, Simd, V, dispatch};
 
 /// The conditional mixture at one query point: weights w_h, means m_h and covariances C_h.
 #[derive(Debug, Clone, PartialEq)]
@@ -351,7 +352,7 @@ struct Job<'a> {
 }
 
 /// The batched prediction, eight queries per vector lane, for one instruction set
-/// ([`crate::lanes`]). Per block of queries: the input quadratic form and conditional mean of each
+/// ([`crate::simd`]). Per block of queries: the input quadratic form and conditional mean of each
 /// component, the weights (max-shifted, one vectorized exp per component; weights below e^-460 of
 /// the largest are 0), the mixture mean, and the centred covariance
 /// `sum_h w_h (C_h + (m_h - mu)(m_h - mu)')`, upper triangle then mirrored, written straight into

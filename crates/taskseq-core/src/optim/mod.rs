@@ -9,6 +9,9 @@
 //! RNG stream ([`noise_stream`]) and costs are combined in rollout order, so results are
 //! bit-identical for any thread count and evaluation order.
 
+pub mod cmaes;
+pub mod lbfgs;
+
 use std::sync::Mutex;
 
 use rand::SeedableRng;
@@ -16,7 +19,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{Error, Result};
-use crate::schedule::Weighting;
+use crate::plan::schedule::Weighting;
 
 /// Evaluates a batch of parameter vectors; returns one cost per vector, in order.
 pub trait BatchEvaluator: Sync {

@@ -1,7 +1,7 @@
 //! A multivariate Gaussian with a cached Cholesky factor, and the closed-form quantities built on it:
 //! log-density, sampling, entropy and the KL divergence between two Gaussians (docs/METHOD.md 3.6).
 //!
-//! Mixtures live in [`crate::gmm`]; the variational KL of a mixture lives in [`crate::kl`].
+//! Mixtures live in [`crate::mixture::gmm`]; the variational KL of a mixture lives in [`crate::mixture::kl`].
 
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
@@ -216,7 +216,7 @@ mod tests {
         let e = msg(Gaussian::new(m.clone(), bad.clone()).unwrap_err());
         assert!(e.contains("not symmetric") && e.contains("(1, 0)"), "{e}");
         let means = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 1.0, 0.0]);
-        let e = msg(crate::gmm::Gmm::from_params(
+        let e = msg(crate::mixture::gmm::Gmm::from_params(
             DVector::from_vec(vec![0.5, 0.5]),
             means.clone(),
             vec![good.clone(), bad.clone()],
@@ -226,7 +226,7 @@ mod tests {
             e.contains("covariances[1]") && e.contains("not symmetric"),
             "{e}"
         );
-        let e = msg(crate::gmr::Regressor::from_parts(
+        let e = msg(crate::mixture::gmr::Regressor::from_parts(
             &[0.5, 0.5],
             &means,
             &[bad.clone(), good.clone()],
@@ -238,7 +238,7 @@ mod tests {
             e.contains("covariances[0]") && e.contains("not symmetric"),
             "{e}"
         );
-        let e = msg(crate::blend::gaussian_product(
+        let e = msg(crate::sequence::blend::gaussian_product(
             &[m.clone(), m.clone()],
             &[good.clone(), bad.clone()],
             &[0.5, 0.5],

@@ -6,7 +6,10 @@
 //! factors, `nk + 10 eps` in the M-step, `reg_covar` added to every covariance diagonal, convergence
 //! on the change of the mean log-likelihood. The `time` initialization (docs/METHOD.md 2.1) is ours.
 //!
-//! Conditioning (GMR) lives in [`crate::gmr`].
+//! Conditioning (GMR) lives in [`crate::mixture::gmr`].
+
+mod kernel;
+mod kmeans;
 
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -14,10 +17,10 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::em_kernel::{Blocks, EmKernel, Moments, packed_upper};
 use crate::error::{Error, Result, check_finite, check_symmetric};
-use crate::gaussian::{LN_2PI, cholesky_lower};
-use crate::kmeans;
+use crate::math::gaussian::{LN_2PI, cholesky_lower};
+use crate::math::log_sum_exp;
+use kernel::{Blocks, EmKernel, Moments, packed_upper};
 
 /// How EM chooses its starting point (scikit-learn's `init_params`, plus `time`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -308,7 +311,7 @@ impl Gmm {
 
     fn run_em(&mut self, data: &Data, config: &GmmConfig, allow_fused: bool) -> Result<()> {
         let h = self.n_components();
-        // D <= MAX_DIM: one fused, vectorized pass per iteration (crate::em_kernel); larger D: the
+        // D <= MAX_DIM: one fused, vectorized pass per iteration (crate::mixture::gmm::kernel); larger D: the
         // E-step and M-step below, on blocked matrix products.
         let mut fused = EmKernel::new(h, data.d)
             .filter(|_| allow_fused)
@@ -700,15 +703,6 @@ impl Gmm {
         }
         Ok((out, labels))
     }
-}
-
-/// ln sum exp(v), stable; -inf for an empty or all -inf slice.
-pub fn log_sum_exp(v: &[f64]) -> f64 {
-    let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    if m == f64::NEG_INFINITY {
-        return m;
-    }
-    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
 }
 
 /// scikit-learn's `_estimate_gaussian_parameters` for full covariances: (nk, means, covariances).

@@ -10,7 +10,7 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream, pi2_weights};
-use crate::schedule::Weighting;
+use crate::plan::schedule::Weighting;
 
 /// Settings shared by the black-box methods.
 #[derive(Debug, Clone, PartialEq)]

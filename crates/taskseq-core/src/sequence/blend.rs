@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, check_finite, check_symmetric};
-use crate::gaussian::cholesky_lower;
+use crate::math::gaussian::cholesky_lower;
 
 /// How activation values are interpolated between keyframes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

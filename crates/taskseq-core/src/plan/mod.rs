@@ -11,24 +11,28 @@
 //!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
 
+pub mod schedule;
+
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::Serialize;
 
-use crate::blend::{Keyframes, activations, gaussian_product};
-use crate::cmaes::{BlackBoxSettings, cmaes, pi2_cma};
-use crate::cost::LimitPenalty;
-use crate::cost::{CostTerms, JointReferences, Objective};
-use crate::demos::{Demonstration, expand_patterns, load_demonstration};
 use crate::error::{Error, Result};
-use crate::gmm::{Gmm, GmmConfig};
-use crate::gmr::{DEFAULT_JITTER, Regressor};
-use crate::ik::{IkProblem, StepGeometry, TrajectoryRecorder, basis_functions, inverse_sym3};
-use crate::kinematics::{Chain, ChainOptions};
-use crate::lbfgs::{LbfgsSettings, lbfgs};
+use crate::math::inverse_sym3;
+use crate::mixture::gmm::{Gmm, GmmConfig};
+use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
+use crate::optim::cmaes::{BlackBoxSettings, cmaes, pi2_cma};
+use crate::optim::lbfgs::{LbfgsSettings, lbfgs};
 use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
-use crate::schedule::{IkMode, JointLimits, OptimizerMethod, PlanConfig, TaskConfig};
+use crate::plan::schedule::{IkMode, JointLimits, OptimizerMethod, PlanConfig, TaskConfig};
+use crate::robot::{Chain, ChainOptions};
+use crate::rollout::cost::LimitPenalty;
+use crate::rollout::cost::{CostTerms, JointReferences, Objective};
+use crate::rollout::ik::{IkProblem, StepGeometry, TrajectoryRecorder};
+use crate::sequence::basis::basis_functions;
+use crate::sequence::blend::{Keyframes, activations, gaussian_product};
+use crate::sequence::demos::{Demonstration, expand_patterns, load_demonstration};
 
 /// Run-time options that are not part of the schedule.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -686,7 +690,9 @@ pub fn optimize(
     let pool = RolloutPool::new(
         options.threads,
         || objective.workspace(),
-        |theta: &[f64], ws: &mut crate::cost::RolloutWorkspace| objective.evaluate(theta, ws).cost,
+        |theta: &[f64], ws: &mut crate::rollout::cost::RolloutWorkspace| {
+            objective.evaluate(theta, ws).cost
+        },
     )?;
     let threads = pool.threads();
     let dim = objective.problem.n_params();
@@ -750,7 +756,7 @@ pub fn optimize(
         .problem
         .rollout(&res.best_theta, &mut ws.ik, &mut rec);
     let mut kin = chain.workspace();
-    let fk_all = |q: &[f64], kin: &mut crate::kinematics::Workspace| -> Vec<Vector3<f64>> {
+    let fk_all = |q: &[f64], kin: &mut crate::robot::Workspace| -> Vec<Vector3<f64>> {
         q.chunks(d)
             .map(|row| {
                 chain.fk_unchecked(row, kin);

@@ -16,11 +16,12 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::cost::Objective;
 use crate::error::{Error, Result};
-use crate::ik::{NEAR_SINGULAR_DET, inverse_sym3};
-use crate::kinematics::JointKind;
-use crate::schedule::{IkMode, Regularization};
+use crate::math::inverse_sym3;
+use crate::plan::schedule::{IkMode, Regularization};
+use crate::robot::JointKind;
+use crate::rollout::cost::Objective;
+use crate::rollout::ik::NEAR_SINGULAR_DET;
 
 fn col(j: &[f64], i: usize) -> Vector3<f64> {
     Vector3::new(j[3 * i], j[3 * i + 1], j[3 * i + 2])

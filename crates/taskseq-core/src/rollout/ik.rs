@@ -4,7 +4,7 @@
 //! Cartesian means on the grid, the basis functions Phi and the initial posture. A rollout runs
 //! `q_n = q_{n-1} + Jp r_n + P_N v(t_n) dt` with `J = J(q_{n-1})`, `v = Theta' Phi(t_n)`, and after
 //! every step hands the step's geometry ([`StepGeometry`]: J, the decomposition of J J', the
-//! pseudo-inverses) to a [`StepObserver`], which is how the cost ([`crate::cost`]) and the
+//! pseudo-inverses) to a [`StepObserver`], which is how the cost ([`crate::rollout::cost`]) and the
 //! trajectory recorder see it without a second FK pass. Rollouts never allocate: all scratch lives
 //! in an [`IkWorkspace`], one per thread.
 //!
@@ -15,52 +15,14 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
-use crate::kinematics::{Chain, Workspace};
-use crate::schedule::IkMode;
+use crate::math::inverse_sym3;
+use crate::plan::schedule::IkMode;
+use crate::robot::{Chain, Workspace};
 
 /// Relative determinant threshold below which `J J'` is treated as near-singular.
 pub const NEAR_SINGULAR_DET: f64 = 1e-12;
 /// Eigenvalues of `J J'` below this fraction of the largest are dropped.
 pub const RANK_RTOL: f64 = 1e-9;
-
-/// Normalized Gaussian basis functions Phi (N x O, row-major), docs/METHOD.md 3.3: centres equally
-/// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
-/// max exponent subtracted so rows sum to 1 even far outside the centres.
-pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {
-    let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
-    let centres: Vec<f64> = if count == 1 {
-        vec![0.5 * (t0 + t1)]
-    } else {
-        (0..count)
-            .map(|i| t0 + (t1 - t0) * i as f64 / (count - 1) as f64)
-            .collect()
-    };
-    let h = width.unwrap_or_else(|| {
-        if count >= 2 && centres[1] > centres[0] {
-            4.0 * std::f64::consts::LN_2 / (centres[1] - centres[0]).powi(2)
-        } else {
-            1.0
-        }
-    });
-    let mut phi = vec![0.0; times.len() * count];
-    for (n, &t) in times.iter().enumerate() {
-        let row = &mut phi[n * count..(n + 1) * count];
-        let mut max = f64::NEG_INFINITY;
-        for (i, c) in centres.iter().enumerate() {
-            row[i] = -h * (t - c) * (t - c);
-            max = max.max(row[i]);
-        }
-        let mut sum = 0.0;
-        for v in row.iter_mut() {
-            *v = (*v - max).exp();
-            sum += *v;
-        }
-        for v in row.iter_mut() {
-            *v /= sum;
-        }
-    }
-    (phi, h)
-}
 
 /// Everything a rollout needs that does not depend on Theta.
 #[derive(Debug, Clone)]
@@ -361,18 +323,6 @@ pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
     }
 }
 
-/// Inverse of a symmetric 3 x 3 matrix by its adjugate, given its determinant.
-#[inline]
-pub fn inverse_sym3(a: &Matrix3<f64>, det: f64) -> Matrix3<f64> {
-    let c00 = a[(1, 1)] * a[(2, 2)] - a[(1, 2)] * a[(1, 2)];
-    let c01 = a[(0, 2)] * a[(1, 2)] - a[(0, 1)] * a[(2, 2)];
-    let c02 = a[(0, 1)] * a[(1, 2)] - a[(0, 2)] * a[(1, 1)];
-    let c11 = a[(0, 0)] * a[(2, 2)] - a[(0, 2)] * a[(0, 2)];
-    let c12 = a[(0, 2)] * a[(0, 1)] - a[(0, 0)] * a[(1, 2)];
-    let c22 = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(0, 1)];
-    Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, c22) / det
-}
-
 /// Records the whole trajectory (N x d, row-major) of a rollout.
 #[derive(Debug, Clone)]
 pub struct TrajectoryRecorder {
@@ -414,49 +364,5 @@ impl StepObserver for TrajectoryRecorder {
     fn tracking(&mut self, n: usize, error: f64) -> bool {
         self.tracking[n] = error;
         true
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn basis_rows_sum_to_one_everywhere() {
-        let times: Vec<f64> = (0..101).map(|i| i as f64 * 0.1 - 50.0).collect();
-        let grid: Vec<f64> = (0..11).map(|i| i as f64).collect();
-        let (phi, h) = basis_functions(&grid, 5, None);
-        assert!((h - 4.0 * std::f64::consts::LN_2 / 2.5f64.powi(2)).abs() < 1e-12);
-        for n in 0..11 {
-            assert!((phi[n * 5..n * 5 + 5].iter().sum::<f64>() - 1.0).abs() < 1e-12);
-        }
-        let mut far = times.clone();
-        far.push(1e6);
-        let (phi, _) = basis_functions(&far, 4, Some(3.0));
-        for n in 0..far.len() {
-            let s: f64 = phi[n * 4..n * 4 + 4].iter().sum();
-            assert!((s - 1.0).abs() < 1e-12, "{n} {s}");
-        }
-    }
-
-    #[test]
-    fn equal_theta_rows_give_a_constant_null_space_velocity() {
-        let grid: Vec<f64> = (0..50).map(|i| i as f64 * 0.2).collect();
-        let (phi, _) = basis_functions(&grid, 6, None);
-        let row = [0.3, -1.2, 0.7];
-        let theta: Vec<f64> = (0..6).flat_map(|_| row).collect();
-        for n in 0..50 {
-            for j in 0..3 {
-                let v: f64 = (0..6).map(|i| phi[n * 6 + i] * theta[i * 3 + j]).sum();
-                assert!((v - row[j]).abs() < 1e-12);
-            }
-        }
-    }
-
-    #[test]
-    fn symmetric_inverse_by_adjugate() {
-        let a = Matrix3::new(2.0, 0.3, 0.1, 0.3, 1.5, -0.2, 0.1, -0.2, 1.0);
-        let inv = inverse_sym3(&a, a.determinant());
-        assert!((inv * a - Matrix3::identity()).abs().max() < 1e-14);
     }
 }

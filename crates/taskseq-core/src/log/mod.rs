@@ -33,35 +33,35 @@ use crate::plan::PlanResult;
 pub const SCHEMAS: [(&str, &str); 8] = [
     (
         "foxglove.FrameTransforms",
-        include_str!("log_schemas/foxglove.FrameTransforms.json"),
+        include_str!("schemas/foxglove.FrameTransforms.json"),
     ),
     (
         "foxglove.JointStates",
-        include_str!("log_schemas/foxglove.JointStates.json"),
+        include_str!("schemas/foxglove.JointStates.json"),
     ),
     (
         "foxglove.PoseInFrame",
-        include_str!("log_schemas/foxglove.PoseInFrame.json"),
+        include_str!("schemas/foxglove.PoseInFrame.json"),
     ),
     (
         "taskseq.GaussianStamped",
-        include_str!("log_schemas/taskseq.GaussianStamped.json"),
+        include_str!("schemas/taskseq.GaussianStamped.json"),
     ),
     (
         "taskseq.JointGaussianStamped",
-        include_str!("log_schemas/taskseq.JointGaussianStamped.json"),
+        include_str!("schemas/taskseq.JointGaussianStamped.json"),
     ),
     (
         "taskseq.Activation",
-        include_str!("log_schemas/taskseq.Activation.json"),
+        include_str!("schemas/taskseq.Activation.json"),
     ),
     (
         "taskseq.OptimizerCost",
-        include_str!("log_schemas/taskseq.OptimizerCost.json"),
+        include_str!("schemas/taskseq.OptimizerCost.json"),
     ),
     (
         "taskseq.RobotDescription",
-        include_str!("log_schemas/taskseq.RobotDescription.json"),
+        include_str!("schemas/taskseq.RobotDescription.json"),
     ),
 ];
 

@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::blend::Interpolation;
 use crate::error::{Error, Result};
-use crate::gmm::InitMethod;
+use crate::mixture::gmm::InitMethod;
+use crate::sequence::blend::Interpolation;
 
 /// A whole plan: robot, time grid, tasks, activations, IK and optimizer settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -225,7 +225,7 @@ pub enum OptimizerMethod {
     /// CMA-ES; `rollouts` is the population lambda, `updates` the generations,
     /// sqrt(`noise_variance`) the initial step size.
     Cmaes,
-    /// L-BFGS with the exact gradient of the objective (crate::gradient); deterministic, so it runs
+    /// L-BFGS with the exact gradient of the objective (crate::rollout::gradient); deterministic, so it runs
     /// once; its first step has length sqrt(`noise_variance` x O x d). Needs revolute joints,
     /// `ik.damping` = 0 and the `null_iso` regularization (a schedule without them is an error).
     /// Where the plain-IK rollout passes a near-singular J J' (rank dropped), the gradient is not

@@ -1,4 +1,4 @@
-//! k-means++ seeding and Lloyd iterations, used only to initialize EM ([`crate::gmm`]).
+//! k-means++ seeding and Lloyd iterations, used only to initialize EM ([`crate::mixture::gmm`]).
 //!
 //! Data are row-major `n x d` slices. This follows scikit-learn's `kmeans_plusplus` (greedy variant
 //! with `2 + ln k` local trials) and Lloyd's algorithm with a tolerance relative to the mean feature

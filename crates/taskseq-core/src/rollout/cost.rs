@@ -17,10 +17,11 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::error::{Error, Result};
-use crate::gaussian::{Gaussian, cholesky_lower, log_det_from_chol};
-use crate::gmm::log_sum_exp;
-use crate::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver, inverse_sym3};
-use crate::schedule::Regularization;
+use crate::math::gaussian::{Gaussian, cholesky_lower, log_det_from_chol};
+use crate::math::inverse_sym3;
+use crate::math::log_sum_exp;
+use crate::plan::schedule::Regularization;
+use crate::rollout::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver};
 
 /// Epsilon of the `jitter` regularization.
 pub const JITTER_EPS: f64 = 1e-6;
@@ -120,8 +121,11 @@ impl CostTerms {
                 }
                 base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
             }
-            let (mu, sm) =
-                crate::blend::mixture_moments(&refs.means, &refs.covariances, &refs.weights);
+            let (mu, sm) = crate::sequence::blend::mixture_moments(
+                &refs.means,
+                &refs.covariances,
+                &refs.weights,
+            );
             t.mu_mix.extend_from_slice(mu.as_slice());
             for i in 0..d {
                 for j in 0..d {
@@ -276,7 +280,7 @@ impl CostTerms {
     }
 }
 
-/// The joint-limit avoidance term of `ik.joint_limits = "avoid"` (see [`crate::schedule::JointLimits`]):
+/// The joint-limit avoidance term of `ik.joint_limits = "avoid"` (see [`crate::plan::schedule::JointLimits`]):
 /// with `u = (q - hi_inner) / margin` above `hi_inner = hi - margin` (the same below
 /// `lo_inner = lo + margin`), `weight * (u^2 + (100 max(0, u - 1))^2)`, summed over joints and
 /// steps n >= 1: quadratic inside the margin, a steep wall past the limit.
@@ -530,7 +534,8 @@ mod tests {
         let fast = terms.step_cost(0, &q, &g, &mut scratch);
         let sc = dense_sigma_c(&j, &g, &sbar, 0.01, reg);
         let slow =
-            crate::kl::kl_variational(&w, &m, &s, &DVector::from_column_slice(&q), &sc).unwrap();
+            crate::mixture::kl::kl_variational(&w, &m, &s, &DVector::from_column_slice(&q), &sc)
+                .unwrap();
         assert!(
             (fast - slow).abs() < 1e-8 * (1.0 + slow.abs()),
             "{reg:?} damping {damping}: fast {fast} dense {slow}"

@@ -5,14 +5,14 @@
 //! Cholesky factor P_k), the responsibilities, the log-likelihood, and the M-step sums
 //! `N_k = sum r`, `S1_k = sum r d` and `S2_k = sum r d d'` of the deviations `d = x - mu_k` from the
 //! *current* means. The new mean is `mu_k + S1_k / N_k` and the new covariance
-//! `S2_k / N_k - delta delta'` (exactly rewritten in [`crate::gmm`] with scikit-learn's `+ 10 eps`):
+//! `S2_k / N_k - delta delta'` (exactly rewritten in [`crate::mixture::gmm`] with scikit-learn's `+ 10 eps`):
 //! the same quantities as scikit-learn's two-pass M-step, without a second pass over the data.
 //! Centering on the current means keeps the one-pass formula free of cancellation: `delta` is the
 //! mean's change in one iteration, small next to the component's spread.
 //!
 //! D is a const generic (1..=16) and the triangular loop nests are unrolled by `seq!`, so the data
 //! and the Cholesky products live in registers; samples go across the eight lanes. The
-//! exponentials are [`crate::lanes::exp_nonpos`], flushed to 0 below e^-460 (see
+//! exponentials are [`crate::simd::exp_nonpos`], flushed to 0 below e^-460 (see
 //! `lanes::EXP_CUTOFF`); the log-likelihood `sum_n ln s_n` is taken as the log of running products
 //! of the `s_n` (each in [1, H]), renormalized before they can overflow, so there is one `ln` per
 //! lane every few hundred blocks instead of one per sample.
@@ -27,7 +27,7 @@ use nalgebra::DMatrix;
 
 use seq_macro::seq;
 
-use crate::lanes::{Isa, LANES, Simd, V, dispatch};
+use crate::simd::{Isa, LANES, Simd, V, dispatch};
 
 /// Expands `$e` with `$D` bound to the runtime dimension `$d` as a const, for 1..=MAX_DIM.
 macro_rules! with_dim {
@@ -59,7 +59,7 @@ macro_rules! with_dim {
 const FLUSH: f64 = 461.0;
 
 /// Largest dimension with a compiled kernel; larger mixtures use the blocked matrix products of
-/// [`crate::gmm`].
+/// [`crate::mixture::gmm`].
 pub(crate) const MAX_DIM: usize = 16;
 
 /// Blocks of [`LANES`] samples handled together by the M-step accumulation (see [`pass_body`]).
@@ -445,7 +445,7 @@ mod tests {
                     consts[k] - 0.5 * maha
                 })
                 .collect();
-            let lse = crate::gmm::log_sum_exp(&lp);
+            let lse = crate::math::log_sum_exp(&lp);
             total += lse;
             for k in 0..h {
                 let r = (lp[k] - lse).exp();

@@ -2,14 +2,14 @@
 //! corrected eq. 17): `D = sum_k pi_k [ LSE_k'(ln pi_k' - KL(f_k || f_k')) + KL(f_k || g) ]` over
 //! components with pi_k > 0.
 //!
-//! The rollout cost in [`crate::cost`] uses the same formula with the Theta-independent LSE part
+//! The rollout cost in [`crate::rollout::cost`] uses the same formula with the Theta-independent LSE part
 //! precomputed; this module is the general, allocation-friendly reference form.
 
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::{Error, Result};
-use crate::gaussian::Gaussian;
-use crate::gmm::log_sum_exp;
+use crate::math::gaussian::Gaussian;
+use crate::math::log_sum_exp;
 
 /// Variational KL of `sum_k weights[k] N(means[k], covariances[k])` against `N(m, s)`.
 pub fn kl_variational(
@@ -96,7 +96,7 @@ mod tests {
     #[test]
     fn difference_to_the_moment_matched_kl_does_not_depend_on_g() {
         let (w, mu, s) = ([0.3, 0.7], [v(-1.0), v(2.0)], [m(0.5), m(1.5)]);
-        let (mm, sm) = crate::blend::mixture_moments(&mu, &s, &w);
+        let (mm, sm) = crate::sequence::blend::mixture_moments(&mu, &s, &w);
         let gm = Gaussian::new(mm, sm).unwrap();
         let mut diffs = Vec::new();
         for (gmean, gvar) in [(0.0, 1.0), (3.0, 0.2), (-2.0, 7.0)] {

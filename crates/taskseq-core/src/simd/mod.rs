@@ -469,24 +469,24 @@ macro_rules! dispatch {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx2,fma")]
         fn avx512($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::lanes::Avx512>($($arg),*)
+            $body::<$($($gen,)*)? $crate::simd::Avx512>($($arg),*)
         }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
         fn avx2($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::lanes::Avx2>($($arg),*)
+            $body::<$($($gen,)*)? $crate::simd::Avx2>($($arg),*)
         }
         fn baseline($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::lanes::Scalar>($($arg),*)
+            $body::<$($($gen,)*)? $crate::simd::Scalar>($($arg),*)
         }
         match $isa {
             // SAFETY: `Isa::detect` returned this variant only after checking the CPU features.
             #[cfg(target_arch = "x86_64")]
-            $crate::lanes::Isa::Avx512 => unsafe { avx512($($arg),*) },
+            $crate::simd::Isa::Avx512 => unsafe { avx512($($arg),*) },
             // SAFETY: as above.
             #[cfg(target_arch = "x86_64")]
-            $crate::lanes::Isa::Avx2 => unsafe { avx2($($arg),*) },
-            $crate::lanes::Isa::Baseline => baseline($($arg),*),
+            $crate::simd::Isa::Avx2 => unsafe { avx2($($arg),*) },
+            $crate::simd::Isa::Baseline => baseline($($arg),*),
         }
     }};
 }

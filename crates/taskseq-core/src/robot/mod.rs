@@ -1,0 +1,5 @@
+//! Robots: URDF chains, forward kinematics and Jacobians ([`Chain`]).
+
+mod chain;
+
+pub use chain::*;

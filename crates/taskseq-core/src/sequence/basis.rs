@@ -1,0 +1,77 @@
+//! The normalized Gaussian basis functions of the null-space velocity (docs/METHOD.md 3.3).
+
+/// Normalized Gaussian basis functions Phi (N x O, row-major), docs/METHOD.md 3.3: centres equally
+/// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
+/// max exponent subtracted so rows sum to 1 even far outside the centres.
+pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {
+    let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
+    let centres: Vec<f64> = if count == 1 {
+        vec![0.5 * (t0 + t1)]
+    } else {
+        (0..count)
+            .map(|i| t0 + (t1 - t0) * i as f64 / (count - 1) as f64)
+            .collect()
+    };
+    let h = width.unwrap_or_else(|| {
+        if count >= 2 && centres[1] > centres[0] {
+            4.0 * std::f64::consts::LN_2 / (centres[1] - centres[0]).powi(2)
+        } else {
+            1.0
+        }
+    });
+    let mut phi = vec![0.0; times.len() * count];
+    for (n, &t) in times.iter().enumerate() {
+        let row = &mut phi[n * count..(n + 1) * count];
+        let mut max = f64::NEG_INFINITY;
+        for (i, c) in centres.iter().enumerate() {
+            row[i] = -h * (t - c) * (t - c);
+            max = max.max(row[i]);
+        }
+        let mut sum = 0.0;
+        for v in row.iter_mut() {
+            *v = (*v - max).exp();
+            sum += *v;
+        }
+        for v in row.iter_mut() {
+            *v /= sum;
+        }
+    }
+    (phi, h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn basis_rows_sum_to_one_everywhere() {
+        let times: Vec<f64> = (0..101).map(|i| i as f64 * 0.1 - 50.0).collect();
+        let grid: Vec<f64> = (0..11).map(|i| i as f64).collect();
+        let (phi, h) = basis_functions(&grid, 5, None);
+        assert!((h - 4.0 * std::f64::consts::LN_2 / 2.5f64.powi(2)).abs() < 1e-12);
+        for n in 0..11 {
+            assert!((phi[n * 5..n * 5 + 5].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        }
+        let mut far = times.clone();
+        far.push(1e6);
+        let (phi, _) = basis_functions(&far, 4, Some(3.0));
+        for n in 0..far.len() {
+            let s: f64 = phi[n * 4..n * 4 + 4].iter().sum();
+            assert!((s - 1.0).abs() < 1e-12, "{n} {s}");
+        }
+    }
+
+    #[test]
+    fn equal_theta_rows_give_a_constant_null_space_velocity() {
+        let grid: Vec<f64> = (0..50).map(|i| i as f64 * 0.2).collect();
+        let (phi, _) = basis_functions(&grid, 6, None);
+        let row = [0.3, -1.2, 0.7];
+        let theta: Vec<f64> = (0..6).flat_map(|_| row).collect();
+        for n in 0..50 {
+            for j in 0..3 {
+                let v: f64 = (0..6).map(|i| phi[n * 6 + i] * theta[i * 3 + j]).sum();
+                assert!((v - row[j]).abs() < 1e-12);
+            }
+        }
+    }
+}
