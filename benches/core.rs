@@ -13,8 +13,9 @@ use nalgebra::{DMatrix, DVector};
 
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::{DEFAULT_JITTER, Regressor};
+use taskseq_core::optim::Weighting;
 use taskseq_core::optim::{Pi2Settings, RolloutPool, pi2};
-use taskseq_core::plan::schedule::{PlanConfig, Weighting};
+use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, Prepared, plan, prepare};
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::load_demonstration;
@@ -274,7 +275,7 @@ fn bench_pi2(c: &mut Criterion) {
         RolloutPool::new(
             threads,
             || obj.workspace(),
-            |t: &[f64], ws: &mut taskseq_core::rollout::cost::RolloutWorkspace| {
+            |t: &[f64], ws: &mut taskseq_core::rollout::objective::RolloutWorkspace| {
                 obj.evaluate(t, ws).cost
             },
         )

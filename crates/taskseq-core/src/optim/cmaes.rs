@@ -9,8 +9,8 @@
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::optim::Weighting;
 use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream, pi2_weights};
-use crate::plan::schedule::Weighting;
 
 /// Settings shared by the black-box methods.
 #[derive(Debug, Clone, PartialEq)]

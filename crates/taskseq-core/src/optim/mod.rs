@@ -19,7 +19,18 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::{Error, Result};
-use crate::plan::schedule::Weighting;
+use serde::{Deserialize, Serialize};
+
+/// `optimizer.weighting`: how PI^2 turns costs into weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weighting {
+    /// `exp(-(J - min J) / temperature)` (the paper's eq. 19, min-shifted).
+    #[default]
+    Paper,
+    /// `exp(-10 (J - min J) / (max J - min J))`.
+    PiBb,
+}
 
 /// Evaluates a batch of parameter vectors; returns one cost per vector, in order.
 pub trait BatchEvaluator: Sync {

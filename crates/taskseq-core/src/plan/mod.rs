@@ -25,11 +25,14 @@ use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use crate::optim::cmaes::{BlackBoxSettings, cmaes, pi2_cma};
 use crate::optim::lbfgs::{LbfgsSettings, lbfgs};
 use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
-use crate::plan::schedule::{IkMode, JointLimits, OptimizerMethod, PlanConfig, TaskConfig};
+use crate::plan::schedule::{OptimizerMethod, PlanConfig, TaskConfig};
 use crate::robot::{Chain, ChainOptions};
-use crate::rollout::cost::LimitPenalty;
-use crate::rollout::cost::{CostTerms, JointReferences, Objective};
+use crate::rollout::cost::{CostTerms, JointReferences};
+use crate::rollout::ik::IkMode;
 use crate::rollout::ik::{IkProblem, StepGeometry, TrajectoryRecorder};
+use crate::rollout::limits::JointLimits;
+use crate::rollout::limits::LimitPenalty;
+use crate::rollout::objective::Objective;
 use crate::sequence::basis::basis_functions;
 use crate::sequence::blend::{Keyframes, activations, gaussian_product};
 use crate::sequence::demos::{Demonstration, expand_patterns, load_demonstration};
@@ -690,7 +693,7 @@ pub fn optimize(
     let pool = RolloutPool::new(
         options.threads,
         || objective.workspace(),
-        |theta: &[f64], ws: &mut crate::rollout::cost::RolloutWorkspace| {
+        |theta: &[f64], ws: &mut crate::rollout::objective::RolloutWorkspace| {
             objective.evaluate(theta, ws).cost
         },
     )?;

@@ -13,6 +13,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::mixture::gmm::InitMethod;
+use crate::optim::Weighting;
+use crate::rollout::cost::Regularization;
+use crate::rollout::ik::IkMode;
+use crate::rollout::limits::JointLimits;
 use crate::sequence::blend::Interpolation;
 
 /// A whole plan: robot, time grid, tasks, activations, IK and optimizer settings.
@@ -141,28 +145,6 @@ pub struct ActivationConfig {
     pub keyframes: BTreeMap<String, Vec<[f64; 2]>>,
 }
 
-/// `ik.mode`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum IkMode {
-    /// `q_n = q_{n-1} + Jp (mu_n - FK(q_{n-1})) + P_N v dt` (default).
-    #[default]
-    ClosedLoop,
-    /// The paper's `q_n = q_{n-1} + Jp (mu_n - mu_{n-1}) + P_N v dt`.
-    OpenLoop,
-}
-
-/// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (docs/METHOD.md 3.5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Regularization {
-    /// `+ sigma_n^2 P_N` (default).
-    #[default]
-    NullIso,
-    /// `+ 1e-6 I`.
-    Jitter,
-}
-
 /// `ik`: the null-space inverse kinematics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -244,32 +226,6 @@ impl OptimizerMethod {
             OptimizerMethod::Lbfgs => "lbfgs",
         }
     }
-}
-
-/// `ik.joint_limits`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum JointLimits {
-    /// The paper: limits are only reported.
-    Ignore,
-    /// Default: the optimized objective adds, for every joint inside the margin
-    /// `m_j = limit_margin * (hi_j - lo_j)` of a limit, `limit_weight * (u^2 + (100 max(0, u - 1))^2)`
-    /// with `u = (q_nj - (hi_j - m_j)) / m_j` (the same below `lo_j + m_j`): quadratic in the
-    /// margin, a steep wall past the limit; joints without finite limits add nothing. The term is
-    /// reported apart from J_KL (`kl_final`, `limit_penalty_final`).
-    #[default]
-    Avoid,
-}
-
-/// `optimizer.weighting`: how PI^2 turns costs into weights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Weighting {
-    /// `exp(-(J - min J) / temperature)` (the paper's eq. 19, min-shifted).
-    #[default]
-    Paper,
-    /// `exp(-10 (J - min J) / (max J - min J))`.
-    PiBb,
 }
 
 /// `optimizer.basis`: the Gaussian basis functions of the null-space velocity.

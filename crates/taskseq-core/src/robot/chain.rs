@@ -13,12 +13,13 @@
 //! files contain and `urdf-rs` rejects: an empty `<texture/>` element and a `<limit>` without
 //! `velocity` (or `effort`), which are given the value 0 since kinematics does not use them.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
+use crate::robot::urdf::{path_down, read_robot};
 
 /// A rigid transform (rotation, translation): `x_parent = r * x_child + p`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -152,107 +153,6 @@ impl Workspace {
     }
 }
 
-/// Makes real-world URDF text acceptable to `urdf-rs`: drops `<texture>` elements without a
-/// `filename` and gives `<limit>` elements a missing `velocity` or `effort` the value 0.
-/// Comments are copied unchanged.
-pub fn sanitize_urdf(text: &str) -> String {
-    let mut out = String::with_capacity(text.len() + 64);
-    let mut rest = text;
-    while let Some(i) = rest.find('<') {
-        out.push_str(&rest[..i]);
-        rest = &rest[i..];
-        if rest.starts_with("<!--") {
-            let end = rest.find("-->").map(|e| e + 3).unwrap_or(rest.len());
-            out.push_str(&rest[..end]);
-            rest = &rest[end..];
-            continue;
-        }
-        let end = tag_end(rest);
-        let tag = &rest[..end];
-        let name_end = tag[1..]
-            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
-            .map(|e| e + 1)
-            .unwrap_or(tag.len());
-        let name = &tag[1..name_end];
-        rest = &rest[end..];
-        match name {
-            "texture" if !tag.contains("filename") => {
-                if !tag.trim_end_matches('>').ends_with('/') {
-                    // <texture ...></texture>: skip through the closing tag.
-                    if let Some(close) = rest.find("</texture>") {
-                        rest = &rest[close + "</texture>".len()..];
-                    }
-                }
-            }
-            "limit" => {
-                let mut tag = tag.to_owned();
-                for attr in ["velocity", "effort"] {
-                    if !has_attr(&tag, attr) {
-                        tag.insert_str(name_end, &format!(" {attr}=\"0\""));
-                    }
-                }
-                out.push_str(&tag);
-            }
-            _ => out.push_str(tag),
-        }
-    }
-    out.push_str(rest);
-    out
-}
-
-/// Length of the tag starting at `s[0] == '<'`, through its `>` (quotes respected).
-fn tag_end(s: &str) -> usize {
-    let mut quote: Option<char> = None;
-    for (i, c) in s.char_indices() {
-        match (quote, c) {
-            (None, '"' | '\'') => quote = Some(c),
-            (Some(q), c) if c == q => quote = None,
-            (None, '>') => return i + 1,
-            _ => {}
-        }
-    }
-    s.len()
-}
-
-fn has_attr(tag: &str, attr: &str) -> bool {
-    let mut search = tag;
-    while let Some(i) = search.find(attr) {
-        let before = search[..i].chars().last();
-        let after = search[i + attr.len()..].trim_start().starts_with('=');
-        if before.is_some_and(char::is_whitespace) && after {
-            return true;
-        }
-        search = &search[i + attr.len()..];
-    }
-    false
-}
-
-/// Link names in `names` closest to `wanted` (edit distance), for "did you mean" hints.
-fn close_matches<'a>(wanted: &str, names: impl Iterator<Item = &'a str>) -> Vec<String> {
-    fn dist(a: &str, b: &str) -> usize {
-        let b: Vec<char> = b.chars().collect();
-        let mut prev: Vec<usize> = (0..=b.len()).collect();
-        for (i, ca) in a.chars().enumerate() {
-            let mut cur = vec![i + 1; b.len() + 1];
-            for (j, cb) in b.iter().enumerate() {
-                cur[j + 1] = (prev[j] + usize::from(ca != *cb))
-                    .min(prev[j + 1] + 1)
-                    .min(cur[j] + 1);
-            }
-            prev = cur;
-        }
-        prev[b.len()]
-    }
-    let mut scored: Vec<(usize, &str)> = names.map(|n| (dist(wanted, n), n)).collect();
-    scored.sort();
-    scored
-        .into_iter()
-        .take(3)
-        .filter(|(d, _)| *d <= wanted.len().max(3))
-        .map(|(_, n)| n.to_owned())
-        .collect()
-}
-
 fn rotation_aligning_z_to(axis: &Vector3<f64>) -> Matrix3<f64> {
     let z = Vector3::z();
     match UnitQuaternion::rotation_between(&z, axis) {
@@ -295,83 +195,22 @@ impl Chain {
         tip: &str,
         options: &ChainOptions,
     ) -> Result<Self> {
-        let robot = urdf_rs::read_from_string(&sanitize_urdf(text))
-            .map_err(|e| Error::urdf(source, format!("malformed URDF: {e}")))?;
-        let mut link_names = HashMap::new();
-        for l in &robot.links {
-            if link_names.insert(l.name.as_str(), ()).is_some() {
-                return Err(Error::urdf(
-                    source,
-                    format!("link name '{}' appears twice", l.name),
-                ));
-            }
-        }
-        let mut joint_names = HashMap::new();
-        let mut parent_joint: HashMap<&str, usize> = HashMap::new();
-        for (i, j) in robot.joints.iter().enumerate() {
-            if joint_names.insert(j.name.as_str(), ()).is_some() {
-                return Err(Error::urdf(
-                    source,
-                    format!("joint name '{}' appears twice", j.name),
-                ));
-            }
-            for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
-                if !link_names.contains_key(link.as_str()) {
-                    return Err(Error::urdf(
-                        source,
-                        format!("joint '{}': {role} link '{link}' is not defined", j.name),
-                    ));
-                }
-            }
-            if let Some(other) = parent_joint.insert(j.child.link.as_str(), i) {
-                return Err(Error::urdf(
-                    source,
-                    format!(
-                        "link '{}' is the child of two joints ('{}' and '{}')",
-                        j.child.link, robot.joints[other].name, j.name
-                    ),
-                ));
-            }
-        }
-        for (role, name) in [("base", base), ("tip", tip)] {
-            if !link_names.contains_key(name) {
-                let hint = close_matches(name, robot.links.iter().map(|l| l.name.as_str()));
-                return Err(Error::urdf(
-                    source,
-                    format!(
-                        "unknown {role} link '{name}'{}",
-                        if hint.is_empty() {
-                            String::new()
-                        } else {
-                            format!("; did you mean {}?", hint.join(", "))
-                        }
-                    ),
-                ));
-            }
-        }
-        // Walk up from the tip to the base.
-        let mut path_rev = Vec::new();
-        let mut link = tip;
-        let mut steps = 0;
-        while link != base {
-            let Some(&ji) = parent_joint.get(link) else {
-                return Err(Error::urdf(
-                    source,
-                    format!(
-                        "no path from base '{base}' down to tip '{tip}': '{base}' is not an ancestor of '{tip}' in the URDF tree (walking up from the tip reached the root '{link}')"
-                    ),
-                ));
-            };
-            path_rev.push(ji);
-            link = robot.joints[ji].parent.link.as_str();
-            steps += 1;
-            if steps > robot.joints.len() {
-                return Err(Error::urdf(source, "the joint graph has a cycle"));
-            }
-        }
-        path_rev.reverse();
-        let path = path_rev;
+        let (robot, parent_joint) = read_robot(text, source)?;
+        let path = path_down(&robot, &parent_joint, base, tip, source)?;
+        let active = Self::active_joints(&robot, &path, base, tip, options, source)?;
+        Self::fold(&robot, &path, &active, base, tip, options, source)
+    }
 
+    /// The active joints of the path by name: every movable joint, or `options.joints`; checks
+    /// the joint types on the path and `options.locked`.
+    fn active_joints<'r>(
+        robot: &'r urdf_rs::Robot,
+        path: &[usize],
+        base: &str,
+        tip: &str,
+        options: &ChainOptions,
+        source: Option<&str>,
+    ) -> Result<Vec<&'r str>> {
         // Movable joints of the path and the active subset.
         let movable: Vec<&str> = path
             .iter()
@@ -386,7 +225,7 @@ impl Chain {
             })
             .map(|j| j.name.as_str())
             .collect();
-        for &i in &path {
+        for &i in path {
             let j = &robot.joints[i];
             if matches!(
                 j.joint_type,
@@ -445,6 +284,21 @@ impl Chain {
             }
         }
 
+        Ok(active)
+    }
+
+    /// Folds fixed and locked joints into constant transforms and pre-rotates each active joint's
+    /// frame so that its axis is z.
+    #[allow(clippy::too_many_arguments)]
+    fn fold(
+        robot: &urdf_rs::Robot,
+        path: &[usize],
+        active: &[&str],
+        base: &str,
+        tip: &str,
+        options: &ChainOptions,
+        source: Option<&str>,
+    ) -> Result<Self> {
         let mut joints = Vec::new();
         let mut names = Vec::new();
         let mut lower = Vec::new();
@@ -452,7 +306,7 @@ impl Chain {
         let mut infos = Vec::new();
         // Accumulated constant transform since the last active joint's aligned frame.
         let mut acc = Transform::identity();
-        for &i in &path {
+        for &i in path {
             let j = &robot.joints[i];
             let origin = Transform::from_pose(*j.origin.xyz, *j.origin.rpy);
             let kind = match j.joint_type {
@@ -742,6 +596,7 @@ impl Chain {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::sanitize_urdf;
 
     /// A planar 3R arm in the x-y plane, link lengths 1, 0.8, 0.5 to the tip.
     const PLANAR: &str = r#"<robot name="planar">

@@ -15,13 +15,24 @@
 //! the kept eigen-directions of A. The `jitter` regularization (`+ 1e-6 I`) uses Woodbury's identity.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::math::gaussian::{Gaussian, cholesky_lower, log_det_from_chol};
 use crate::math::inverse_sym3;
 use crate::math::log_sum_exp;
-use crate::plan::schedule::Regularization;
-use crate::rollout::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver};
+use crate::rollout::ik::StepGeometry;
+
+/// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (docs/METHOD.md 3.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Regularization {
+    /// `+ sigma_n^2 P_N` (default).
+    #[default]
+    NullIso,
+    /// `+ 1e-6 I`.
+    Jitter,
+}
 
 /// Epsilon of the `jitter` regularization.
 pub const JITTER_EPS: f64 = 1e-6;
@@ -277,174 +288,6 @@ impl CostTerms {
             }
         }
         (x, ld)
-    }
-}
-
-/// The joint-limit avoidance term of `ik.joint_limits = "avoid"` (see [`crate::plan::schedule::JointLimits`]):
-/// with `u = (q - hi_inner) / margin` above `hi_inner = hi - margin` (the same below
-/// `lo_inner = lo + margin`), `weight * (u^2 + (100 max(0, u - 1))^2)`, summed over joints and
-/// steps n >= 1: quadratic inside the margin, a steep wall past the limit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LimitPenalty {
-    lo_inner: Vec<f64>,
-    hi_inner: Vec<f64>,
-    margin: Vec<f64>,
-    weight: f64,
-}
-
-impl LimitPenalty {
-    /// The term for limits `lower`/`upper` (infinite ones add nothing), a margin as a fraction
-    /// of each range, and a weight.
-    pub fn new(lower: &[f64], upper: &[f64], margin_fraction: f64, weight: f64) -> Self {
-        let mut p = LimitPenalty {
-            lo_inner: Vec::new(),
-            hi_inner: Vec::new(),
-            margin: Vec::new(),
-            weight,
-        };
-        for (&lo, &hi) in lower.iter().zip(upper) {
-            if lo.is_finite() && hi.is_finite() && hi > lo {
-                let m = margin_fraction * (hi - lo);
-                p.lo_inner.push(lo + m);
-                p.hi_inner.push(hi - m);
-                p.margin.push(m);
-            } else {
-                p.lo_inner.push(f64::NEG_INFINITY);
-                p.hi_inner.push(f64::INFINITY);
-                p.margin.push(1.0);
-            }
-        }
-        p
-    }
-
-    /// Adds the gradient of the term at `q` to `g`.
-    pub(crate) fn add_gradient(&self, q: &[f64], g: &mut [f64]) {
-        for j in 0..q.len() {
-            let (over, sign) = if q[j] > self.hi_inner[j] {
-                (q[j] - self.hi_inner[j], 1.0)
-            } else if q[j] < self.lo_inner[j] {
-                (self.lo_inner[j] - q[j], -1.0)
-            } else {
-                continue;
-            };
-            let m = self.margin[j];
-            let u = over / m;
-            let beyond = (u - 1.0).max(0.0);
-            g[j] += sign * self.weight * (2.0 * u + 2.0 * 1e4 * beyond) / m;
-        }
-    }
-
-    /// The term for one posture.
-    #[inline]
-    pub fn of(&self, q: &[f64]) -> f64 {
-        let mut s = 0.0;
-        for j in 0..q.len() {
-            let over = (q[j] - self.hi_inner[j]).max(self.lo_inner[j] - q[j]);
-            if over > 0.0 {
-                let u = over / self.margin[j];
-                // Quadratic inside the margin; beyond the limit itself (u > 1) a hundredfold
-                // steeper wall, so that crossing is never cheaper than a small KL increase.
-                let beyond = (u - 1.0).max(0.0) * 100.0;
-                s += u * u + beyond * beyond;
-            }
-        }
-        self.weight * s
-    }
-}
-
-/// Observer that sums D_n (and the limit term) over a rollout and aborts when the tracking
-/// error exceeds the tolerance.
-pub struct KlAccumulator<'a> {
-    terms: &'a CostTerms,
-    scratch: &'a mut [f64],
-    tolerance: f64,
-    limits: Option<&'a LimitPenalty>,
-    /// Running sum of D_n.
-    pub total: f64,
-    /// Running sum of the limit term.
-    pub penalty: f64,
-}
-
-impl StepObserver for KlAccumulator<'_> {
-    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
-        let c = self.terms.step_cost(n, q, geo, self.scratch);
-        self.total += c;
-        if let Some(l) = self.limits {
-            self.penalty += l.of(q);
-        }
-        c.is_finite()
-    }
-    fn tracking(&mut self, _n: usize, error: f64) -> bool {
-        error <= self.tolerance
-    }
-}
-
-/// Per-thread workspace of a cost evaluation: the IK workspace plus the cost's scratch.
-#[derive(Debug, Clone)]
-pub struct RolloutWorkspace {
-    /// IK scratch.
-    pub ik: IkWorkspace,
-    scratch: Vec<f64>,
-}
-
-/// The objective: an IK problem and its cost terms. `evaluate` is `Theta -> J_KL(Theta)`.
-#[derive(Debug, Clone)]
-pub struct Objective {
-    /// The rollout problem.
-    pub problem: IkProblem,
-    /// The precomputed cost terms.
-    pub terms: CostTerms,
-    /// Tracking tolerance in metres; a rollout beyond it costs +inf (a failed rollout).
-    pub tolerance: f64,
-    /// The joint-limit avoidance term, when `ik.joint_limits = "avoid"`.
-    pub limits: Option<LimitPenalty>,
-}
-
-/// The result of one cost evaluation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Evaluation {
-    /// The optimized objective J_KL + limit term, or +inf for a failed rollout.
-    pub cost: f64,
-    /// J_KL alone.
-    pub kl: f64,
-    /// The limit term alone (0 when limits are ignored).
-    pub penalty: f64,
-    /// The rollout's summary.
-    pub rollout: RolloutSummary,
-}
-
-impl Objective {
-    /// A workspace for [`Objective::evaluate`].
-    pub fn workspace(&self) -> RolloutWorkspace {
-        RolloutWorkspace {
-            ik: self.problem.workspace(),
-            scratch: vec![0.0; 3 * self.problem.dof()],
-        }
-    }
-
-    /// The objective J_KL(Theta) (+ the limit term); +inf when the rollout fails (tracking error
-    /// above the tolerance or a non-finite value).
-    pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
-        let mut acc = KlAccumulator {
-            terms: &self.terms,
-            scratch: &mut ws.scratch,
-            tolerance: self.tolerance,
-            limits: self.limits.as_ref(),
-            total: 0.0,
-            penalty: 0.0,
-        };
-        let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
-        let cost = if summary.completed && acc.total.is_finite() {
-            acc.total + acc.penalty
-        } else {
-            f64::INFINITY
-        };
-        Evaluation {
-            cost,
-            kl: acc.total,
-            penalty: acc.penalty,
-            rollout: summary,
-        }
     }
 }
 

@@ -18,10 +18,11 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{Error, Result};
 use crate::math::inverse_sym3;
-use crate::plan::schedule::{IkMode, Regularization};
 use crate::robot::JointKind;
-use crate::rollout::cost::Objective;
+use crate::rollout::cost::Regularization;
+use crate::rollout::ik::IkMode;
 use crate::rollout::ik::NEAR_SINGULAR_DET;
+use crate::rollout::objective::Objective;
 
 fn col(j: &[f64], i: usize) -> Vector3<f64> {
     Vector3::new(j[3 * i], j[3 * i + 1], j[3 * i + 2])

@@ -16,8 +16,19 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::math::inverse_sym3;
-use crate::plan::schedule::IkMode;
 use crate::robot::{Chain, Workspace};
+use serde::{Deserialize, Serialize};
+
+/// `ik.mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum IkMode {
+    /// `q_n = q_{n-1} + Jp (mu_n - FK(q_{n-1})) + P_N v dt` (default).
+    #[default]
+    ClosedLoop,
+    /// The paper's `q_n = q_{n-1} + Jp (mu_n - mu_{n-1}) + P_N v dt`.
+    OpenLoop,
+}
 
 /// Relative determinant threshold below which `J J'` is treated as near-singular.
 pub const NEAR_SINGULAR_DET: f64 = 1e-12;

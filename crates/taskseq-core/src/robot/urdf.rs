@@ -1,0 +1,213 @@
+//! Reading URDF text into a checked robot description, apart from the kinematics built on it
+//! (Pinocchio's parsers/algorithms split): a tolerant pass for what real files contain and
+//! `urdf-rs` rejects ([`sanitize_urdf`]), the uniqueness and reference checks of links and joints,
+//! and the walk from a tip link up to a base link.
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Result};
+
+/// Makes real-world URDF text acceptable to `urdf-rs`: drops `<texture>` elements without a
+/// `filename` and gives `<limit>` elements a missing `velocity` or `effort` the value 0.
+/// Comments are copied unchanged.
+pub fn sanitize_urdf(text: &str) -> String {
+    let mut out = String::with_capacity(text.len() + 64);
+    let mut rest = text;
+    while let Some(i) = rest.find('<') {
+        out.push_str(&rest[..i]);
+        rest = &rest[i..];
+        if rest.starts_with("<!--") {
+            let end = rest.find("-->").map(|e| e + 3).unwrap_or(rest.len());
+            out.push_str(&rest[..end]);
+            rest = &rest[end..];
+            continue;
+        }
+        let end = tag_end(rest);
+        let tag = &rest[..end];
+        let name_end = tag[1..]
+            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
+            .map(|e| e + 1)
+            .unwrap_or(tag.len());
+        let name = &tag[1..name_end];
+        rest = &rest[end..];
+        match name {
+            "texture" if !tag.contains("filename") => {
+                if !tag.trim_end_matches('>').ends_with('/') {
+                    // <texture ...></texture>: skip through the closing tag.
+                    if let Some(close) = rest.find("</texture>") {
+                        rest = &rest[close + "</texture>".len()..];
+                    }
+                }
+            }
+            "limit" => {
+                let mut tag = tag.to_owned();
+                for attr in ["velocity", "effort"] {
+                    if !has_attr(&tag, attr) {
+                        tag.insert_str(name_end, &format!(" {attr}=\"0\""));
+                    }
+                }
+                out.push_str(&tag);
+            }
+            _ => out.push_str(tag),
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Length of the tag starting at `s[0] == '<'`, through its `>` (quotes respected).
+fn tag_end(s: &str) -> usize {
+    let mut quote: Option<char> = None;
+    for (i, c) in s.char_indices() {
+        match (quote, c) {
+            (None, '"' | '\'') => quote = Some(c),
+            (Some(q), c) if c == q => quote = None,
+            (None, '>') => return i + 1,
+            _ => {}
+        }
+    }
+    s.len()
+}
+
+fn has_attr(tag: &str, attr: &str) -> bool {
+    let mut search = tag;
+    while let Some(i) = search.find(attr) {
+        let before = search[..i].chars().last();
+        let after = search[i + attr.len()..].trim_start().starts_with('=');
+        if before.is_some_and(char::is_whitespace) && after {
+            return true;
+        }
+        search = &search[i + attr.len()..];
+    }
+    false
+}
+
+/// Link names in `names` closest to `wanted` (edit distance), for "did you mean" hints.
+fn close_matches<'a>(wanted: &str, names: impl Iterator<Item = &'a str>) -> Vec<String> {
+    fn dist(a: &str, b: &str) -> usize {
+        let b: Vec<char> = b.chars().collect();
+        let mut prev: Vec<usize> = (0..=b.len()).collect();
+        for (i, ca) in a.chars().enumerate() {
+            let mut cur = vec![i + 1; b.len() + 1];
+            for (j, cb) in b.iter().enumerate() {
+                cur[j + 1] = (prev[j] + usize::from(ca != *cb))
+                    .min(prev[j + 1] + 1)
+                    .min(cur[j] + 1);
+            }
+            prev = cur;
+        }
+        prev[b.len()]
+    }
+    let mut scored: Vec<(usize, &str)> = names.map(|n| (dist(wanted, n), n)).collect();
+    scored.sort();
+    scored
+        .into_iter()
+        .take(3)
+        .filter(|(d, _)| *d <= wanted.len().max(3))
+        .map(|(_, n)| n.to_owned())
+        .collect()
+}
+
+/// Parses URDF text (after [`sanitize_urdf`]) and checks that link and joint names are unique,
+/// that every joint's links exist and that no link has two parent joints. `source` names the file
+/// in errors. Returns the robot and, per child link, the index of its parent joint.
+pub(crate) fn read_robot(
+    text: &str,
+    source: Option<&str>,
+) -> Result<(urdf_rs::Robot, HashMap<String, usize>)> {
+    let robot = urdf_rs::read_from_string(&sanitize_urdf(text))
+        .map_err(|e| Error::urdf(source, format!("malformed URDF: {e}")))?;
+    let mut link_names = HashMap::new();
+    for l in &robot.links {
+        if link_names.insert(l.name.as_str(), ()).is_some() {
+            return Err(Error::urdf(
+                source,
+                format!("link name '{}' appears twice", l.name),
+            ));
+        }
+    }
+    let mut joint_names = HashMap::new();
+    let mut parent_joint: HashMap<&str, usize> = HashMap::new();
+    for (i, j) in robot.joints.iter().enumerate() {
+        if joint_names.insert(j.name.as_str(), ()).is_some() {
+            return Err(Error::urdf(
+                source,
+                format!("joint name '{}' appears twice", j.name),
+            ));
+        }
+        for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+            if !link_names.contains_key(link.as_str()) {
+                return Err(Error::urdf(
+                    source,
+                    format!("joint '{}': {role} link '{link}' is not defined", j.name),
+                ));
+            }
+        }
+        if let Some(other) = parent_joint.insert(j.child.link.as_str(), i) {
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "link '{}' is the child of two joints ('{}' and '{}')",
+                    j.child.link, robot.joints[other].name, j.name
+                ),
+            ));
+        }
+    }
+    let parent_joint = parent_joint
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect();
+    Ok((robot, parent_joint))
+}
+
+/// The joints (indices into `robot.joints`) on the path from `base` down to `tip`, in order;
+/// an error names an unknown link (with close matches) or a base that is not an ancestor of the tip.
+pub(crate) fn path_down(
+    robot: &urdf_rs::Robot,
+    parent_joint: &HashMap<String, usize>,
+    base: &str,
+    tip: &str,
+    source: Option<&str>,
+) -> Result<Vec<usize>> {
+    let link_names: HashMap<&str, ()> = robot.links.iter().map(|l| (l.name.as_str(), ())).collect();
+    for (role, name) in [("base", base), ("tip", tip)] {
+        if !link_names.contains_key(name) {
+            let hint = close_matches(name, robot.links.iter().map(|l| l.name.as_str()));
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "unknown {role} link '{name}'{}",
+                    if hint.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; did you mean {}?", hint.join(", "))
+                    }
+                ),
+            ));
+        }
+    }
+    // Walk up from the tip to the base.
+    let mut path_rev = Vec::new();
+    let mut link = tip;
+    let mut steps = 0;
+    while link != base {
+        let Some(&ji) = parent_joint.get(link) else {
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "no path from base '{base}' down to tip '{tip}': '{base}' is not an ancestor of '{tip}' in the URDF tree (walking up from the tip reached the root '{link}')"
+                ),
+            ));
+        };
+        path_rev.push(ji);
+        link = robot.joints[ji].parent.link.as_str();
+        steps += 1;
+        if steps > robot.joints.len() {
+            return Err(Error::urdf(source, "the joint graph has a cycle"));
+        }
+    }
+    path_rev.reverse();
+    let path = path_rev;
+
+    Ok(path)
+}

@@ -1,0 +1,103 @@
+//! The objective the optimizers minimize: `Theta -> J_KL(Theta) + J_lim(Theta)` by one IK rollout
+//! observed by the cost (docs/METHOD.md 3.4-3.6, 6.1). Its exact gradient is in
+//! [`crate::rollout::gradient`].
+
+use crate::rollout::cost::CostTerms;
+use crate::rollout::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver};
+use crate::rollout::limits::LimitPenalty;
+
+/// Observer that sums D_n (and the limit term) over a rollout and aborts when the tracking
+/// error exceeds the tolerance.
+pub struct KlAccumulator<'a> {
+    terms: &'a CostTerms,
+    scratch: &'a mut [f64],
+    tolerance: f64,
+    limits: Option<&'a LimitPenalty>,
+    /// Running sum of D_n.
+    pub total: f64,
+    /// Running sum of the limit term.
+    pub penalty: f64,
+}
+
+impl StepObserver for KlAccumulator<'_> {
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
+        let c = self.terms.step_cost(n, q, geo, self.scratch);
+        self.total += c;
+        if let Some(l) = self.limits {
+            self.penalty += l.of(q);
+        }
+        c.is_finite()
+    }
+    fn tracking(&mut self, _n: usize, error: f64) -> bool {
+        error <= self.tolerance
+    }
+}
+
+/// Per-thread workspace of a cost evaluation: the IK workspace plus the cost's scratch.
+#[derive(Debug, Clone)]
+pub struct RolloutWorkspace {
+    /// IK scratch.
+    pub ik: IkWorkspace,
+    scratch: Vec<f64>,
+}
+
+/// The objective: an IK problem and its cost terms. `evaluate` is `Theta -> J_KL(Theta)`.
+#[derive(Debug, Clone)]
+pub struct Objective {
+    /// The rollout problem.
+    pub problem: IkProblem,
+    /// The precomputed cost terms.
+    pub terms: CostTerms,
+    /// Tracking tolerance in metres; a rollout beyond it costs +inf (a failed rollout).
+    pub tolerance: f64,
+    /// The joint-limit avoidance term, when `ik.joint_limits = "avoid"`.
+    pub limits: Option<LimitPenalty>,
+}
+
+/// The result of one cost evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation {
+    /// The optimized objective J_KL + limit term, or +inf for a failed rollout.
+    pub cost: f64,
+    /// J_KL alone.
+    pub kl: f64,
+    /// The limit term alone (0 when limits are ignored).
+    pub penalty: f64,
+    /// The rollout's summary.
+    pub rollout: RolloutSummary,
+}
+
+impl Objective {
+    /// A workspace for [`Objective::evaluate`].
+    pub fn workspace(&self) -> RolloutWorkspace {
+        RolloutWorkspace {
+            ik: self.problem.workspace(),
+            scratch: vec![0.0; 3 * self.problem.dof()],
+        }
+    }
+
+    /// The objective J_KL(Theta) (+ the limit term); +inf when the rollout fails (tracking error
+    /// above the tolerance or a non-finite value).
+    pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
+        let mut acc = KlAccumulator {
+            terms: &self.terms,
+            scratch: &mut ws.scratch,
+            tolerance: self.tolerance,
+            limits: self.limits.as_ref(),
+            total: 0.0,
+            penalty: 0.0,
+        };
+        let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
+        let cost = if summary.completed && acc.total.is_finite() {
+            acc.total + acc.penalty
+        } else {
+            f64::INFINITY
+        };
+        Evaluation {
+            cost,
+            kl: acc.total,
+            penalty: acc.penalty,
+            rollout: summary,
+        }
+    }
+}
