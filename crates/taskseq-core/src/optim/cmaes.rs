@@ -10,6 +10,7 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::optim::Weighting;
+use crate::optim::run::{LoopSettings, Updater, run};
 use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream, pi2_weights};
 
 /// Settings shared by the black-box methods.
@@ -27,94 +28,18 @@ pub struct BlackBoxSettings {
     pub seed: u64,
     /// Exploration rollouts per repetition (None: generations x population).
     pub max_evaluations: Option<usize>,
+    /// Stop a repetition after this many generations without a new best (None: never).
+    pub patience: Option<usize>,
 }
 
-/// Bookkeeping shared by the loops: best Theta, history, counters.
-struct Run<'a> {
-    res: OptimResult,
-    progress: &'a (dyn Fn(Progress) + Sync),
-    total: usize,
-    generations: usize,
-}
-
-impl<'a> Run<'a> {
-    fn new(
-        dim: usize,
-        j0: f64,
-        s: &BlackBoxSettings,
-        progress: &'a (dyn Fn(Progress) + Sync),
-    ) -> Run<'a> {
-        Run {
-            res: OptimResult::start(dim, j0),
-            progress,
-            total: s.repetitions * s.generations,
-            generations: s.generations,
+impl BlackBoxSettings {
+    fn looped(&self) -> LoopSettings {
+        LoopSettings {
+            repetitions: self.repetitions,
+            generations: self.generations,
+            max_evaluations: self.max_evaluations,
+            patience: self.patience,
         }
-    }
-
-    /// Logs the noise-free cost `j` of `theta` after `generation`, with `spent` rollouts so far.
-    fn record(
-        &mut self,
-        (rep, generation): (usize, usize),
-        j: f64,
-        theta: &DVector<f64>,
-        hist: &mut Vec<f64>,
-        hist_rollouts: &mut Vec<usize>,
-        spent: usize,
-    ) {
-        hist.push(j);
-        hist_rollouts.push(spent);
-        if j < self.res.best_cost || !self.res.best_cost.is_finite() && j.is_finite() {
-            self.res.best_cost = j;
-            self.res.best_theta = theta.as_slice().to_vec();
-            self.res.best_repetition = rep;
-            self.res.best_update = generation;
-        }
-        (self.progress)(Progress {
-            repetition: rep,
-            update: generation,
-            cost: j,
-            total: self.total,
-            done: (rep * self.generations + generation).min(self.total),
-        });
-    }
-}
-
-impl Run<'_> {
-    /// Evaluates one generation as one batch: the noise-free cost of `center` (logged as the
-    /// result of the previous generation, from generation 1 on) and the candidates
-    /// `center + scale * step`; counts the rollouts and returns the candidates' costs.
-    #[allow(clippy::too_many_arguments)]
-    fn generation(
-        &mut self,
-        eval: &dyn BatchEvaluator,
-        at: (usize, usize),
-        center: &DVector<f64>,
-        steps: &[DVector<f64>],
-        scale: f64,
-        hist: &mut Vec<f64>,
-        hist_rollouts: &mut Vec<usize>,
-        spent: &mut usize,
-    ) -> Vec<f64> {
-        let mut batch: Vec<Vec<f64>> = Vec::with_capacity(steps.len() + 1);
-        if at.1 > 0 {
-            batch.push(center.as_slice().to_vec());
-        }
-        batch.extend(
-            steps
-                .iter()
-                .map(|y| (center + y * scale).as_slice().to_vec()),
-        );
-        let mut all = eval.evaluate(&batch);
-        self.res.evaluations += all.len();
-        if at.1 > 0 {
-            let j = all.remove(0);
-            self.record(at, j, center, hist, hist_rollouts, *spent);
-        }
-        *spent += steps.len();
-        self.res.rollouts += steps.len();
-        self.res.failed_rollouts += all.iter().filter(|c| !c.is_finite()).count();
-        all
     }
 }
 
@@ -154,113 +79,220 @@ fn recombination(
     (ok, mu_eff_gen)
 }
 
+/// CMA-ES's constants for a dimension and population (Hansen's tutorial defaults).
+struct CmaConstants {
+    lambda: usize,
+    mu: usize,
+    w: Vec<f64>,
+    mu_eff: f64,
+    c_sigma: f64,
+    d_sigma: f64,
+    c_c: f64,
+    c_1: f64,
+    c_mu: f64,
+    chi_n: f64,
+}
+
+impl CmaConstants {
+    fn new(dim: usize, population: usize) -> Self {
+        let n = dim as f64;
+        let lambda = population.max(2);
+        let mu = lambda / 2;
+        let raw: Vec<f64> = (0..mu)
+            .map(|i| (mu as f64 + 0.5).ln() - ((i + 1) as f64).ln())
+            .collect();
+        let wsum: f64 = raw.iter().sum();
+        let w: Vec<f64> = raw.iter().map(|v| v / wsum).collect();
+        let mu_eff = 1.0 / w.iter().map(|v| v * v).sum::<f64>();
+        let c_sigma = (mu_eff + 2.0) / (n + mu_eff + 5.0);
+        let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (n + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
+        let c_c = (4.0 + mu_eff / n) / (n + 4.0 + 2.0 * mu_eff / n);
+        let c_1 = 2.0 / ((n + 1.3).powi(2) + mu_eff);
+        let c_mu =
+            (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((n + 2.0).powi(2) + mu_eff));
+        let chi_n = n.sqrt() * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n));
+        CmaConstants {
+            lambda,
+            mu,
+            w,
+            mu_eff,
+            c_sigma,
+            d_sigma,
+            c_c,
+            c_1,
+            c_mu,
+            chi_n,
+        }
+    }
+}
+
+/// The CMA-ES distribution: mean, step size, covariance (as B D), evolution paths.
+struct CmaEs<'k> {
+    k: &'k CmaConstants,
+    seed: u64,
+    mean: DVector<f64>,
+    sigma: f64,
+    c: DMatrix<f64>,
+    b: DMatrix<f64>,
+    dvec: DVector<f64>,
+    p_sigma: DVector<f64>,
+    p_c: DVector<f64>,
+    /// The last generation's steps y_k (candidate = mean + sigma y_k) and its index.
+    ys: Vec<DVector<f64>>,
+    generation: usize,
+}
+
+impl Updater for CmaEs<'_> {
+    fn population(&self) -> usize {
+        self.k.lambda
+    }
+
+    fn center(&self) -> &[f64] {
+        self.mean.as_slice()
+    }
+
+    fn candidates(&mut self, rep: usize, generation: usize) -> Vec<Vec<f64>> {
+        let dim = self.mean.len();
+        self.generation = generation;
+        self.ys = (0..self.k.lambda)
+            .map(|k| {
+                let z = gaussian(self.seed, rep, generation, k, dim);
+                &self.b * z.component_mul(&self.dvec)
+            })
+            .collect();
+        self.ys
+            .iter()
+            .map(|y| (&self.mean + y * self.sigma).as_slice().to_vec())
+            .collect()
+    }
+
+    fn update(&mut self, costs: &[f64]) {
+        let k = self.k;
+        let n = self.mean.len() as f64;
+        let dim = self.mean.len();
+        let mut order: Vec<usize> = (0..k.lambda).collect();
+        order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
+        let (selected, mu_eff_gen) = recombination(&order[..k.mu], costs, &k.w, k.mu_eff);
+        let mut y_w = DVector::zeros(dim);
+        for &(i, wi) in &selected {
+            y_w.axpy(wi, &self.ys[i], 1.0);
+        }
+        self.mean.axpy(self.sigma, &y_w, 1.0);
+        // C^{-1/2} y_w = B D^{-1} B' y_w
+        let inv_sqrt_y = &self.b * (self.b.transpose() * &y_w).component_div(&self.dvec);
+        self.p_sigma = &self.p_sigma * (1.0 - k.c_sigma)
+            + inv_sqrt_y * (k.c_sigma * (2.0 - k.c_sigma) * mu_eff_gen).sqrt();
+        let gen1 = (self.generation + 1) as f64;
+        let h_sigma =
+            if self.p_sigma.norm() / (1.0 - (1.0 - k.c_sigma).powf(2.0 * gen1)).sqrt() / k.chi_n
+                < 1.4 + 2.0 / (n + 1.0)
+            {
+                1.0
+            } else {
+                0.0
+            };
+        self.p_c = &self.p_c * (1.0 - k.c_c)
+            + &y_w * (h_sigma * (k.c_c * (2.0 - k.c_c) * mu_eff_gen).sqrt());
+        let mut rank_mu = DMatrix::zeros(dim, dim);
+        for &(i, wi) in &selected {
+            rank_mu.ger(wi, &self.ys[i], &self.ys[i], 1.0);
+        }
+        self.c = &self.c * (1.0 - k.c_1 - k.c_mu + (1.0 - h_sigma) * k.c_1 * k.c_c * (2.0 - k.c_c))
+            + (&self.p_c * self.p_c.transpose()) * k.c_1
+            + rank_mu * k.c_mu;
+        self.c = (&self.c + self.c.transpose()) * 0.5;
+        self.sigma *= ((k.c_sigma / k.d_sigma) * (self.p_sigma.norm() / k.chi_n - 1.0)).exp();
+        let eig = SymmetricEigen::new(self.c.clone());
+        self.b = eig.eigenvectors;
+        self.dvec = eig.eigenvalues.map(|l| l.max(1e-20).sqrt());
+    }
+
+    fn skip(&mut self) {
+        self.sigma *= 0.5;
+    }
+}
+
 /// (mu/mu_w, lambda)-CMA-ES (Hansen's tutorial defaults; lambda = `population`), started at
-/// Theta = 0 with step size sigma_0 = sqrt(initial_variance). Failed candidates rank last.
+/// Theta = 0 with step size sigma_0 = sqrt(initial_variance). Failed candidates rank last and get
+/// weight 0; a generation where all fail halves sigma.
 pub fn cmaes(
     dim: usize,
     s: &BlackBoxSettings,
     eval: &dyn BatchEvaluator,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> OptimResult {
-    let n = dim as f64;
-    let lambda = s.population.max(2);
-    let mu = lambda / 2;
-    let raw: Vec<f64> = (0..mu)
-        .map(|i| (mu as f64 + 0.5).ln() - ((i + 1) as f64).ln())
-        .collect();
-    let wsum: f64 = raw.iter().sum();
-    let w: Vec<f64> = raw.iter().map(|v| v / wsum).collect();
-    let mu_eff = 1.0 / w.iter().map(|v| v * v).sum::<f64>();
-    let c_sigma = (mu_eff + 2.0) / (n + mu_eff + 5.0);
-    let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (n + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
-    let c_c = (4.0 + mu_eff / n) / (n + 4.0 + 2.0 * mu_eff / n);
-    let c_1 = 2.0 / ((n + 1.3).powi(2) + mu_eff);
-    let c_mu = (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((n + 2.0).powi(2) + mu_eff));
-    let chi_n = n.sqrt() * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n));
+    let k = CmaConstants::new(dim, s.population);
+    let make = |_rep| CmaEs {
+        k: &k,
+        seed: s.seed,
+        mean: DVector::zeros(dim),
+        sigma: s.initial_variance.sqrt(),
+        c: DMatrix::identity(dim, dim),
+        b: DMatrix::identity(dim, dim),
+        dvec: DVector::from_element(dim, 1.0),
+        p_sigma: DVector::zeros(dim),
+        p_c: DVector::zeros(dim),
+        ys: Vec::new(),
+        generation: 0,
+    };
+    run(dim, &s.looped(), make, eval, progress)
+}
 
-    let zero = DVector::zeros(dim);
-    let j0 = eval.evaluate(&[zero.as_slice().to_vec()])[0];
-    let mut run = Run::new(dim, j0, s, progress);
-    for rep in 0..s.repetitions {
-        let mut mean = zero.clone();
-        let mut sigma = s.initial_variance.sqrt();
-        let mut c = DMatrix::<f64>::identity(dim, dim);
-        let mut b = DMatrix::<f64>::identity(dim, dim);
-        let mut dvec = DVector::from_element(dim, 1.0);
-        let mut p_sigma = DVector::zeros(dim);
-        let mut p_c = DVector::zeros(dim);
-        let mut hist = vec![j0];
-        let mut hist_rollouts = vec![0];
-        let mut spent = 0;
-        for generation in 0..s.generations {
-            if s.max_evaluations.is_some_and(|m| spent + lambda > m) {
-                break;
-            }
-            let ys: Vec<DVector<f64>> = (0..lambda)
-                .map(|k| {
-                    let z = gaussian(s.seed, rep, generation, k, dim);
-                    &b * z.component_mul(&dvec)
-                })
-                .collect();
-            let costs = run.generation(
-                eval,
-                (rep, generation),
-                &mean,
-                &ys,
-                sigma,
-                &mut hist,
-                &mut hist_rollouts,
-                &mut spent,
-            );
-            if costs.iter().all(|c| !c.is_finite()) {
-                run.res.skipped_updates += 1;
-                sigma *= 0.5;
-                continue;
-            }
-            let mut order: Vec<usize> = (0..lambda).collect();
-            order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
-            let (selected, mu_eff_gen) = recombination(&order[..mu], &costs, &w, mu_eff);
-            let mut y_w = DVector::zeros(dim);
-            for &(k, wk) in &selected {
-                y_w.axpy(wk, &ys[k], 1.0);
-            }
-            mean.axpy(sigma, &y_w, 1.0);
-            // C^{-1/2} y_w = B D^{-1} B' y_w
-            let inv_sqrt_y = &b * (b.transpose() * &y_w).component_div(&dvec);
-            p_sigma = &p_sigma * (1.0 - c_sigma)
-                + inv_sqrt_y * (c_sigma * (2.0 - c_sigma) * mu_eff_gen).sqrt();
-            let gen1 = (generation + 1) as f64;
-            let h_sigma =
-                if p_sigma.norm() / (1.0 - (1.0 - c_sigma).powf(2.0 * gen1)).sqrt() / chi_n
-                    < 1.4 + 2.0 / (n + 1.0)
-                {
-                    1.0
-                } else {
-                    0.0
-                };
-            p_c = &p_c * (1.0 - c_c) + &y_w * (h_sigma * (c_c * (2.0 - c_c) * mu_eff_gen).sqrt());
-            let mut rank_mu = DMatrix::zeros(dim, dim);
-            for &(k, wk) in &selected {
-                rank_mu.ger(wk, &ys[k], &ys[k], 1.0);
-            }
-            c = &c * (1.0 - c_1 - c_mu + (1.0 - h_sigma) * c_1 * c_c * (2.0 - c_c))
-                + (&p_c * p_c.transpose()) * c_1
-                + rank_mu * c_mu;
-            c = (&c + c.transpose()) * 0.5;
-            sigma *= ((c_sigma / d_sigma) * (p_sigma.norm() / chi_n - 1.0)).exp();
-            let eig = SymmetricEigen::new(c.clone());
-            b = eig.eigenvectors;
-            dvec = eig.eigenvalues.map(|l| l.max(1e-20).sqrt());
-        }
-        let j = eval.evaluate(&[mean.as_slice().to_vec()])[0];
-        run.res.evaluations += 1;
-        let done = hist.len();
-        run.record((rep, done), j, &mean, &mut hist, &mut hist_rollouts, spent);
-        run.res.history.push(hist);
-        run.res.history_rollouts.push(hist_rollouts);
-        run.res.final_thetas.push(mean.as_slice().to_vec());
+/// The PI^BB-CMA distribution: mean and full covariance with its symmetric square root.
+struct Pi2Cma {
+    theta: DVector<f64>,
+    sigma: DMatrix<f64>,
+    chol: DMatrix<f64>,
+    v0: f64,
+    l: usize,
+    seed: u64,
+    eps: Vec<DVector<f64>>,
+}
+
+impl Updater for Pi2Cma {
+    fn population(&self) -> usize {
+        self.l
     }
-    run.res
+
+    fn center(&self) -> &[f64] {
+        self.theta.as_slice()
+    }
+
+    fn candidates(&mut self, rep: usize, generation: usize) -> Vec<Vec<f64>> {
+        let dim = self.theta.len();
+        self.eps = (0..self.l)
+            .map(|k| &self.chol * gaussian(self.seed, rep, generation, k, dim))
+            .collect();
+        self.eps
+            .iter()
+            .map(|y| (&self.theta + y * 1.0).as_slice().to_vec())
+            .collect()
+    }
+
+    fn update(&mut self, costs: &[f64]) {
+        const ETA: f64 = 0.5;
+        let Some(w) = pi2_weights(costs, Weighting::PiBb, 1.0) else {
+            return;
+        };
+        let dim = self.theta.len();
+        let v0 = self.v0;
+        let mut cov = DMatrix::zeros(dim, dim);
+        for (k, e) in self.eps.iter().enumerate() {
+            if w[k] > 0.0 {
+                self.theta.axpy(w[k], e, 1.0);
+                cov.ger(w[k], e, e, 1.0);
+            }
+        }
+        self.sigma = &self.sigma * (1.0 - ETA) + cov * ETA;
+        let eig = SymmetricEigen::new((&self.sigma + self.sigma.transpose()) * 0.5);
+        let clipped = eig.eigenvalues.map(|v| v.clamp(1e-3 * v0, 10.0 * v0));
+        self.sigma =
+            &eig.eigenvectors * DMatrix::from_diagonal(&clipped) * eig.eigenvectors.transpose();
+        // A symmetric square root serves as the sampling factor (Sigma = R R').
+        self.chol = &eig.eigenvectors
+            * DMatrix::from_diagonal(&clipped.map(f64::sqrt))
+            * eig.eigenvectors.transpose();
+    }
 }
 
 /// PI^BB with covariance adaptation, in the manner of dmpbbo's `UpdaterCovarAdaptation`:
@@ -274,66 +306,17 @@ pub fn pi2_cma(
     eval: &dyn BatchEvaluator,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> OptimResult {
-    const ETA: f64 = 0.5;
     let v0 = s.initial_variance;
-    let zero = DVector::zeros(dim);
-    let j0 = eval.evaluate(&[zero.as_slice().to_vec()])[0];
-    let mut run = Run::new(dim, j0, s, progress);
-    let l = s.population.max(1);
-    for rep in 0..s.repetitions {
-        let mut theta = zero.clone();
-        let mut sigma = DMatrix::<f64>::identity(dim, dim) * v0;
-        let mut chol = DMatrix::<f64>::identity(dim, dim) * v0.sqrt();
-        let mut hist = vec![j0];
-        let mut hist_rollouts = vec![0];
-        let mut spent = 0;
-        for generation in 0..s.generations {
-            if s.max_evaluations.is_some_and(|m| spent + l > m) {
-                break;
-            }
-            let eps: Vec<DVector<f64>> = (0..l)
-                .map(|k| &chol * gaussian(s.seed, rep, generation, k, dim))
-                .collect();
-            let costs = run.generation(
-                eval,
-                (rep, generation),
-                &theta,
-                &eps,
-                1.0,
-                &mut hist,
-                &mut hist_rollouts,
-                &mut spent,
-            );
-            let Some(w) = pi2_weights(&costs, Weighting::PiBb, 1.0) else {
-                run.res.skipped_updates += 1;
-                continue;
-            };
-            let mut cov = DMatrix::zeros(dim, dim);
-            for (k, e) in eps.iter().enumerate() {
-                if w[k] > 0.0 {
-                    theta.axpy(w[k], e, 1.0);
-                    cov.ger(w[k], e, e, 1.0);
-                }
-            }
-            sigma = &sigma * (1.0 - ETA) + cov * ETA;
-            let eig = SymmetricEigen::new((&sigma + sigma.transpose()) * 0.5);
-            let clipped = eig.eigenvalues.map(|v| v.clamp(1e-3 * v0, 10.0 * v0));
-            sigma =
-                &eig.eigenvectors * DMatrix::from_diagonal(&clipped) * eig.eigenvectors.transpose();
-            // A symmetric square root serves as the sampling factor (Sigma = R R').
-            chol = &eig.eigenvectors
-                * DMatrix::from_diagonal(&clipped.map(f64::sqrt))
-                * eig.eigenvectors.transpose();
-        }
-        let j = eval.evaluate(&[theta.as_slice().to_vec()])[0];
-        run.res.evaluations += 1;
-        let done = hist.len();
-        run.record((rep, done), j, &theta, &mut hist, &mut hist_rollouts, spent);
-        run.res.history.push(hist);
-        run.res.history_rollouts.push(hist_rollouts);
-        run.res.final_thetas.push(theta.as_slice().to_vec());
-    }
-    run.res
+    let make = |_rep| Pi2Cma {
+        theta: DVector::zeros(dim),
+        sigma: DMatrix::<f64>::identity(dim, dim) * v0,
+        chol: DMatrix::<f64>::identity(dim, dim) * v0.sqrt(),
+        v0,
+        l: s.population.max(1),
+        seed: s.seed,
+        eps: Vec::new(),
+    };
+    run(dim, &s.looped(), make, eval, progress)
 }
 
 #[cfg(test)]
@@ -348,6 +331,7 @@ mod tests {
             initial_variance: 0.25,
             seed,
             max_evaluations: None,
+            patience: None,
         }
     }
 
@@ -407,6 +391,7 @@ mod tests {
                 initial_variance: 0.25,
                 seed,
                 max_evaluations: None,
+                patience: None,
             };
             let r = cmaes(3, &s, &f, &|_| {});
             assert!(r.failed_rollouts > 0, "the test must exercise failures");
@@ -435,6 +420,7 @@ mod tests {
             initial_variance: 0.1,
             seed: 3,
             max_evaluations: None,
+            patience: None,
         };
         assert_eq!(cmaes(5, &s, &p1, &|_| {}), cmaes(5, &s, &p2, &|_| {}));
         assert_eq!(pi2_cma(5, &s, &p1, &|_| {}), pi2_cma(5, &s, &p2, &|_| {}));

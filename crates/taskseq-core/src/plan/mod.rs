@@ -22,9 +22,9 @@ use crate::error::{Error, Result};
 use crate::math::inverse_sym3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
-use crate::optim::cmaes::{BlackBoxSettings, cmaes, pi2_cma};
-use crate::optim::lbfgs::{LbfgsSettings, lbfgs};
-use crate::optim::{Pi2Settings, Progress, RolloutPool, pi2};
+use crate::optim::cmaes::{cmaes, pi2_cma};
+use crate::optim::lbfgs::lbfgs;
+use crate::optim::{Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig, TaskConfig};
 use crate::robot::{Chain, ChainOptions};
 use crate::rollout::cost::{CostTerms, JointReferences};
@@ -670,26 +670,8 @@ pub fn optimize(
     // 4. PI^2 on the rollout pool.
     let seed = options.seed.unwrap_or(cfg.optimizer.seed);
     let o = &cfg.optimizer;
-    let settings = Pi2Settings {
-        updates: o.updates,
-        rollouts: o.rollouts,
-        repetitions: o.repetitions,
-        temperature: o.temperature,
-        noise_variance: o.noise_variance,
-        weighting: o.weighting,
-        covariance_decay: o.covariance_decay,
-        seed,
-        patience: o.patience,
-        max_evaluations: o.max_evaluations,
-    };
-    let black_box = BlackBoxSettings {
-        generations: o.updates,
-        population: o.rollouts,
-        repetitions: o.repetitions,
-        initial_variance: o.noise_variance,
-        seed,
-        max_evaluations: o.max_evaluations,
-    };
+    let settings = o.pi2_settings(seed);
+    let black_box = o.black_box_settings(seed);
     let pool = RolloutPool::new(
         options.threads,
         || objective.workspace(),
@@ -707,14 +689,7 @@ pub fn optimize(
         OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
         OptimizerMethod::Auto => unreachable!("choose_method resolves auto"),
         OptimizerMethod::Lbfgs => {
-            let ls = LbfgsSettings {
-                max_evaluations: o.max_evaluations.unwrap_or(o.updates * o.rollouts),
-                initial_step: (o.noise_variance * dim as f64).sqrt(),
-                memory: 10,
-                starts: o.repetitions,
-                start_std: o.noise_variance.sqrt(),
-                seed,
-            };
+            let ls = o.lbfgs_settings(seed, dim);
             lbfgs(
                 dim,
                 &ls,

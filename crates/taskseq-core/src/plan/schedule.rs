@@ -13,7 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::mixture::gmm::InitMethod;
-use crate::optim::Weighting;
+use crate::optim::cmaes::BlackBoxSettings;
+use crate::optim::lbfgs::LbfgsSettings;
+use crate::optim::{Pi2Settings, Weighting};
 use crate::rollout::cost::Regularization;
 use crate::rollout::ik::IkMode;
 use crate::rollout::limits::JointLimits;
@@ -297,6 +299,52 @@ impl Default for OptimizerConfig {
             seed: 0,
             patience: None,
             max_evaluations: None,
+        }
+    }
+}
+
+impl OptimizerConfig {
+    /// PI²'s settings, with the noise seed of the run.
+    pub fn pi2_settings(&self, seed: u64) -> Pi2Settings {
+        Pi2Settings {
+            updates: self.updates,
+            rollouts: self.rollouts,
+            repetitions: self.repetitions,
+            temperature: self.temperature,
+            noise_variance: self.noise_variance,
+            weighting: self.weighting,
+            covariance_decay: self.covariance_decay,
+            seed,
+            patience: self.patience,
+            max_evaluations: self.max_evaluations,
+        }
+    }
+
+    /// The settings of CMA-ES and PI^BB-CMA: `updates` generations of `rollouts` candidates,
+    /// initial variance `noise_variance`.
+    pub fn black_box_settings(&self, seed: u64) -> BlackBoxSettings {
+        BlackBoxSettings {
+            generations: self.updates,
+            population: self.rollouts,
+            repetitions: self.repetitions,
+            initial_variance: self.noise_variance,
+            seed,
+            max_evaluations: self.max_evaluations,
+            patience: self.patience,
+        }
+    }
+
+    /// L-BFGS's settings for `dim` parameters (docs/METHOD.md 6.3, 6.5): budget per start
+    /// `max_evaluations` (default `updates x rollouts`), first step `sqrt(noise_variance dim)`,
+    /// `repetitions` starts spread by `sqrt(noise_variance)`.
+    pub fn lbfgs_settings(&self, seed: u64, dim: usize) -> LbfgsSettings {
+        LbfgsSettings {
+            max_evaluations: self.max_evaluations.unwrap_or(self.updates * self.rollouts),
+            initial_step: (self.noise_variance * dim as f64).sqrt(),
+            memory: 10,
+            starts: self.repetitions,
+            start_std: self.noise_variance.sqrt(),
+            seed,
         }
     }
 }

@@ -1,0 +1,133 @@
+//! Evaluating many parameter vectors at once: the [`BatchEvaluator`] the optimizers call, the
+//! [`RolloutPool`] of worker threads with one workspace each that the planner provides, and the
+//! [`ParallelJobs`] runner for independent jobs such as multi-start descents.
+
+use std::sync::Mutex;
+
+use crate::error::{Error, Result};
+
+/// Evaluates a batch of parameter vectors; returns one cost per vector, in order.
+pub trait BatchEvaluator: Sync {
+    /// Costs of `thetas`, in the same order.
+    fn evaluate(&self, thetas: &[Vec<f64>]) -> Vec<f64>;
+}
+
+impl<F: Fn(&[Vec<f64>]) -> Vec<f64> + Sync> BatchEvaluator for F {
+    fn evaluate(&self, thetas: &[Vec<f64>]) -> Vec<f64> {
+        self(thetas)
+    }
+}
+
+/// A pool of worker threads, each owning a workspace `W`, that evaluates `f(theta, &mut W)` for a
+/// batch of thetas in parallel.
+pub struct RolloutPool<W, F> {
+    pool: rayon::ThreadPool,
+    workspaces: Vec<Mutex<W>>,
+    f: F,
+}
+
+impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
+    /// A pool of `threads` workers (0: all cores), each with a workspace from `make`.
+    pub fn new(threads: usize, make: impl Fn() -> W, f: F) -> Result<Self> {
+        let threads = if threads == 0 {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        } else {
+            threads
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("taskseq-rollout-{i}"))
+            .build()
+            .map_err(|e| Error::Runtime(format!("cannot start {threads} rollout threads: {e}")))?;
+        let workspaces = (0..threads).map(|_| Mutex::new(make())).collect();
+        Ok(RolloutPool {
+            pool,
+            workspaces,
+            f,
+        })
+    }
+
+    /// Number of worker threads.
+    pub fn threads(&self) -> usize {
+        self.workspaces.len()
+    }
+}
+
+/// Runs independent jobs `f(0), ..., f(n - 1)` concurrently (e.g. the starts of a multi-start
+/// optimizer). An implementation may run them in any order on any threads; callers write each
+/// job's result into its own slot, so results never depend on the order.
+pub trait ParallelJobs: Sync {
+    /// Runs `f(i)` for every i in `0..n` and returns when all are done.
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync));
+}
+
+/// One job after the other on the calling thread.
+pub struct Sequential;
+
+impl ParallelJobs for Sequential {
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        (0..n).for_each(f);
+    }
+}
+
+impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> ParallelJobs for RolloutPool<W, F> {
+    fn run_jobs(&self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        use rayon::prelude::*;
+        self.pool
+            .install(|| (0..n).into_par_iter().with_max_len(1).for_each(f));
+    }
+}
+
+impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> BatchEvaluator for RolloutPool<W, F> {
+    fn evaluate(&self, thetas: &[Vec<f64>]) -> Vec<f64> {
+        use rayon::prelude::*;
+        self.pool.install(|| {
+            thetas
+                .par_iter()
+                .with_max_len(1)
+                .map(|theta| {
+                    let i = rayon::current_thread_index().unwrap_or(0) % self.workspaces.len();
+                    let mut ws = self.workspaces[i].lock().unwrap_or_else(|p| p.into_inner());
+                    (self.f)(theta, &mut ws)
+                })
+                .collect()
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::Weighting;
+    use crate::optim::pi2::{Pi2Settings, pi2};
+
+    #[test]
+    fn pool_results_do_not_depend_on_the_thread_count() {
+        let f = |t: &[f64], ws: &mut Vec<f64>| {
+            ws.clear();
+            ws.extend_from_slice(t);
+            ws.iter().map(|v| v.sin()).sum::<f64>()
+        };
+        let thetas: Vec<Vec<f64>> = (0..17).map(|i| vec![i as f64 * 0.1, 1.0]).collect();
+        let p1 = RolloutPool::new(1, Vec::new, f).unwrap();
+        let p3 = RolloutPool::new(3, Vec::new, f).unwrap();
+        assert_eq!(p1.evaluate(&thetas), p3.evaluate(&thetas));
+        let s = Pi2Settings {
+            updates: 5,
+            rollouts: 4,
+            repetitions: 2,
+            temperature: 0.3,
+            noise_variance: 0.1,
+            weighting: Weighting::Paper,
+            covariance_decay: 0.9,
+            seed: 9,
+            patience: None,
+            max_evaluations: None,
+        };
+        let a = pi2(2, &s, &p1, &|_| {});
+        let b = pi2(2, &s, &p3, &|_| {});
+        assert_eq!(a, b);
+    }
+}

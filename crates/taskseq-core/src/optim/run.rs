@@ -1,0 +1,160 @@
+//! The one loop every sampling optimizer runs (dmpbbo's `run_optimization` with its updaters).
+//!
+//! An [`Updater`] owns a search distribution: it proposes a generation of candidates and updates
+//! itself from their costs. [`run`] owns everything else, the same way for PI², PI^BB-CMA and
+//! CMA-ES: repetitions restarting from Theta = 0, the per-repetition budget of exploration
+//! rollouts, patience, the noise-free cost history of the distribution's mean (evaluated in the
+//! same batch as the next generation), the best-so-far, counters, and the failure rule: a failed
+//! candidate (non-finite cost) is counted, and a generation in which every candidate failed is
+//! skipped ([`Updater::skip`]) instead of updating from nothing.
+
+use crate::optim::{BatchEvaluator, OptimResult, Progress};
+
+/// A search distribution over parameter vectors, updated from the costs of its samples.
+pub trait Updater {
+    /// Candidates per generation (what the budget counts).
+    fn population(&self) -> usize;
+    /// The distribution's mean, whose noise-free cost the history records.
+    fn center(&self) -> &[f64];
+    /// The candidates of `generation` in repetition `rep`, in candidate order. Their noise must
+    /// come from streams keyed by (seed, rep, generation, candidate) so that results do not depend
+    /// on the evaluation order.
+    fn candidates(&mut self, rep: usize, generation: usize) -> Vec<Vec<f64>>;
+    /// Updates the distribution from the costs of the last candidates (at least one is finite;
+    /// failed ones are `+inf` and must get weight 0).
+    fn update(&mut self, costs: &[f64]);
+    /// Called instead of [`Updater::update`] when every candidate of a generation failed.
+    fn skip(&mut self) {}
+}
+
+/// What the loop needs to know, whatever the updater.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopSettings {
+    /// Independent repetitions, each from a fresh updater.
+    pub repetitions: usize,
+    /// Generations (updates) per repetition.
+    pub generations: usize,
+    /// Exploration rollouts per repetition: a generation that would exceed it is not started.
+    pub max_evaluations: Option<usize>,
+    /// Stop a repetition after this many recorded costs without a new best of the repetition.
+    pub patience: Option<usize>,
+}
+
+/// Runs `s.repetitions` repetitions of `make(rep)`'s updater on `eval` (see the module docs).
+pub fn run<U: Updater>(
+    dim: usize,
+    s: &LoopSettings,
+    mut make: impl FnMut(usize) -> U,
+    eval: &dyn BatchEvaluator,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> OptimResult {
+    let theta0 = vec![0.0; dim];
+    let j0 = eval.evaluate(std::slice::from_ref(&theta0))[0];
+    let mut res = OptimResult::start(dim, j0);
+    let total = s.repetitions * s.generations;
+    for rep in 0..s.repetitions {
+        let mut u = make(rep);
+        let mut log = RepetitionLog {
+            rep,
+            generations: s.generations,
+            hist: vec![j0],
+            hist_rollouts: vec![0],
+            rep_best: j0,
+            since_best: 0,
+        };
+        let mut spent = 0usize;
+        let mut stopped = false;
+        for generation in 0..s.generations {
+            if s.max_evaluations
+                .is_some_and(|b| spent + u.population() > b)
+            {
+                break;
+            }
+            let candidates = u.candidates(rep, generation);
+            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(candidates.len() + 1);
+            if generation > 0 {
+                batch.push(u.center().to_vec());
+            }
+            batch.extend(candidates);
+            let all = eval.evaluate(&batch);
+            res.evaluations += all.len();
+            let costs = if generation > 0 {
+                let at = (generation, spent, total);
+                if log.record(&mut res, all[0], u.center(), at, s.patience, progress) {
+                    stopped = true;
+                    break;
+                }
+                &all[1..]
+            } else {
+                &all[..]
+            };
+            res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+            spent += costs.len();
+            res.rollouts += costs.len();
+            if costs.iter().any(|c| c.is_finite()) {
+                u.update(costs);
+            } else {
+                res.skipped_updates += 1;
+                u.skip();
+            }
+        }
+        if !stopped {
+            let j = eval.evaluate(&[u.center().to_vec()])[0];
+            res.evaluations += 1;
+            let at = (log.hist.len(), spent, total);
+            log.record(&mut res, j, u.center(), at, s.patience, progress);
+        }
+        res.history.push(log.hist);
+        res.history_rollouts.push(log.hist_rollouts);
+        res.final_thetas.push(u.center().to_vec());
+    }
+    res
+}
+
+/// The history of one repetition and its patience counter.
+struct RepetitionLog {
+    rep: usize,
+    generations: usize,
+    hist: Vec<f64>,
+    hist_rollouts: Vec<usize>,
+    rep_best: f64,
+    since_best: usize,
+}
+
+impl RepetitionLog {
+    /// Records the noise-free cost `j` of `theta` as the result of update `at.0` (with `at.1`
+    /// rollouts spent; `at.2` the total for progress), updates the best-so-far and reports
+    /// progress. Returns true when patience says stop.
+    fn record(
+        &mut self,
+        res: &mut OptimResult,
+        j: f64,
+        theta: &[f64],
+        (update, spent, total): (usize, usize, usize),
+        patience: Option<usize>,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> bool {
+        self.hist.push(j);
+        self.hist_rollouts.push(spent);
+        if j < res.best_cost || !res.best_cost.is_finite() && j.is_finite() {
+            res.best_cost = j;
+            res.best_theta = theta.to_vec();
+            res.best_repetition = self.rep;
+            res.best_update = update;
+        }
+        progress(Progress {
+            repetition: self.rep,
+            update,
+            cost: j,
+            total,
+            done: (self.rep * self.generations + update).min(total),
+        });
+        if j < self.rep_best {
+            self.rep_best = j;
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+        }
+        patience.is_some_and(|p| self.since_best >= p)
+    }
+}
