@@ -13,7 +13,7 @@ use crate::error::{Error, Result, check_finite};
 use crate::math::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
 use crate::math::log_sum_exp;
 use crate::mixture::gmm::{Gmm, validate_params};
-use crate::simd::{Isa, LANES, Simd, V, dispatch};
+use crate::simd::{Isa, Kernel, LANES, Simd, V};
 
 /// The conditional mixture at one query point: weights w_h, means m_h and covariances C_h.
 #[derive(Debug, Clone, PartialEq)]
@@ -334,8 +334,21 @@ impl Regressor {
             cov,
         };
         let job = &mut job;
-        dispatch!(isa, (), |job: &mut Job| predict_body);
+        isa.run(Predict { job });
         Ok(())
+    }
+}
+
+/// [`predict_body`] as a [`Kernel`] for [`Isa::run`].
+struct Predict<'j, 'a> {
+    job: &'j mut Job<'a>,
+}
+
+impl Kernel for Predict<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<S: Simd>(self) {
+        predict_body::<S>(self.job)
     }
 }
 

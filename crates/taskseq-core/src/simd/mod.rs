@@ -1,7 +1,7 @@
 //! Eight-lane f64 building blocks for the hot loops of EM and GMR.
 //!
 //! The kernels are written once, generic over a [`Simd`] register type, `#[inline(always)]`, and
-//! compiled three times by [`dispatch!`]: AVX-512 (one zmm register per eight lanes), AVX2+FMA (two
+//! compiled three times through [`Isa::run`] and the [`Kernel`] trait: AVX-512 (one zmm register per eight lanes), AVX2+FMA (two
 //! ymm registers) and a portable build (plain arrays, no fused multiply-add), chosen at run time
 //! ([`Isa::detect`]). Eight lanes on every instruction set keep the summation order the same
 //! everywhere; only the fused multiply-add (one rounding instead of two) differs between builds.
@@ -33,9 +33,9 @@ impl V {
     }
 }
 
-/// Which compiled version of a kernel runs on this CPU.
+/// The instruction sets a kernel is compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Isa {
+enum Level {
     /// x86-64 with AVX-512F (and FMA).
     #[cfg(target_arch = "x86_64")]
     Avx512,
@@ -46,29 +46,71 @@ pub(crate) enum Isa {
     Baseline,
 }
 
+/// Which compiled version of a kernel runs on this CPU, as a capability token (pulp's `Arch`):
+/// its field is private to this module, and the only constructors, [`Isa::detect`] and
+/// [`Isa::all_available`], check the CPU first. Holding an `Isa` therefore proves that the
+/// instruction set it names is available, which is what makes [`Isa::run`]'s calls into
+/// `#[target_feature]` code sound; the AVX register types are private to this module, so no kernel
+/// can be run with them any other way.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Isa(Level);
+
+impl std::fmt::Debug for Isa {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.0)
+    }
+}
+
+/// A kernel written once over the register type `S` (pulp's `WithSimd`); [`Isa::run`] compiles
+/// and calls it for the instruction set of the token. `run` and everything it calls on `S` must be
+/// `#[inline(always)]` so that it is compiled inside the `#[target_feature]` wrapper.
+pub(crate) trait Kernel {
+    /// What the kernel returns.
+    type Output;
+    /// The kernel body for register type `S`.
+    fn run<S: Simd>(self) -> Self::Output;
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn run_avx512<K: Kernel>(k: K) -> K::Output {
+    k.run::<Avx512>()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn run_avx2<K: Kernel>(k: K) -> K::Output {
+    k.run::<Avx2>()
+}
+
 /// Environment variable that caps the instruction set the kernels use: `avx512`, `avx2` or
 /// `portable` (for benchmarking a build against another, or ruling a SIMD path out when
 /// debugging). A set the CPU lacks is never used; an unknown value is ignored.
 pub const SIMD_ENV: &str = "TASKSEQ_SIMD";
 
 impl Isa {
-    /// Every version this CPU runs, best first.
+    /// Every version this CPU runs, best first (the tests run every kernel on each).
+    #[cfg(test)]
     pub(crate) fn all_available() -> Vec<Isa> {
+        Isa::available_levels().into_iter().map(Isa).collect()
+    }
+
+    fn available_levels() -> Vec<Level> {
         let mut v = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f")
                 && std::arch::is_x86_feature_detected!("fma")
             {
-                v.push(Isa::Avx512);
+                v.push(Level::Avx512);
             }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
-                v.push(Isa::Avx2);
+                v.push(Level::Avx2);
             }
         }
-        v.push(Isa::Baseline);
+        v.push(Level::Baseline);
         v
     }
 
@@ -76,24 +118,38 @@ impl Isa {
     pub(crate) fn detect() -> Isa {
         static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
         *CHOSEN.get_or_init(|| {
-            Isa::choose(
-                &Isa::all_available(),
+            Isa(Isa::choose(
+                &Isa::available_levels(),
                 std::env::var(SIMD_ENV).ok().as_deref(),
-            )
+            ))
         })
     }
 
     /// The first of `available` (best first, never empty), or the one `cap` names if available.
-    fn choose(available: &[Isa], cap: Option<&str>) -> Isa {
+    fn choose(available: &[Level], cap: Option<&str>) -> Level {
         let wanted = match cap {
             #[cfg(target_arch = "x86_64")]
-            Some("avx2") => Some(Isa::Avx2),
-            Some("portable") => Some(Isa::Baseline),
+            Some("avx2") => Some(Level::Avx2),
+            Some("portable") => Some(Level::Baseline),
             _ => None,
         };
         match wanted {
             Some(w) if available.contains(&w) => w,
             _ => available[0],
+        }
+    }
+
+    /// Runs `kernel` compiled for this token's instruction set.
+    pub(crate) fn run<K: Kernel>(self, kernel: K) -> K::Output {
+        match self.0 {
+            // SAFETY: an `Isa` holding this level exists only if `available_levels` found the
+            // CPU features the wrapper enables (see the type's docs).
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { run_avx512(kernel) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { run_avx2(kernel) },
+            Level::Baseline => kernel.run::<Scalar>(),
         }
     }
 }
@@ -154,8 +210,8 @@ pub(crate) fn exp_nonpos<const FMA: bool>(x: f64) -> f64 {
 }
 
 /// One 8-lane register type and its operations, per instruction set. The kernels are generic over
-/// it and `#[inline(always)]`, so each is compiled into the `#[target_feature]` wrapper of
-/// [`dispatch!`] with that set's registers. Methods are only called from such wrappers.
+/// it and `#[inline(always)]`, so each is compiled into the `#[target_feature]` wrapper that
+/// [`Isa::run`] calls with that set's registers. Methods are only called from such wrappers.
 pub(crate) trait Simd: Copy {
     /// Eight doubles in registers.
     type R: Copy;
@@ -242,12 +298,13 @@ impl Simd for Scalar {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) use x86::{Avx2, Avx512};
+use x86::{Avx2, Avx512};
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    // The intrinsics are `unsafe` outside a `#[target_feature]` function; these methods are only
-    // inlined into the wrappers of `dispatch!`, which run after `Isa::detect` checked the CPU.
+    // The intrinsics are `unsafe` outside a `#[target_feature]` function. These types are private
+    // to `simd`; their methods are only inlined into `run_avx512` / `run_avx2`, which only
+    // `Isa::run` calls, with a token that proves the CPU check (see `Isa`).
     #![allow(unsafe_op_in_unsafe_fn)]
     use super::{EXP_CUTOFF, LN2_HI, LN2_LO, ROUND_MAGIC, Simd, V};
     use std::arch::x86_64::*;
@@ -257,7 +314,7 @@ mod x86 {
 
     /// AVX-512F: one zmm register.
     #[derive(Clone, Copy)]
-    pub(crate) struct Avx512;
+    pub(super) struct Avx512;
 
     impl Simd for Avx512 {
         type R = __m512d;
@@ -340,7 +397,7 @@ mod x86 {
 
     /// AVX2 + FMA: two ymm registers.
     #[derive(Clone, Copy)]
-    pub(crate) struct Avx2;
+    pub(super) struct Avx2;
 
     /// Applies a two-operand ymm operation to both halves.
     macro_rules! both {
@@ -462,36 +519,6 @@ mod x86 {
     }
 }
 
-/// Runs `$body::<.., S>` with S the detected instruction set's [`Simd`]: the generic,
-/// `#[inline(always)]` kernel is compiled into one `#[target_feature]` wrapper per set.
-macro_rules! dispatch {
-    ($isa:expr, $ret:ty, |$($arg:ident : $ty:ty),*| $body:ident $(:: <$($gen:ident),*>)?) => {{
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        fn avx512($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::simd::Avx512>($($arg),*)
-        }
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::simd::Avx2>($($arg),*)
-        }
-        fn baseline($($arg: $ty),*) -> $ret {
-            $body::<$($($gen,)*)? $crate::simd::Scalar>($($arg),*)
-        }
-        match $isa {
-            // SAFETY: `Isa::detect` returned this variant only after checking the CPU features.
-            #[cfg(target_arch = "x86_64")]
-            $crate::simd::Isa::Avx512 => unsafe { avx512($($arg),*) },
-            // SAFETY: as above.
-            #[cfg(target_arch = "x86_64")]
-            $crate::simd::Isa::Avx2 => unsafe { avx2($($arg),*) },
-            $crate::simd::Isa::Baseline => baseline($($arg),*),
-        }
-    }};
-}
-pub(crate) use dispatch;
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -519,6 +546,17 @@ mod tests {
     }
 
     /// The explicit-SIMD `exp_nonpos` and lane tests of every build this CPU runs.
+    struct ExpWorst<'a>(&'a [V]);
+
+    impl Kernel for ExpWorst<'_> {
+        type Output = f64;
+        #[inline(always)]
+        fn run<S: Simd>(self) -> f64 {
+            simd_exp_worst::<S>(self.0)
+        }
+    }
+
+    #[inline(always)]
     fn simd_exp_worst<S: Simd>(xs: &[V]) -> f64 {
         let mut worst = 0.0f64;
         for x in xs {
@@ -554,29 +592,32 @@ mod tests {
         xs.push(V([0.0, -0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -3.0]));
         for isa in Isa::all_available() {
             let xs = xs.as_slice();
-            let worst = dispatch!(isa, f64, |xs: &[V]| simd_exp_worst);
+            let worst = isa.run(ExpWorst(xs));
             assert!(worst < 4.5e-16, "{isa:?}: worst relative error {worst:e}");
         }
     }
 
     #[test]
     fn the_environment_caps_the_instruction_set_but_never_beyond_the_cpu() {
-        assert_eq!(Isa::choose(&[Isa::Baseline], None), Isa::Baseline);
-        assert_eq!(Isa::choose(&[Isa::Baseline], Some("avx2")), Isa::Baseline);
+        assert_eq!(Isa::choose(&[Level::Baseline], None), Level::Baseline);
         assert_eq!(
-            Isa::choose(&[Isa::Baseline], Some("nonsense")),
-            Isa::Baseline
+            Isa::choose(&[Level::Baseline], Some("avx2")),
+            Level::Baseline
+        );
+        assert_eq!(
+            Isa::choose(&[Level::Baseline], Some("nonsense")),
+            Level::Baseline
         );
         #[cfg(target_arch = "x86_64")]
         {
-            let all = [Isa::Avx512, Isa::Avx2, Isa::Baseline];
-            assert_eq!(Isa::choose(&all, None), Isa::Avx512);
-            assert_eq!(Isa::choose(&all, Some("avx512")), Isa::Avx512);
-            assert_eq!(Isa::choose(&all, Some("avx2")), Isa::Avx2);
-            assert_eq!(Isa::choose(&all, Some("portable")), Isa::Baseline);
+            let all = [Level::Avx512, Level::Avx2, Level::Baseline];
+            assert_eq!(Isa::choose(&all, None), Level::Avx512);
+            assert_eq!(Isa::choose(&all, Some("avx512")), Level::Avx512);
+            assert_eq!(Isa::choose(&all, Some("avx2")), Level::Avx2);
+            assert_eq!(Isa::choose(&all, Some("portable")), Level::Baseline);
             assert_eq!(
-                Isa::choose(&[Isa::Avx2, Isa::Baseline], Some("avx512")),
-                Isa::Avx2
+                Isa::choose(&[Level::Avx2, Level::Baseline], Some("avx512")),
+                Level::Avx2
             );
         }
     }

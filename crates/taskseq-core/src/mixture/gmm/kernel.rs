@@ -27,7 +27,7 @@ use nalgebra::DMatrix;
 
 use seq_macro::seq;
 
-use crate::simd::{Isa, LANES, Simd, V, dispatch};
+use crate::simd::{Isa, Kernel, LANES, Simd, V};
 
 /// Expands `$e` with `$D` bound to the runtime dimension `$d` as a const, for 1..=MAX_DIM.
 macro_rules! with_dim {
@@ -197,7 +197,7 @@ impl EmKernel {
             dev: &mut self.dev,
         };
         let job = &mut job;
-        let total = with_dim!(d, D => dispatch!(isa, f64, |job: &mut Job| pass_body::<D>));
+        let total = with_dim!(d, D => isa.run(Pass::<D> { job }));
         // Lane sums, in the kernel's fixed order.
         let f = 1 + d + t;
         out.nk.resize(h, 0.0);
@@ -276,6 +276,22 @@ seq!(D in 1..=16 {
         }
     }
 });
+
+/// [`pass_body`] as a [`Kernel`] for [`Isa::run`].
+struct Pass<'j, 'a, const D: usize> {
+    job: &'j mut Job<'a>,
+}
+
+impl<const D: usize> Kernel for Pass<'_, '_, D>
+where
+    Dim<D>: Triangles<D>,
+{
+    type Output = f64;
+    #[inline(always)]
+    fn run<S: Simd>(self) -> f64 {
+        pass_body::<D, S>(self.job)
+    }
+}
 
 /// The pass, for one D and one instruction set (see the module docs).
 ///
