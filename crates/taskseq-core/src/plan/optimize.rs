@@ -1,0 +1,294 @@
+//! The optimization and the plan it returns (docs/METHOD.md 3.7, 6): check that plain IK tracks,
+//! resolve the method, run it on the rollout pool, and build the [`PlanResult`] of the best Theta.
+
+use nalgebra::Vector3;
+
+use crate::error::{Error, Result};
+use crate::optim::cmaes::{cmaes, pi2_cma};
+use crate::optim::lbfgs::lbfgs;
+use crate::optim::{Progress, RolloutPool, pi2};
+use crate::plan::schedule::{OptimizerMethod, PlanConfig};
+use crate::plan::{LimitViolations, PlanOptions, PlanResult, Prepared, StartReport, Timings};
+use crate::rollout::ik::TrajectoryRecorder;
+use crate::rollout::objective::Objective;
+
+/// Optimizes Theta on the prepared objective and builds the [`PlanResult`].
+pub fn optimize(
+    prep: Prepared,
+    options: &PlanOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PlanResult> {
+    let Prepared {
+        config,
+        chain,
+        urdf_text,
+        times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        blend_jump_max,
+        objective,
+        mut warnings,
+        start,
+        t_load,
+        t_model,
+    } = prep;
+    let cfg = &config;
+    let d = chain.dof();
+
+    // 3. Plain IK must track, or nothing can.
+    let mut ws = objective.workspace();
+    let zero = vec![0.0; objective.problem.n_params()];
+    let mut rec_ik = TrajectoryRecorder::new(&objective.problem);
+    let ik_summary = objective.problem.rollout(&zero, &mut ws.ik, &mut rec_ik);
+    if !ik_summary.completed || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance) {
+        let (n_worst, e_worst) = rec_ik
+            .tracking
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
+        return Err(Error::Runtime(format!(
+            "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+            e_worst, times[n_worst], cfg.ik.tracking_tolerance
+        )));
+    }
+
+    // 4. PI^2 on the rollout pool.
+    let seed = options.seed.unwrap_or(cfg.optimizer.seed);
+    let o = &cfg.optimizer;
+    let settings = o.pi2_settings(seed);
+    let black_box = o.black_box_settings(seed);
+    let pool = RolloutPool::new(
+        options.threads,
+        || objective.workspace(),
+        |theta: &[f64], ws: &mut crate::rollout::objective::RolloutWorkspace| {
+            objective.evaluate(theta, ws).cost
+        },
+    )?;
+    let threads = pool.threads();
+    let dim = objective.problem.n_params();
+    let choice = choose_method(cfg, &objective, &rec_ik, &times)?;
+    warnings.extend(choice.warning.iter().cloned());
+    let res = match choice.method {
+        OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
+        OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
+        OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
+        OptimizerMethod::Auto => unreachable!("choose_method resolves auto"),
+        OptimizerMethod::Lbfgs => {
+            let ls = o.lbfgs_settings(seed, dim);
+            lbfgs(
+                dim,
+                &ls,
+                &|theta: &[f64]| objective.evaluate_with_gradient(theta),
+                &pool,
+                progress,
+            )
+        }
+    };
+    drop(pool);
+    let t_opt = start.elapsed().as_secs_f64();
+    let starts = if choice.method == OptimizerMethod::Lbfgs {
+        start_reports(&res)
+    } else {
+        Vec::new()
+    };
+    if !res.best_cost.is_finite() {
+        return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
+    }
+    let rose = res
+        .history
+        .iter()
+        .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
+        .count();
+    if choice.method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
+        warnings.push(format!(
+            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (docs/METHOD.md 3.7); the plan uses the best Theta seen, but try optimizer.method \"auto\", a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            choice.method.name(),
+            res.history.len(),
+            o.noise_variance,
+            o.weighting,
+            o.rollouts
+        ));
+    }
+    if res.failed_rollouts > 0 {
+        warnings.push(format!("{} of {} rollouts failed (tracking error above {} m or a non-finite cost) and got weight 0", res.failed_rollouts, res.evaluations, cfg.ik.tracking_tolerance));
+    }
+
+    // 5. The plan of the best Theta.
+    let mut rec = TrajectoryRecorder::new(&objective.problem);
+    let best = objective
+        .problem
+        .rollout(&res.best_theta, &mut ws.ik, &mut rec);
+    let mut kin = chain.workspace();
+    let fk_all = |q: &[f64], kin: &mut crate::robot::Workspace| -> Vec<Vector3<f64>> {
+        q.chunks(d)
+            .map(|row| {
+                chain.fk_unchecked(row, kin);
+                kin.position
+            })
+            .collect()
+    };
+    let x = fk_all(&rec.q, &mut kin);
+    let x_ik = fk_all(&rec_ik.q, &mut kin);
+    if rec.q.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
+    }
+    let limits = LimitViolations::of(&rec.q, d, chain.lower(), chain.upper());
+    let limits_ik = LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper());
+    let total = start.elapsed().as_secs_f64();
+    let cost_initial = res.history_initial();
+    let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
+    let e1 = objective.evaluate(&res.best_theta, &mut ws);
+    Ok(PlanResult {
+        urdf_text,
+        t: times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        q: rec.q,
+        x,
+        q_ik: rec_ik.q,
+        x_ik,
+        cost_history: res.history,
+        cost_initial,
+        cost_final: res.best_cost,
+        best_repetition: res.best_repetition,
+        best_update: res.best_update,
+        theta: res.best_theta,
+        n_basis: cfg.optimizer.basis.count,
+        tracking_error_max: best.tracking_error_max,
+        tracking_error_max_ik: ik_summary.tracking_error_max,
+        blend_jump_max,
+        limits,
+        limits_ik,
+        optimizer_method: choice.method.name(),
+        optimizer_requested: o.method.name(),
+        optimizer_reason: choice.reason,
+        starts,
+        near_singular_steps: rec.near_singular_steps,
+        near_singular_steps_ik: rec_ik.near_singular_steps,
+        evaluations: res.rollouts,
+        evaluations_total: res.evaluations,
+        cost_history_evaluations: res.history_rollouts,
+        kl_initial: (e0.kl, e0.penalty),
+        kl_final: (e1.kl, e1.penalty),
+        failed_rollouts: res.failed_rollouts,
+        threads,
+        seed,
+        timings: Timings {
+            load_s: t_load,
+            model_s: t_model - t_load,
+            optimize_s: t_opt - t_model,
+            finish_s: total - t_opt,
+            total_s: total,
+        },
+        warnings,
+        schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
+        chain,
+    })
+}
+
+fn start_reports(res: &crate::optim::OptimResult) -> Vec<StartReport> {
+    res.history
+        .iter()
+        .zip(&res.start_evaluations)
+        .enumerate()
+        .map(|(k, (h, &evaluations))| StartReport {
+            start: k,
+            initial_cost: h[0],
+            final_cost: h.iter().copied().fold(f64::INFINITY, f64::min),
+            evaluations,
+            iterations: h.len() - 1,
+        })
+        .collect()
+}
+
+/// The optimizer a plan runs, resolved from `optimizer.method` (docs/METHOD.md 6.4).
+struct MethodChoice {
+    /// Never [`OptimizerMethod::Auto`].
+    method: OptimizerMethod,
+    /// Why this method (`summary.json`'s `optimizer_reason`).
+    reason: String,
+    /// Set when an explicitly requested method could not run and another ran instead.
+    warning: Option<String>,
+}
+
+/// Resolves `auto`, and checks that `lbfgs` can run: its exact gradient needs a revolute chain,
+/// `ik.damping` = 0 and `null_iso` (checked statically; a schedule asking for `lbfgs` without them
+/// is an error) and a plain-IK rollout whose J J' keeps full rank (the rank-dropping eigen path
+/// of a near-singular step has no gradient). Where the gradient is missing, `auto` and `lbfgs`
+/// run CMA-ES at the same budget; `lbfgs` says so in a warning.
+fn choose_method(
+    cfg: &PlanConfig,
+    objective: &Objective,
+    plain_ik: &TrajectoryRecorder,
+    times: &[f64],
+) -> Result<MethodChoice> {
+    let requested = cfg.optimizer.method;
+    let fixed = |method: OptimizerMethod| MethodChoice {
+        method,
+        reason: format!("requested (optimizer.method = \"{}\")", method.name()),
+        warning: None,
+    };
+    if !matches!(requested, OptimizerMethod::Auto | OptimizerMethod::Lbfgs) {
+        return Ok(fixed(requested));
+    }
+    let fallback = OptimizerMethod::Cmaes;
+    if let Err(e) = objective.gradient_supported() {
+        if requested == OptimizerMethod::Lbfgs {
+            return Err(match e {
+                Error::Config { field, message, .. } => Error::Config {
+                    path: cfg.source.clone(),
+                    field,
+                    message,
+                },
+                other => other,
+            });
+        }
+        let why = match e {
+            Error::Config { field, message, .. } => format!("{field}: {message}"),
+            other => other.to_string(),
+        };
+        return Ok(MethodChoice {
+            method: fallback,
+            reason: format!(
+                "auto: no exact gradient ({why}), so CMA-ES, the sampling method that adapts its own step size, at the same budget"
+            ),
+            warning: None,
+        });
+    }
+    if let Some(&n) = plain_ik.near_singular_at.first() {
+        let where_ = format!(
+            "the plain-IK rollout passes a near-singular J J' at t = {:.2} s ({} steps with a dropped rank), where the exact gradient is not defined",
+            times[n], plain_ik.near_singular_steps
+        );
+        return Ok(if requested == OptimizerMethod::Lbfgs {
+            MethodChoice {
+                method: fallback,
+                reason: format!("lbfgs requested, but {where_}: CMA-ES at the same budget"),
+                warning: Some(format!(
+                    "optimizer.method \"lbfgs\" cannot run: {where_}; CMA-ES ran instead at the same budget (set optimizer.method to \"auto\" to choose this without a warning, or add ik.damping > 0 and pick a sampling method)"
+                )),
+            }
+        } else {
+            MethodChoice {
+                method: fallback,
+                reason: format!(
+                    "auto: {where_}, so CMA-ES, the sampling method that adapts its own step size, at the same budget"
+                ),
+                warning: None,
+            }
+        });
+    }
+    Ok(MethodChoice {
+        method: OptimizerMethod::Lbfgs,
+        reason: if requested == OptimizerMethod::Auto {
+            "auto: L-BFGS on the exact gradient (revolute chain, ik.damping = 0, null_iso regularization, and plain IK keeps J J' at full rank)".into()
+        } else {
+            fixed(OptimizerMethod::Lbfgs).reason
+        },
+        warning: None,
+    })
+}

@@ -1,0 +1,423 @@
+//! Everything before the optimization (docs/METHOD.md 1-3.6): load the robot and the
+//! demonstrations, fit each task's models, regress them on the grid, blend, and precompute the
+//! objective.
+
+use std::time::Instant;
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+use crate::error::{Error, Result};
+use crate::math::inverse_sym3;
+use crate::mixture::gmm::{Gmm, GmmConfig};
+use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
+use crate::plan::schedule::{PlanConfig, TaskConfig};
+use crate::plan::{Prepared, TaskReference};
+use crate::robot::{Chain, ChainOptions};
+use crate::rollout::cost::{CostTerms, JointReferences};
+use crate::rollout::ik::{IkMode, IkProblem, StepGeometry};
+use crate::rollout::limits::{JointLimits, LimitPenalty};
+use crate::rollout::objective::Objective;
+use crate::sequence::basis::basis_functions;
+use crate::sequence::blend::{Keyframes, activations, gaussian_product};
+use crate::sequence::demos::{Demonstration, expand_patterns, load_demonstration};
+
+fn load_task(
+    cfg: &PlanConfig,
+    k: usize,
+    task: &TaskConfig,
+    names: &[String],
+) -> Result<(Vec<std::path::PathBuf>, Vec<Demonstration>)> {
+    let files = expand_patterns(&task.demos, &cfg.base_dir, &format!("tasks[{k}].demos"))?;
+    let demos = files
+        .iter()
+        .map(|f| load_demonstration(f, names))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((files, demos))
+}
+
+fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm, Gmm, f64)> {
+    let n: usize = demos.iter().map(Demonstration::len).sum();
+    let mut xc = DMatrix::zeros(n, 4);
+    let mut xq = DMatrix::zeros(n, 1 + d);
+    let mut row = 0;
+    let mut duration: f64 = 0.0;
+    for demo in demos {
+        for i in 0..demo.len() {
+            xc[(row, 0)] = demo.t[i];
+            xq[(row, 0)] = demo.t[i];
+            for a in 0..3 {
+                xc[(row, 1 + a)] = demo.x[i][a];
+            }
+            for j in 0..d {
+                xq[(row, 1 + j)] = demo.q_row(i)[j];
+            }
+            row += 1;
+        }
+        duration = duration.max(*demo.t.last().expect("non-empty demonstration"));
+    }
+    let g = &task.gmm;
+    let config = GmmConfig {
+        n_components: g.components,
+        reg_covar: g.reg_covar,
+        tol: g.tol,
+        max_iter: g.max_iter,
+        n_init: g.n_init,
+        init: g.init,
+        seed: g.seed,
+        ..Default::default()
+    };
+    let cart = Gmm::fit(&xc, &config)
+        .map_err(|e| e.context(format!("task '{}': Cartesian GMM", task.name)))?;
+    let joint = Gmm::fit(&xq, &config)
+        .map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))?;
+    Ok((cart, joint, duration))
+}
+
+/// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
+pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
+    let start = Instant::now();
+    cfg.validate()?;
+    let mut warnings = Vec::new();
+    // 1. Robot and demonstrations.
+    let (urdf_text, chain) = load_robot(cfg)?;
+    let d = chain.dof();
+    let names = chain.joint_names().to_vec();
+    let loaded = cfg
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(k, t)| load_task(cfg, k, t, &names))
+        .collect::<Result<Vec<_>>>()?;
+    let t_load = start.elapsed().as_secs_f64();
+
+    // 2. Models and references.
+    let times = cfg.time.grid();
+    let pi = task_activations(cfg, &times)?;
+    let tasks = cfg
+        .tasks
+        .iter()
+        .zip(loaded)
+        .map(|(task, (files, demos))| task_reference(task, files, demos, d, &times))
+        .collect::<Result<Vec<_>>>()?;
+    let (x_ref, x_ref_cov) = blend(&tasks, &pi, &times)?;
+    let blend_jump_max = largest_jump(&x_ref, &times);
+    if blend_jump_max.0 > cfg.ik.blend_jump_warning {
+        warnings.push(format!(
+            "the blended Cartesian mean jumps {:.1} mm in one step at t = {:.2} s (threshold {:.1} mm): the tightest task dominates the product until its activation is nearly 0; use longer activation ramps",
+            blend_jump_max.0 * 1e3,
+            blend_jump_max.1,
+            cfg.ik.blend_jump_warning * 1e3
+        ));
+    }
+
+    // 3. The objective.
+    let objective = build_objective(
+        cfg,
+        &chain,
+        &tasks,
+        &pi,
+        &times,
+        &x_ref,
+        &x_ref_cov,
+        &mut warnings,
+    )?;
+    let t_model = start.elapsed().as_secs_f64();
+
+    Ok(Prepared {
+        config: cfg.clone(),
+        chain,
+        urdf_text,
+        times,
+        activations: pi,
+        tasks,
+        x_ref,
+        x_ref_cov,
+        blend_jump_max,
+        objective,
+        warnings,
+        start,
+        t_load,
+        t_model,
+    })
+}
+
+/// Reads the URDF and builds the chain; errors name the URDF file or the schedule field.
+fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
+    let urdf_path = cfg.resolve(&cfg.robot.urdf);
+    let urdf_text = std::fs::read_to_string(&urdf_path).map_err(|source| Error::Io {
+        path: urdf_path.clone(),
+        source,
+    })?;
+    let chain_opts = ChainOptions {
+        joints: cfg.robot.joints.clone(),
+        locked: cfg.robot.locked.clone(),
+    };
+    let chain = Chain::from_urdf_str(&urdf_text, &cfg.robot.base, &cfg.robot.tip, &chain_opts)
+        .map_err(|e| match e {
+            Error::Urdf { message, .. } => Error::Urdf {
+                source_name: Some(urdf_path.display().to_string()),
+                message,
+            },
+            Error::Config { field, message, .. } => Error::Config {
+                path: cfg.source.clone(),
+                field,
+                message,
+            },
+            other => other,
+        })?;
+    let d = chain.dof();
+    if d == 0 {
+        return Err(Error::config(
+            "robot.joints",
+            format!(
+                "the chain {} -> {} has no active joint",
+                cfg.robot.base, cfg.robot.tip
+            ),
+        ));
+    }
+    Ok((urdf_text, chain))
+}
+
+/// The activations pi_k(t_n) from the schedule's keyframes, N x K.
+fn task_activations(cfg: &PlanConfig, times: &[f64]) -> Result<DMatrix<f64>> {
+    let kf: Vec<Keyframes> = cfg
+        .tasks
+        .iter()
+        .map(|t| Keyframes {
+            task: t.name.clone(),
+            points: cfg.activation.keyframes[&t.name]
+                .iter()
+                .map(|p| (p[0], p[1]))
+                .collect(),
+        })
+        .collect();
+    activations(&kf, cfg.activation.interpolation, times).map_err(|e| match e {
+        Error::Config { field, message, .. } => Error::Config {
+            path: cfg.source.clone(),
+            field,
+            message,
+        },
+        other => other,
+    })
+}
+
+/// Fits a task's models and regresses them on its local clock over the grid.
+fn task_reference(
+    task: &TaskConfig,
+    files: Vec<std::path::PathBuf>,
+    demos: Vec<Demonstration>,
+    d: usize,
+    times: &[f64],
+) -> Result<TaskReference> {
+    let n_steps = times.len();
+    let (cart, joint, duration) = fit_task(task, &demos, d)?;
+    let local = DMatrix::from_iterator(
+        n_steps,
+        1,
+        times.iter().map(|&t| (t - task.start).clamp(0.0, duration)),
+    );
+    let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
+    let rq = Regressor::new(&joint, &[0], DEFAULT_JITTER)?.predict(&local)?;
+    Ok(TaskReference {
+        name: task.name.clone(),
+        demo_files: files,
+        demos,
+        duration,
+        start: task.start,
+        x_mean: (0..n_steps)
+            .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
+            .collect(),
+        x_cov: rc
+            .covariances
+            .iter()
+            .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
+            .collect(),
+        q_mean: (0..n_steps).map(|n| rq.mean.row(n).transpose()).collect(),
+        q_cov: rq.covariances,
+        cartesian_gmm: cart,
+        joint_gmm: joint,
+    })
+}
+
+/// The blended Cartesian means and covariances per grid point.
+type Blended = (Vec<Vector3<f64>>, Vec<Matrix3<f64>>);
+
+/// The blended Cartesian reference (docs/METHOD.md 3.1) per grid point.
+fn blend(tasks: &[TaskReference], pi: &DMatrix<f64>, times: &[f64]) -> Result<Blended> {
+    let (k, n_steps) = (tasks.len(), times.len());
+    let mut x_ref = Vec::with_capacity(n_steps);
+    let mut x_ref_cov = Vec::with_capacity(n_steps);
+    for n in 0..n_steps {
+        let means: Vec<DVector<f64>> = tasks
+            .iter()
+            .map(|t| DVector::from_column_slice(t.x_mean[n].as_slice()))
+            .collect();
+        let covs: Vec<DMatrix<f64>> = tasks
+            .iter()
+            .map(|t| DMatrix::from_column_slice(3, 3, t.x_cov[n].as_slice()))
+            .collect();
+        let w: Vec<f64> = (0..k).map(|j| pi[(n, j)]).collect();
+        let (m, s) = gaussian_product(&means, &covs, &w)
+            .map_err(|e| e.context(format!("blending at t = {} s", times[n])))?;
+        x_ref.push(Vector3::new(m[0], m[1], m[2]));
+        x_ref_cov.push(Matrix3::from_fn(|i, j| s[(i, j)]));
+    }
+    Ok((x_ref, x_ref_cov))
+}
+
+/// The largest per-step jump of the blended mean and when it happens.
+fn largest_jump(x_ref: &[Vector3<f64>], times: &[f64]) -> (f64, f64) {
+    let mut blend_jump_max = (0.0, 0.0);
+    for n in 1..times.len() {
+        let j = (x_ref[n] - x_ref[n - 1]).norm();
+        if j > blend_jump_max.0 {
+            blend_jump_max = (j, times[n]);
+        }
+    }
+    blend_jump_max
+}
+
+/// The cost terms, the initial posture, the IK problem and the limit term.
+#[allow(clippy::too_many_arguments)]
+fn build_objective(
+    cfg: &PlanConfig,
+    chain: &Chain,
+    tasks: &[TaskReference],
+    pi: &DMatrix<f64>,
+    times: &[f64],
+    x_ref: &[Vector3<f64>],
+    x_ref_cov: &[Matrix3<f64>],
+    warnings: &mut Vec<String>,
+) -> Result<Objective> {
+    let (k, d) = (tasks.len(), chain.dof());
+    let terms = CostTerms::new(
+        x_ref_cov,
+        |n| JointReferences {
+            weights: (0..k).map(|j| pi[(n, j)]).collect(),
+            means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
+            covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
+        },
+        d,
+        cfg.ik.null_variance,
+        cfg.ik.damping,
+        cfg.ik.regularization,
+    )?;
+
+    // Initial posture.
+    let q0 = initial_posture(cfg, chain, tasks, pi, &x_ref[0], warnings)?;
+    let (phi, _h) = basis_functions(times, cfg.optimizer.basis.count, cfg.optimizer.basis.width);
+    let problem = IkProblem {
+        chain: chain.clone(),
+        dt: cfg.time.dt,
+        mu_bar: x_ref.to_vec(),
+        phi,
+        n_basis: cfg.optimizer.basis.count,
+        q0,
+        mode: cfg.ik.mode,
+        damping: cfg.ik.damping,
+    };
+    let limits = match cfg.ik.joint_limits {
+        JointLimits::Avoid => Some(LimitPenalty::new(
+            chain.lower(),
+            chain.upper(),
+            cfg.ik.limit_margin,
+            cfg.ik.limit_weight,
+        )),
+        JointLimits::Ignore => None,
+    };
+    Ok(Objective {
+        problem,
+        terms,
+        tolerance: cfg.ik.tracking_tolerance,
+        limits,
+    })
+}
+
+/// docs/METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until
+/// |FK(q) - mu_bar_0| < 1e-6; or the user's `ik.initial` (every active joint, used as given).
+fn initial_posture(
+    cfg: &PlanConfig,
+    chain: &Chain,
+    tasks: &[TaskReference],
+    pi: &DMatrix<f64>,
+    target: &Vector3<f64>,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f64>> {
+    let d = chain.dof();
+    let names = chain.joint_names();
+    if let Some(init) = &cfg.ik.initial {
+        for name in init.keys() {
+            if !names.contains(name) {
+                return Err(Error::Config {
+                    path: cfg.source.clone(),
+                    field: format!("ik.initial.{name}"),
+                    message: format!(
+                        "not an active joint; the active joints are: {}",
+                        names.join(", ")
+                    ),
+                });
+            }
+        }
+        return names
+            .iter()
+            .map(|n| {
+                init.get(n).copied().ok_or_else(|| Error::Config {
+                    path: cfg.source.clone(),
+                    field: "ik.initial".into(),
+                    message: format!(
+                        "gives no value for joint '{n}'; give every active joint or null"
+                    ),
+                })
+            })
+            .collect();
+    }
+    let mut q = vec![0.0; d];
+    for (k, t) in tasks.iter().enumerate() {
+        for j in 0..d {
+            q[j] += pi[(0, k)] * t.q_mean[0][j];
+        }
+    }
+    let mut ws = chain.workspace();
+    let mut converged = false;
+    for _ in 0..=50 {
+        chain.fk_jacobian_unchecked(&q, &mut ws);
+        let r = target - ws.position;
+        if r.norm() < 1e-6 {
+            converged = true;
+            break;
+        }
+        let j = &ws.jacobian;
+        let a = j * j.transpose();
+        let det = a.determinant();
+        if det > 1e-18 {
+            let step = j.transpose() * (inverse_sym3(&a, det) * r);
+            for i in 0..d {
+                q[i] += step[i];
+            }
+        } else {
+            // Near a singularity (or on a chain whose tip cannot leave a plane) step with the
+            // rank-dropping pseudo-inverse the rollout uses.
+            let flat: Vec<f64> = (0..d)
+                .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
+                .collect();
+            let g = StepGeometry::from_jacobian(&flat, 0.0);
+            if g.rank == 0 {
+                break;
+            }
+            for i in 0..d {
+                q[i] += (0..3).map(|k| g.jp0[3 * i + k] * r[k]).sum::<f64>();
+            }
+        }
+    }
+    if !converged {
+        chain.fk_unchecked(&q, &mut ws);
+        warnings.push(format!(
+            "the initial posture reaches {:.2} mm from the blended start after 50 refinement steps; closed-loop IK corrects it in the first steps",
+            (target - ws.position).norm() * 1e3
+        ));
+    }
+    if cfg.ik.mode == IkMode::OpenLoop && !converged {
+        warnings.push("open-loop IK keeps the initial offset for the whole motion".into());
+    }
+    Ok(q)
+}
