@@ -6,10 +6,10 @@ use nalgebra::Vector3;
 use crate::error::{Error, Result};
 use crate::optim::cmaes::{cmaes, pi2_cma};
 use crate::optim::lbfgs::lbfgs;
-use crate::optim::{Progress, RolloutPool, pi2};
+use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{LimitViolations, PlanOptions, PlanResult, Prepared, StartReport, Timings};
-use crate::rollout::ik::TrajectoryRecorder;
+use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::Objective;
 
 /// Optimizes Theta on the prepared objective and builds the [`PlanResult`].
@@ -38,55 +38,21 @@ pub fn optimize(
     let d = chain.dof();
 
     // 3. Plain IK must track, or nothing can.
-    let mut ws = objective.workspace();
-    let zero = vec![0.0; objective.problem.n_params()];
-    let mut rec_ik = TrajectoryRecorder::new(&objective.problem);
-    let ik_summary = objective.problem.rollout(&zero, &mut ws.ik, &mut rec_ik);
-    if !ik_summary.completed || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance) {
-        let (n_worst, e_worst) = rec_ik
-            .tracking
-            .iter()
-            .enumerate()
-            .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
-        return Err(Error::Runtime(format!(
-            "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
-            e_worst, times[n_worst], cfg.ik.tracking_tolerance
-        )));
-    }
+    let (rec_ik, ik_summary) = plain_ik(cfg, &objective, &times)?;
 
-    // 4. PI^2 on the rollout pool.
+    // 4. The optimizer on the rollout pool.
     let seed = options.seed.unwrap_or(cfg.optimizer.seed);
     let o = &cfg.optimizer;
-    let settings = o.pi2_settings(seed);
-    let black_box = o.black_box_settings(seed);
-    let pool = RolloutPool::new(
-        options.threads,
-        || objective.workspace(),
-        |theta: &[f64], ws: &mut crate::rollout::objective::RolloutWorkspace| {
-            objective.evaluate(theta, ws).cost
-        },
-    )?;
-    let threads = pool.threads();
-    let dim = objective.problem.n_params();
     let choice = choose_method(cfg, &objective, &rec_ik, &times)?;
     warnings.extend(choice.warning.iter().cloned());
-    let res = match choice.method {
-        OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
-        OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
-        OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
-        OptimizerMethod::Auto => unreachable!("choose_method resolves auto"),
-        OptimizerMethod::Lbfgs => {
-            let ls = o.lbfgs_settings(seed, dim);
-            lbfgs(
-                dim,
-                &ls,
-                &|theta: &[f64]| objective.evaluate_with_gradient(theta),
-                &pool,
-                progress,
-            )
-        }
-    };
-    drop(pool);
+    let (res, threads) = run_method(
+        cfg,
+        &objective,
+        choice.method,
+        options.threads,
+        seed,
+        progress,
+    )?;
     let t_opt = start.elapsed().as_secs_f64();
     let starts = if choice.method == OptimizerMethod::Lbfgs {
         start_reports(&res)
@@ -96,26 +62,10 @@ pub fn optimize(
     if !res.best_cost.is_finite() {
         return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
     }
-    let rose = res
-        .history
-        .iter()
-        .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
-        .count();
-    if choice.method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
-        warnings.push(format!(
-            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (docs/METHOD.md 3.7); the plan uses the best Theta seen, but try optimizer.method \"auto\", a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
-            choice.method.name(),
-            res.history.len(),
-            o.noise_variance,
-            o.weighting,
-            o.rollouts
-        ));
-    }
-    if res.failed_rollouts > 0 {
-        warnings.push(format!("{} of {} rollouts failed (tracking error above {} m or a non-finite cost) and got weight 0", res.failed_rollouts, res.evaluations, cfg.ik.tracking_tolerance));
-    }
+    warnings.extend(optimizer_warnings(cfg, choice.method, &res));
 
     // 5. The plan of the best Theta.
+    let mut ws = objective.workspace();
     let mut rec = TrajectoryRecorder::new(&objective.problem);
     let best = objective
         .problem
@@ -291,4 +241,93 @@ fn choose_method(
         },
         warning: None,
     })
+}
+
+/// Rolls plain IK (Theta = 0) out; an error says when and by how much it fails to track.
+fn plain_ik(
+    cfg: &PlanConfig,
+    objective: &Objective,
+    times: &[f64],
+) -> Result<(TrajectoryRecorder, RolloutSummary)> {
+    let mut ws = objective.workspace();
+    let zero = vec![0.0; objective.problem.n_params()];
+    let mut rec_ik = TrajectoryRecorder::new(&objective.problem);
+    let ik_summary = objective.problem.rollout(&zero, &mut ws.ik, &mut rec_ik);
+    if !ik_summary.completed || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance) {
+        let (n_worst, e_worst) = rec_ik
+            .tracking
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
+        return Err(Error::Runtime(format!(
+            "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+            e_worst, times[n_worst], cfg.ik.tracking_tolerance
+        )));
+    }
+    Ok((rec_ik, ik_summary))
+}
+
+/// Runs `method` on a rollout pool of `threads` workers; returns its result and the thread count.
+fn run_method(
+    cfg: &PlanConfig,
+    objective: &Objective,
+    method: OptimizerMethod,
+    threads: usize,
+    seed: u64,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<(OptimResult, usize)> {
+    let o = &cfg.optimizer;
+    let settings = o.pi2_settings(seed);
+    let black_box = o.black_box_settings(seed);
+    let pool = RolloutPool::new(
+        threads,
+        || objective.workspace(),
+        |theta: &[f64], ws: &mut crate::rollout::objective::RolloutWorkspace| {
+            objective.evaluate(theta, ws).cost
+        },
+    )?;
+    let threads = pool.threads();
+    let dim = objective.problem.n_params();
+    let res = match method {
+        OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
+        OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
+        OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
+        OptimizerMethod::Auto => unreachable!("choose_method resolves auto"),
+        OptimizerMethod::Lbfgs => {
+            let ls = o.lbfgs_settings(seed, dim);
+            lbfgs(
+                dim,
+                &ls,
+                &|theta: &[f64]| objective.evaluate_with_gradient(theta),
+                &pool,
+                progress,
+            )
+        }
+    };
+    Ok((res, threads))
+}
+
+/// Warnings about how the optimization went: paper-mode PI² rising, failed rollouts.
+fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResult) -> Vec<String> {
+    let o = &cfg.optimizer;
+    let mut warnings = Vec::new();
+    let rose = res
+        .history
+        .iter()
+        .filter(|h| h.last().is_some_and(|&c| !(c < h[0])))
+        .count();
+    if method == OptimizerMethod::Pi2 && 2 * rose > res.history.len() {
+        warnings.push(format!(
+            "{} ended above the initial cost in {rose} of {} repetitions (noise_variance = {}, weighting {:?}): with the paper weighting at this cost scale an update jumps to the best of {} perturbations even when all are worse (docs/METHOD.md 3.7); the plan uses the best Theta seen, but try optimizer.method \"auto\", a smaller optimizer.noise_variance (e.g. 1e-3 or 1e-4) or weighting \"pi-bb\"",
+            method.name(),
+            res.history.len(),
+            o.noise_variance,
+            o.weighting,
+            o.rollouts
+        ));
+    }
+    if res.failed_rollouts > 0 {
+        warnings.push(format!("{} of {} rollouts failed (tracking error above {} m or a non-finite cost) and got weight 0", res.failed_rollouts, res.evaluations, cfg.ik.tracking_tolerance));
+    }
+    warnings
 }
