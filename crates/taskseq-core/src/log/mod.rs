@@ -116,72 +116,132 @@ impl<W: Write + Seek> Log<W> {
 
 /// Writes the MCAP log of `plan` to `w` (any `Write + Seek`: a file, a `Cursor<Vec<u8>>`).
 pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
-    let options = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
-        .use_chunks(true)
-        .emit_summary_records(true)
-        .emit_message_indexes(true)
-        .emit_chunk_indexes(true)
-        .emit_statistics(true)
-        .profile("")
-        .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
-    let writer = options.create(w).map_err(mcap_err)?;
-    let mut log = Log {
-        w: writer,
-        schema_ids: BTreeMap::new(),
-        sequence: BTreeMap::new(),
-    };
-    for (name, text) in SCHEMAS {
-        let id = log
-            .w
-            .add_schema(name, "jsonschema", text.as_bytes())
-            .map_err(mcap_err)?;
-        log.schema_ids.insert(name, id);
-    }
+    let mut log = Log::open(w)?;
+    let ch = Channels::open(&mut log, plan)?;
     let chain = &plan.chain;
-    let names = chain.joint_names().to_vec();
-    let d = chain.dof();
-    let base = chain.base().to_owned();
-    let times_ns: Vec<u64> = plan.t.iter().map(|t| (t * 1e9).round() as u64).collect();
-
-    let c_robot = log.channel("/robot_description", "taskseq.RobotDescription")?;
-    log.write(
-        c_robot,
-        0,
-        &json!({"timestamp": stamp(0), "data": plan.urdf_text}),
-    )?;
-
-    let c_tf = log.channel("/tf", "foxglove.FrameTransforms")?;
-    let c_js = log.channel("/joint_states", "foxglove.JointStates")?;
-    let c_js_ik = log.channel("/joint_states/ik", "foxglove.JointStates")?;
-    let c_blend = log.channel("/cartesian/blended", "taskseq.GaussianStamped")?;
-    let c_ach = log.channel("/cartesian/achieved", "foxglove.PoseInFrame")?;
-    let c_ref_x: Vec<u16> = plan
-        .tasks
-        .iter()
-        .map(|t| {
-            log.channel(
-                &format!("/reference/cartesian/{}", t.name),
-                "taskseq.GaussianStamped",
-            )
-        })
-        .collect::<Result<_>>()?;
-    let c_ref_q: Vec<u16> = plan
-        .tasks
-        .iter()
-        .map(|t| {
-            log.channel(
-                &format!("/reference/joints/{}", t.name),
-                "taskseq.JointGaussianStamped",
-            )
-        })
-        .collect::<Result<_>>()?;
-    let c_act = log.channel("/activation", "taskseq.Activation")?;
-    let c_cost = log.channel("/optimizer/cost", "taskseq.OptimizerCost")?;
-
     let mut kin = chain.workspace();
-    for (n, &ns) in times_ns.iter().enumerate() {
+    for (n, &ns) in plan
+        .t
+        .iter()
+        .map(|t| (t * 1e9).round() as u64)
+        .collect::<Vec<u64>>()
+        .iter()
+        .enumerate()
+    {
+        log.write_step(&ch, plan, n, ns, &mut kin)?;
+    }
+    log.write_costs(ch.cost, plan)?;
+    log.finish(plan)
+}
+
+/// The channel ids of a plan log, opened in the documented order.
+struct Channels {
+    tf: u16,
+    js: u16,
+    js_ik: u16,
+    blend: u16,
+    achieved: u16,
+    ref_x: Vec<u16>,
+    ref_q: Vec<u16>,
+    activation: u16,
+    cost: u16,
+}
+
+impl Channels {
+    /// Opens every channel and writes `/robot_description` (once, at t = 0).
+    fn open<W: Write + Seek>(log: &mut Log<W>, plan: &PlanResult) -> Result<Channels> {
+        let c_robot = log.channel("/robot_description", "taskseq.RobotDescription")?;
+        log.write(
+            c_robot,
+            0,
+            &json!({"timestamp": stamp(0), "data": plan.urdf_text}),
+        )?;
+
+        let tf = log.channel("/tf", "foxglove.FrameTransforms")?;
+        let js = log.channel("/joint_states", "foxglove.JointStates")?;
+        let js_ik = log.channel("/joint_states/ik", "foxglove.JointStates")?;
+        let blend = log.channel("/cartesian/blended", "taskseq.GaussianStamped")?;
+        let achieved = log.channel("/cartesian/achieved", "foxglove.PoseInFrame")?;
+        let ref_x: Vec<u16> = plan
+            .tasks
+            .iter()
+            .map(|t| {
+                log.channel(
+                    &format!("/reference/cartesian/{}", t.name),
+                    "taskseq.GaussianStamped",
+                )
+            })
+            .collect::<Result<_>>()?;
+        let ref_q: Vec<u16> = plan
+            .tasks
+            .iter()
+            .map(|t| {
+                log.channel(
+                    &format!("/reference/joints/{}", t.name),
+                    "taskseq.JointGaussianStamped",
+                )
+            })
+            .collect::<Result<_>>()?;
+        let activation = log.channel("/activation", "taskseq.Activation")?;
+        let cost = log.channel("/optimizer/cost", "taskseq.OptimizerCost")?;
+
+        Ok(Channels {
+            tf,
+            js,
+            js_ik,
+            blend,
+            achieved,
+            ref_x,
+            ref_q,
+            activation,
+            cost,
+        })
+    }
+}
+
+impl<W: Write + Seek> Log<W> {
+    /// A zstd-chunked MCAP writer with indexes and statistics, every schema registered.
+    fn open(w: W) -> Result<Log<W>> {
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .use_chunks(true)
+            .emit_summary_records(true)
+            .emit_message_indexes(true)
+            .emit_chunk_indexes(true)
+            .emit_statistics(true)
+            .profile("")
+            .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
+        let writer = options.create(w).map_err(mcap_err)?;
+        let mut log = Log {
+            w: writer,
+            schema_ids: BTreeMap::new(),
+            sequence: BTreeMap::new(),
+        };
+        for (name, text) in SCHEMAS {
+            let id = log
+                .w
+                .add_schema(name, "jsonschema", text.as_bytes())
+                .map_err(mcap_err)?;
+            log.schema_ids.insert(name, id);
+        }
+        Ok(log)
+    }
+
+    /// Everything logged at grid point `n` (log time `ns`).
+    fn write_step(
+        &mut self,
+        ch: &Channels,
+        plan: &PlanResult,
+        n: usize,
+        ns: u64,
+        kin: &mut crate::robot::Workspace,
+    ) -> Result<()> {
+        let log = self;
+        let chain = &plan.chain;
+        let names = chain.joint_names();
+        let d = chain.dof();
+        let base = chain.base();
         let ts = stamp(ns);
         let q = plan.q_row(n);
         // /tf: world -> base, then each joint of the path.
@@ -195,7 +255,7 @@ pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
                 "translation": {"x": tr.p[0], "y": tr.p[1], "z": tr.p[2]}, "rotation": quat(&tr.r)
             }));
         }
-        log.write(c_tf, ns, &json!({"transforms": transforms}))?;
+        log.write(ch.tf, ns, &json!({"transforms": transforms}))?;
         let joints = |row: &[f64]| -> Value {
             Value::Array(
                 names
@@ -205,25 +265,25 @@ pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
                     .collect(),
             )
         };
-        log.write(c_js, ns, &json!({"timestamp": ts, "joints": joints(q)}))?;
+        log.write(ch.js, ns, &json!({"timestamp": ts, "joints": joints(q)}))?;
         log.write(
-            c_js_ik,
+            ch.js_ik,
             ns,
             &json!({"timestamp": ts, "joints": joints(&plan.q_ik[n * d..(n + 1) * d])}),
         )?;
         let m = &plan.x_ref[n];
-        log.write(c_blend, ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&plan.x_ref_cov[n])}))?;
-        chain.fk_unchecked(q, &mut kin);
+        log.write(ch.blend, ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&plan.x_ref_cov[n])}))?;
+        chain.fk_unchecked(q, kin);
         let p = kin.position;
-        log.write(c_ach, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
+        log.write(ch.achieved, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
         for (k, task) in plan.tasks.iter().enumerate() {
             let m = &task.x_mean[n];
-            log.write(c_ref_x[k], ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&task.x_cov[n])}))?;
+            log.write(ch.ref_x[k], ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&task.x_cov[n])}))?;
             let qc = &task.q_cov[n];
             let cov: Vec<f64> = (0..d)
                 .flat_map(|i| (0..d).map(move |j| qc[(i, j)]))
                 .collect();
-            log.write(c_ref_q[k], ns, &json!({"timestamp": ts, "names": names, "mean": task.q_mean[n].as_slice(), "covariance": cov}))?;
+            log.write(ch.ref_q[k], ns, &json!({"timestamp": ts, "names": names, "mean": task.q_mean[n].as_slice(), "covariance": cov}))?;
         }
         let weights: Vec<Value> = plan
             .tasks
@@ -231,33 +291,49 @@ pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
             .enumerate()
             .map(|(k, t)| json!({"task": t.name, "value": plan.activations[(n, k)]}))
             .collect();
-        log.write(c_act, ns, &json!({"timestamp": ts, "weights": weights}))?;
+        log.write(
+            ch.activation,
+            ns,
+            &json!({"timestamp": ts, "weights": weights}),
+        )?;
+        Ok(())
     }
-    let mut k: u64 = 0;
-    for (rep, hist) in plan.cost_history.iter().enumerate() {
-        for (update, cost) in hist.iter().enumerate() {
-            let ns = k * 1_000_000;
-            log.write(
+
+    /// `/optimizer/cost`: stamped 1 ms apart in (repetition, update) order.
+    fn write_costs(&mut self, c_cost: u16, plan: &PlanResult) -> Result<()> {
+        let log = self;
+        let mut k: u64 = 0;
+        for (rep, hist) in plan.cost_history.iter().enumerate() {
+            for (update, cost) in hist.iter().enumerate() {
+                let ns = k * 1_000_000;
+                log.write(
                 c_cost,
                 ns,
                 &json!({"timestamp": stamp(ns), "repetition": rep, "update": update, "cost": cost}),
             )?;
-            k += 1;
+                k += 1;
+            }
         }
+        Ok(())
     }
-    let mut meta = BTreeMap::new();
-    meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
-    meta.insert("seed".to_owned(), plan.seed.to_string());
-    meta.insert("threads".to_owned(), plan.threads.to_string());
-    meta.insert("schedule".to_owned(), plan.schedule_json.clone());
-    log.w
-        .write_metadata(&mcap::records::Metadata {
-            name: "taskseq".into(),
-            metadata: meta,
-        })
-        .map_err(mcap_err)?;
-    log.w.finish().map_err(mcap_err)?;
-    Ok(log.w.into_inner())
+
+    /// The `taskseq` metadata record, then the summary section.
+    fn finish(mut self, plan: &PlanResult) -> Result<W> {
+        let log = &mut self;
+        let mut meta = BTreeMap::new();
+        meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
+        meta.insert("seed".to_owned(), plan.seed.to_string());
+        meta.insert("threads".to_owned(), plan.threads.to_string());
+        meta.insert("schedule".to_owned(), plan.schedule_json.clone());
+        log.w
+            .write_metadata(&mcap::records::Metadata {
+                name: "taskseq".into(),
+                metadata: meta,
+            })
+            .map_err(mcap_err)?;
+        log.w.finish().map_err(mcap_err)?;
+        Ok(self.w.into_inner())
+    }
 }
 
 /// The trajectory CSV of a plan: header `t,<joint names in chain order>,x,y,z,ref_x,ref_y,ref_z`

@@ -405,6 +405,16 @@ impl PlanConfig {
 
     /// Checks every value that does not depend on files (those are checked when loaded).
     pub fn validate(&self) -> Result<()> {
+        self.validate_time()?;
+        self.validate_tasks()?;
+        self.validate_activation()?;
+        self.validate_ik()?;
+        self.validate_optimizer()?;
+        self.validate_limits_and_patience()
+    }
+
+    /// `time`: a positive step, a duration of at least one step, a grid of at most 5e7 points.
+    fn validate_time(&self) -> Result<()> {
         let t = &self.time;
         if !(t.dt > 0.0) || !t.dt.is_finite() {
             return Err(self.err(
@@ -427,6 +437,11 @@ impl PlanConfig {
                 format!("{} grid steps is too many; raise time.dt", t.n_steps()),
             ));
         }
+        Ok(())
+    }
+
+    /// `tasks`: at least one, with unique names, demonstrations and valid GMM settings.
+    fn validate_tasks(&self) -> Result<()> {
         if self.tasks.is_empty() {
             return Err(self.err("tasks", "at least one task is needed"));
         }
@@ -470,6 +485,11 @@ impl PlanConfig {
                 return Err(self.err(f("gmm.n_init"), "must be at least 1"));
             }
         }
+        Ok(())
+    }
+
+    /// `activation.keyframes`: one entry per task and only for tasks.
+    fn validate_activation(&self) -> Result<()> {
         for name in self.activation.keyframes.keys() {
             if !self.tasks.iter().any(|t| &t.name == name) {
                 let names: Vec<&str> = self.tasks.iter().map(|t| t.name.as_str()).collect();
@@ -487,6 +507,11 @@ impl PlanConfig {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// `ik`: damping, null-space variance, tolerances and the initial posture.
+    fn validate_ik(&self) -> Result<()> {
         let ik = &self.ik;
         if !(ik.damping >= 0.0) || !ik.damping.is_finite() {
             return Err(self.err(
@@ -522,6 +547,11 @@ impl PlanConfig {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// `optimizer`: counts, temperature, noise, decay, basis, budget and the method's needs.
+    fn validate_optimizer(&self) -> Result<()> {
         let o = &self.optimizer;
         if o.updates == 0 {
             return Err(self.err("optimizer.updates", "must be at least 1"));
@@ -575,6 +605,12 @@ impl PlanConfig {
                 "cmaes needs a population of at least 2",
             ));
         }
+        Ok(())
+    }
+
+    /// The joint-limit term (`ik.limit_margin`, `ik.limit_weight`) and `optimizer.patience`.
+    fn validate_limits_and_patience(&self) -> Result<()> {
+        let (ik, o) = (&self.ik, &self.optimizer);
         if !(ik.limit_margin > 0.0 && ik.limit_margin < 0.5) {
             return Err(self.err(
                 "ik.limit_margin",
