@@ -17,11 +17,11 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{Error, Result};
-use crate::math::inverse_sym3;
+
 use crate::robot::JointKind;
 use crate::rollout::cost::Regularization;
 use crate::rollout::ik::IkMode;
-use crate::rollout::ik::NEAR_SINGULAR_DET;
+use crate::rollout::ik::{full_rank_inverse, jjt};
 use crate::rollout::objective::Objective;
 
 fn col(j: &[f64], i: usize) -> Vector3<f64> {
@@ -97,17 +97,9 @@ impl Objective {
                     ]
                 })
                 .collect();
-            let mut a = Matrix3::zeros();
-            for i in 0..d {
-                let c = col(&jm, i);
-                a += c * c.transpose();
-            }
-            let det = a.determinant();
-            let tr = a.trace();
-            if !(tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr) {
+            let Some((det, b)) = full_rank_inverse(&jjt(&jm, d)) else {
                 return failed();
-            }
-            let b = inverse_sym3(&a, det);
+            };
             let r: Vector3<f64> = match p.mode {
                 IkMode::ClosedLoop => p.mu_bar[n] - pos,
                 IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
@@ -167,59 +159,32 @@ impl Objective {
                 l.add_gradient(&q, gc);
             }
             // Derivatives through J(q_{n-1}), one joint k at a time.
-            let zs = kin.axes();
-            let os = kin.origins();
-            let fcol = &mut f_all[(n - 1) * d * d..n * d * d];
-            let gp = &mut g_prev[(n - 1) * d..n * d];
+            let mut st = Step {
+                zs: kin.axes(),
+                os: kin.origins(),
+                pos,
+                jm: &jm,
+                kmat: &kmat,
+                e: &e,
+                v: &v,
+                x,
+                b,
+                m,
+                je,
+                xje,
+                bje,
+                r,
+                jv,
+                u,
+                w,
+                s2,
+                dt: p.dt,
+                mode: p.mode,
+                fcol: &mut f_all[(n - 1) * d * d..n * d * d],
+                gp: &mut g_prev[(n - 1) * d..n * d],
+            };
             for k in 0..d {
-                let zk = zs[k];
-                let jk = col(&jm, k);
-                for i in 0..d {
-                    let dji = if i < k {
-                        zs[i].cross(&jk)
-                    } else {
-                        let po = pos - os[i];
-                        zk.cross(&zs[i]).cross(&po) + zs[i].cross(&zk.cross(&po))
-                    };
-                    dj[3 * i] = dji[0];
-                    dj[3 * i + 1] = dji[1];
-                    dj[3 * i + 2] = dji[2];
-                }
-                let mut dj_jt = Matrix3::zeros();
-                let mut dj_k = Matrix3::zeros();
-                let mut dje = Vector3::zeros();
-                let mut djv = Vector3::zeros();
-                for i in 0..d {
-                    let dc = col(&dj, i);
-                    dj_jt += dc * col(&jm, i).transpose();
-                    dj_k += dc * kmat[i].transpose();
-                    dje += dc * e[i];
-                    djv += dc * v[i];
-                }
-                let da = dj_jt + dj_jt.transpose();
-                let db = -(b * da * b);
-                // dD_n / dq_{n-1, k}
-                let d_tr_xm = 2.0 * x.component_mul(&dj_k.transpose()).sum();
-                let d_tr_bm = db.component_mul(&m.transpose()).sum()
-                    + 2.0 * b.component_mul(&dj_k.transpose()).sum();
-                let d_quad_x = 2.0 * dje.dot(&xje);
-                let d_quad_b = 2.0 * dje.dot(&bje) + je.dot(&(db * je));
-                let d_ld_a = 2.0 * b.component_mul(&dj_jt.transpose()).sum();
-                gp[k] = 0.5 * (d_tr_xm - d_tr_bm / s2 + d_quad_x - d_quad_b / s2 - d_ld_a);
-                // Column k of F_n = dq_n / dq_{n-1}.
-                let dr = match p.mode {
-                    IkMode::ClosedLoop => -jk,
-                    IkMode::OpenLoop => Vector3::zeros(),
-                };
-                let du = db * r + b * dr;
-                let dw = db * jv + b * djv;
-                let fk = &mut fcol[k * d..(k + 1) * d];
-                for i in 0..d {
-                    let c = col(&jm, i);
-                    let dc = col(&dj, i);
-                    fk[i] = if i == k { 1.0 } else { 0.0 } + dc.dot(&u) + c.dot(&du)
-                        - p.dt * (dc.dot(&w) + c.dot(&dw));
-                }
+                st.through_jacobian(k, &mut dj);
             }
             j_all[(n - 1) * 3 * d..n * 3 * d].copy_from_slice(&jm);
             b_all[n - 1] = b;
@@ -230,34 +195,137 @@ impl Objective {
             return failed();
         }
         // Backward pass.
-        let mut grad = vec![0.0; nb * d];
-        let mut a_next = vec![0.0; d]; // a_{n+1}
-        let mut a = vec![0.0; d];
-        for n in (1..n_steps).rev() {
-            let idx = n - 1;
-            a.copy_from_slice(&g_cur[idx * d..(idx + 1) * d]);
-            if n + 1 < n_steps {
-                let f_next = &f_all[n * d * d..(n + 1) * d * d]; // F_{n+1}
-                let gp_next = &g_prev[n * d..(n + 1) * d];
-                for i in 0..d {
-                    // (F' a)_i = column i of F dotted with a
-                    let fcol = &f_next[i * d..(i + 1) * d];
-                    a[i] += gp_next[i] + fcol.iter().zip(&a_next).map(|(f, x)| f * x).sum::<f64>();
-                }
-            }
-            // P_N a = a - J' B J a, with J, B of step n.
-            let jm = &j_all[idx * 3 * d..(idx + 1) * 3 * d];
-            let ja: Vector3<f64> = (0..d).map(|i| col(jm, i) * a[i]).sum();
-            let bja = b_all[idx] * ja;
-            let phi = &p.phi[n * nb..(n + 1) * nb];
-            for i in 0..d {
-                let pa = a[i] - col(jm, i).dot(&bja);
-                for (o, &ph) in phi.iter().enumerate() {
-                    grad[o * d + i] += p.dt * ph * pa;
-                }
-            }
-            std::mem::swap(&mut a_next, &mut a);
-        }
+        let grad = backward(p, &f_all, &g_cur, &g_prev, &j_all, &b_all);
         (total + penalty, grad)
     }
+}
+
+/// What one forward step knows, for the derivatives through `J(q_{n-1})`.
+struct Step<'a> {
+    zs: &'a [Vector3<f64>],
+    os: &'a [Vector3<f64>],
+    pos: Vector3<f64>,
+    jm: &'a [f64],
+    kmat: &'a [Vector3<f64>],
+    e: &'a [f64],
+    v: &'a [f64],
+    x: Matrix3<f64>,
+    b: Matrix3<f64>,
+    m: Matrix3<f64>,
+    je: Vector3<f64>,
+    xje: Vector3<f64>,
+    bje: Vector3<f64>,
+    r: Vector3<f64>,
+    jv: Vector3<f64>,
+    u: Vector3<f64>,
+    w: Vector3<f64>,
+    s2: f64,
+    dt: f64,
+    mode: IkMode,
+    /// F_n (d x d, column-major), written column by column.
+    fcol: &'a mut [f64],
+    /// dD_n / dq_{n-1}, written entry by entry.
+    gp: &'a mut [f64],
+}
+
+impl Step<'_> {
+    /// Column k of `F_n = dq_n / dq_{n-1}` and `dD_n / dq_{n-1, k}`, through `dJ / dq_k` (written
+    /// into the scratch `dj`, 3 x d).
+    fn through_jacobian(&mut self, k: usize, dj: &mut [f64]) {
+        let st = self;
+        let (zs, os, pos, jm, kmat, e, v) = (st.zs, st.os, st.pos, st.jm, st.kmat, st.e, st.v);
+        let (x, b, m, je, xje, bje) = (st.x, st.b, st.m, st.je, st.xje, st.bje);
+        let (r, jv, u, w, s2) = (st.r, st.jv, st.u, st.w, st.s2);
+        let d = e.len();
+        let zk = zs[k];
+        let jk = col(jm, k);
+        for i in 0..d {
+            let dji = if i < k {
+                zs[i].cross(&jk)
+            } else {
+                let po = pos - os[i];
+                zk.cross(&zs[i]).cross(&po) + zs[i].cross(&zk.cross(&po))
+            };
+            dj[3 * i] = dji[0];
+            dj[3 * i + 1] = dji[1];
+            dj[3 * i + 2] = dji[2];
+        }
+        let mut dj_jt = Matrix3::zeros();
+        let mut dj_k = Matrix3::zeros();
+        let mut dje = Vector3::zeros();
+        let mut djv = Vector3::zeros();
+        for i in 0..d {
+            let dc = col(dj, i);
+            dj_jt += dc * col(jm, i).transpose();
+            dj_k += dc * kmat[i].transpose();
+            dje += dc * e[i];
+            djv += dc * v[i];
+        }
+        let da = dj_jt + dj_jt.transpose();
+        let db = -(b * da * b);
+        // dD_n / dq_{n-1, k}
+        let d_tr_xm = 2.0 * x.component_mul(&dj_k.transpose()).sum();
+        let d_tr_bm =
+            db.component_mul(&m.transpose()).sum() + 2.0 * b.component_mul(&dj_k.transpose()).sum();
+        let d_quad_x = 2.0 * dje.dot(&xje);
+        let d_quad_b = 2.0 * dje.dot(&bje) + je.dot(&(db * je));
+        let d_ld_a = 2.0 * b.component_mul(&dj_jt.transpose()).sum();
+        st.gp[k] = 0.5 * (d_tr_xm - d_tr_bm / s2 + d_quad_x - d_quad_b / s2 - d_ld_a);
+        // Column k of F_n = dq_n / dq_{n-1}.
+        let dr = match st.mode {
+            IkMode::ClosedLoop => -jk,
+            IkMode::OpenLoop => Vector3::zeros(),
+        };
+        let du = db * r + b * dr;
+        let dw = db * jv + b * djv;
+        let fk = &mut st.fcol[k * d..(k + 1) * d];
+        for i in 0..d {
+            let c = col(jm, i);
+            let dc = col(dj, i);
+            fk[i] = if i == k { 1.0 } else { 0.0 } + dc.dot(&u) + c.dot(&du)
+                - st.dt * (dc.dot(&w) + c.dot(&dw));
+        }
+    }
+}
+
+/// The backward pass: `a_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1}` from the last step
+/// down, and `dJ/dTheta[o, :] += dt Phi_{n,o} P_N a_n`.
+fn backward(
+    p: &crate::rollout::ik::IkProblem,
+    f_all: &[f64],
+    g_cur: &[f64],
+    g_prev: &[f64],
+    j_all: &[f64],
+    b_all: &[Matrix3<f64>],
+) -> Vec<f64> {
+    let (d, nb, n_steps) = (p.dof(), p.n_basis, p.n_steps());
+    let mut grad = vec![0.0; nb * d];
+    let mut a_next = vec![0.0; d]; // a_{n+1}
+    let mut a = vec![0.0; d];
+    for n in (1..n_steps).rev() {
+        let idx = n - 1;
+        a.copy_from_slice(&g_cur[idx * d..(idx + 1) * d]);
+        if n + 1 < n_steps {
+            let f_next = &f_all[n * d * d..(n + 1) * d * d]; // F_{n+1}
+            let gp_next = &g_prev[n * d..(n + 1) * d];
+            for i in 0..d {
+                // (F' a)_i = column i of F dotted with a
+                let fcol = &f_next[i * d..(i + 1) * d];
+                a[i] += gp_next[i] + fcol.iter().zip(&a_next).map(|(f, x)| f * x).sum::<f64>();
+            }
+        }
+        // P_N a = a - J' B J a, with J, B of step n.
+        let jm = &j_all[idx * 3 * d..(idx + 1) * 3 * d];
+        let ja: Vector3<f64> = (0..d).map(|i| col(jm, i) * a[i]).sum();
+        let bja = b_all[idx] * ja;
+        let phi = &p.phi[n * nb..(n + 1) * nb];
+        for i in 0..d {
+            let pa = a[i] - col(jm, i).dot(&bja);
+            for (o, &ph) in phi.iter().enumerate() {
+                grad[o * d + i] += p.dt * ph * pa;
+            }
+        }
+        std::mem::swap(&mut a_next, &mut a);
+    }
+    grad
 }

@@ -262,10 +262,11 @@ impl IkProblem {
 }
 
 /// Fills A = J J', its (pseudo-)inverse and the pseudo-inverses Jp (damped) and J' A^+.
-pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
+/// `A = J J'` of a 3 x d Jacobian (`j[3 * i + a]` = row a of column i), exactly symmetric.
+pub(crate) fn jjt(j: &[f64], d: usize) -> Matrix3<f64> {
     let mut a = Matrix3::zeros();
     for i in 0..d {
-        let c = [g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]];
+        let c = [j[3 * i], j[3 * i + 1], j[3 * i + 2]];
         for r in 0..3 {
             for s in r..3 {
                 a[(r, s)] += c[r] * c[s];
@@ -275,16 +276,28 @@ pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
     a[(1, 0)] = a[(0, 1)];
     a[(2, 0)] = a[(0, 2)];
     a[(2, 1)] = a[(1, 2)];
-    g.a = a;
+    a
+}
+
+/// The one gate between the closed-form and the rank-dropping path: `(det A, inv A)` when
+/// `det A > NEAR_SINGULAR_DET tr(A)^3`, else None. The IK step, the cost and the exact gradient
+/// all decide with this function, so the gradient exists exactly where the rollout is smooth.
+pub(crate) fn full_rank_inverse(a: &Matrix3<f64>) -> Option<(f64, Matrix3<f64>)> {
     let tr = a.trace();
     let det = a.determinant();
+    (tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr).then(|| (det, inverse_sym3(a, det)))
+}
+
+pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
+    let a = jjt(&g.j, d);
+    g.a = a;
     let delta2 = damping * damping;
     let (a_pinv, a_damped_inv);
-    if tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr {
+    if let Some((det, inv)) = full_rank_inverse(&a) {
         g.rank = 3;
         g.eigen_path = false;
         g.ld_a = det.ln();
-        a_pinv = inverse_sym3(&a, det);
+        a_pinv = inv;
         a_damped_inv = if delta2 > 0.0 {
             let ad = a + Matrix3::identity() * delta2;
             inverse_sym3(&ad, ad.determinant())
