@@ -140,6 +140,7 @@ struct CmaEs<'k> {
     /// The last generation's steps y_k (candidate = mean + sigma y_k) and its index.
     ys: Vec<DVector<f64>>,
     generation: usize,
+    clipped: usize,
 }
 
 impl Updater for CmaEs<'_> {
@@ -204,11 +205,16 @@ impl Updater for CmaEs<'_> {
         self.sigma *= ((k.c_sigma / k.d_sigma) * (self.p_sigma.norm() / k.chi_n - 1.0)).exp();
         let eig = SymmetricEigen::new(self.c.clone());
         self.b = eig.eigenvectors;
+        self.clipped += eig.eigenvalues.iter().filter(|&&l| !(l >= 1e-20)).count();
         self.dvec = eig.eigenvalues.map(|l| l.max(1e-20).sqrt());
     }
 
     fn skip(&mut self) {
         self.sigma *= 0.5;
+    }
+
+    fn clipped(&self) -> usize {
+        self.clipped
     }
 }
 
@@ -234,6 +240,7 @@ pub fn cmaes(
         p_c: DVector::zeros(dim),
         ys: Vec::new(),
         generation: 0,
+        clipped: 0,
     };
     run(dim, &s.looped(), make, eval, progress)
 }
@@ -247,6 +254,7 @@ struct Pi2Cma {
     l: usize,
     seed: u64,
     eps: Vec<DVector<f64>>,
+    clipped: usize,
 }
 
 impl Updater for Pi2Cma {
@@ -285,6 +293,11 @@ impl Updater for Pi2Cma {
         }
         self.sigma = &self.sigma * (1.0 - ETA) + cov * ETA;
         let eig = SymmetricEigen::new((&self.sigma + self.sigma.transpose()) * 0.5);
+        self.clipped += eig
+            .eigenvalues
+            .iter()
+            .filter(|&&v| !(v >= 1e-3 * v0 && v <= 10.0 * v0))
+            .count();
         let clipped = eig.eigenvalues.map(|v| v.clamp(1e-3 * v0, 10.0 * v0));
         self.sigma =
             &eig.eigenvectors * DMatrix::from_diagonal(&clipped) * eig.eigenvectors.transpose();
@@ -292,6 +305,10 @@ impl Updater for Pi2Cma {
         self.chol = &eig.eigenvectors
             * DMatrix::from_diagonal(&clipped.map(f64::sqrt))
             * eig.eigenvectors.transpose();
+    }
+
+    fn clipped(&self) -> usize {
+        self.clipped
     }
 }
 
@@ -315,6 +332,7 @@ pub fn pi2_cma(
         l: s.population.max(1),
         seed: s.seed,
         eps: Vec::new(),
+        clipped: 0,
     };
     run(dim, &s.looped(), make, eval, progress)
 }
@@ -363,6 +381,11 @@ mod tests {
         let j0 = rosenbrock_like(&[vec![0.0; 8]])[0];
         assert!(r.best_cost < 0.1 * j0, "{} vs {j0}", r.best_cost);
         assert_eq!(*r.history_rollouts[0].last().unwrap(), 300);
+        // 5 samples in 8 dimensions leave the covariance estimate rank-deficient, so its small
+        // eigenvalues decay into the floor of the band: the clips are counted, not silent.
+        assert!(r.clipped_eigenvalues > 0);
+        let c = cmaes(8, &settings(1), &rosenbrock_like, &|_| {});
+        assert_eq!(c.clipped_eigenvalues, 0, "CMA-ES never reaches its 1e-20 floor here");
     }
 
     #[test]

@@ -103,6 +103,7 @@ pub fn lbfgs(
         res.history.extend(r.history);
         res.history_rollouts.extend(r.history_rollouts);
         res.start_evaluations.extend(r.start_evaluations);
+        res.clipped_eigenvalues += r.clipped_eigenvalues;
         res.final_thetas.extend(r.final_thetas);
     }
     res

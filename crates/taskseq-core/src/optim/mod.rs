@@ -99,6 +99,8 @@ pub struct OptimResult {
     /// L-BFGS only: the evaluations each start spent in all (its last line search included, which
     /// `history_rollouts` does not see when no step was accepted).
     pub start_evaluations: Vec<usize>,
+    /// Covariance eigenvalues the sampling methods clipped (CMA-ES's floor, PI^BB-CMA's band).
+    pub clipped_eigenvalues: usize,
 }
 
 impl OptimResult {
@@ -118,6 +120,7 @@ impl OptimResult {
             rollouts: 0,
             history_rollouts: Vec::new(),
             start_evaluations: Vec::new(),
+            clipped_eigenvalues: 0,
         }
     }
 

@@ -25,6 +25,10 @@ pub trait Updater {
     fn update(&mut self, costs: &[f64]);
     /// Called instead of [`Updater::update`] when every candidate of a generation failed.
     fn skip(&mut self) {}
+    /// How many covariance eigenvalues the updater clipped so far (reported, never silent).
+    fn clipped(&self) -> usize {
+        0
+    }
 }
 
 /// What the loop needs to know, whatever the updater.
@@ -107,6 +111,7 @@ pub fn run<U: Updater>(
         res.history.push(log.hist);
         res.history_rollouts.push(log.hist_rollouts);
         res.final_thetas.push(u.center().to_vec());
+        res.clipped_eigenvalues += u.clipped();
     }
     res
 }

@@ -136,6 +136,12 @@ pub struct PlanResult {
     pub near_singular_steps: usize,
     /// Same for plain IK.
     pub near_singular_steps_ik: usize,
+    /// Steps of q* whose null-space quadratic cost term was negative by rounding and clamped to 0.
+    pub null_quadratic_clamped_steps: usize,
+    /// Same for plain IK.
+    pub null_quadratic_clamped_steps_ik: usize,
+    /// Covariance eigenvalues the optimizer clipped (CMA-ES's floor, PI^BB-CMA's band).
+    pub eigenvalues_clipped: usize,
     /// Exploration rollouts spent (what `optimizer.max_evaluations` limits, summed over repetitions).
     pub evaluations: usize,
     /// Every cost evaluation, the noise-free ones of `cost_history` included.
@@ -216,6 +222,12 @@ pub struct Summary {
     pub near_singular_steps: usize,
     /// Same for plain IK.
     pub near_singular_steps_ik: usize,
+    /// Steps of q* whose null-space quadratic cost term was negative by rounding and clamped to 0.
+    pub null_quadratic_clamped_steps: usize,
+    /// Same for plain IK.
+    pub null_quadratic_clamped_steps_ik: usize,
+    /// Covariance eigenvalues the optimizer clipped (CMA-ES's floor, PI^BB-CMA's band).
+    pub eigenvalues_clipped: usize,
     /// Exploration rollouts spent (summed over repetitions).
     pub evaluations: usize,
     /// Every cost evaluation, the noise-free ones included.
@@ -287,6 +299,9 @@ impl PlanResult {
             starts: self.starts.clone(),
             near_singular_steps: self.near_singular_steps,
             near_singular_steps_ik: self.near_singular_steps_ik,
+            null_quadratic_clamped_steps: self.null_quadratic_clamped_steps,
+            null_quadratic_clamped_steps_ik: self.null_quadratic_clamped_steps_ik,
+            eigenvalues_clipped: self.eigenvalues_clipped,
             evaluations: self.evaluations,
             evaluations_total: self.evaluations_total,
             cost_history_evaluations: self.cost_history_evaluations.clone(),

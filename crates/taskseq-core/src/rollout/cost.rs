@@ -156,6 +156,19 @@ impl CostTerms {
 
     /// D_n for posture `q` (= q_n) with the geometry of J(q_{n-1}); `scratch` has length >= 3 d.
     pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry, scratch: &mut [f64]) -> f64 {
+        self.step_cost_counted(n, q, g, scratch, &mut 0)
+    }
+
+    /// [`CostTerms::step_cost`], counting in `clamps` the steps whose null-space quadratic term
+    /// `|e|^2 - e' J' A^+ J e` came out negative by rounding and was clamped to 0.
+    pub fn step_cost_counted(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry,
+        scratch: &mut [f64],
+        clamps: &mut usize,
+    ) -> f64 {
         let d = self.d;
         let mu = &self.mu_mix[n * d..(n + 1) * d];
         let s = &self.s_mix[n * d * d..(n + 1) * d * d];
@@ -202,7 +215,11 @@ impl CostTerms {
                 let quad_a = je.dot(&(g.a_pinv * je));
                 let inv_s2 = 1.0 / self.sigma2;
                 let tr_c = tr_xm + (tr_s - tr_am) * inv_s2;
-                let quad = quad_x + (e2 - quad_a).max(0.0) * inv_s2;
+                let null_quad = e2 - quad_a;
+                if null_quad < 0.0 {
+                    *clamps += 1;
+                }
+                let quad = quad_x + null_quad.max(0.0) * inv_s2;
                 self.base[n] + 0.5 * (tr_c + quad + ld_sc)
             }
             Regularization::Jitter => {

@@ -17,11 +17,15 @@ pub struct KlAccumulator<'a> {
     pub total: f64,
     /// Running sum of the limit term.
     pub penalty: f64,
+    /// Steps whose null-space quadratic term was clamped to 0 (see [`CostTerms::step_cost_counted`]).
+    pub clamped: usize,
 }
 
 impl StepObserver for KlAccumulator<'_> {
     fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
-        let c = self.terms.step_cost(n, q, geo, self.scratch);
+        let c = self
+            .terms
+            .step_cost_counted(n, q, geo, self.scratch, &mut self.clamped);
         self.total += c;
         if let Some(l) = self.limits {
             self.penalty += l.of(q);
@@ -65,6 +69,8 @@ pub struct Evaluation {
     pub penalty: f64,
     /// The rollout's summary.
     pub rollout: RolloutSummary,
+    /// Steps whose null-space quadratic term was clamped to 0.
+    pub clamped_steps: usize,
 }
 
 impl Objective {
@@ -86,6 +92,7 @@ impl Objective {
             limits: self.limits.as_ref(),
             total: 0.0,
             penalty: 0.0,
+            clamped: 0,
         };
         let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
         let cost = if summary.completed && acc.total.is_finite() {
@@ -98,6 +105,7 @@ impl Objective {
             kl: acc.total,
             penalty: acc.penalty,
             rollout: summary,
+            clamped_steps: acc.clamped,
         }
     }
 }
