@@ -3,6 +3,15 @@
 //! Every fallible function in the library returns [`Result`]. Each variant carries enough context
 //! (which file, field, component or value) for a shell (CLI or Python) to print one clear line and
 //! choose an exit code; nothing in the library panics on bad input.
+//!
+//! ```
+//! use taskseq_core::math::gaussian::Gaussian;
+//! use nalgebra::{DMatrix, DVector};
+//!
+//! // Bad input is an error value that names what is wrong, never a panic.
+//! let e = Gaussian::new(DVector::from_vec(vec![0.0, 0.0]), DMatrix::from_element(2, 2, 1.0)).unwrap_err();
+//! assert!(e.to_string().contains("not positive definite"));
+//! ```
 
 use std::path::PathBuf;
 

@@ -2,20 +2,25 @@
 //!
 //! The algorithms of taskseq: learning several tasks from demonstrations and sequencing them on a
 //! redundant robot arm while imitating both the Cartesian path and the joint posture (Duan et al.,
-//! "Learning to Sequence Multiple Tasks with Competing Constraints", IROS 2019; the numerical
-//! specification is `docs/METHOD.md`).
+//! "Learning to Sequence Multiple Tasks with Competing Constraints", IROS 2019). Every equation
+//! and every decision where the paper is ambiguous is in the repository's `docs/METHOD.md`.
 //!
-//! The pipeline, bottom-up:
-//! - [`gaussian`]: a Gaussian with a cached Cholesky factor, its KL divergence;
-//! - [`gmm`]: full-covariance mixtures fitted by EM (scikit-learn-compatible);
-//! - [`gmr`]: Gaussian mixture regression, batched over query points;
-//! - [`blend`]: activation schedules, the weighted Gaussian product, the joint mixture;
-//! - [`kl`]: the variational KL of a mixture against a Gaussian;
-//! - [`kinematics`]: URDF chains, forward kinematics and Jacobians;
-//! - [`schedule`] and [`demos`]: the schedule schema and demonstration files;
-//! - [`ik`]: null-space IK rollouts; [`cost`]: the variational-KL cost of a rollout;
-//! - [`optim`]: PI^2 and the rollout pool (parameter vectors and costs only);
-//! - [`plan`]: Algorithm 1 end to end; [`log`]: its MCAP log.
+//! ## Layers
+//!
+//! One folder per concern; each uses only the ones above it in this list:
+//!
+//! | module | what |
+//! | --- | --- |
+//! | [`error`] | the [`Error`] every fallible function returns, naming the file, field or value |
+//! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves |
+//! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
+//! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), GMR, the variational KL of a mixture |
+//! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
+//! | [`sequence`] | demonstration files, activation schedules and blending, basis functions |
+//! | [`rollout`] | null-space IK rollouts, the per-step cost, the joint-limit term, the objective and its exact gradient |
+//! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
+//! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary |
+//! | [`log`] | the MCAP log of a plan |
 //!
 //! EM and GMR run vectorized kernels compiled for AVX-512, AVX2+FMA and a portable build, the best
 //! the CPU has chosen at run time; the environment variable [`SIMD_ENV`] (`TASKSEQ_SIMD`) caps it.
@@ -23,7 +28,11 @@
 //! This crate is a library: it does no terminal I/O and has no exit-code policy. Errors are values
 //! ([`Error`]) that name the file, field or value at fault; the shells (`taskseq` CLI, Python
 //! package) turn them into one line. It never panics on bad input.
-
+//!
+//! ## Example
+//!
+//! The README's example (run as a doc-test):
+#![doc = include_str!("../../../docs/README-example.md")]
 #![warn(missing_docs)]
 // `!(x > 0.0)` is used on purpose: unlike `x <= 0.0` it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -43,3 +52,16 @@ mod simd;
 
 pub use error::{Error, Result};
 pub use simd::SIMD_ENV;
+
+#[cfg(test)]
+mod readme {
+    #[test]
+    fn the_readme_shows_the_example_the_doc_test_runs() {
+        let readme = include_str!("../../../README.md");
+        let example = include_str!("../../../docs/README-example.md");
+        assert!(
+            readme.contains(example),
+            "README.md's Rust example drifted from docs/README-example.md"
+        );
+    }
+}

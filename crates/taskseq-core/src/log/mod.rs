@@ -19,6 +19,26 @@
 //!
 //! A metadata record `taskseq` holds the version, seed, thread count and schedule text.
 //! The output is deterministic: compression is single-threaded and no wall-clock value is logged.
+//!
+//! ```
+//! // Every schema the log embeds is a JSON Schema document.
+//! for (name, text) in taskseq_core::log::SCHEMAS {
+//!     let schema: serde_json::Value = serde_json::from_str(text).unwrap();
+//!     assert!(schema.is_object(), "{name}");
+//! }
+//! ```
+//!
+//! Writing a plan's log (compiled, not run here: planning needs a URDF and demonstrations):
+//!
+//! ```no_run
+//! use taskseq_core::plan::{PlanOptions, plan, schedule::PlanConfig};
+//!
+//! let cfg = PlanConfig::from_file("assets/icub/pick_and_clean.json".as_ref())?;
+//! let result = plan(&cfg, &PlanOptions::default(), &|_| {})?;
+//! let file = std::fs::File::create("plan.mcap").map_err(|e| taskseq_core::Error::Runtime(e.to_string()))?;
+//! taskseq_core::log::write_mcap(&result, std::io::BufWriter::new(file))?;
+//! # Ok::<(), taskseq_core::Error>(())
+//! ```
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};

@@ -1,5 +1,16 @@
 //! Numerical building blocks: Gaussians with cached Cholesky factors and their KL divergence
 //! ([`gaussian`]), log-sum-exp, and closed-form small symmetric solves.
+//!
+//! ```
+//! use nalgebra::{DMatrix, DVector};
+//! use taskseq_core::math::gaussian::Gaussian;
+//!
+//! let a = Gaussian::new(DVector::from_vec(vec![0.0]), DMatrix::from_element(1, 1, 1.0))?;
+//! let b = Gaussian::new(DVector::from_vec(vec![1.0]), DMatrix::from_element(1, 1, 2.0))?;
+//! assert!((a.kl(&b)? - 0.5 * 2f64.ln()).abs() < 1e-12); // KL(N(0,1) || N(1,2)) = ln(2) / 2
+//! assert_eq!(taskseq_core::math::log_sum_exp(&[0.0, 0.0]), 2f64.ln());
+//! # Ok::<(), taskseq_core::Error>(())
+//! ```
 
 pub mod gaussian;
 

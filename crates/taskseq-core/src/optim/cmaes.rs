@@ -1,5 +1,5 @@
 //! Black-box optimizers beyond the paper's PI²: CMA-ES and PI^BB with covariance adaptation
-//! ("pi2-cma"). Like [`crate::optim::pi2`] they see parameter vectors and costs only, evaluate
+//! ("pi2-cma"). Like [`crate::optim::pi2()`] they see parameter vectors and costs only, evaluate
 //! each generation's candidates as one batch on the rollout pool, draw the noise of (seed,
 //! repetition, generation, candidate) from its own stream ([`crate::optim::noise_stream`]) and so
 //! give bit-identical results for any thread count. Each history entry is the noise-free cost of
@@ -385,7 +385,10 @@ mod tests {
         // eigenvalues decay into the floor of the band: the clips are counted, not silent.
         assert!(r.clipped_eigenvalues > 0);
         let c = cmaes(8, &settings(1), &rosenbrock_like, &|_| {});
-        assert_eq!(c.clipped_eigenvalues, 0, "CMA-ES never reaches its 1e-20 floor here");
+        assert_eq!(
+            c.clipped_eigenvalues, 0,
+            "CMA-ES never reaches its 1e-20 floor here"
+        );
     }
 
     #[test]

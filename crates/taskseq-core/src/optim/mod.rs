@@ -8,6 +8,23 @@
 //! Determinism: the exploration noise of (seed, repetition, update, rollout) comes from its own
 //! RNG stream ([`noise_stream`]) and costs are combined in rollout order, so results are
 //! bit-identical for any thread count and evaluation order.
+//!
+//! ```
+//! use taskseq_core::optim::lbfgs::{LbfgsSettings, lbfgs};
+//! use taskseq_core::optim::{Pi2Settings, Sequential, Weighting, pi2};
+//!
+//! // A quadratic bowl around (1, -0.5), as a batch evaluator and as a cost with its gradient.
+//! let bowl = |t: &[f64]| (t[0] - 1.0).powi(2) + (t[1] + 0.5).powi(2);
+//! let batch = |ts: &[Vec<f64>]| ts.iter().map(|t| bowl(t)).collect::<Vec<f64>>();
+//! let s = Pi2Settings { updates: 50, rollouts: 5, repetitions: 1, temperature: 0.3, noise_variance: 1e-2,
+//!     weighting: Weighting::PiBb, covariance_decay: 1.0, seed: 0, patience: None, max_evaluations: None };
+//! let r = pi2(2, &s, &batch, &|_| {});
+//! assert!(r.best_cost < bowl(&[0.0, 0.0]));
+//! let with_gradient = |t: &[f64]| (bowl(t), vec![2.0 * (t[0] - 1.0), 2.0 * (t[1] + 0.5)]);
+//! let ls = LbfgsSettings { max_evaluations: 20, initial_step: 0.1, memory: 10, starts: 2, start_std: 0.1, seed: 0 };
+//! let r = lbfgs(2, &ls, &with_gradient, &Sequential, &|_| {});
+//! assert!(r.best_cost < 1e-12 && r.history.len() == 2);
+//! ```
 
 pub mod cmaes;
 pub mod lbfgs;

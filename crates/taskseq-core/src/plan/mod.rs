@@ -10,6 +10,21 @@
 //!    Theta seen, next to the plain IK plan (Theta = 0).
 //!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
+//!
+//! ```
+//! use taskseq_core::plan::schedule::{OptimizerMethod, PlanConfig};
+//!
+//! // A schedule gets every documented default; errors name the field.
+//! let minimal = r#"{"robot": {"urdf": "r.urdf", "base": "b", "tip": "t"},
+//!   "time": {"duration": 1.0, "dt": 0.01}, "tasks": [{"name": "a", "demos": ["a/*.csv"]}],
+//!   "activation": {"keyframes": {"a": [[0, 1]]}}}"#;
+//! let cfg = PlanConfig::from_json(minimal, None, std::path::Path::new("."))?;
+//! assert_eq!(cfg.optimizer.method, OptimizerMethod::Auto);
+//! let bad = minimal.replace(r#""dt": 0.01"#, r#""dt": -1"#);
+//! let err = PlanConfig::from_json(&bad, None, std::path::Path::new(".")).unwrap_err();
+//! assert!(err.to_string().contains("time.dt"));
+//! # Ok::<(), taskseq_core::Error>(())
+//! ```
 
 mod optimize;
 mod prepare;

@@ -1,6 +1,15 @@
 //! Rollouts of the null-space IK and what they cost: the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
 //! ([`objective`]) and its exact gradient ([`gradient`]).
+//!
+//! ```
+//! use taskseq_core::rollout::limits::LimitPenalty;
+//!
+//! // The joint-limit term is 0 away from the limits and grows inside the 5 % margin.
+//! let limits = LimitPenalty::new(&[-1.0], &[1.0], 0.05, 1000.0);
+//! assert_eq!(limits.of(&[0.0]), 0.0);
+//! assert!(limits.of(&[0.99]) > 0.0);
+//! ```
 
 pub mod cost;
 pub mod gradient;
