@@ -130,36 +130,14 @@ fn descent(
     res.failed_rollouts = usize::from(!fx.is_finite());
     let mut hist = vec![fx];
     let mut hist_evals = vec![spent];
-    let mut mem: std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)> =
-        std::collections::VecDeque::new();
+    let mut mem = Memory::new();
     let mut iteration = 0;
     while fx.is_finite() && spent < s.max_evaluations {
-        // Two-loop recursion: d = -H g.
-        let mut q = g.clone();
-        let mut alphas = Vec::with_capacity(mem.len());
-        for (sv, yv, rho) in mem.iter().rev() {
-            let a = rho * dot(sv, &q);
-            for (qi, yi) in q.iter_mut().zip(yv) {
-                *qi -= a * yi;
-            }
-            alphas.push(a);
-        }
-        let gamma = mem.back().map(|(sv, yv, _)| dot(sv, yv) / dot(yv, yv));
         let gnorm = dot(&g, &g).sqrt();
         if !(gnorm > 0.0) {
             break;
         }
-        match gamma {
-            Some(gm) => q.iter_mut().for_each(|v| *v *= gm),
-            None => q.iter_mut().for_each(|v| *v *= s.initial_step / gnorm),
-        }
-        for ((sv, yv, rho), a) in mem.iter().zip(alphas.iter().rev()) {
-            let b = rho * dot(yv, &q);
-            for (qi, si) in q.iter_mut().zip(sv) {
-                *qi += (a - b) * si;
-            }
-        }
-        let mut dir: Vec<f64> = q.iter().map(|v| -v).collect();
+        let mut dir = two_loop(&mem, &g, s.initial_step / gnorm);
         let mut slope = dot(&g, &dir);
         if !(slope < 0.0) {
             // Not a descent direction: restart from steepest descent.
@@ -220,6 +198,35 @@ fn descent(
     res.history_rollouts.push(hist_evals);
     res.final_thetas.push(x);
     res
+}
+
+/// The L-BFGS memory: (s, y, 1 / s'y) pairs, oldest first.
+type Memory = std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)>;
+
+/// The two-loop recursion: the quasi-Newton direction `-H g`, with the initial Hessian scaled by
+/// `s'y / y'y` of the newest pair, or by `first_scale` while the memory is empty.
+fn two_loop(mem: &Memory, g: &[f64], first_scale: f64) -> Vec<f64> {
+    let mut q = g.to_vec();
+    let mut alphas = Vec::with_capacity(mem.len());
+    for (sv, yv, rho) in mem.iter().rev() {
+        let a = rho * dot(sv, &q);
+        for (qi, yi) in q.iter_mut().zip(yv) {
+            *qi -= a * yi;
+        }
+        alphas.push(a);
+    }
+    let gamma = mem.back().map(|(sv, yv, _)| dot(sv, yv) / dot(yv, yv));
+    match gamma {
+        Some(gm) => q.iter_mut().for_each(|v| *v *= gm),
+        None => q.iter_mut().for_each(|v| *v *= first_scale),
+    }
+    for ((sv, yv, rho), a) in mem.iter().zip(alphas.iter().rev()) {
+        let b = rho * dot(yv, &q);
+        for (qi, si) in q.iter_mut().zip(sv) {
+            *qi += (a - b) * si;
+        }
+    }
+    q.iter().map(|v| -v).collect()
 }
 
 #[cfg(test)]

@@ -173,95 +173,126 @@ impl CostTerms {
         let mu = &self.mu_mix[n * d..(n + 1) * d];
         let s = &self.s_mix[n * d * d..(n + 1) * d * d];
         let tr_s = self.tr_s_mix[n];
-        // e = q - mu_mix
-        let mut e2 = 0.0;
         match self.regularization {
-            Regularization::NullIso => {
-                let mut je = Vector3::zeros();
-                for i in 0..d {
-                    let ei = q[i] - mu[i];
-                    e2 += ei * ei;
-                    je[0] += g.j[3 * i] * ei;
-                    je[1] += g.j[3 * i + 1] * ei;
-                    je[2] += g.j[3 * i + 2] * ei;
-                }
-                // JS = J S (3 x d) into scratch, then M = JS J'.
-                let js = &mut scratch[..3 * d];
-                js.iter_mut().for_each(|v| *v = 0.0);
-                for i in 0..d {
-                    let (j0, j1, j2) = (g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
-                    let row = &s[i * d..(i + 1) * d];
-                    for c in 0..d {
-                        let sv = row[c];
-                        js[3 * c] += j0 * sv;
-                        js[3 * c + 1] += j1 * sv;
-                        js[3 * c + 2] += j2 * sv;
-                    }
-                }
-                let mut m = Matrix3::zeros();
-                for c in 0..d {
-                    let (j0, j1, j2) = (g.j[3 * c], g.j[3 * c + 1], g.j[3 * c + 2]);
-                    for a in 0..3 {
-                        let v = js[3 * c + a];
-                        m[(a, 0)] += v * j0;
-                        m[(a, 1)] += v * j1;
-                        m[(a, 2)] += v * j2;
-                    }
-                }
-                let (x, ld_sc) = self.null_iso_x(n, g);
-                let tr_xm = (x.component_mul(&m.transpose())).sum();
-                let tr_am = (g.a_pinv.component_mul(&m.transpose())).sum();
-                let quad_x = je.dot(&(x * je));
-                let quad_a = je.dot(&(g.a_pinv * je));
-                let inv_s2 = 1.0 / self.sigma2;
-                let tr_c = tr_xm + (tr_s - tr_am) * inv_s2;
-                let null_quad = e2 - quad_a;
-                if null_quad < 0.0 {
-                    *clamps += 1;
-                }
-                let quad = quad_x + null_quad.max(0.0) * inv_s2;
-                self.base[n] + 0.5 * (tr_c + quad + ld_sc)
-            }
-            Regularization::Jitter => {
-                // G = Jp L (d x 3); K = eps I + G'G; Woodbury for inv(C), C = eps I + G G'.
-                let l = &self.sbar_chol[n];
-                let mut jptjp = Matrix3::zeros();
-                let mut jpe = Vector3::zeros();
-                let t = &mut scratch[..3 * d]; // T = S Jp (d x 3)
-                for i in 0..d {
-                    let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
-                    jptjp += jp * jp.transpose();
-                    let ei = q[i] - mu[i];
-                    e2 += ei * ei;
-                    jpe += jp * ei;
-                    let row = &s[i * d..(i + 1) * d];
-                    let mut acc = Vector3::zeros();
-                    for c in 0..d {
-                        acc += Vector3::new(g.jp[3 * c], g.jp[3 * c + 1], g.jp[3 * c + 2]) * row[c];
-                    }
-                    t[3 * i] = acc[0];
-                    t[3 * i + 1] = acc[1];
-                    t[3 * i + 2] = acc[2];
-                }
-                let mut jpsjp = Matrix3::zeros();
-                for i in 0..d {
-                    let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
-                    let ti = Vector3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
-                    jpsjp += jp * ti.transpose();
-                }
-                let eps = JITTER_EPS;
-                let gtg = l.transpose() * jptjp * l;
-                let k = Matrix3::identity() * eps + gtg;
-                let kdet = k.determinant();
-                let kinv = inverse_sym3(&k, kdet);
-                let gsg = l.transpose() * jpsjp * l;
-                let ge = l.transpose() * jpe;
-                let tr_c = (tr_s - (kinv.component_mul(&gsg.transpose())).sum()) / eps;
-                let quad = (e2 - ge.dot(&(kinv * ge))) / eps;
-                let ld_c = (d as f64 - 3.0) * eps.ln() + kdet.ln();
-                self.base[n] + 0.5 * (tr_c + quad + ld_c)
+            Regularization::NullIso => self.null_iso_cost(n, q, g, scratch, clamps, mu, s, tr_s),
+            Regularization::Jitter => self.jitter_cost(n, q, g, scratch, mu, s, tr_s),
+        }
+    }
+
+    /// D_n with `Sigma^C = Jp Sbar Jp' + sigma^2 P_N` (docs/METHOD.md 3.5).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn null_iso_cost(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry,
+        scratch: &mut [f64],
+        clamps: &mut usize,
+        mu: &[f64],
+        s: &[f64],
+        tr_s: f64,
+    ) -> f64 {
+        let d = self.d;
+        let mut e2 = 0.0;
+        let mut je = Vector3::zeros();
+        for i in 0..d {
+            let ei = q[i] - mu[i];
+            e2 += ei * ei;
+            je[0] += g.j[3 * i] * ei;
+            je[1] += g.j[3 * i + 1] * ei;
+            je[2] += g.j[3 * i + 2] * ei;
+        }
+        // JS = J S (3 x d) into scratch, then M = JS J'.
+        let js = &mut scratch[..3 * d];
+        js.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..d {
+            let (j0, j1, j2) = (g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
+            let row = &s[i * d..(i + 1) * d];
+            for c in 0..d {
+                let sv = row[c];
+                js[3 * c] += j0 * sv;
+                js[3 * c + 1] += j1 * sv;
+                js[3 * c + 2] += j2 * sv;
             }
         }
+        let mut m = Matrix3::zeros();
+        for c in 0..d {
+            let (j0, j1, j2) = (g.j[3 * c], g.j[3 * c + 1], g.j[3 * c + 2]);
+            for a in 0..3 {
+                let v = js[3 * c + a];
+                m[(a, 0)] += v * j0;
+                m[(a, 1)] += v * j1;
+                m[(a, 2)] += v * j2;
+            }
+        }
+        let (x, ld_sc) = self.null_iso_x(n, g);
+        let tr_xm = (x.component_mul(&m.transpose())).sum();
+        let tr_am = (g.a_pinv.component_mul(&m.transpose())).sum();
+        let quad_x = je.dot(&(x * je));
+        let quad_a = je.dot(&(g.a_pinv * je));
+        let inv_s2 = 1.0 / self.sigma2;
+        let tr_c = tr_xm + (tr_s - tr_am) * inv_s2;
+        let null_quad = e2 - quad_a;
+        if null_quad < 0.0 {
+            *clamps += 1;
+        }
+        let quad = quad_x + null_quad.max(0.0) * inv_s2;
+        self.base[n] + 0.5 * (tr_c + quad + ld_sc)
+    }
+
+    /// D_n with `Sigma^C = Jp Sbar Jp' + 1e-6 I`, by Woodbury's identity.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn jitter_cost(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry,
+        scratch: &mut [f64],
+        mu: &[f64],
+        s: &[f64],
+        tr_s: f64,
+    ) -> f64 {
+        let d = self.d;
+        let mut e2 = 0.0;
+        // G = Jp L (d x 3); K = eps I + G'G; Woodbury for inv(C), C = eps I + G G'.
+        let l = &self.sbar_chol[n];
+        let mut jptjp = Matrix3::zeros();
+        let mut jpe = Vector3::zeros();
+        let t = &mut scratch[..3 * d]; // T = S Jp (d x 3)
+        for i in 0..d {
+            let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
+            jptjp += jp * jp.transpose();
+            let ei = q[i] - mu[i];
+            e2 += ei * ei;
+            jpe += jp * ei;
+            let row = &s[i * d..(i + 1) * d];
+            let mut acc = Vector3::zeros();
+            for c in 0..d {
+                acc += Vector3::new(g.jp[3 * c], g.jp[3 * c + 1], g.jp[3 * c + 2]) * row[c];
+            }
+            t[3 * i] = acc[0];
+            t[3 * i + 1] = acc[1];
+            t[3 * i + 2] = acc[2];
+        }
+        let mut jpsjp = Matrix3::zeros();
+        for i in 0..d {
+            let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
+            let ti = Vector3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
+            jpsjp += jp * ti.transpose();
+        }
+        let eps = JITTER_EPS;
+        let gtg = l.transpose() * jptjp * l;
+        let k = Matrix3::identity() * eps + gtg;
+        let kdet = k.determinant();
+        let kinv = inverse_sym3(&k, kdet);
+        let gsg = l.transpose() * jpsjp * l;
+        let ge = l.transpose() * jpe;
+        let tr_c = (tr_s - (kinv.component_mul(&gsg.transpose())).sum()) / eps;
+        let quad = (e2 - ge.dot(&(kinv * ge))) / eps;
+        let ld_c = (d as f64 - 3.0) * eps.ln() + kdet.ln();
+        self.base[n] + 0.5 * (tr_c + quad + ld_c)
     }
 
     /// X (so that `inv(Sigma^C) = J' X J + P_N / sigma^2`) and `ld(Sigma^C)` for the null_iso regularization.

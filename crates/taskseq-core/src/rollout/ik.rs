@@ -206,38 +206,8 @@ impl IkProblem {
                 IkMode::ClosedLoop => self.mu_bar[n] - ws.kin.position,
                 IkMode::OpenLoop => self.mu_bar[n] - self.mu_bar[n - 1],
             };
-            // Null-space velocity v = Theta' Phi(t_n).
-            let phi = &self.phi[n * nb..(n + 1) * nb];
-            ws.v.iter_mut().for_each(|x| *x = 0.0);
-            for (i, &p) in phi.iter().enumerate() {
-                if p == 0.0 {
-                    continue;
-                }
-                let row = &theta[i * d..(i + 1) * d];
-                for j in 0..d {
-                    ws.v[j] += p * row[j];
-                }
-            }
-            // J v
-            let mut jv: Vector3<f64> = Vector3::zeros();
-            for i in 0..d {
-                let vi = ws.v[i];
-                jv[0] += ws.geo.j[3 * i] * vi;
-                jv[1] += ws.geo.j[3 * i + 1] * vi;
-                jv[2] += ws.geo.j[3 * i + 2] * vi;
-            }
-            let dt = self.dt;
-            let mut finite = true;
-            for i in 0..d {
-                let jp = &ws.geo.jp[3 * i..3 * i + 3];
-                let jp0 = &ws.geo.jp0[3 * i..3 * i + 3];
-                let task: f64 = jp[0] * r[0] + jp[1] * r[1] + jp[2] * r[2];
-                let pv: f64 = ws.v[i] - (jp0[0] * jv[0] + jp0[1] * jv[1] + jp0[2] * jv[2]);
-                let qi: f64 = ws.q_prev[i] + task + pv * dt;
-                finite &= qi.is_finite();
-                ws.q[i] = qi;
-            }
-            if !finite {
+            null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
+            if !ik_step(&ws.geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
                 return RolloutSummary {
                     tracking_error_max: f64::INFINITY,
                     completed: false,
@@ -259,6 +229,53 @@ impl IkProblem {
             completed,
         }
     }
+}
+
+/// The null-space velocity `v = Theta' Phi(t_n)` (docs/METHOD.md 3.3) for one row of Phi.
+#[inline(always)]
+fn null_velocity(phi: &[f64], theta: &[f64], v: &mut [f64]) {
+    let d = v.len();
+    v.iter_mut().for_each(|x| *x = 0.0);
+    for (i, &p) in phi.iter().enumerate() {
+        if p == 0.0 {
+            continue;
+        }
+        let row = &theta[i * d..(i + 1) * d];
+        for j in 0..d {
+            v[j] += p * row[j];
+        }
+    }
+}
+
+/// One IK step `q = q_prev + Jp r + (v - J' A^+ J v) dt`; false when q is not finite.
+#[inline(always)]
+fn ik_step(
+    geo: &StepGeometry,
+    r: &Vector3<f64>,
+    v: &[f64],
+    dt: f64,
+    q_prev: &[f64],
+    q: &mut [f64],
+) -> bool {
+    let d = v.len();
+    let mut jv: Vector3<f64> = Vector3::zeros();
+    for i in 0..d {
+        let vi = v[i];
+        jv[0] += geo.j[3 * i] * vi;
+        jv[1] += geo.j[3 * i + 1] * vi;
+        jv[2] += geo.j[3 * i + 2] * vi;
+    }
+    let mut finite = true;
+    for i in 0..d {
+        let jp = &geo.jp[3 * i..3 * i + 3];
+        let jp0 = &geo.jp0[3 * i..3 * i + 3];
+        let task: f64 = jp[0] * r[0] + jp[1] * r[1] + jp[2] * r[2];
+        let pv: f64 = v[i] - (jp0[0] * jv[0] + jp0[1] * jv[1] + jp0[2] * jv[2]);
+        let qi: f64 = q_prev[i] + task + pv * dt;
+        finite &= qi.is_finite();
+        q[i] = qi;
+    }
+    finite
 }
 
 /// Fills A = J J', its (pseudo-)inverse and the pseudo-inverses Jp (damped) and J' A^+.
