@@ -346,30 +346,7 @@ fn initial_posture(
     let d = chain.dof();
     let names = chain.joint_names();
     if let Some(init) = &cfg.ik.initial {
-        for name in init.keys() {
-            if !names.contains(name) {
-                return Err(Error::Config {
-                    path: cfg.source.clone(),
-                    field: format!("ik.initial.{name}"),
-                    message: format!(
-                        "not an active joint; the active joints are: {}",
-                        names.join(", ")
-                    ),
-                });
-            }
-        }
-        return names
-            .iter()
-            .map(|n| {
-                init.get(n).copied().ok_or_else(|| Error::Config {
-                    path: cfg.source.clone(),
-                    field: "ik.initial".into(),
-                    message: format!(
-                        "gives no value for joint '{n}'; give every active joint or null"
-                    ),
-                })
-            })
-            .collect();
+        return user_initial(cfg, names, init);
     }
     let mut q = vec![0.0; d];
     for (k, t) in tasks.iter().enumerate() {
@@ -420,4 +397,34 @@ fn initial_posture(
         warnings.push("open-loop IK keeps the initial offset for the whole motion".into());
     }
     Ok(q)
+}
+
+/// The user's `ik.initial`: every active joint, used as given; unknown joints are an error.
+fn user_initial(
+    cfg: &PlanConfig,
+    names: &[String],
+    init: &std::collections::BTreeMap<String, f64>,
+) -> Result<Vec<f64>> {
+    for name in init.keys() {
+        if !names.contains(name) {
+            return Err(Error::Config {
+                path: cfg.source.clone(),
+                field: format!("ik.initial.{name}"),
+                message: format!(
+                    "not an active joint; the active joints are: {}",
+                    names.join(", ")
+                ),
+            });
+        }
+    }
+    names
+        .iter()
+        .map(|n| {
+            init.get(n).copied().ok_or_else(|| Error::Config {
+                path: cfg.source.clone(),
+                field: "ik.initial".into(),
+                message: format!("gives no value for joint '{n}'; give every active joint or null"),
+            })
+        })
+        .collect()
 }

@@ -153,6 +153,75 @@ impl Workspace {
     }
 }
 
+/// One joint of the path: its kind, unit axis, limits, and whether it is active (its index among
+/// the active joints) or locked (its value); errors name the joint.
+fn describe_joint(
+    j: &urdf_rs::Joint,
+    active: &[&str],
+    n_active: usize,
+    options: &ChainOptions,
+    source: Option<&str>,
+) -> Result<(ChainJointInfo, f64, f64)> {
+    let origin = Transform::from_pose(*j.origin.xyz, *j.origin.rpy);
+    let kind = match j.joint_type {
+        urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => Some(JointKind::Revolute),
+        urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
+        _ => None,
+    };
+    let axis_raw = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
+    let axis = if kind.is_some() {
+        let n = axis_raw.norm();
+        if !(n > 1e-12) || !n.is_finite() {
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "joint '{}': <axis xyz> {:?} has zero length",
+                    j.name, *j.axis.xyz
+                ),
+            ));
+        }
+        axis_raw / n
+    } else {
+        Vector3::zeros()
+    };
+    let (lo, hi) = match j.joint_type {
+        urdf_rs::JointType::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
+        _ => (j.limit.lower, j.limit.upper),
+    };
+    let active_index = if kind.is_some() && active.contains(&j.name.as_str()) {
+        Some(n_active)
+    } else {
+        None
+    };
+    let locked_value = match (kind, active_index) {
+        (Some(_), None) => options.locked.get(&j.name).copied().unwrap_or_else(|| {
+            if (lo..=hi).contains(&0.0) || lo > hi {
+                0.0
+            } else {
+                0.5 * (lo + hi)
+            }
+        }),
+        _ => 0.0,
+    };
+    if !locked_value.is_finite() {
+        return Err(Error::config(
+            format!("robot.locked.{}", j.name),
+            format!("value {locked_value} is not finite"),
+        ));
+    }
+    let info = ChainJointInfo {
+        name: j.name.clone(),
+        parent: j.parent.link.clone(),
+        child: j.child.link.clone(),
+        origin,
+        axis,
+        kind,
+        active_index,
+        locked_value,
+    };
+    Ok((info, lo, hi))
+}
+
 fn rotation_aligning_z_to(axis: &Vector3<f64>) -> Matrix3<f64> {
     let z = Vector3::z();
     match UnitQuaternion::rotation_between(&z, axis) {
@@ -308,65 +377,15 @@ impl Chain {
         let mut acc = Transform::identity();
         for &i in path {
             let j = &robot.joints[i];
-            let origin = Transform::from_pose(*j.origin.xyz, *j.origin.rpy);
-            let kind = match j.joint_type {
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                    Some(JointKind::Revolute)
-                }
-                urdf_rs::JointType::Prismatic => Some(JointKind::Prismatic),
-                _ => None,
-            };
-            let axis_raw = Vector3::new(j.axis.xyz[0], j.axis.xyz[1], j.axis.xyz[2]);
-            let axis = if kind.is_some() {
-                let n = axis_raw.norm();
-                if !(n > 1e-12) || !n.is_finite() {
-                    return Err(Error::urdf(
-                        source,
-                        format!(
-                            "joint '{}': <axis xyz> {:?} has zero length",
-                            j.name, *j.axis.xyz
-                        ),
-                    ));
-                }
-                axis_raw / n
-            } else {
-                Vector3::zeros()
-            };
-            let (lo, hi) = match j.joint_type {
-                urdf_rs::JointType::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-                _ => (j.limit.lower, j.limit.upper),
-            };
-            let active_index = if kind.is_some() && active.contains(&j.name.as_str()) {
-                Some(names.len())
-            } else {
-                None
-            };
-            let locked_value = match (kind, active_index) {
-                (Some(_), None) => options.locked.get(&j.name).copied().unwrap_or_else(|| {
-                    if (lo..=hi).contains(&0.0) || lo > hi {
-                        0.0
-                    } else {
-                        0.5 * (lo + hi)
-                    }
-                }),
-                _ => 0.0,
-            };
-            if !locked_value.is_finite() {
-                return Err(Error::config(
-                    format!("robot.locked.{}", j.name),
-                    format!("value {locked_value} is not finite"),
-                ));
-            }
-            infos.push(ChainJointInfo {
-                name: j.name.clone(),
-                parent: j.parent.link.clone(),
-                child: j.child.link.clone(),
-                origin,
-                axis,
-                kind,
-                active_index,
-                locked_value,
-            });
+            let (info, lo, hi) = describe_joint(j, active, names.len(), options, source)?;
+            let (origin, axis, kind, active_index, locked_value) = (
+                info.origin,
+                info.axis,
+                info.kind,
+                info.active_index,
+                info.locked_value,
+            );
+            infos.push(info);
             acc = acc.then(&origin);
             match (kind, active_index) {
                 (Some(k), Some(_)) => {
