@@ -121,39 +121,9 @@ impl Objective {
             if q.iter().any(|x| !x.is_finite()) {
                 return failed();
             }
-            // The cost D_n and its derivative in q_n.
-            let mu = &t.mu_mix[n * d..(n + 1) * d];
-            let s = &t.s_mix[n * d * d..(n + 1) * d * d];
-            let x = t.sbar_inv[n];
-            let e: Vec<f64> = (0..d).map(|i| q[i] - mu[i]).collect();
-            let e2: f64 = e.iter().map(|v| v * v).sum();
-            let je: Vector3<f64> = (0..d).map(|i| col(&jm, i) * e[i]).sum();
-            // K = S J' (d x 3), row i = sum_c S_ic J_c
-            let kmat: Vec<Vector3<f64>> = (0..d)
-                .map(|i| (0..d).map(|c| col(&jm, c) * s[i * d + c]).sum())
-                .collect();
-            let mut m = Matrix3::zeros();
-            for i in 0..d {
-                m += col(&jm, i) * kmat[i].transpose();
-            }
-            let tr_xm = x.component_mul(&m.transpose()).sum();
-            let tr_bm = b.component_mul(&m.transpose()).sum();
-            let ld = t.ld_sbar[n] - det.ln() + (d as f64 - 3.0) * s2.ln();
-            let dn = t.base[n]
-                + 0.5
-                    * (tr_xm
-                        + (t.tr_s_mix[n] - tr_bm) / s2
-                        + je.dot(&(x * je))
-                        + (e2 - je.dot(&(b * je))) / s2
-                        + ld);
-            total += dn;
-            let xje = x * je;
-            let bje = b * je;
+            let sc = StepCost::new(t, n, &q, &jm, &b, det, &mut g_cur[(n - 1) * d..n * d]);
+            total += sc.dn;
             let gc = &mut g_cur[(n - 1) * d..n * d];
-            for i in 0..d {
-                let c = col(&jm, i);
-                gc[i] = c.dot(&xje) + (e[i] - c.dot(&bje)) / s2;
-            }
             if let Some(l) = &self.limits {
                 penalty += l.of(&q);
                 l.add_gradient(&q, gc);
@@ -164,15 +134,15 @@ impl Objective {
                 os: kin.origins(),
                 pos,
                 jm: &jm,
-                kmat: &kmat,
-                e: &e,
+                kmat: &sc.kmat,
+                e: &sc.e,
                 v: &v,
-                x,
+                x: sc.x,
                 b,
-                m,
-                je,
-                xje,
-                bje,
+                m: sc.m,
+                je: sc.je,
+                xje: sc.xje,
+                bje: sc.bje,
                 r,
                 jv,
                 u,
@@ -197,6 +167,73 @@ impl Objective {
         // Backward pass.
         let grad = backward(p, &f_all, &g_cur, &g_prev, &j_all, &b_all);
         (total + penalty, grad)
+    }
+}
+
+/// D_n at the new posture and its derivative in q_n (into `gc`), with the intermediate terms the
+/// derivatives through J reuse.
+struct StepCost {
+    dn: f64,
+    e: Vec<f64>,
+    je: Vector3<f64>,
+    kmat: Vec<Vector3<f64>>,
+    m: Matrix3<f64>,
+    x: Matrix3<f64>,
+    xje: Vector3<f64>,
+    bje: Vector3<f64>,
+}
+
+impl StepCost {
+    fn new(
+        t: &crate::rollout::cost::CostTerms,
+        n: usize,
+        q: &[f64],
+        jm: &[f64],
+        b: &Matrix3<f64>,
+        det: f64,
+        gc: &mut [f64],
+    ) -> StepCost {
+        let (d, s2, b) = (q.len(), t.sigma2, *b);
+        let mu = &t.mu_mix[n * d..(n + 1) * d];
+        let s = &t.s_mix[n * d * d..(n + 1) * d * d];
+        let x = t.sbar_inv[n];
+        let e: Vec<f64> = (0..d).map(|i| q[i] - mu[i]).collect();
+        let e2: f64 = e.iter().map(|v| v * v).sum();
+        let je: Vector3<f64> = (0..d).map(|i| col(jm, i) * e[i]).sum();
+        // K = S J' (d x 3), row i = sum_c S_ic J_c
+        let kmat: Vec<Vector3<f64>> = (0..d)
+            .map(|i| (0..d).map(|c| col(jm, c) * s[i * d + c]).sum())
+            .collect();
+        let mut m = Matrix3::zeros();
+        for i in 0..d {
+            m += col(jm, i) * kmat[i].transpose();
+        }
+        let tr_xm = x.component_mul(&m.transpose()).sum();
+        let tr_bm = b.component_mul(&m.transpose()).sum();
+        let ld = t.ld_sbar[n] - det.ln() + (d as f64 - 3.0) * s2.ln();
+        let dn = t.base[n]
+            + 0.5
+                * (tr_xm
+                    + (t.tr_s_mix[n] - tr_bm) / s2
+                    + je.dot(&(x * je))
+                    + (e2 - je.dot(&(b * je))) / s2
+                    + ld);
+        let xje = x * je;
+        let bje = b * je;
+        for i in 0..d {
+            let c = col(jm, i);
+            gc[i] = c.dot(&xje) + (e[i] - c.dot(&bje)) / s2;
+        }
+        StepCost {
+            dn,
+            e,
+            je,
+            kmat,
+            m,
+            x,
+            xje,
+            bje,
+        }
     }
 }
 

@@ -138,13 +138,9 @@ pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     Ok(table)
 }
 
-/// Parses demonstration CSV text; `path` is used in error messages.
-pub fn parse_demonstration(
-    text: &str,
-    path: &Path,
-    joint_names: &[String],
-) -> Result<Demonstration> {
-    let table = parse_table(text, path)?;
+/// The column of t, x, y, z and of each joint (in `joint_names` order) in a parsed table; an
+/// unknown, repeated or missing column is an error naming the file, line and column.
+fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Vec<usize>> {
     let d = joint_names.len();
     // Column index of t, x, y, z and of each joint.
     let mut slots: Vec<Option<usize>> = vec![None; 4 + d];
@@ -199,10 +195,21 @@ pub fn parse_demonstration(
             format!("missing column(s): {}", missing.join(", ")),
         ));
     }
-    let slots: Vec<usize> = slots
+    Ok(slots
         .into_iter()
         .map(|s| s.expect("checked above"))
-        .collect();
+        .collect())
+}
+
+/// Parses demonstration CSV text; `path` is used in error messages.
+pub fn parse_demonstration(
+    text: &str,
+    path: &Path,
+    joint_names: &[String],
+) -> Result<Demonstration> {
+    let table = parse_table(text, path)?;
+    let d = joint_names.len();
+    let slots = column_slots(&table, path, joint_names)?;
     let mut demo = Demonstration {
         path: path.to_owned(),
         t: Vec::new(),
