@@ -36,6 +36,41 @@ pub struct Regression {
     pub covariances: Vec<DMatrix<f64>>,
 }
 
+/// The output dimensions of a `d`-dimensional mixture conditioned on `in_dims` (in order);
+/// empty, out-of-range or repeated input dimensions, or no output left, are errors.
+fn output_dims(in_dims: &[usize], d: usize) -> Result<Vec<usize>> {
+    if in_dims.is_empty() {
+        return Err(Error::invalid(
+            "in_dims",
+            "at least one input dimension is needed",
+        ));
+    }
+    let mut seen = vec![false; d];
+    for &i in in_dims {
+        if i >= d {
+            return Err(Error::invalid(
+                "in_dims",
+                format!("dimension {i} is out of range for a {d}-dimensional GMM"),
+            ));
+        }
+        if seen[i] {
+            return Err(Error::invalid(
+                "in_dims",
+                format!("dimension {i} is listed twice"),
+            ));
+        }
+        seen[i] = true;
+    }
+    let out_dims: Vec<usize> = (0..d).filter(|i| !seen[*i]).collect();
+    if out_dims.is_empty() {
+        return Err(Error::invalid(
+            "in_dims",
+            "every dimension is an input; nothing is left to predict",
+        ));
+    }
+    Ok(out_dims)
+}
+
 #[derive(Debug, Clone)]
 struct Component {
     log_weight: f64,
@@ -136,35 +171,7 @@ impl Regressor {
         validate_params(weights, means, covariances)?;
         let (h_n, d) = (weights.len(), means.ncols());
         let w_sum: f64 = weights.iter().sum();
-        if in_dims.is_empty() {
-            return Err(Error::invalid(
-                "in_dims",
-                "at least one input dimension is needed",
-            ));
-        }
-        let mut seen = vec![false; d];
-        for &i in in_dims {
-            if i >= d {
-                return Err(Error::invalid(
-                    "in_dims",
-                    format!("dimension {i} is out of range for a {d}-dimensional GMM"),
-                ));
-            }
-            if seen[i] {
-                return Err(Error::invalid(
-                    "in_dims",
-                    format!("dimension {i} is listed twice"),
-                ));
-            }
-            seen[i] = true;
-        }
-        let out_dims: Vec<usize> = (0..d).filter(|i| !seen[*i]).collect();
-        if out_dims.is_empty() {
-            return Err(Error::invalid(
-                "in_dims",
-                "every dimension is an input; nothing is left to predict",
-            ));
-        }
+        let out_dims = output_dims(in_dims, d)?;
         if !(jitter >= 0.0) || !jitter.is_finite() {
             return Err(Error::invalid(
                 "jitter",

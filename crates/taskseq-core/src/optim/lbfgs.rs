@@ -116,7 +116,6 @@ fn descent(
     f: &CostWithGradient<'_>,
     report: &dyn Fn(usize, f64),
 ) -> OptimResult {
-    const C1: f64 = 1e-4;
     let dim = x0.len();
     let mut x = x0;
     let (mut fx, mut g) = f(&x);
@@ -145,22 +144,16 @@ fn descent(
             dir = g.iter().map(|v| -v * s.initial_step / gnorm).collect();
             slope = dot(&g, &dir);
         }
-        let mut step = 1.0;
-        let mut accepted = None;
-        while spent < s.max_evaluations {
-            let trial: Vec<f64> = x.iter().zip(&dir).map(|(a, b)| a + step * b).collect();
-            let (ft, gt) = f(&trial);
-            spent += 1;
-            res.evaluations += 1;
-            if !ft.is_finite() {
-                res.failed_rollouts += 1;
-            }
-            if ft.is_finite() && ft <= fx + C1 * step * slope {
-                accepted = Some((trial, ft, gt));
-                break;
-            }
-            step *= 0.5;
-        }
+        let accepted = line_search(
+            &x,
+            fx,
+            &dir,
+            slope,
+            f,
+            s.max_evaluations,
+            &mut spent,
+            &mut res,
+        );
         let Some((xn, fnew, gn)) = accepted else {
             break;
         };
@@ -198,6 +191,40 @@ fn descent(
     res.history_rollouts.push(hist_evals);
     res.final_thetas.push(x);
     res
+}
+
+/// Backtracking (halving) from step 1 along `dir` until Armijo's condition with c1 = 1e-4 holds,
+/// within the budget; failed trial points are counted. Returns the accepted point, its cost and
+/// gradient, or None.
+#[allow(clippy::too_many_arguments)]
+fn line_search(
+    x: &[f64],
+    fx: f64,
+    dir: &[f64],
+    slope: f64,
+    f: &CostWithGradient<'_>,
+    max_evaluations: usize,
+    spent: &mut usize,
+    res: &mut OptimResult,
+) -> Option<(Vec<f64>, f64, Vec<f64>)> {
+    const C1: f64 = 1e-4;
+    let mut step = 1.0;
+    let mut accepted = None;
+    while *spent < max_evaluations {
+        let trial: Vec<f64> = x.iter().zip(dir).map(|(a, b)| a + step * b).collect();
+        let (ft, gt) = f(&trial);
+        *spent += 1;
+        res.evaluations += 1;
+        if !ft.is_finite() {
+            res.failed_rollouts += 1;
+        }
+        if ft.is_finite() && ft <= fx + C1 * step * slope {
+            accepted = Some((trial, ft, gt));
+            break;
+        }
+        step *= 0.5;
+    }
+    accepted
 }
 
 /// The L-BFGS memory: (s, y, 1 / s'y) pairs, oldest first.

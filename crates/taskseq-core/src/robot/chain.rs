@@ -153,6 +153,34 @@ impl Workspace {
     }
 }
 
+/// `robot.locked` may name only movable joints of the chain that are not active.
+fn check_locked(
+    options: &ChainOptions,
+    movable: &[&str],
+    active: &[&str],
+    base: &str,
+    tip: &str,
+) -> Result<()> {
+    for name in options.locked.keys() {
+        if !movable.contains(&name.as_str()) {
+            return Err(Error::config(
+                format!("robot.locked.{name}"),
+                format!(
+                    "not a movable joint of the chain {base} -> {tip}; its movable joints are: {}",
+                    movable.join(", ")
+                ),
+            ));
+        }
+        if active.contains(&name.as_str()) {
+            return Err(Error::config(
+                format!("robot.locked.{name}"),
+                "this joint is active; remove it from robot.locked or from robot.joints",
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// One joint of the path: its kind, unit axis, limits, and whether it is active (its index among
 /// the active joints) or locked (its value); errors name the joint.
 fn describe_joint(
@@ -335,24 +363,7 @@ impl Chain {
                     .collect()
             }
         };
-        for name in options.locked.keys() {
-            if !movable.contains(&name.as_str()) {
-                return Err(Error::config(
-                    format!("robot.locked.{name}"),
-                    format!(
-                        "not a movable joint of the chain {base} -> {tip}; its movable joints are: {}",
-                        movable.join(", ")
-                    ),
-                ));
-            }
-            if active.contains(&name.as_str()) {
-                return Err(Error::config(
-                    format!("robot.locked.{name}"),
-                    "this joint is active; remove it from robot.locked or from robot.joints",
-                ));
-            }
-        }
-
+        check_locked(options, &movable, &active, base, tip)?;
         Ok(active)
     }
 

@@ -705,6 +705,29 @@ impl Gmm {
     }
 }
 
+/// Small D: `W' W / nk` by lower-triangle dot products of W's columns (column-major, n rows),
+/// four partial sums each, mirrored into `c`.
+fn scatter_small(ws: &[f64], n: usize, d: usize, nk: f64, c: &mut DMatrix<f64>) {
+    for a in 0..d {
+        for b in 0..=a {
+            let (ca, cb) = (&ws[a * n..(a + 1) * n], &ws[b * n..(b + 1) * n]);
+            let mut acc = [0.0f64; 4];
+            let chunks = n / 4;
+            for t in 0..chunks {
+                for l in 0..4 {
+                    acc[l] += ca[4 * t + l] * cb[4 * t + l];
+                }
+            }
+            let mut sum = acc[0] + acc[1] + acc[2] + acc[3];
+            for t in 4 * chunks..n {
+                sum += ca[t] * cb[t];
+            }
+            c[(a, b)] = sum / nk;
+            c[(b, a)] = sum / nk;
+        }
+    }
+}
+
 /// scikit-learn's `_estimate_gaussian_parameters` for full covariances: (nk, means, covariances).
 /// The covariance `sum_n r_nk (x_n - mu_k)(x_n - mu_k)' / nk` is `W' W / nk` with the rows of
 /// `W = sqrt(r_k) (X - mu_k)`, computed by a blocked matrix product; `w` is n x D scratch.
@@ -774,26 +797,7 @@ fn estimate_parameters(
         if d > GEMM_MIN_DIM {
             c.gemm(1.0 / nk[k], &wt, &*w, 0.0);
         } else {
-            // Small D: lower-triangle dot products of W's columns, four partial sums each.
-            let ws = w.as_slice();
-            for a in 0..d {
-                for b in 0..=a {
-                    let (ca, cb) = (&ws[a * n..(a + 1) * n], &ws[b * n..(b + 1) * n]);
-                    let mut acc = [0.0f64; 4];
-                    let chunks = n / 4;
-                    for t in 0..chunks {
-                        for l in 0..4 {
-                            acc[l] += ca[4 * t + l] * cb[4 * t + l];
-                        }
-                    }
-                    let mut sum = acc[0] + acc[1] + acc[2] + acc[3];
-                    for t in 4 * chunks..n {
-                        sum += ca[t] * cb[t];
-                    }
-                    c[(a, b)] = sum / nk[k];
-                    c[(b, a)] = sum / nk[k];
-                }
-            }
+            scatter_small(w.as_slice(), n, d, nk[k], &mut c);
         }
         let c = DMatrix::from_fn(d, d, |a, b| {
             let v = 0.5 * (c[(a, b)] + c[(b, a)]);
