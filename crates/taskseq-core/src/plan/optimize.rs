@@ -70,23 +70,21 @@ pub fn optimize(
     let best = objective
         .problem
         .rollout(&res.best_theta, &mut ws.ik, &mut rec);
-    let mut kin = chain.workspace();
-    let fk_all = |q: &[f64], kin: &mut crate::robot::Workspace| -> Vec<Vector3<f64>> {
-        q.chunks(d)
-            .map(|row| {
-                chain.fk_unchecked(row, kin);
-                kin.position
-            })
-            .collect()
-    };
-    let x = fk_all(&rec.q, &mut kin);
-    let x_ik = fk_all(&rec_ik.q, &mut kin);
+    let x = hand_path(&chain, &rec.q);
+    let x_ik = hand_path(&chain, &rec_ik.q);
     if rec.q.iter().any(|v| !v.is_finite()) {
         return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
     }
     let limits = LimitViolations::of(&rec.q, d, chain.lower(), chain.upper());
     let limits_ik = LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper());
     let total = start.elapsed().as_secs_f64();
+    let timings = Timings {
+        load_s: t_load,
+        model_s: t_model - t_load,
+        optimize_s: t_opt - t_model,
+        finish_s: total - t_opt,
+        total_s: total,
+    };
     let cost_initial = res.history_initial();
     let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
     let e1 = objective.evaluate(&res.best_theta, &mut ws);
@@ -130,13 +128,7 @@ pub fn optimize(
         failed_rollouts: res.failed_rollouts,
         threads,
         seed,
-        timings: Timings {
-            load_s: t_load,
-            model_s: t_model - t_load,
-            optimize_s: t_opt - t_model,
-            finish_s: total - t_opt,
-            total_s: total,
-        },
+        timings,
         warnings,
         schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
         chain,
@@ -333,4 +325,15 @@ fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResu
         warnings.push(format!("{} of {} rollouts failed (tracking error above {} m or a non-finite cost) and got weight 0", res.failed_rollouts, res.evaluations, cfg.ik.tracking_tolerance));
     }
     warnings
+}
+
+/// FK(q_n) of every row of a trajectory (N x d, row-major).
+fn hand_path(chain: &crate::robot::Chain, q: &[f64]) -> Vec<Vector3<f64>> {
+    let mut kin = chain.workspace();
+    q.chunks(chain.dof())
+        .map(|row| {
+            chain.fk_unchecked(row, &mut kin);
+            kin.position
+        })
+        .collect()
 }
