@@ -156,7 +156,7 @@ fn prepared(edit: impl FnOnce(&mut PlanConfig)) -> Prepared {
 
 fn bench_rollout(c: &mut Criterion) {
     let p = prepared(|_| {});
-    let theta: Vec<f64> = (0..p.objective.problem.n_params())
+    let theta: Vec<f64> = (0..p.objective.n_params())
         .map(|i| 0.05 * ((i as f64) * 0.7).sin())
         .collect();
     let mut ws = p.objective.workspace();
@@ -242,7 +242,7 @@ fn bench_rollout(c: &mut Criterion) {
         c.tasks[0].demos = vec![dir.join("pick_and_place/*.csv").display().to_string()];
         c.tasks[1].demos = vec![dir.join("cleaning/*.csv").display().to_string()];
     });
-    let theta7: Vec<f64> = (0..p7.objective.problem.n_params())
+    let theta7: Vec<f64> = (0..p7.objective.n_params())
         .map(|i| 0.05 * ((i as f64) * 0.7).sin())
         .collect();
     let mut ws7 = p7.objective.workspace();
@@ -286,13 +286,13 @@ fn bench_pi2(c: &mut Criterion) {
     for threads in [1usize, 2] {
         let pool = pool_of(threads);
         g.bench_with_input(BenchmarkId::new("l5_threads", threads), &threads, |b, _| {
-            b.iter(|| pi2(obj.problem.n_params(), &settings(5), &pool, &|_| {}))
+            b.iter(|| pi2(obj.n_params(), &settings(5), &pool, &|_| {}))
         });
     }
     // Throughput of the pool alone: 8 rollouts per batch.
     let thetas: Vec<Vec<f64>> = (0..8)
         .map(|l| {
-            (0..obj.problem.n_params())
+            (0..obj.n_params())
                 .map(|i| 0.01 * ((i * (l + 1)) as f64).sin())
                 .collect()
         })
@@ -310,7 +310,7 @@ fn bench_pi2(c: &mut Criterion) {
     let pool = pool_of(2);
     for l in [2usize, 5, 10, 20] {
         g.bench_with_input(BenchmarkId::new("threads2_l", l), &l, |b, &l| {
-            b.iter(|| pi2(obj.problem.n_params(), &settings(l), &pool, &|_| {}))
+            b.iter(|| pi2(obj.n_params(), &settings(l), &pool, &|_| {}))
         });
     }
     g.finish();

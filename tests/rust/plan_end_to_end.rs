@@ -298,7 +298,7 @@ fn the_exact_gradient_matches_central_finite_differences() {
         let prep = taskseq_core::plan::prepare(&cfg).unwrap();
         let obj = &prep.objective;
         obj.gradient_supported().unwrap();
-        let n = obj.problem.n_params();
+        let n = obj.n_params();
         let theta: Vec<f64> = (0..n).map(|i| 0.05 * ((i as f64) * 1.7).sin()).collect();
         let (c, g) = obj.evaluate_with_gradient(&theta);
         let mut ws = obj.workspace();
@@ -340,7 +340,7 @@ fn the_exact_gradient_matches_finite_differences_on_the_icub_example() {
     cfg.time.dt = 0.05;
     let prep = taskseq_core::plan::prepare(&cfg).unwrap();
     let obj = &prep.objective;
-    let n = obj.problem.n_params();
+    let n = obj.n_params();
     let theta: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.9).cos()).collect();
     let (_, g) = obj.evaluate_with_gradient(&theta);
     let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));

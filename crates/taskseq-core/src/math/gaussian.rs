@@ -177,6 +177,10 @@ pub fn log_det_from_chol(l: &DMatrix<f64>) -> f64 {
 
 /// KL(N(m0, L0 L0') || N(m1, L1 L1')) from Cholesky factors and log-determinants.
 /// `tr(inv(S1) S0) = |inv(L1) L0|_F^2`.
+///
+/// # Panics
+///
+/// When a given factor has a zero on its diagonal (factors from [`cholesky_lower`] never do).
 pub fn kl_chol(
     m0: &DVector<f64>,
     l0: &DMatrix<f64>,

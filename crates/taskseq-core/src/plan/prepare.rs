@@ -306,16 +306,17 @@ fn build_objective(
     // Initial posture.
     let q0 = initial_posture(cfg, chain, tasks, pi, &x_ref[0], warnings)?;
     let (phi, _h) = basis_functions(times, cfg.optimizer.basis.count, cfg.optimizer.basis.width);
-    let problem = IkProblem {
-        chain: chain.clone(),
-        dt: cfg.time.dt,
-        mu_bar: x_ref.to_vec(),
+    let problem = IkProblem::new(
+        chain.clone(),
+        cfg.time.dt,
+        x_ref.to_vec(),
         phi,
-        n_basis: cfg.optimizer.basis.count,
+        cfg.optimizer.basis.count,
         q0,
-        mode: cfg.ik.mode,
-        damping: cfg.ik.damping,
-    };
+        cfg.ik.mode,
+        cfg.ik.damping,
+    )?;
+
     let limits = match cfg.ik.joint_limits {
         JointLimits::Avoid => Some(LimitPenalty::new(
             chain.lower(),
@@ -325,12 +326,7 @@ fn build_objective(
         )),
         JointLimits::Ignore => None,
     };
-    Ok(Objective {
-        problem,
-        terms,
-        tolerance: cfg.ik.tracking_tolerance,
-        limits,
-    })
+    Objective::new(problem, terms, cfg.ik.tracking_tolerance, limits)
 }
 
 /// docs/METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until

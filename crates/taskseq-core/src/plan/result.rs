@@ -262,6 +262,10 @@ impl PlanResult {
         self.t.len()
     }
     /// Row n of q*.
+    ///
+    /// # Panics
+    ///
+    /// When `n` is not below [`PlanResult::n_steps`].
     pub fn q_row(&self, n: usize) -> &[f64] {
         &self.q[n * self.dof()..(n + 1) * self.dof()]
     }

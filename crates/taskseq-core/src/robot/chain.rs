@@ -582,6 +582,10 @@ impl Chain {
 
     /// [`Chain::fk_jacobian`] without the checks, for hot loops whose `q` is known to be valid
     /// (length d, finite) and whose workspace came from this chain.
+    ///
+    /// # Panics
+    ///
+    /// When `q` has fewer than [`Chain::dof`] entries or `ws` is another chain's workspace; [`Chain::fk_jacobian`] checks both and returns an error instead.
     #[inline]
     pub fn fk_jacobian_unchecked(&self, q: &[f64], ws: &mut Workspace) {
         debug_assert!(q.len() == self.dof() && ws.axes.len() == self.dof());
@@ -589,6 +593,10 @@ impl Chain {
     }
 
     /// [`Chain::fk`] without the checks.
+    ///
+    /// # Panics
+    ///
+    /// As [`Chain::fk_jacobian_unchecked`]; [`Chain::fk`] checks instead.
     #[inline]
     pub fn fk_unchecked(&self, q: &[f64], ws: &mut Workspace) {
         debug_assert!(q.len() == self.dof());

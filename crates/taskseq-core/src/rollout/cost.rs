@@ -155,12 +155,20 @@ impl CostTerms {
     }
 
     /// D_n for posture `q` (= q_n) with the geometry of J(q_{n-1}); `scratch` has length >= 3 d.
+    ///
+    /// # Panics
+    ///
+    /// When `n` is outside the grid or `q`, `g` or `scratch` are shorter than the terms' dimension.
     pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry, scratch: &mut [f64]) -> f64 {
         self.step_cost_counted(n, q, g, scratch, &mut 0)
     }
 
     /// [`CostTerms::step_cost`], counting in `clamps` the steps whose null-space quadratic term
     /// `|e|^2 - e' J' A^+ J e` came out negative by rounding and was clamped to 0.
+    ///
+    /// # Panics
+    ///
+    /// As [`CostTerms::step_cost`].
     pub fn step_cost_counted(
         &self,
         n: usize,

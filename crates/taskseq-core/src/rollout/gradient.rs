@@ -61,6 +61,10 @@ impl Objective {
     /// The objective and its exact gradient with respect to Theta (O x d row-major). Returns
     /// `(+inf, NaN)` when the rollout fails (tracking error above the tolerance, a non-finite value,
     /// or a step where J J' is singular).
+    ///
+    /// # Panics
+    ///
+    /// When `theta` is shorter than the problem's parameter count.
     pub fn evaluate_with_gradient(&self, theta: &[f64]) -> (f64, Vec<f64>) {
         let p = &self.problem;
         let t = &self.terms;

@@ -38,22 +38,14 @@ pub const RANK_RTOL: f64 = 1e-9;
 /// Everything a rollout needs that does not depend on Theta.
 #[derive(Debug, Clone)]
 pub struct IkProblem {
-    /// The robot chain.
-    pub chain: Chain,
-    /// Grid step dt.
-    pub dt: f64,
-    /// Blended Cartesian mean per grid point.
-    pub mu_bar: Vec<Vector3<f64>>,
-    /// Basis functions, N x O row-major.
-    pub phi: Vec<f64>,
-    /// Number of basis functions O.
-    pub n_basis: usize,
-    /// Initial posture q_0.
-    pub q0: Vec<f64>,
-    /// Closed or open loop.
-    pub mode: IkMode,
-    /// Pseudo-inverse damping delta.
-    pub damping: f64,
+    pub(crate) chain: Chain,
+    pub(crate) dt: f64,
+    pub(crate) mu_bar: Vec<Vector3<f64>>,
+    pub(crate) phi: Vec<f64>,
+    pub(crate) n_basis: usize,
+    pub(crate) q0: Vec<f64>,
+    pub(crate) mode: IkMode,
+    pub(crate) damping: f64,
 }
 
 /// The geometry of one IK step, shared with the observer. `J = J(q_{n-1})`.
@@ -143,6 +135,67 @@ pub struct RolloutSummary {
 }
 
 impl IkProblem {
+    /// A rollout problem: `chain`, grid step `dt`, the blended Cartesian mean `mu_bar` per grid
+    /// point (N >= 2), the basis functions `phi` (N x `n_basis`, row-major), the initial posture
+    /// `q0` (d values), the IK `mode` and the pseudo-inverse `damping`. Checks every size and value.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        chain: Chain,
+        dt: f64,
+        mu_bar: Vec<Vector3<f64>>,
+        phi: Vec<f64>,
+        n_basis: usize,
+        q0: Vec<f64>,
+        mode: IkMode,
+        damping: f64,
+    ) -> crate::error::Result<IkProblem> {
+        use crate::error::Error;
+        let n = mu_bar.len();
+        if n < 2 {
+            return Err(Error::invalid(
+                "mu_bar",
+                format!("needs at least 2 grid points, got {n}"),
+            ));
+        }
+        if !(dt > 0.0) || !dt.is_finite() {
+            return Err(Error::invalid(
+                "dt",
+                format!("must be finite and > 0, got {dt}"),
+            ));
+        }
+        if n_basis == 0 || phi.len() != n * n_basis {
+            return Err(Error::invalid(
+                "phi",
+                format!(
+                    "expected {n} x {n_basis} values (n_basis >= 1), got {}",
+                    phi.len()
+                ),
+            ));
+        }
+        if q0.len() != chain.dof() || q0.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "q0",
+                format!("expected {} finite joint values, got {:?}", chain.dof(), q0),
+            ));
+        }
+        if !(damping >= 0.0) || !damping.is_finite() {
+            return Err(Error::invalid(
+                "damping",
+                format!("must be finite and >= 0, got {damping}"),
+            ));
+        }
+        Ok(IkProblem {
+            chain,
+            dt,
+            mu_bar,
+            phi,
+            n_basis,
+            q0,
+            mode,
+            damping,
+        })
+    }
+
     /// Degrees of freedom d.
     pub fn dof(&self) -> usize {
         self.chain.dof()
@@ -170,6 +223,10 @@ impl IkProblem {
 
     /// Runs one rollout with null-space parameters `theta` (O x d row-major), calling `obs` at each
     /// step. The final posture is left in `ws.q`.
+    ///
+    /// # Panics
+    ///
+    /// When `theta` is shorter than [`IkProblem::n_params`] or `ws` was made for another problem.
     pub fn rollout<O: StepObserver>(
         &self,
         theta: &[f64],

@@ -8,7 +8,7 @@ use crate::rollout::limits::LimitPenalty;
 
 /// Observer that sums D_n (and the limit term) over a rollout and aborts when the tracking
 /// error exceeds the tolerance.
-pub struct KlAccumulator<'a> {
+pub(crate) struct KlAccumulator<'a> {
     terms: &'a CostTerms,
     scratch: &'a mut [f64],
     tolerance: f64,
@@ -48,14 +48,57 @@ pub struct RolloutWorkspace {
 /// The objective: an IK problem and its cost terms. `evaluate` is `Theta -> J_KL(Theta)`.
 #[derive(Debug, Clone)]
 pub struct Objective {
+    pub(crate) problem: IkProblem,
+    pub(crate) terms: CostTerms,
+    pub(crate) tolerance: f64,
+    pub(crate) limits: Option<LimitPenalty>,
+}
+
+impl Objective {
+    /// The objective of `problem` with the cost `terms` (same d and grid), a tracking `tolerance`
+    /// in metres beyond which a rollout fails, and an optional joint-limit term.
+    pub fn new(
+        problem: IkProblem,
+        terms: CostTerms,
+        tolerance: f64,
+        limits: Option<LimitPenalty>,
+    ) -> crate::error::Result<Objective> {
+        use crate::error::Error;
+        if terms.d != problem.dof() || terms.n_steps() != problem.n_steps() {
+            return Err(Error::invalid(
+                "terms",
+                format!(
+                    "cost terms for d = {} on {} grid points do not fit a problem with d = {} on {}",
+                    terms.d,
+                    terms.n_steps(),
+                    problem.dof(),
+                    problem.n_steps()
+                ),
+            ));
+        }
+        if !(tolerance > 0.0) {
+            return Err(Error::invalid(
+                "tolerance",
+                format!("must be > 0, got {tolerance}"),
+            ));
+        }
+        Ok(Objective {
+            problem,
+            terms,
+            tolerance,
+            limits,
+        })
+    }
+
     /// The rollout problem.
-    pub problem: IkProblem,
-    /// The precomputed cost terms.
-    pub terms: CostTerms,
-    /// Tracking tolerance in metres; a rollout beyond it costs +inf (a failed rollout).
-    pub tolerance: f64,
-    /// The joint-limit avoidance term, when `ik.joint_limits = "avoid"`.
-    pub limits: Option<LimitPenalty>,
+    pub fn problem(&self) -> &IkProblem {
+        &self.problem
+    }
+
+    /// Number of parameters (O x d).
+    pub fn n_params(&self) -> usize {
+        self.problem.n_params()
+    }
 }
 
 /// The result of one cost evaluation.
@@ -84,6 +127,10 @@ impl Objective {
 
     /// The objective J_KL(Theta) (+ the limit term); +inf when the rollout fails (tracking error
     /// above the tolerance or a non-finite value).
+    ///
+    /// # Panics
+    ///
+    /// When `theta` is shorter than the problem's parameter count or `ws` is another objective's workspace.
     pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
         let mut acc = KlAccumulator {
             terms: &self.terms,

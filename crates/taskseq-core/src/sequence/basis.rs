@@ -3,6 +3,10 @@
 /// Normalized Gaussian basis functions Phi (N x O, row-major), docs/METHOD.md 3.3: centres equally
 /// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
 /// max exponent subtracted so rows sum to 1 even far outside the centres.
+///
+/// # Panics
+///
+/// When `times` is empty (a schedule's grid never is).
 pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {
     let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
     let centres: Vec<f64> = if count == 1 {
