@@ -377,6 +377,9 @@ struct Job<'a> {
 /// the largest are 0), the mixture mean, and the centred covariance
 /// `sum_h w_h (C_h + (m_h - mu)(m_h - mu)')`, upper triangle then mirrored, written straight into
 /// the row-major outputs. Components with zero weight in every lane of a block are skipped.
+///
+/// Long on purpose, like the EM pass: one loop nest per block of eight queries whose lane
+/// accumulators stay in registers.
 #[inline(always)]
 fn predict_body<S: Simd>(job: &mut Job) {
     let (din, dout, hn) = (job.din, job.dout, job.hn);

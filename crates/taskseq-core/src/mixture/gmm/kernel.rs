@@ -295,6 +295,10 @@ where
 
 /// The pass, for one D and one instruction set (see the module docs).
 ///
+/// Long on purpose: it is one fused loop nest (E-step, responsibilities, log-likelihood and the
+/// M-step sums of a chunk of blocks) whose locals must stay in registers; split into functions,
+/// the pieces would pass eight-lane accumulators through memory, which measured slower.
+///
 /// Blocks go in chunks of [`CHUNK`]: the E-step of each block, then the M-step sums of the whole
 /// chunk, so each accumulator is loaded and stored once per chunk instead of once per block (the
 /// accumulators do not fit in registers; one store per multiply-add was the bottleneck).
