@@ -47,6 +47,12 @@ fn demo_stride(len: usize) -> usize {
     len.div_ceil(400).max(1)
 }
 
+/// A legend entry: a short line in the series' style.
+fn swatch(style: impl Into<ShapeStyle>) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    let style = style.into();
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style)
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -160,9 +166,8 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
                 ))
                 .map_err(err)?;
             if i == 0 && k == 0 {
-                s.label("demonstrations (thin)").legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.mix(0.35).stroke_width(1))
-                });
+                s.label("demonstrations (thin)")
+                    .legend(swatch(c.mix(0.35).stroke_width(1)));
             }
         }
     }
@@ -197,7 +202,7 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
             ))
             .map_err(err)?
             .label(format!("{}: GMR mean ± 2σ", plan.tasks[k].name))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            .legend(swatch(c.stroke_width(2)));
     }
     for (label, c, w, v) in &p.lines {
         let (c, w) = (*c, *w);
@@ -212,7 +217,7 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
             ))
             .map_err(err)?
             .label(*label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(w)));
+            .legend(swatch(c.stroke_width(w)));
     }
     if p.legend {
         chart
@@ -336,9 +341,7 @@ fn activation(plan: &PlanResult) -> Res<String> {
                 ))
                 .map_err(err)?
                 .label(task.name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
+                .legend(swatch(c.stroke_width(2)));
         }
         chart
             .configure_series_labels()
@@ -493,7 +496,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
             ))
             .map_err(err)?
             .label("plain IK (Θ = 0)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], IK.stroke_width(2)));
+            .legend(swatch(IK.stroke_width(2)));
         for (r, (h, e)) in hist.iter().zip(evals).enumerate() {
             let c = task_color(r);
             let s = chart
@@ -506,9 +509,8 @@ fn cost(plan: &PlanResult) -> Res<String> {
                 ))
                 .map_err(err)?;
             if r == 0 {
-                s.label(format!("each {runs}")).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.mix(0.7).stroke_width(1))
-                });
+                s.label(format!("each {runs}"))
+                    .legend(swatch(c.mix(0.7).stroke_width(1)));
             }
         }
         if !shared.is_empty() {
@@ -527,7 +529,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
                 ))
                 .map_err(err)?
                 .label("mean ± std over repetitions")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], OPT.stroke_width(2)));
+                .legend(swatch(OPT.stroke_width(2)));
         }
         chart
             .configure_series_labels()
@@ -605,9 +607,7 @@ fn path3d(plan: &PlanResult) -> Res<String> {
                     .map_err(err)?;
                 if m == 0 {
                     s.label(format!("{}: demonstrations", task.name))
-                        .legend(move |(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                        });
+                        .legend(swatch(c.stroke_width(2)));
                 }
             }
         }
@@ -621,7 +621,7 @@ fn path3d(plan: &PlanResult) -> Res<String> {
             ))
             .map_err(err)?
             .label("blended reference")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLEND.stroke_width(4)));
+            .legend(swatch(BLEND.stroke_width(4)));
         chart
             .draw_series(LineSeries::new(
                 plan.x
@@ -632,7 +632,7 @@ fn path3d(plan: &PlanResult) -> Res<String> {
             ))
             .map_err(err)?
             .label("optimized plan FK(q*)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], OPT.stroke_width(1)));
+            .legend(swatch(OPT.stroke_width(1)));
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
