@@ -19,9 +19,7 @@ import time
 
 import taskseq
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "python"))
-from conftest import write_two_task_problem  # noqa: E402
+from scenarios import arm5, icub  # noqa: E402
 
 METHODS = [
     ("pi2 (paper: 1e-2, paper weighting)", {"method": "pi2", "rollouts": 5, "noise_variance": 1e-2, "weighting": "paper"}),
@@ -30,24 +28,6 @@ METHODS = [
     ("cmaes (sigma0 = 1e-2, lambda = 10)", {"method": "cmaes", "rollouts": 10, "noise_variance": 1e-4}),
     ("lbfgs (exact gradient, first step 0.1)", {"method": "lbfgs", "rollouts": 5, "noise_variance": 1e-4}),
 ]
-
-
-def icub():
-    cfg = json.loads((ROOT / "assets" / "icub" / "pick_and_clean_paper.json").read_text())
-    cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
-    for t in cfg["tasks"]:
-        t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]
-    return cfg
-
-
-def arm5(folder):
-    schedule = write_two_task_problem(folder)
-    cfg = json.loads(schedule.read_text())
-    cfg["robot"]["urdf"] = str(folder / "arm5.urdf")
-    for t in cfg["tasks"]:
-        t["demos"] = [str(folder / d) for d in t["demos"]]
-    return cfg
-
 
 def best_after(hist, evals, budget):
     return min(c for c, e in zip(hist, evals) if e <= budget)
@@ -78,8 +58,8 @@ def compare(name, base, joint_limits):
 
 
 def main():
-    compare("iCub pick-and-clean", icub(), "ignore")
-    compare("iCub pick-and-clean", icub(), "avoid")
+    compare("iCub pick-and-clean", icub("pick_and_clean_paper.json"), "ignore")
+    compare("iCub pick-and-clean", icub("pick_and_clean_paper.json"), "avoid")
     with tempfile.TemporaryDirectory() as d:
         compare("5-joint arm, reach + wipe", arm5(pathlib.Path(d)), "avoid")
     return 0

@@ -19,6 +19,9 @@ import numpy as np
 
 import taskseq
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from scenarios import icub  # noqa: E402
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BASE = ROOT / "assets" / "icub" / "pick_and_clean_paper.json"
 DEFAULT = ROOT / "assets" / "icub" / "pick_and_clean.json"
@@ -34,14 +37,9 @@ def rms_to_active_task(r, q):
 
 
 def run(label, edit, threads=2, limits=None, base=BASE):
-    cfg = json.loads(base.read_text())
+    cfg = icub(base.name)
     if limits:
         cfg["ik"]["joint_limits"] = limits
-    cfg.setdefault("ik", {})
-    cfg.setdefault("optimizer", {})
-    cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
-    for t in cfg["tasks"]:
-        t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]
     edit(cfg["optimizer"])
     t0 = time.perf_counter()
     r = taskseq.plan(cfg, threads=threads)

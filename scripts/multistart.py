@@ -19,27 +19,7 @@ import time
 
 import taskseq
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "python"))
-from conftest import write_two_task_problem  # noqa: E402
-
-
-def icub():
-    cfg = json.loads((ROOT / "assets" / "icub" / "pick_and_clean.json").read_text())
-    cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / "model.urdf")
-    for t in cfg["tasks"]:
-        t["demos"] = [str(ROOT / "assets" / "icub" / d) for d in t["demos"]]
-    return cfg
-
-
-def arm5(folder):
-    schedule = write_two_task_problem(folder)
-    cfg = json.loads(schedule.read_text())
-    cfg["robot"]["urdf"] = str(folder / "arm5.urdf")
-    for t in cfg["tasks"]:
-        t["demos"] = [str(folder / d) for d in t["demos"]]
-    return cfg
-
+from scenarios import arm5, icub  # noqa: E402
 
 def plan(base, starts, threads, seed=0):
     cfg = json.loads(json.dumps(base))
