@@ -140,14 +140,8 @@ pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
     let ch = Channels::open(&mut log, plan)?;
     let chain = &plan.chain;
     let mut kin = chain.workspace();
-    for (n, &ns) in plan
-        .t
-        .iter()
-        .map(|t| (t * 1e9).round() as u64)
-        .collect::<Vec<u64>>()
-        .iter()
-        .enumerate()
-    {
+    for (n, t) in plan.t.iter().enumerate() {
+        let ns = (t * 1e9).round() as u64;
         log.write_step(&ch, plan, n, ns, &mut kin)?;
     }
     log.write_costs(ch.cost, plan)?;
