@@ -309,8 +309,10 @@ fn the_exact_gradient_matches_central_finite_differences() {
             limits == "avoid",
             "{mode}/{limits}: the limit term should be active exactly when avoiding"
         );
-        assert!(
-            (c - c_ref).abs() <= 1e-9 * c_ref.abs(),
+        // The gradient's forward pass is the rollout's step and the cost's D_n: the same bits.
+        assert_eq!(
+            c.to_bits(),
+            c_ref.to_bits(),
             "{mode}/{limits}: cost {c} vs {c_ref}"
         );
         let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));

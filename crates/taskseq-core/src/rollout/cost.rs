@@ -66,6 +66,21 @@ pub struct JointReferences {
     pub covariances: Vec<DMatrix<f64>>,
 }
 
+/// One null_iso step's D_n and the intermediate terms of its formula (docs/METHOD.md 3.5).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct NullIsoStep {
+    /// D_n.
+    pub(crate) dn: f64,
+    /// `J e`, `e = q_n - mu_mix`.
+    pub(crate) je: Vector3<f64>,
+    /// `M = J S_mix J'`.
+    pub(crate) m: Matrix3<f64>,
+    /// X, with `inv(Sigma^C) = J' X J + P_N / sigma^2`.
+    pub(crate) x: Matrix3<f64>,
+    /// The null-space quadratic term came out negative by rounding and was clamped to 0.
+    pub(crate) clamped: bool,
+}
+
 impl CostTerms {
     /// Precomputes the cost terms from the blended Cartesian covariances `sbar[n]` and a closure
     /// giving the joint references at grid point n.
@@ -169,7 +184,7 @@ impl CostTerms {
     /// # Panics
     ///
     /// As [`CostTerms::step_cost`].
-    pub fn step_cost_counted(
+    pub(crate) fn step_cost_counted(
         &self,
         n: usize,
         q: &[f64],
@@ -201,6 +216,44 @@ impl CostTerms {
         s: &[f64],
         tr_s: f64,
     ) -> f64 {
+        let step = self.null_iso_parts(n, q, g, scratch, mu, s, tr_s);
+        *clamps += usize::from(step.clamped);
+        step.dn
+    }
+
+    /// The null_iso D_n at grid step `n` for posture `q` with geometry `g`, and the intermediate
+    /// terms the exact gradient reuses ([`crate::rollout::gradient`]). `J S` (3 x d, column-major)
+    /// is left in `scratch[..3 d]`. The one formulation of D_n: the rollout's cost and the
+    /// gradient's forward pass both call it.
+    ///
+    /// # Panics
+    ///
+    /// When `n` is outside the grid or `q`, `g` or `scratch` are shorter than the terms' dimension.
+    pub(crate) fn null_iso_step(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry,
+        scratch: &mut [f64],
+    ) -> NullIsoStep {
+        let d = self.d;
+        let mu = &self.mu_mix[n * d..(n + 1) * d];
+        let s = &self.s_mix[n * d * d..(n + 1) * d * d];
+        self.null_iso_parts(n, q, g, scratch, mu, s, self.tr_s_mix[n])
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn null_iso_parts(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry,
+        scratch: &mut [f64],
+        mu: &[f64],
+        s: &[f64],
+        tr_s: f64,
+    ) -> NullIsoStep {
         let d = self.d;
         let mut e2 = 0.0;
         let mut je = Vector3::zeros();
@@ -242,11 +295,14 @@ impl CostTerms {
         let inv_s2 = 1.0 / self.sigma2;
         let tr_c = tr_xm + (tr_s - tr_am) * inv_s2;
         let null_quad = e2 - quad_a;
-        if null_quad < 0.0 {
-            *clamps += 1;
-        }
         let quad = quad_x + null_quad.max(0.0) * inv_s2;
-        self.base[n] + 0.5 * (tr_c + quad + ld_sc)
+        NullIsoStep {
+            dn: self.base[n] + 0.5 * (tr_c + quad + ld_sc),
+            je,
+            m,
+            x,
+            clamped: null_quad < 0.0,
+        }
     }
 
     /// D_n with `Sigma^C = Jp Sbar Jp' + 1e-6 I`, by Woodbury's identity.

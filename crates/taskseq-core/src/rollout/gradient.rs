@@ -20,8 +20,7 @@ use crate::error::{Error, Result};
 
 use crate::robot::JointKind;
 use crate::rollout::cost::Regularization;
-use crate::rollout::ik::IkMode;
-use crate::rollout::ik::{full_rank_inverse, jjt};
+use crate::rollout::ik::{IkMode, IkProblem, StepGeometry, decompose, ik_step, null_velocity};
 use crate::rollout::objective::Objective;
 
 fn col(j: &[f64], i: usize) -> Vector3<f64> {
@@ -62,182 +61,146 @@ impl Objective {
     /// `(+inf, NaN)` when the rollout fails (tracking error above the tolerance, a non-finite value,
     /// or a step where J J' is singular).
     ///
+    /// The forward pass runs the rollout's own step ([`crate::rollout::ik`]: the same J J' gate,
+    /// pseudo-inverse and update) and the cost's own D_n (the one null_iso formula [`crate::rollout::cost::CostTerms::step_cost`] uses), so the
+    /// value returned is the value [`Objective::evaluate`] computes, to the last bit.
+    ///
     /// # Panics
     ///
     /// When `theta` is shorter than the problem's parameter count.
     pub fn evaluate_with_gradient(&self, theta: &[f64]) -> (f64, Vec<f64>) {
         let p = &self.problem;
-        let t = &self.terms;
-        let d = p.dof();
-        let nb = p.n_basis;
-        let n_steps = p.n_steps();
+        let (d, nb, n_steps) = (p.dof(), p.n_basis, p.n_steps());
         let failed = || (f64::INFINITY, vec![f64::NAN; nb * d]);
-        let s2 = t.sigma2;
-        let mut kin = p.chain.workspace();
-        let mut q_prev = p.q0.clone();
-        let mut q = vec![0.0; d];
-        let mut v = vec![0.0; d];
-        // Per step n (index n - 1): F_n (d x d, column-major), g_cur, g_prev, J and B.
-        let mut f_all = vec![0.0; (n_steps - 1) * d * d];
-        let mut g_cur = vec![0.0; (n_steps - 1) * d];
-        let mut g_prev = vec![0.0; (n_steps - 1) * d];
-        let mut j_all = vec![0.0; (n_steps - 1) * 3 * d];
-        let mut b_all = vec![Matrix3::zeros(); n_steps - 1];
-        let mut dj = vec![0.0; 3 * d];
+        let mut fw = Forward::new(p, n_steps, d);
         let mut total = 0.0;
         let mut penalty = 0.0;
         for n in 1..n_steps {
-            p.chain.fk_jacobian_unchecked(&q_prev, &mut kin);
-            let pos = kin.position;
-            if (pos - p.mu_bar[n - 1]).norm() > self.tolerance {
-                return failed();
-            }
-            let jm: Vec<f64> = (0..d)
-                .flat_map(|i| {
-                    [
-                        kin.jacobian[(0, i)],
-                        kin.jacobian[(1, i)],
-                        kin.jacobian[(2, i)],
-                    ]
-                })
-                .collect();
-            let Some((det, b)) = full_rank_inverse(&jjt(&jm, d)) else {
+            let Some(dn) = fw.step(self, theta, n) else {
                 return failed();
             };
-            let r: Vector3<f64> = match p.mode {
-                IkMode::ClosedLoop => p.mu_bar[n] - pos,
-                IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
-            };
-            let phi = &p.phi[n * nb..(n + 1) * nb];
-            v.iter_mut().for_each(|x| *x = 0.0);
-            for (i, &ph) in phi.iter().enumerate() {
-                for jj in 0..d {
-                    v[jj] += ph * theta[i * d + jj];
-                }
-            }
-            let jv: Vector3<f64> = (0..d).map(|i| col(&jm, i) * v[i]).sum();
-            let u = b * r;
-            let w = b * jv;
-            for i in 0..d {
-                let c = col(&jm, i);
-                q[i] = q_prev[i] + c.dot(&u) + p.dt * (v[i] - c.dot(&w));
-            }
-            if q.iter().any(|x| !x.is_finite()) {
-                return failed();
-            }
-            let sc = StepCost::new(t, n, &q, &jm, &b, det, &mut g_cur[(n - 1) * d..n * d]);
-            total += sc.dn;
-            let gc = &mut g_cur[(n - 1) * d..n * d];
+            total += dn;
             if let Some(l) = &self.limits {
-                penalty += l.of(&q);
-                l.add_gradient(&q, gc);
+                penalty += l.of(&fw.q);
+                l.add_gradient(&fw.q, &mut fw.g_cur[(n - 1) * d..n * d]);
             }
-            // Derivatives through J(q_{n-1}), one joint k at a time.
-            let mut st = Step {
-                zs: kin.axes(),
-                os: kin.origins(),
-                pos,
-                jm: &jm,
-                kmat: &sc.kmat,
-                e: &sc.e,
-                v: &v,
-                x: sc.x,
-                b,
-                m: sc.m,
-                je: sc.je,
-                xje: sc.xje,
-                bje: sc.bje,
-                r,
-                jv,
-                u,
-                w,
-                s2,
-                dt: p.dt,
-                mode: p.mode,
-                fcol: &mut f_all[(n - 1) * d * d..n * d * d],
-                gp: &mut g_prev[(n - 1) * d..n * d],
-            };
-            for k in 0..d {
-                st.through_jacobian(k, &mut dj);
-            }
-            j_all[(n - 1) * 3 * d..n * 3 * d].copy_from_slice(&jm);
-            b_all[n - 1] = b;
-            std::mem::swap(&mut q_prev, &mut q);
+            std::mem::swap(&mut fw.q_prev, &mut fw.q);
         }
-        p.chain.fk_unchecked(&q_prev, &mut kin);
-        if (kin.position - p.mu_bar[n_steps - 1]).norm() > self.tolerance || !total.is_finite() {
+        p.chain.fk_unchecked(&fw.q_prev, &mut fw.kin);
+        if (fw.kin.position - p.mu_bar[n_steps - 1]).norm() > self.tolerance || !total.is_finite() {
             return failed();
         }
-        // Backward pass.
-        let grad = backward(p, &f_all, &g_cur, &g_prev, &j_all, &b_all);
+        let grad = backward(p, &fw.f_all, &fw.g_cur, &fw.g_prev, &fw.j_all, &fw.b_all);
         (total + penalty, grad)
     }
 }
 
-/// D_n at the new posture and its derivative in q_n (into `gc`), with the intermediate terms the
-/// derivatives through J reuse.
-struct StepCost {
-    dn: f64,
+/// The forward pass's state and what it stores per step n (index n - 1) for the backward pass:
+/// `F_n` (d x d, column-major), `dD_n/dq_n`, `dD_n/dq_{n-1}`, J and `B = inv(J J')`.
+struct Forward {
+    kin: crate::robot::Workspace,
+    geo: StepGeometry,
+    q_prev: Vec<f64>,
+    q: Vec<f64>,
+    v: Vec<f64>,
     e: Vec<f64>,
-    je: Vector3<f64>,
-    kmat: Vec<Vector3<f64>>,
-    m: Matrix3<f64>,
-    x: Matrix3<f64>,
-    xje: Vector3<f64>,
-    bje: Vector3<f64>,
+    js: Vec<f64>,
+    dj: Vec<f64>,
+    f_all: Vec<f64>,
+    g_cur: Vec<f64>,
+    g_prev: Vec<f64>,
+    j_all: Vec<f64>,
+    b_all: Vec<Matrix3<f64>>,
 }
 
-impl StepCost {
-    fn new(
-        t: &crate::rollout::cost::CostTerms,
-        n: usize,
-        q: &[f64],
-        jm: &[f64],
-        b: &Matrix3<f64>,
-        det: f64,
-        gc: &mut [f64],
-    ) -> StepCost {
-        let (d, s2, b) = (q.len(), t.sigma2, *b);
+impl Forward {
+    fn new(p: &IkProblem, n_steps: usize, d: usize) -> Forward {
+        Forward {
+            kin: p.chain.workspace(),
+            geo: StepGeometry::new(d),
+            q_prev: p.q0.clone(),
+            q: vec![0.0; d],
+            v: vec![0.0; d],
+            e: vec![0.0; d],
+            js: vec![0.0; 3 * d],
+            dj: vec![0.0; 3 * d],
+            f_all: vec![0.0; (n_steps - 1) * d * d],
+            g_cur: vec![0.0; (n_steps - 1) * d],
+            g_prev: vec![0.0; (n_steps - 1) * d],
+            j_all: vec![0.0; (n_steps - 1) * 3 * d],
+            b_all: vec![Matrix3::zeros(); n_steps - 1],
+        }
+    }
+
+    /// Step n: q_n from q_{n-1}, D_n, and the derivatives the backward pass needs. None when the
+    /// tracking error exceeds the tolerance, J J' is near-singular or q_n is not finite.
+    fn step(&mut self, obj: &Objective, theta: &[f64], n: usize) -> Option<f64> {
+        let (p, t) = (&obj.problem, &obj.terms);
+        let d = p.dof();
+        let nb = p.n_basis;
+        p.chain.fk_jacobian_unchecked(&self.q_prev, &mut self.kin);
+        let pos = self.kin.position;
+        if (pos - p.mu_bar[n - 1]).norm() > obj.tolerance {
+            return None;
+        }
+        for i in 0..d {
+            let c = self.kin.jacobian.column(i);
+            self.geo.j[3 * i..3 * i + 3].copy_from_slice(&[c[0], c[1], c[2]]);
+        }
+        decompose(&mut self.geo, d, 0.0);
+        if self.geo.eigen_path {
+            return None;
+        }
+        let r: Vector3<f64> = match p.mode {
+            IkMode::ClosedLoop => p.mu_bar[n] - pos,
+            IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
+        };
+        null_velocity(&p.phi[n * nb..(n + 1) * nb], theta, &mut self.v);
+        if !ik_step(&self.geo, &r, &self.v, p.dt, &self.q_prev, &mut self.q) {
+            return None;
+        }
+        let sc = t.null_iso_step(n, &self.q, &self.geo, &mut self.js);
+        let jm = &self.geo.j;
+        let b = self.geo.a_pinv;
         let mu = &t.mu_mix[n * d..(n + 1) * d];
-        let s = &t.s_mix[n * d * d..(n + 1) * d * d];
-        let x = t.sbar_inv[n];
-        let e: Vec<f64> = (0..d).map(|i| q[i] - mu[i]).collect();
-        let e2: f64 = e.iter().map(|v| v * v).sum();
-        let je: Vector3<f64> = (0..d).map(|i| col(jm, i) * e[i]).sum();
-        // K = S J' (d x 3), row i = sum_c S_ic J_c
-        let kmat: Vec<Vector3<f64>> = (0..d)
-            .map(|i| (0..d).map(|c| col(jm, c) * s[i * d + c]).sum())
-            .collect();
-        let mut m = Matrix3::zeros();
+        let (xje, bje) = (sc.x * sc.je, b * sc.je);
+        let gc = &mut self.g_cur[(n - 1) * d..n * d];
         for i in 0..d {
-            m += col(jm, i) * kmat[i].transpose();
-        }
-        let tr_xm = x.component_mul(&m.transpose()).sum();
-        let tr_bm = b.component_mul(&m.transpose()).sum();
-        let ld = t.ld_sbar[n] - det.ln() + (d as f64 - 3.0) * s2.ln();
-        let dn = t.base[n]
-            + 0.5
-                * (tr_xm
-                    + (t.tr_s_mix[n] - tr_bm) / s2
-                    + je.dot(&(x * je))
-                    + (e2 - je.dot(&(b * je))) / s2
-                    + ld);
-        let xje = x * je;
-        let bje = b * je;
-        for i in 0..d {
+            self.e[i] = self.q[i] - mu[i];
             let c = col(jm, i);
-            gc[i] = c.dot(&xje) + (e[i] - c.dot(&bje)) / s2;
+            gc[i] = c.dot(&xje) + (self.e[i] - c.dot(&bje)) / t.sigma2;
         }
-        StepCost {
-            dn,
-            e,
-            je,
-            kmat,
-            m,
-            x,
+        let jv: Vector3<f64> = (0..d).map(|i| col(jm, i) * self.v[i]).sum();
+        let mut st = Step {
+            zs: self.kin.axes(),
+            os: self.kin.origins(),
+            pos,
+            jm,
+            js: &self.js,
+            e: &self.e,
+            v: &self.v,
+            x: sc.x,
+            b,
+            m: sc.m,
+            je: sc.je,
             xje,
             bje,
+            r,
+            jv,
+            u: b * r,
+            w: b * jv,
+            s2: t.sigma2,
+            dt: p.dt,
+            mode: p.mode,
+            fcol: &mut self.f_all[(n - 1) * d * d..n * d * d],
+            gp: &mut self.g_prev[(n - 1) * d..n * d],
+        };
+        for k in 0..d {
+            st.through_jacobian(k, &mut self.dj);
         }
+        self.j_all[(n - 1) * 3 * d..n * 3 * d].copy_from_slice(jm);
+        self.b_all[n - 1] = b;
+        Some(sc.dn)
     }
 }
 
@@ -247,7 +210,8 @@ struct Step<'a> {
     os: &'a [Vector3<f64>],
     pos: Vector3<f64>,
     jm: &'a [f64],
-    kmat: &'a [Vector3<f64>],
+    /// `J S_mix` (3 x d, column-major); column i is `(S_mix J')_i` since S_mix is symmetric.
+    js: &'a [f64],
     e: &'a [f64],
     v: &'a [f64],
     x: Matrix3<f64>,
@@ -274,7 +238,7 @@ impl Step<'_> {
     /// into the scratch `dj`, 3 x d).
     fn through_jacobian(&mut self, k: usize, dj: &mut [f64]) {
         let st = self;
-        let (zs, os, pos, jm, kmat, e, v) = (st.zs, st.os, st.pos, st.jm, st.kmat, st.e, st.v);
+        let (zs, os, pos, jm, js, e, v) = (st.zs, st.os, st.pos, st.jm, st.js, st.e, st.v);
         let (x, b, m, je, xje, bje) = (st.x, st.b, st.m, st.je, st.xje, st.bje);
         let (r, jv, u, w, s2) = (st.r, st.jv, st.u, st.w, st.s2);
         let d = e.len();
@@ -298,7 +262,7 @@ impl Step<'_> {
         for i in 0..d {
             let dc = col(dj, i);
             dj_jt += dc * col(jm, i).transpose();
-            dj_k += dc * kmat[i].transpose();
+            dj_k += dc * col(js, i).transpose();
             dje += dc * e[i];
             djv += dc * v[i];
         }
@@ -332,7 +296,7 @@ impl Step<'_> {
 /// The backward pass: `a_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1}` from the last step
 /// down, and `dJ/dTheta[o, :] += dt Phi_{n,o} P_N a_n`.
 fn backward(
-    p: &crate::rollout::ik::IkProblem,
+    p: &IkProblem,
     f_all: &[f64],
     g_cur: &[f64],
     g_prev: &[f64],

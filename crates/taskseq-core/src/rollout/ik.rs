@@ -290,7 +290,7 @@ impl IkProblem {
 
 /// The null-space velocity `v = Theta' Phi(t_n)` (docs/METHOD.md 3.3) for one row of Phi.
 #[inline(always)]
-fn null_velocity(phi: &[f64], theta: &[f64], v: &mut [f64]) {
+pub(crate) fn null_velocity(phi: &[f64], theta: &[f64], v: &mut [f64]) {
     let d = v.len();
     v.iter_mut().for_each(|x| *x = 0.0);
     for (i, &p) in phi.iter().enumerate() {
@@ -306,7 +306,7 @@ fn null_velocity(phi: &[f64], theta: &[f64], v: &mut [f64]) {
 
 /// One IK step `q = q_prev + Jp r + (v - J' A^+ J v) dt`; false when q is not finite.
 #[inline(always)]
-fn ik_step(
+pub(crate) fn ik_step(
     geo: &StepGeometry,
     r: &Vector3<f64>,
     v: &[f64],
