@@ -141,7 +141,7 @@ impl Gaussian {
 
 /// Lower Cholesky factor of a symmetric positive definite matrix; `context` names the matrix in the
 /// error. Only the lower triangle is read.
-pub fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
+pub(crate) fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let mut l = DMatrix::zeros(n, n);
     for j in 0..n {
@@ -171,7 +171,7 @@ pub fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
 }
 
 /// ln |A| from A's Cholesky factor: 2 sum ln diag(L).
-pub fn log_det_from_chol(l: &DMatrix<f64>) -> f64 {
+pub(crate) fn log_det_from_chol(l: &DMatrix<f64>) -> f64 {
     2.0 * (0..l.nrows()).map(|i| l[(i, i)].ln()).sum::<f64>()
 }
 
@@ -181,7 +181,7 @@ pub fn log_det_from_chol(l: &DMatrix<f64>) -> f64 {
 /// # Panics
 ///
 /// When a given factor has a zero on its diagonal (factors from [`cholesky_lower`] never do).
-pub fn kl_chol(
+pub(crate) fn kl_chol(
     m0: &DVector<f64>,
     l0: &DMatrix<f64>,
     ld0: f64,

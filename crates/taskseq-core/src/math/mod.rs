@@ -27,7 +27,7 @@ pub fn log_sum_exp(v: &[f64]) -> f64 {
 
 /// Inverse of a symmetric 3 x 3 matrix by its adjugate, given its determinant.
 #[inline]
-pub fn inverse_sym3(a: &Matrix3<f64>, det: f64) -> Matrix3<f64> {
+pub(crate) fn inverse_sym3(a: &Matrix3<f64>, det: f64) -> Matrix3<f64> {
     let c00 = a[(1, 1)] * a[(2, 2)] - a[(1, 2)] * a[(1, 2)];
     let c01 = a[(0, 2)] * a[(1, 2)] - a[(0, 1)] * a[(2, 2)];
     let c02 = a[(0, 1)] * a[(1, 2)] - a[(0, 2)] * a[(1, 1)];

@@ -157,15 +157,7 @@ fn descent(
         let Some((xn, fnew, gn)) = accepted else {
             break;
         };
-        let sv: Vec<f64> = xn.iter().zip(&x).map(|(a, b)| a - b).collect();
-        let yv: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
-        let sy = dot(&sv, &yv);
-        if sy > 1e-12 * dot(&sv, &sv).sqrt() * dot(&yv, &yv).sqrt() {
-            mem.push_back((sv, yv, 1.0 / sy));
-            if mem.len() > s.memory {
-                mem.pop_front();
-            }
-        }
+        remember(&mut mem, s.memory, &x, &xn, &g, &gn);
         let improvement = fx - fnew;
         x = xn;
         fx = fnew;
@@ -229,6 +221,20 @@ fn line_search(
 
 /// The L-BFGS memory: (s, y, 1 / s'y) pairs, oldest first.
 type Memory = std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)>;
+
+/// Adds the pair `s = x_new - x`, `y = g_new - g` to the memory (at most `capacity` pairs) when
+/// its curvature `s'y` is safely positive.
+fn remember(mem: &mut Memory, capacity: usize, x: &[f64], xn: &[f64], g: &[f64], gn: &[f64]) {
+    let sv: Vec<f64> = xn.iter().zip(x).map(|(a, b)| a - b).collect();
+    let yv: Vec<f64> = gn.iter().zip(g).map(|(a, b)| a - b).collect();
+    let sy = dot(&sv, &yv);
+    if sy > 1e-12 * dot(&sv, &sv).sqrt() * dot(&yv, &yv).sqrt() {
+        mem.push_back((sv, yv, 1.0 / sy));
+        if mem.len() > capacity {
+            mem.pop_front();
+        }
+    }
+}
 
 /// The two-loop recursion: the quasi-Newton direction `-H g`, with the initial Hessian scaled by
 /// `s'y / y'y` of the newest pair, or by `first_scale` while the memory is empty.

@@ -10,7 +10,7 @@ use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{LimitViolations, PlanOptions, PlanResult, Prepared, StartReport, Timings};
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
-use crate::rollout::objective::Objective;
+use crate::rollout::objective::{Evaluation, Objective};
 
 /// Optimizes Theta on the prepared objective and builds the [`PlanResult`].
 pub fn optimize(
@@ -18,40 +18,24 @@ pub fn optimize(
     options: &PlanOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
-    let Prepared {
-        config,
-        chain,
-        urdf_text,
-        times,
-        activations: pi,
-        tasks,
-        x_ref,
-        x_ref_cov,
-        blend_jump_max,
-        objective,
-        mut warnings,
-        start,
-        t_load,
-        t_model,
-    } = prep;
-    let cfg = &config;
-    let d = chain.dof();
+    let mut prep = prep;
+    let mut warnings = std::mem::take(&mut prep.warnings);
+    let (cfg, objective, times, start) = (&prep.config, &prep.objective, &prep.times, prep.start);
 
     // 3. Plain IK must track, or nothing can.
-    let (rec_ik, ik_summary) = plain_ik(cfg, &objective, &times)?;
+    let (rec_ik, ik_summary) = plain_ik(cfg, objective, times)?;
 
     // 4. The optimizer on the rollout pool.
     let seed = options.seed.unwrap_or(cfg.optimizer.seed);
-    let o = &cfg.optimizer;
-    let choice = choose_method(cfg, &objective, &rec_ik, &times)?;
-    warnings.extend(choice.warning.iter().cloned());
-    let (res, threads) = run_method(
+    let (choice, res, threads) = search(
         cfg,
-        &objective,
-        choice.method,
+        objective,
+        &rec_ik,
+        times,
         options.threads,
         seed,
         progress,
+        &mut warnings,
     )?;
     let t_opt = start.elapsed().as_secs_f64();
     let starts = if choice.method == OptimizerMethod::Lbfgs {
@@ -59,46 +43,27 @@ pub fn optimize(
     } else {
         Vec::new()
     };
-    if !res.best_cost.is_finite() {
-        return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
-    }
-    warnings.extend(optimizer_warnings(cfg, choice.method, &res));
 
     // 5. The plan of the best Theta.
-    let mut ws = objective.workspace();
-    let mut rec = TrajectoryRecorder::new(&objective.problem);
-    let best = objective
-        .problem
-        .rollout(&res.best_theta, &mut ws.ik, &mut rec);
-    let x = hand_path(&chain, &rec.q);
-    let x_ik = hand_path(&chain, &rec_ik.q);
-    if rec.q.iter().any(|v| !v.is_finite()) {
-        return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
-    }
-    let limits = LimitViolations::of(&rec.q, d, chain.lower(), chain.upper());
-    let limits_ik = LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper());
-    let total = start.elapsed().as_secs_f64();
-    let timings = Timings {
-        load_s: t_load,
-        model_s: t_model - t_load,
-        optimize_s: t_opt - t_model,
-        finish_s: total - t_opt,
-        total_s: total,
-    };
+    let fin = finish(objective, &prep.chain, &res.best_theta, &rec_ik)?;
+    let timings = Timings::from_marks(
+        prep.t_load,
+        prep.t_model,
+        t_opt,
+        start.elapsed().as_secs_f64(),
+    );
     let cost_initial = res.history_initial();
-    let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
-    let e1 = objective.evaluate(&res.best_theta, &mut ws);
     Ok(PlanResult {
-        urdf_text,
-        t: times,
-        activations: pi,
-        tasks,
-        x_ref,
-        x_ref_cov,
-        q: rec.q,
-        x,
+        urdf_text: prep.urdf_text,
+        t: prep.times,
+        activations: prep.activations,
+        tasks: prep.tasks,
+        x_ref: prep.x_ref,
+        x_ref_cov: prep.x_ref_cov,
+        q: fin.rec.q,
+        x: fin.x,
         q_ik: rec_ik.q,
-        x_ik,
+        x_ik: fin.x_ik,
         cost_history: res.history,
         cost_initial,
         cost_final: res.best_cost,
@@ -106,32 +71,32 @@ pub fn optimize(
         best_update: res.best_update,
         theta: res.best_theta,
         n_basis: cfg.optimizer.basis.count,
-        tracking_error_max: best.tracking_error_max,
+        tracking_error_max: fin.best.tracking_error_max,
         tracking_error_max_ik: ik_summary.tracking_error_max,
-        blend_jump_max,
-        limits,
-        limits_ik,
+        blend_jump_max: prep.blend_jump_max,
+        limits: fin.limits,
+        limits_ik: fin.limits_ik,
         optimizer_method: choice.method.name(),
-        optimizer_requested: o.method.name(),
+        optimizer_requested: cfg.optimizer.method.name(),
         optimizer_reason: choice.reason,
         starts,
-        near_singular_steps: rec.near_singular_steps,
+        near_singular_steps: fin.rec.near_singular_steps,
         near_singular_steps_ik: rec_ik.near_singular_steps,
-        null_quadratic_clamped_steps: e1.clamped_steps,
-        null_quadratic_clamped_steps_ik: e0.clamped_steps,
+        null_quadratic_clamped_steps: fin.e1.clamped_steps,
+        null_quadratic_clamped_steps_ik: fin.e0.clamped_steps,
         eigenvalues_clipped: res.clipped_eigenvalues,
         evaluations: res.rollouts,
         evaluations_total: res.evaluations,
         cost_history_evaluations: res.history_rollouts,
-        kl_initial: (e0.kl, e0.penalty),
-        kl_final: (e1.kl, e1.penalty),
+        kl_initial: (fin.e0.kl, fin.e0.penalty),
+        kl_final: (fin.e1.kl, fin.e1.penalty),
         failed_rollouts: res.failed_rollouts,
         threads,
         seed,
         timings,
         warnings,
         schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
-        chain,
+        chain: prep.chain,
     })
 }
 
@@ -158,6 +123,70 @@ struct MethodChoice {
     reason: String,
     /// Set when an explicitly requested method could not run and another ran instead.
     warning: Option<String>,
+}
+
+/// Chooses the method, runs it, and checks and comments on its result (warnings go to `warnings`).
+#[allow(clippy::too_many_arguments)]
+fn search(
+    cfg: &PlanConfig,
+    objective: &Objective,
+    rec_ik: &TrajectoryRecorder,
+    times: &[f64],
+    threads: usize,
+    seed: u64,
+    progress: &(dyn Fn(Progress) + Sync),
+    warnings: &mut Vec<String>,
+) -> Result<(MethodChoice, OptimResult, usize)> {
+    let choice = choose_method(cfg, objective, rec_ik, times)?;
+    warnings.extend(choice.warning.iter().cloned());
+    let (res, threads) = run_method(cfg, objective, choice.method, threads, seed, progress)?;
+    if !res.best_cost.is_finite() {
+        return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
+    }
+    warnings.extend(optimizer_warnings(cfg, choice.method, &res));
+    Ok((choice, res, threads))
+}
+
+/// The optimized plan's rollout, hand paths, limit checks and cost breakdowns.
+struct Finished {
+    rec: TrajectoryRecorder,
+    best: RolloutSummary,
+    x: Vec<Vector3<f64>>,
+    x_ik: Vec<Vector3<f64>>,
+    limits: LimitViolations,
+    limits_ik: LimitViolations,
+    /// Plain IK's evaluation (Theta = 0).
+    e0: Evaluation,
+    /// The best Theta's evaluation.
+    e1: Evaluation,
+}
+
+/// Rolls the best Theta out and measures it against plain IK (`rec_ik`).
+fn finish(
+    objective: &Objective,
+    chain: &crate::robot::Chain,
+    best_theta: &[f64],
+    rec_ik: &TrajectoryRecorder,
+) -> Result<Finished> {
+    let d = chain.dof();
+    let mut ws = objective.workspace();
+    let mut rec = TrajectoryRecorder::new(&objective.problem);
+    let best = objective.problem.rollout(best_theta, &mut ws.ik, &mut rec);
+    if rec.q.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
+    }
+    let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
+    let e1 = objective.evaluate(best_theta, &mut ws);
+    Ok(Finished {
+        x: hand_path(chain, &rec.q),
+        x_ik: hand_path(chain, &rec_ik.q),
+        limits: LimitViolations::of(&rec.q, d, chain.lower(), chain.upper()),
+        limits_ik: LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper()),
+        rec,
+        best,
+        e0,
+        e1,
+    })
 }
 
 /// Resolves `auto`, and checks that `lbfgs` can run: its exact gradient needs a revolute chain,

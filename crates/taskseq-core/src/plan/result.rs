@@ -75,6 +75,20 @@ pub struct Timings {
     pub total_s: f64,
 }
 
+impl Timings {
+    /// The phases from the elapsed times at which loading, modelling and optimizing ended and
+    /// the total.
+    pub(crate) fn from_marks(load: f64, model: f64, optimize: f64, total: f64) -> Timings {
+        Timings {
+            load_s: load,
+            model_s: model - load,
+            optimize_s: optimize - model,
+            finish_s: total - optimize,
+            total_s: total,
+        }
+    }
+}
+
 /// Everything a plan produces.
 #[derive(Debug, Clone)]
 pub struct PlanResult {

@@ -497,7 +497,7 @@ impl Chain {
     }
 
     /// Checks `q` (length d, finite) and that `ws` fits this chain.
-    pub fn check_q(&self, q: &[f64], ws: &Workspace) -> Result<()> {
+    pub(crate) fn check_q(&self, q: &[f64], ws: &Workspace) -> Result<()> {
         if q.len() != self.dof() {
             return Err(Error::invalid(
                 "q",

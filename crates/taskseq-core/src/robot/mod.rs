@@ -1,4 +1,4 @@
-//! Robots: URDF text read and checked (`urdf.rs`, [`sanitize_urdf`]), and the serial chains
+//! Robots: URDF text read and checked (`urdf.rs`), and the serial chains
 //! built from it with their forward kinematics and Jacobians ([`Chain`], `chain.rs`).
 //!
 //! ```
@@ -18,4 +18,5 @@ mod chain;
 mod urdf;
 
 pub use chain::*;
-pub use urdf::sanitize_urdf;
+#[cfg(test)]
+pub(crate) use urdf::sanitize_urdf;

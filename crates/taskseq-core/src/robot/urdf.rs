@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 /// Makes real-world URDF text acceptable to `urdf-rs`: drops `<texture>` elements without a
 /// `filename` and gives `<limit>` elements a missing `velocity` or `effort` the value 0.
 /// Comments are copied unchanged.
-pub fn sanitize_urdf(text: &str) -> String {
+pub(crate) fn sanitize_urdf(text: &str) -> String {
     let mut out = String::with_capacity(text.len() + 64);
     let mut rest = text;
     while let Some(i) = rest.find('<') {
