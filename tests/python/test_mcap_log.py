@@ -30,7 +30,7 @@ def planned(tmp_path_factory):
     folder = tmp_path_factory.mktemp("mcap")
     schedule = write_two_task_problem(folder)
     out = folder / "out"
-    run = subprocess.run([str(taskseq_bin()), "plan", "--schedule", str(schedule), "--out", str(out), "--json", "-q"],
+    run = subprocess.run([str(taskseq_bin()), "plan", "--schedule", str(schedule), "--out", str(out), "--json", "-q", "--log-format", "foxglove-json"],
                          capture_output=True, text=True, check=False)
     assert run.returncode == 0, run.stderr
     return out, json.loads(run.stdout)

@@ -384,3 +384,75 @@ fn fk_fit_and_inspect_print_json() {
     no_panic(&o);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn log_formats_start_time_and_export() {
+    let (dir, schedule) = problem("formats");
+    let out = dir.join("ros2");
+    let s = schedule.to_str().unwrap();
+    let o = taskseq(&["plan", "--schedule", s, "--out", out.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ros2 = std::fs::read(out.join("plan.mcap")).unwrap();
+    let o = taskseq(&["inspect", out.join("plan.mcap").to_str().unwrap(), "--json"]);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for c in r["channels"].as_array().unwrap() {
+        assert_eq!(c["message_encoding"], "cdr", "{c}");
+    }
+    // The JSON log is the one `--log-format foxglove-json` asks for, and start-time shifts both.
+    let json_out = dir.join("json");
+    let o = taskseq(&[
+        "plan",
+        "--schedule",
+        s,
+        "--out",
+        json_out.to_str().unwrap(),
+        "-q",
+        "--log-format",
+        "foxglove-json",
+        "--start-time",
+        "5",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = taskseq(&[
+        "inspect",
+        json_out.join("plan.mcap").to_str().unwrap(),
+        "--json",
+    ]);
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["start_time_ns"], 5_000_000_000u64);
+    for c in r["channels"].as_array().unwrap() {
+        assert_eq!(c["message_encoding"], "json", "{c}");
+    }
+    assert_ne!(std::fs::read(json_out.join("plan.mcap")).unwrap(), ros2);
+    for bad in [&["--log-format", "json"][..], &["--start-time", "-1"][..]] {
+        let mut args = vec!["plan", "--schedule", s, "--out", "never"];
+        args.extend_from_slice(bad);
+        let o = taskseq(&args);
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+        no_panic(&o);
+        nothing_left(Path::new("never"));
+    }
+    // export: the same trajectory from either log; the CSV's joints are trajectory.csv's.
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let d = traj.lines().next().unwrap().split(',').count() - 7;
+    for log in [&out, &json_out] {
+        let csv = dir.join("plan.csv");
+        let o = taskseq(&[
+            "export",
+            log.join("plan.mcap").to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let got = std::fs::read_to_string(&csv).unwrap();
+        for (a, b) in got.lines().skip(1).zip(traj.lines().skip(1)) {
+            let a: Vec<&str> = a.split(',').collect();
+            let b: Vec<&str> = b.split(',').collect();
+            assert_eq!(a[1..], b[1..=d]);
+        }
+        assert_eq!(got.lines().count(), traj.lines().count());
+    }
+    let o = taskseq(&["export", "--help"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("ros2 topic pub"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -5,6 +5,7 @@
 //! 0 success, 2 usage error, 65 bad input content (schedule, CSV, URDF), 66 missing input file,
 //! 1 any other failure. It never panics on bad input.
 
+mod export;
 mod figures;
 mod output;
 
@@ -17,6 +18,7 @@ use nalgebra::DMatrix;
 use serde_json::{Value, json};
 
 use taskseq_core::Error;
+use taskseq_core::log::LogFormat;
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, plan};
@@ -57,11 +59,13 @@ enum Command {
 activation schedule, and optimizes the null-space motion with the schedule's optimizer.method: auto \
 (the default: lbfgs where the exact gradient exists, otherwise cmaes; summary.json says which ran and why), \
 pi2 (the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
-Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (open it in Foxglove), trajectory.csv \
+Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (a ROS 2 log that Foxglove, Rerun, rosbags and \
+`ros2 bag play` open; --log-format foxglove-json for the JSON log), trajectory.csv \
 (t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost,path3d}.svg (the paper's Fig. 5-7 and the 3-D hand path). \
 Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
-taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)"
+taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)\n  \
+taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log that starts at t = 60 s)"
     )]
     Plan {
         /// Schedule file (JSON); paths inside it are relative to its folder.
@@ -79,6 +83,34 @@ taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/
         /// Also print summary.json on stdout (and nothing else there).
         #[arg(long)]
         json: bool,
+        /// Encoding of plan.mcap: ros2 (CDR messages of standard ROS 2 types: Foxglove, Rerun,
+        /// rosbags, ros2 bag play) or foxglove-json (JSON messages: Foxglove).
+        #[arg(long, value_enum, default_value = "ros2")]
+        log_format: LogFormatArg,
+        /// Shift every log time and header stamp of plan.mcap by SECONDS, so that the logs of
+        /// several plans do not overlap.
+        #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+        start_time: f64,
+    },
+    /// Export a saved plan (plan.mcap) as a trajectory_msgs/JointTrajectory (YAML or JSON) or a CSV.
+    #[command(
+        long_about = "Reads the optimized plan from a plan.mcap (either log format) and writes it as a \
+trajectory_msgs/msg/JointTrajectory message that `ros2 topic pub` accepts (.yaml or .json: joint_names, points with \
+positions, velocities by finite differences and time_from_start) or as a CSV (t, then the joints). The format follows \
+OUT's extension unless --format says otherwise. Nothing is re-planned.\n\n\
+Examples:\n  taskseq export taskseq-out/pick_and_clean/plan.mcap --out plan.yaml\n  \
+ros2 topic pub --once /arm_controller/joint_trajectory trajectory_msgs/msg/JointTrajectory \"$(cat plan.yaml)\"\n  \
+taskseq export plan.mcap --out plan.csv"
+    )]
+    Export {
+        /// The plan log (plan.mcap).
+        file: PathBuf,
+        /// Output file (.yaml, .yml, .json or .csv).
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Output format [default: from OUT's extension].
+        #[arg(long, value_enum)]
+        format: Option<ExportFormat>,
     },
     /// Fit a full-covariance GMM to demonstration CSV files and print or save it as JSON.
     #[command(
@@ -135,6 +167,24 @@ demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demo
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LogFormatArg {
+    /// CDR-encoded ROS 2 messages (profile ros2).
+    Ros2,
+    /// JSON messages with JSON Schema schemas.
+    FoxgloveJson,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq, Debug)]
+enum ExportFormat {
+    /// trajectory_msgs/msg/JointTrajectory as YAML (what `ros2 topic pub` takes).
+    Yaml,
+    /// The same message as JSON.
+    Json,
+    /// t and the joints, one row per point.
+    Csv,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -208,7 +258,17 @@ fn main() -> ExitCode {
             threads,
             seed,
             json,
-        } => cmd_plan(&schedule, out, threads, seed, json, cli.quiet),
+            log_format,
+            start_time,
+        } => {
+            let format = match log_format {
+                LogFormatArg::Ros2 => LogFormat::Ros2,
+                LogFormatArg::FoxgloveJson => LogFormat::FoxgloveJson,
+            };
+            let log = output::LogChoice { format, start_time };
+            cmd_plan(&schedule, out, threads, seed, json, cli.quiet, log)
+        }
+        Command::Export { file, out, format } => export::cmd_export(&file, &out, format),
         Command::Fit {
             demos,
             space,
@@ -252,7 +312,17 @@ fn cmd_plan(
     seed: Option<u64>,
     json: bool,
     quiet: bool,
+    log: output::LogChoice,
 ) -> Result<(), Failure> {
+    if !(0.0..=2e9).contains(&log.start_time) {
+        return Err(Failure {
+            code: 2,
+            message: format!(
+                "--start-time must be finite, >= 0 and <= 2e9 seconds, got {}",
+                log.start_time
+            ),
+        });
+    }
     let cfg = PlanConfig::from_file(schedule)?;
     let stem = schedule
         .file_stem()
@@ -300,7 +370,7 @@ fn cmd_plan(
     }
     let summary = serde_json::to_value(result.summary())
         .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
-    staging.write_all(&result, &summary)?;
+    staging.write_all(&result, &summary, log)?;
     staging.commit()?;
     tracing::info!(
         "cost {:.1} -> {:.1} (best: repetition {}, update {}); tracking error {:.2} mm; {} joint-limit violation(s); wrote {}",

@@ -60,13 +60,23 @@ impl Staging {
         f.sync_all().map_err(|e| io_fail("cannot write", &path, e))
     }
 
-    /// Writes plan.mcap, trajectory.csv, summary.json and the figures into the staging folder.
-    pub fn write_all(&self, result: &PlanResult, summary: &Value) -> Result<(), Failure> {
+    /// Writes plan.mcap (in `log`'s format), trajectory.csv, summary.json and the figures into the staging folder.
+    pub fn write_all(
+        &self,
+        result: &PlanResult,
+        summary: &Value,
+        log: LogChoice,
+    ) -> Result<(), Failure> {
         let mcap_path = self.tmp.join("plan.mcap");
         let file = std::fs::File::create(&mcap_path)
             .map_err(|e| io_fail("cannot create", &mcap_path, e))?;
-        let w = taskseq_core::log::write_mcap(result, std::io::BufWriter::new(file))
-            .map_err(|e| runtime(format!("{}: {e}", mcap_path.display())))?;
+        let w = taskseq_core::log::write_log(
+            result,
+            std::io::BufWriter::new(file),
+            log.format,
+            log.start_time,
+        )
+        .map_err(|e| runtime(format!("{}: {e}", mcap_path.display())))?;
         let file = w
             .into_inner()
             .map_err(|e| io_fail("cannot write", &mcap_path, e.into_error()))?;
@@ -195,4 +205,13 @@ mod tests {
         assert!(e.message.contains("cannot"), "{}", e.message);
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// The log format and time offset of plan.mcap.
+#[derive(Debug, Clone, Copy)]
+pub struct LogChoice {
+    /// Encoding.
+    pub format: taskseq_core::log::LogFormat,
+    /// Offset of every log time, seconds.
+    pub start_time: f64,
 }

@@ -634,11 +634,35 @@ impl PlanResult {
         serde_json::to_string(&self.inner.summary())
             .map_err(|e| TaskseqError::new_err(format!("encoding the summary: {e}")))
     }
-    /// Writes the MCAP log (the CLI's plan.mcap) to `path`, atomically.
-    fn write_mcap(&self, py: Python<'_>, path: std::path::PathBuf) -> PyResult<()> {
+    /// Writes the MCAP log (the CLI's plan.mcap) to `path`, atomically, in `format` ("ros2" or
+    /// "foxglove-json"), every time shifted by `start_time` seconds.
+    #[pyo3(signature = (path, format = "ros2", start_time = 0.0))]
+    fn write_mcap(
+        &self,
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        format: &str,
+        start_time: f64,
+    ) -> PyResult<()> {
+        let format: taskseq_core::log::LogFormat =
+            format.parse().map_err(|e: taskseq_core::Error| {
+                pyo3::exceptions::PyValueError::new_err(e.to_string())
+            })?;
         let bytes = py
-            .detach(|| taskseq_core::log::write_mcap(&self.inner, std::io::Cursor::new(Vec::new())))
-            .map_err(core_err)?
+            .detach(|| {
+                taskseq_core::log::write_log(
+                    &self.inner,
+                    std::io::Cursor::new(Vec::new()),
+                    format,
+                    start_time,
+                )
+            })
+            .map_err(|e| match e {
+                taskseq_core::Error::InvalidInput { .. } => {
+                    pyo3::exceptions::PyValueError::new_err(e.to_string())
+                }
+                other => core_err(other),
+            })?
             .into_inner();
         write_atomic(&path, &bytes)
             .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))

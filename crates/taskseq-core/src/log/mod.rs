@@ -1,6 +1,8 @@
-//! The MCAP log of a plan ([`write_mcap`]), shared by the CLI and the Python package.
+//! The logs of a plan, shared by the CLI and the Python package: the MCAP log in one of two
+//! [`LogFormat`]s ([`write_log`]) and the trajectory CSV ([`trajectory_csv`]).
 //!
-//! JSON messages with JSON Schema schemas, zstd-compressed chunks, summary, statistics and
+//! [`LogFormat::Ros2`] (the default) is described in [`ros2`]. [`LogFormat::FoxgloveJson`]
+//! ([`write_mcap`]) has JSON messages with JSON Schema schemas, zstd-compressed chunks, summary, statistics and
 //! indexes. Log time is plan time in nanoseconds (`round(t_n * 1e9)`), non-decreasing per channel.
 //! Channels (a contract: extend, never rename):
 //!
@@ -48,6 +50,64 @@ use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
 use crate::plan::PlanResult;
+
+pub mod ros2;
+
+/// The encoding of a plan's MCAP log (`--log-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LogFormat {
+    /// `ros2`: profile ros2, CDR messages with ros2msg schemas ([`ros2`]); opens in
+    /// Foxglove, Rerun, rosbags and `ros2 bag play` (the default).
+    #[default]
+    Ros2,
+    /// `foxglove-json`: JSON messages with JSON Schema schemas ([`write_mcap`]); opens in Foxglove.
+    FoxgloveJson,
+}
+
+impl LogFormat {
+    /// The format's name on the command line and in Python (`ros2`, `foxglove-json`).
+    pub fn name(self) -> &'static str {
+        match self {
+            LogFormat::Ros2 => "ros2",
+            LogFormat::FoxgloveJson => "foxglove-json",
+        }
+    }
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<LogFormat> {
+        match s {
+            "ros2" => Ok(LogFormat::Ros2),
+            "foxglove-json" => Ok(LogFormat::FoxgloveJson),
+            other => Err(Error::invalid(
+                "format",
+                format!("unknown log format '{other}'; expected 'ros2' or 'foxglove-json'"),
+            )),
+        }
+    }
+}
+
+/// Writes the MCAP log of `plan` in `format` to `w`, every stamp and log time shifted by
+/// `start_time` seconds (>= 0, finite: several plans' logs then do not overlap).
+pub fn write_log<W: Write + Seek>(
+    plan: &PlanResult,
+    w: W,
+    format: LogFormat,
+    start_time: f64,
+) -> Result<W> {
+    if !(0.0..=2e9).contains(&start_time) {
+        return Err(Error::invalid(
+            "start_time",
+            format!("must be finite, >= 0 s and <= 2e9 s, got {start_time}"),
+        ));
+    }
+    let start_ns = (start_time * 1e9).round() as u64;
+    match format {
+        LogFormat::Ros2 => ros2::write_ros2_mcap(plan, w, start_ns),
+        LogFormat::FoxgloveJson => write_json_mcap(plan, w, start_ns),
+    }
+}
 
 /// Schema texts: (name, JSON Schema).
 pub const SCHEMAS: [(&str, &str); 8] = [
@@ -108,6 +168,8 @@ struct Log<W: Write + Seek> {
     w: mcap::Writer<W>,
     schema_ids: BTreeMap<&'static str, u16>,
     sequence: BTreeMap<u16, u32>,
+    /// Added to every log time and stamp (ns).
+    offset: u64,
 }
 
 impl<W: Write + Seek> Log<W> {
@@ -134,14 +196,19 @@ impl<W: Write + Seek> Log<W> {
     }
 }
 
-/// Writes the MCAP log of `plan` to `w` (any `Write + Seek`: a file, a `Cursor<Vec<u8>>`).
+/// Writes the Foxglove-JSON MCAP log of `plan` to `w` (any `Write + Seek`: a file, a
+/// `Cursor<Vec<u8>>`); [`write_log`] chooses the format.
 pub fn write_mcap<W: Write + Seek>(plan: &PlanResult, w: W) -> Result<W> {
-    let mut log = Log::open(w)?;
+    write_json_mcap(plan, w, 0)
+}
+
+fn write_json_mcap<W: Write + Seek>(plan: &PlanResult, w: W, offset: u64) -> Result<W> {
+    let mut log = Log::open(w, offset)?;
     let ch = Channels::open(&mut log, plan)?;
     let chain = &plan.chain;
     let mut kin = chain.workspace();
     for (n, t) in plan.t.iter().enumerate() {
-        let ns = (t * 1e9).round() as u64;
+        let ns = (t * 1e9).round() as u64 + offset;
         log.write_step(&ch, plan, n, ns, &mut kin)?;
     }
     log.write_costs(ch.cost, plan)?;
@@ -165,10 +232,11 @@ impl Channels {
     /// Opens every channel and writes `/robot_description` (once, at t = 0).
     fn open<W: Write + Seek>(log: &mut Log<W>, plan: &PlanResult) -> Result<Channels> {
         let c_robot = log.channel("/robot_description", "taskseq.RobotDescription")?;
+        let t0 = log.offset;
         log.write(
             c_robot,
-            0,
-            &json!({"timestamp": stamp(0), "data": plan.urdf_text}),
+            t0,
+            &json!({"timestamp": stamp(t0), "data": plan.urdf_text}),
         )?;
 
         let tf = log.channel("/tf", "foxglove.FrameTransforms")?;
@@ -215,7 +283,7 @@ impl Channels {
 
 impl<W: Write + Seek> Log<W> {
     /// A zstd-chunked MCAP writer with indexes and statistics, every schema registered.
-    fn open(w: W) -> Result<Log<W>> {
+    fn open(w: W, offset: u64) -> Result<Log<W>> {
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
@@ -231,6 +299,7 @@ impl<W: Write + Seek> Log<W> {
             w: writer,
             schema_ids: BTreeMap::new(),
             sequence: BTreeMap::new(),
+            offset,
         };
         for (name, text) in SCHEMAS {
             let id = log
@@ -319,7 +388,7 @@ impl<W: Write + Seek> Log<W> {
         let mut k: u64 = 0;
         for (rep, hist) in plan.cost_history.iter().enumerate() {
             for (update, cost) in hist.iter().enumerate() {
-                let ns = k * 1_000_000;
+                let ns = k * 1_000_000 + log.offset;
                 log.write(
                 c_cost,
                 ns,

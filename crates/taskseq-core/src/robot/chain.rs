@@ -115,6 +115,9 @@ pub struct Chain {
     lower: Vec<f64>,
     upper: Vec<f64>,
     path: Vec<ChainJointInfo>,
+    /// Every joint of the URDF tree, parents before children, and the root link.
+    tree: Vec<ChainJointInfo>,
+    root: String,
 }
 
 /// Per-thread scratch space and outputs of one FK (+ Jacobian) pass.
@@ -295,7 +298,9 @@ impl Chain {
         let (robot, parent_joint) = read_robot(text, source)?;
         let path = path_down(&robot, &parent_joint, base, tip, source)?;
         let active = Self::active_joints(&robot, &path, base, tip, options, source)?;
-        Self::fold(&robot, &path, &active, base, tip, options, source)
+        let mut chain = Self::fold(&robot, &path, &active, base, tip, options, source)?;
+        (chain.tree, chain.root) = whole_tree(&robot, &parent_joint, &active, options, source)?;
+        Ok(chain)
     }
 
     /// The active joints of the path by name: every movable joint, or `options.joints`; checks
@@ -446,6 +451,8 @@ impl Chain {
             lower,
             upper,
             path: infos,
+            tree: Vec::new(),
+            root: String::new(),
         })
     }
 
@@ -606,29 +613,108 @@ impl Chain {
     /// The transform base -> each link of the path at `q` (for `/tf` logging): one entry per path
     /// joint, the child link's pose relative to its parent link.
     pub fn link_transforms(&self, q: &[f64]) -> Vec<Transform> {
-        self.path
-            .iter()
-            .map(|j| {
-                let value = match j.active_index {
-                    Some(i) => q[i],
-                    None => j.locked_value,
-                };
-                let motion = match j.kind {
-                    Some(JointKind::Revolute) => Transform {
-                        r: *Rotation3::from_axis_angle(&Unit::new_unchecked(j.axis), value)
-                            .matrix(),
-                        p: Vector3::zeros(),
-                    },
-                    Some(JointKind::Prismatic) => Transform {
-                        r: Matrix3::identity(),
-                        p: j.axis * value,
-                    },
-                    None => Transform::identity(),
-                };
-                j.origin.then(&motion)
-            })
-            .collect()
+        joint_transforms(&self.path, q)
     }
+
+    /// Every joint of the URDF tree (not only the chain's), parents before children: fixed joints
+    /// (and floating or planar ones, drawn at their origin) with `kind == None`, the chain's
+    /// active joints with their `active_index`, and every other movable joint at its
+    /// `locked_value` (from `robot.locked`, else 0, or the middle of its limits when 0 is outside
+    /// them). With [`Chain::tree_transforms`] this is what robot_state_publisher would publish.
+    pub fn tree(&self) -> &[ChainJointInfo] {
+        &self.tree
+    }
+
+    /// The root link of the URDF tree (the link that is no joint's child).
+    pub fn root(&self) -> &str {
+        &self.root
+    }
+
+    /// The parent -> child transform of every joint of [`Chain::tree`] at `q` (active joints from
+    /// `q`, the others at their locked value).
+    ///
+    /// # Panics
+    ///
+    /// When `q` is shorter than [`Chain::dof`].
+    pub fn tree_transforms(&self, q: &[f64]) -> Vec<Transform> {
+        joint_transforms(&self.tree, q)
+    }
+}
+
+/// The parent -> child transform of each joint at `q`: `origin * motion(value)`.
+fn joint_transforms(joints: &[ChainJointInfo], q: &[f64]) -> Vec<Transform> {
+    joints
+        .iter()
+        .map(|j| {
+            let value = match j.active_index {
+                Some(i) => q[i],
+                None => j.locked_value,
+            };
+            let motion = match j.kind {
+                Some(JointKind::Revolute) => Transform {
+                    r: *Rotation3::from_axis_angle(&Unit::new_unchecked(j.axis), value).matrix(),
+                    p: Vector3::zeros(),
+                },
+                Some(JointKind::Prismatic) => Transform {
+                    r: Matrix3::identity(),
+                    p: j.axis * value,
+                },
+                None => Transform::identity(),
+            };
+            j.origin.then(&motion)
+        })
+        .collect()
+}
+
+/// Every joint of the URDF in breadth-first order from the root (so parents come first), described
+/// as on the chain: the chain's active joints keep their index, the others get their locked value.
+fn whole_tree(
+    robot: &urdf_rs::Robot,
+    parent_joint: &std::collections::HashMap<String, usize>,
+    active: &[&str],
+    options: &ChainOptions,
+    source: Option<&str>,
+) -> Result<(Vec<ChainJointInfo>, String)> {
+    let roots: Vec<&str> = robot
+        .links
+        .iter()
+        .map(|l| l.name.as_str())
+        .filter(|l| !parent_joint.contains_key(*l))
+        .collect();
+    let [root] = roots[..] else {
+        return Err(Error::urdf(
+            source,
+            format!(
+                "the URDF has {} root links ({}); a robot is one tree with one root",
+                roots.len(),
+                roots.join(", ")
+            ),
+        ));
+    };
+    let mut children: std::collections::HashMap<&str, Vec<usize>> = Default::default();
+    for (i, j) in robot.joints.iter().enumerate() {
+        children.entry(j.parent.link.as_str()).or_default().push(i);
+    }
+    let mut order = Vec::with_capacity(robot.joints.len());
+    let mut queue = std::collections::VecDeque::from([root]);
+    while let Some(link) = queue.pop_front() {
+        for &i in children.get(link).map(Vec::as_slice).unwrap_or(&[]) {
+            order.push(i);
+            queue.push_back(robot.joints[i].child.link.as_str());
+        }
+    }
+    let mut tree = Vec::with_capacity(order.len());
+    for i in order {
+        let j = &robot.joints[i];
+        let index = active.iter().position(|a| *a == j.name);
+        let (mut info, _, _) = describe_joint(j, &[], 0, options, source)?;
+        if info.kind.is_some() && index.is_some() {
+            info.active_index = index;
+            info.locked_value = 0.0;
+        }
+        tree.push(info);
+    }
+    Ok((tree, root.to_owned()))
 }
 
 #[cfg(test)]

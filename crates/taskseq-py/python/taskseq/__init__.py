@@ -404,9 +404,20 @@ class PlanResult:
         """The same dict as the CLI's summary.json."""
         return json.loads(self._inner.summary_json())
 
-    def write_mcap(self, path) -> None:
-        """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically."""
-        self._inner.write_mcap(os.fspath(path))
+    def write_mcap(self, path, format: str = "ros2", start_time: float = 0.0) -> None:
+        """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        format : {"ros2", "foxglove-json"}
+            ``"ros2"`` (default): CDR-encoded ROS 2 messages (Foxglove, Rerun, rosbags,
+            ``ros2 bag play``); ``"foxglove-json"``: JSON messages (Foxglove), as ``--log-format``.
+        start_time : float
+            Seconds added to every log time and header stamp (>= 0), as ``--start-time``.
+        """
+        self._inner.write_mcap(os.fspath(path), format, float(start_time))
 
     def write_csv(self, path) -> None:
         """Writes the CLI's trajectory CSV (t, joints, x, y, z, ref_x, ref_y, ref_z) to `path`, atomically."""

@@ -1,0 +1,201 @@
+//! `taskseq export`: a saved plan.mcap to a `trajectory_msgs/msg/JointTrajectory` (YAML or JSON,
+//! what `ros2 topic pub` takes) or a CSV, without re-planning.
+
+use std::path::Path;
+
+use taskseq_core::Error;
+use taskseq_core::log::ros2::msgs::JointTrajectory;
+use taskseq_core::log::ros2::{decode, joint_trajectory_from};
+
+use crate::{EXIT_DATA, ExportFormat, Failure, runtime};
+
+/// Reads the plan from `file` and writes it to `out` in `format` (default: from `out`'s extension).
+pub fn cmd_export(file: &Path, out: &Path, format: Option<ExportFormat>) -> Result<(), Failure> {
+    let bad = |m: String| Failure {
+        code: EXIT_DATA,
+        message: format!("{}: {m}", file.display()),
+    };
+    let format = match format {
+        Some(f) => f,
+        None => match out
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("yaml" | "yml") => ExportFormat::Yaml,
+            Some("json") => ExportFormat::Json,
+            Some("csv") => ExportFormat::Csv,
+            _ => {
+                return Err(Failure {
+                    code: 2,
+                    message: format!(
+                        "--out {}: cannot tell the format from the extension; use .yaml, .json or .csv, or pass --format",
+                        out.display()
+                    ),
+                });
+            }
+        },
+    };
+    let bytes = std::fs::read(file).map_err(|source| Error::Io {
+        path: file.to_owned(),
+        source,
+    })?;
+    let traj = read_trajectory(&bytes).map_err(bad)?;
+    let text = match format {
+        ExportFormat::Yaml => yaml(&traj),
+        ExportFormat::Json => {
+            serde_json::to_string_pretty(&traj)
+                .map_err(|e| runtime(format!("encoding JSON: {e}")))?
+                + "\n"
+        }
+        ExportFormat::Csv => csv(&traj),
+    };
+    write_atomic(out, text.as_bytes())
+}
+
+/// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON log.
+fn read_trajectory(bytes: &[u8]) -> Result<JointTrajectory, String> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(
+            "not a readable MCAP file (it does not start with the MCAP magic bytes)".into(),
+        );
+    }
+    let stream =
+        mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file ({e})"))?;
+    let mut states: Vec<(u64, Vec<String>, Vec<f64>)> = Vec::new();
+    for m in stream {
+        let m = m.map_err(|e| format!("reading a message: {e}"))?;
+        match (
+            m.channel.topic.as_str(),
+            m.channel.message_encoding.as_str(),
+        ) {
+            ("/joint_trajectory", "cdr") => {
+                return decode::<JointTrajectory>(&m.data)
+                    .map_err(|e| format!("/joint_trajectory: {e}"));
+            }
+            ("/joint_states", "json") => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data)
+                    .map_err(|e| format!("/joint_states at {} ns: {e}", m.log_time))?;
+                let joints = v["joints"].as_array().ok_or_else(|| {
+                    format!("/joint_states at {} ns: no 'joints' array", m.log_time)
+                })?;
+                let mut names = Vec::new();
+                let mut q = Vec::new();
+                for j in joints {
+                    match (j["name"].as_str(), j["position"].as_f64()) {
+                        (Some(n), Some(p)) => {
+                            names.push(n.to_owned());
+                            q.push(p);
+                        }
+                        _ => {
+                            return Err(format!(
+                                "/joint_states at {} ns: a joint without name or position",
+                                m.log_time
+                            ));
+                        }
+                    }
+                }
+                states.push((m.log_time, names, q));
+            }
+            _ => {}
+        }
+    }
+    let Some((_, names, _)) = states.first() else {
+        return Err("no /joint_trajectory (ROS 2 log) or /joint_states (Foxglove-JSON log) messages: is this a taskseq plan log?".into());
+    };
+    let names = names.clone();
+    if let Some((t, _, _)) = states.iter().find(|s| s.1 != names) {
+        return Err(format!(
+            "/joint_states at {t} ns names other joints than the first message"
+        ));
+    }
+    let ns: Vec<u64> = states.iter().map(|s| s.0).collect();
+    let q: Vec<f64> = states.iter().flat_map(|s| s.2.iter().copied()).collect();
+    Ok(joint_trajectory_from(&names, "", &ns, &q))
+}
+
+/// A float that YAML reads back as a float (always with a '.' or an exponent).
+fn float(v: f64) -> String {
+    let s = format!("{v:?}");
+    if s.contains(['.', 'e', 'N', 'i']) {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+fn list(v: &[f64]) -> String {
+    let items: Vec<String> = v.iter().map(|x| float(*x)).collect();
+    format!("[{}]", items.join(", "))
+}
+
+fn quoted(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "''"))
+}
+
+/// The message as block YAML, in the field order of trajectory_msgs/msg/JointTrajectory.
+fn yaml(t: &JointTrajectory) -> String {
+    let mut out = String::new();
+    out.push_str("header:\n  stamp:\n");
+    out.push_str(&format!(
+        "    sec: {}\n    nanosec: {}\n",
+        t.header.stamp.sec, t.header.stamp.nanosec
+    ));
+    out.push_str(&format!("  frame_id: {}\n", quoted(&t.header.frame_id)));
+    out.push_str("joint_names:\n");
+    for n in &t.joint_names {
+        out.push_str(&format!("- {}\n", quoted(n)));
+    }
+    out.push_str("points:\n");
+    for p in &t.points {
+        out.push_str(&format!("- positions: {}\n", list(&p.positions)));
+        out.push_str(&format!("  velocities: {}\n", list(&p.velocities)));
+        out.push_str(&format!("  accelerations: {}\n", list(&p.accelerations)));
+        out.push_str(&format!("  effort: {}\n", list(&p.effort)));
+        out.push_str(&format!(
+            "  time_from_start:\n    sec: {}\n    nanosec: {}\n",
+            p.time_from_start.sec, p.time_from_start.nanosec
+        ));
+    }
+    out
+}
+
+/// `t,<joints>`, t in seconds from the first point.
+fn csv(t: &JointTrajectory) -> String {
+    let mut out = String::from("t");
+    for n in &t.joint_names {
+        out.push(',');
+        out.push_str(n);
+    }
+    out.push('\n');
+    for p in &t.points {
+        out.push_str(&(p.time_from_start.nanos() as f64 * 1e-9).to_string());
+        for v in &p.positions {
+            out.push(',');
+            out.push_str(&v.to_string());
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    result.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        runtime(format!("cannot write {}: {e}", path.display()))
+    })
+}
