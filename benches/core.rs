@@ -336,8 +336,42 @@ fn bench_experiment(c: &mut Criterion) {
     g.finish();
 }
 
+/// Writing plan.mcap in both formats for the shipped example (the plan is computed once).
+fn bench_log(c: &mut Criterion) {
+    let cfg = icub_schedule();
+    let result = plan(
+        &cfg,
+        &PlanOptions {
+            threads: 2,
+            seed: None,
+        },
+        &|_| {},
+    )
+    .unwrap();
+    let mut g = c.benchmark_group("log");
+    g.sample_size(10);
+    for format in [
+        taskseq_core::log::LogFormat::FoxgloveJson,
+        taskseq_core::log::LogFormat::Ros2,
+    ] {
+        let bytes =
+            taskseq_core::log::write_log(&result, std::io::Cursor::new(Vec::new()), format, 0.0)
+                .unwrap()
+                .into_inner();
+        eprintln!("log/{}: {} bytes", format.name(), bytes.len());
+        g.bench_function(format.name(), |b| {
+            b.iter(|| {
+                taskseq_core::log::write_log(&result, std::io::Cursor::new(Vec::new()), format, 0.0)
+                    .unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    bench_log,
     bench_em_gmr,
     bench_blend,
     bench_kinematics,

@@ -390,7 +390,14 @@ fn log_formats_start_time_and_export() {
     let (dir, schedule) = problem("formats");
     let out = dir.join("ros2");
     let s = schedule.to_str().unwrap();
-    let o = taskseq(&["plan", "--schedule", s, "--out", out.to_str().unwrap(), "-q"]);
+    let o = taskseq(&[
+        "plan",
+        "--schedule",
+        s,
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let ros2 = std::fs::read(out.join("plan.mcap")).unwrap();
     let o = taskseq(&["inspect", out.join("plan.mcap").to_str().unwrap(), "--json"]);
