@@ -1,4 +1,4 @@
-//! The bad-input suite: 29 malformed inputs fed to the `taskseq` CLI (schedule, demonstration
+//! The bad-input suite: 35 malformed inputs fed to the `taskseq` CLI (schedule, demonstration
 //! CSV, URDF, output folder). Each must exit with the documented code, print one clear message
 //! naming the offending file, field or value, never panic, and leave no output behind. The
 //! full-disk case is a failing writer in crates/taskseq-core/src/log.rs's tests and the staging
@@ -241,6 +241,84 @@ fn cases() -> Vec<Case> {
             }),
             code: 65,
             needles: &["arm5.urdf", "'l5' appears twice"],
+        },
+        Case {
+            name: "urdf NaN in an origin",
+            how: Urdf(|u| {
+                u.replace(
+                    r#"<origin xyz="0 0 0.3" rpy="0 0 0"/>"#,
+                    r#"<origin xyz="0 NaN 0.3" rpy="0 0 0"/>"#,
+                )
+            }),
+            code: 65,
+            needles: &["arm5.urdf", "joint 'elbow'", "<origin xyz>", "not finite"],
+        },
+        Case {
+            name: "urdf 1e400 in an origin",
+            how: Urdf(|u| {
+                u.replace(
+                    r#"<origin xyz="0 0 0.05" rpy="0 0 0"/>"#,
+                    r#"<origin xyz="0 0 0.05" rpy="0 1e400 0"/>"#,
+                )
+            }),
+            code: 65,
+            needles: &["arm5.urdf", "joint 'shoulder'", "<origin rpy>", "inf"],
+        },
+        Case {
+            name: "urdf revolute joint without limit",
+            how: Urdf(|u| {
+                u.replace(
+                    r#"<limit lower="-2.6" upper="2.6" effort="10" velocity="2"/>"#,
+                    "",
+                )
+            }),
+            code: 65,
+            needles: &[
+                "arm5.urdf",
+                "joint 'elbow' is revolute but has no <limit",
+                "continuous",
+            ],
+        },
+        Case {
+            name: "urdf lower above upper",
+            how: Urdf(|u| {
+                u.replace(
+                    r#"<limit lower="-2.6" upper="2.6""#,
+                    r#"<limit lower="2.6" upper="-2.6""#,
+                )
+            }),
+            code: 65,
+            needles: &["arm5.urdf", "joint 'elbow'", "lower > upper"],
+        },
+        Case {
+            name: "urdf unexpanded xacro",
+            how: Urdf(|u| {
+                u.replace(
+                    r#"<origin xyz="0 0 0.15" rpy="0 0 0"/><axis xyz="0 0 1"/>"#,
+                    r#"<origin xyz="${d1} 0 0.15" rpy="0 0 0"/><axis xyz="0 0 1"/>"#,
+                )
+            }),
+            code: 65,
+            needles: &[
+                "arm5.urdf",
+                "of joint 'forearm_roll'",
+                "xyz=\"${d1}",
+                "xacro",
+            ],
+        },
+        Case {
+            name: "urdf mimic joint on the chain",
+            how: Urdf(|u| {
+                u.replace(r#"<axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="10" velocity="2"/>
+  </joint>
+  <joint name="tool_fixed""#, r#"<axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="10" velocity="2"/><mimic joint="shoulder" multiplier="1"/>
+  </joint>
+  <joint name="tool_fixed""#)
+            }),
+            code: 65,
+            needles: &["arm5.urdf", "joint 'wrist'", "mimics joint 'shoulder'"],
         },
         Case {
             name: "output folder not writable",

@@ -329,6 +329,16 @@ impl Chain {
             .collect();
         for &i in path {
             let j = &robot.joints[i];
+            if let Some(m) = &j.mimic {
+                // Refused rather than silently independent: a mimic joint is driven by another.
+                return Err(Error::urdf(
+                    source,
+                    format!(
+                        "joint '{}' on the chain {base} -> {tip} mimics joint '{}'; mimic joints on the chain are not supported (remove its <mimic> element to plan it as an independent joint)",
+                        j.name, m.joint
+                    ),
+                ));
+            }
             if matches!(
                 j.joint_type,
                 urdf_rs::JointType::Floating

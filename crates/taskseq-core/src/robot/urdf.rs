@@ -82,6 +82,127 @@ fn has_attr(tag: &str, attr: &str) -> bool {
     false
 }
 
+/// The value of attribute `attr` of a start tag, if present.
+fn attr_value<'t>(tag: &'t str, attr: &str) -> Option<&'t str> {
+    let mut search = 0;
+    while let Some(i) = tag[search..].find(attr).map(|i| i + search) {
+        let before = tag[..i].chars().last();
+        let rest = tag[i + attr.len()..].trim_start();
+        if before.is_some_and(char::is_whitespace) && rest.starts_with('=') {
+            let rest = rest[1..].trim_start();
+            let q = rest.chars().next()?;
+            if q == '"' || q == '\'' {
+                return rest[1..].find(q).map(|e| &rest[1..1 + e]);
+            }
+            return None;
+        }
+        search = i + attr.len();
+    }
+    None
+}
+
+/// Checks of the raw text that `urdf-rs` cannot make once it has filled in defaults:
+/// an unexpanded xacro expression (`${...}`, `$(...)`) names its element and attribute, and a
+/// revolute or prismatic joint without `<limit>` is an error (the URDF specification requires
+/// one; `continuous` is the unlimited revolute type). `<transmission>` and `<gazebo>` blocks,
+/// whose `<joint>` elements are references, are skipped.
+pub(crate) fn check_text(text: &str, source: Option<&str>) -> Result<()> {
+    let mut rest = text;
+    let mut skip_until: Option<&str> = None;
+    // The joint being read: (name, type, has a <limit>).
+    let mut joint: Option<(String, String, bool)> = None;
+    let mut element = String::from("robot");
+    while let Some(i) = rest.find('<') {
+        rest = &rest[i..];
+        if rest.starts_with("<!--") {
+            let end = rest.find("-->").map(|e| e + 3).unwrap_or(rest.len());
+            rest = &rest[end..];
+            continue;
+        }
+        let end = tag_end(rest);
+        let tag = &rest[..end];
+        rest = &rest[end..];
+        let name_end = tag[1..]
+            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
+            .map(|e| e + 1)
+            .unwrap_or(tag.len());
+        let closing = tag.starts_with("</");
+        let name = if closing {
+            let n = &tag[2..];
+            let e = n
+                .find(|c: char| c.is_whitespace() || c == '>')
+                .unwrap_or(n.len());
+            &tag[1..2 + e]
+        } else {
+            &tag[1..name_end]
+        };
+        if let Some(close) = skip_until {
+            if name == close {
+                skip_until = None;
+            }
+            continue;
+        }
+        let self_closing = tag.trim_end_matches('>').ends_with('/');
+        if let Some(at) = tag.find("${").or_else(|| tag.find("$(")) {
+            let attr = tag[..at]
+                .rfind('=')
+                .and_then(|eq| tag[..eq].trim_end().rsplit(char::is_whitespace).next())
+                .unwrap_or("?");
+            let expr: String = tag[at..]
+                .chars()
+                .take_while(|c| *c != '"' && *c != '\'')
+                .collect();
+            let owner = match (&joint, attr_value(tag, "name")) {
+                (_, Some(n)) => format!("<{name} name=\"{n}\">"),
+                (Some((j, _, _)), None) => format!("<{name}> of joint '{j}'"),
+                (None, None) => format!("<{name}> in {element}"),
+            };
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "{owner}: attribute {attr}=\"{expr}...\" holds an unexpanded xacro expression; run xacro first (xacro model.urdf.xacro > model.urdf)"
+                ),
+            ));
+        }
+        match name {
+            "transmission" | "gazebo" if !self_closing => {
+                skip_until = Some(if name == "gazebo" {
+                    "/gazebo"
+                } else {
+                    "/transmission"
+                })
+            }
+            "joint" if !self_closing => {
+                let n = attr_value(tag, "name").unwrap_or("").to_owned();
+                element = format!("joint '{n}'");
+                joint = Some((n, attr_value(tag, "type").unwrap_or("").to_owned(), false));
+            }
+            "link" => {
+                element = format!("link '{}'", attr_value(tag, "name").unwrap_or(""));
+            }
+            "limit" => {
+                if let Some(j) = joint.as_mut() {
+                    j.2 = true;
+                }
+            }
+            "/joint" => {
+                if let Some((n, t, false)) = joint.take() {
+                    if t == "revolute" || t == "prismatic" {
+                        return Err(Error::urdf(
+                            source,
+                            format!(
+                                "joint '{n}' is {t} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)"
+                            ),
+                        ));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// Link names in `names` closest to `wanted` (edit distance), for "did you mean" hints.
 fn close_matches<'a>(wanted: &str, names: impl Iterator<Item = &'a str>) -> Vec<String> {
     fn dist(a: &str, b: &str) -> usize {
@@ -115,8 +236,12 @@ pub(crate) fn read_robot(
     text: &str,
     source: Option<&str>,
 ) -> Result<(urdf_rs::Robot, HashMap<String, usize>)> {
+    check_text(text, source)?;
     let robot = urdf_rs::read_from_string(&sanitize_urdf(text))
         .map_err(|e| Error::urdf(source, format!("malformed URDF: {e}")))?;
+    for j in &robot.joints {
+        check_joint_numbers(j, source)?;
+    }
     let mut link_names = HashMap::new();
     for l in &robot.links {
         if link_names.insert(l.name.as_str(), ()).is_some() {
@@ -158,6 +283,45 @@ pub(crate) fn read_robot(
         .map(|(k, v)| (k.to_owned(), v))
         .collect();
     Ok((robot, parent_joint))
+}
+
+/// Every number of a joint is finite (`<origin>`, `<axis>`, `<limit>` bounds) and `lower <=
+/// upper` for the limited types; errors name the joint and the attribute.
+fn check_joint_numbers(j: &urdf_rs::Joint, source: Option<&str>) -> Result<()> {
+    let bad = |what: &str, v: &[f64]| {
+        Error::urdf(
+            source,
+            format!("joint '{}': {what} {v:?} is not finite", j.name),
+        )
+    };
+    if j.origin.xyz.iter().any(|v| !v.is_finite()) {
+        return Err(bad("<origin xyz>", &j.origin.xyz[..]));
+    }
+    if j.origin.rpy.iter().any(|v| !v.is_finite()) {
+        return Err(bad("<origin rpy>", &j.origin.rpy[..]));
+    }
+    if j.axis.xyz.iter().any(|v| !v.is_finite()) {
+        return Err(bad("<axis xyz>", &j.axis.xyz[..]));
+    }
+    if matches!(
+        j.joint_type,
+        urdf_rs::JointType::Revolute | urdf_rs::JointType::Prismatic
+    ) {
+        let (lo, hi) = (j.limit.lower, j.limit.upper);
+        if !lo.is_finite() || !hi.is_finite() {
+            return Err(bad("<limit lower upper>", &[lo, hi]));
+        }
+        if lo > hi {
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "joint '{}': <limit lower=\"{lo}\" upper=\"{hi}\"> has lower > upper",
+                    j.name
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The joints (indices into `robot.joints`) on the path from `base` down to `tip`, in order;
