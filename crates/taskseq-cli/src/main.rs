@@ -104,6 +104,7 @@ taskseq export plan.mcap --out plan.csv"
     )]
     Export {
         /// The plan log (plan.mcap).
+        #[arg(value_name = "PLAN")]
         file: PathBuf,
         /// Output file (.yaml, .yml, .json or .csv).
         #[arg(long, value_name = "FILE")]
@@ -298,10 +299,31 @@ fn main() -> ExitCode {
     }
 }
 
+/// Writes one line to stdout. A closed pipe (`taskseq fk ... | head -1`) ends the program quietly
+/// with exit code 0, as ripgrep does; any other write error ends it with code 1.
+fn emit(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|()| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// `println!` through [`emit`].
+macro_rules! out {
+    ($($t:tt)*) => {
+        emit(format_args!($($t)*))
+    };
+}
+
 fn print_json(v: &Value) -> Result<(), Failure> {
     let text =
         serde_json::to_string_pretty(v).map_err(|e| runtime(format!("encoding JSON: {e}")))?;
-    println!("{text}");
+    out!("{text}");
     Ok(())
 }
 
@@ -586,19 +608,20 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
     if as_json {
         return print_json(&report);
     }
-    println!("{}", file.display());
-    println!(
+    out!("{}", file.display());
+    out!(
         "  messages: {} in {} chunk(s)",
-        stats.message_count, stats.chunk_count
+        stats.message_count,
+        stats.chunk_count
     );
-    println!(
+    out!(
         "  time: {:.3} s .. {:.3} s",
         stats.message_start_time as f64 * 1e-9,
         stats.message_end_time as f64 * 1e-9
     );
-    println!("  channels:");
+    out!("  channels:");
     for c in &channels {
-        println!(
+        out!(
             "    {:<32} {:<30} {:>7} msgs",
             c.topic,
             c.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("-"),
@@ -609,7 +632,7 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
                 .unwrap_or(0)
         );
     }
-    println!(
+    out!(
         "  schemas: {}",
         schemas
             .iter()
@@ -618,7 +641,7 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
             .join(", ")
     );
     for m in &metadata {
-        println!("  metadata '{}':", m.name);
+        out!("  metadata '{}':", m.name);
         for (k, v) in &m.metadata {
             let shown: String = if v.chars().count() > 60 {
                 format!(
@@ -629,7 +652,7 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
             } else {
                 v.clone()
             };
-            println!("    {k}: {shown}");
+            out!("    {k}: {shown}");
         }
     }
     Ok(())
