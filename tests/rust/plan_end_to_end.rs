@@ -95,13 +95,17 @@ fn one_task_without_null_space_ignores_theta() {
             r#""reach": [[0, 1], [0.8, 1], [1.4, 0], [2.6, 0], [3.2, 1], [4, 1]]"#,
             r#""reach": [[0, 1]]"#,
         );
-    // Demonstrations must name exactly the active joints: rewrite them without the locked ones.
+    // Demonstrations must name exactly the active joints: rewrite them without the locked ones,
+    // and without x, y, z, which belonged to the 5-joint arm (FK of the locked chain fills them).
     for entry in glob::glob(dir.join("demos/*/*.csv").to_str().unwrap()).unwrap() {
         let p = entry.unwrap();
         let t = std::fs::read_to_string(&p).unwrap();
         let out: String = t
             .lines()
-            .map(|l| l.split(',').take(7).collect::<Vec<_>>().join(",") + "\n")
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                [c[0], c[4], c[5], c[6]].join(",") + "\n"
+            })
             .collect();
         std::fs::write(&p, out).unwrap();
     }

@@ -79,10 +79,11 @@ fn a_demonstration_dimension_with_zero_variance_is_regularized() {
             .map(|(i, l)| {
                 let mut cells: Vec<String> = l.split(',').map(str::to_owned).collect();
                 if i > 0 {
-                    // Keep x = FK(q) consistent enough for the test: change only the last joint
-                    // and let the GMM see a constant column.
+                    // A constant last joint for the GMM to see.
                     cells[8] = "0.4".into();
                 }
+                // Drop x, y, z: they were FK of the original wrist; the planner recomputes them.
+                cells.drain(1..4);
                 cells.join(",") + "\n"
             })
             .collect();

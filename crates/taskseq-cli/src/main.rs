@@ -5,6 +5,7 @@
 //! 0 success, 2 usage error, 65 bad input content (schedule, CSV, URDF), 66 missing input file,
 //! 1 any other failure. It never panics on bad input.
 
+mod demos;
 mod export;
 mod figures;
 mod output;
@@ -87,6 +88,10 @@ taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log
         /// rosbags, ros2 bag play) or foxglove-json (JSON messages: Foxglove).
         #[arg(long, value_enum, default_value = "ros2")]
         log_format: LogFormatArg,
+        /// Demonstration positions more than 1 mm from the FK of their joints become a warning
+        /// instead of an error (sets robot.allow_fk_mismatch).
+        #[arg(long)]
+        allow_fk_mismatch: bool,
         /// Shift every log time and header stamp of plan.mcap by SECONDS, so that the logs of
         /// several plans do not overlap.
         #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
@@ -112,6 +117,11 @@ taskseq export plan.mcap --out plan.csv"
         /// Output format [default: from OUT's extension].
         #[arg(long, value_enum)]
         format: Option<ExportFormat>,
+    },
+    /// Turn robot recordings (ROS 2 bags, MCAP logs, joint CSVs) into demonstration CSVs.
+    Demos {
+        #[command(subcommand)]
+        command: DemosCommand,
     },
     /// Fit a full-covariance GMM to demonstration CSV files and print or save it as JSON.
     #[command(
@@ -168,6 +178,79 @@ demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demo
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Subcommand)]
+enum DemosCommand {
+    /// Import recordings as demonstrations: joints by name, hand positions by FK, resampled, cut.
+    #[command(
+        long_about = "Reads each INPUT, a ROS 2 bag folder (metadata.yaml + .mcap files; sqlite3 bags are refused with \
+the conversion command), an .mcap file (a bag's storage file, or a taskseq plan log in either format) or a joint CSV \
+(a time column plus one column per joint), and writes OUT/demo_<i>.csv (t, x, y, z, <joints>) in input order, then \
+segment order. Joints are matched by name: extra joints are ignored, a missing chain joint is an error naming it. \
+The hand position of every sample is the forward kinematics of the chain, from --schedule's robot or from \
+--urdf/--base/--tip.\n\n\
+Each recording is resampled to --rate Hz by linear interpolation from its first sample (its clock starts at 0, \
+whatever the stamps: Unix time is fine), then optionally cut: --segment t0:t1,... keeps time windows (seconds \
+from the first sample); --segment-at-rest cuts wherever every joint moves slower than --rest-speed for at least \
+--rest-duration seconds, keeping one rest sample at each end of each demonstration. Each demonstration's clock \
+is reset to 0. Nothing is written unless every input imports.\n\n\
+Examples:\n  taskseq demos import recordings/wipe_1 recordings/wipe_2 --schedule assets/icub/pick_and_clean.json --out demos/wipe\n  \
+taskseq demos import session.mcap --urdf robot.urdf --base base_link --tip tool0 --segment-at-rest --out demos/pick\n  \
+taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urdf --base base_link --tip tool0 --out demos/a"
+    )]
+    Import {
+        /// Recordings: bag folders, .mcap files or joint CSVs.
+        #[arg(value_name = "INPUT", required = true, num_args = 1..)]
+        inputs: Vec<PathBuf>,
+        /// Output folder for demo_<i>.csv.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Take the chain from this schedule's robot section.
+        #[arg(long, value_name = "FILE", conflicts_with_all = ["urdf", "base", "tip"], required_unless_present = "urdf")]
+        schedule: Option<PathBuf>,
+        /// URDF of the chain (with --base and --tip).
+        #[arg(long, value_name = "FILE", requires_all = ["base", "tip"])]
+        urdf: Option<PathBuf>,
+        /// Base link (with --urdf).
+        #[arg(long)]
+        base: Option<String>,
+        /// Tip link (with --urdf).
+        #[arg(long)]
+        tip: Option<String>,
+        /// sensor_msgs/msg/JointState topic of bags and MCAP files.
+        #[arg(long, default_value = "/joint_states")]
+        topic: String,
+        /// Resampling rate in Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Keep these time windows of each recording, seconds from its first sample: t0:t1,t2:t3.
+        #[arg(long, value_name = "T0:T1,...", conflicts_with = "segment_at_rest")]
+        segment: Option<String>,
+        /// Cut each recording at its rests.
+        #[arg(long)]
+        segment_at_rest: bool,
+        /// Rest: every joint slower than this (rad/s or m/s).
+        #[arg(long, default_value_t = 0.05)]
+        rest_speed: f64,
+        /// Rest: at least this long (s).
+        #[arg(long, default_value_t = 0.5)]
+        rest_duration: f64,
+        /// Time column of joint CSVs.
+        #[arg(long, default_value = "t")]
+        time_column: String,
+        /// Unit of the CSV time column.
+        #[arg(long, value_enum, default_value = "s")]
+        time_unit: TimeUnitArg,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TimeUnitArg {
+    /// Seconds.
+    S,
+    /// Nanoseconds.
+    Ns,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -261,15 +344,75 @@ fn main() -> ExitCode {
             json,
             log_format,
             start_time,
+            allow_fk_mismatch,
         } => {
             let format = match log_format {
                 LogFormatArg::Ros2 => LogFormat::Ros2,
                 LogFormatArg::FoxgloveJson => LogFormat::FoxgloveJson,
             };
             let log = output::LogChoice { format, start_time };
-            cmd_plan(&schedule, out, threads, seed, json, cli.quiet, log)
+            cmd_plan(
+                &schedule,
+                out,
+                threads,
+                seed,
+                json,
+                cli.quiet,
+                log,
+                allow_fk_mismatch,
+            )
         }
         Command::Export { file, out, format } => export::cmd_export(&file, &out, format),
+        Command::Demos {
+            command:
+                DemosCommand::Import {
+                    inputs,
+                    out,
+                    schedule,
+                    urdf,
+                    base,
+                    tip,
+                    topic,
+                    rate,
+                    segment,
+                    segment_at_rest,
+                    rest_speed,
+                    rest_duration,
+                    time_column,
+                    time_unit,
+                },
+        } => (|| {
+            let chain = match (schedule, urdf) {
+                (Some(s), _) => demos::ChainSource::Schedule(s),
+                (None, Some(u)) => demos::ChainSource::Urdf {
+                    urdf: u,
+                    base: base.unwrap_or_default(),
+                    tip: tip.unwrap_or_default(),
+                },
+                (None, None) => unreachable!("clap requires --schedule or --urdf"),
+            };
+            let segments = match segment {
+                Some(text) => demos::parse_segments(&text).map_err(|m| Failure {
+                    code: 2,
+                    message: format!("--segment {m}"),
+                })?,
+                None => Vec::new(),
+            };
+            let options = demos::ImportOptions {
+                topic,
+                rate,
+                segments,
+                at_rest: segment_at_rest,
+                rest_speed,
+                rest_duration,
+                time_column,
+                time_unit: match time_unit {
+                    TimeUnitArg::S => taskseq_core::sequence::recording::TimeUnit::Seconds,
+                    TimeUnitArg::Ns => taskseq_core::sequence::recording::TimeUnit::Nanoseconds,
+                },
+            };
+            demos::cmd_import(&inputs, &out, &chain, &options)
+        })(),
         Command::Fit {
             demos,
             space,
@@ -327,6 +470,7 @@ fn print_json(v: &Value) -> Result<(), Failure> {
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn cmd_plan(
     schedule: &Path,
     out: Option<PathBuf>,
@@ -335,6 +479,7 @@ fn cmd_plan(
     json: bool,
     quiet: bool,
     log: output::LogChoice,
+    allow_fk_mismatch: bool,
 ) -> Result<(), Failure> {
     if !(0.0..=2e9).contains(&log.start_time) {
         return Err(Failure {
@@ -345,7 +490,8 @@ fn cmd_plan(
             ),
         });
     }
-    let cfg = PlanConfig::from_file(schedule)?;
+    let mut cfg = PlanConfig::from_file(schedule)?;
+    cfg.robot.allow_fk_mismatch |= allow_fk_mismatch;
     let stem = schedule
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())

@@ -12,15 +12,16 @@
 //! | module | what |
 //! | --- | --- |
 //! | [`error`] | the [`Error`] every fallible function returns, naming the file, field or value |
+//! | [`ros2`] | ROS 2 message types and their CDR encoding (data only) |
 //! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves |
 //! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
 //! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), GMR, the variational KL of a mixture |
 //! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
-//! | [`sequence`] | demonstration files, activation schedules and blending, basis functions |
+//! | [`sequence`] | demonstration files, recordings (ROS 2 bags, MCAP and joint logs) turned into demonstrations, activation schedules and blending, basis functions |
 //! | [`rollout`] | null-space IK rollouts, the per-step cost, the joint-limit term, the objective and its exact gradient |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary |
-//! | [`log`] | the MCAP log of a plan |
+//! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |
 //!
 //! EM and GMR run vectorized kernels compiled for AVX-512, AVX2+FMA and a portable build, the best
 //! the CPU has chosen at run time; the environment variable [`SIMD_ENV`] (`TASKSEQ_SIMD`) caps it.
@@ -47,6 +48,7 @@ pub mod optim;
 pub mod plan;
 pub mod robot;
 pub mod rollout;
+pub mod ros2;
 pub mod sequence;
 mod simd;
 

@@ -309,6 +309,107 @@ struct Robot {
     chain: Chain,
 }
 
+/// `(t, names, Q, start_ns)`: the joint states on `topic` of a ROS 2 bag folder or an `.mcap` file.
+#[pyfunction]
+#[pyo3(signature = (path, topic = "/joint_states"))]
+#[allow(clippy::type_complexity)]
+fn read_joint_states<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    topic: &str,
+) -> PyResult<(
+    Bound<'py, PyArray1<f64>>,
+    Vec<String>,
+    Bound<'py, PyArray2<f64>>,
+    i64,
+)> {
+    let rec = py
+        .detach(|| taskseq_core::sequence::recording::read_joint_states(&path, topic))
+        .map_err(core_err)?;
+    let d = rec.names.len();
+    let q = Array2::from_shape_vec((rec.len(), d), rec.q).expect("n x d");
+    Ok((
+        Array1::from(rec.t).into_pyarray(py),
+        rec.names,
+        q.into_pyarray(py),
+        rec.start_ns,
+    ))
+}
+
+/// Demonstrations from joint samples: resampled at `rate`, optionally cut into `segments`
+/// (`[(t0, t1)]`) or at rests, each `(t, x, q)` with `x` from the robot's FK.
+#[pyfunction]
+#[pyo3(signature = (robot, t, q, rate = 100.0, segments = None, at_rest = false, rest_speed = 0.05, rest_duration = 0.5))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn demos_from_joints<'py>(
+    py: Python<'py>,
+    robot: PyRef<'py, Robot>,
+    t: PyReadonlyArray1<'py, f64>,
+    q: PyReadonlyArray2<'py, f64>,
+    rate: f64,
+    segments: Option<Vec<(f64, f64)>>,
+    at_rest: bool,
+    rest_speed: f64,
+    rest_duration: f64,
+) -> PyResult<
+    Vec<(
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+    )>,
+> {
+    use taskseq_core::sequence::recording as r;
+    let chain = &robot.chain;
+    let d = chain.dof();
+    let t = t.as_slice()?.to_vec();
+    let qv = q.as_array();
+    if qv.ncols() != d || qv.nrows() != t.len() || t.len() < 2 {
+        return Err(PyValueError::new_err(format!(
+            "q must be (len(t), {d}) with len(t) >= 2, got {:?} for {} times",
+            qv.shape(),
+            t.len()
+        )));
+    }
+    if t.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) || t.iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(
+            "t must be finite and strictly increasing",
+        ));
+    }
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "rate must be > 0 Hz, got {rate}"
+        )));
+    }
+    let flat: Vec<f64> = qv.iter().copied().collect();
+    let t0 = t[0];
+    let t: Vec<f64> = t.iter().map(|v| v - t0).collect();
+    let (rt, rq) = r::resample(&t, &flat, d, rate);
+    let source = std::path::Path::new("<array>");
+    let ranges = match segments {
+        Some(w) => r::segments_by_windows(&rt, &w, source)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?,
+        None if at_rest => r::segments_at_rest(&rt, &rq, d, rest_speed, rest_duration),
+        None => std::iter::once(0..rt.len()).collect(),
+    };
+    ranges
+        .into_iter()
+        .map(|range| {
+            let s = rt[range.start];
+            let ts: Vec<f64> = rt[range.clone()].iter().map(|v| v - s).collect();
+            let qs = rq[range.start * d..range.end * d].to_vec();
+            let demo = r::demonstration_from_joints(chain, source, ts, qs);
+            let n = demo.len();
+            let x = Array2::from_shape_fn((n, 3), |(i, a)| demo.x[i][a]);
+            let q = Array2::from_shape_vec((n, d), demo.q).expect("n x d");
+            Ok((
+                Array1::from(demo.t).into_pyarray(py),
+                x.into_pyarray(py),
+                q.into_pyarray(py),
+            ))
+        })
+        .collect()
+}
+
 fn options(joints: Option<Vec<String>>, locked: Option<BTreeMap<String, f64>>) -> ChainOptions {
     ChainOptions {
         joints,
@@ -727,6 +828,8 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gaussian_product, m)?)?;
     m.add_function(wrap_pyfunction!(kl_gaussian, m)?)?;
     m.add_function(wrap_pyfunction!(kl_variational, m)?)?;
+    m.add_function(wrap_pyfunction!(read_joint_states, m)?)?;
+    m.add_function(wrap_pyfunction!(demos_from_joints, m)?)?;
     m.add_class::<Robot>()?;
     m.add_class::<PlanResult>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;

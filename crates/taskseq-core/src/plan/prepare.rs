@@ -20,20 +20,86 @@ use crate::rollout::objective::Objective;
 use crate::sequence::basis::basis_functions;
 use crate::sequence::blend::{Keyframes, activations, gaussian_product};
 use crate::sequence::demos::{Demonstration, expand_patterns, load_demonstration};
+use crate::sequence::recording::{demonstration_from_joints, read_joint_states};
 
 fn load_task(
     cfg: &PlanConfig,
     k: usize,
     task: &TaskConfig,
-    names: &[String],
+    chain: &Chain,
+    warnings: &mut Vec<String>,
 ) -> Result<(Vec<std::path::PathBuf>, Vec<Demonstration>)> {
     let files = expand_patterns(&task.demos, &cfg.base_dir, &format!("tasks[{k}].demos"))?;
-    let demos = files
-        .iter()
-        .map(|f| load_demonstration(f, names))
-        .collect::<Result<Vec<_>>>()?;
+    let names = chain.joint_names();
+    let mut demos = Vec::with_capacity(files.len());
+    for f in &files {
+        let is_recording = f.is_dir() || f.extension().is_some_and(|e| e == "mcap");
+        let demo = if is_recording {
+            let rec = read_joint_states(f, &task.topic)?;
+            let q = rec.select(names)?;
+            demonstration_from_joints(chain, f, rec.t, q)
+        } else {
+            let mut demo = load_demonstration(f, names)?;
+            fk_positions(chain, &mut demo, cfg.robot.allow_fk_mismatch, warnings)?;
+            demo
+        };
+        demos.push(demo);
+    }
     Ok((files, demos))
 }
+
+/// Fills a joint-only demonstration's positions from FK, or checks the given ones against FK:
+/// more than [`FK_MISMATCH_M`] apart is an error naming the file and line (a warning when
+/// `allow` is set).
+fn fk_positions(
+    chain: &Chain,
+    demo: &mut Demonstration,
+    allow: bool,
+    warnings: &mut Vec<String>,
+) -> Result<()> {
+    let mut ws = chain.workspace();
+    let mut fk = Vec::with_capacity(demo.len());
+    for n in 0..demo.len() {
+        chain.fk_unchecked(demo.q_row(n), &mut ws);
+        fk.push([ws.position[0], ws.position[1], ws.position[2]]);
+    }
+    if demo.x.is_empty() {
+        demo.x = fk;
+        return Ok(());
+    }
+    let (worst, err) = (0..demo.len())
+        .map(|n| {
+            let e: f64 = (0..3)
+                .map(|a| (demo.x[n][a] - fk[n][a]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            (n, e)
+        })
+        .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    if err > FK_MISMATCH_M {
+        let message = format!(
+            "data row {} (t = {}): x, y, z are {:.2} mm from the forward kinematics of its joints (tolerance {} mm); check that the file's joints and hand positions belong to the schedule's chain {} -> {}, drop the x, y, z columns to have them computed, or pass --allow-fk-mismatch (robot.allow_fk_mismatch)",
+            worst + 1,
+            demo.t[worst],
+            err * 1e3,
+            FK_MISMATCH_M * 1e3,
+            chain.base(),
+            chain.tip()
+        );
+        if !allow {
+            return Err(Error::Parse {
+                path: demo.path.clone(),
+                position: None,
+                message,
+            });
+        }
+        warnings.push(format!("{}: {message}", demo.path.display()));
+    }
+    Ok(())
+}
+
+/// How far (m) a demonstration's given hand position may be from the FK of its joints.
+pub const FK_MISMATCH_M: f64 = 1e-3;
 
 fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm, Gmm, f64)> {
     let n: usize = demos.iter().map(Demonstration::len).sum();
@@ -81,12 +147,11 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
     // 1. Robot and demonstrations.
     let (urdf_text, chain) = load_robot(cfg)?;
     let d = chain.dof();
-    let names = chain.joint_names().to_vec();
     let loaded = cfg
         .tasks
         .iter()
         .enumerate()
-        .map(|(k, t)| load_task(cfg, k, t, &names))
+        .map(|(k, t)| load_task(cfg, k, t, &chain, &mut warnings))
         .collect::<Result<Vec<_>>>()?;
     let t_load = start.elapsed().as_secs_f64();
 
@@ -142,7 +207,9 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
 }
 
 /// Reads the URDF and builds the chain; errors name the URDF file or the schedule field.
-fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
+/// The schedule's URDF text and chain (`robot.urdf`, `base`, `tip`, `joints`, `locked`); errors name the
+/// URDF file or the schedule field.
+pub fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
     let urdf_path = cfg.resolve(&cfg.robot.urdf);
     let urdf_text = std::fs::read_to_string(&urdf_path).map_err(|source| Error::Io {
         path: urdf_path.clone(),

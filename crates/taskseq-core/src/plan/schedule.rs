@@ -63,6 +63,18 @@ pub struct RobotConfig {
     /// Values of chain joints that are not active (default `{}`: 0, or mid-limit when 0 is outside the limits).
     #[serde(default)]
     pub locked: BTreeMap<String, f64>,
+    /// Demonstrations whose `x, y, z` differ from the FK of their joints by more than 1 mm are an
+    /// error (default `false`) or, when `true`, a warning (`--allow-fk-mismatch`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_fk_mismatch: bool,
+}
+
+fn default_topic() -> String {
+    "/joint_states".into()
+}
+
+fn is_default_topic(t: &String) -> bool {
+    t == "/joint_states"
 }
 
 /// `time`: the grid `t_n = n dt` over `[0, duration]`.
@@ -92,8 +104,15 @@ impl TimeConfig {
 pub struct TaskConfig {
     /// Unique task name, used by `activation.keyframes` and in every output.
     pub name: String,
-    /// Demonstration CSV files or glob patterns, relative to the schedule's folder.
+    /// Demonstrations, relative to the schedule's folder: CSV files (`t, x, y, z, <joints>`, or
+    /// `t, <joints>` with the hand positions from FK), ROS 2 bag folders or `.mcap` files (one
+    /// demonstration each, the joint states of `topic`, times from the first sample), or glob
+    /// patterns of these.
     pub demos: Vec<String>,
+    /// The `sensor_msgs/msg/JointState` topic read from bag and `.mcap` demonstrations (default
+    /// `/joint_states`).
+    #[serde(default = "default_topic", skip_serializing_if = "is_default_topic")]
+    pub topic: String,
     /// Start offset s_k in seconds (default 0): the task's local clock is `clamp(t - s_k, 0, T_k)`.
     #[serde(default)]
     pub start: f64,

@@ -186,15 +186,15 @@ pub(crate) fn check_text(text: &str, source: Option<&str>) -> Result<()> {
                 }
             }
             "/joint" => {
-                if let Some((n, t, false)) = joint.take() {
-                    if t == "revolute" || t == "prismatic" {
-                        return Err(Error::urdf(
-                            source,
-                            format!(
-                                "joint '{n}' is {t} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)"
-                            ),
-                        ));
-                    }
+                if let Some((n, t, false)) = joint.take()
+                    && (t == "revolute" || t == "prismatic")
+                {
+                    return Err(Error::urdf(
+                        source,
+                        format!(
+                            "joint '{n}' is {t} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)"
+                        ),
+                    ));
                 }
             }
             _ => {}

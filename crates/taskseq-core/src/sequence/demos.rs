@@ -1,4 +1,5 @@
-//! Demonstration files (docs/METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`.
+//! Demonstration files (docs/METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`
+//! (or `t,<joint>...`: joint-only demonstrations, whose hand positions the planner computes by FK).
 //!
 //! Columns may come in any order; the joint columns must be exactly the robot's active joints.
 //! Every problem is an [`Error::Parse`] naming the file, the 1-based line and column, and the
@@ -16,7 +17,8 @@ pub struct Demonstration {
     pub path: PathBuf,
     /// Sample times in seconds.
     pub t: Vec<f64>,
-    /// End-effector positions, N rows of 3.
+    /// End-effector positions, N rows of 3; empty when the file has no `x, y, z` columns (the
+    /// planner then fills them from FK).
     pub x: Vec<[f64; 3]>,
     /// Joint positions, N rows of d (flattened row-major).
     pub q: Vec<f64>,
@@ -138,8 +140,9 @@ pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     Ok(table)
 }
 
-/// The column of t, x, y, z and of each joint (in `joint_names` order) in a parsed table; an
-/// unknown, repeated or missing column is an error naming the file, line and column.
+/// The column of t, x, y, z and of each joint (in `joint_names` order) in a parsed table
+/// (`usize::MAX` for x, y, z when all three are absent); an unknown, repeated or missing column is
+/// an error naming the file, line and column.
 fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Vec<usize>> {
     let d = joint_names.len();
     // Column index of t, x, y, z and of each joint.
@@ -175,10 +178,12 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
         slots[slot] = Some(c);
         col_pos += name.len() + 1;
     }
+    // x, y, z are all present or all absent (joint-only demonstrations get them from FK).
+    let xyz_absent = slots[1..4].iter().all(Option::is_none);
     let missing: Vec<String> = slots
         .iter()
         .enumerate()
-        .filter(|(_, s)| s.is_none())
+        .filter(|(i, s)| s.is_none() && !(xyz_absent && (1..4).contains(i)))
         .map(|(i, _)| match i {
             0 => "t".to_owned(),
             1 => "x".to_owned(),
@@ -195,10 +200,7 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
             format!("missing column(s): {}", missing.join(", ")),
         ));
     }
-    Ok(slots
-        .into_iter()
-        .map(|s| s.expect("checked above"))
-        .collect())
+    Ok(slots.into_iter().map(|s| s.unwrap_or(usize::MAX)).collect())
 }
 
 /// Parses demonstration CSV text; `path` is used in error messages.
@@ -232,7 +234,9 @@ pub fn parse_demonstration(
             ));
         }
         demo.t.push(t);
-        demo.x.push([row[slots[1]], row[slots[2]], row[slots[3]]]);
+        if slots[1] != usize::MAX {
+            demo.x.push([row[slots[1]], row[slots[2]], row[slots[3]]]);
+        }
         demo.q.extend(slots[4..].iter().map(|&c| row[c]));
     }
     Ok(demo)
@@ -278,9 +282,10 @@ pub fn expand_patterns(patterns: &[String], base_dir: &Path, field: &str) -> Res
                 format!("invalid glob pattern '{p}': {e}"),
             )
         })?;
+        // Files, and bag folders (a folder with a rosbag2 metadata.yaml).
         let mut found: Vec<PathBuf> = matches
             .filter_map(|m| m.ok())
-            .filter(|m| m.is_file())
+            .filter(|m| m.is_file() || m.join("metadata.yaml").is_file())
             .collect();
         if found.is_empty() {
             return Err(Error::Io {

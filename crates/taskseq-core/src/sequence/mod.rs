@@ -21,3 +21,4 @@
 pub mod basis;
 pub mod blend;
 pub mod demos;
+pub mod recording;

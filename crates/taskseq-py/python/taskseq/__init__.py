@@ -454,3 +454,60 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None)
     else:
         raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
     return PlanResult(inner)
+
+
+def read_joint_states(path, topic: str = "/joint_states"):
+    """Reads a recorded joint trajectory.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ROS 2 bag folder (``metadata.yaml`` and ``.mcap`` storage) or an ``.mcap`` file (a bag's
+        storage file, or a taskseq plan log in either format).
+    topic : str
+        The ``sensor_msgs/msg/JointState`` (or ``foxglove.JointStates``) topic.
+
+    Returns
+    -------
+    t : ndarray, shape (n,)
+        Seconds from the first sample (header stamps; log times where a stamp is 0).
+    names : list of str
+        Joint names, the columns of ``Q``.
+    Q : ndarray, shape (n, len(names))
+        Joint positions (rad or m).
+    start_ns : int
+        Absolute stamp of the first sample, nanoseconds.
+    """
+    return _taskseq.read_joint_states(os.fspath(path), topic)
+
+
+def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_rest: bool = False,
+                      rest_speed: float = 0.05, rest_duration: float = 0.5):
+    """Demonstrations from joint samples, as ``taskseq demos import`` makes them.
+
+    Parameters
+    ----------
+    robot : Robot
+        The chain; ``Q``'s columns are its ``joint_names``.
+    t : array_like, shape (n,)
+        Strictly increasing sample times in seconds.
+    Q : array_like, shape (n, robot.dof)
+        Joint positions.
+    rate : float
+        Resampling rate in Hz (linear interpolation from ``t[0]``).
+    segments : list of (float, float), optional
+        Time windows to keep, seconds from ``t[0]``.
+    at_rest : bool
+        Cut at rests: every joint slower than ``rest_speed`` for at least ``rest_duration`` s.
+
+    Returns
+    -------
+    list of (t, x, q)
+        Per demonstration: times from 0 (m,), hand positions by FK (m, 3), joints (m, dof).
+    """
+    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    inner = robot._inner if hasattr(robot, "_inner") else robot
+    return _taskseq.demos_from_joints(inner, t, Q, float(rate),
+                                  None if segments is None else [(float(a), float(b)) for a, b in segments],
+                                  bool(at_rest), float(rest_speed), float(rest_duration))

@@ -3,7 +3,7 @@
 //!
 //! MCAP profile `ros2`, messages CDR-encoded (XCDR1 little-endian with the 4-byte encapsulation
 //! header `00 01 00 00`), schemas as `ros2msg` text with their dependencies inlined as rosbag2
-//! writes them ([`msgs::schema_text`]), zstd-compressed chunks, summary and indexes. Every channel
+//! writes them ([`crate::ros2::msgs::schema_text`]), zstd-compressed chunks, summary and indexes. Every channel
 //! carries rosbag2's `offered_qos_profiles`; `/robot_description` and `/tf_static` are
 //! transient-local (latched), as robot_state_publisher offers them. Header stamps equal log times:
 //! plan time plus the `start_ns` offset.
@@ -31,7 +31,7 @@
 //! `numpy.gradient`, over the grid times rounded to nanoseconds), `time_from_start = t_n - t_0`; its header stamp is 0, which a
 //! joint_trajectory_controller reads as "start now".
 
-pub mod msgs;
+pub use crate::ros2::{decode, encode, msgs};
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -59,17 +59,6 @@ fn qos(latched: bool) -> String {
 
 fn mcap_err(e: mcap::McapError) -> Error {
     Error::Runtime(format!("writing MCAP: {e}"))
-}
-
-/// The CDR encoding of a message: encapsulation header, then the little-endian body.
-pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>> {
-    cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite)
-        .map_err(|e| Error::Runtime(format!("CDR-encoding a message: {e}")))
-}
-
-/// Decodes a CDR message (either byte order, read from its encapsulation header).
-pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T> {
-    cdr::deserialize::<T>(bytes).map_err(|e| Error::Runtime(format!("decoding a CDR message: {e}")))
 }
 
 fn quaternion(r: &Matrix3<f64>) -> Quaternion {

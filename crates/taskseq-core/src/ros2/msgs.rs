@@ -154,7 +154,7 @@ pub static JOINT_TRAJECTORY: Definition = Definition {
 pub static ACTIVATION: Definition = Definition {
     name: "taskseq_msgs/msg/Activation",
     fields: strip(include_str!(
-        "../../../../../ros/taskseq_msgs/msg/Activation.msg"
+        "../../../../ros/taskseq_msgs/msg/Activation.msg"
     )),
     deps: &[&HEADER],
 };
@@ -162,7 +162,7 @@ pub static ACTIVATION: Definition = Definition {
 pub static OPTIMIZER_COST: Definition = Definition {
     name: "taskseq_msgs/msg/OptimizerCost",
     fields: strip(include_str!(
-        "../../../../../ros/taskseq_msgs/msg/OptimizerCost.msg"
+        "../../../../ros/taskseq_msgs/msg/OptimizerCost.msg"
     )),
     deps: &[&HEADER],
 };
@@ -170,7 +170,7 @@ pub static OPTIMIZER_COST: Definition = Definition {
 pub static JOINT_GAUSSIAN: Definition = Definition {
     name: "taskseq_msgs/msg/JointGaussian",
     fields: strip(include_str!(
-        "../../../../../ros/taskseq_msgs/msg/JointGaussian.msg"
+        "../../../../ros/taskseq_msgs/msg/JointGaussian.msg"
     )),
     deps: &[&HEADER],
 };

@@ -1,0 +1,190 @@
+//! `taskseq demos import`: robot recordings (ROS 2 bags, MCAP logs, joint CSVs) to demonstration
+//! CSVs with hand positions from FK, resampled and cut into demonstrations.
+
+use std::path::{Path, PathBuf};
+
+use taskseq_core::plan::schedule::PlanConfig;
+use taskseq_core::robot::{Chain, ChainOptions};
+use taskseq_core::sequence::demos::Demonstration;
+use taskseq_core::sequence::recording::{
+    JointRecording, TimeUnit, demonstration_from_joints, read_joint_csv, read_joint_states,
+    resample, segments_at_rest, segments_by_windows,
+};
+
+use crate::{EXIT_DATA, Failure, runtime};
+
+/// Where the chain comes from.
+pub enum ChainSource {
+    /// A schedule's robot (and, with a task name, nothing else: tasks only name the output).
+    Schedule(PathBuf),
+    /// A URDF file with base and tip links.
+    Urdf {
+        urdf: PathBuf,
+        base: String,
+        tip: String,
+    },
+}
+
+/// How the recordings become demonstrations.
+pub struct ImportOptions {
+    /// Topic of the joint states in bags and MCAP files.
+    pub topic: String,
+    /// Resampling rate (Hz).
+    pub rate: f64,
+    /// Time windows `(t0, t1)` in seconds from each recording's first sample.
+    pub segments: Vec<(f64, f64)>,
+    /// Cut at rests.
+    pub at_rest: bool,
+    /// Rest speed threshold.
+    pub rest_speed: f64,
+    /// Minimum rest duration (s).
+    pub rest_duration: f64,
+    /// CSV time column and unit.
+    pub time_column: String,
+    /// CSV time unit.
+    pub time_unit: TimeUnit,
+}
+
+fn usage(message: String) -> Failure {
+    Failure { code: 2, message }
+}
+
+fn chain_of(source: &ChainSource) -> Result<Chain, Failure> {
+    match source {
+        ChainSource::Schedule(path) => {
+            let cfg = PlanConfig::from_file(path)?;
+            Ok(taskseq_core::plan::load_robot(&cfg)?.1)
+        }
+        ChainSource::Urdf { urdf, base, tip } => Ok(Chain::from_urdf_file(
+            urdf,
+            base,
+            tip,
+            &ChainOptions::default(),
+        )?),
+    }
+}
+
+fn read(input: &Path, o: &ImportOptions) -> Result<JointRecording, Failure> {
+    let is_csv = input
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    Ok(if is_csv {
+        read_joint_csv(input, &o.time_column, o.time_unit)?
+    } else {
+        read_joint_states(input, &o.topic)?
+    })
+}
+
+/// Reads every input, builds every demonstration, and only then writes `out/demo_<i>.csv`.
+pub fn cmd_import(
+    inputs: &[PathBuf],
+    out: &Path,
+    chain: &ChainSource,
+    o: &ImportOptions,
+) -> Result<(), Failure> {
+    if !(o.rate.is_finite() && o.rate > 0.0) {
+        return Err(usage(format!(
+            "--rate must be a positive number of Hz, got {}",
+            o.rate
+        )));
+    }
+    let chain = chain_of(chain)?;
+    let d = chain.dof();
+    let mut demos: Vec<Demonstration> = Vec::new();
+    for input in inputs {
+        let rec = read(input, o)?;
+        let q = rec.select(chain.joint_names())?;
+        if rec.len() < 2 {
+            return Err(Failure {
+                code: EXIT_DATA,
+                message: format!(
+                    "{}: only {} joint-state sample(s); a demonstration needs at least 2",
+                    input.display(),
+                    rec.len()
+                ),
+            });
+        }
+        let (t, q) = resample(&rec.t, &q, d, o.rate);
+        let ranges = if !o.segments.is_empty() {
+            segments_by_windows(&t, &o.segments, input)?
+        } else if o.at_rest {
+            let r = segments_at_rest(&t, &q, d, o.rest_speed, o.rest_duration);
+            if r.is_empty() {
+                return Err(Failure {
+                    code: EXIT_DATA,
+                    message: format!(
+                        "{}: no motion between rests (joint speed below {} for the whole recording)",
+                        input.display(),
+                        o.rest_speed
+                    ),
+                });
+            }
+            r
+        } else {
+            std::iter::once(0..t.len()).collect()
+        };
+        for r in ranges {
+            let t0 = t[r.start];
+            let ts: Vec<f64> = t[r.clone()].iter().map(|x| x - t0).collect();
+            let qs = q[r.start * d..r.end * d].to_vec();
+            demos.push(demonstration_from_joints(&chain, input, ts, qs));
+        }
+    }
+    std::fs::create_dir_all(out)
+        .map_err(|e| runtime(format!("cannot create {}: {e}", out.display())))?;
+    let mut written = Vec::new();
+    for (i, demo) in demos.iter().enumerate() {
+        let tmp = out.join(format!(".demo_{i}.csv.tmp-{}", std::process::id()));
+        if let Err(e) = std::fs::write(&tmp, csv(demo, chain.joint_names())) {
+            let _ = std::fs::remove_file(&tmp);
+            for p in &written {
+                let _ = std::fs::remove_file(p);
+            }
+            return Err(runtime(format!("cannot write {}: {e}", tmp.display())));
+        }
+        written.push(tmp);
+    }
+    for (i, tmp) in written.iter().enumerate() {
+        std::fs::rename(tmp, out.join(format!("demo_{i}.csv")))
+            .map_err(|e| runtime(format!("cannot write {}: {e}", out.display())))?;
+    }
+    tracing::info!(
+        "wrote {} demonstration(s) to {}",
+        demos.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// The demonstration CSV: `t,x,y,z,<joints>`, shortest round-trip floats.
+fn csv(demo: &Demonstration, names: &[String]) -> String {
+    let mut s = String::from("t,x,y,z,");
+    s.push_str(&names.join(","));
+    s.push('\n');
+    for n in 0..demo.len() {
+        s.push_str(&demo.t[n].to_string());
+        for v in demo.x[n].iter().chain(demo.q_row(n)) {
+            s.push(',');
+            s.push_str(&v.to_string());
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// `--segment t0:t1,t2:t3`.
+pub fn parse_segments(text: &str) -> Result<Vec<(f64, f64)>, String> {
+    text.split(',')
+        .map(|w| {
+            let (a, b) = w
+                .split_once(':')
+                .ok_or_else(|| format!("'{w}': a segment is t0:t1 (seconds)"))?;
+            let p = |v: &str| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("'{w}': '{v}' is not a number"))
+            };
+            Ok((p(a)?, p(b)?))
+        })
+        .collect()
+}
