@@ -207,3 +207,40 @@ def test_bad_recordings_are_clear_errors_and_write_nothing(tmp_path):
         assert needle in run.stderr and name in run.stderr, (name, run.stderr)
         assert "panicked" not in run.stderr
         assert not out.exists(), name
+
+
+def test_dtw_aligns_time_warped_demonstrations_to_the_first(tmp_path):
+    """Three recordings of one joint path on warped clocks: after --align dtw, every
+    demonstration is the reference path to < 1 % of its length."""
+    robot = taskseq.Robot.from_urdf(ROOT / "tests" / "fixtures" / "arm5.urdf", "base", "tool")
+    names = robot.joint_names
+    base = np.array([0.1, 0.5, 0.9, 0.3, 0.4])
+
+    def path(s):
+        return base + np.outer(np.sin(np.pi * s), [0.5, -0.3, 0.4, 0.2, 0.1]) + np.outer(s**2, [0.2, 0.1, -0.2, 0.3, 0.0])
+
+    warps = [lambda u: u, lambda u: u + 0.12 * np.sin(np.pi * u), lambda u: u ** 1.3]
+    bags = []
+    for k, (w, duration) in enumerate(zip(warps, [3.0, 2.5, 3.4])):
+        t = np.arange(0, duration + 1e-9, 0.01)
+        u = t / t[-1]
+        write_bag(tmp_path / f"bag{k}", UNIX + np.round(t * 1e9).astype(np.int64), names, path(w(u)))
+        bags.append(str(tmp_path / f"bag{k}"))
+    run = subprocess.run([str(taskseq_bin()), "demos", "import", *bags, "--urdf", str(ROOT / "tests" / "fixtures" / "arm5.urdf"),
+                          "--base", "base", "--tip", "tool", "--align", "dtw", "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    demos = [np.loadtxt(tmp_path / "out" / f"demo_{k}.csv", delimiter=",", skiprows=1) for k in range(3)]
+    ref = demos[0][:, 4:]
+    length = np.linalg.norm(np.diff(ref, axis=0), axis=1).sum()
+    for d in demos[1:]:
+        assert d.shape == demos[0].shape
+        np.testing.assert_array_equal(d[:, 0], demos[0][:, 0])
+        assert np.linalg.norm(d[:, 4:] - ref, axis=1).max() < 0.01 * length
+        np.testing.assert_allclose(d[:, 1:4], robot.fk_batch(d[:, 4:]), atol=1e-12)
+    # Without alignment the second recording is far from the first at equal sample index.
+    raw = taskseq.read_joint_states(tmp_path / "bag1")[2]
+    n = min(len(raw), len(ref))
+    assert np.linalg.norm(raw[:n] - ref[:n], axis=1).max() > 0.05 * length
+    # The Python function is the CLI's.
+    aligned = taskseq.align_dtw(ref, raw)
+    np.testing.assert_allclose(aligned, demos[1][:, 4:], atol=1e-12)

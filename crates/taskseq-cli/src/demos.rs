@@ -7,8 +7,8 @@ use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::Demonstration;
 use taskseq_core::sequence::recording::{
-    JointRecording, TimeUnit, demonstration_from_joints, read_joint_csv, read_joint_states,
-    resample, segments_at_rest, segments_by_windows,
+    JointRecording, TimeUnit, align_dtw, demonstration_from_joints, read_joint_csv,
+    read_joint_states, resample, segments_at_rest, segments_by_windows,
 };
 
 use crate::{EXIT_DATA, Failure, runtime};
@@ -43,6 +43,8 @@ pub struct ImportOptions {
     pub time_column: String,
     /// CSV time unit.
     pub time_unit: TimeUnit,
+    /// Align every demonstration to the first by dynamic time warping.
+    pub align_dtw: bool,
 }
 
 fn usage(message: String) -> Failure {
@@ -128,6 +130,13 @@ pub fn cmd_import(
             let ts: Vec<f64> = t[r.clone()].iter().map(|x| x - t0).collect();
             let qs = q[r.start * d..r.end * d].to_vec();
             demos.push(demonstration_from_joints(&chain, input, ts, qs));
+        }
+    }
+    if o.align_dtw && demos.len() > 1 {
+        let reference = demos[0].clone();
+        for demo in demos.iter_mut().skip(1) {
+            let q = align_dtw(&reference.q, &demo.q, d);
+            *demo = demonstration_from_joints(&chain, &demo.path, reference.t.clone(), q);
         }
     }
     std::fs::create_dir_all(out)

@@ -194,9 +194,12 @@ Each recording is resampled to --rate Hz by linear interpolation from its first 
 whatever the stamps: Unix time is fine), then optionally cut: --segment t0:t1,... keeps time windows (seconds \
 from the first sample); --segment-at-rest cuts wherever every joint moves slower than --rest-speed for at least \
 --rest-duration seconds, keeping one rest sample at each end of each demonstration. Each demonstration's clock \
-is reset to 0. Nothing is written unless every input imports.\n\n\
+is reset to 0. --align dtw then aligns every demonstration to the first by dynamic time warping (joint-space \
+Euclidean distance; each aligned sample is the mean of the samples the optimal path matches to it), so all share the \
+first one's times and length. Nothing is written unless every input imports.\n\n\
 Examples:\n  taskseq demos import recordings/wipe_1 recordings/wipe_2 --schedule assets/icub/pick_and_clean.json --out demos/wipe\n  \
 taskseq demos import session.mcap --urdf robot.urdf --base base_link --tip tool0 --segment-at-rest --out demos/pick\n  \
+taskseq demos import wipe_*.mcap --schedule schedule.json --align dtw --out demos/wipe\n  \
 taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urdf --base base_link --tip tool0 --out demos/a"
     )]
     Import {
@@ -242,7 +245,16 @@ taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urd
         /// Unit of the CSV time column.
         #[arg(long, value_enum, default_value = "s")]
         time_unit: TimeUnitArg,
+        /// Align the demonstrations in time: dtw aligns each to the first by dynamic time warping.
+        #[arg(long, value_enum)]
+        align: Option<AlignArg>,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum AlignArg {
+    /// Dynamic time warping to the first demonstration.
+    Dtw,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -380,6 +392,7 @@ fn main() -> ExitCode {
                     rest_duration,
                     time_column,
                     time_unit,
+                    align,
                 },
         } => (|| {
             let chain = match (schedule, urdf) {
@@ -410,6 +423,7 @@ fn main() -> ExitCode {
                     TimeUnitArg::S => taskseq_core::sequence::recording::TimeUnit::Seconds,
                     TimeUnitArg::Ns => taskseq_core::sequence::recording::TimeUnit::Nanoseconds,
                 },
+                align_dtw: align == Some(AlignArg::Dtw),
             };
             demos::cmd_import(&inputs, &out, &chain, &options)
         })(),

@@ -336,6 +336,30 @@ fn read_joint_states<'py>(
     ))
 }
 
+/// `q` aligned to `reference` by dynamic time warping: one row per reference row.
+#[pyfunction]
+fn align_dtw<'py>(
+    py: Python<'py>,
+    reference: PyReadonlyArray2<'py, f64>,
+    q: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (r, qv) = (reference.as_array(), q.as_array());
+    if r.ncols() != qv.ncols() || r.nrows() == 0 || qv.nrows() == 0 || r.ncols() == 0 {
+        return Err(PyValueError::new_err(format!(
+            "reference and q must be non-empty (n, d) and (m, d) arrays, got {:?} and {:?}",
+            r.shape(),
+            qv.shape()
+        )));
+    }
+    let d = r.ncols();
+    let a: Vec<f64> = r.iter().copied().collect();
+    let b: Vec<f64> = qv.iter().copied().collect();
+    let out = py.detach(|| taskseq_core::sequence::recording::align_dtw(&a, &b, d));
+    Ok(Array2::from_shape_vec((r.nrows(), d), out)
+        .expect("n x d")
+        .into_pyarray(py))
+}
+
 /// Demonstrations from joint samples: resampled at `rate`, optionally cut into `segments`
 /// (`[(t0, t1)]`) or at rests, each `(t, x, q)` with `x` from the robot's FK.
 #[pyfunction]
@@ -830,6 +854,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kl_variational, m)?)?;
     m.add_function(wrap_pyfunction!(read_joint_states, m)?)?;
     m.add_function(wrap_pyfunction!(demos_from_joints, m)?)?;
+    m.add_function(wrap_pyfunction!(align_dtw, m)?)?;
     m.add_class::<Robot>()?;
     m.add_class::<PlanResult>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;

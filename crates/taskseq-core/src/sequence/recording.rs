@@ -503,6 +503,45 @@ pub fn segments_at_rest(
     out
 }
 
+/// Aligns `demo` (rows of `d` joints) to `reference` by dynamic time warping (Euclidean distance
+/// between joint vectors, unconstrained warping path from the first to the last samples): row i
+/// of the result is the mean of the demo's rows that the optimal path matches to reference row i,
+/// so the result has the reference's length and, given the reference's times, its timing.
+///
+/// # Panics
+///
+/// When either input is empty or not a whole number of rows of `d`.
+pub fn align_dtw(reference: &[f64], demo: &[f64], d: usize) -> Vec<f64> {
+    use dtw_rs::Solution;
+    assert!(d > 0 && !reference.is_empty() && !demo.is_empty());
+    assert!(reference.len().is_multiple_of(d) && demo.len().is_multiple_of(d));
+    let (n, m) = (reference.len() / d, demo.len() / d);
+    let rows: Vec<usize> = (0..n.max(m)).collect();
+    let dist = |i: &usize, j: &usize| -> f64 {
+        let (a, b) = (&reference[i * d..(i + 1) * d], &demo[j * d..(j + 1) * d]);
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let path = dtw_rs::dtw_with_distance(&rows[..n], &rows[..m], dist).path();
+    let mut sum = vec![0.0; n * d];
+    let mut count = vec![0usize; n];
+    for (i, j) in path {
+        count[i] += 1;
+        for k in 0..d {
+            sum[i * d + k] += demo[j * d + k];
+        }
+    }
+    for i in 0..n {
+        for k in 0..d {
+            sum[i * d + k] /= count[i].max(1) as f64;
+        }
+    }
+    sum
+}
+
 /// A demonstration from joint samples (times from 0, rows of the chain's active joints), with
 /// hand positions from the chain's forward kinematics.
 ///
@@ -546,6 +585,49 @@ mod tests {
         for (k, &tk) in rt.iter().enumerate() {
             assert!((rq[2 * k] - 2.0 * tk).abs() < 1e-15 && (rq[2 * k + 1] + tk).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn dtw_undoes_a_known_time_warp() {
+        // q(s) = (sin 2 pi s, s^2) on s in [0, 1]; the demo runs the same path on the warped
+        // clock s = u + 0.15 sin(pi u).
+        let n = 301;
+        let path = |s: f64| [(2.0 * std::f64::consts::PI * s).sin(), s * s];
+        let reference: Vec<f64> = (0..n)
+            .flat_map(|k| path(k as f64 / (n - 1) as f64))
+            .collect();
+        let demo: Vec<f64> = (0..251)
+            .flat_map(|k| {
+                let u = k as f64 / 250.0;
+                path(u + 0.15 * (std::f64::consts::PI * u).sin())
+            })
+            .collect();
+        let aligned = align_dtw(&reference, &demo, 2);
+        let length: f64 = (1..n)
+            .map(|k| {
+                ((reference[2 * k] - reference[2 * k - 2]).powi(2)
+                    + (reference[2 * k + 1] - reference[2 * k - 1]).powi(2))
+                .sqrt()
+            })
+            .sum();
+        let worst = (0..n)
+            .map(|k| {
+                ((aligned[2 * k] - reference[2 * k]).powi(2)
+                    + (aligned[2 * k + 1] - reference[2 * k + 1]).powi(2))
+                .sqrt()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.01 * length, "worst {worst} vs length {length}");
+        // Unaligned, the same demo is far off.
+        let naive = (0..n)
+            .map(|k| {
+                let j = k * 250 / (n - 1);
+                ((demo[2 * j] - reference[2 * k]).powi(2)
+                    + (demo[2 * j + 1] - reference[2 * k + 1]).powi(2))
+                .sqrt()
+            })
+            .fold(0.0, f64::max);
+        assert!(naive > 0.05 * length, "{naive}");
     }
 
     #[test]

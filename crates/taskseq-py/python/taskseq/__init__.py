@@ -511,3 +511,13 @@ def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_res
     return _taskseq.demos_from_joints(inner, t, Q, float(rate),
                                   None if segments is None else [(float(a), float(b)) for a, b in segments],
                                   bool(at_rest), float(rest_speed), float(rest_duration))
+
+
+def align_dtw(reference, Q) -> np.ndarray:
+    """Aligns ``Q`` (m, d) to ``reference`` (n, d) by dynamic time warping.
+
+    The optimal warping path uses the Euclidean distance between joint vectors; row ``i`` of the
+    result is the mean of the rows of ``Q`` the path matches to row ``i`` of ``reference``, so
+    the result is (n, d): on the reference's times, the demonstration with its timing removed.
+    """
+    return _taskseq.align_dtw(np.ascontiguousarray(reference, dtype=np.float64), np.ascontiguousarray(Q, dtype=np.float64))
