@@ -168,6 +168,13 @@ def test_segmentation_at_rests_and_by_windows_recovers_the_motions(tmp_path):
     for f, (dt, dx, dq) in zip(files, demos):
         data = np.loadtxt(f, delimiter=",", skiprows=1)
         np.testing.assert_allclose(data[:, 4:], dq, atol=1e-12)
+    # --trim-rests keeps the whole motion, 1 s to 7 s, with one rest sample at each end.
+    run = subprocess.run([str(taskseq_bin()), "demos", "import", str(tmp_path / "bag"), "--urdf", str(ROOT / "tests" / "fixtures" / "arm5.urdf"),
+                          "--base", "base", "--tip", "tool", "--trim-rests", "--out", str(tmp_path / "trimmed")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    trimmed = np.loadtxt(tmp_path / "trimmed" / "demo_0.csv", delimiter=",", skiprows=1)
+    assert abs(trimmed[-1, 0] - 6.0) <= 0.02 + 1e-9 and trimmed[0, 0] == 0.0
+    np.testing.assert_allclose(trimmed[0, 4:], Q[0], atol=1e-12)
     windows = taskseq.demos_from_joints(robot, t, Q, segments=[(1.0, 3.0), (4.5, 7.0)])
     assert [len(w[0]) for w in windows] == [201, 251]
 

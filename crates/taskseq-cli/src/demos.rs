@@ -8,7 +8,7 @@ use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::Demonstration;
 use taskseq_core::sequence::recording::{
     JointRecording, TimeUnit, align_dtw, demonstration_from_joints, read_joint_csv,
-    read_joint_states, resample, segments_at_rest, segments_by_windows,
+    read_joint_states, resample, segments_at_rest, segments_by_windows, trim_rests,
 };
 
 use crate::{EXIT_DATA, Failure, runtime};
@@ -45,6 +45,8 @@ pub struct ImportOptions {
     pub time_unit: TimeUnit,
     /// Align every demonstration to the first by dynamic time warping.
     pub align_dtw: bool,
+    /// Drop the rests at the start and end of each demonstration (one rest sample kept).
+    pub trim_rests: bool,
 }
 
 fn usage(message: String) -> Failure {
@@ -125,7 +127,11 @@ pub fn cmd_import(
         } else {
             std::iter::once(0..t.len()).collect()
         };
-        for r in ranges {
+        for mut r in ranges {
+            if o.trim_rests {
+                let k = trim_rests(&t[r.clone()], &q[r.start * d..r.end * d], d, o.rest_speed);
+                r = r.start + k.start..r.start + k.end;
+            }
             let t0 = t[r.start];
             let ts: Vec<f64> = t[r.clone()].iter().map(|x| x - t0).collect();
             let qs = q[r.start * d..r.end * d].to_vec();

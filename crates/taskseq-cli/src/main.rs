@@ -193,8 +193,8 @@ The hand position of every sample is the forward kinematics of the chain, from -
 Each recording is resampled to --rate Hz by linear interpolation from its first sample (its clock starts at 0, \
 whatever the stamps: Unix time is fine), then optionally cut: --segment t0:t1,... keeps time windows (seconds \
 from the first sample); --segment-at-rest cuts wherever every joint moves slower than --rest-speed for at least \
---rest-duration seconds, keeping one rest sample at each end of each demonstration. Each demonstration's clock \
-is reset to 0. --align dtw then aligns every demonstration to the first by dynamic time warping (joint-space \
+--rest-duration seconds, keeping one rest sample at each end of each demonstration; --trim-rests drops the rests \
+at the start and end of each demonstration the same way. Each demonstration's clock is reset to 0. --align dtw then aligns every demonstration to the first by dynamic time warping (joint-space \
 Euclidean distance; each aligned sample is the mean of the samples the optimal path matches to it), so all share the \
 first one's times and length. Nothing is written unless every input imports.\n\n\
 Examples:\n  taskseq demos import recordings/wipe_1 recordings/wipe_2 --schedule assets/icub/pick_and_clean.json --out demos/wipe\n  \
@@ -233,6 +233,13 @@ taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urd
         /// Cut each recording at its rests.
         #[arg(long)]
         segment_at_rest: bool,
+        /// Drop the rests at the start and end of each demonstration (one rest sample kept).
+        #[arg(long)]
+        trim_rests: bool,
+        /// The demonstrations' space: position (t, x, y, z, joints). pose (with the hand's
+        /// quaternion) comes with pose tasks and is refused for now.
+        #[arg(long, value_enum, default_value = "position")]
+        space: SpaceArg,
         /// Rest: every joint slower than this (rad/s or m/s).
         #[arg(long, default_value_t = 0.05)]
         rest_speed: f64,
@@ -249,6 +256,14 @@ taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urd
         #[arg(long, value_enum)]
         align: Option<AlignArg>,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum SpaceArg {
+    /// Hand position.
+    Position,
+    /// Hand position and orientation.
+    Pose,
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -388,6 +403,8 @@ fn main() -> ExitCode {
                     rate,
                     segment,
                     segment_at_rest,
+                    trim_rests,
+                    space,
                     rest_speed,
                     rest_duration,
                     time_column,
@@ -424,7 +441,14 @@ fn main() -> ExitCode {
                     TimeUnitArg::Ns => taskseq_core::sequence::recording::TimeUnit::Nanoseconds,
                 },
                 align_dtw: align == Some(AlignArg::Dtw),
+                trim_rests,
             };
+            if space == SpaceArg::Pose {
+                return Err(Failure {
+                    code: 2,
+                    message: "--space pose: pose demonstrations (with the hand's quaternion) are not supported yet; taskseq learns position tasks".into(),
+                });
+            }
             demos::cmd_import(&inputs, &out, &chain, &options)
         })(),
         Command::Fit {

@@ -542,6 +542,20 @@ pub fn align_dtw(reference: &[f64], demo: &[f64], d: usize) -> Vec<f64> {
     sum
 }
 
+/// The samples left after dropping the rests at the start and the end (every joint slower than
+/// `speed`), keeping one rest sample at each end; the whole range when nothing moves.
+pub fn trim_rests(t: &[f64], q: &[f64], d: usize, speed: f64) -> Range<usize> {
+    let rest = at_rest(t, q, d, speed);
+    let Some(first) = rest.iter().position(|r| !r) else {
+        return 0..t.len();
+    };
+    let last = rest
+        .iter()
+        .rposition(|r| !r)
+        .expect("a moving sample exists");
+    first.saturating_sub(1)..(last + 2).min(t.len())
+}
+
 /// A demonstration from joint samples (times from 0, rows of the chain's active joints), with
 /// hand positions from the chain's forward kinematics.
 ///
@@ -628,6 +642,18 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(naive > 0.05 * length, "{naive}");
+    }
+
+    #[test]
+    fn trimming_keeps_one_rest_sample_at_each_end() {
+        let t: Vec<f64> = (0..300).map(|k| k as f64 * 0.01).collect();
+        let q: Vec<f64> = t.iter().map(|&x| (x - 1.0).clamp(0.0, 1.0)).collect();
+        let r = trim_rests(&t, &q, 1, 0.05);
+        assert!(
+            r.start.abs_diff(100) <= 1 && r.end.abs_diff(201) <= 1,
+            "{r:?}"
+        );
+        assert_eq!(trim_rests(&t, &vec![0.5; 300], 1, 0.05), 0..300);
     }
 
     #[test]
