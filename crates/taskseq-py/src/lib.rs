@@ -27,7 +27,7 @@ use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::blend;
 
 create_exception!(
-    _taskseq,
+    taskseq,
     TaskseqError,
     PyValueError,
     "An error raised by the taskseq core (bad input data, model or schedule)."
@@ -303,10 +303,21 @@ fn kl_variational(
     .map_err(core_err)
 }
 
+/// URDF text, base, tip, active joints and locked values: what rebuilds a [`Robot`].
+type RobotState = (
+    String,
+    String,
+    String,
+    Option<Vec<String>>,
+    Option<BTreeMap<String, f64>>,
+);
+
 /// A serial kinematic chain from a URDF (see `taskseq.Robot`).
 #[pyclass(frozen, module = "taskseq._taskseq")]
 struct Robot {
     chain: Chain,
+    /// What rebuilds it (pickling): URDF text, base, tip, active joints, locked values.
+    state: RobotState,
 }
 
 /// `(t, names, Q, start_ns)`: the joint states on `topic` of a ROS 2 bag folder or an `.mcap` file.
@@ -454,11 +465,17 @@ impl Robot {
         joints: Option<Vec<String>>,
         locked: Option<BTreeMap<String, f64>>,
     ) -> PyResult<Self> {
-        let opts = options(joints, locked);
+        let opts = options(joints.clone(), locked.clone());
         let chain = py
             .detach(|| Chain::from_urdf_file(&path, base, tip, &opts))
             .map_err(core_err)?;
-        Ok(Robot { chain })
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display()))
+        })?;
+        Ok(Robot {
+            chain,
+            state: (text, base.into(), tip.into(), joints, locked),
+        })
     }
 
     /// Builds the chain `base` -> `tip` from URDF text.
@@ -472,11 +489,29 @@ impl Robot {
         joints: Option<Vec<String>>,
         locked: Option<BTreeMap<String, f64>>,
     ) -> PyResult<Self> {
-        let opts = options(joints, locked);
+        let opts = options(joints.clone(), locked.clone());
         let chain = py
             .detach(|| Chain::from_urdf_str(text, base, tip, &opts))
             .map_err(core_err)?;
-        Ok(Robot { chain })
+        Ok(Robot {
+            chain,
+            state: (text.into(), base.into(), tip.into(), joints, locked),
+        })
+    }
+
+    /// `(urdf_text, base, tip, joints, locked)`: what `from_urdf_string` rebuilds this robot from
+    /// (used by pickling).
+    #[allow(clippy::type_complexity)]
+    fn _state(
+        &self,
+    ) -> (
+        String,
+        String,
+        String,
+        Option<Vec<String>>,
+        Option<BTreeMap<String, f64>>,
+    ) {
+        self.state.clone()
     }
 
     /// Active joint names, base to tip.

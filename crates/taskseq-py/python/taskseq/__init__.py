@@ -290,6 +290,11 @@ def kl_variational(weights, means, covariances, m, S) -> float:
                                    _array(m, "m", 1, (d,)), _array(S, "S", 2, (d, d)))
 
 
+def _robot_from_state(text, base, tip, joints, locked):
+    """Rebuilds a pickled :class:`Robot`."""
+    return Robot.from_urdf_string(text, base, tip, joints=joints, locked=locked)
+
+
 class Robot:
     """A serial chain from a URDF: forward kinematics and Jacobians in the base-link frame.
 
@@ -300,6 +305,11 @@ class Robot:
 
     def __init__(self, inner):
         self._inner = inner
+
+    def __reduce__(self):
+        # Pickled as the URDF text and chain options it was built from (pickle, copy.deepcopy,
+        # multiprocessing, joblib and Ray all go through this).
+        return (_robot_from_state, self._inner._state())
 
     @classmethod
     def from_urdf(cls, path, base: str, tip: str, joints=None, locked=None) -> "Robot":
