@@ -382,6 +382,34 @@ fn fk_fit_and_inspect_print_json() {
     let o = taskseq(&["inspect", schedule.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65));
     no_panic(&o);
+    // A URDF: its joints with types and limits, and the chains from the root to each leaf.
+    let urdf = dir.join("arm5.urdf");
+    let o = taskseq(&["inspect", urdf.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let u: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(u["urdf"]["root"], "base");
+    assert_eq!(u["urdf"]["joints"].as_array().unwrap().len(), 6);
+    assert_eq!(u["urdf"]["joints"][2]["kind"], "revolute");
+    assert_eq!(u["urdf"]["joints"][2]["upper"], 2.6);
+    assert_eq!(u["urdf"]["joints"][5]["lower"], serde_json::Value::Null);
+    assert_eq!(
+        u["urdf"]["chains"],
+        serde_json::json!([["base", "l1", "l2", "l3", "l4", "l5", "tool"]])
+    );
+    assert_eq!(u["urdf"]["chain_dofs"], serde_json::json!([5]));
+    let o = taskseq(&["inspect", urdf.to_str().unwrap()]);
+    assert!(
+        String::from_utf8_lossy(&o.stdout)
+            .contains("base -> l1 -> l2 -> l3 -> l4 -> l5 -> tool (5)")
+    );
+    std::fs::write(
+        &urdf,
+        "<robot name=\"x\"><link name=\"a\"/><link name=\"b\"/></robot>",
+    )
+    .unwrap();
+    let o = taskseq(&["inspect", urdf.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 root links"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -170,9 +170,17 @@ demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demo
         #[arg(long, value_name = "V1,V2,...", allow_hyphen_values = true)]
         q: String,
     },
-    /// Summarize an MCAP log: channels, schemas, message counts, time range, metadata.
+    /// Summarize an MCAP log (channels, schemas, counts, time range, metadata) or a URDF (links,
+    /// joints with types and limits, the chains from the root to each leaf).
+    #[command(
+        long_about = "Summarizes FILE: an MCAP log (a plan.mcap in either format, or any MCAP: its channels, schemas, \
+message counts, time range and metadata), or a URDF (.urdf or .xml: the robot's links, its joints with their \
+types and limits, and every chain from the root link to a leaf link with its number of movable joints, which \
+tells the base and tip links a schedule can use). A URDF is checked as the planner checks it.\n\n\
+Examples:\n  taskseq inspect taskseq-out/pick_and_clean/plan.mcap\n  taskseq inspect assets/icub/model.urdf --json"
+    )]
     Inspect {
-        /// The MCAP file.
+        /// The MCAP file or URDF.
         file: PathBuf,
         /// Print JSON instead of text.
         #[arg(long)]
@@ -746,7 +754,56 @@ fn cmd_fk(urdf: &Path, base: &str, tip: &str, q: &str) -> Result<(), Failure> {
     }))
 }
 
+fn inspect_urdf(file: &Path, as_json: bool) -> Result<(), Failure> {
+    let text = std::fs::read_to_string(file).map_err(|source| Error::Io {
+        path: file.to_owned(),
+        source,
+    })?;
+    let s = taskseq_core::robot::UrdfSummary::parse(&text, Some(&file.display().to_string()))?;
+    if as_json {
+        let v = serde_json::to_value(&s).map_err(|e| runtime(format!("encoding JSON: {e}")))?;
+        return print_json(&json!({"file": file.display().to_string(), "urdf": v}));
+    }
+    let movable = s.joints.iter().filter(|j| j.lower.is_some()).count();
+    out!("{}", file.display());
+    out!(
+        "  robot '{}': {} links, {} joints ({} movable), root link '{}'",
+        s.name,
+        s.links.len(),
+        s.joints.len(),
+        movable,
+        s.root
+    );
+    out!("  joints:");
+    let width = s.joints.iter().map(|j| j.name.len()).max().unwrap_or(0);
+    for j in &s.joints {
+        let limits = match (j.lower, j.upper) {
+            (Some(lo), Some(hi)) if lo.is_finite() => format!("[{lo}, {hi}]"),
+            (Some(_), Some(_)) => "unlimited".to_owned(),
+            _ => String::new(),
+        };
+        out!(
+            "    {:width$}  {:10}  {} -> {}  {limits}",
+            j.name,
+            j.kind,
+            j.parent,
+            j.child
+        );
+    }
+    out!("  chains from the root to each leaf (movable joints):");
+    for (c, dof) in s.chains.iter().zip(&s.chain_dofs) {
+        out!("    {} ({dof})", c.join(" -> "));
+    }
+    Ok(())
+}
+
 fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
+    let is_urdf = file
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("urdf") || e.eq_ignore_ascii_case("xml"));
+    if is_urdf {
+        return inspect_urdf(file, as_json);
+    }
     let bytes = std::fs::read(file).map_err(|source| Error::Io {
         path: file.to_owned(),
         source,

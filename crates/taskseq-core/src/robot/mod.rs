@@ -20,3 +20,4 @@ mod urdf;
 pub use chain::*;
 #[cfg(test)]
 pub(crate) use urdf::sanitize_urdf;
+pub use urdf::{JointSummary, UrdfSummary};

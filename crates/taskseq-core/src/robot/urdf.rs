@@ -375,3 +375,120 @@ pub(crate) fn path_down(
 
     Ok(path)
 }
+
+/// One joint of a [`UrdfSummary`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct JointSummary {
+    /// Joint name.
+    pub name: String,
+    /// `revolute`, `continuous`, `prismatic`, `fixed`, `floating` or `planar`.
+    pub kind: String,
+    /// Parent link.
+    pub parent: String,
+    /// Child link.
+    pub child: String,
+    /// Lower limit (revolute and prismatic joints; -inf for continuous ones).
+    pub lower: Option<f64>,
+    /// Upper limit (revolute and prismatic joints; +inf for continuous ones).
+    pub upper: Option<f64>,
+}
+
+/// What a URDF holds, checked as the planner checks it: its links, its joints with types and
+/// limits, its root and the chains from the root to each leaf link (`taskseq inspect model.urdf`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct UrdfSummary {
+    /// `<robot name>`.
+    pub name: String,
+    /// The root link.
+    pub root: String,
+    /// Link names, file order.
+    pub links: Vec<String>,
+    /// Joints, file order.
+    pub joints: Vec<JointSummary>,
+    /// For each leaf link (a link with no child), the links from the root down to it.
+    pub chains: Vec<Vec<String>>,
+    /// Movable (revolute, continuous, prismatic) joints on each chain, same order.
+    pub chain_dofs: Vec<usize>,
+}
+
+impl UrdfSummary {
+    /// Reads and checks URDF text (`source` names the file in errors).
+    pub fn parse(text: &str, source: Option<&str>) -> Result<UrdfSummary> {
+        let (robot, parent_joint) = read_robot(text, source)?;
+        let roots: Vec<&str> = robot
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|l| !parent_joint.contains_key(*l))
+            .collect();
+        let [root] = roots[..] else {
+            return Err(Error::urdf(
+                source,
+                format!(
+                    "the URDF has {} root links ({}); a robot is one tree with one root",
+                    roots.len(),
+                    roots.join(", ")
+                ),
+            ));
+        };
+        let joints: Vec<JointSummary> = robot
+            .joints
+            .iter()
+            .map(|j| {
+                use urdf_rs::JointType as T;
+                let (lower, upper) = match j.joint_type {
+                    T::Revolute | T::Prismatic => (Some(j.limit.lower), Some(j.limit.upper)),
+                    T::Continuous => (Some(f64::NEG_INFINITY), Some(f64::INFINITY)),
+                    _ => (None, None),
+                };
+                JointSummary {
+                    name: j.name.clone(),
+                    kind: format!("{:?}", j.joint_type).to_lowercase(),
+                    parent: j.parent.link.clone(),
+                    child: j.child.link.clone(),
+                    lower,
+                    upper,
+                }
+            })
+            .collect();
+        let has_child: std::collections::HashSet<&str> = robot
+            .joints
+            .iter()
+            .map(|j| j.parent.link.as_str())
+            .collect();
+        let mut chains = Vec::new();
+        let mut chain_dofs = Vec::new();
+        for leaf in robot
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|l| !has_child.contains(l))
+        {
+            let mut links = vec![leaf.to_owned()];
+            let mut dofs = 0;
+            let mut link = leaf;
+            while let Some(&ji) = parent_joint.get(link) {
+                let j = &robot.joints[ji];
+                dofs += usize::from(matches!(
+                    j.joint_type,
+                    urdf_rs::JointType::Revolute
+                        | urdf_rs::JointType::Continuous
+                        | urdf_rs::JointType::Prismatic
+                ));
+                link = j.parent.link.as_str();
+                links.push(link.to_owned());
+            }
+            links.reverse();
+            chains.push(links);
+            chain_dofs.push(dofs);
+        }
+        Ok(UrdfSummary {
+            name: robot.name.clone(),
+            root: root.to_owned(),
+            links: robot.links.iter().map(|l| l.name.clone()).collect(),
+            joints,
+            chains,
+            chain_dofs,
+        })
+    }
+}
