@@ -49,6 +49,8 @@ CASES = [
     ("csv empty", lambda f, s: edit_demo(f, "wipe/demo_0.csv", lambda t: ""), "empty"),
     ("urdf not xml", lambda f, s: (f / "arm5.urdf").write_text("<robot"), "malformed URDF"),
     ("urdf unknown tip", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(tip="tol")), "did you mean tool"),
+    ("type error deep in a schedule", lambda f, s: edit_schedule(s, lambda c: c["tasks"][1].update(gmm={"components": "5"})), 'tasks[1].gmm.components: invalid type: string "5", expected a non-negative integer'),
+    ("unknown field deep in a schedule", lambda f, s: edit_schedule(s, lambda c: c["tasks"][0]["gmm"].update(component=3)), "tasks[0].gmm.component: unknown field `component`"),
     ("missing demonstration files", lambda f, s: edit_schedule(s, lambda c: c["tasks"][0].update(demos=["nowhere/*.csv"])), "matches no file"),
 ]
 

@@ -372,17 +372,31 @@ impl PlanConfig {
     /// Parses schedule JSON. `source` names the file in errors; `base_dir` is where relative paths
     /// resolve. Syntax and type errors carry the line and column.
     pub fn from_json(text: &str, source: Option<&Path>, base_dir: &Path) -> Result<Self> {
-        let mut cfg: PlanConfig = serde_json::from_str(text).map_err(|e| Error::Parse {
-            path: source
-                .map(Path::to_owned)
-                .unwrap_or_else(|| PathBuf::from("<schedule>")),
-            position: (e.line() > 0).then(|| (e.line(), e.column())),
-            message: e
+        // serde_path_to_error names the field (`tasks[1].gmm.components`) where serde_json alone
+        // gives only a line and column, which for a dict built in Python is all on line 1.
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let mut cfg: PlanConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let message = inner
                 .to_string()
                 .split(" at line ")
                 .next()
                 .unwrap_or_default()
-                .to_owned(),
+                .replace("expected usize", "expected a non-negative integer")
+                .replace("expected u64", "expected a non-negative integer")
+                .replace("expected f64", "expected a number");
+            Error::Parse {
+                path: source
+                    .map(Path::to_owned)
+                    .unwrap_or_else(|| PathBuf::from("<schedule>")),
+                position: (inner.line() > 0).then(|| (inner.line(), inner.column())),
+                message: if path.is_empty() || path == "." {
+                    message
+                } else {
+                    format!("{path}: {message}")
+                },
+            }
         })?;
         cfg.base_dir = base_dir.to_owned();
         cfg.source = source.map(Path::to_owned);
