@@ -93,3 +93,31 @@ def test_locked_torso_equals_the_full_chain_at_those_values():
     q = np.full(7, 0.1)
     np.testing.assert_allclose(sub.fk(q)[0], full.fk(np.r_[0.1, -0.05, 0.2, q])[0], atol=1e-14)
     np.testing.assert_allclose(sub.jacobian(q), full.jacobian(np.r_[0.1, -0.05, 0.2, q])[:, 3:], atol=1e-14)
+
+
+def test_fk_jacobian_batch_is_fk_and_the_full_jacobian_in_one_pass():
+    import taskseq
+
+    robot = taskseq.Robot.from_urdf(ICUB_URDF, "root_link", "r_hand")
+    Q = np.random.default_rng(5).uniform(-0.5, 0.5, size=(40, robot.dof))
+    p, R, J = robot.fk_jacobian_batch(Q)
+    assert p.shape == (40, 3) and R.shape == (40, 3, 3) and J.shape == (40, 6, robot.dof)
+    np.testing.assert_array_equal(p, robot.fk_batch(Q))
+    np.testing.assert_array_equal(J, robot.jacobian_batch(Q, full=True))
+    for i in range(0, 40, 7):
+        np.testing.assert_array_equal(R[i], robot.fk(Q[i])[1])
+
+
+def test_dataframes_are_matched_to_joint_names_by_column():
+    import pandas as pd
+
+    import taskseq
+
+    robot = taskseq.Robot.from_urdf(ICUB_URDF, "root_link", "r_hand")
+    Q = np.random.default_rng(6).uniform(-0.5, 0.5, size=(10, robot.dof))
+    names = robot.joint_names
+    shuffled = pd.DataFrame(Q, columns=names)[names[::-1]].assign(extra=1.0)
+    np.testing.assert_array_equal(robot.fk_batch(shuffled), robot.fk_batch(Q))
+    np.testing.assert_array_equal(robot.fk_jacobian_batch(shuffled)[2], robot.fk_jacobian_batch(Q)[2])
+    with pytest.raises(ValueError, match=f"lacks the joint column\\(s\\) \\['{names[0]}'\\]"):
+        robot.fk_batch(shuffled.drop(columns=[names[0]]))

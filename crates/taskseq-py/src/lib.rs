@@ -607,6 +607,46 @@ impl Robot {
         Ok(out.into_pyarray(py))
     }
 
+    /// Positions (n, 3), rotations (n, 3, 3) and full Jacobians (n, 6, d) for each row of `q`,
+    /// one FK + Jacobian pass per row.
+    #[allow(clippy::type_complexity)]
+    fn fk_jacobian_batch<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray3<f64>>,
+        Bound<'py, PyArray3<f64>>,
+    )> {
+        let qa = q.as_array();
+        let (n, d) = qa.dim();
+        let flat: Vec<f64> = qa.iter().copied().collect();
+        let (p, r, j) = py
+            .detach(|| {
+                let mut ws = self.chain.workspace();
+                let mut p = Array2::zeros((n, 3));
+                let mut r = Array3::zeros((n, 3, 3));
+                let mut j = Array3::zeros((n, 6, d));
+                for i in 0..n {
+                    self.chain.fk_jacobian(&flat[i * d..(i + 1) * d], &mut ws)?;
+                    for a in 0..3 {
+                        p[[i, a]] = ws.position[a];
+                        for b in 0..3 {
+                            r[[i, a, b]] = ws.rotation[(a, b)];
+                        }
+                        for c in 0..d {
+                            j[[i, a, c]] = ws.jacobian[(a, c)];
+                            j[[i, 3 + a, c]] = ws.angular[(a, c)];
+                        }
+                    }
+                }
+                Ok::<_, Error>((p, r, j))
+            })
+            .map_err(core_err)?;
+        Ok((p.into_pyarray(py), r.into_pyarray(py), j.into_pyarray(py)))
+    }
+
     /// Positional Jacobians (n, 3, d) or, with `full=True`, (n, 6, d) for each row of `q` (n, d).
     #[pyo3(signature = (q, full=false))]
     fn jacobian_batch<'py>(

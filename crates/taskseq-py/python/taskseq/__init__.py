@@ -357,6 +357,14 @@ class Robot:
         return _array(q, "q", 1, (self.dof,))
 
     def _Q(self, Q) -> np.ndarray:
+        columns = getattr(Q, "columns", None)
+        if columns is not None:
+            # A DataFrame: its columns are matched to joint_names by name, in any order.
+            names = [str(c) for c in columns]
+            missing = [j for j in self.joint_names if j not in names]
+            if missing:
+                raise ValueError(f"Q: the DataFrame lacks the joint column(s) {missing}; its columns are {names}")
+            Q = Q[self.joint_names].to_numpy(dtype=np.float64)
         return _array(Q, "Q", 2, (None, self.dof), f"(n, {self.dof})")
 
     def fk(self, q):
@@ -374,6 +382,25 @@ class Robot:
     def jacobian_batch(self, Q, full: bool = False) -> np.ndarray:
         """Jacobians (n, 3, d), or (n, 6, d) with full=True, for each row of Q (n, d)."""
         return self._inner.jacobian_batch(self._Q(Q), bool(full))
+
+    def fk_jacobian_batch(self, Q):
+        """Forward kinematics and Jacobians in one pass over the rows of Q.
+
+        Parameters
+        ----------
+        Q : array_like or pandas.DataFrame, shape (n, dof)
+            Joint positions (rad or m); a DataFrame's columns are matched to ``joint_names``.
+
+        Returns
+        -------
+        positions : ndarray, shape (n, 3)
+            Tip positions in the base frame (m).
+        rotations : ndarray, shape (n, 3, 3)
+            Tip rotations in the base frame.
+        jacobians : ndarray, shape (n, 6, dof)
+            Geometric Jacobians, rows [linear; angular], in the base frame.
+        """
+        return self._inner.fk_jacobian_batch(self._Q(Q))
 
     def __repr__(self) -> str:
         return repr(self._inner)
