@@ -100,3 +100,19 @@ def test_asymmetric_covariances_are_refused_not_read_by_one_triangle():
     near = np.array(good)
     near[0, 1] += 1e-15
     taskseq.GaussianMixture.from_params([1.0], [[0.0, 0.0]], [near]).regress([0.0])
+
+
+@pytest.mark.parametrize("field,value", [("basis", {"count": 10**7}), ("rollouts", 10**9)])
+def test_schedules_that_cannot_fit_in_memory_are_refused_not_aborted(problem, field, value):
+    """These used to abort the interpreter (SIGABRT on a 120 GB allocation)."""
+    folder, schedule = problem
+    edit_schedule(schedule, lambda c: c["optimizer"].update({field: value}))
+    with pytest.raises(taskseq.TaskseqError, match=rf"optimizer\.{'basis.count' if field == 'basis' else 'rollouts'}.*needs about [0-9.]+ GB.*more than the [0-9.]+ GB this machine has available"):
+        taskseq.plan(schedule, threads=1)
+
+
+def test_sampling_more_than_memory_holds_is_refused():
+    rng = np.random.default_rng(0)
+    gm = taskseq.GaussianMixture(2).fit(rng.normal(size=(200, 3)))
+    with pytest.raises(ValueError, match="n_samples = 1000000000000 needs about"):
+        gm.sample(10**12)

@@ -170,6 +170,17 @@ fn gmm_sample<'py>(
     seed: u64,
 ) -> Pair<'py, PyArray2<f64>, PyArray1<i64>> {
     let g = gmm_from(weights, means, covariances)?;
+    // The samples, their copy into numpy and the labels: refused up front when they cannot fit.
+    let need = n as f64 * (2.0 * 8.0 * g.dim() as f64 + 16.0);
+    if let Some(available) = taskseq_core::plan::available_memory()
+        && need > available
+    {
+        return Err(PyValueError::new_err(format!(
+            "n_samples = {n} needs about {:.1} GB, more than the {:.1} GB this machine has available",
+            need / 1e9,
+            available / 1e9
+        )));
+    }
     let (x, labels) = py
         .detach(|| {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
