@@ -144,3 +144,13 @@ def test_every_optimizer_runs_from_python_within_its_budget(tmp_path, method):
     assert s["evaluations"] <= 12
     assert r.cost_final < r.cost_initial, (r.cost_final, r.cost_initial)
     assert abs(s["kl_final"] + s["limit_penalty_final"] - r.cost_final) <= 1e-9 * abs(r.cost_final)
+
+
+def test_plan_result_arrays_are_built_once_and_read_only():
+    r = taskseq.plan(ICUB_PAPER, threads=1, seed=0)
+    assert r.q is r.q and r.activations is r.activations
+    with pytest.raises(ValueError, match="read-only"):
+        r.q[0, 0] = 1.0
+    copy = r.q.copy()
+    copy[0, 0] = 1.0
+    assert r.q[0, 0] != 1.0

@@ -417,16 +417,27 @@ class PlanResult:
 
     def __init__(self, inner):
         self._inner = inner
+        self._arrays = {}
 
-    t = property(lambda self: self._inner.t, doc="Grid times (N,).")
-    q = property(lambda self: self._inner.q, doc="Optimized joint trajectory q* (N, d).")
-    x = property(lambda self: self._inner.x, doc="Achieved positions FK(q*) (N, 3).")
-    x_ref = property(lambda self: self._inner.x_ref, doc="Blended Cartesian mean (N, 3).")
-    x_ref_cov = property(lambda self: self._inner.x_ref_cov, doc="Blended Cartesian covariance (N, 3, 3).")
-    q_ik = property(lambda self: self._inner.q_ik, doc="Plain IK trajectory, Theta = 0 (N, d).")
-    activations = property(lambda self: self._inner.activations, doc="Task activations (N, K); rows sum to 1.")
-    cost_history = property(lambda self: self._inner.cost_history, doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop.")
-    theta = property(lambda self: self._inner.theta, doc="The best null-space parameters Theta (O, d).")
+    def _array(self, name):
+        # Built once from the core result and returned read-only: an access in a loop costs a
+        # dict lookup, and a write raises instead of being silently lost on the next access.
+        a = self._arrays.get(name)
+        if a is None:
+            a = getattr(self._inner, name)
+            a.flags.writeable = False
+            self._arrays[name] = a
+        return a
+
+    t = property(lambda self: self._array("t"), doc="Grid times (N,), read-only.")
+    q = property(lambda self: self._array("q"), doc="Optimized joint trajectory q* (N, d), read-only.")
+    x = property(lambda self: self._array("x"), doc="Achieved positions FK(q*) (N, 3), read-only.")
+    x_ref = property(lambda self: self._array("x_ref"), doc="Blended Cartesian mean (N, 3), read-only.")
+    x_ref_cov = property(lambda self: self._array("x_ref_cov"), doc="Blended Cartesian covariance (N, 3, 3), read-only.")
+    q_ik = property(lambda self: self._array("q_ik"), doc="Plain IK trajectory, Theta = 0 (N, d), read-only.")
+    activations = property(lambda self: self._array("activations"), doc="Task activations (N, K); rows sum to 1; read-only.")
+    cost_history = property(lambda self: self._array("cost_history"), doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop; read-only.")
+    theta = property(lambda self: self._array("theta"), doc="The best null-space parameters Theta (O, d), read-only.")
     cost_initial = property(lambda self: self._inner.cost_initial, doc="J_KL of Theta = 0 (plain IK).")
     cost_final = property(lambda self: self._inner.cost_final, doc="J_KL of the returned plan.")
     tracking_error_max = property(lambda self: self._inner.tracking_error_max, doc="max |FK(q*) - x_ref| in metres.")
