@@ -145,8 +145,67 @@ pub const SCHEMAS: [(&str, &str); 8] = [
     ),
 ];
 
-fn mcap_err(e: mcap::McapError) -> Error {
+pub(crate) fn mcap_err(e: mcap::McapError) -> Error {
     Error::Runtime(format!("writing MCAP: {e}"))
+}
+
+/// What both log formats share: a zstd-chunked MCAP writer with summary, indexes and statistics,
+/// per-channel sequence numbers, and the closing `taskseq` metadata record.
+pub(crate) struct Sink<W: Write + Seek> {
+    pub(crate) w: mcap::Writer<W>,
+    sequence: BTreeMap<u16, u32>,
+}
+
+impl<W: Write + Seek> Sink<W> {
+    /// Opens the writer with MCAP `profile` (`""` or `"ros2"`).
+    pub(crate) fn open(w: W, profile: &str) -> Result<Sink<W>> {
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .use_chunks(true)
+            .emit_summary_records(true)
+            .emit_message_indexes(true)
+            .emit_chunk_indexes(true)
+            .emit_statistics(true)
+            .profile(profile)
+            .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
+        Ok(Sink {
+            w: options.create(w).map_err(mcap_err)?,
+            sequence: BTreeMap::new(),
+        })
+    }
+
+    /// One encoded message, stamped `log_time` (= publish time), numbered per channel from 1.
+    pub(crate) fn write(&mut self, channel: u16, log_time: u64, data: &[u8]) -> Result<()> {
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *seq,
+            log_time,
+            publish_time: log_time,
+        };
+        self.w
+            .write_to_known_channel(&header, data)
+            .map_err(mcap_err)
+    }
+
+    /// The `taskseq` metadata record (version, seed, threads, schedule), then the summary section.
+    pub(crate) fn finish(mut self, plan: &PlanResult) -> Result<W> {
+        let mut meta = BTreeMap::new();
+        meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
+        meta.insert("seed".to_owned(), plan.seed.to_string());
+        meta.insert("threads".to_owned(), plan.threads.to_string());
+        meta.insert("schedule".to_owned(), plan.schedule_json.clone());
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: "taskseq".into(),
+                metadata: meta,
+            })
+            .map_err(mcap_err)?;
+        self.w.finish().map_err(mcap_err)?;
+        Ok(self.w.into_inner())
+    }
 }
 
 fn stamp(ns: u64) -> Value {
@@ -165,9 +224,8 @@ fn row_major3(m: &Matrix3<f64>) -> Vec<f64> {
 }
 
 struct Log<W: Write + Seek> {
-    w: mcap::Writer<W>,
+    sink: Sink<W>,
     schema_ids: BTreeMap<&'static str, u16>,
-    sequence: BTreeMap<u16, u32>,
     /// Added to every log time and stamp (ns).
     offset: u64,
 }
@@ -175,24 +233,15 @@ struct Log<W: Write + Seek> {
 impl<W: Write + Seek> Log<W> {
     fn channel(&mut self, topic: &str, schema: &str) -> Result<u16> {
         let sid = self.schema_ids[schema];
-        self.w
+        self.sink
+            .w
             .add_channel(sid, topic, "json", &BTreeMap::new())
             .map_err(mcap_err)
     }
     fn write(&mut self, channel: u16, log_time: u64, msg: &Value) -> Result<()> {
-        let seq = self.sequence.entry(channel).or_insert(0);
-        *seq += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: *seq,
-            log_time,
-            publish_time: log_time,
-        };
         let data = serde_json::to_vec(msg)
             .map_err(|e| Error::Runtime(format!("encoding a message: {e}")))?;
-        self.w
-            .write_to_known_channel(&header, &data)
-            .map_err(mcap_err)
+        self.sink.write(channel, log_time, &data)
     }
 }
 
@@ -284,25 +333,14 @@ impl Channels {
 impl<W: Write + Seek> Log<W> {
     /// A zstd-chunked MCAP writer with indexes and statistics, every schema registered.
     fn open(w: W, offset: u64) -> Result<Log<W>> {
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(0)
-            .use_chunks(true)
-            .emit_summary_records(true)
-            .emit_message_indexes(true)
-            .emit_chunk_indexes(true)
-            .emit_statistics(true)
-            .profile("")
-            .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
-        let writer = options.create(w).map_err(mcap_err)?;
         let mut log = Log {
-            w: writer,
+            sink: Sink::open(w, "")?,
             schema_ids: BTreeMap::new(),
-            sequence: BTreeMap::new(),
             offset,
         };
         for (name, text) in SCHEMAS {
             let id = log
+                .sink
                 .w
                 .add_schema(name, "jsonschema", text.as_bytes())
                 .map_err(mcap_err)?;
@@ -401,21 +439,8 @@ impl<W: Write + Seek> Log<W> {
     }
 
     /// The `taskseq` metadata record, then the summary section.
-    fn finish(mut self, plan: &PlanResult) -> Result<W> {
-        let log = &mut self;
-        let mut meta = BTreeMap::new();
-        meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
-        meta.insert("seed".to_owned(), plan.seed.to_string());
-        meta.insert("threads".to_owned(), plan.threads.to_string());
-        meta.insert("schedule".to_owned(), plan.schedule_json.clone());
-        log.w
-            .write_metadata(&mcap::records::Metadata {
-                name: "taskseq".into(),
-                metadata: meta,
-            })
-            .map_err(mcap_err)?;
-        log.w.finish().map_err(mcap_err)?;
-        Ok(self.w.into_inner())
+    fn finish(self, plan: &PlanResult) -> Result<W> {
+        self.sink.finish(plan)
     }
 }
 

@@ -39,7 +39,8 @@ use std::io::{Seek, Write};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::log::{Sink, mcap_err};
 use crate::plan::PlanResult;
 use crate::robot::Transform;
 use msgs::*;
@@ -55,10 +56,6 @@ fn qos(latched: bool) -> String {
         if latched { 1 } else { 10 },
         if latched { 1 } else { 2 }
     )
-}
-
-fn mcap_err(e: mcap::McapError) -> Error {
-    Error::Runtime(format!("writing MCAP: {e}"))
 }
 
 fn quaternion(r: &Matrix3<f64>) -> Quaternion {
@@ -110,27 +107,15 @@ fn pose_with_covariance(mean: &Vector3<f64>, cov: &Matrix3<f64>) -> PoseWithCova
 }
 
 struct Log<W: Write + Seek> {
-    w: mcap::Writer<W>,
+    sink: Sink<W>,
     schema_ids: BTreeMap<&'static str, u16>,
-    sequence: BTreeMap<u16, u32>,
 }
 
 impl<W: Write + Seek> Log<W> {
     fn open(w: W) -> Result<Log<W>> {
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_threads(0)
-            .use_chunks(true)
-            .emit_summary_records(true)
-            .emit_message_indexes(true)
-            .emit_chunk_indexes(true)
-            .emit_statistics(true)
-            .profile("ros2")
-            .library(format!("taskseq {}", env!("CARGO_PKG_VERSION")));
         Ok(Log {
-            w: options.create(w).map_err(mcap_err)?,
+            sink: Sink::open(w, "ros2")?,
             schema_ids: BTreeMap::new(),
-            sequence: BTreeMap::new(),
         })
     }
 
@@ -140,6 +125,7 @@ impl<W: Write + Seek> Log<W> {
             None => {
                 let text = schema_text(def);
                 let id = self
+                    .sink
                     .w
                     .add_schema(def.name, "ros2msg", text.as_bytes())
                     .map_err(mcap_err)?;
@@ -148,23 +134,14 @@ impl<W: Write + Seek> Log<W> {
             }
         };
         let meta = BTreeMap::from([("offered_qos_profiles".to_owned(), qos(latched))]);
-        self.w
+        self.sink
+            .w
             .add_channel(sid, topic, "cdr", &meta)
             .map_err(mcap_err)
     }
 
     fn write<T: Serialize>(&mut self, channel: u16, log_time: u64, msg: &T) -> Result<()> {
-        let seq = self.sequence.entry(channel).or_insert(0);
-        *seq += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: *seq,
-            log_time,
-            publish_time: log_time,
-        };
-        self.w
-            .write_to_known_channel(&header, &encode(msg)?)
-            .map_err(mcap_err)
+        self.sink.write(channel, log_time, &encode(msg)?)
     }
 }
 
@@ -207,19 +184,7 @@ pub fn write_ros2_mcap<W: Write + Seek>(plan: &PlanResult, w: W, start_ns: u64) 
             k += 1;
         }
     }
-    let mut meta = BTreeMap::new();
-    meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
-    meta.insert("seed".to_owned(), plan.seed.to_string());
-    meta.insert("threads".to_owned(), plan.threads.to_string());
-    meta.insert("schedule".to_owned(), plan.schedule_json.clone());
-    log.w
-        .write_metadata(&mcap::records::Metadata {
-            name: "taskseq".into(),
-            metadata: meta,
-        })
-        .map_err(mcap_err)?;
-    log.w.finish().map_err(mcap_err)?;
-    Ok(log.w.into_inner())
+    log.sink.finish(plan)
 }
 
 /// Opens the per-step channels and writes the t = 0 messages: `/robot_description`, `/tf_static`
