@@ -19,7 +19,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
-use crate::robot::urdf::{path_down, read_robot};
+use crate::robot::urdf::{path_down, read_robot, root_link};
 
 /// A rigid transform (rotation, translation): `x_parent = r * x_child + p`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -685,22 +685,7 @@ fn whole_tree(
     options: &ChainOptions,
     source: Option<&str>,
 ) -> Result<(Vec<ChainJointInfo>, String)> {
-    let roots: Vec<&str> = robot
-        .links
-        .iter()
-        .map(|l| l.name.as_str())
-        .filter(|l| !parent_joint.contains_key(*l))
-        .collect();
-    let [root] = roots[..] else {
-        return Err(Error::urdf(
-            source,
-            format!(
-                "the URDF has {} root links ({}); a robot is one tree with one root",
-                roots.len(),
-                roots.join(", ")
-            ),
-        ));
-    };
+    let root = root_link(robot, parent_joint, source)?;
     let mut children: std::collections::HashMap<&str, Vec<usize>> = Default::default();
     for (i, j) in robot.joints.iter().enumerate() {
         children.entry(j.parent.link.as_str()).or_default().push(i);

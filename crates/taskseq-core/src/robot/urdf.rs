@@ -376,6 +376,31 @@ pub(crate) fn path_down(
     Ok(path)
 }
 
+/// The one link that is no joint's child; a URDF with several (a forest) is an error naming them.
+pub(crate) fn root_link<'r>(
+    robot: &'r urdf_rs::Robot,
+    parent_joint: &HashMap<String, usize>,
+    source: Option<&str>,
+) -> Result<&'r str> {
+    let roots: Vec<&str> = robot
+        .links
+        .iter()
+        .map(|l| l.name.as_str())
+        .filter(|l| !parent_joint.contains_key(*l))
+        .collect();
+    match roots[..] {
+        [root] => Ok(root),
+        _ => Err(Error::urdf(
+            source,
+            format!(
+                "the URDF has {} root links ({}); a robot is one tree with one root",
+                roots.len(),
+                roots.join(", ")
+            ),
+        )),
+    }
+}
+
 /// One joint of a [`UrdfSummary`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct JointSummary {
@@ -415,22 +440,7 @@ impl UrdfSummary {
     /// Reads and checks URDF text (`source` names the file in errors).
     pub fn parse(text: &str, source: Option<&str>) -> Result<UrdfSummary> {
         let (robot, parent_joint) = read_robot(text, source)?;
-        let roots: Vec<&str> = robot
-            .links
-            .iter()
-            .map(|l| l.name.as_str())
-            .filter(|l| !parent_joint.contains_key(*l))
-            .collect();
-        let [root] = roots[..] else {
-            return Err(Error::urdf(
-                source,
-                format!(
-                    "the URDF has {} root links ({}); a robot is one tree with one root",
-                    roots.len(),
-                    roots.join(", ")
-                ),
-            ));
-        };
+        let root = root_link(&robot, &parent_joint, source)?;
         let joints: Vec<JointSummary> = robot
             .joints
             .iter()
