@@ -13,6 +13,7 @@
 //! ```
 
 pub mod gaussian;
+pub mod so3;
 
 use nalgebra::Matrix3;
 

@@ -18,3 +18,4 @@
 pub mod gmm;
 pub mod gmr;
 pub mod kl;
+pub mod pose;

@@ -6,6 +6,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   :meth:`GaussianMixture.regress` (Gaussian mixture regression) and the ``"time"`` initialization;
 - :func:`gaussian_product`, :func:`kl_gaussian`, :func:`kl_variational` are the blending and cost
   primitives of the method (docs/METHOD.md sections 3.1 and 3.6);
+- :class:`PoseMixture` and :func:`pose_product` are the same on time × position × orientation
+  (quaternions ``(qx, qy, qz, qw)``, docs/METHOD.md 7);
 - :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
 - :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
   :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV.
@@ -33,6 +35,8 @@ __version__ = _taskseq.__version__
 __all__ = [
     "GaussianMixture",
     "PlanResult",
+    "PoseMixture",
+    "pose_product",
     "plan",
     "Robot",
     "TaskseqError",
@@ -260,6 +264,136 @@ class GaussianMixture:
         if not np.isfinite(cov_jitter) or cov_jitter < 0:
             raise ValueError(f"cov_jitter: must be finite and >= 0, got {cov_jitter}")
         return _taskseq.gmr_predict(self.weights_, self.means_, self.covariances_, X_in, in_dims, float(cov_jitter))
+
+
+class PoseMixture:
+    """Gaussian mixture on time × position × orientation (R × R³ × S³), fitted by EM on the manifold.
+
+    Each component has a mean time, position and unit quaternion and a 7×7 covariance on the
+    tangent vector ``[t - mu_t, p - mu_p, Log_mu_q(q)]`` (base-frame rotation vectors in radians,
+    docs/METHOD.md 7). Quaternions are ``(qx, qy, qz, qw)``, scalar last as in ROS and scipy; the
+    sign of a quaternion row never matters. The settings are :class:`GaussianMixture`'s
+    (``init_params``: ``"kmeans"``, ``"k-means++"``, ``"random"``, ``"random_from_data"``, ``"time"``;
+    the Euclidean ``*_init`` arguments do not apply).
+
+    >>> import numpy as np, taskseq
+    >>> t = np.linspace(0, 1, 100)
+    >>> p = np.c_[0.2 * t, 0 * t, 0 * t + 0.3]
+    >>> q = np.c_[0 * t, 0 * t, np.sin(0.4 * t), np.cos(0.4 * t)]   # turning about z
+    >>> pm = taskseq.PoseMixture(3, init_params="time").fit(t, p, q)
+    >>> pos, quat, cov = pm.regress([0.5])
+    >>> bool(abs(quat[0, 2] - np.sin(0.2)) < 1e-3), cov.shape
+    (True, (1, 6, 6))
+    """
+
+    _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
+
+    def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
+                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
+        self.n_components = n_components
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.random_state = random_state
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor arguments."""
+        return {n: getattr(self, n) for n in self._settings}
+
+    def set_params(self, **params) -> "PoseMixture":
+        """Sets constructor arguments; unknown names raise ValueError."""
+        for k, v in params.items():
+            if k not in self._settings:
+                raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(self._settings)}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        return f"PoseMixture(n_components={self.n_components}, init_params={self.init_params!r})"
+
+    @staticmethod
+    def _data(t, positions, quaternions):
+        t = _array(t, "t", 1, shape_text="(n,)")
+        n = t.shape[0]
+        return (t, _array(positions, "positions", 2, (n, 3), f"({n}, 3)"),
+                _array(quaternions, "quaternions", 2, (n, 4), f"({n}, 4) as (qx, qy, qz, qw)"))
+
+    def fit(self, t, positions, quaternions) -> "PoseMixture":
+        """Fits the mixture to samples: times (n,), positions (n, 3), quaternions (n, 4); returns self."""
+        GaussianMixture._check_settings(self)
+        t, p, q = self._data(t, positions, quaternions)
+        out = _taskseq.pose_gmm_fit(t, p, q, int(self.n_components), float(self.tol), float(self.reg_covar),
+                                    int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
+        self._set(out)
+        return self
+
+    # GaussianMixture._check_settings reads covariance_type.
+    covariance_type = "full"
+
+    def _set(self, out) -> None:
+        for name in ("weights", "means_t", "means_p", "means_q", "covariances"):
+            setattr(self, name + "_", out[name])
+        self.converged_ = bool(out.get("converged", False))
+        self.n_iter_ = int(out.get("n_iter", 0))
+        self.lower_bound_ = float(out.get("lower_bound", -np.inf))
+        self.karcher_iter_max_ = int(out.get("karcher_iter_max", 0))
+
+    @classmethod
+    def from_params(cls, weights, means_t, means_p, means_q, covariances) -> "PoseMixture":
+        """A mixture from its parameters: weights (H,), means_t (H,), means_p (H, 3), means_q (H, 4), covariances (H, 7, 7)."""
+        weights = _array(weights, "weights", 1, shape_text="(H,)")
+        h = weights.shape[0]
+        params = (weights, _array(means_t, "means_t", 1, (h,)), _array(means_p, "means_p", 2, (h, 3)),
+                  _array(means_q, "means_q", 2, (h, 4)), _array(covariances, "covariances", 3, (h, 7, 7)))
+        # Validates through the core (unit quaternions, positive definite covariances).
+        _taskseq.pose_gmr_predict(*params, params[1][:1])
+        pm = cls(n_components=h)
+        pm._set(dict(zip(("weights", "means_t", "means_p", "means_q", "covariances"), params)))
+        return pm
+
+    def _params(self):
+        if not hasattr(self, "means_q_"):
+            raise ValueError("this PoseMixture is not fitted yet; call fit(t, positions, quaternions) or use from_params")
+        return self.weights_, self.means_t_, self.means_p_, self.means_q_, self.covariances_
+
+    def score_samples(self, t, positions, quaternions) -> np.ndarray:
+        """Log-density of each sample (in the tangent coordinates of each component), shape (n,)."""
+        return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[0]
+
+    def score(self, t, positions, quaternions) -> float:
+        """Mean log-likelihood of the samples."""
+        return float(np.mean(self.score_samples(t, positions, quaternions)))
+
+    def predict_proba(self, t, positions, quaternions) -> np.ndarray:
+        """Posterior probability of each component, shape (n, n_components)."""
+        return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[1]
+
+    def regress(self, t):
+        """Manifold GMR on time (docs/METHOD.md 7.3) at query times t (T,).
+
+        Returns ``(positions (T, 3), quaternions (T, 4), covariances (T, 6, 6))``: the weighted
+        Karcher mean pose of the conditioned components and the covariance in the tangent space at
+        that mean, ordered ``[position; rotation vector]`` (m², rad²).
+        """
+        t = _array(np.atleast_1d(np.asarray(t, dtype=np.float64)), "t", 1, shape_text="(T,)")
+        return _taskseq.pose_gmr_predict(*self._params(), t)
+
+
+def pose_product(positions, quaternions, covariances, weights):
+    """Activation-weighted product of K pose Gaussians at T steps on R³ × S³ (docs/METHOD.md 7.4).
+
+    positions (K, T, 3), quaternions (K, T, 4), covariances (K, T, 6, 6), weights (K, T) ->
+    ``(positions (T, 3), quaternions (T, 4), covariances (T, 6, 6), iterations (T,))``, solved by
+    Gauss-Newton in the tangent space of the current estimate to 1e-12; a step with one non-zero
+    weight returns that task's Gaussian.
+    """
+    positions = _array(positions, "positions", 3, shape_text="(K, T, 3)")
+    k, t, _ = positions.shape
+    out = _taskseq.pose_product(positions, _array(quaternions, "quaternions", 3, (k, t, 4)),
+                                _array(covariances, "covariances", 4, (k, t, 6, 6)), _array(weights, "weights", 2, (k, t)))
+    return out[0], out[1], out[2], np.asarray(out[3])
 
 
 def gaussian_product(means, covariances, weights):

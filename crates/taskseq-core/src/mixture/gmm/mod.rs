@@ -126,7 +126,7 @@ pub struct Gmm {
 const GEMM_MIN_DIM: usize = 5;
 
 /// A data matrix, column-major (for the BLAS-like kernels) and row-major (for per-sample loops).
-struct Data {
+pub(crate) struct Data {
     cols: DMatrix<f64>,
     x: Vec<f64>,
     n: usize,
@@ -154,7 +154,7 @@ impl Scratch {
 }
 
 impl Data {
-    fn new(x: &DMatrix<f64>) -> Self {
+    pub(crate) fn new(x: &DMatrix<f64>) -> Self {
         let (n, d) = x.shape();
         let mut v = Vec::with_capacity(n * d);
         for i in 0..n {
@@ -264,28 +264,8 @@ impl Gmm {
     }
 
     fn fit_impl(x: &DMatrix<f64>, config: &GmmConfig, allow_fused: bool) -> Result<Self> {
+        check_settings(config)?;
         let h = config.n_components;
-        if h == 0 {
-            return Err(Error::invalid("n_components", "must be at least 1"));
-        }
-        if !(config.reg_covar >= 0.0) || !config.reg_covar.is_finite() {
-            return Err(Error::invalid(
-                "reg_covar",
-                format!("must be finite and >= 0, got {}", config.reg_covar),
-            ));
-        }
-        if !(config.tol >= 0.0) {
-            return Err(Error::invalid(
-                "tol",
-                format!("must be >= 0, got {}", config.tol),
-            ));
-        }
-        if config.max_iter == 0 {
-            return Err(Error::invalid("max_iter", "must be at least 1"));
-        }
-        if config.n_init == 0 {
-            return Err(Error::invalid("n_init", "must be at least 1"));
-        }
         validate_data(x, h)?;
         let data = Data::new(x);
         validate_inits(config, data.d)?;
@@ -810,6 +790,33 @@ fn estimate_parameters(
 
 /// Checks a mixture's parameters (shapes, finite values, weights non-negative summing to 1 within
 /// 1e-6) before they are used; positive definiteness is left to the factorizations.
+/// Checks the EM settings every model shares (components, regularization, tolerance, iterations).
+pub(crate) fn check_settings(config: &GmmConfig) -> Result<()> {
+    let h = config.n_components;
+    if h == 0 {
+        return Err(Error::invalid("n_components", "must be at least 1"));
+    }
+    if !(config.reg_covar >= 0.0) || !config.reg_covar.is_finite() {
+        return Err(Error::invalid(
+            "reg_covar",
+            format!("must be finite and >= 0, got {}", config.reg_covar),
+        ));
+    }
+    if !(config.tol >= 0.0) {
+        return Err(Error::invalid(
+            "tol",
+            format!("must be >= 0, got {}", config.tol),
+        ));
+    }
+    if config.max_iter == 0 {
+        return Err(Error::invalid("max_iter", "must be at least 1"));
+    }
+    if config.n_init == 0 {
+        return Err(Error::invalid("n_init", "must be at least 1"));
+    }
+    Ok(())
+}
+
 pub(crate) fn validate_params(
     weights: &[f64],
     means: &DMatrix<f64>,
@@ -893,7 +900,7 @@ fn validate_inits(config: &GmmConfig, d: usize) -> Result<()> {
 }
 
 /// Initial responsibilities (n x H, row-major) for the configured method.
-fn initial_resp(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Vec<f64>> {
+pub(crate) fn initial_resp(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Vec<f64>> {
     let (n, d, h) = (data.n, data.d, config.n_components);
     let mut resp = vec![0.0; n * h];
     match config.init {
