@@ -1,6 +1,8 @@
 """The pose model (R x R^3 x S^3, docs/METHOD.md 7) against an independent numpy/scipy implementation
 (pose_reference.py), against the position-only GaussianMixture, and its sign invariance."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation as R
@@ -153,3 +155,57 @@ def test_from_params_round_trips_a_fitted_model():
     np.testing.assert_array_equal(a.score_samples(t, p, q), b.score_samples(t, p, q))
     proba = b.predict_proba(t, p, q)
     np.testing.assert_allclose(proba.sum(axis=1), 1.0, atol=1e-12)
+
+
+# ---- Demonstrations with orientation in a schedule ----
+
+def add_quaternions(folder, task, flip=False):
+    """Adds qx, qy, qz, qw columns (a slow turn about z, sign-flipped on every third row if `flip`)."""
+    for f in sorted((folder / "demos" / task).glob("*.csv")):
+        lines = f.read_text().splitlines()
+        out = [lines[0] + ",qx,qy,qz,qw"]
+        for i, line in enumerate(lines[1:]):
+            t = float(line.split(",")[0])
+            q = np.array([0.0, 0.0, np.sin(0.1 * t), np.cos(0.1 * t)]) * (-1 if flip and i % 3 == 1 else 1)
+            out.append(line + "," + ",".join(repr(float(v)) for v in q))
+        f.write_text("\n".join(out) + "\n")
+
+
+def test_position_space_plans_quaternion_demonstrations_exactly_like_position_ones(tmp_path):
+    from conftest import write_two_task_problem
+    a = tmp_path / "a"
+    b = tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    plans = []
+    for folder, quats in ((a, False), (b, True)):
+        schedule = write_two_task_problem(folder, '{"method": "pi2", "updates": 2, "rollouts": 3, "repetitions": 1}')
+        if quats:
+            add_quaternions(folder, "reach", flip=True)
+            add_quaternions(folder, "wipe")
+            cfg = json.loads(schedule.read_text())
+            with pytest.raises(taskseq.TaskseqError, match=r"tasks\[0\]\.space.*'reach' is a pose task.*\"space\": \"position\""):
+                taskseq.plan(schedule)
+            for t in cfg["tasks"]:
+                t["space"] = "position"
+            schedule.write_text(json.dumps(cfg))
+        plans.append(taskseq.plan(schedule, seed=3))
+    np.testing.assert_array_equal(plans[0].q, plans[1].q)
+    np.testing.assert_array_equal(plans[0].x_ref, plans[1].x_ref)
+
+
+def test_bad_quaternion_demonstrations_name_the_file_line_and_value(tmp_path):
+    from conftest import write_two_task_problem
+    schedule = write_two_task_problem(tmp_path, '{"method": "pi2", "updates": 1, "rollouts": 2, "repetitions": 1}')
+    add_quaternions(tmp_path, "wipe")
+    # One file without quaternions among files with them.
+    demo0 = tmp_path / "demos" / "wipe" / "demo_0.csv"
+    text = demo0.read_text()
+    lines = text.splitlines()
+    demo0.write_text("\n".join(",".join(l.split(",")[:-4]) for l in lines) + "\n")
+    with pytest.raises(taskseq.TaskseqError, match=r"tasks\[1\]\.space: task 'wipe': .*demo_1.csv has quaternion columns .* but .*demo_0.csv has none"):
+        taskseq.plan(schedule)
+    # A quaternion that is not unit.
+    demo0.write_text(text.replace(lines[5], ",".join(lines[5].split(",")[:-1] + ["1.5"])))
+    with pytest.raises(taskseq.TaskseqError, match=r"demo_0.csv:6:.*has norm 1.5.*\|norm - 1\| <= 0.001"):
+        taskseq.plan(schedule)

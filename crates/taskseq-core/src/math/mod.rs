@@ -1,5 +1,6 @@
 //! Numerical building blocks: Gaussians with cached Cholesky factors and their KL divergence
-//! ([`gaussian`]), log-sum-exp, and closed-form small symmetric solves.
+//! ([`gaussian`]), unit quaternions with the tangent conventions of docs/METHOD.md 7 ([`so3`]),
+//! log-sum-exp, and closed-form small symmetric solves.
 //!
 //! ```
 //! use nalgebra::{DMatrix, DVector};

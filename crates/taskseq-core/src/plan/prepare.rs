@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 use crate::math::inverse_sym3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
+use crate::plan::schedule::Space;
 use crate::plan::schedule::{PlanConfig, TaskConfig};
 use crate::plan::{Prepared, TaskReference};
 use crate::robot::{Chain, ChainOptions};
@@ -46,6 +47,56 @@ fn load_task(
         demos.push(demo);
     }
     Ok((files, demos))
+}
+
+/// Each task's `space` (explicit, or `pose` when every demonstration has quaternions): a task whose
+/// demonstrations mix files with and without quaternions, or that asks for `pose` without them, is
+/// an error naming the files; pose tasks are refused until the planner supports them.
+fn check_spaces(
+    cfg: &PlanConfig,
+    loaded: &[(Vec<std::path::PathBuf>, Vec<Demonstration>)],
+) -> Result<()> {
+    for (k, (task, (_, demos))) in cfg.tasks.iter().zip(loaded).enumerate() {
+        let with: Vec<&Demonstration> = demos.iter().filter(|d| !d.quat.is_empty()).collect();
+        let without: Vec<&Demonstration> = demos.iter().filter(|d| d.quat.is_empty()).collect();
+        let field = format!("tasks[{k}].space");
+        let space = match task.space {
+            Some(s) => s,
+            None if !with.is_empty() && !without.is_empty() => {
+                return Err(Error::config(
+                    &field,
+                    format!(
+                        "task '{}': {} has quaternion columns qx, qy, qz, qw but {} has none; give every demonstration of a task the same columns, or set \"space\": \"position\" to use the positions only",
+                        task.name,
+                        with[0].path.display(),
+                        without[0].path.display()
+                    ),
+                ));
+            }
+            None if without.is_empty() => Space::Pose,
+            None => Space::Position,
+        };
+        if space == Space::Pose {
+            if let Some(d) = without.first() {
+                return Err(Error::config(
+                    &field,
+                    format!(
+                        "task '{}' is \"pose\" but {} has no quaternion columns qx, qy, qz, qw",
+                        task.name,
+                        d.path.display()
+                    ),
+                ));
+            }
+            return Err(Error::config(
+                &field,
+                format!(
+                    "task '{}' is a pose task (its demonstrations have quaternion columns): planning with the hand orientation is not supported by this version yet (the pose model is: PoseMixture in Python, mixture::pose in Rust); set \"space\": \"position\" to plan the position part",
+                    task.name
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Fills a joint-only demonstration's positions from FK, or checks the given ones against FK:
@@ -207,6 +258,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         .enumerate()
         .map(|(k, t)| load_task(cfg, k, t, &chain, &mut warnings))
         .collect::<Result<Vec<_>>>()?;
+    check_spaces(cfg, &loaded)?;
     let t_load = start.elapsed().as_secs_f64();
 
     // 2. Models and references.

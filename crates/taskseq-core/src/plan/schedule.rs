@@ -116,9 +116,26 @@ pub struct TaskConfig {
     /// Start offset s_k in seconds (default 0): the task's local clock is `clamp(t - s_k, 0, T_k)`.
     #[serde(default)]
     pub start: f64,
+    /// What the task imitates of the hand: `"position"` (R³) or `"pose"` (position and orientation,
+    /// R³ × S³). Default: `"pose"` when every demonstration has quaternion columns
+    /// `qx, qy, qz, qw`, else `"position"`. `"position"` plans demonstrations with quaternions
+    /// from their positions only. Planning pose tasks is not available yet (the pose model is:
+    /// `mixture::pose`, Python `PoseMixture`); a pose task is refused with that message.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub space: Option<Space>,
     /// EM settings of the task's Cartesian and joint GMMs.
     #[serde(default)]
     pub gmm: GmmSettings,
+}
+
+/// `tasks[].space`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Space {
+    /// Hand position only.
+    Position,
+    /// Hand position and orientation.
+    Pose,
 }
 
 /// `tasks[].gmm`: EM settings (defaults: 5 components, `time` init, scikit-learn's EM defaults).

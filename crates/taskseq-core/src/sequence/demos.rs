@@ -1,5 +1,6 @@
 //! Demonstration files (docs/METHOD.md 1): one CSV per demonstration with header `t,x,y,z,<joint>...`
-//! (or `t,<joint>...`: joint-only demonstrations, whose hand positions the planner computes by FK).
+//! (or `t,<joint>...`: joint-only demonstrations, whose hand positions the planner computes by FK),
+//! optionally with the hand orientation as a unit quaternion `qx,qy,qz,qw` (docs/METHOD.md 7.1).
 //!
 //! Columns may come in any order; the joint columns must be exactly the robot's active joints.
 //! Every problem is an [`Error::Parse`] naming the file, the 1-based line and column, and the
@@ -8,6 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::math::so3;
 
 /// One demonstration: times (strictly increasing), positions x (N x 3) and joints q (N x d, in the
 /// order of the `joint_names` it was loaded with), stored row-major.
@@ -20,6 +22,9 @@ pub struct Demonstration {
     /// End-effector positions, N rows of 3; empty when the file has no `x, y, z` columns (the
     /// planner then fills them from FK).
     pub x: Vec<[f64; 3]>,
+    /// Hand orientations `(qx, qy, qz, qw)`, N rows, normalized; empty when the file has no
+    /// quaternion columns. Signs are as in the file (q and -q are the same orientation).
+    pub quat: Vec<[f64; 4]>,
     /// Joint positions, N rows of d (flattened row-major).
     pub q: Vec<f64>,
     /// Number of joints d.
@@ -140,29 +145,29 @@ pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     Ok(table)
 }
 
-/// The column of t, x, y, z and of each joint (in `joint_names` order) in a parsed table
-/// (`usize::MAX` for x, y, z when all three are absent); an unknown, repeated or missing column is
-/// an error naming the file, line and column.
+/// Slots of [`column_slots`]: t, x, y, z, qx, qy, qz, qw, then the joints.
+const FIXED: [&str; 8] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw"];
+
+/// The column of t, x, y, z, qx, qy, qz, qw and of each joint (in `joint_names` order) in a parsed
+/// table (`usize::MAX` for the optional groups x, y, z and qx, qy, qz, qw when absent); an unknown,
+/// repeated or missing column is an error naming the file, line and column.
 fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Vec<usize>> {
     let d = joint_names.len();
-    // Column index of t, x, y, z and of each joint.
-    let mut slots: Vec<Option<usize>> = vec![None; 4 + d];
+    let nf = FIXED.len();
+    let mut slots: Vec<Option<usize>> = vec![None; nf + d];
     let mut col_pos = 1;
     for (c, name) in table.names.iter().enumerate() {
-        let slot = match name.as_str() {
-            "t" => Some(0),
-            "x" => Some(1),
-            "y" => Some(2),
-            "z" => Some(3),
-            other => joint_names.iter().position(|j| j == other).map(|i| 4 + i),
-        };
+        let slot = FIXED
+            .iter()
+            .position(|f| f == name)
+            .or_else(|| joint_names.iter().position(|j| j == name).map(|i| nf + i));
         let Some(slot) = slot else {
             return Err(parse_err(
                 path,
                 table.header_line,
                 col_pos,
                 format!(
-                    "unknown column '{name}'; expected t, x, y, z and the robot's active joints: {}",
+                    "unknown column '{name}'; expected t, x, y, z, optionally qx, qy, qz, qw, and the robot's active joints: {}",
                     joint_names.join(", ")
                 ),
             ));
@@ -178,18 +183,22 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
         slots[slot] = Some(c);
         col_pos += name.len() + 1;
     }
-    // x, y, z are all present or all absent (joint-only demonstrations get them from FK).
+    // x, y, z are all present or all absent (joint-only demonstrations get them from FK); so are
+    // qx, qy, qz, qw (position-only demonstrations have none).
     let xyz_absent = slots[1..4].iter().all(Option::is_none);
+    let quat_absent = slots[4..8].iter().all(Option::is_none);
     let missing: Vec<String> = slots
         .iter()
         .enumerate()
-        .filter(|(i, s)| s.is_none() && !(xyz_absent && (1..4).contains(i)))
-        .map(|(i, _)| match i {
-            0 => "t".to_owned(),
-            1 => "x".to_owned(),
-            2 => "y".to_owned(),
-            3 => "z".to_owned(),
-            _ => joint_names[i - 4].clone(),
+        .filter(|(i, s)| {
+            s.is_none()
+                && !(xyz_absent && (1..4).contains(i))
+                && !(quat_absent && (4..8).contains(i))
+        })
+        .map(|(i, _)| {
+            FIXED
+                .get(i)
+                .map_or_else(|| joint_names[i - nf].clone(), |f| f.to_string())
         })
         .collect();
     if !missing.is_empty() {
@@ -198,6 +207,14 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
             table.header_line,
             1,
             format!("missing column(s): {}", missing.join(", ")),
+        ));
+    }
+    if !quat_absent && xyz_absent {
+        return Err(parse_err(
+            path,
+            table.header_line,
+            1,
+            "quaternion columns qx, qy, qz, qw need the position columns x, y, z too".into(),
         ));
     }
     Ok(slots.into_iter().map(|s| s.unwrap_or(usize::MAX)).collect())
@@ -216,6 +233,7 @@ pub fn parse_demonstration(
         path: path.to_owned(),
         t: Vec::new(),
         x: Vec::new(),
+        quat: Vec::new(),
         q: Vec::new(),
         dof: d,
     };
@@ -237,7 +255,23 @@ pub fn parse_demonstration(
         if slots[1] != usize::MAX {
             demo.x.push([row[slots[1]], row[slots[2]], row[slots[3]]]);
         }
-        demo.q.extend(slots[4..].iter().map(|&c| row[c]));
+        if slots[4] != usize::MAX {
+            let raw = [row[slots[4]], row[slots[5]], row[slots[6]], row[slots[7]]];
+            let unit = so3::from_xyzw(raw).map_err(|_| {
+                let norm = raw.iter().map(|v| v * v).sum::<f64>().sqrt();
+                parse_err(
+                    path,
+                    line,
+                    1,
+                    format!(
+                        "quaternion (qx, qy, qz, qw) = ({}, {}, {}, {}) has norm {norm}; a unit quaternion needs |norm - 1| <= {}",
+                        raw[0], raw[1], raw[2], raw[3], so3::NORM_TOLERANCE
+                    ),
+                )
+            })?;
+            demo.quat.push(so3::to_xyzw(&unit));
+        }
+        demo.q.extend(slots[FIXED.len()..].iter().map(|&c| row[c]));
     }
     Ok(demo)
 }
@@ -323,6 +357,35 @@ mod tests {
         assert_eq!(d.t, vec![0.0, 0.1]);
         assert_eq!(d.x[1], [4.0, 5.0, 6.0]);
         assert_eq!(d.q_row(0), &[0.1, 0.2]);
+    }
+
+    #[test]
+    fn quaternion_columns_are_read_normalized_and_checked() {
+        let p = Path::new("d.csv");
+        let d = parse_demonstration(
+            "qw,t,x,y,z,j1,j2,qx,qy,qz\n1.0004,0,1,2,3,4,5,0,0,0\n-0.6,0.1,1,2,3,4,5,0,0,0.8\n",
+            p,
+            &names(),
+        )
+        .unwrap();
+        assert_eq!(d.quat[1], [0.0, 0.0, 0.8, -0.6]);
+        assert!((d.quat[0][3] - 1.0).abs() < 1e-15);
+        let e = parse_demonstration(
+            "t,x,y,z,qx,qy,qz,qw,j1,j2\n0,1,2,3,0,0,0,1,4,5\n0.1,1,2,3,0,0,0.1,1.2,4,5\n",
+            p,
+            &names(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("d.csv:3:") && e.contains("norm 1.204"), "{e}");
+        let e = parse_demonstration("t,x,y,z,qx,qy,qw,j1,j2\n0,1,2,3,0,0,1,4,5\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing column(s): qz"), "{e}");
+        let e = parse_demonstration("t,qx,qy,qz,qw,j1,j2\n0,0,0,0,1,4,5\n", p, &names())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("need the position columns"), "{e}");
     }
 
     #[test]

@@ -581,6 +581,7 @@ pub fn demonstration_from_joints(
         path: source.to_owned(),
         t,
         x,
+        quat: Vec::new(),
         q,
         dof: d,
     }
