@@ -160,13 +160,18 @@ def test_from_params_round_trips_a_fitted_model():
 # ---- Demonstrations with orientation in a schedule ----
 
 def add_quaternions(folder, task, flip=False):
-    """Adds qx, qy, qz, qw columns (a slow turn about z, sign-flipped on every third row if `flip`)."""
+    """Adds qx, qy, qz, qw columns: the FK orientation of the test arm's tip (scipy's conversion of
+    taskseq's rotation matrices), sign-flipped on every third row if `flip`."""
+    from conftest import ROOT
+    robot = taskseq.Robot.from_urdf(ROOT / "tests" / "fixtures" / "arm5.urdf", "base", "tool")
     for f in sorted((folder / "demos" / task).glob("*.csv")):
         lines = f.read_text().splitlines()
+        data = np.loadtxt(f, delimiter=",", skiprows=1)
+        _, rot, _ = robot.fk_jacobian_batch(data[:, 4:])
+        quats = R.from_matrix(rot).as_quat()
         out = [lines[0] + ",qx,qy,qz,qw"]
         for i, line in enumerate(lines[1:]):
-            t = float(line.split(",")[0])
-            q = np.array([0.0, 0.0, np.sin(0.1 * t), np.cos(0.1 * t)]) * (-1 if flip and i % 3 == 1 else 1)
+            q = quats[i] * (-1 if flip and i % 3 == 1 else 1)
             out.append(line + "," + ",".join(repr(float(v)) for v in q))
         f.write_text("\n".join(out) + "\n")
 
@@ -207,5 +212,5 @@ def test_bad_quaternion_demonstrations_name_the_file_line_and_value(tmp_path):
         taskseq.plan(schedule)
     # A quaternion that is not unit.
     demo0.write_text(text.replace(lines[5], ",".join(lines[5].split(",")[:-1] + ["1.5"])))
-    with pytest.raises(taskseq.TaskseqError, match=r"demo_0.csv:6:.*has norm 1.5.*\|norm - 1\| <= 0.001"):
+    with pytest.raises(taskseq.TaskseqError, match=r"demo_0.csv:6:.*, 1.5\) has norm 1.7.*\|norm - 1\| <= 0.001"):
         taskseq.plan(schedule)

@@ -251,3 +251,51 @@ def test_dtw_aligns_time_warped_demonstrations_to_the_first(tmp_path):
     # The Python function is the CLI's.
     aligned = taskseq.align_dtw(ref, raw)
     np.testing.assert_allclose(aligned, demos[1][:, 4:], atol=1e-12)
+
+
+def test_pose_import_writes_the_fk_orientation_and_plans_check_it(tmp_path):
+    """`demos import --space pose` writes qx, qy, qz, qw of the tip frame: Pinocchio's rotation,
+    converted by scipy; a schedule refuses quaternions more than 1 degree from FK."""
+    import pinocchio as pin
+    from scipy.spatial.transform import Rotation as R
+
+    f, t, names, Q = shipped("cleaning")[0]
+    t_ns = UNIX + np.round(t * 1e9).astype(np.int64)
+    write_bag(tmp_path / "bag", t_ns, names, Q)
+    rate = round(1.0 / (t[1] - t[0]))
+    run = subprocess.run([str(taskseq_bin()), "demos", "import", str(tmp_path / "bag"), "--urdf", str(ICUB_URDF),
+                          "--base", "root_link", "--tip", "r_hand", "--rate", str(rate), "--space", "pose",
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "out" / "demo_0.csv"
+    header = out.read_text().splitlines()[0].split(",")
+    robot = taskseq.Robot.from_urdf(ICUB_URDF, "root_link", "r_hand")
+    assert header == ["t", "x", "y", "z", "qx", "qy", "qz", "qw"] + robot.joint_names
+    demo = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert (demo[:, 7] >= 0).all()
+    model = pin.buildModelFromUrdf(str(ICUB_URDF))
+    data = model.createData()
+    frame, base = model.getFrameId("r_hand"), model.getFrameId("root_link")
+    for row in demo[:: max(1, len(demo) // 25)]:
+        q = pin.neutral(model)
+        for j, v in zip(robot.joint_names, row[8:]):
+            q[model.joints[model.getJointId(j)].idx_q] = v
+        pin.framesForwardKinematics(model, data, q)
+        rot = (data.oMf[base].inverse() * data.oMf[frame]).rotation
+        ref = R.from_matrix(rot).as_quat()
+        ref = ref if ref[3] >= 0 else -ref
+        np.testing.assert_allclose(row[4:8], ref, rtol=0, atol=1e-12)
+    # A schedule checks the quaternions against FK: 2 degrees off on one row is refused.
+    lines = out.read_text().splitlines()
+    cells = lines[10].split(",")
+    turned = (R.from_rotvec([0, 0, np.radians(2.0)]) * R.from_quat([float(c) for c in cells[4:8]])).as_quat()
+    cells[4:8] = [repr(float(v)) for v in turned]
+    lines[10] = ",".join(cells)
+    out.write_text("\n".join(lines) + "\n")
+    cfg = json.loads((ICUB / "pick_and_clean.json").read_text())
+    cfg["robot"]["urdf"] = str(ICUB / cfg["robot"]["urdf"])
+    cfg["tasks"] = [cfg["tasks"][0] | {"demos": [str(out)], "space": "position"}]
+    cfg["activation"] = {"keyframes": {cfg["tasks"][0]["name"]: [[0, 1]]}}
+    (tmp_path / "s.json").write_text(json.dumps(cfg))
+    with pytest.raises(taskseq.TaskseqError, match=r"demo_0.csv: data row 10 .*qx, qy, qz, qw are 2.000 degrees from the forward kinematics"):
+        taskseq.plan(tmp_path / "s.json")

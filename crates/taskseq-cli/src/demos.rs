@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use taskseq_core::math::so3;
 use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::Demonstration;
@@ -47,6 +48,8 @@ pub struct ImportOptions {
     pub align_dtw: bool,
     /// Drop the rests at the start and end of each demonstration (one rest sample kept).
     pub trim_rests: bool,
+    /// Also write the hand orientation (`qx, qy, qz, qw` from FK).
+    pub pose: bool,
 }
 
 fn usage(message: String) -> Failure {
@@ -150,7 +153,7 @@ pub fn cmd_import(
     let mut written = Vec::new();
     for (i, demo) in demos.iter().enumerate() {
         let tmp = out.join(format!(".demo_{i}.csv.tmp-{}", std::process::id()));
-        if let Err(e) = std::fs::write(&tmp, csv(demo, chain.joint_names())) {
+        if let Err(e) = std::fs::write(&tmp, csv(demo, &chain, o.pose)) {
             let _ = std::fs::remove_file(&tmp);
             for p in &written {
                 let _ = std::fs::remove_file(p);
@@ -171,14 +174,26 @@ pub fn cmd_import(
     Ok(())
 }
 
-/// The demonstration CSV: `t,x,y,z,<joints>`, shortest round-trip floats.
-fn csv(demo: &Demonstration, names: &[String]) -> String {
-    let mut s = String::from("t,x,y,z,");
-    s.push_str(&names.join(","));
+/// The demonstration CSV: `t,x,y,z,<joints>` (with `pose`, `t,x,y,z,qx,qy,qz,qw,<joints>`, the
+/// orientation from FK, `qw >= 0`), shortest round-trip floats.
+fn csv(demo: &Demonstration, chain: &Chain, pose: bool) -> String {
+    let mut s = String::from(if pose {
+        "t,x,y,z,qx,qy,qz,qw,"
+    } else {
+        "t,x,y,z,"
+    });
+    s.push_str(&chain.joint_names().join(","));
     s.push('\n');
+    let mut ws = chain.workspace();
     for n in 0..demo.len() {
         s.push_str(&demo.t[n].to_string());
-        for v in demo.x[n].iter().chain(demo.q_row(n)) {
+        let quat = if pose {
+            chain.fk_unchecked(demo.q_row(n), &mut ws);
+            so3::to_xyzw(&so3::from_rotation_matrix(&ws.rotation)).to_vec()
+        } else {
+            Vec::new()
+        };
+        for v in demo.x[n].iter().chain(&quat).chain(demo.q_row(n)) {
             s.push(',');
             s.push_str(&v.to_string());
         }

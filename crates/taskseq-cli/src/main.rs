@@ -244,8 +244,8 @@ taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urd
         /// Drop the rests at the start and end of each demonstration (one rest sample kept).
         #[arg(long)]
         trim_rests: bool,
-        /// The demonstrations' space: position (t, x, y, z, joints). pose (with the hand's
-        /// quaternion) comes with pose tasks and is refused for now.
+        /// The demonstrations' space: position writes t, x, y, z and the joints; pose also the hand
+        /// orientation qx, qy, qz, qw (the tip frame in the base frame from FK, qw >= 0).
         #[arg(long, value_enum, default_value = "position")]
         space: SpaceArg,
         /// Rest: every joint slower than this (rad/s or m/s).
@@ -450,13 +450,8 @@ fn main() -> ExitCode {
                 },
                 align_dtw: align == Some(AlignArg::Dtw),
                 trim_rests,
+                pose: space == SpaceArg::Pose,
             };
-            if space == SpaceArg::Pose {
-                return Err(Failure {
-                    code: 2,
-                    message: "--space pose: pose demonstrations (with the hand's quaternion) are not supported yet; taskseq learns position tasks".into(),
-                });
-            }
             demos::cmd_import(&inputs, &out, &chain, &options)
         })(),
         Command::Fit {

@@ -74,6 +74,13 @@ pub fn from_xyzw(q: [f64; 4]) -> Result<UnitQuaternion<f64>> {
     Ok(UnitQuaternion::new_normalize(raw))
 }
 
+/// The unit quaternion of a rotation matrix (nalgebra's exact conversion), canonical (`qw >= 0`).
+pub fn from_rotation_matrix(r: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    canonical(&UnitQuaternion::from_rotation_matrix(
+        &nalgebra::Rotation3::from_matrix_unchecked(*r),
+    ))
+}
+
 /// `(qx, qy, qz, qw)` of a unit quaternion.
 pub fn to_xyzw(q: &UnitQuaternion<f64>) -> [f64; 4] {
     let c = q.quaternion().coords; // (i, j, k, w)

@@ -42,7 +42,9 @@ use crate::robot::Chain;
 use crate::rollout::objective::Objective;
 
 pub use optimize::optimize;
-pub use prepare::{FK_MISMATCH_M, available_memory, load_robot, memory_estimate, prepare};
+pub use prepare::{
+    FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, load_robot, memory_estimate, prepare,
+};
 pub use result::{LimitViolations, PlanResult, StartReport, Summary, TaskReference, Timings};
 
 /// Run-time options that are not part of the schedule.

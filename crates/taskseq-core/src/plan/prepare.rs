@@ -8,6 +8,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::error::{Error, Result};
 use crate::math::inverse_sym3;
+use crate::math::so3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use crate::plan::schedule::Space;
@@ -101,7 +102,8 @@ fn check_spaces(
 
 /// Fills a joint-only demonstration's positions from FK, or checks the given ones against FK:
 /// more than [`FK_MISMATCH_M`] apart is an error naming the file and line (a warning when
-/// `allow` is set).
+/// `allow` is set). Given quaternions are checked the same way against the FK orientation, to
+/// [`FK_MISMATCH_RAD`].
 fn fk_positions(
     chain: &Chain,
     demo: &mut Demonstration,
@@ -110,9 +112,40 @@ fn fk_positions(
 ) -> Result<()> {
     let mut ws = chain.workspace();
     let mut fk = Vec::with_capacity(demo.len());
+    let mut worst_angle = (0, 0.0);
     for n in 0..demo.len() {
         chain.fk_unchecked(demo.q_row(n), &mut ws);
         fk.push([ws.position[0], ws.position[1], ws.position[2]]);
+        if let Some(q) = demo.quat.get(n) {
+            let r = so3::from_rotation_matrix(&ws.rotation);
+            let given = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+                q[3], q[0], q[1], q[2],
+            ));
+            let a = so3::angle_between(&r, &given);
+            if a > worst_angle.1 {
+                worst_angle = (n, a);
+            }
+        }
+    }
+    if worst_angle.1 > FK_MISMATCH_RAD {
+        let (n, a) = worst_angle;
+        let message = format!(
+            "data row {} (t = {}): qx, qy, qz, qw are {:.3} degrees from the forward kinematics of its joints (tolerance {} degrees); check that the quaternions are (qx, qy, qz, qw) of the tip frame {} in the base frame {}, or pass --allow-fk-mismatch (robot.allow_fk_mismatch)",
+            n + 1,
+            demo.t[n],
+            a.to_degrees(),
+            FK_MISMATCH_RAD.to_degrees(),
+            chain.tip(),
+            chain.base()
+        );
+        if !allow {
+            return Err(Error::Parse {
+                path: demo.path.clone(),
+                position: None,
+                message,
+            });
+        }
+        warnings.push(format!("{}: {message}", demo.path.display()));
     }
     if demo.x.is_empty() {
         demo.x = fk;
@@ -204,6 +237,10 @@ pub fn available_memory() -> Option<f64> {
 
 /// How far (m) a demonstration's given hand position may be from the FK of its joints.
 pub const FK_MISMATCH_M: f64 = 1e-3;
+
+/// Largest angle (radians, 1 degree) between a demonstration's quaternion and the FK orientation
+/// of its joints before the file is refused (or warned about with `robot.allow_fk_mismatch`).
+pub const FK_MISMATCH_RAD: f64 = std::f64::consts::PI / 180.0;
 
 fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm, Gmm, f64)> {
     let n: usize = demos.iter().map(Demonstration::len).sum();
