@@ -180,26 +180,76 @@ pub fn karcher_mean(
     karcher_mean_from(qs, weights, start, None)
 }
 
-/// [`karcher_mean`] given, when known, `sum_n w_n Log_start(q_n)` (the first iteration's sum, e.g.
-/// from an E-step that already took these logs).
+/// The first and second moments of tangent vectors that one Karcher step needs:
+/// `g = sum w v`, `S = sum w (v v' - |v|² I) / 12`, and the largest `|v|²`.
+#[derive(Debug, Clone, Copy)]
+pub struct KarcherSums {
+    g: Vector3<f64>,
+    s: Matrix3<f64>,
+    max_sq: f64,
+}
+
+impl KarcherSums {
+    /// Empty sums.
+    pub fn new() -> Self {
+        KarcherSums {
+            g: Vector3::zeros(),
+            s: Matrix3::zeros(),
+            max_sq: 0.0,
+        }
+    }
+
+    /// Adds tangent vector `v` with weight `w`.
+    #[inline]
+    pub fn add(&mut self, w: f64, v: &Vector3<f64>) {
+        let sq = v.norm_squared();
+        self.g += w * v;
+        self.s += (w / 12.0) * (v * v.transpose() - Matrix3::from_diagonal_element(sq));
+        self.max_sq = self.max_sq.max(sq);
+    }
+}
+
+impl Default for KarcherSums {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// [`karcher_mean`] given, when known, the sums of the logs at `start` (the first iteration's,
+/// e.g. from an E-step that already took these logs).
+///
+/// Each step solves the linearized Karcher condition `sum_n w_n Log_{Exp(d) mu}(q_n) = 0`:
+/// `Log(Exp(v) Exp(-d)) = v - J_r^-1(v) d + O(d²)` with `J_r^-1(v) ≈ I + [v]x / 2 + [v]x² / 12`
+/// gives `d = inv(W I + [g]x / 2 + S) g` (W = sum w). This is Newton's method on the fixed point of
+/// the classic iteration `d = g / W` (same mean, same 1e-12 stopping rule), and takes about half
+/// its steps. When some `|v| > 1 rad` the step falls back to `g / W`.
 pub fn karcher_mean_from(
     qs: &[UnitQuaternion<f64>],
     weights: &[f64],
     start: UnitQuaternion<f64>,
-    first_sum: Option<Vector3<f64>>,
+    first: Option<KarcherSums>,
 ) -> (UnitQuaternion<f64>, usize) {
     let total: f64 = weights.iter().sum();
     let mut mu = start;
-    let mut known = first_sum;
+    let mut known = first;
     for it in 1..=KARCHER_MAX_ITER {
-        let s = known.take().unwrap_or_else(|| {
+        let sums = known.take().unwrap_or_else(|| {
             let mu_inv = mu.inverse();
-            qs.iter()
-                .zip(weights)
-                .filter(|(_, w)| **w != 0.0)
-                .fold(Vector3::zeros(), |a, (q, &w)| a + w * log(&(q * mu_inv)))
+            let mut acc = KarcherSums::new();
+            for (q, &w) in qs.iter().zip(weights) {
+                if w != 0.0 {
+                    acc.add(w, &log(&(q * mu_inv)));
+                }
+            }
+            acc
         });
-        let step = s / total;
+        let plain = sums.g / total;
+        let step = if sums.max_sq <= 1.0 {
+            let h = Matrix3::from_diagonal_element(total) + 0.5 * skew(&sums.g) + sums.s;
+            h.lu().solve(&sums.g).unwrap_or(plain)
+        } else {
+            plain
+        };
         mu = exp_at(&mu, &step);
         if step.norm() < KARCHER_TOL {
             return (mu, it);
@@ -309,6 +359,28 @@ mod tests {
         let qs = [exp_at(&mu, &xi), exp_at(&mu, &-xi)];
         let (m, it) = karcher_mean(&qs, &[1.0, 1.0], chordal_mean(&qs, &[1.0, 1.0]));
         assert!(angle_between(&m, &mu) < 1e-14 && it <= KARCHER_MAX_ITER);
+    }
+
+    #[test]
+    fn the_newton_karcher_step_reaches_the_stationary_point_in_few_steps() {
+        let mu0 = exp(&Vector3::new(0.3, -1.1, 0.4));
+        let qs: Vec<_> = (0..40)
+            .map(|i| {
+                let a = i as f64;
+                exp_at(
+                    &mu0,
+                    &(Vector3::new((1.3 * a).sin(), (0.7 * a).cos(), (2.1 * a).sin()) * 0.5),
+                )
+            })
+            .collect();
+        let w: Vec<f64> = (0..40).map(|i| 1.0 + (i % 3) as f64).collect();
+        let (m, it) = karcher_mean(&qs, &w, qs[0]);
+        let g = qs
+            .iter()
+            .zip(&w)
+            .fold(Vector3::zeros(), |a, (q, w)| a + *w * log_at(&m, q));
+        assert!(g.norm() < 1e-12 * w.iter().sum::<f64>(), "{g}");
+        assert!(it <= 5, "{it} iterations");
     }
 
     #[test]

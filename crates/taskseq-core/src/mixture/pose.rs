@@ -517,9 +517,10 @@ impl PoseGmm {
         let (mean_q, karcher_iter) = if qs.is_empty() {
             (self.means_q[k], 0)
         } else if let Some(rot) = rot {
-            let first = idx.iter().zip(&w).fold(Vector3::zeros(), |a, (&i, w)| {
-                a + *w * Vector3::from(rot[i * h + k])
-            });
+            let mut first = so3::KarcherSums::new();
+            for (&i, &wi) in idx.iter().zip(&w) {
+                first.add(wi, &Vector3::from(rot[i * h + k]));
+            }
             so3::karcher_mean_from(&qs, &w, self.means_q[k], Some(first))
         } else {
             so3::karcher_mean_from(&qs, &w, so3::chordal_mean(&qs, &w), None)
