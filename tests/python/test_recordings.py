@@ -36,6 +36,23 @@ def write_bag(path, t_ns, names, Q, *, topic="/joint_states", extra_topic=False,
     demo_bags.write_bag(path, t_ns, names, Q, topic=topic, stamp=stamp, extra=chatter if extra_topic else None)
 
 
+def pinocchio_tip(joint_names):
+    """Pinocchio's r_hand pose in root_link for given values of `joint_names` (others at 0)."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(ICUB_URDF))
+    data = model.createData()
+    frame, base = model.getFrameId("r_hand"), model.getFrameId("root_link")
+
+    def tip(values):
+        q = pin.neutral(model)
+        for j, v in zip(joint_names, values):
+            q[model.joints[model.getJointId(j)].idx_q] = v
+        pin.framesForwardKinematics(model, data, q)
+        return data.oMf[base].inverse() * data.oMf[frame]
+    return tip
+
+
 def shipped(task):
     """The shipped iCub demonstrations of a task: (path, t, names, Q)."""
     out = []
@@ -48,8 +65,6 @@ def shipped(task):
 
 
 def test_a_bag_with_extra_joints_other_topics_and_unix_stamps_imports_exactly(tmp_path):
-    import pinocchio as pin
-
     f, t, names, Q = shipped("cleaning")[0]
     # Extra joints, in another order, and another topic in the bag.
     all_names = ["neck_pitch"] + names[::-1] + ["l_elbow"]
@@ -75,17 +90,9 @@ def test_a_bag_with_extra_joints_other_topics_and_unix_stamps_imports_exactly(tm
     np.testing.assert_allclose(demo[:, 4:], Q[:, cols], rtol=0, atol=1e-12)
     np.testing.assert_allclose(demo[:, 0], t - t[0], rtol=0, atol=1e-9)
     # Positions against Pinocchio's FK of the same chain (other joints at 0).
-    model = pin.buildModelFromUrdf(str(ICUB_URDF))
-    data = model.createData()
-    frame = model.getFrameId("r_hand")
-    base = model.getFrameId("root_link")
+    pin_tip = pinocchio_tip(robot.joint_names)
     for row in demo[:: max(1, len(demo) // 25)]:
-        q = pin.neutral(model)
-        for j, v in zip(robot.joint_names, row[4:]):
-            q[model.joints[model.getJointId(j)].idx_q] = v
-        pin.framesForwardKinematics(model, data, q)
-        p = (data.oMf[base].inverse() * data.oMf[frame]).translation
-        np.testing.assert_allclose(row[1:4], p, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(row[1:4], pin_tip(row[4:]).translation, rtol=0, atol=1e-10)
 
 
 def test_planning_from_bags_gives_the_plan_of_the_csvs(tmp_path):
@@ -256,7 +263,6 @@ def test_dtw_aligns_time_warped_demonstrations_to_the_first(tmp_path):
 def test_pose_import_writes_the_fk_orientation_and_plans_check_it(tmp_path):
     """`demos import --space pose` writes qx, qy, qz, qw of the tip frame: Pinocchio's rotation,
     converted by scipy; a schedule refuses quaternions more than 1 degree from FK."""
-    import pinocchio as pin
     from scipy.spatial.transform import Rotation as R
 
     f, t, names, Q = shipped("cleaning")[0]
@@ -273,16 +279,9 @@ def test_pose_import_writes_the_fk_orientation_and_plans_check_it(tmp_path):
     assert header == ["t", "x", "y", "z", "qx", "qy", "qz", "qw"] + robot.joint_names
     demo = np.loadtxt(out, delimiter=",", skiprows=1)
     assert (demo[:, 7] >= 0).all()
-    model = pin.buildModelFromUrdf(str(ICUB_URDF))
-    data = model.createData()
-    frame, base = model.getFrameId("r_hand"), model.getFrameId("root_link")
+    pin_tip = pinocchio_tip(robot.joint_names)
     for row in demo[:: max(1, len(demo) // 25)]:
-        q = pin.neutral(model)
-        for j, v in zip(robot.joint_names, row[8:]):
-            q[model.joints[model.getJointId(j)].idx_q] = v
-        pin.framesForwardKinematics(model, data, q)
-        rot = (data.oMf[base].inverse() * data.oMf[frame]).rotation
-        ref = R.from_matrix(rot).as_quat()
+        ref = R.from_matrix(pin_tip(row[8:]).rotation).as_quat()
         ref = ref if ref[3] >= 0 else -ref
         np.testing.assert_allclose(row[4:8], ref, rtol=0, atol=1e-12)
     # A schedule checks the quaternions against FK: 2 degrees off on one row is refused.

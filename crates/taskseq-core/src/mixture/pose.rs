@@ -174,6 +174,21 @@ fn cholesky7(c: &Matrix7, what: impl FnOnce() -> String) -> Result<(Matrix7, f64
     }
 }
 
+/// `[t - mean_t; p - mean_p; Log_mean_q(q)]`, given `mean_q`'s inverse.
+#[inline]
+fn tangent7(
+    t: f64,
+    p: &Vector3<f64>,
+    q: &UnitQuaternion<f64>,
+    mean_t: f64,
+    mean_p: &Vector3<f64>,
+    mean_q_inv: &UnitQuaternion<f64>,
+) -> [f64; 7] {
+    let dp = p - mean_p;
+    let r = so3::log(&(q * mean_q_inv));
+    [t - mean_t, dp[0], dp[1], dp[2], r[0], r[1], r[2]]
+}
+
 /// `|L^-1 u|²` over the first four coordinates (time and position), by forward substitution into
 /// `y`: a lower bound of the whole Mahalanobis distance that needs no logarithm.
 #[inline]
@@ -252,13 +267,7 @@ impl PoseGmm {
             means_t,
             means_p: means_p.into_iter().map(Vector3::from).collect(),
             means_q: q,
-            covariances: Vec::new(),
-            chol: Vec::new(),
-            half_log_det: Vec::new(),
-            converged: false,
-            n_iter: 0,
-            lower_bound: f64::NEG_INFINITY,
-            karcher_iter_max: 0,
+            ..PoseGmm::empty(h)
         };
         for (k, c) in covariances.iter().enumerate() {
             if c.iter().any(|v| !v.is_finite())
@@ -368,9 +377,14 @@ impl PoseGmm {
 
     /// The tangent vector `[t - mu_t; p - mu_p; Log_{mu_q}(q)]` of a sample at component `k`.
     pub fn tangent(&self, k: usize, t: f64, p: &Vector3<f64>, q: &UnitQuaternion<f64>) -> [f64; 7] {
-        let dp = p - self.means_p[k];
-        let r = so3::log_at(&self.means_q[k], q);
-        [t - self.means_t[k], dp[0], dp[1], dp[2], r[0], r[1], r[2]]
+        tangent7(
+            t,
+            p,
+            q,
+            self.means_t[k],
+            &self.means_p[k],
+            &self.means_q[k].inverse(),
+        )
     }
 
     /// `ln eta_k + ln N(u_k | 0, Sigma_k)` per sample (rows) and component into `out` (n × H), and
@@ -528,9 +542,9 @@ impl PoseGmm {
         let mut cov = Matrix7::zeros();
         let mu_inv = mean_q.inverse();
         for (&i, &wi) in idx.iter().zip(&w) {
-            let dp = data.p[i] - mean_p;
-            let r = so3::log(&(data.q[i] * mu_inv));
-            let u = Vector7::from([data.t[i] - mean_t, dp[0], dp[1], dp[2], r[0], r[1], r[2]]);
+            let u = Vector7::from(tangent7(
+                data.t[i], &data.p[i], &data.q[i], mean_t, &mean_p, &mu_inv,
+            ));
             cov += wi * u * u.transpose();
         }
         cov /= nk;

@@ -138,14 +138,7 @@ fn fk_positions(
             chain.tip(),
             chain.base()
         );
-        if !allow {
-            return Err(Error::Parse {
-                path: demo.path.clone(),
-                position: None,
-                message,
-            });
-        }
-        warnings.push(format!("{}: {message}", demo.path.display()));
+        fk_mismatch(demo, allow, warnings, message)?;
     }
     if demo.x.is_empty() {
         demo.x = fk;
@@ -170,15 +163,26 @@ fn fk_positions(
             chain.base(),
             chain.tip()
         );
-        if !allow {
-            return Err(Error::Parse {
-                path: demo.path.clone(),
-                position: None,
-                message,
-            });
-        }
-        warnings.push(format!("{}: {message}", demo.path.display()));
+        fk_mismatch(demo, allow, warnings, message)?;
     }
+    Ok(())
+}
+
+/// A demonstration that disagrees with FK: an error naming the file, or with `allow` a warning.
+fn fk_mismatch(
+    demo: &Demonstration,
+    allow: bool,
+    warnings: &mut Vec<String>,
+    message: String,
+) -> Result<()> {
+    if !allow {
+        return Err(Error::Parse {
+            path: demo.path.clone(),
+            position: None,
+            message,
+        });
+    }
+    warnings.push(format!("{}: {message}", demo.path.display()));
     Ok(())
 }
 

@@ -81,7 +81,25 @@ def _seed(random_state) -> int:
     raise ValueError(f"random_state: expected None, an int, a RandomState or a Generator, got {type(random_state).__name__}")
 
 
-class GaussianMixture:
+class _Settings:
+    """get_params / set_params over the constructor arguments named in ``_settings``."""
+
+    _settings: list = []
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor arguments, as scikit-learn estimators return them."""
+        return {n: getattr(self, n) for n in self._settings}
+
+    def set_params(self, **params):
+        """Sets constructor arguments; unknown names raise ValueError."""
+        for k, v in params.items():
+            if k not in self._settings:
+                raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(self._settings)}")
+            setattr(self, k, v)
+        return self
+
+
+class GaussianMixture(_Settings):
     """Full-covariance Gaussian mixture fitted by EM, with scikit-learn's interface.
 
     Given the same ``weights_init``, ``means_init`` and ``precisions_init``, :meth:`fit` reproduces
@@ -119,20 +137,8 @@ class GaussianMixture:
         self.precisions_init = precisions_init
         self.random_state = random_state
 
-    def get_params(self, deep: bool = True) -> dict:
-        """Constructor arguments, as scikit-learn estimators return them."""
-        names = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
+    _settings = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
                  "weights_init", "means_init", "precisions_init", "random_state"]
-        return {n: getattr(self, n) for n in names}
-
-    def set_params(self, **params) -> "GaussianMixture":
-        """Sets constructor arguments; unknown names raise ValueError."""
-        valid = self.get_params()
-        for k, v in params.items():
-            if k not in valid:
-                raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(valid)}")
-            setattr(self, k, v)
-        return self
 
     def __repr__(self) -> str:
         return f"GaussianMixture(n_components={self.n_components}, init_params={self.init_params!r})"
@@ -266,7 +272,7 @@ class GaussianMixture:
         return _taskseq.gmr_predict(self.weights_, self.means_, self.covariances_, X_in, in_dims, float(cov_jitter))
 
 
-class PoseMixture:
+class PoseMixture(_Settings):
     """Gaussian mixture on time × position × orientation (R × R³ × S³), fitted by EM on the manifold.
 
     Each component has a mean time, position and unit quaternion and a 7×7 covariance on the
@@ -297,18 +303,6 @@ class PoseMixture:
         self.n_init = n_init
         self.init_params = init_params
         self.random_state = random_state
-
-    def get_params(self, deep: bool = True) -> dict:
-        """Constructor arguments."""
-        return {n: getattr(self, n) for n in self._settings}
-
-    def set_params(self, **params) -> "PoseMixture":
-        """Sets constructor arguments; unknown names raise ValueError."""
-        for k, v in params.items():
-            if k not in self._settings:
-                raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(self._settings)}")
-            setattr(self, k, v)
-        return self
 
     def __repr__(self) -> str:
         return f"PoseMixture(n_components={self.n_components}, init_params={self.init_params!r})"
