@@ -587,7 +587,7 @@ fn initial_posture(
             let flat: Vec<f64> = (0..d)
                 .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
                 .collect();
-            let g = StepGeometry::from_jacobian(&flat, 0.0);
+            let g = StepGeometry::<3>::from_jacobian(&flat, 0.0);
             if g.rank == 0 {
                 break;
             }

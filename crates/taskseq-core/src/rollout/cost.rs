@@ -11,17 +11,21 @@
 //! `Sigma^C_n = Jp Sigma_bar_n Jp' + sigma_n^2 P_N` is never formed: with the decomposition of
 //! `A = J J'` from the IK step, `inv(Sigma^C) = J' X J + P_N / sigma_n^2` with `X = W inv(Sigma_bar) W`,
 //! `W = I + delta^2 A^+` (`X = inv(Sigma_bar)` for delta = 0) and `ld(Sigma^C) = ld(Sigma_bar) + ld(A)
-//! - 2 ld(A + delta^2 I) + (d - 3) ln sigma_n^2`; on the rank-deficient path the same formulas hold on
+//! - 2 ld(A + delta^2 I) + (d - M) ln sigma_n^2`; on the rank-deficient path the same formulas hold on
 //! the kept eigen-directions of A. The `jitter` regularization (`+ 1e-6 I`) uses Woodbury's identity.
+//!
+//! M is the task-space dimension: 3 for position tasks (`Sigma_bar` is the 3 x 3 blended
+//! covariance), 6 for pose tasks (`Sigma_bar` is the 6 x 6 blended pose covariance in the tangent
+//! space at the blended pose, docs/METHOD.md 7.5).
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::math::gaussian::{Gaussian, cholesky_lower, log_det_from_chol};
-use crate::math::inverse_sym3;
 use crate::math::log_sum_exp;
 use crate::rollout::ik::StepGeometry;
+use crate::rollout::space::{Dim, TaskSpace};
 
 /// `ik.regularization`: how the rank-3 joint covariance `Jp S Jp'` is made invertible (docs/METHOD.md 3.5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -37,16 +41,16 @@ pub enum Regularization {
 /// Epsilon of the `jitter` regularization.
 pub const JITTER_EPS: f64 = 1e-6;
 
-/// Theta-independent parts of the cost, per grid point.
+/// Theta-independent parts of the cost, per grid point, for a task space of dimension M.
 #[derive(Debug, Clone)]
-pub struct CostTerms {
+pub struct CostTerms<const M: usize = 3> {
     pub(crate) d: usize,
     pub(crate) sigma2: f64,
     pub(crate) damping: f64,
     pub(crate) regularization: Regularization,
-    pub(crate) sbar: Vec<Matrix3<f64>>,
-    pub(crate) sbar_inv: Vec<Matrix3<f64>>,
-    pub(crate) sbar_chol: Vec<Matrix3<f64>>,
+    pub(crate) sbar: Vec<SMatrix<f64, M, M>>,
+    pub(crate) sbar_inv: Vec<SMatrix<f64, M, M>>,
+    pub(crate) sbar_chol: Vec<SMatrix<f64, M, M>>,
     pub(crate) ld_sbar: Vec<f64>,
     pub(crate) mu_mix: Vec<f64>,
     pub(crate) s_mix: Vec<f64>,
@@ -68,24 +72,27 @@ pub struct JointReferences {
 
 /// One null_iso step's D_n and the intermediate terms of its formula (docs/METHOD.md 3.5).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct NullIsoStep {
+pub(crate) struct NullIsoStep<const M: usize> {
     /// D_n.
     pub(crate) dn: f64,
     /// `J e`, `e = q_n - mu_mix`.
-    pub(crate) je: Vector3<f64>,
+    pub(crate) je: SVector<f64, M>,
     /// `M = J S_mix J'`.
-    pub(crate) m: Matrix3<f64>,
+    pub(crate) m: SMatrix<f64, M, M>,
     /// X, with `inv(Sigma^C) = J' X J + P_N / sigma^2`.
-    pub(crate) x: Matrix3<f64>,
+    pub(crate) x: SMatrix<f64, M, M>,
     /// The null-space quadratic term came out negative by rounding and was clamped to 0.
     pub(crate) clamped: bool,
 }
 
-impl CostTerms {
-    /// Precomputes the cost terms from the blended Cartesian covariances `sbar[n]` and a closure
-    /// giving the joint references at grid point n.
+impl<const M: usize> CostTerms<M>
+where
+    Dim<M>: TaskSpace<M>,
+{
+    /// Precomputes the cost terms from the blended task-space covariances `sbar[n]` (M x M) and a
+    /// closure giving the joint references at grid point n.
     pub fn new(
-        sbar: &[Matrix3<f64>],
+        sbar: &[SMatrix<f64, M, M>],
         joint_refs: impl Fn(usize) -> JointReferences,
         d: usize,
         sigma2: f64,
@@ -108,14 +115,14 @@ impl CostTerms {
             base: Vec::with_capacity(n_steps),
         };
         for (n, s) in sbar.iter().enumerate() {
-            let sd = DMatrix::from_fn(3, 3, |i, j| s[(i, j)]);
+            let sd = DMatrix::from_fn(M, M, |i, j| s[(i, j)]);
             let l = cholesky_lower(
                 &sd,
                 &format!("blended Cartesian covariance at grid step {n}"),
             )?;
             t.ld_sbar.push(log_det_from_chol(&l));
-            t.sbar_chol.push(Matrix3::from_fn(|i, j| l[(i, j)]));
-            t.sbar_inv.push(inverse_sym3(s, s.determinant()));
+            t.sbar_chol.push(SMatrix::from_fn(|i, j| l[(i, j)]));
+            t.sbar_inv.push(Dim::<M>::ld_inv(s).1);
             let refs = joint_refs(n);
             let gs: Vec<Option<Gaussian>> = refs
                 .weights
@@ -169,12 +176,12 @@ impl CostTerms {
         self.base.len()
     }
 
-    /// D_n for posture `q` (= q_n) with the geometry of J(q_{n-1}); `scratch` has length >= 3 d.
+    /// D_n for posture `q` (= q_n) with the geometry of J(q_{n-1}); `scratch` has length >= M d.
     ///
     /// # Panics
     ///
     /// When `n` is outside the grid or `q`, `g` or `scratch` are shorter than the terms' dimension.
-    pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry, scratch: &mut [f64]) -> f64 {
+    pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry<M>, scratch: &mut [f64]) -> f64 {
         self.step_cost_counted(n, q, g, scratch, &mut 0)
     }
 
@@ -188,7 +195,7 @@ impl CostTerms {
         &self,
         n: usize,
         q: &[f64],
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         scratch: &mut [f64],
         clamps: &mut usize,
     ) -> f64 {
@@ -209,7 +216,7 @@ impl CostTerms {
         &self,
         n: usize,
         q: &[f64],
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         scratch: &mut [f64],
         clamps: &mut usize,
         mu: &[f64],
@@ -222,7 +229,7 @@ impl CostTerms {
     }
 
     /// The null_iso D_n at grid step `n` for posture `q` with geometry `g`, and the intermediate
-    /// terms the exact gradient reuses ([`crate::rollout::gradient`]). `J S` (3 x d, column-major)
+    /// terms the exact gradient reuses ([`crate::rollout::gradient`]). `J S` (M x d, column-major)
     /// is left in `scratch[..3 d]`. The one formulation of D_n: the rollout's cost and the
     /// gradient's forward pass both call it.
     ///
@@ -233,9 +240,9 @@ impl CostTerms {
         &self,
         n: usize,
         q: &[f64],
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         scratch: &mut [f64],
-    ) -> NullIsoStep {
+    ) -> NullIsoStep<M> {
         let d = self.d;
         let mu = &self.mu_mix[n * d..(n + 1) * d];
         let s = &self.s_mix[n * d * d..(n + 1) * d * d];
@@ -248,43 +255,43 @@ impl CostTerms {
         &self,
         n: usize,
         q: &[f64],
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         scratch: &mut [f64],
         mu: &[f64],
         s: &[f64],
         tr_s: f64,
-    ) -> NullIsoStep {
+    ) -> NullIsoStep<M> {
         let d = self.d;
         let mut e2 = 0.0;
-        let mut je = Vector3::zeros();
+        let mut je = SVector::<f64, M>::zeros();
         for i in 0..d {
             let ei = q[i] - mu[i];
             e2 += ei * ei;
-            je[0] += g.j[3 * i] * ei;
-            je[1] += g.j[3 * i + 1] * ei;
-            je[2] += g.j[3 * i + 2] * ei;
+            for a in 0..M {
+                je[a] += g.j[M * i + a] * ei;
+            }
         }
-        // JS = J S (3 x d) into scratch, then M = JS J'.
-        let js = &mut scratch[..3 * d];
+        // JS = J S (M x d) into scratch, then M = JS J'.
+        let js = &mut scratch[..M * d];
         js.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..d {
-            let (j0, j1, j2) = (g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
+            let ji = &g.j[M * i..M * i + M];
             let row = &s[i * d..(i + 1) * d];
             for c in 0..d {
                 let sv = row[c];
-                js[3 * c] += j0 * sv;
-                js[3 * c + 1] += j1 * sv;
-                js[3 * c + 2] += j2 * sv;
+                for a in 0..M {
+                    js[M * c + a] += ji[a] * sv;
+                }
             }
         }
-        let mut m = Matrix3::zeros();
+        let mut m = SMatrix::<f64, M, M>::zeros();
         for c in 0..d {
-            let (j0, j1, j2) = (g.j[3 * c], g.j[3 * c + 1], g.j[3 * c + 2]);
-            for a in 0..3 {
-                let v = js[3 * c + a];
-                m[(a, 0)] += v * j0;
-                m[(a, 1)] += v * j1;
-                m[(a, 2)] += v * j2;
+            let jc = &g.j[M * c..M * c + M];
+            for a in 0..M {
+                let v = js[M * c + a];
+                for b in 0..M {
+                    m[(a, b)] += v * jc[b];
+                }
             }
         }
         let (x, ld_sc) = self.null_iso_x(n, g);
@@ -312,7 +319,7 @@ impl CostTerms {
         &self,
         n: usize,
         q: &[f64],
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         scratch: &mut [f64],
         mu: &[f64],
         s: &[f64],
@@ -320,76 +327,73 @@ impl CostTerms {
     ) -> f64 {
         let d = self.d;
         let mut e2 = 0.0;
-        // G = Jp L (d x 3); K = eps I + G'G; Woodbury for inv(C), C = eps I + G G'.
+        // G = Jp L (d x M); K = eps I + G'G; Woodbury for inv(C), C = eps I + G G'.
         let l = &self.sbar_chol[n];
-        let mut jptjp = Matrix3::zeros();
-        let mut jpe = Vector3::zeros();
-        let t = &mut scratch[..3 * d]; // T = S Jp (d x 3)
+        let mut jptjp = SMatrix::<f64, M, M>::zeros();
+        let mut jpe = SVector::<f64, M>::zeros();
+        let t = &mut scratch[..M * d]; // T = S Jp (d x M)
+        let jp_row = |i: usize| SVector::<f64, M>::from_column_slice(&g.jp[M * i..M * i + M]);
         for i in 0..d {
-            let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
+            let jp = jp_row(i);
             jptjp += jp * jp.transpose();
             let ei = q[i] - mu[i];
             e2 += ei * ei;
             jpe += jp * ei;
             let row = &s[i * d..(i + 1) * d];
-            let mut acc = Vector3::zeros();
+            let mut acc = SVector::<f64, M>::zeros();
             for c in 0..d {
-                acc += Vector3::new(g.jp[3 * c], g.jp[3 * c + 1], g.jp[3 * c + 2]) * row[c];
+                acc += jp_row(c) * row[c];
             }
-            t[3 * i] = acc[0];
-            t[3 * i + 1] = acc[1];
-            t[3 * i + 2] = acc[2];
+            t[M * i..M * i + M].copy_from_slice(acc.as_slice());
         }
-        let mut jpsjp = Matrix3::zeros();
+        let mut jpsjp = SMatrix::<f64, M, M>::zeros();
         for i in 0..d {
-            let jp = Vector3::new(g.jp[3 * i], g.jp[3 * i + 1], g.jp[3 * i + 2]);
-            let ti = Vector3::new(t[3 * i], t[3 * i + 1], t[3 * i + 2]);
-            jpsjp += jp * ti.transpose();
+            let ti = SVector::<f64, M>::from_column_slice(&t[M * i..M * i + M]);
+            jpsjp += jp_row(i) * ti.transpose();
         }
         let eps = JITTER_EPS;
         let gtg = l.transpose() * jptjp * l;
-        let k = Matrix3::identity() * eps + gtg;
-        let kdet = k.determinant();
-        let kinv = inverse_sym3(&k, kdet);
+        let k = SMatrix::<f64, M, M>::identity() * eps + gtg;
+        let (ld_k, kinv) = Dim::<M>::ld_inv(&k);
         let gsg = l.transpose() * jpsjp * l;
         let ge = l.transpose() * jpe;
         let tr_c = (tr_s - (kinv.component_mul(&gsg.transpose())).sum()) / eps;
         let quad = (e2 - ge.dot(&(kinv * ge))) / eps;
-        let ld_c = (d as f64 - 3.0) * eps.ln() + kdet.ln();
+        let ld_c = (d as f64 - M as f64) * eps.ln() + ld_k;
         self.base[n] + 0.5 * (tr_c + quad + ld_c)
     }
 
     /// X (so that `inv(Sigma^C) = J' X J + P_N / sigma^2`) and `ld(Sigma^C)` for the null_iso regularization.
-    fn null_iso_x(&self, n: usize, g: &StepGeometry) -> (Matrix3<f64>, f64) {
+    fn null_iso_x(&self, n: usize, g: &StepGeometry<M>) -> (SMatrix<f64, M, M>, f64) {
         let d = self.d as f64;
         let ln_s2 = self.sigma2.ln();
         let delta2 = self.damping * self.damping;
+        let eye = SMatrix::<f64, M, M>::identity();
         if !g.eigen_path {
             let sinv = &self.sbar_inv[n];
             if delta2 == 0.0 {
-                return (*sinv, self.ld_sbar[n] - g.ld_a + (d - 3.0) * ln_s2);
+                return (*sinv, self.ld_sbar[n] - g.ld_a + (d - M as f64) * ln_s2);
             }
-            let w = Matrix3::identity() + g.a_pinv * delta2;
-            let ad = g.a + Matrix3::identity() * delta2;
+            let w = eye + g.a_pinv * delta2;
+            let ad = g.a + eye * delta2;
             return (
                 w * sinv * w,
-                self.ld_sbar[n] + g.ld_a - 2.0 * ad.determinant().ln() + (d - 3.0) * ln_s2,
+                self.ld_sbar[n] + g.ld_a - 2.0 * Dim::<M>::ld_inv(&ad).0 + (d - M as f64) * ln_s2,
             );
         }
         // Kept eigen-directions U_r of A: X = U_r D inv(U_r' Sbar U_r) D U_r', D = diag((l + delta^2) / l).
         let r = g.rank;
         let u = &g.eig_vectors;
         let sbar = &self.sbar[n];
-        let mut sr = Matrix3::identity();
+        let mut sr = eye;
         for a in 0..r {
             for b in 0..r {
                 sr[(a, b)] = u.column(a).dot(&(sbar * u.column(b)));
             }
         }
-        let sr_det = sr.determinant();
-        let sr_inv = inverse_sym3(&sr, sr_det);
-        let mut x = Matrix3::zeros();
-        let mut ld = sr_det.ln() + (d - r as f64) * ln_s2;
+        let (sr_ld, sr_inv) = Dim::<M>::ld_inv(&sr);
+        let mut x = SMatrix::<f64, M, M>::zeros();
+        let mut ld = sr_ld + (d - r as f64) * ln_s2;
         for a in 0..r {
             let la = g.eig_values[a];
             ld += la.ln() - 2.0 * (la + delta2).ln();
@@ -422,24 +426,27 @@ mod tests {
         (&a * a.transpose() + DMatrix::identity(n, n) * 0.5) * scale
     }
 
-    fn geometry(j: &DMatrix<f64>, damping: f64) -> StepGeometry {
+    fn geometry<const M: usize>(j: &DMatrix<f64>, damping: f64) -> StepGeometry<M>
+    where
+        Dim<M>: TaskSpace<M>,
+    {
         let d = j.ncols();
         let flat: Vec<f64> = (0..d)
-            .flat_map(|i| [j[(0, i)], j[(1, i)], j[(2, i)]])
+            .flat_map(|i| (0..M).map(move |a| j[(a, i)]))
             .collect();
-        StepGeometry::from_jacobian(&flat, damping)
+        StepGeometry::<M>::from_jacobian(&flat, damping)
     }
 
     /// Sigma^C formed densely: Jp Sbar Jp' + sigma^2 P_N (or + eps I), with P_N from the SVD of J.
-    fn dense_sigma_c(
+    fn dense_sigma_c<const M: usize>(
         j: &DMatrix<f64>,
-        g: &StepGeometry,
+        g: &StepGeometry<M>,
         sbar: &DMatrix<f64>,
         sigma2: f64,
         reg: Regularization,
     ) -> DMatrix<f64> {
         let d = j.ncols();
-        let jp = DMatrix::from_fn(d, 3, |i, a| g.jp[3 * i + a]);
+        let jp = DMatrix::from_fn(d, M, |i, a| g.jp[M * i + a]);
         let svd = j.clone().svd(true, true);
         let vt = svd.v_t.unwrap();
         let smax = svd.singular_values.max();
@@ -457,11 +464,14 @@ mod tests {
         }
     }
 
-    fn check(j: DMatrix<f64>, damping: f64, reg: Regularization, seed: u64) {
+    fn check<const M: usize>(j: DMatrix<f64>, damping: f64, reg: Regularization, seed: u64)
+    where
+        Dim<M>: TaskSpace<M>,
+    {
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let d = j.ncols();
-        let sbar = spd(&mut rng, 3, 1e-4);
-        let sbar3 = Matrix3::from_fn(|a, b| sbar[(a, b)]);
+        let sbar = spd(&mut rng, M, 1e-4);
+        let sbar_m = SMatrix::<f64, M, M>::from_fn(|a, b| sbar[(a, b)]);
         let (w, m, s) = (
             [0.4, 0.6],
             [
@@ -470,8 +480,8 @@ mod tests {
             ],
             [spd(&mut rng, d, 0.01), spd(&mut rng, d, 0.02)],
         );
-        let terms = CostTerms::new(
-            &[sbar3],
+        let terms = CostTerms::<M>::new(
+            &[sbar_m],
             |_| JointReferences {
                 weights: w.to_vec(),
                 means: m.to_vec(),
@@ -483,9 +493,9 @@ mod tests {
             reg,
         )
         .unwrap();
-        let g = geometry(&j, damping);
+        let g = geometry::<M>(&j, damping);
         let q: Vec<f64> = (0..d).map(|_| 0.2 * gauss(&mut rng)).collect();
-        let mut scratch = vec![0.0; 3 * d];
+        let mut scratch = vec![0.0; M * d];
         let fast = terms.step_cost(0, &q, &g, &mut scratch);
         let sc = dense_sigma_c(&j, &g, &sbar, 0.01, reg);
         let slow =
@@ -493,7 +503,7 @@ mod tests {
                 .unwrap();
         assert!(
             (fast - slow).abs() < 1e-8 * (1.0 + slow.abs()),
-            "{reg:?} damping {damping}: fast {fast} dense {slow}"
+            "M = {M} {reg:?} damping {damping}: fast {fast} dense {slow}"
         );
     }
 
@@ -502,9 +512,28 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         for seed in 0..5 {
             let j = random_matrix(&mut rng, 3, 5) * 0.3;
-            check(j.clone(), 0.0, Regularization::NullIso, seed);
-            check(j.clone(), 0.05, Regularization::NullIso, seed);
-            check(j, 0.0, Regularization::Jitter, seed);
+            check::<3>(j.clone(), 0.0, Regularization::NullIso, seed);
+            check::<3>(j.clone(), 0.05, Regularization::NullIso, seed);
+            check::<3>(j, 0.0, Regularization::Jitter, seed);
+        }
+    }
+
+    #[test]
+    fn pose_step_cost_equals_the_dense_variational_kl() {
+        // 6 x 8 Jacobians: positional rows in metres, angular rows of unit scale, as on a robot.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        for seed in 0..5 {
+            let mut j = random_matrix(&mut rng, 6, 8);
+            for c in 0..8 {
+                for a in 0..3 {
+                    j[(a, c)] *= 0.2;
+                }
+            }
+            let g = geometry::<6>(&j, 0.0);
+            assert!(!g.eigen_path && g.rank == 6);
+            check::<6>(j.clone(), 0.0, Regularization::NullIso, seed);
+            check::<6>(j.clone(), 0.05, Regularization::NullIso, seed);
+            check::<6>(j, 0.0, Regularization::Jitter, seed);
         }
     }
 
@@ -517,17 +546,26 @@ mod tests {
             j[(2, c)] = 0.5 * j[(0, c)] - 0.25 * j[(1, c)];
         }
         j.column_mut(4).fill(0.0);
-        let g = geometry(&j, 0.0);
+        let g = geometry::<3>(&j, 0.0);
         assert!(g.eigen_path && g.rank == 2);
-        check(j.clone(), 0.0, Regularization::NullIso, 1);
-        check(j, 0.1, Regularization::NullIso, 2);
+        check::<3>(j.clone(), 0.0, Regularization::NullIso, 1);
+        check::<3>(j, 0.1, Regularization::NullIso, 2);
+        // Rank 5 of 6: a pose Jacobian whose last angular row repeats the first.
+        let mut j6 = random_matrix(&mut rng, 6, 8) * 0.3;
+        for c in 0..8 {
+            j6[(5, c)] = j6[(3, c)];
+        }
+        let g6 = geometry::<6>(&j6, 0.0);
+        assert!(g6.eigen_path && g6.rank == 5);
+        check::<6>(j6.clone(), 0.0, Regularization::NullIso, 3);
+        check::<6>(j6, 0.1, Regularization::NullIso, 4);
     }
 
     #[test]
     fn projector_and_rank_properties_of_sigma_c() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         let j = random_matrix(&mut rng, 3, 5);
-        let g = geometry(&j, 0.0);
+        let g = geometry::<3>(&j, 0.0);
         let jp0 = DMatrix::from_fn(5, 3, |i, a| g.jp0[3 * i + a]);
         let p = DMatrix::identity(5, 5) - &jp0 * &j;
         assert!((&j * &p).abs().max() < 1e-12, "J P_N = 0");

@@ -10,22 +10,25 @@
 //! `a_n = dJ/dq_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1}` and
 //! `dJ/dTheta[i, :] = sum_n dt Phi_{n,i} P_N a_n`.
 //!
+//! Pose problems (M = 6) add the angular rows: `dz_i/dq_k = z_k x z_i` when i >= k, else 0; and
+//! the closed-loop orientation error `r_w = Log_{R(q)}(R_ref)` moves with the tip as
+//! `dr_w/dq = -J_r^-1(r_w) J_w` (the right Jacobian, since the tip's perturbation `Exp(J_w dq) R`
+//! enters `R_ref R'` on the right; docs/METHOD.md 7.5).
+//!
 //! Supported: revolute (and continuous) joints, `ik.damping = 0`, the `null_iso` regularization,
 //! and steps where `J J'` has full rank; elsewhere [`Objective::evaluate_with_gradient`] says so.
 //! Validated against central finite differences (tests/rust/plan_end_to_end.rs).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 use crate::error::{Error, Result};
 
+use crate::math::so3;
 use crate::robot::JointKind;
-use crate::rollout::cost::Regularization;
+use crate::rollout::cost::{CostTerms, Regularization};
 use crate::rollout::ik::{IkMode, IkProblem, StepGeometry, decompose, ik_step, null_velocity};
-use crate::rollout::objective::Objective;
-
-fn col(j: &[f64], i: usize) -> Vector3<f64> {
-    Vector3::new(j[3 * i], j[3 * i + 1], j[3 * i + 2])
-}
+use crate::rollout::objective::{Objective, Terms};
+use crate::rollout::space::{Dim, TaskSpace, col};
 
 impl Objective {
     /// Checks that the exact gradient is available for this objective.
@@ -48,7 +51,7 @@ impl Objective {
                 "lbfgs's exact gradient needs ik.damping = 0",
             ));
         }
-        if self.terms.regularization != Regularization::NullIso {
+        if self.terms.regularization() != Regularization::NullIso {
             return Err(Error::config(
                 "ik.regularization",
                 "lbfgs's exact gradient needs the null_iso regularization",
@@ -58,8 +61,8 @@ impl Objective {
     }
 
     /// The objective and its exact gradient with respect to Theta (O x d row-major). Returns
-    /// `(+inf, NaN)` when the rollout fails (tracking error above the tolerance, a non-finite value,
-    /// or a step where J J' is singular).
+    /// `(+inf, NaN)` when the rollout fails (tracking or orientation error above its tolerance, a
+    /// non-finite value, or a step where J J' is singular).
     ///
     /// The forward pass runs the rollout's own step ([`crate::rollout::ik`]: the same J J' gate,
     /// pseudo-inverse and update) and the cost's own D_n (the one null_iso formula [`crate::rollout::cost::CostTerms::step_cost`] uses), so the
@@ -69,14 +72,24 @@ impl Objective {
     ///
     /// When `theta` is shorter than the problem's parameter count.
     pub fn evaluate_with_gradient(&self, theta: &[f64]) -> (f64, Vec<f64>) {
+        match &self.terms {
+            Terms::Position(t) => self.gradient_in(t, theta),
+            Terms::Pose(t) => self.gradient_in(t, theta),
+        }
+    }
+
+    fn gradient_in<const M: usize>(&self, terms: &CostTerms<M>, theta: &[f64]) -> (f64, Vec<f64>)
+    where
+        Dim<M>: TaskSpace<M>,
+    {
         let p = &self.problem;
         let (d, nb, n_steps) = (p.dof(), p.n_basis, p.n_steps());
         let failed = || (f64::INFINITY, vec![f64::NAN; nb * d]);
-        let mut fw = Forward::new(p, n_steps, d);
+        let mut fw = Forward::<M>::new(p, n_steps, d);
         let mut total = 0.0;
         let mut penalty = 0.0;
         for n in 1..n_steps {
-            let Some(dn) = fw.step(self, theta, n) else {
+            let Some(dn) = fw.step(self, terms, theta, n) else {
                 return failed();
             };
             total += dn;
@@ -87,19 +100,23 @@ impl Objective {
             std::mem::swap(&mut fw.q_prev, &mut fw.q);
         }
         p.chain.fk_unchecked(&fw.q_prev, &mut fw.kin);
-        if (fw.kin.position - p.mu_bar[n_steps - 1]).norm() > self.tolerance || !total.is_finite() {
+        if (fw.kin.position - p.mu_bar[n_steps - 1]).norm() > self.tolerance
+            || Dim::<M>::orientation_error(p, n_steps - 1, &fw.kin)
+                .is_some_and(|a| a > self.orientation_tolerance)
+            || !total.is_finite()
+        {
             return failed();
         }
-        let grad = backward(p, &fw.f_all, &fw.g_cur, &fw.g_prev, &fw.j_all, &fw.b_all);
+        let grad = backward::<M>(p, &fw.f_all, &fw.g_cur, &fw.g_prev, &fw.j_all, &fw.b_all);
         (total + penalty, grad)
     }
 }
 
 /// The forward pass's state and what it stores per step n (index n - 1) for the backward pass:
 /// `F_n` (d x d, column-major), `dD_n/dq_n`, `dD_n/dq_{n-1}`, J and `B = inv(J J')`.
-struct Forward {
+struct Forward<const M: usize> {
     kin: crate::robot::Workspace,
-    geo: StepGeometry,
+    geo: StepGeometry<M>,
     q_prev: Vec<f64>,
     q: Vec<f64>,
     v: Vec<f64>,
@@ -110,11 +127,14 @@ struct Forward {
     g_cur: Vec<f64>,
     g_prev: Vec<f64>,
     j_all: Vec<f64>,
-    b_all: Vec<Matrix3<f64>>,
+    b_all: Vec<SMatrix<f64, M, M>>,
 }
 
-impl Forward {
-    fn new(p: &IkProblem, n_steps: usize, d: usize) -> Forward {
+impl<const M: usize> Forward<M>
+where
+    Dim<M>: TaskSpace<M>,
+{
+    fn new(p: &IkProblem, n_steps: usize, d: usize) -> Forward<M> {
         Forward {
             kin: p.chain.workspace(),
             geo: StepGeometry::new(d),
@@ -122,20 +142,21 @@ impl Forward {
             q: vec![0.0; d],
             v: vec![0.0; d],
             e: vec![0.0; d],
-            js: vec![0.0; 3 * d],
-            dj: vec![0.0; 3 * d],
+            js: vec![0.0; M * d],
+            dj: vec![0.0; M * d],
             f_all: vec![0.0; (n_steps - 1) * d * d],
             g_cur: vec![0.0; (n_steps - 1) * d],
             g_prev: vec![0.0; (n_steps - 1) * d],
-            j_all: vec![0.0; (n_steps - 1) * 3 * d],
-            b_all: vec![Matrix3::zeros(); n_steps - 1],
+            j_all: vec![0.0; (n_steps - 1) * M * d],
+            b_all: vec![SMatrix::zeros(); n_steps - 1],
         }
     }
 
     /// Step n: q_n from q_{n-1}, D_n, and the derivatives the backward pass needs. None when the
-    /// tracking error exceeds the tolerance, J J' is near-singular or q_n is not finite.
-    fn step(&mut self, obj: &Objective, theta: &[f64], n: usize) -> Option<f64> {
-        let (p, t) = (&obj.problem, &obj.terms);
+    /// tracking (or orientation) error exceeds its tolerance, J J' is near-singular or q_n is not
+    /// finite.
+    fn step(&mut self, obj: &Objective, t: &CostTerms<M>, theta: &[f64], n: usize) -> Option<f64> {
+        let p = &obj.problem;
         let d = p.dof();
         let nb = p.n_basis;
         p.chain.fk_jacobian_unchecked(&self.q_prev, &mut self.kin);
@@ -143,18 +164,20 @@ impl Forward {
         if (pos - p.mu_bar[n - 1]).norm() > obj.tolerance {
             return None;
         }
-        for i in 0..d {
-            let c = self.kin.jacobian.column(i);
-            self.geo.j[3 * i..3 * i + 3].copy_from_slice(&[c[0], c[1], c[2]]);
+        if Dim::<M>::orientation_error(p, n - 1, &self.kin)
+            .is_some_and(|a| a > obj.orientation_tolerance)
+        {
+            return None;
         }
+        Dim::<M>::fill_jacobian(&self.kin, &mut self.geo.j);
         decompose(&mut self.geo, d, 0.0);
         if self.geo.eigen_path {
             return None;
         }
-        let r: Vector3<f64> = match p.mode {
-            IkMode::ClosedLoop => p.mu_bar[n] - pos,
-            IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
-        };
+        let r = Dim::<M>::residual(p, n, &self.kin);
+        // dr_w/dq = -J_r^-1(r_w) J_w for the closed-loop orientation error.
+        let rot = (M == 6 && p.mode == IkMode::ClosedLoop)
+            .then(|| so3::left_jacobian_inv(&Vector3::new(r[3], r[4], r[5])).transpose());
         null_velocity(&p.phi[n * nb..(n + 1) * nb], theta, &mut self.v);
         if !ik_step(&self.geo, &r, &self.v, p.dt, &self.q_prev, &mut self.q) {
             return None;
@@ -167,10 +190,10 @@ impl Forward {
         let gc = &mut self.g_cur[(n - 1) * d..n * d];
         for i in 0..d {
             self.e[i] = self.q[i] - mu[i];
-            let c = col(jm, i);
+            let c = col::<M>(jm, i);
             gc[i] = c.dot(&xje) + (self.e[i] - c.dot(&bje)) / t.sigma2;
         }
-        let jv: Vector3<f64> = (0..d).map(|i| col(jm, i) * self.v[i]).sum();
+        let jv: SVector<f64, M> = (0..d).map(|i| col::<M>(jm, i) * self.v[i]).sum();
         let mut st = Step {
             zs: self.kin.axes(),
             os: self.kin.origins(),
@@ -192,50 +215,53 @@ impl Forward {
             s2: t.sigma2,
             dt: p.dt,
             mode: p.mode,
+            rot,
             fcol: &mut self.f_all[(n - 1) * d * d..n * d * d],
             gp: &mut self.g_prev[(n - 1) * d..n * d],
         };
         for k in 0..d {
             st.through_jacobian(k, &mut self.dj);
         }
-        self.j_all[(n - 1) * 3 * d..n * 3 * d].copy_from_slice(jm);
+        self.j_all[(n - 1) * M * d..n * M * d].copy_from_slice(jm);
         self.b_all[n - 1] = b;
         Some(sc.dn)
     }
 }
 
 /// What one forward step knows, for the derivatives through `J(q_{n-1})`.
-struct Step<'a> {
+struct Step<'a, const M: usize> {
     zs: &'a [Vector3<f64>],
     os: &'a [Vector3<f64>],
     pos: Vector3<f64>,
     jm: &'a [f64],
-    /// `J S_mix` (3 x d, column-major); column i is `(S_mix J')_i` since S_mix is symmetric.
+    /// `J S_mix` (M x d, column-major); column i is `(S_mix J')_i` since S_mix is symmetric.
     js: &'a [f64],
     e: &'a [f64],
     v: &'a [f64],
-    x: Matrix3<f64>,
-    b: Matrix3<f64>,
-    m: Matrix3<f64>,
-    je: Vector3<f64>,
-    xje: Vector3<f64>,
-    bje: Vector3<f64>,
-    r: Vector3<f64>,
-    jv: Vector3<f64>,
-    u: Vector3<f64>,
-    w: Vector3<f64>,
+    x: SMatrix<f64, M, M>,
+    b: SMatrix<f64, M, M>,
+    m: SMatrix<f64, M, M>,
+    je: SVector<f64, M>,
+    xje: SVector<f64, M>,
+    bje: SVector<f64, M>,
+    r: SVector<f64, M>,
+    jv: SVector<f64, M>,
+    u: SVector<f64, M>,
+    w: SVector<f64, M>,
     s2: f64,
     dt: f64,
     mode: IkMode,
+    /// Pose problems in closed loop: `J_r^-1(r_w)`, with `dr_w/dq_k = -J_r^-1(r_w) J_w,k`.
+    rot: Option<Matrix3<f64>>,
     /// F_n (d x d, column-major), written column by column.
     fcol: &'a mut [f64],
     /// dD_n / dq_{n-1}, written entry by entry.
     gp: &'a mut [f64],
 }
 
-impl Step<'_> {
+impl<const M: usize> Step<'_, M> {
     /// Column k of `F_n = dq_n / dq_{n-1}` and `dD_n / dq_{n-1, k}`, through `dJ / dq_k` (written
-    /// into the scratch `dj`, 3 x d).
+    /// into the scratch `dj`, M x d).
     fn through_jacobian(&mut self, k: usize, dj: &mut [f64]) {
         let st = self;
         let (zs, os, pos, jm, js, e, v) = (st.zs, st.os, st.pos, st.jm, st.js, st.e, st.v);
@@ -243,26 +269,33 @@ impl Step<'_> {
         let (r, jv, u, w, s2) = (st.r, st.jv, st.u, st.w, st.s2);
         let d = e.len();
         let zk = zs[k];
-        let jk = col(jm, k);
+        let jk = col::<M>(jm, k);
+        let jk_p = Vector3::new(jk[0], jk[1], jk[2]);
         for i in 0..d {
             let dji = if i < k {
-                zs[i].cross(&jk)
+                zs[i].cross(&jk_p)
             } else {
                 let po = pos - os[i];
                 zk.cross(&zs[i]).cross(&po) + zs[i].cross(&zk.cross(&po))
             };
-            dj[3 * i] = dji[0];
-            dj[3 * i + 1] = dji[1];
-            dj[3 * i + 2] = dji[2];
+            dj[M * i..M * i + 3].copy_from_slice(dji.as_slice());
+            if M == 6 {
+                let dz = if i < k {
+                    Vector3::zeros()
+                } else {
+                    zk.cross(&zs[i])
+                };
+                dj[M * i + 3..M * i + 6].copy_from_slice(dz.as_slice());
+            }
         }
-        let mut dj_jt = Matrix3::zeros();
-        let mut dj_k = Matrix3::zeros();
-        let mut dje = Vector3::zeros();
-        let mut djv = Vector3::zeros();
+        let mut dj_jt = SMatrix::<f64, M, M>::zeros();
+        let mut dj_k = SMatrix::<f64, M, M>::zeros();
+        let mut dje = SVector::<f64, M>::zeros();
+        let mut djv = SVector::<f64, M>::zeros();
         for i in 0..d {
-            let dc = col(dj, i);
-            dj_jt += dc * col(jm, i).transpose();
-            dj_k += dc * col(js, i).transpose();
+            let dc = col::<M>(dj, i);
+            dj_jt += dc * col::<M>(jm, i).transpose();
+            dj_k += dc * col::<M>(js, i).transpose();
             dje += dc * e[i];
             djv += dc * v[i];
         }
@@ -278,15 +311,24 @@ impl Step<'_> {
         st.gp[k] = 0.5 * (d_tr_xm - d_tr_bm / s2 + d_quad_x - d_quad_b / s2 - d_ld_a);
         // Column k of F_n = dq_n / dq_{n-1}.
         let dr = match st.mode {
-            IkMode::ClosedLoop => -jk,
-            IkMode::OpenLoop => Vector3::zeros(),
+            IkMode::ClosedLoop => {
+                let mut dr = -jk;
+                if let Some(g) = st.rot {
+                    let dw = g * Vector3::new(jk[3], jk[4], jk[5]);
+                    for a in 0..3 {
+                        dr[3 + a] = -dw[a];
+                    }
+                }
+                dr
+            }
+            IkMode::OpenLoop => SVector::zeros(),
         };
         let du = db * r + b * dr;
         let dw = db * jv + b * djv;
         let fk = &mut st.fcol[k * d..(k + 1) * d];
         for i in 0..d {
-            let c = col(jm, i);
-            let dc = col(dj, i);
+            let c = col::<M>(jm, i);
+            let dc = col::<M>(dj, i);
             fk[i] = if i == k { 1.0 } else { 0.0 } + dc.dot(&u) + c.dot(&du)
                 - st.dt * (dc.dot(&w) + c.dot(&dw));
         }
@@ -295,13 +337,13 @@ impl Step<'_> {
 
 /// The backward pass: `a_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1}` from the last step
 /// down, and `dJ/dTheta[o, :] += dt Phi_{n,o} P_N a_n`.
-fn backward(
+fn backward<const M: usize>(
     p: &IkProblem,
     f_all: &[f64],
     g_cur: &[f64],
     g_prev: &[f64],
     j_all: &[f64],
-    b_all: &[Matrix3<f64>],
+    b_all: &[SMatrix<f64, M, M>],
 ) -> Vec<f64> {
     let (d, nb, n_steps) = (p.dof(), p.n_basis, p.n_steps());
     let mut grad = vec![0.0; nb * d];
@@ -320,12 +362,12 @@ fn backward(
             }
         }
         // P_N a = a - J' B J a, with J, B of step n.
-        let jm = &j_all[idx * 3 * d..(idx + 1) * 3 * d];
-        let ja: Vector3<f64> = (0..d).map(|i| col(jm, i) * a[i]).sum();
+        let jm = &j_all[idx * M * d..(idx + 1) * M * d];
+        let ja: SVector<f64, M> = (0..d).map(|i| col::<M>(jm, i) * a[i]).sum();
         let bja = b_all[idx] * ja;
         let phi = &p.phi[n * nb..(n + 1) * nb];
         for i in 0..d {
-            let pa = a[i] - col(jm, i).dot(&bja);
+            let pa = a[i] - col::<M>(jm, i).dot(&bja);
             for (o, &ph) in phi.iter().enumerate() {
                 grad[o * d + i] += p.dt * ph * pa;
             }

@@ -8,15 +8,20 @@
 //! trajectory recorder see it without a second FK pass. Rollouts never allocate: all scratch lives
 //! in an [`IkWorkspace`], one per thread.
 //!
-//! Rank handling: `A = J J'` is inverted in closed form when `det(A) > 1e-12 tr(A)^3`; otherwise
-//! (near a singularity, or when joints do not move the tip) it is eigen-decomposed and directions
-//! with eigenvalue below `1e-9 * max eigenvalue` are dropped (SVD-equivalent pseudo-inverse), so
-//! `P_N = I - J' A^+ J` stays the exact projector onto the null space of J.
+//! The task space is the hand position (M = 3, the positional Jacobian) or, for pose tasks, the
+//! hand pose (M = 6, the geometric Jacobian `[Jp; Jw]` and the orientation error as a log map,
+//! docs/METHOD.md 7.5); the step is written once for both ([`crate::rollout::space`]).
+//!
+//! Rank handling: `A = J J'` (M x M) is inverted in closed form when it is far from singular
+//! ([`TaskSpace::full_rank`]); otherwise (near a singularity, or when joints do not move the tip) it
+//! is eigen-decomposed and directions with eigenvalue below `1e-9 * max eigenvalue` are dropped
+//! (SVD-equivalent pseudo-inverse), so `P_N = I - J' A^+ J` stays the exact projector onto the
+//! null space of J.
 
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
 
-use crate::math::inverse_sym3;
 use crate::robot::{Chain, Workspace};
+use crate::rollout::space::{Dim, TaskSpace, col};
 use serde::{Deserialize, Serialize};
 
 /// `ik.mode`.
@@ -41,6 +46,8 @@ pub struct IkProblem {
     pub(crate) chain: Chain,
     pub(crate) dt: f64,
     pub(crate) mu_bar: Vec<Vector3<f64>>,
+    /// The blended orientation per grid point for pose problems (M = 6); None for position ones.
+    pub(crate) orientation: Option<Vec<UnitQuaternion<f64>>>,
     pub(crate) phi: Vec<f64>,
     pub(crate) n_basis: usize,
     pub(crate) q0: Vec<f64>,
@@ -48,52 +55,56 @@ pub struct IkProblem {
     pub(crate) damping: f64,
 }
 
-/// The geometry of one IK step, shared with the observer. `J = J(q_{n-1})`.
+/// The geometry of one IK step in a task space of dimension M (3: position, 6: pose), shared with
+/// the observer. `J = J(q_{n-1})`.
 #[derive(Debug, Clone)]
-pub struct StepGeometry {
-    /// Positional Jacobian, column-major 3 x d (`j[3*i + a]` = row a, column i).
+pub struct StepGeometry<const M: usize = 3> {
+    /// Task Jacobian, column-major M x d (`j[M*i + a]` = row a, column i).
     pub j: Vec<f64>,
     /// `A = J J'`.
-    pub a: Matrix3<f64>,
-    /// `A^+` (the inverse when `rank == 3`).
-    pub a_pinv: Matrix3<f64>,
-    /// Rank kept (0..=3).
+    pub a: SMatrix<f64, M, M>,
+    /// `A^+` (the inverse when `rank == M`).
+    pub a_pinv: SMatrix<f64, M, M>,
+    /// Rank kept (0..=M).
     pub rank: usize,
-    /// Eigenvectors of A (columns; the first `rank` are kept) when `rank < 3` or from the slow path.
-    pub eig_vectors: Matrix3<f64>,
+    /// Eigenvectors of A (columns; the first `rank` are kept) when `rank < M` or from the slow path.
+    pub eig_vectors: SMatrix<f64, M, M>,
     /// Eigenvalues of A matching `eig_vectors`.
-    pub eig_values: [f64; 3],
+    pub eig_values: [f64; M],
     /// Whether the eigen-decomposition was used.
     pub eigen_path: bool,
-    /// `ln det A` when `rank == 3`.
+    /// `ln det A` when `rank == M`.
     pub ld_a: f64,
-    /// Damped pseudo-inverse Jp (d x 3, row-major: `jp[3*i + a]`).
+    /// Damped pseudo-inverse Jp (d x M, row-major: `jp[M*i + a]`).
     pub jp: Vec<f64>,
-    /// Undamped pseudo-inverse `J' A^+` (d x 3, row-major), defines `P_N = I - J' A^+ J`.
+    /// Undamped pseudo-inverse `J' A^+` (d x M, row-major), defines `P_N = I - J' A^+ J`.
     pub jp0: Vec<f64>,
 }
 
-impl StepGeometry {
+impl<const M: usize> StepGeometry<M>
+where
+    Dim<M>: TaskSpace<M>,
+{
     /// Zeroed geometry for d joints.
     pub fn new(d: usize) -> Self {
         StepGeometry {
-            j: vec![0.0; 3 * d],
-            a: Matrix3::zeros(),
-            a_pinv: Matrix3::zeros(),
+            j: vec![0.0; M * d],
+            a: SMatrix::zeros(),
+            a_pinv: SMatrix::zeros(),
             rank: 0,
-            eig_vectors: Matrix3::identity(),
-            eig_values: [0.0; 3],
+            eig_vectors: SMatrix::identity(),
+            eig_values: [0.0; M],
             eigen_path: false,
             ld_a: 0.0,
-            jp: vec![0.0; 3 * d],
-            jp0: vec![0.0; 3 * d],
+            jp: vec![0.0; M * d],
+            jp0: vec![0.0; M * d],
         }
     }
 
-    /// Geometry of a given Jacobian (3 x d, `j[3 * i + a]` = row a of column i), decomposed as in
+    /// Geometry of a given Jacobian (M x d, `j[M * i + a]` = row a of column i), decomposed as in
     /// a rollout step.
     pub fn from_jacobian(j: &[f64], damping: f64) -> Self {
-        let d = j.len() / 3;
+        let d = j.len() / M;
         let mut g = StepGeometry::new(d);
         g.j.copy_from_slice(j);
         decompose(&mut g, d, damping);
@@ -106,8 +117,10 @@ impl StepGeometry {
 pub struct IkWorkspace {
     /// Kinematics scratch.
     pub kin: Workspace,
-    /// The step geometry handed to observers.
-    pub geo: StepGeometry,
+    /// The step geometry handed to observers of position problems.
+    pub geo: StepGeometry<3>,
+    /// The step geometry handed to observers of pose problems.
+    pub pose_geo: StepGeometry<6>,
     /// q_{n-1}.
     pub q_prev: Vec<f64>,
     /// q_n.
@@ -115,12 +128,18 @@ pub struct IkWorkspace {
     v: Vec<f64>,
 }
 
-/// Receives each step of a rollout. `step` returns false to abort the rollout early.
-pub trait StepObserver {
+/// Receives each step of a rollout in a task space of dimension M. `step` returns false to abort
+/// the rollout early. [`IkProblem::rollout`] needs an observer of both spaces.
+pub trait StepObserver<const M: usize = 3> {
     /// Called after `q_n` (n >= 1) is computed from `q_{n-1}`; `geo` is the geometry at `q_{n-1}`.
-    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool;
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry<M>) -> bool;
     /// Called with every tracking error `|FK(q_n) - mu_bar_n|` (n = 0..N-1). Returns false to abort.
     fn tracking(&mut self, _n: usize, _error: f64) -> bool {
+        true
+    }
+    /// Pose problems: called with every orientation error (rad, the angle between the tip
+    /// orientation at q_n and the reference at n), after `tracking`. Returns false to abort.
+    fn orientation_tracking(&mut self, _n: usize, _angle: f64) -> bool {
         true
     }
 }
@@ -130,6 +149,9 @@ pub trait StepObserver {
 pub struct RolloutSummary {
     /// max_n |FK(q_n) - mu_bar_n| over the steps run.
     pub tracking_error_max: f64,
+    /// Pose problems: the largest angle (rad) between the tip orientation and its reference over
+    /// the steps run; 0 for position problems.
+    pub orientation_error_max: f64,
     /// False when the observer aborted or q became non-finite.
     pub completed: bool,
 }
@@ -188,12 +210,46 @@ impl IkProblem {
             chain,
             dt,
             mu_bar,
+            orientation: None,
             phi,
             n_basis,
             q0,
             mode,
             damping,
         })
+    }
+
+    /// Makes this a pose problem (M = 6): the hand also tracks `orientation`, one unit quaternion
+    /// per grid point, with the geometric Jacobian and the log-map orientation error
+    /// (docs/METHOD.md 7.5). Needs at least 6 active joints.
+    pub fn with_orientation(
+        mut self,
+        orientation: Vec<UnitQuaternion<f64>>,
+    ) -> crate::error::Result<IkProblem> {
+        use crate::error::Error;
+        if orientation.len() != self.mu_bar.len() {
+            return Err(Error::invalid(
+                "orientation",
+                format!(
+                    "expected one orientation per grid point ({}), got {}",
+                    self.mu_bar.len(),
+                    orientation.len()
+                ),
+            ));
+        }
+        if self.dof() < 6 {
+            return Err(Error::invalid(
+                "orientation",
+                format!(
+                    "a pose task needs at least 6 active joints to track position and orientation; the chain {} -> {} has {}",
+                    self.chain.base(),
+                    self.chain.tip(),
+                    self.dof()
+                ),
+            ));
+        }
+        self.orientation = Some(orientation);
+        Ok(self)
     }
 
     /// Degrees of freedom d.
@@ -208,6 +264,14 @@ impl IkProblem {
     pub fn n_params(&self) -> usize {
         self.n_basis * self.dof()
     }
+    /// Task-space dimension M: 6 for pose problems, 3 for position ones.
+    pub fn task_dim(&self) -> usize {
+        if self.orientation.is_some() { 6 } else { 3 }
+    }
+    /// The orientation reference per grid point of a pose problem.
+    pub fn orientation(&self) -> Option<&[UnitQuaternion<f64>]> {
+        self.orientation.as_deref()
+    }
 
     /// A workspace sized for this problem.
     pub fn workspace(&self) -> IkWorkspace {
@@ -215,6 +279,7 @@ impl IkProblem {
         IkWorkspace {
             kin: self.chain.workspace(),
             geo: StepGeometry::new(d),
+            pose_geo: StepGeometry::new(d),
             q_prev: vec![0.0; d],
             q: vec![0.0; d],
             v: vec![0.0; d],
@@ -222,69 +287,113 @@ impl IkProblem {
     }
 
     /// Runs one rollout with null-space parameters `theta` (O x d row-major), calling `obs` at each
-    /// step. The final posture is left in `ws.q`.
+    /// step (with [`IkWorkspace::geo`] for position problems, [`IkWorkspace::pose_geo`] for pose
+    /// ones). The final posture is left in `ws.q`.
     ///
     /// # Panics
     ///
     /// When `theta` is shorter than [`IkProblem::n_params`] or `ws` was made for another problem.
-    pub fn rollout<O: StepObserver>(
+    pub fn rollout<O: StepObserver<3> + StepObserver<6>>(
         &self,
         theta: &[f64],
         ws: &mut IkWorkspace,
         obs: &mut O,
     ) -> RolloutSummary {
+        if self.orientation.is_some() {
+            self.rollout_in::<6, O>(theta, ws, obs)
+        } else {
+            self.rollout_in::<3, O>(theta, ws, obs)
+        }
+    }
+
+    /// [`IkProblem::rollout`] in the task space M the caller knows this problem has.
+    ///
+    /// # Panics
+    ///
+    /// As [`IkProblem::rollout`], and when M is not [`IkProblem::task_dim`].
+    pub(crate) fn rollout_in<const M: usize, O: StepObserver<M>>(
+        &self,
+        theta: &[f64],
+        ws: &mut IkWorkspace,
+        obs: &mut O,
+    ) -> RolloutSummary
+    where
+        Dim<M>: TaskSpace<M> + Geometry<M>,
+    {
+        assert_eq!(M, self.task_dim(), "a rollout in the problem's task space");
         let d = self.dof();
         let nb = self.n_basis;
         debug_assert_eq!(theta.len(), nb * d);
         let n_steps = self.n_steps();
+        let geo = <Dim<M> as Geometry<M>>::of(&mut ws.geo, &mut ws.pose_geo);
         ws.q.copy_from_slice(&self.q0);
         let mut track_max: f64 = 0.0;
+        let mut angle_max: f64 = 0.0;
+        let aborted = |track_max, angle_max| RolloutSummary {
+            tracking_error_max: track_max,
+            orientation_error_max: angle_max,
+            completed: false,
+        };
         for n in 1..n_steps {
             std::mem::swap(&mut ws.q_prev, &mut ws.q);
             self.chain.fk_jacobian_unchecked(&ws.q_prev, &mut ws.kin);
             let err_prev = (ws.kin.position - self.mu_bar[n - 1]).norm();
             track_max = track_max.max(err_prev);
             if !obs.tracking(n - 1, err_prev) {
-                return RolloutSummary {
-                    tracking_error_max: track_max,
-                    completed: false,
-                };
+                return aborted(track_max, angle_max);
             }
-            // J, column-major.
-            for i in 0..d {
-                let c = ws.kin.jacobian.column(i);
-                ws.geo.j[3 * i] = c[0];
-                ws.geo.j[3 * i + 1] = c[1];
-                ws.geo.j[3 * i + 2] = c[2];
+            if let Some(angle) = Dim::<M>::orientation_error(self, n - 1, &ws.kin) {
+                angle_max = angle_max.max(angle);
+                if !obs.orientation_tracking(n - 1, angle) {
+                    return aborted(track_max, angle_max);
+                }
             }
-            decompose(&mut ws.geo, d, self.damping);
+            Dim::<M>::fill_jacobian(&ws.kin, &mut geo.j);
+            decompose(geo, d, self.damping);
             // Task-space correction.
-            let r: Vector3<f64> = match self.mode {
-                IkMode::ClosedLoop => self.mu_bar[n] - ws.kin.position,
-                IkMode::OpenLoop => self.mu_bar[n] - self.mu_bar[n - 1],
-            };
+            let r = Dim::<M>::residual(self, n, &ws.kin);
             null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
-            if !ik_step(&ws.geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
-                return RolloutSummary {
-                    tracking_error_max: f64::INFINITY,
-                    completed: false,
-                };
+            if !ik_step(geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
+                return aborted(f64::INFINITY, angle_max);
             }
-            if !obs.step(n, &ws.q, &ws.geo) {
-                return RolloutSummary {
-                    tracking_error_max: track_max,
-                    completed: false,
-                };
+            if !obs.step(n, &ws.q, geo) {
+                return aborted(track_max, angle_max);
             }
         }
         self.chain.fk_unchecked(&ws.q, &mut ws.kin);
         let err = (ws.kin.position - self.mu_bar[n_steps - 1]).norm();
         track_max = track_max.max(err);
-        let completed = obs.tracking(n_steps - 1, err);
+        let mut completed = obs.tracking(n_steps - 1, err);
+        if let Some(angle) = Dim::<M>::orientation_error(self, n_steps - 1, &ws.kin) {
+            angle_max = angle_max.max(angle);
+            completed &= obs.orientation_tracking(n_steps - 1, angle);
+        }
         RolloutSummary {
             tracking_error_max: track_max,
+            orientation_error_max: angle_max,
             completed,
         }
+    }
+}
+
+/// Picks the workspace's geometry of task space M.
+pub(crate) trait Geometry<const M: usize> {
+    /// The geometry of dimension M among the workspace's two.
+    fn of<'a>(
+        geo: &'a mut StepGeometry<3>,
+        pose_geo: &'a mut StepGeometry<6>,
+    ) -> &'a mut StepGeometry<M>;
+}
+
+impl Geometry<3> for Dim<3> {
+    fn of<'a>(geo: &'a mut StepGeometry<3>, _: &'a mut StepGeometry<6>) -> &'a mut StepGeometry<3> {
+        geo
+    }
+}
+
+impl Geometry<6> for Dim<6> {
+    fn of<'a>(_: &'a mut StepGeometry<3>, geo: &'a mut StepGeometry<6>) -> &'a mut StepGeometry<6> {
+        geo
     }
 }
 
@@ -306,28 +415,33 @@ pub(crate) fn null_velocity(phi: &[f64], theta: &[f64], v: &mut [f64]) {
 
 /// One IK step `q = q_prev + Jp r + (v - J' A^+ J v) dt`; false when q is not finite.
 #[inline(always)]
-pub(crate) fn ik_step(
-    geo: &StepGeometry,
-    r: &Vector3<f64>,
+pub(crate) fn ik_step<const M: usize>(
+    geo: &StepGeometry<M>,
+    r: &SVector<f64, M>,
     v: &[f64],
     dt: f64,
     q_prev: &[f64],
     q: &mut [f64],
 ) -> bool {
     let d = v.len();
-    let mut jv: Vector3<f64> = Vector3::zeros();
+    let mut jv: SVector<f64, M> = SVector::zeros();
     for i in 0..d {
         let vi = v[i];
-        jv[0] += geo.j[3 * i] * vi;
-        jv[1] += geo.j[3 * i + 1] * vi;
-        jv[2] += geo.j[3 * i + 2] * vi;
+        for a in 0..M {
+            jv[a] += geo.j[M * i + a] * vi;
+        }
     }
     let mut finite = true;
     for i in 0..d {
-        let jp = &geo.jp[3 * i..3 * i + 3];
-        let jp0 = &geo.jp0[3 * i..3 * i + 3];
-        let task: f64 = jp[0] * r[0] + jp[1] * r[1] + jp[2] * r[2];
-        let pv: f64 = v[i] - (jp0[0] * jv[0] + jp0[1] * jv[1] + jp0[2] * jv[2]);
+        let jp = &geo.jp[M * i..M * i + M];
+        let jp0 = &geo.jp0[M * i..M * i + M];
+        let mut task: f64 = jp[0] * r[0];
+        let mut back: f64 = jp0[0] * jv[0];
+        for a in 1..M {
+            task += jp[a] * r[a];
+            back += jp0[a] * jv[a];
+        }
+        let pv: f64 = v[i] - back;
         let qi: f64 = q_prev[i] + task + pv * dt;
         finite &= qi.is_finite();
         q[i] = qi;
@@ -335,67 +449,63 @@ pub(crate) fn ik_step(
     finite
 }
 
-/// Fills A = J J', its (pseudo-)inverse and the pseudo-inverses Jp (damped) and J' A^+.
-/// `A = J J'` of a 3 x d Jacobian (`j[3 * i + a]` = row a of column i), exactly symmetric.
-pub(crate) fn jjt(j: &[f64], d: usize) -> Matrix3<f64> {
-    let mut a = Matrix3::zeros();
+/// `A = J J'` of an M x d Jacobian (`j[M * i + a]` = row a of column i), exactly symmetric.
+pub(crate) fn jjt<const M: usize>(j: &[f64], d: usize) -> SMatrix<f64, M, M> {
+    let mut a = SMatrix::<f64, M, M>::zeros();
     for i in 0..d {
-        let c = [j[3 * i], j[3 * i + 1], j[3 * i + 2]];
-        for r in 0..3 {
-            for s in r..3 {
+        let c = &j[M * i..M * i + M];
+        for r in 0..M {
+            for s in r..M {
                 a[(r, s)] += c[r] * c[s];
             }
         }
     }
-    a[(1, 0)] = a[(0, 1)];
-    a[(2, 0)] = a[(0, 2)];
-    a[(2, 1)] = a[(1, 2)];
+    for r in 1..M {
+        for s in 0..r {
+            a[(r, s)] = a[(s, r)];
+        }
+    }
     a
 }
 
-/// The one gate between the closed-form and the rank-dropping path: `(det A, inv A)` when
-/// `det A > NEAR_SINGULAR_DET tr(A)^3`, else None. The IK step, the cost and the exact gradient
-/// all decide with this function, so the gradient exists exactly where the rollout is smooth.
-pub(crate) fn full_rank_inverse(a: &Matrix3<f64>) -> Option<(f64, Matrix3<f64>)> {
-    let tr = a.trace();
-    let det = a.determinant();
-    (tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr).then(|| (det, inverse_sym3(a, det)))
-}
-
-pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
-    let a = jjt(&g.j, d);
+/// Fills A = J J', its (pseudo-)inverse and the pseudo-inverses Jp (damped) and J' A^+.
+pub(crate) fn decompose<const M: usize>(g: &mut StepGeometry<M>, d: usize, damping: f64)
+where
+    Dim<M>: TaskSpace<M>,
+{
+    let a = jjt::<M>(&g.j, d);
     g.a = a;
     let delta2 = damping * damping;
+    let eye = SMatrix::<f64, M, M>::identity();
     let (a_pinv, a_damped_inv);
-    if let Some((det, inv)) = full_rank_inverse(&a) {
-        g.rank = 3;
+    if let Some((ld, inv)) = Dim::<M>::full_rank(&a) {
+        g.rank = M;
         g.eigen_path = false;
-        g.ld_a = det.ln();
+        g.ld_a = ld;
         a_pinv = inv;
         a_damped_inv = if delta2 > 0.0 {
-            let ad = a + Matrix3::identity() * delta2;
-            inverse_sym3(&ad, ad.determinant())
+            Dim::<M>::ld_inv(&(a + eye * delta2)).1
         } else {
             a_pinv
         };
     } else {
-        let eig = SymmetricEigen::new(a);
+        let (vectors, values) = Dim::<M>::eigen(&a);
         // Sort eigenpairs by decreasing eigenvalue.
-        let mut idx = [0usize, 1, 2];
-        idx.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
-        let lmax = eig.eigenvalues[idx[0]].max(0.0);
-        let mut u = Matrix3::zeros();
-        let mut lam = [0.0; 3];
+        let mut idx: [usize; M] = std::array::from_fn(|i| i);
+        idx.sort_by(|&x, &y| values[y].total_cmp(&values[x]));
+        let lmax = values[idx[0]].max(0.0);
+        let mut u = SMatrix::<f64, M, M>::zeros();
+        let mut lam = [0.0; M];
         let mut rank = 0;
         for (k, &i) in idx.iter().enumerate() {
-            u.set_column(k, &eig.eigenvectors.column(i));
-            lam[k] = eig.eigenvalues[i];
+            u.set_column(k, &vectors.column(i));
+            lam[k] = values[i];
             if lmax > 0.0 && lam[k] > RANK_RTOL * lmax {
                 rank += 1;
             }
         }
-        let mut p = Matrix3::zeros();
-        let mut pd = Matrix3::zeros();
+        let mut p = SMatrix::<f64, M, M>::zeros();
+        let mut pd = SMatrix::<f64, M, M>::zeros();
         for k in 0..rank {
             let uk = u.column(k);
             p += uk * uk.transpose() / lam[k];
@@ -411,12 +521,12 @@ pub(crate) fn decompose(g: &mut StepGeometry, d: usize, damping: f64) {
     }
     g.a_pinv = a_pinv;
     for i in 0..d {
-        let c = Vector3::new(g.j[3 * i], g.j[3 * i + 1], g.j[3 * i + 2]);
+        let c = col::<M>(&g.j, i);
         let row0 = a_pinv * c; // (J' A^+)_i = (A^+ J_i)' since A^+ is symmetric
         let rowd = a_damped_inv * c;
-        for k in 0..3 {
-            g.jp0[3 * i + k] = row0[k];
-            g.jp[3 * i + k] = rowd[k];
+        for k in 0..M {
+            g.jp0[M * i + k] = row0[k];
+            g.jp[M * i + k] = rowd[k];
         }
     }
 }
@@ -428,6 +538,8 @@ pub struct TrajectoryRecorder {
     pub q: Vec<f64>,
     /// Tracking error per grid point.
     pub tracking: Vec<f64>,
+    /// Orientation error (rad) per grid point of a pose problem; empty for position problems.
+    pub orientation_tracking: Vec<f64>,
     /// Steps whose J J' was near-singular, so its rank was dropped (the eigen path).
     pub near_singular_steps: usize,
     /// The first few of those grid points n (at most 16), in order.
@@ -442,14 +554,19 @@ impl TrajectoryRecorder {
         TrajectoryRecorder {
             q,
             tracking: vec![0.0; problem.n_steps()],
+            orientation_tracking: if problem.orientation.is_some() {
+                vec![0.0; problem.n_steps()]
+            } else {
+                Vec::new()
+            },
             near_singular_steps: 0,
             near_singular_at: Vec::new(),
         }
     }
 }
 
-impl StepObserver for TrajectoryRecorder {
-    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
+impl<const M: usize> StepObserver<M> for TrajectoryRecorder {
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry<M>) -> bool {
         self.q.extend_from_slice(q);
         if geo.eigen_path {
             self.near_singular_steps += 1;
@@ -461,6 +578,10 @@ impl StepObserver for TrajectoryRecorder {
     }
     fn tracking(&mut self, n: usize, error: f64) -> bool {
         self.tracking[n] = error;
+        true
+    }
+    fn orientation_tracking(&mut self, n: usize, angle: f64) -> bool {
+        self.orientation_tracking[n] = angle;
         true
     }
 }

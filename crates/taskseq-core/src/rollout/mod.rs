@@ -1,6 +1,7 @@
 //! Rollouts of the null-space IK and what they cost: the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
-//! ([`objective`]) and its exact gradient ([`gradient`]).
+//! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
+//! spaces ([`space`]).
 //!
 //! ```
 //! use taskseq_core::rollout::limits::LimitPenalty;
@@ -16,3 +17,4 @@ pub mod gradient;
 pub mod ik;
 pub mod limits;
 pub mod objective;
+pub mod space;

@@ -2,16 +2,20 @@
 //! observed by the cost (docs/METHOD.md 3.4-3.6, 6.1). Its exact gradient is in
 //! [`crate::rollout::gradient`].
 
-use crate::rollout::cost::CostTerms;
-use crate::rollout::ik::{IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver};
+use crate::rollout::cost::{CostTerms, Regularization};
+use crate::rollout::ik::{
+    Geometry, IkProblem, IkWorkspace, RolloutSummary, StepGeometry, StepObserver,
+};
 use crate::rollout::limits::LimitPenalty;
+use crate::rollout::space::{Dim, TaskSpace};
 
 /// Observer that sums D_n (and the limit term) over a rollout and aborts when the tracking
-/// error exceeds the tolerance.
-pub(crate) struct KlAccumulator<'a> {
-    terms: &'a CostTerms,
+/// error (or, for pose problems, the orientation error) exceeds its tolerance.
+pub(crate) struct KlAccumulator<'a, const M: usize> {
+    terms: &'a CostTerms<M>,
     scratch: &'a mut [f64],
     tolerance: f64,
+    orientation_tolerance: f64,
     limits: Option<&'a LimitPenalty>,
     /// Running sum of D_n.
     pub total: f64,
@@ -21,8 +25,11 @@ pub(crate) struct KlAccumulator<'a> {
     pub clamped: usize,
 }
 
-impl StepObserver for KlAccumulator<'_> {
-    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry) -> bool {
+impl<const M: usize> StepObserver<M> for KlAccumulator<'_, M>
+where
+    Dim<M>: TaskSpace<M>,
+{
+    fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry<M>) -> bool {
         let c = self
             .terms
             .step_cost_counted(n, q, geo, self.scratch, &mut self.clamped);
@@ -34,6 +41,33 @@ impl StepObserver for KlAccumulator<'_> {
     }
     fn tracking(&mut self, _n: usize, error: f64) -> bool {
         error <= self.tolerance
+    }
+    fn orientation_tracking(&mut self, _n: usize, angle: f64) -> bool {
+        angle <= self.orientation_tolerance
+    }
+}
+
+/// The cost terms of an objective, in its problem's task space.
+#[derive(Debug, Clone)]
+pub enum Terms {
+    /// Position tasks (M = 3).
+    Position(CostTerms<3>),
+    /// Pose tasks (M = 6).
+    Pose(CostTerms<6>),
+}
+
+impl Terms {
+    fn shape(&self) -> (usize, usize, usize) {
+        match self {
+            Terms::Position(t) => (3, t.d, t.n_steps()),
+            Terms::Pose(t) => (6, t.d, t.n_steps()),
+        }
+    }
+    pub(crate) fn regularization(&self) -> Regularization {
+        match self {
+            Terms::Position(t) => t.regularization,
+            Terms::Pose(t) => t.regularization,
+        }
     }
 }
 
@@ -49,28 +83,64 @@ pub struct RolloutWorkspace {
 #[derive(Debug, Clone)]
 pub struct Objective {
     pub(crate) problem: IkProblem,
-    pub(crate) terms: CostTerms,
+    pub(crate) terms: Terms,
     pub(crate) tolerance: f64,
+    pub(crate) orientation_tolerance: f64,
     pub(crate) limits: Option<LimitPenalty>,
 }
 
 impl Objective {
-    /// The objective of `problem` with the cost `terms` (same d and grid), a tracking `tolerance`
-    /// in metres beyond which a rollout fails, and an optional joint-limit term.
+    /// The objective of a position `problem` with the cost `terms` (same d and grid), a tracking
+    /// `tolerance` in metres beyond which a rollout fails, and an optional joint-limit term.
     pub fn new(
         problem: IkProblem,
         terms: CostTerms,
         tolerance: f64,
         limits: Option<LimitPenalty>,
     ) -> crate::error::Result<Objective> {
+        Objective::checked(
+            problem,
+            Terms::Position(terms),
+            tolerance,
+            f64::INFINITY,
+            limits,
+        )
+    }
+
+    /// The objective of a pose `problem` ([`IkProblem::with_orientation`]) with 6-D cost `terms`,
+    /// a tracking `tolerance` in metres and an `orientation_tolerance` in radians beyond which a
+    /// rollout fails, and an optional joint-limit term.
+    pub fn new_pose(
+        problem: IkProblem,
+        terms: CostTerms<6>,
+        tolerance: f64,
+        orientation_tolerance: f64,
+        limits: Option<LimitPenalty>,
+    ) -> crate::error::Result<Objective> {
+        Objective::checked(
+            problem,
+            Terms::Pose(terms),
+            tolerance,
+            orientation_tolerance,
+            limits,
+        )
+    }
+
+    fn checked(
+        problem: IkProblem,
+        terms: Terms,
+        tolerance: f64,
+        orientation_tolerance: f64,
+        limits: Option<LimitPenalty>,
+    ) -> crate::error::Result<Objective> {
         use crate::error::Error;
-        if terms.d != problem.dof() || terms.n_steps() != problem.n_steps() {
+        let (m, d, n) = terms.shape();
+        if d != problem.dof() || n != problem.n_steps() || m != problem.task_dim() {
             return Err(Error::invalid(
                 "terms",
                 format!(
-                    "cost terms for d = {} on {} grid points do not fit a problem with d = {} on {}",
-                    terms.d,
-                    terms.n_steps(),
+                    "cost terms for M = {m}, d = {d} on {n} grid points do not fit a problem with M = {}, d = {} on {}",
+                    problem.task_dim(),
                     problem.dof(),
                     problem.n_steps()
                 ),
@@ -82,10 +152,17 @@ impl Objective {
                 format!("must be > 0, got {tolerance}"),
             ));
         }
+        if !(orientation_tolerance > 0.0) {
+            return Err(Error::invalid(
+                "orientation_tolerance",
+                format!("must be > 0, got {orientation_tolerance}"),
+            ));
+        }
         Ok(Objective {
             problem,
             terms,
             tolerance,
+            orientation_tolerance,
             limits,
         })
     }
@@ -121,27 +198,44 @@ impl Objective {
     pub fn workspace(&self) -> RolloutWorkspace {
         RolloutWorkspace {
             ik: self.problem.workspace(),
-            scratch: vec![0.0; 3 * self.problem.dof()],
+            scratch: vec![0.0; self.problem.task_dim() * self.problem.dof()],
         }
     }
 
     /// The objective J_KL(Theta) (+ the limit term); +inf when the rollout fails (tracking error
-    /// above the tolerance or a non-finite value).
+    /// above the tolerance, for pose problems an orientation error above its tolerance, or a
+    /// non-finite value).
     ///
     /// # Panics
     ///
     /// When `theta` is shorter than the problem's parameter count or `ws` is another objective's workspace.
     pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
+        match &self.terms {
+            Terms::Position(t) => self.evaluate_in(t, theta, ws),
+            Terms::Pose(t) => self.evaluate_in(t, theta, ws),
+        }
+    }
+
+    fn evaluate_in<const M: usize>(
+        &self,
+        terms: &CostTerms<M>,
+        theta: &[f64],
+        ws: &mut RolloutWorkspace,
+    ) -> Evaluation
+    where
+        Dim<M>: TaskSpace<M> + Geometry<M>,
+    {
         let mut acc = KlAccumulator {
-            terms: &self.terms,
+            terms,
             scratch: &mut ws.scratch,
             tolerance: self.tolerance,
+            orientation_tolerance: self.orientation_tolerance,
             limits: self.limits.as_ref(),
             total: 0.0,
             penalty: 0.0,
             clamped: 0,
         };
-        let summary = self.problem.rollout(theta, &mut ws.ik, &mut acc);
+        let summary = self.problem.rollout_in::<M, _>(theta, &mut ws.ik, &mut acc);
         let cost = if summary.completed && acc.total.is_finite() {
             acc.total + acc.penalty
         } else {

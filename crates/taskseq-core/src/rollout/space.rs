@@ -1,0 +1,152 @@
+//! The two task spaces a rollout tracks (docs/METHOD.md 3.3, 7.5): the hand position (M = 3,
+//! `[x, y, z]`) and the hand pose (M = 6, `[x, y, z, rx, ry, rz]`, the rotation as a base-frame
+//! rotation vector, matching the angular rows of the geometric Jacobian).
+//!
+//! The IK step, the cost and the exact gradient are written once, generic over M; what differs
+//! between the two spaces — the Jacobian rows, the task error, the small symmetric matrix algebra
+//! (closed-form 3 x 3 inverses versus 6 x 6 Cholesky factors) — is the [`TaskSpace`] of [`Dim<M>`].
+
+use nalgebra::{Cholesky, Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Vector3};
+
+use crate::math::{inverse_sym3, so3};
+use crate::robot::Workspace;
+use crate::rollout::ik::{IkMode, IkProblem, NEAR_SINGULAR_DET, RANK_RTOL};
+
+/// Marker of the task-space dimension M (3: position, 6: pose).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dim<const M: usize>;
+
+/// What the rollout needs to know about a task space of dimension M. Implemented for
+/// [`Dim<3>`] and [`Dim<6>`] only.
+pub trait TaskSpace<const M: usize> {
+    /// `(ln det A, inv A)` of `A = J J'` when it is far enough from singular for the closed-form
+    /// step, else None (the rank-dropping path runs). M = 3: `det A > 1e-12 tr(A)^3`; M = 6: the
+    /// Cholesky factor exists and every pivot `L_ii^2` exceeds [`RANK_RTOL`] times the largest
+    /// diagonal entry of A (a pivot is never below the smallest eigenvalue, so this accepts every
+    /// A with condition number below `1 / RANK_RTOL`). The IK step, the cost and the gradient all
+    /// decide with this function.
+    fn full_rank(a: &SMatrix<f64, M, M>) -> Option<(f64, SMatrix<f64, M, M>)>;
+    /// `(ln det S, inv S)` of a symmetric positive-definite S (NaN log-determinant when S is not).
+    fn ld_inv(s: &SMatrix<f64, M, M>) -> (f64, SMatrix<f64, M, M>);
+    /// Eigen-decomposition of a symmetric matrix: eigenvectors (columns) and eigenvalues.
+    fn eigen(a: &SMatrix<f64, M, M>) -> (SMatrix<f64, M, M>, [f64; M]);
+    /// Copies the task Jacobian (M x d, column-major) out of the kinematics workspace.
+    fn fill_jacobian(kin: &Workspace, j: &mut [f64]);
+    /// The task-space correction `r_n` of step n (closed loop: reference at n minus the current
+    /// tip; open loop: reference at n minus reference at n - 1).
+    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> SVector<f64, M>;
+    /// The angle (rad) between the tip orientation and the orientation reference at n, for pose
+    /// tasks; None for position tasks.
+    fn orientation_error(p: &IkProblem, n: usize, kin: &Workspace) -> Option<f64>;
+}
+
+impl TaskSpace<3> for Dim<3> {
+    fn full_rank(a: &Matrix3<f64>) -> Option<(f64, Matrix3<f64>)> {
+        let tr = a.trace();
+        let det = a.determinant();
+        (tr > 0.0 && det > NEAR_SINGULAR_DET * tr * tr * tr)
+            .then(|| (det.ln(), inverse_sym3(a, det)))
+    }
+    fn ld_inv(s: &Matrix3<f64>) -> (f64, Matrix3<f64>) {
+        let det = s.determinant();
+        (det.ln(), inverse_sym3(s, det))
+    }
+    fn eigen(a: &Matrix3<f64>) -> (Matrix3<f64>, [f64; 3]) {
+        let e = SymmetricEigen::new(*a);
+        (
+            e.eigenvectors,
+            [e.eigenvalues[0], e.eigenvalues[1], e.eigenvalues[2]],
+        )
+    }
+    #[inline(always)]
+    fn fill_jacobian(kin: &Workspace, j: &mut [f64]) {
+        for (i, c) in kin.jacobian.column_iter().enumerate() {
+            j[3 * i] = c[0];
+            j[3 * i + 1] = c[1];
+            j[3 * i + 2] = c[2];
+        }
+    }
+    #[inline(always)]
+    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> Vector3<f64> {
+        match p.mode {
+            IkMode::ClosedLoop => p.mu_bar[n] - kin.position,
+            IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
+        }
+    }
+    #[inline(always)]
+    fn orientation_error(_: &IkProblem, _: usize, _: &Workspace) -> Option<f64> {
+        None
+    }
+}
+
+impl TaskSpace<6> for Dim<6> {
+    fn full_rank(a: &Matrix6<f64>) -> Option<(f64, Matrix6<f64>)> {
+        let chol = Cholesky::new(*a)?;
+        let l = chol.l_dirty();
+        let dmax = (0..6).map(|i| a[(i, i)]).fold(0.0, f64::max);
+        let mut ld = 0.0;
+        for i in 0..6 {
+            let p = l[(i, i)] * l[(i, i)];
+            if !(p > RANK_RTOL * dmax) {
+                return None;
+            }
+            ld += p.ln();
+        }
+        Some((ld, chol.inverse()))
+    }
+    fn ld_inv(s: &Matrix6<f64>) -> (f64, Matrix6<f64>) {
+        match Cholesky::new(*s) {
+            Some(c) => {
+                let l = c.l_dirty();
+                let ld = (0..6).map(|i| 2.0 * l[(i, i)].ln()).sum();
+                (ld, c.inverse())
+            }
+            None => (f64::NAN, Matrix6::zeros()),
+        }
+    }
+    fn eigen(a: &Matrix6<f64>) -> (Matrix6<f64>, [f64; 6]) {
+        let e = SymmetricEigen::new(*a);
+        (e.eigenvectors, std::array::from_fn(|i| e.eigenvalues[i]))
+    }
+    #[inline(always)]
+    fn fill_jacobian(kin: &Workspace, j: &mut [f64]) {
+        for (i, (c, w)) in kin
+            .jacobian
+            .column_iter()
+            .zip(kin.angular.column_iter())
+            .enumerate()
+        {
+            j[6 * i..6 * i + 3].copy_from_slice(&[c[0], c[1], c[2]]);
+            j[6 * i + 3..6 * i + 6].copy_from_slice(&[w[0], w[1], w[2]]);
+        }
+    }
+    #[inline(always)]
+    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> SVector<f64, 6> {
+        let refs = p.orientation.as_deref().expect("a pose problem");
+        let (dp, dr) = match p.mode {
+            IkMode::ClosedLoop => (
+                p.mu_bar[n] - kin.position,
+                so3::log_at(&so3::from_rotation_matrix(&kin.rotation), &refs[n]),
+            ),
+            IkMode::OpenLoop => (
+                p.mu_bar[n] - p.mu_bar[n - 1],
+                so3::log_at(&refs[n - 1], &refs[n]),
+            ),
+        };
+        SVector::<f64, 6>::new(dp[0], dp[1], dp[2], dr[0], dr[1], dr[2])
+    }
+    #[inline(always)]
+    fn orientation_error(p: &IkProblem, n: usize, kin: &Workspace) -> Option<f64> {
+        let refs = p.orientation.as_deref().expect("a pose problem");
+        Some(so3::angle_between(
+            &so3::from_rotation_matrix(&kin.rotation),
+            &refs[n],
+        ))
+    }
+}
+
+/// Column i of an M x d column-major matrix.
+#[inline(always)]
+pub(crate) fn col<const M: usize>(j: &[f64], i: usize) -> SVector<f64, M> {
+    SVector::<f64, M>::from_column_slice(&j[M * i..M * i + M])
+}
