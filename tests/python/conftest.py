@@ -33,6 +33,23 @@ def taskseq_bin() -> pathlib.Path:
     return path
 
 
+def pinocchio_tip(joint_names):
+    """Pinocchio's r_hand pose in root_link for given values of `joint_names` (others at 0)."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(ICUB_URDF))
+    data = model.createData()
+    frame, base = model.getFrameId("r_hand"), model.getFrameId("root_link")
+
+    def tip(values):
+        q = pin.neutral(model)
+        for j, v in zip(joint_names, values):
+            q[model.joints[model.getJointId(j)].idx_q] = v
+        pin.framesForwardKinematics(model, data, q)
+        return data.oMf[base].inverse() * data.oMf[frame]
+    return tip
+
+
 def write_two_task_problem(folder: pathlib.Path, optimizer: str = '{"method": "pi2", "updates": 3, "rollouts": 4, "repetitions": 2, "noise_variance": 0.001}') -> pathlib.Path:
     """A small two-task problem on the 5-joint test arm, demonstrations made by FK; returns the schedule path."""
     import numpy as np

@@ -85,8 +85,8 @@ def test_product_matches_the_numpy_reference_and_returns_one_active_task_exactly
         np.testing.assert_allclose(bc[n], rc, atol=1e-9, rtol=1e-9)
     np.testing.assert_array_equal(bp[:5], pos[1, :5])
     assert (quat_close(bq[:5], quat[1, :5]) == 0).all()
-    np.testing.assert_allclose(bc[:5], cov[1, :5], rtol=1e-12)
-    assert iters.max() < 30 and (iters[:5] == 1).all()
+    np.testing.assert_array_equal(bc[:5], cov[1, :5])
+    assert iters.max() < 30 and (iters[:5] == 0).all()
 
 
 def test_sign_flips_change_neither_the_model_nor_the_regression():
@@ -189,7 +189,13 @@ def test_position_space_plans_quaternion_demonstrations_exactly_like_position_on
             add_quaternions(folder, "reach", flip=True)
             add_quaternions(folder, "wipe")
             cfg = json.loads(schedule.read_text())
-            with pytest.raises(taskseq.TaskseqError, match=r"tasks\[0\]\.space.*'reach' is a pose task.*\"space\": \"position\""):
+            # The 5-joint arm cannot hold a 6-D pose.
+            with pytest.raises(taskseq.TaskseqError, match=r"robot\.joints.*pose tasks.*has 5 active joints; a pose task needs at least 6.*\"space\": \"position\""):
+                taskseq.plan(schedule)
+            # A plan's tasks track one space.
+            cfg["tasks"][1]["space"] = "position"
+            schedule.write_text(json.dumps(cfg))
+            with pytest.raises(taskseq.TaskseqError, match=r"tasks\[1\]\.space.*task 'wipe' is a position task but task 'reach' is a pose task"):
                 taskseq.plan(schedule)
             for t in cfg["tasks"]:
                 t["space"] = "position"

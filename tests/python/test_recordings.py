@@ -14,7 +14,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 import taskseq
-from conftest import ICUB_URDF, ROOT, taskseq_bin
+from conftest import ICUB_URDF, ROOT, pinocchio_tip, taskseq_bin
 
 sys.path.insert(0, str(ROOT / "scripts"))
 import demo_bags  # noqa: E402  (the example's bag writer)
@@ -34,23 +34,6 @@ def write_bag(path, t_ns, names, Q, *, topic="/joint_states", extra_topic=False,
         if k % 10 == 0:
             w.write(conn[0], ns, TS.serialize_cdr(StringMsg(data=f"k={k}"), StringMsg.__msgtype__))
     demo_bags.write_bag(path, t_ns, names, Q, topic=topic, stamp=stamp, extra=chatter if extra_topic else None)
-
-
-def pinocchio_tip(joint_names):
-    """Pinocchio's r_hand pose in root_link for given values of `joint_names` (others at 0)."""
-    import pinocchio as pin
-
-    model = pin.buildModelFromUrdf(str(ICUB_URDF))
-    data = model.createData()
-    frame, base = model.getFrameId("r_hand"), model.getFrameId("root_link")
-
-    def tip(values):
-        q = pin.neutral(model)
-        for j, v in zip(joint_names, values):
-            q[model.joints[model.getJointId(j)].idx_q] = v
-        pin.framesForwardKinematics(model, data, q)
-        return data.oMf[base].inverse() * data.oMf[frame]
-    return tip
 
 
 def shipped(task):

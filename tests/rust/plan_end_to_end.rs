@@ -466,3 +466,52 @@ fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
     assert!(a.cost_final < a.cost_initial);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_exact_pose_gradient_matches_finite_differences_on_the_pour_and_wipe_example() {
+    // Pose tasks (M = 6): the angular rows of J, dz_i/dq_k, and the closed-loop orientation
+    // error's right Jacobian all enter the adjoint; the open-loop error does not depend on q.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/icub/pour_and_wipe.json");
+    for mode in [
+        taskseq_core::rollout::ik::IkMode::ClosedLoop,
+        taskseq_core::rollout::ik::IkMode::OpenLoop,
+    ] {
+        let mut cfg = PlanConfig::from_file(&path).unwrap();
+        cfg.time.dt = 0.05;
+        cfg.ik.mode = mode;
+        cfg.ik.tracking_tolerance = 0.05;
+        cfg.ik.orientation_tolerance = 0.5;
+        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+        let obj = &prep.objective;
+        assert_eq!(obj.problem().task_dim(), 6);
+        obj.gradient_supported().unwrap();
+        let n = obj.n_params();
+        let theta: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.9).cos()).collect();
+        let (c, g) = obj.evaluate_with_gradient(&theta);
+        let mut ws = obj.workspace();
+        let ev = obj.evaluate(&theta, &mut ws);
+        assert!(ev.cost.is_finite() && ev.rollout.orientation_error_max > 0.0);
+        assert_eq!(
+            c.to_bits(),
+            ev.cost.to_bits(),
+            "{mode:?}: cost {c} vs {}",
+            ev.cost
+        );
+        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(gmax > 0.0);
+        for i in 0..n {
+            let h = 1e-5;
+            let (mut tp, mut tm) = (theta.clone(), theta.clone());
+            tp[i] += h;
+            tm[i] -= h;
+            let fd =
+                (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
+            assert!(
+                (fd - g[i]).abs() <= 1e-6 * gmax.max(fd.abs()),
+                "{mode:?}: d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
+                g[i]
+            );
+        }
+    }
+}

@@ -62,10 +62,11 @@ activation schedule, and optimizes the null-space motion with the schedule's opt
 pi2 (the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
 Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (a ROS 2 log that Foxglove, Rerun, rosbags and \
 `ros2 bag play` open; --log-format foxglove-json for the JSON log), trajectory.csv \
-(t, joints, x, y, z, ref_x, ref_y, ref_z), summary.json and figures/{cartesian,activation,joints,cost,path3d}.svg (the paper's Fig. 5-7 and the 3-D hand path). \
+(t, joints, x, y, z, ref_x, ref_y, ref_z; pose plans add qx, qy, qz, qw, ref_qx, ref_qy, ref_qz, ref_qw), summary.json and figures/{cartesian,activation,joints,cost,path3d}.svg (the paper's Fig. 5-7 and the 3-D hand path). \
 Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
 taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)\n  \
+taskseq plan --schedule assets/icub/pour_and_wipe.json   (pose tasks: the hand's orientation is learned and tracked too)\n  \
 taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log that starts at t = 60 s)"
     )]
     Plan {

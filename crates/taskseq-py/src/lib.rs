@@ -992,6 +992,18 @@ struct PlanResult {
     inner: taskseq_core::plan::PlanResult,
 }
 
+/// Quaternions as (N, 4) rows (qx, qy, qz, qw).
+fn quat_rows(q: &[nalgebra::UnitQuaternion<f64>]) -> Array2<f64> {
+    Array2::from_shape_fn((q.len(), 4), |(n, a)| {
+        taskseq_core::math::so3::to_xyzw(&q[n])[a]
+    })
+}
+
+/// 6 x 6 matrices as an (N, 6, 6) array.
+fn mat6_stack(m: &[nalgebra::Matrix6<f64>]) -> Array3<f64> {
+    Array3::from_shape_fn((m.len(), 6, 6), |(n, a, b)| m[n][(a, b)])
+}
+
 fn rows_of(flat: &[f64], n: usize, d: usize) -> Array2<f64> {
     Array2::from_shape_fn((n, d), |(i, j)| flat[i * d + j])
 }
@@ -1032,6 +1044,38 @@ impl PlanResult {
             self.inner.x_ref_cov[n][(a, b)]
         })
         .into_pyarray(py)
+    }
+    /// `"position"` or `"pose"`: what the hand tracks.
+    #[getter]
+    fn space(&self) -> &'static str {
+        if self.inner.pose.is_some() {
+            "pose"
+        } else {
+            "position"
+        }
+    }
+    /// Pose plans: tip orientation FK(q*) as (qx, qy, qz, qw), qw >= 0 (N, 4); None otherwise.
+    #[getter]
+    fn x_quat<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        let p = self.inner.pose.as_ref()?;
+        Some(quat_rows(&p.achieved).into_pyarray(py))
+    }
+    /// Pose plans: blended orientation reference as (qx, qy, qz, qw), qw >= 0 (N, 4); None otherwise.
+    #[getter]
+    fn x_ref_quat<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        let p = self.inner.pose.as_ref()?;
+        Some(quat_rows(&p.reference.orientation).into_pyarray(py))
+    }
+    /// Pose plans: blended 6 x 6 covariance on [position; rotation vector] (N, 6, 6); None otherwise.
+    #[getter]
+    fn x_ref_pose_cov<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray3<f64>>> {
+        let p = self.inner.pose.as_ref()?;
+        Some(mat6_stack(&p.reference.covariance).into_pyarray(py))
+    }
+    /// Pose plans: max angle (rad) between FK(q*) and the orientation reference; None otherwise.
+    #[getter]
+    fn orientation_error_max(&self) -> Option<f64> {
+        self.inner.pose.as_ref().map(|p| p.error_max)
     }
     /// Activations (N, K), rows sum to 1.
     #[getter]
@@ -1078,7 +1122,8 @@ impl PlanResult {
     fn task_names(&self) -> Vec<String> {
         self.inner.tasks.iter().map(|t| t.name.clone()).collect()
     }
-    /// Per-task references: {name: {"x_mean" (N,3), "x_cov" (N,3,3), "q_mean" (N,d), "q_cov" (N,d,d)}}.
+    /// Per-task references: {name: {"x_mean" (N,3), "x_cov" (N,3,3), "q_mean" (N,d), "q_cov" (N,d,d)}},
+    /// and for pose tasks "quat_mean" (N,4) and "pose_cov" (N,6,6).
     fn task_references<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let out = PyDict::new(py);
         let (n, d) = (self.inner.n_steps(), self.inner.dof());
@@ -1100,6 +1145,10 @@ impl PlanResult {
                 "q_cov",
                 Array3::from_shape_fn((n, d, d), |(i, a, b)| t.q_cov[i][(a, b)]).into_pyarray(py),
             )?;
+            if let Some(p) = &t.pose {
+                r.set_item("quat_mean", quat_rows(&p.orientation).into_pyarray(py))?;
+                r.set_item("pose_cov", mat6_stack(&p.covariance).into_pyarray(py))?;
+            }
             out.set_item(&t.name, r)?;
         }
         Ok(out)

@@ -45,7 +45,7 @@
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
+use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
@@ -223,6 +223,25 @@ fn row_major3(m: &Matrix3<f64>) -> Vec<f64> {
         .collect()
 }
 
+/// A `taskseq.GaussianStamped` message: the position Gaussian, and for pose plans the mean
+/// orientation and the 6 x 6 pose covariance (row-major).
+fn gaussian_json(
+    ts: &Value,
+    mean: &Vector3<f64>,
+    cov: &Matrix3<f64>,
+    pose: Option<(&UnitQuaternion<f64>, &Matrix6<f64>)>,
+) -> Value {
+    let mut v = json!({"timestamp": ts, "mean": [mean[0], mean[1], mean[2]], "covariance": row_major3(cov)});
+    if let Some((q, c)) = pose {
+        v["orientation"] = json!({"x": q.i, "y": q.j, "z": q.k, "w": q.w});
+        let flat: Vec<f64> = (0..6)
+            .flat_map(|i| (0..6).map(move |j| c[(i, j)]))
+            .collect();
+        v["pose_covariance"] = json!(flat);
+    }
+    v
+}
+
 struct Log<W: Write + Seek> {
     sink: Sink<W>,
     schema_ids: BTreeMap<&'static str, u16>,
@@ -392,14 +411,28 @@ impl<W: Write + Seek> Log<W> {
             ns,
             &json!({"timestamp": ts, "joints": joints(&plan.q_ik[n * d..(n + 1) * d])}),
         )?;
-        let m = &plan.x_ref[n];
-        log.write(ch.blend, ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&plan.x_ref_cov[n])}))?;
+        let blended = plan
+            .pose
+            .as_ref()
+            .map(|p| (&p.reference.orientation[n], &p.reference.covariance[n]));
+        log.write(
+            ch.blend,
+            ns,
+            &gaussian_json(&ts, &plan.x_ref[n], &plan.x_ref_cov[n], blended),
+        )?;
         chain.fk_unchecked(q, kin);
         let p = kin.position;
         log.write(ch.achieved, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
         for (k, task) in plan.tasks.iter().enumerate() {
-            let m = &task.x_mean[n];
-            log.write(ch.ref_x[k], ns, &json!({"timestamp": ts, "mean": [m[0], m[1], m[2]], "covariance": row_major3(&task.x_cov[n])}))?;
+            let pose = task
+                .pose
+                .as_ref()
+                .map(|p| (&p.orientation[n], &p.covariance[n]));
+            log.write(
+                ch.ref_x[k],
+                ns,
+                &gaussian_json(&ts, &task.x_mean[n], &task.x_cov[n], pose),
+            )?;
             let qc = &task.q_cov[n];
             let cov: Vec<f64> = (0..d)
                 .flat_map(|i| (0..d).map(move |j| qc[(i, j)]))
@@ -446,12 +479,18 @@ impl<W: Write + Seek> Log<W> {
 
 /// The trajectory CSV of a plan: header `t,<joint names in chain order>,x,y,z,ref_x,ref_y,ref_z`
 /// (x, y, z = FK(q*); ref = the blended mean), one row per grid point, shortest round-trip floats.
+/// Pose plans add `qx,qy,qz,qw,ref_qx,ref_qy,ref_qz,ref_qw`: the FK orientation of q* and the
+/// blended orientation, unit quaternions with `qw >= 0`.
 pub fn trajectory_csv(plan: &PlanResult) -> String {
     let names = plan.chain.joint_names();
-    let mut out = String::with_capacity(plan.n_steps() * (names.len() + 7) * 20);
+    let mut out = String::with_capacity(plan.n_steps() * (names.len() + 15) * 20);
     out.push_str("t,");
     out.push_str(&names.join(","));
-    out.push_str(",x,y,z,ref_x,ref_y,ref_z\n");
+    out.push_str(",x,y,z,ref_x,ref_y,ref_z");
+    if plan.pose.is_some() {
+        out.push_str(",qx,qy,qz,qw,ref_qx,ref_qy,ref_qz,ref_qw");
+    }
+    out.push('\n');
     for n in 0..plan.n_steps() {
         out.push_str(&plan.t[n].to_string());
         for v in plan.q_row(n) {
@@ -461,6 +500,13 @@ pub fn trajectory_csv(plan: &PlanResult) -> String {
         for v in plan.x[n].iter().chain(plan.x_ref[n].iter()) {
             out.push(',');
             out.push_str(&v.to_string());
+        }
+        if let Some(p) = &plan.pose {
+            let (a, r) = (&p.achieved[n], &p.reference.orientation[n]);
+            for v in [a.i, a.j, a.k, a.w, r.i, r.j, r.k, r.w] {
+                out.push(',');
+                out.push_str(&v.to_string());
+            }
         }
         out.push('\n');
     }

@@ -750,14 +750,24 @@ impl PoseRegressor {
 /// `sum_k pi_k |[p - mu_p,k; Log_{mu_q,k}(q)]|²_{inv(Sigma_k)}` by Gauss-Newton from the task with
 /// the largest weight, stopping when the step is below 1e-12 (m and rad) or after
 /// [`BLEND_MAX_ITER`] iterations. Returns the pose with `Sigma_bar = inv(sum_k pi_k inv(Sigma_k))`
-/// and the iterations used. Tasks with weight 0 are skipped; with one task of weight 1 this returns it
-/// exactly.
+/// and the iterations used. Tasks with weight 0 are skipped; when exactly one task is active its
+/// Gaussian is returned unchanged (orientation made canonical, 0 iterations), as
+/// [`crate::sequence::blend::gaussian_product`] does for positions.
 pub fn pose_product(
     positions: &[Vector3<f64>],
     orientations: &[UnitQuaternion<f64>],
     covariances: &[Matrix6<f64>],
     weights: &[f64],
 ) -> Result<PoseGaussian> {
+    let mut active = (0..weights.len()).filter(|&k| weights[k] > 0.0);
+    if let (Some(k), None) = (active.next(), active.next()) {
+        return Ok(PoseGaussian {
+            position: positions[k],
+            orientation: so3::canonical(&orientations[k]),
+            covariance: covariances[k],
+            iterations: 0,
+        });
+    }
     let mut lam = Matrix6::zeros();
     let mut precs = Vec::with_capacity(weights.len());
     for (k, (c, &w)) in covariances.iter().zip(weights).enumerate() {
@@ -881,9 +891,9 @@ mod tests {
         let (p, q, s, it) = (b.position, b.orientation, b.covariance, b.iterations);
         assert_eq!(
             (p, so3::to_xyzw(&q), it),
-            (p0, so3::to_xyzw(&so3::canonical(&q0)), 1)
+            (p0, so3::to_xyzw(&so3::canonical(&q0)), 0)
         );
-        assert!((s - c).abs().max() < 1e-15);
+        assert_eq!(s, c);
         let b = pose_product(&[p0, p1], &[q0, q1], &[c, c], &[0.5, 0.5]).unwrap();
         let (p, q) = (b.position, b.orientation);
         assert!((p - Vector3::new(0.2, 0.2, 0.2)).norm() < 1e-15);

@@ -27,6 +27,7 @@
 //! ```
 
 mod optimize;
+mod pose;
 mod prepare;
 mod result;
 pub mod schedule;
@@ -45,7 +46,10 @@ pub use optimize::optimize;
 pub use prepare::{
     FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, load_robot, memory_estimate, prepare,
 };
-pub use result::{LimitViolations, PlanResult, StartReport, Summary, TaskReference, Timings};
+pub use result::{
+    BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,
+    TaskReference, Timings,
+};
 
 /// Run-time options that are not part of the schedule.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -87,6 +91,8 @@ pub struct Prepared {
     pub x_ref_cov: Vec<Matrix3<f64>>,
     /// Largest per-step jump of the blended mean and its time.
     pub blend_jump_max: (f64, f64),
+    /// The blended pose reference of a pose plan; None for position plans.
+    pub pose: Option<BlendedPose>,
     /// The objective the optimizers minimize.
     pub objective: Objective,
     /// Warnings so far.

@@ -1,14 +1,17 @@
 //! The optimization and the plan it returns (docs/METHOD.md 3.7, 6): check that plain IK tracks,
 //! resolve the method, run it on the rollout pool, and build the [`PlanResult`] of the best Theta.
 
-use nalgebra::Vector3;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
+use crate::math::so3;
 use crate::optim::cmaes::{cmaes, pi2_cma};
 use crate::optim::lbfgs::lbfgs;
 use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
-use crate::plan::{LimitViolations, PlanOptions, PlanResult, Prepared, StartReport, Timings};
+use crate::plan::{
+    LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport, Timings,
+};
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::{Evaluation, Objective};
 
@@ -53,6 +56,13 @@ pub fn optimize(
         start.elapsed().as_secs_f64(),
     );
     let cost_initial = res.history_initial();
+    let pose = prep.pose.take().map(|reference| PosePlan {
+        reference,
+        achieved: hand_orientations(&prep.chain, &fin.rec.q),
+        achieved_ik: hand_orientations(&prep.chain, &rec_ik.q),
+        error_max: fin.best.orientation_error_max,
+        error_max_ik: ik_summary.orientation_error_max,
+    });
     Ok(PlanResult {
         urdf_text: prep.urdf_text,
         t: prep.times,
@@ -74,6 +84,7 @@ pub fn optimize(
         tracking_error_max: fin.best.tracking_error_max,
         tracking_error_max_ik: ik_summary.tracking_error_max,
         blend_jump_max: prep.blend_jump_max,
+        pose,
         limits: fin.limits,
         limits_ik: fin.limits_ik,
         optimizer_method: choice.method.name(),
@@ -277,15 +288,32 @@ fn plain_ik(
     let zero = vec![0.0; objective.problem.n_params()];
     let mut rec_ik = TrajectoryRecorder::new(&objective.problem);
     let ik_summary = objective.problem.rollout(&zero, &mut ws.ik, &mut rec_ik);
-    if !ik_summary.completed || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance) {
+    if !ik_summary.completed
+        || !(ik_summary.tracking_error_max <= cfg.ik.tracking_tolerance)
+        || !(ik_summary.orientation_error_max <= cfg.ik.orientation_tolerance)
+    {
         let (n_worst, e_worst) = rec_ik
             .tracking
             .iter()
             .enumerate()
             .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
+        if e_worst > cfg.ik.tracking_tolerance || rec_ik.orientation_tracking.is_empty() {
+            return Err(Error::Runtime(format!(
+                "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+                e_worst, times[n_worst], cfg.ik.tracking_tolerance
+            )));
+        }
+        let (n_worst, a_worst) = rec_ik
+            .orientation_tracking
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
         return Err(Error::Runtime(format!(
-            "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
-            e_worst, times[n_worst], cfg.ik.tracking_tolerance
+            "plain IK (Theta = 0) cannot follow the blended pose: the hand orientation is {:.2} degrees from its reference at t = {:.2} s, more than ik.orientation_tolerance = {} rad ({:.2} degrees); check that the demonstrated orientations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+            a_worst.to_degrees(),
+            times[n_worst],
+            cfg.ik.orientation_tolerance,
+            cfg.ik.orientation_tolerance.to_degrees()
         )));
     }
     Ok((rec_ik, ik_summary))
@@ -357,6 +385,17 @@ fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResu
 }
 
 /// FK(q_n) of every row of a trajectory (N x d, row-major).
+/// The tip orientation FK(q_n) per row of q (`qw >= 0`).
+fn hand_orientations(chain: &crate::robot::Chain, q: &[f64]) -> Vec<UnitQuaternion<f64>> {
+    let mut kin = chain.workspace();
+    q.chunks(chain.dof())
+        .map(|row| {
+            chain.fk_unchecked(row, &mut kin);
+            so3::canonical(&so3::from_rotation_matrix(&kin.rotation))
+        })
+        .collect()
+}
+
 fn hand_path(chain: &crate::robot::Chain, q: &[f64]) -> Vec<Vector3<f64>> {
     let mut kin = chain.workspace();
     q.chunks(chain.dof())

@@ -11,9 +11,10 @@ use crate::math::inverse_sym3;
 use crate::math::so3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
+use crate::plan::pose;
 use crate::plan::schedule::Space;
 use crate::plan::schedule::{PlanConfig, TaskConfig};
-use crate::plan::{Prepared, TaskReference};
+use crate::plan::{BlendedPose, Prepared, TaskPose, TaskReference};
 use crate::robot::{Chain, ChainOptions};
 use crate::rollout::cost::{CostTerms, JointReferences};
 use crate::rollout::ik::{IkMode, IkProblem, StepGeometry};
@@ -50,13 +51,16 @@ fn load_task(
     Ok((files, demos))
 }
 
-/// Each task's `space` (explicit, or `pose` when every demonstration has quaternions): a task whose
-/// demonstrations mix files with and without quaternions, or that asks for `pose` without them, is
-/// an error naming the files; pose tasks are refused until the planner supports them.
+/// The plan's `space`: each task's `tasks[].space` (explicit, or `pose` when every demonstration
+/// has quaternions). A task whose demonstrations mix files with and without quaternions, or that
+/// asks for `pose` without them, is an error naming the files; tasks of different spaces are an
+/// error naming them; a pose plan needs at least 6 active joints.
 fn check_spaces(
     cfg: &PlanConfig,
     loaded: &[(Vec<std::path::PathBuf>, Vec<Demonstration>)],
-) -> Result<()> {
+    dof: usize,
+) -> Result<Space> {
+    let mut spaces = Vec::with_capacity(cfg.tasks.len());
     for (k, (task, (_, demos))) in cfg.tasks.iter().zip(loaded).enumerate() {
         let with: Vec<&Demonstration> = demos.iter().filter(|d| !d.quat.is_empty()).collect();
         let without: Vec<&Demonstration> = demos.iter().filter(|d| d.quat.is_empty()).collect();
@@ -77,27 +81,47 @@ fn check_spaces(
             None if without.is_empty() => Space::Pose,
             None => Space::Position,
         };
-        if space == Space::Pose {
-            if let Some(d) = without.first() {
-                return Err(Error::config(
-                    &field,
-                    format!(
-                        "task '{}' is \"pose\" but {} has no quaternion columns qx, qy, qz, qw",
-                        task.name,
-                        d.path.display()
-                    ),
-                ));
-            }
+        if space == Space::Pose
+            && let Some(d) = without.first()
+        {
             return Err(Error::config(
                 &field,
                 format!(
-                    "task '{}' is a pose task (its demonstrations have quaternion columns): planning with the hand orientation is not supported by this version yet (the pose model is: PoseMixture in Python, mixture::pose in Rust); set \"space\": \"position\" to plan the position part",
-                    task.name
+                    "task '{}' is \"pose\" but {} has no quaternion columns qx, qy, qz, qw (`taskseq demos import --space pose` writes them from the joints)",
+                    task.name,
+                    d.path.display()
                 ),
             ));
         }
+        spaces.push(space);
     }
-    Ok(())
+    let name = |s: Space| match s {
+        Space::Pose => "pose",
+        Space::Position => "position",
+    };
+    let first = spaces[0];
+    if let Some(k) = spaces.iter().position(|&s| s != first) {
+        return Err(Error::config(
+            format!("tasks[{k}].space"),
+            format!(
+                "task '{}' is a {} task but task '{}' is a {} task; every task of a plan must track the same space: set \"space\": \"position\" on the pose tasks to plan positions only, or give every task quaternion columns",
+                cfg.tasks[k].name,
+                name(spaces[k]),
+                cfg.tasks[0].name,
+                name(first)
+            ),
+        ));
+    }
+    if first == Space::Pose && dof < 6 {
+        return Err(Error::config(
+            "robot.joints",
+            format!(
+                "the tasks are pose tasks (position and orientation, 6 constraints) but the chain {} -> {} has {dof} active joints; a pose task needs at least 6 (set \"space\": \"position\" on the tasks to track the position only)",
+                cfg.robot.base, cfg.robot.tip
+            ),
+        ));
+    }
+    Ok(first)
 }
 
 /// Fills a joint-only demonstration's positions from FK, or checks the given ones against FK:
@@ -246,28 +270,10 @@ pub const FK_MISMATCH_M: f64 = 1e-3;
 /// of its joints before the file is refused (or warned about with `robot.allow_fk_mismatch`).
 pub const FK_MISMATCH_RAD: f64 = std::f64::consts::PI / 180.0;
 
-fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm, Gmm, f64)> {
-    let n: usize = demos.iter().map(Demonstration::len).sum();
-    let mut xc = DMatrix::zeros(n, 4);
-    let mut xq = DMatrix::zeros(n, 1 + d);
-    let mut row = 0;
-    let mut duration: f64 = 0.0;
-    for demo in demos {
-        for i in 0..demo.len() {
-            xc[(row, 0)] = demo.t[i];
-            xq[(row, 0)] = demo.t[i];
-            for a in 0..3 {
-                xc[(row, 1 + a)] = demo.x[i][a];
-            }
-            for j in 0..d {
-                xq[(row, 1 + j)] = demo.q_row(i)[j];
-            }
-            row += 1;
-        }
-        duration = duration.max(*demo.t.last().expect("non-empty demonstration"));
-    }
+/// The EM settings of a task.
+fn gmm_config(task: &TaskConfig) -> GmmConfig {
     let g = &task.gmm;
-    let config = GmmConfig {
+    GmmConfig {
         n_components: g.components,
         reg_covar: g.reg_covar,
         tol: g.tol,
@@ -276,12 +282,24 @@ fn fit_task(task: &TaskConfig, demos: &[Demonstration], d: usize) -> Result<(Gmm
         init: g.init,
         seed: g.seed,
         ..Default::default()
-    };
-    let cart = Gmm::fit(&xc, &config)
-        .map_err(|e| e.context(format!("task '{}': Cartesian GMM", task.name)))?;
-    let joint = Gmm::fit(&xq, &config)
-        .map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))?;
-    Ok((cart, joint, duration))
+    }
+}
+
+/// A position task's Cartesian GMM on `[t, x, y, z]`.
+fn fit_cartesian(task: &TaskConfig, demos: &[Demonstration], config: &GmmConfig) -> Result<Gmm> {
+    let n: usize = demos.iter().map(Demonstration::len).sum();
+    let mut xc = DMatrix::zeros(n, 4);
+    let mut row = 0;
+    for demo in demos {
+        for i in 0..demo.len() {
+            xc[(row, 0)] = demo.t[i];
+            for a in 0..3 {
+                xc[(row, 1 + a)] = demo.x[i][a];
+            }
+            row += 1;
+        }
+    }
+    Gmm::fit(&xc, config).map_err(|e| e.context(format!("task '{}': Cartesian GMM", task.name)))
 }
 
 /// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
@@ -299,7 +317,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         .enumerate()
         .map(|(k, t)| load_task(cfg, k, t, &chain, &mut warnings))
         .collect::<Result<Vec<_>>>()?;
-    check_spaces(cfg, &loaded)?;
+    let space = check_spaces(cfg, &loaded, d)?;
     let t_load = start.elapsed().as_secs_f64();
 
     // 2. Models and references.
@@ -309,9 +327,23 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         .tasks
         .iter()
         .zip(loaded)
-        .map(|(task, (files, demos))| task_reference(task, files, demos, d, &times))
+        .map(|(task, (files, demos))| task_reference(task, files, demos, d, &times, space))
         .collect::<Result<Vec<_>>>()?;
-    let (x_ref, x_ref_cov) = blend(&tasks, &pi, &times)?;
+    let (x_ref, x_ref_cov, pose) = match space {
+        Space::Position => {
+            let (x, c) = blend(&tasks, &pi, &times)?;
+            (x, c, None)
+        }
+        Space::Pose => {
+            let x_mean: Vec<&[Vector3<f64>]> = tasks.iter().map(|t| &t.x_mean[..]).collect();
+            let poses: Vec<&TaskPose> = tasks
+                .iter()
+                .map(|t| t.pose.as_ref().expect("pose tasks in a pose plan"))
+                .collect();
+            let (x, c, p) = pose::blend_pose(&x_mean, &poses, &pi, &times)?;
+            (x, c, Some(p))
+        }
+    };
     let blend_jump_max = largest_jump(&x_ref, &times);
     if blend_jump_max.0 > cfg.ik.blend_jump_warning {
         warnings.push(format!(
@@ -320,6 +352,17 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
             blend_jump_max.1,
             cfg.ik.blend_jump_warning * 1e3
         ));
+    }
+
+    if let Some(p) = &pose {
+        let (a, t) = p.jump_max;
+        if a > cfg.ik.orientation_jump_warning {
+            warnings.push(format!(
+                "the blended orientation turns {:.1} degrees in one step at t = {t:.2} s (threshold {:.1} degrees): the task with the tightest orientation covariance dominates the product as soon as its activation is above 0; use longer activation ramps",
+                a.to_degrees(),
+                cfg.ik.orientation_jump_warning.to_degrees()
+            ));
+        }
     }
 
     // 3. The objective.
@@ -331,6 +374,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         &times,
         &x_ref,
         &x_ref_cov,
+        pose.as_ref(),
         &mut warnings,
     )?;
     let t_model = start.elapsed().as_secs_f64();
@@ -345,6 +389,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         x_ref,
         x_ref_cov,
         blend_jump_max,
+        pose,
         objective,
         warnings,
         start,
@@ -422,15 +467,42 @@ fn task_reference(
     demos: Vec<Demonstration>,
     d: usize,
     times: &[f64],
+    space: Space,
 ) -> Result<TaskReference> {
     let n_steps = times.len();
-    let (cart, joint, duration) = fit_task(task, &demos, d)?;
-    let local = DMatrix::from_iterator(
-        n_steps,
-        1,
-        times.iter().map(|&t| (t - task.start).clamp(0.0, duration)),
-    );
-    let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
+    let duration = demos
+        .iter()
+        .map(|demo| *demo.t.last().expect("non-empty demonstration"))
+        .fold(0.0, f64::max);
+    let local_t: Vec<f64> = times
+        .iter()
+        .map(|&t| (t - task.start).clamp(0.0, duration))
+        .collect();
+    let local = DMatrix::from_column_slice(n_steps, 1, &local_t);
+    let (cart, joint, x_mean, x_cov, pose) = match space {
+        Space::Position => {
+            let config = gmm_config(task);
+            let cart = fit_cartesian(task, &demos, &config)?;
+            let joint = fit_joint(task, &demos, d, &config)?;
+            let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
+            let x_mean = (0..n_steps)
+                .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
+                .collect();
+            let x_cov = rc
+                .covariances
+                .iter()
+                .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
+                .collect();
+            (cart, joint, x_mean, x_cov, None)
+        }
+        Space::Pose => {
+            let config = gmm_config(task);
+            let (pose_gmm, cart) = pose::fit_pose_model(&task.name, &demos, &config)?;
+            let joint = fit_joint(task, &demos, d, &config)?;
+            let (x_mean, x_cov, p) = pose::regress_pose(&task.name, pose_gmm, &local_t)?;
+            (cart, joint, x_mean, x_cov, Some(p))
+        }
+    };
     let rq = Regressor::new(&joint, &[0], DEFAULT_JITTER)?.predict(&local)?;
     Ok(TaskReference {
         name: task.name.clone(),
@@ -438,19 +510,36 @@ fn task_reference(
         demos,
         duration,
         start: task.start,
-        x_mean: (0..n_steps)
-            .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
-            .collect(),
-        x_cov: rc
-            .covariances
-            .iter()
-            .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
-            .collect(),
+        x_mean,
+        x_cov,
         q_mean: (0..n_steps).map(|n| rq.mean.row(n).transpose()).collect(),
         q_cov: rq.covariances,
         cartesian_gmm: cart,
         joint_gmm: joint,
+        pose,
     })
+}
+
+/// A task's joint GMM on `[t, q]`.
+fn fit_joint(
+    task: &TaskConfig,
+    demos: &[Demonstration],
+    d: usize,
+    config: &GmmConfig,
+) -> Result<Gmm> {
+    let n: usize = demos.iter().map(Demonstration::len).sum();
+    let mut xq = DMatrix::zeros(n, 1 + d);
+    let mut row = 0;
+    for demo in demos {
+        for i in 0..demo.len() {
+            xq[(row, 0)] = demo.t[i];
+            for j in 0..d {
+                xq[(row, 1 + j)] = demo.q_row(i)[j];
+            }
+            row += 1;
+        }
+    }
+    Gmm::fit(&xq, config).map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))
 }
 
 /// The blended Cartesian means and covariances per grid point.
@@ -501,24 +590,19 @@ fn build_objective(
     times: &[f64],
     x_ref: &[Vector3<f64>],
     x_ref_cov: &[Matrix3<f64>],
+    pose: Option<&BlendedPose>,
     warnings: &mut Vec<String>,
 ) -> Result<Objective> {
     let (k, d) = (tasks.len(), chain.dof());
-    let terms = CostTerms::new(
-        x_ref_cov,
-        |n| JointReferences {
-            weights: (0..k).map(|j| pi[(n, j)]).collect(),
-            means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
-            covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
-        },
-        d,
-        cfg.ik.null_variance,
-        cfg.ik.damping,
-        cfg.ik.regularization,
-    )?;
+    let joint_refs = |n| JointReferences {
+        weights: (0..k).map(|j| pi[(n, j)]).collect(),
+        means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
+        covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
+    };
+    let (ik, reg) = (&cfg.ik, cfg.ik.regularization);
 
     // Initial posture.
-    let q0 = initial_posture(cfg, chain, tasks, pi, &x_ref[0], warnings)?;
+    let q0 = initial_posture(cfg, chain, tasks, pi, &x_ref[0], pose, warnings)?;
     let (phi, _h) = basis_functions(times, cfg.optimizer.basis.count, cfg.optimizer.basis.width);
     let problem = IkProblem::new(
         chain.clone(),
@@ -540,17 +624,43 @@ fn build_objective(
         )),
         JointLimits::Ignore => None,
     };
-    Objective::new(problem, terms, cfg.ik.tracking_tolerance, limits)
+    match pose {
+        None => {
+            let terms =
+                CostTerms::new(x_ref_cov, joint_refs, d, ik.null_variance, ik.damping, reg)?;
+            Objective::new(problem, terms, ik.tracking_tolerance, limits)
+        }
+        Some(p) => {
+            let terms = CostTerms::<6>::new(
+                &p.covariance,
+                joint_refs,
+                d,
+                ik.null_variance,
+                ik.damping,
+                reg,
+            )?;
+            let problem = problem.with_orientation(p.orientation.clone())?;
+            Objective::new_pose(
+                problem,
+                terms,
+                ik.tracking_tolerance,
+                ik.orientation_tolerance,
+                limits,
+            )
+        }
+    }
 }
 
 /// docs/METHOD.md 3.4: q_0 = sum_k pi_k(t_0) mu_k^J(t_0), refined by at most 50 closed-loop steps until
-/// |FK(q) - mu_bar_0| < 1e-6; or the user's `ik.initial` (every active joint, used as given).
+/// |FK(q) - mu_bar_0| < 1e-6 (for pose plans, and the orientation within 1e-6 rad of the blended
+/// one); or the user's `ik.initial` (every active joint, used as given).
 fn initial_posture(
     cfg: &PlanConfig,
     chain: &Chain,
     tasks: &[TaskReference],
     pi: &DMatrix<f64>,
     target: &Vector3<f64>,
+    pose: Option<&BlendedPose>,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<f64>> {
     let d = chain.dof();
@@ -563,6 +673,24 @@ fn initial_posture(
         for j in 0..d {
             q[j] += pi[(0, k)] * t.q_mean[0][j];
         }
+    }
+    if let Some(p) = pose {
+        let converged = pose::refine_pose(chain, &mut q, target, &p.orientation[0], 50);
+        if !converged {
+            let mut ws = chain.workspace();
+            chain.fk_unchecked(&q, &mut ws);
+            let angle =
+                so3::angle_between(&so3::from_rotation_matrix(&ws.rotation), &p.orientation[0]);
+            warnings.push(format!(
+                "the initial posture reaches {:.2} mm and {:.3} degrees from the blended start pose after 50 refinement steps; closed-loop IK corrects it in the first steps",
+                (target - ws.position).norm() * 1e3,
+                angle.to_degrees()
+            ));
+        }
+        if cfg.ik.mode == IkMode::OpenLoop && !converged {
+            warnings.push("open-loop IK keeps the initial offset for the whole motion".into());
+        }
+        return Ok(q);
     }
     let mut ws = chain.workspace();
     let mut converged = false;

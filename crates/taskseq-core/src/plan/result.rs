@@ -1,10 +1,11 @@
 //! What a plan produces: [`PlanResult`] with every trajectory, reference and report, and its
 //! stable [`Summary`] (`summary.json`).
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::mixture::gmm::Gmm;
+use crate::mixture::pose::PoseGmm;
 use crate::robot::Chain;
 use crate::sequence::demos::Demonstration;
 
@@ -21,8 +22,10 @@ pub struct TaskReference {
     pub duration: f64,
     /// Start offset s_k.
     pub start: f64,
-    /// GMM on [t, x, y, z].
+    /// GMM on [t, x, y, z] (for a pose task, the exact marginal of its pose GMM).
     pub cartesian_gmm: Gmm,
+    /// A pose task's model and orientation references; None for position tasks.
+    pub pose: Option<TaskPose>,
     /// GMM on [t, q].
     pub joint_gmm: Gmm,
     /// Cartesian GMR mean per grid point.
@@ -33,6 +36,45 @@ pub struct TaskReference {
     pub q_mean: Vec<DVector<f64>>,
     /// Joint GMR covariance per grid point.
     pub q_cov: Vec<DMatrix<f64>>,
+}
+
+/// A pose task's model on R × R³ × S³ and its regression on the grid (docs/METHOD.md 7.2-7.3).
+#[derive(Debug, Clone)]
+pub struct TaskPose {
+    /// GMM on [t, x, y, z, orientation].
+    pub gmm: PoseGmm,
+    /// Mean orientation per grid point.
+    pub orientation: Vec<UnitQuaternion<f64>>,
+    /// 6 x 6 covariance per grid point on `[position; rotation vector]`, in the tangent space at
+    /// the mean pose.
+    pub covariance: Vec<Matrix6<f64>>,
+}
+
+/// The blended pose reference of a pose plan (docs/METHOD.md 7.4).
+#[derive(Debug, Clone)]
+pub struct BlendedPose {
+    /// Blended orientation per grid point (`qw >= 0`).
+    pub orientation: Vec<UnitQuaternion<f64>>,
+    /// Blended 6 x 6 covariance per grid point on `[position; rotation vector]`, in the tangent
+    /// space at the blended pose (its position block is the plan's `x_ref_cov`).
+    pub covariance: Vec<Matrix6<f64>>,
+    /// Largest rotation of the blended orientation in one grid step (rad) and when it happens.
+    pub jump_max: (f64, f64),
+}
+
+/// The orientation part of a pose plan.
+#[derive(Debug, Clone)]
+pub struct PosePlan {
+    /// The blended pose reference.
+    pub reference: BlendedPose,
+    /// Tip orientation FK(q*) per grid point (`qw >= 0`).
+    pub achieved: Vec<UnitQuaternion<f64>>,
+    /// Tip orientation of plain IK per grid point (`qw >= 0`).
+    pub achieved_ik: Vec<UnitQuaternion<f64>>,
+    /// max_n of the angle between FK(q*_n) and the reference, radians.
+    pub error_max: f64,
+    /// Same for plain IK.
+    pub error_max_ik: f64,
 }
 
 /// Joint-limit violations of a trajectory.
@@ -134,6 +176,8 @@ pub struct PlanResult {
     pub tracking_error_max_ik: f64,
     /// Largest per-step jump of the blended mean, and the time it happens.
     pub blend_jump_max: (f64, f64),
+    /// The orientation part of a pose plan; None for position plans.
+    pub pose: Option<PosePlan>,
     /// Joint-limit violations of q*.
     pub limits: LimitViolations,
     /// Joint-limit violations of plain IK.
@@ -189,8 +233,22 @@ pub struct Summary {
     pub cost_final: f64,
     /// Noise-free cost per repetition, starting with the initial cost.
     pub cost_history: Vec<Vec<f64>>,
+    /// `position` or `pose`: what the hand tracks.
+    pub space: String,
     /// max tracking error of q*, metres.
     pub tracking_error_max_m: f64,
+    /// Pose plans: max angle between the tip orientation of q* and its reference, radians.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation_error_max_rad: Option<f64>,
+    /// Pose plans: same for plain IK.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation_error_max_ik_rad: Option<f64>,
+    /// Pose plans: largest rotation of the blended orientation in one grid step, radians.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation_jump_max_rad: Option<f64>,
+    /// Pose plans: time of that rotation, seconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub orientation_jump_max_t: Option<f64>,
     /// max tracking error of plain IK, metres.
     pub tracking_error_max_ik_m: f64,
     /// Largest per-step jump of the blended mean, metres.
@@ -290,7 +348,17 @@ impl PlanResult {
             cost_initial: self.cost_initial,
             cost_final: self.cost_final,
             cost_history: self.cost_history.clone(),
+            space: if self.pose.is_some() {
+                "pose"
+            } else {
+                "position"
+            }
+            .into(),
             tracking_error_max_m: self.tracking_error_max,
+            orientation_error_max_rad: self.pose.as_ref().map(|p| p.error_max),
+            orientation_error_max_ik_rad: self.pose.as_ref().map(|p| p.error_max_ik),
+            orientation_jump_max_rad: self.pose.as_ref().map(|p| p.reference.jump_max.0),
+            orientation_jump_max_t: self.pose.as_ref().map(|p| p.reference.jump_max.1),
             tracking_error_max_ik_m: self.tracking_error_max_ik,
             blend_jump_max_m: self.blend_jump_max.0,
             blend_jump_max_t: self.blend_jump_max.1,

@@ -195,12 +195,18 @@ pub struct IkConfig {
     pub null_variance: f64,
     /// A rollout whose tracking error exceeds this many metres fails (default 0.01).
     pub tracking_tolerance: f64,
+    /// Pose plans: a rollout whose tip orientation is more than this many radians from its
+    /// reference fails (default 0.1, about 5.7 degrees).
+    pub orientation_tolerance: f64,
     /// Initial posture by joint name; `null` (default): docs/METHOD.md 3.4's blended, refined start.
     pub initial: Option<BTreeMap<String, f64>>,
     /// `null_iso` (default) or `jitter`.
     pub regularization: Regularization,
     /// Warn when the blended mean jumps more than this many metres in one step (default 0.02).
     pub blend_jump_warning: f64,
+    /// Pose plans: warn when the blended orientation turns more than this many radians in one
+    /// step (default 0.1, about 5.7 degrees).
+    pub orientation_jump_warning: f64,
     /// `avoid` (default) or `ignore` (the paper).
     pub joint_limits: JointLimits,
     /// Margin of the limit-avoidance term, as a fraction of each joint's range (default 0.05).
@@ -216,9 +222,11 @@ impl Default for IkConfig {
             damping: 0.0,
             null_variance: 1e-2,
             tracking_tolerance: 0.01,
+            orientation_tolerance: 0.1,
             initial: None,
             regularization: Regularization::NullIso,
             blend_jump_warning: 0.02,
+            orientation_jump_warning: 0.1,
             joint_limits: JointLimits::Avoid,
             limit_margin: 0.05,
             limit_weight: 1000.0,
@@ -581,10 +589,22 @@ impl PlanConfig {
                 format!("must be > 0, got {}", ik.tracking_tolerance),
             ));
         }
+        if !(ik.orientation_tolerance > 0.0) {
+            return Err(self.err(
+                "ik.orientation_tolerance",
+                format!("must be > 0 (radians), got {}", ik.orientation_tolerance),
+            ));
+        }
         if !(ik.blend_jump_warning > 0.0) {
             return Err(self.err(
                 "ik.blend_jump_warning",
                 format!("must be > 0, got {}", ik.blend_jump_warning),
+            ));
+        }
+        if !(ik.orientation_jump_warning > 0.0) {
+            return Err(self.err(
+                "ik.orientation_jump_warning",
+                format!("must be > 0 (radians), got {}", ik.orientation_jump_warning),
             ));
         }
         if let Some(init) = &ik.initial {

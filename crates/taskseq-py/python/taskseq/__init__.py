@@ -541,6 +541,10 @@ class PlanResult:
     and ``x_ref_cov`` (N, 3, 3) the blended Cartesian reference, ``q_ik`` (N, d) plain IK (Theta = 0),
     ``activations`` (N, K), ``cost_history`` (repetitions, updates + 1), ``theta`` (O, d).
     Floats: ``cost_initial`` (Theta = 0), ``cost_final`` (the returned plan), ``tracking_error_max``.
+    Pose plans (``space == "pose"``) add ``x_quat`` (N, 4) = the FK orientation of q*, ``x_ref_quat``
+    (N, 4) the blended orientation (both ``(qx, qy, qz, qw)`` with ``qw >= 0``), ``x_ref_pose_cov``
+    (N, 6, 6) the blended covariance on ``[position; rotation vector]`` and
+    ``orientation_error_max`` (radians); these are None for position plans.
     """
 
     def __init__(self, inner):
@@ -550,11 +554,12 @@ class PlanResult:
     def _array(self, name):
         # Built once from the core result and returned read-only: an access in a loop costs a
         # dict lookup, and a write raises instead of being silently lost on the next access.
-        a = self._arrays.get(name)
-        if a is None:
-            a = getattr(self._inner, name)
+        if name in self._arrays:
+            return self._arrays[name]
+        a = getattr(self._inner, name)
+        if a is not None:
             a.flags.writeable = False
-            self._arrays[name] = a
+        self._arrays[name] = a
         return a
 
     t = property(lambda self: self._array("t"), doc="Grid times (N,), read-only.")
@@ -566,6 +571,11 @@ class PlanResult:
     activations = property(lambda self: self._array("activations"), doc="Task activations (N, K); rows sum to 1; read-only.")
     cost_history = property(lambda self: self._array("cost_history"), doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop; read-only.")
     theta = property(lambda self: self._array("theta"), doc="The best null-space parameters Theta (O, d), read-only.")
+    space = property(lambda self: self._inner.space, doc='"position" or "pose": what the hand tracks.')
+    x_quat = property(lambda self: self._array("x_quat"), doc="Pose plans: FK orientation of q* (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
+    x_ref_quat = property(lambda self: self._array("x_ref_quat"), doc="Pose plans: blended orientation (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
+    x_ref_pose_cov = property(lambda self: self._array("x_ref_pose_cov"), doc="Pose plans: blended covariance on [position; rotation vector] (N, 6, 6), read-only; None for position plans.")
+    orientation_error_max = property(lambda self: self._inner.orientation_error_max, doc="Pose plans: max angle (rad) between FK(q*) and the orientation reference; None for position plans.")
     cost_initial = property(lambda self: self._inner.cost_initial, doc="J_KL of Theta = 0 (plain IK).")
     cost_final = property(lambda self: self._inner.cost_final, doc="J_KL of the returned plan.")
     tracking_error_max = property(lambda self: self._inner.tracking_error_max, doc="max |FK(q*) - x_ref| in metres.")
@@ -573,7 +583,8 @@ class PlanResult:
     task_names = property(lambda self: self._inner.task_names, doc="Task names, schedule order.")
 
     def task_references(self) -> dict:
-        """Per-task GMR references: ``{task: {"x_mean", "x_cov", "q_mean", "q_cov"}}`` as numpy arrays."""
+        """Per-task GMR references: ``{task: {"x_mean", "x_cov", "q_mean", "q_cov"}}`` as numpy arrays;
+        pose tasks add ``"quat_mean"`` (N, 4) and ``"pose_cov"`` (N, 6, 6)."""
         return self._inner.task_references()
 
     def summary(self) -> dict:

@@ -26,6 +26,9 @@
 //! Position tasks fill the position block of the 6 x 6 covariance (row-major, x y z then
 //! rotations about x y z) with the 3 x 3 Cartesian covariance, log the identity orientation and
 //! put [`UNCONSTRAINED_ROTATION_VARIANCE`] on the rotational diagonal: their orientation is free.
+//! Pose plans log the mean orientation and the full 6 x 6 tangent covariance: its rotational
+//! coordinates are the base-frame rotation vector at the mean (`R = Exp(w) R_mean`), which is
+//! what `PoseWithCovariance` means by "rotation about the fixed X, Y, Z axes".
 //! `/joint_trajectory` holds one point per grid step: positions q*, velocities by finite
 //! differences (second-order central inside, first-order one-sided at both ends, as
 //! `numpy.gradient`, over the grid times rounded to nanoseconds), `time_from_start = t_n - t_0`; its header stamp is 0, which a
@@ -36,7 +39,7 @@ pub use crate::ros2::{decode, encode, msgs};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::error::Result;
@@ -100,6 +103,32 @@ fn pose_with_covariance(mean: &Vector3<f64>, cov: &Matrix3<f64>) -> PoseWithCova
                 y: 0.0,
                 z: 0.0,
                 w: 1.0,
+            },
+        },
+        covariance: Covariance6(c),
+    }
+}
+
+/// A pose Gaussian as a `PoseWithCovariance`: mean orientation and the full 6 x 6 covariance.
+fn pose_gaussian(
+    mean: &Vector3<f64>,
+    orientation: &UnitQuaternion<f64>,
+    cov: &Matrix6<f64>,
+) -> PoseWithCovariance {
+    let mut c = [0.0; 36];
+    for i in 0..6 {
+        for j in 0..6 {
+            c[6 * i + j] = cov[(i, j)];
+        }
+    }
+    PoseWithCovariance {
+        pose: Pose {
+            position: xyz(mean),
+            orientation: Quaternion {
+                x: orientation.i,
+                y: orientation.j,
+                z: orientation.k,
+                w: orientation.w,
             },
         },
         covariance: Covariance6(c),
@@ -294,13 +323,36 @@ fn write_step<W: Write + Seek>(
         },
     };
     log.write(ch.achieved, ns, &achieved)?;
-    let gaussian = |m: &Vector3<f64>, c: &Matrix3<f64>| PoseWithCovarianceStamped {
-        header: header(ns, base),
-        pose: pose_with_covariance(m, c),
+    let gaussian = |m: &Vector3<f64>,
+                    c: &Matrix3<f64>,
+                    pose: Option<(&UnitQuaternion<f64>, &Matrix6<f64>)>| {
+        PoseWithCovarianceStamped {
+            header: header(ns, base),
+            pose: match pose {
+                None => pose_with_covariance(m, c),
+                Some((q, c6)) => pose_gaussian(m, q, c6),
+            },
+        }
     };
-    log.write(ch.blend, ns, &gaussian(&plan.x_ref[n], &plan.x_ref_cov[n]))?;
+    let blended = plan
+        .pose
+        .as_ref()
+        .map(|p| (&p.reference.orientation[n], &p.reference.covariance[n]));
+    log.write(
+        ch.blend,
+        ns,
+        &gaussian(&plan.x_ref[n], &plan.x_ref_cov[n], blended),
+    )?;
     for (k, task) in plan.tasks.iter().enumerate() {
-        log.write(ch.ref_x[k], ns, &gaussian(&task.x_mean[n], &task.x_cov[n]))?;
+        let pose = task
+            .pose
+            .as_ref()
+            .map(|p| (&p.orientation[n], &p.covariance[n]));
+        log.write(
+            ch.ref_x[k],
+            ns,
+            &gaussian(&task.x_mean[n], &task.x_cov[n], pose),
+        )?;
         let qc = &task.q_cov[n];
         let joints = JointGaussian {
             header: header(ns, ""),
