@@ -14,8 +14,10 @@
 //! thinned to about 1000 points, demonstrations to 400 (every sample is in trajectory.csv and
 //! plan.mcap).
 
+use nalgebra::{Quaternion, UnitQuaternion};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use taskseq_core::math::so3;
 use taskseq_core::plan::PlanResult;
 use taskseq_core::robot::JointKind;
 
@@ -101,13 +103,17 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// Every figure as (file name, SVG text).
 pub fn all(plan: &PlanResult) -> Res<Vec<(&'static str, String)>> {
-    Ok(vec![
+    let mut out = vec![
         ("cartesian.svg", cartesian(plan)?),
         ("activation.svg", activation(plan)?),
         ("joints.svg", joints(plan)?),
         ("cost.svg", cost(plan)?),
         ("path3d.svg", path3d(plan)?),
-    ])
+    ];
+    if plan.pose.is_some() {
+        out.push(("orientation.svg", orientation(plan)?));
+    }
+    Ok(out)
 }
 
 /// One time-series panel: demonstrations (per task, list of (t, value) polylines), per-task mean
@@ -295,6 +301,91 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                         OPT,
                         1,
                         plan.x.iter().map(|m| m[axis]).collect(),
+                    ),
+                ],
+                legend: axis == 0,
+            };
+            draw_panel(plan, area, &panel)?;
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+fn task_pose(t: &taskseq_core::plan::TaskReference) -> &taskseq_core::plan::TaskPose {
+    t.pose.as_ref().expect("pose tasks in a pose plan")
+}
+
+/// Pose plans: the hand orientation as the base-frame rotation vector `Log_{R0}(R)` relative to
+/// the blended orientation at t = 0 (R = Exp(w) R0), per component: demonstrations, each task's GMR
+/// mean ± 2σ (σ from the rotational block of its 6 x 6 covariance), the blend and FK(q*).
+fn orientation(plan: &PlanResult) -> Res<String> {
+    let Some(pose) = &plan.pose else {
+        return Err("not a pose plan".into());
+    };
+    let r0 = pose.reference.orientation[0];
+    let rv = |q: &UnitQuaternion<f64>| so3::log_at(&r0, q);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let (title, body) = root.split_vertically(40);
+        title
+            .titled(
+                "Hand orientation (rotation vector from the blended start): demonstrations, each task's GMR (mean ± 2σ), the blend and FK(q*)",
+                ("sans-serif", 16),
+            )
+            .map_err(err)?;
+        let panels = body.split_evenly((3, 1));
+        for (axis, area) in panels.iter().enumerate() {
+            let demos = demo_lines(plan, |k, m, i| {
+                let q = plan.tasks[k].demos[m].quat[i];
+                rv(&UnitQuaternion::new_normalize(Quaternion::new(
+                    q[3], q[0], q[1], q[2],
+                )))[axis]
+            });
+            let panel = Panel {
+                y_desc: format!("r{} [rad]", ["x", "y", "z"][axis]),
+                caption: None,
+                demos,
+                means: plan
+                    .tasks
+                    .iter()
+                    .map(|t| {
+                        task_pose(t)
+                            .orientation
+                            .iter()
+                            .map(|q| rv(q)[axis])
+                            .collect()
+                    })
+                    .collect(),
+                sds: plan
+                    .tasks
+                    .iter()
+                    .map(|t| {
+                        task_pose(t)
+                            .covariance
+                            .iter()
+                            .map(|c| c[(3 + axis, 3 + axis)].sqrt())
+                            .collect()
+                    })
+                    .collect(),
+                lines: vec![
+                    (
+                        "blended reference",
+                        BLEND,
+                        4,
+                        pose.reference
+                            .orientation
+                            .iter()
+                            .map(|q| rv(q)[axis])
+                            .collect(),
+                    ),
+                    (
+                        "achieved FK(q*)",
+                        OPT,
+                        1,
+                        pose.achieved.iter().map(|q| rv(q)[axis]).collect(),
                     ),
                 ],
                 legend: axis == 0,
