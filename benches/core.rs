@@ -253,6 +253,33 @@ fn bench_rollout(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Pose tasks (M = 6) against the same demonstrations planned as position tasks (M = 3): the
+/// shipped pour-and-wipe example, N = 1401, d = 10; one rollout and one rollout with the exact gradient.
+fn bench_pose(c: &mut Criterion) {
+    let schedule = root().join("assets/icub/pour_and_wipe.json");
+    let pose = PlanConfig::from_file(&schedule).expect("the pose schedule loads");
+    let mut position = pose.clone();
+    for t in &mut position.tasks {
+        t.space = Some(taskseq_core::plan::schedule::Space::Position);
+    }
+    let mut g = c.benchmark_group("pose_vs_position");
+    g.sample_size(20);
+    for (name, cfg) in [("position", &position), ("pose", &pose)] {
+        let p = prepare(cfg).expect("the benchmark schedule prepares");
+        let theta: Vec<f64> = (0..p.objective.n_params())
+            .map(|i| 0.02 * ((i as f64) * 0.7).sin())
+            .collect();
+        let mut ws = p.objective.workspace();
+        g.bench_function(format!("rollout_{name}"), |b| {
+            b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+        });
+        g.bench_function(format!("gradient_{name}"), |b| {
+            b.iter(|| p.objective.evaluate_with_gradient(black_box(&theta)))
+        });
+    }
+    g.finish();
+}
+
 fn settings(rollouts: usize) -> Pi2Settings {
     Pi2Settings {
         updates: 1,
@@ -376,6 +403,7 @@ criterion_group!(
     bench_blend,
     bench_kinematics,
     bench_rollout,
+    bench_pose,
     bench_pi2,
     bench_experiment
 );

@@ -262,38 +262,42 @@ where
         tr_s: f64,
     ) -> NullIsoStep<M> {
         let d = self.d;
+        // Fixed-size rows (no bounds checks in the inner loops); the sums run in the same order
+        // as an indexed loop would.
+        let jc: &[[f64; M]] = g.j[..M * d].as_chunks::<M>().0;
         let mut e2 = 0.0;
         let mut je = SVector::<f64, M>::zeros();
-        for i in 0..d {
+        for (i, ji) in jc.iter().enumerate() {
             let ei = q[i] - mu[i];
             e2 += ei * ei;
             for a in 0..M {
-                je[a] += g.j[M * i + a] * ei;
+                je[a] += ji[a] * ei;
             }
         }
         // JS = J S (M x d) into scratch, then M = JS J'.
-        let js = &mut scratch[..M * d];
-        js.iter_mut().for_each(|v| *v = 0.0);
-        for i in 0..d {
-            let ji = &g.j[M * i..M * i + M];
-            let row = &s[i * d..(i + 1) * d];
-            for c in 0..d {
-                let sv = row[c];
+        let js: &mut [[f64; M]] = scratch[..M * d].as_chunks_mut::<M>().0;
+        js.fill([0.0; M]);
+        for (ji, row) in jc.iter().zip(s.chunks_exact(d)) {
+            for (out, &sv) in js.iter_mut().zip(row) {
                 for a in 0..M {
-                    js[M * c + a] += ji[a] * sv;
+                    out[a] += ji[a] * sv;
                 }
             }
         }
-        let mut m = SMatrix::<f64, M, M>::zeros();
-        for c in 0..d {
-            let jc = &g.j[M * c..M * c + M];
+        // M = JS J' is symmetric. For M = 3 every entry is summed on its own (position plans keep
+        // the bits they always had); for pose tasks the upper triangle is mirrored (21 of 36 sums).
+        let first = |a: usize| if M == 3 { 0 } else { a };
+        let mut mm = [[0.0; M]; M];
+        for (jcc, out) in jc.iter().zip(js.iter()) {
             for a in 0..M {
-                let v = js[M * c + a];
-                for b in 0..M {
-                    m[(a, b)] += v * jc[b];
+                let v = out[a];
+                for b in first(a)..M {
+                    mm[a][b] += v * jcc[b];
                 }
             }
         }
+        let m =
+            SMatrix::<f64, M, M>::from_fn(|a, b| if b >= first(a) { mm[a][b] } else { mm[b][a] });
         let (x, ld_sc) = self.null_iso_x(n, g);
         let tr_xm = (x.component_mul(&m.transpose())).sum();
         let tr_am = (g.a_pinv.component_mul(&m.transpose())).sum();

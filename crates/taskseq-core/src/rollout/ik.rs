@@ -342,7 +342,8 @@ impl IkProblem {
             if !obs.tracking(n - 1, err_prev) {
                 return aborted(track_max, angle_max);
             }
-            if let Some(angle) = Dim::<M>::orientation_error(self, n - 1, &ws.kin) {
+            let tip = Dim::<M>::tip(&ws.kin);
+            if let Some(angle) = Dim::<M>::orientation_error(self, n - 1, tip.as_ref()) {
                 angle_max = angle_max.max(angle);
                 if !obs.orientation_tracking(n - 1, angle) {
                     return aborted(track_max, angle_max);
@@ -351,7 +352,7 @@ impl IkProblem {
             Dim::<M>::fill_jacobian(&ws.kin, &mut geo.j);
             decompose(geo, d, self.damping);
             // Task-space correction.
-            let r = Dim::<M>::residual(self, n, &ws.kin);
+            let r = Dim::<M>::residual(self, n, &ws.kin, tip.as_ref());
             null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
             if !ik_step(geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
                 return aborted(f64::INFINITY, angle_max);
@@ -364,7 +365,8 @@ impl IkProblem {
         let err = (ws.kin.position - self.mu_bar[n_steps - 1]).norm();
         track_max = track_max.max(err);
         let mut completed = obs.tracking(n_steps - 1, err);
-        if let Some(angle) = Dim::<M>::orientation_error(self, n_steps - 1, &ws.kin) {
+        let tip = Dim::<M>::tip(&ws.kin);
+        if let Some(angle) = Dim::<M>::orientation_error(self, n_steps - 1, tip.as_ref()) {
             angle_max = angle_max.max(angle);
             completed &= obs.orientation_tracking(n_steps - 1, angle);
         }
@@ -523,11 +525,16 @@ where
     for i in 0..d {
         let c = col::<M>(&g.j, i);
         let row0 = a_pinv * c; // (J' A^+)_i = (A^+ J_i)' since A^+ is symmetric
-        let rowd = a_damped_inv * c;
-        for k in 0..M {
-            g.jp0[M * i + k] = row0[k];
-            g.jp[M * i + k] = rowd[k];
+        g.jp0[M * i..M * i + M].copy_from_slice(row0.as_slice());
+    }
+    if delta2 > 0.0 {
+        for i in 0..d {
+            let rowd = a_damped_inv * col::<M>(&g.j, i);
+            g.jp[M * i..M * i + M].copy_from_slice(rowd.as_slice());
         }
+    } else {
+        // Undamped: Jp is J' A^+, bit for bit (the same product).
+        g.jp.copy_from_slice(&g.jp0);
     }
 }
 

@@ -6,7 +6,7 @@
 //! between the two spaces — the Jacobian rows, the task error, the small symmetric matrix algebra
 //! (closed-form 3 x 3 inverses versus 6 x 6 Cholesky factors) — is the [`TaskSpace`] of [`Dim<M>`].
 
-use nalgebra::{Cholesky, Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3};
 
 use crate::math::{inverse_sym3, so3};
 use crate::robot::Workspace;
@@ -32,12 +32,21 @@ pub trait TaskSpace<const M: usize> {
     fn eigen(a: &SMatrix<f64, M, M>) -> (SMatrix<f64, M, M>, [f64; M]);
     /// Copies the task Jacobian (M x d, column-major) out of the kinematics workspace.
     fn fill_jacobian(kin: &Workspace, j: &mut [f64]);
+    /// The tip orientation of the last FK pass, for pose tasks; None for position tasks (computed
+    /// once per step and shared by [`TaskSpace::residual`] and [`TaskSpace::orientation_error`]).
+    fn tip(kin: &Workspace) -> Option<UnitQuaternion<f64>>;
     /// The task-space correction `r_n` of step n (closed loop: reference at n minus the current
-    /// tip; open loop: reference at n minus reference at n - 1).
-    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> SVector<f64, M>;
+    /// tip, `tip` from [`TaskSpace::tip`]; open loop: reference at n minus reference at n - 1).
+    fn residual(
+        p: &IkProblem,
+        n: usize,
+        kin: &Workspace,
+        tip: Option<&UnitQuaternion<f64>>,
+    ) -> SVector<f64, M>;
     /// The angle (rad) between the tip orientation and the orientation reference at n, for pose
     /// tasks; None for position tasks.
-    fn orientation_error(p: &IkProblem, n: usize, kin: &Workspace) -> Option<f64>;
+    fn orientation_error(p: &IkProblem, n: usize, tip: Option<&UnitQuaternion<f64>>)
+    -> Option<f64>;
 }
 
 impl TaskSpace<3> for Dim<3> {
@@ -67,42 +76,34 @@ impl TaskSpace<3> for Dim<3> {
         }
     }
     #[inline(always)]
-    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> Vector3<f64> {
+    fn tip(_: &Workspace) -> Option<UnitQuaternion<f64>> {
+        None
+    }
+    #[inline(always)]
+    fn residual(
+        p: &IkProblem,
+        n: usize,
+        kin: &Workspace,
+        _: Option<&UnitQuaternion<f64>>,
+    ) -> Vector3<f64> {
         match p.mode {
             IkMode::ClosedLoop => p.mu_bar[n] - kin.position,
             IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
         }
     }
     #[inline(always)]
-    fn orientation_error(_: &IkProblem, _: usize, _: &Workspace) -> Option<f64> {
+    fn orientation_error(_: &IkProblem, _: usize, _: Option<&UnitQuaternion<f64>>) -> Option<f64> {
         None
     }
 }
 
 impl TaskSpace<6> for Dim<6> {
     fn full_rank(a: &Matrix6<f64>) -> Option<(f64, Matrix6<f64>)> {
-        let chol = Cholesky::new(*a)?;
-        let l = chol.l_dirty();
         let dmax = (0..6).map(|i| a[(i, i)]).fold(0.0, f64::max);
-        let mut ld = 0.0;
-        for i in 0..6 {
-            let p = l[(i, i)] * l[(i, i)];
-            if !(p > RANK_RTOL * dmax) {
-                return None;
-            }
-            ld += p.ln();
-        }
-        Some((ld, chol.inverse()))
+        spd_inverse6(a, RANK_RTOL * dmax)
     }
     fn ld_inv(s: &Matrix6<f64>) -> (f64, Matrix6<f64>) {
-        match Cholesky::new(*s) {
-            Some(c) => {
-                let l = c.l_dirty();
-                let ld = (0..6).map(|i| 2.0 * l[(i, i)].ln()).sum();
-                (ld, c.inverse())
-            }
-            None => (f64::NAN, Matrix6::zeros()),
-        }
+        spd_inverse6(s, 0.0).unwrap_or((f64::NAN, Matrix6::zeros()))
     }
     fn eigen(a: &Matrix6<f64>) -> (Matrix6<f64>, [f64; 6]) {
         let e = SymmetricEigen::new(*a);
@@ -121,12 +122,21 @@ impl TaskSpace<6> for Dim<6> {
         }
     }
     #[inline(always)]
-    fn residual(p: &IkProblem, n: usize, kin: &Workspace) -> SVector<f64, 6> {
+    fn tip(kin: &Workspace) -> Option<UnitQuaternion<f64>> {
+        Some(so3::from_rotation_matrix(&kin.rotation))
+    }
+    #[inline(always)]
+    fn residual(
+        p: &IkProblem,
+        n: usize,
+        kin: &Workspace,
+        tip: Option<&UnitQuaternion<f64>>,
+    ) -> SVector<f64, 6> {
         let refs = p.orientation.as_deref().expect("a pose problem");
         let (dp, dr) = match p.mode {
             IkMode::ClosedLoop => (
                 p.mu_bar[n] - kin.position,
-                so3::log_at(&so3::from_rotation_matrix(&kin.rotation), &refs[n]),
+                so3::log_at(tip.expect("the tip orientation"), &refs[n]),
             ),
             IkMode::OpenLoop => (
                 p.mu_bar[n] - p.mu_bar[n - 1],
@@ -136,13 +146,78 @@ impl TaskSpace<6> for Dim<6> {
         SVector::<f64, 6>::new(dp[0], dp[1], dp[2], dr[0], dr[1], dr[2])
     }
     #[inline(always)]
-    fn orientation_error(p: &IkProblem, n: usize, kin: &Workspace) -> Option<f64> {
+    fn orientation_error(
+        p: &IkProblem,
+        n: usize,
+        tip: Option<&UnitQuaternion<f64>>,
+    ) -> Option<f64> {
         let refs = p.orientation.as_deref().expect("a pose problem");
         Some(so3::angle_between(
-            &so3::from_rotation_matrix(&kin.rotation),
+            tip.expect("the tip orientation"),
             &refs[n],
         ))
     }
+}
+
+/// `(ln det A, inv A)` of a symmetric 6 x 6 A by its Cholesky factor `A = L L'`, when every pivot
+/// `L_ii^2` exceeds `min_pivot` (and is positive); the inverse `inv(L)' inv(L)` is exactly
+/// symmetric. Written out for the fixed size: the IK step runs it once per step, and nalgebra's
+/// generic factor-then-solve took a third of a pose step.
+fn spd_inverse6(a: &Matrix6<f64>, min_pivot: f64) -> Option<(f64, Matrix6<f64>)> {
+    let mut l = [[0.0f64; 6]; 6];
+    // ln det as the logarithm of the pivots' product (one logarithm, not six), unless the product
+    // underflows.
+    let mut det = 1.0;
+    let mut pivots = [0.0f64; 6];
+    for j in 0..6 {
+        let mut p = a[(j, j)];
+        for k in 0..j {
+            p -= l[j][k] * l[j][k];
+        }
+        if !(p > min_pivot && p > 0.0) {
+            return None;
+        }
+        det *= p;
+        pivots[j] = p;
+        let ljj = p.sqrt();
+        l[j][j] = ljj;
+        for i in j + 1..6 {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= l[i][k] * l[j][k];
+            }
+            l[i][j] = v / ljj;
+        }
+    }
+    // inv(L), lower triangular, by forward substitution column by column.
+    let mut li = [[0.0f64; 6]; 6];
+    for j in 0..6 {
+        li[j][j] = 1.0 / l[j][j];
+        for i in j + 1..6 {
+            let mut v = 0.0;
+            for k in j..i {
+                v -= l[i][k] * li[k][j];
+            }
+            li[i][j] = v / l[i][i];
+        }
+    }
+    let mut inv = Matrix6::zeros();
+    for i in 0..6 {
+        for j in i..6 {
+            let mut v = 0.0;
+            for k in j..6 {
+                v += li[k][i] * li[k][j];
+            }
+            inv[(i, j)] = v;
+            inv[(j, i)] = v;
+        }
+    }
+    let ld = if det > 1e-280 {
+        det.ln()
+    } else {
+        pivots.iter().map(|p| p.ln()).sum()
+    };
+    Some((ld, inv))
 }
 
 /// Column i of an M x d column-major matrix.
