@@ -29,8 +29,8 @@ def absolute(cfg):
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
     folder = tmp_path_factory.mktemp("pose_plan")
+    # The shipped schedule at its own grid (dt = 0.01 s), with a short L-BFGS budget.
     cfg = absolute(json.loads((ICUB / "pour_and_wipe.json").read_text()))
-    cfg["time"]["dt"] = 0.05
     cfg["optimizer"] = {"method": "lbfgs", "max_evaluations": 40, "seed": 0}
     r = taskseq.plan(cfg, threads=2)
     r.write_mcap(folder / "plan.mcap")
@@ -62,8 +62,12 @@ def test_a_pose_plan_tracks_the_orientation_pinocchio_computes(planned):
     s = r.summary()
     assert s["space"] == "pose"
     assert s["orientation_error_max_rad"] == r.orientation_error_max
-    assert 0 < r.orientation_error_max < 0.01, "closed-loop IK holds the orientation to a fraction of a degree"
-    assert s["orientation_error_max_ik_rad"] < 0.01
+    # The end-to-end bar: orientation within 0.5 degrees, position within 1 mm, no joint
+    # outside its limits, and a cost below plain IK's.
+    assert 0 < r.orientation_error_max < np.radians(0.5)
+    assert s["orientation_error_max_ik_rad"] < np.radians(0.5)
+    assert r.tracking_error_max < 1e-3
+    assert s["joint_limit_violations"] == 0
     assert r.cost_final < r.cost_initial
     # The turn of the pour is in the plan: the reference turns by over 60 degrees.
     assert angle(r.x_ref_quat[0], r.x_ref_quat).max() > np.radians(60)
@@ -113,6 +117,32 @@ def test_the_csv_and_the_ros2_log_carry_the_orientation(planned):
     np.testing.assert_array_equal(o, r.x_ref_quat)
     cov = np.array([m.pose.covariance.reshape(6, 6) for m in blended])
     np.testing.assert_array_equal(cov, r.x_ref_pose_cov)
+
+
+def test_flipping_quaternion_signs_in_the_demonstrations_leaves_the_plan_unchanged(planned, tmp_path):
+    _, cfg, r = planned
+    rng = np.random.default_rng(5)
+    flipped = json.loads(json.dumps(cfg))
+    for task in flipped["tasks"]:
+        folder = tmp_path / task["name"]
+        folder.mkdir()
+        for f in sorted(pathlib.Path(task["demos"][0]).parent.glob("*.csv")):
+            lines = f.read_text().splitlines()
+            header = lines[0].split(",")
+            cols = [header.index(c) for c in ("qx", "qy", "qz", "qw")]
+            out = [lines[0]]
+            for line in lines[1:]:
+                v = line.split(",")
+                if rng.random() < 0.3:
+                    for c in cols:
+                        v[c] = repr(-float(v[c]))
+                out.append(",".join(v))
+            (folder / f.name).write_text("\n".join(out) + "\n")
+        task["demos"] = [str(folder / "*.csv")]
+    again = taskseq.plan(flipped, threads=2)
+    np.testing.assert_allclose(again.x_ref_quat, r.x_ref_quat, atol=1e-9)
+    np.testing.assert_allclose(again.x_ref, r.x_ref, atol=1e-9)
+    np.testing.assert_allclose(again.q, r.q, atol=1e-9)
 
 
 def test_pose_plans_are_deterministic_across_thread_counts(planned):

@@ -515,3 +515,49 @@ fn the_exact_pose_gradient_matches_finite_differences_on_the_pour_and_wipe_examp
         }
     }
 }
+
+#[test]
+fn a_constant_orientation_leaves_the_position_part_of_a_pose_plan_as_a_position_plan() {
+    // Every demonstration row of the iCub example gets the same quaternion: the pose model's
+    // rotational block is then reg_covar * I with no cross terms, so the blended positions and
+    // their covariances must be the position pipeline's.
+    let icub = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/icub");
+    let dir = common::temp_dir("constant_orientation");
+    let mut cfg = PlanConfig::from_file(&icub.join("pick_and_clean.json")).unwrap();
+    cfg.time.dt = 0.05;
+    cfg.robot.allow_fk_mismatch = true;
+    cfg.robot.urdf = icub.join("model.urdf");
+    let position = taskseq_core::plan::prepare(&cfg).unwrap();
+    for task in &mut cfg.tasks {
+        let folder = dir.join(&task.name);
+        std::fs::create_dir_all(&folder).unwrap();
+        for m in 0..5 {
+            let text =
+                std::fs::read_to_string(icub.join(format!("demos/{}/demo_{m}.csv", task.name)))
+                    .unwrap();
+            let mut out = String::new();
+            for (i, line) in text.lines().enumerate() {
+                out.push_str(line);
+                out.push_str(if i == 0 {
+                    ",qx,qy,qz,qw\n"
+                } else {
+                    ",0.1,-0.2,0.3,0.9273618495495704\n"
+                });
+            }
+            std::fs::write(folder.join(format!("demo_{m}.csv")), out).unwrap();
+        }
+        task.demos = vec![folder.join("*.csv").display().to_string()];
+    }
+    let pose = taskseq_core::plan::prepare(&cfg).unwrap();
+    assert!(pose.pose.is_some() && position.pose.is_none());
+    for n in 0..position.times.len() {
+        let dx = (pose.x_ref[n] - position.x_ref[n]).abs().max();
+        let dc = (pose.x_ref_cov[n] - position.x_ref_cov[n]).abs().max();
+        assert!(dx < 1e-9, "x_ref at step {n} differs by {dx}");
+        assert!(
+            dc < 1e-9 * position.x_ref_cov[n].abs().max(),
+            "x_ref_cov at step {n} differs by {dc}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

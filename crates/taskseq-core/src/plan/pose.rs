@@ -7,6 +7,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3, Vect
 use crate::error::Result;
 use crate::math::so3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
+use crate::mixture::gmr::DEFAULT_JITTER;
 use crate::mixture::pose::{PoseData, PoseGmm, PoseRegressor, pose_product};
 use crate::plan::result::{BlendedPose, TaskPose};
 use crate::robot::Chain;
@@ -56,7 +57,8 @@ pub(crate) fn fit_pose_model(
 }
 
 /// A pose task's regression at the local times `local` (docs/METHOD.md 7.3): mean positions, the
-/// position blocks of the covariances, and the pose part.
+/// position blocks of the covariances, and the pose part. As for position tasks (METHOD 2.2), the
+/// planner adds [`DEFAULT_JITTER`] to the diagonal of each 6 x 6 covariance.
 pub(crate) fn regress_pose(
     name: &str,
     gmm: PoseGmm,
@@ -71,10 +73,11 @@ pub(crate) fn regress_pose(
         let g = reg
             .predict(t)
             .map_err(|e| e.context(format!("task '{name}': pose regression at t = {t} s")))?;
+        let c = g.covariance + Matrix6::identity() * DEFAULT_JITTER;
         x.push(g.position);
-        xc.push(g.covariance.fixed_view::<3, 3>(0, 0).into_owned());
+        xc.push(c.fixed_view::<3, 3>(0, 0).into_owned());
         orientation.push(g.orientation);
-        covariance.push(g.covariance);
+        covariance.push(c);
     }
     Ok((
         x,
