@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""Regenerates the tables of EXPERIMENTS.md on the shipped iCub example.
+"""Regenerates the tables of EXPERIMENTS.md on the shipped iCub examples.
 
 For each optimizer setting: the Theta = 0 cost, the final cost of each repetition (mean and std),
 the returned plan's cost and its ratio to Theta = 0, tracking error, the RMS distance of q* (and of
 plain IK) to the active task's demonstrated joint mean, joint-limit violations and wall time.
 
     .venv/bin/python scripts/experiments.py            (after scripts/test.sh installed the wheel)
+    .venv/bin/python scripts/experiments.py --pose     (the pose example, pour_and_wipe.json)
 """
 
 import copy
@@ -63,7 +64,27 @@ def run(label, edit, threads=2, limits=None, base=BASE):
     }
 
 
+def pose_table():
+    """Plain IK against the optimized plan on the pose example (`pour_and_wipe.json`, defaults)."""
+    cfg = icub("pour_and_wipe.json")
+    t0 = time.perf_counter()
+    r = taskseq.plan(cfg, threads=2)
+    wall = time.perf_counter() - t0
+    s = r.summary()
+    print("| plan | J | max position error [mm] | max orientation error [deg] | RMS to active task [rad] | limit violations |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print(f"| plain IK (Theta = 0) | {r.cost_initial:.0f} | {s['tracking_error_max_ik_m'] * 1e3:.3f} | "
+          f"{np.degrees(s['orientation_error_max_ik_rad']):.4f} | {rms_to_active_task(r, r.q_ik):.4f} | {s['joint_limit_violations_ik']} |")
+    print(f"| optimized ({s['optimizer_method']}) | {r.cost_final:.0f} | {s['tracking_error_max_m'] * 1e3:.3f} | "
+          f"{np.degrees(s['orientation_error_max_rad']):.4f} | {rms_to_active_task(r, r.q):.4f} | {s['joint_limit_violations']} |")
+    print(f"\nratio {r.cost_final / r.cost_initial:.3f}; largest blended rotation in one step "
+          f"{np.degrees(s['orientation_jump_max_rad']):.2f} deg at t = {s['orientation_jump_max_t']:.2f} s; wall {wall:.1f} s")
+    return 0
+
+
 def main():
+    if "--pose" in sys.argv[1:]:
+        return pose_table()
     rows = [
         run("paper: Sigma_eps = 1e-2 I, paper weighting", lambda o: None),
         run("Sigma_eps = 1e-3 I, paper weighting", lambda o: o.update(noise_variance=1e-3)),
