@@ -18,7 +18,7 @@
 //! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), GMR, the variational KL of a mixture, pose models on R × R³ × S³ (`pose`) |
 //! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
 //! | [`sequence`] | demonstration files, recordings (ROS 2 bags, MCAP and joint logs) turned into demonstrations, activation schedules and blending, basis functions |
-//! | [`rollout`] | null-space IK rollouts, the per-step cost, the joint-limit term, the objective and its exact gradient |
+//! | [`rollout`] | null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary |
 //! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |

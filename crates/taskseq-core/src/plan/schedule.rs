@@ -119,8 +119,9 @@ pub struct TaskConfig {
     /// What the task imitates of the hand: `"position"` (R³) or `"pose"` (position and orientation,
     /// R³ × S³). Default: `"pose"` when every demonstration has quaternion columns
     /// `qx, qy, qz, qw`, else `"position"`. `"position"` plans demonstrations with quaternions
-    /// from their positions only. Planning pose tasks is not available yet (the pose model is:
-    /// `mixture::pose`, Python `PoseMixture`); a pose task is refused with that message.
+    /// from their positions only. A pose task tracks the blended orientation too (docs/METHOD.md
+    /// 7.5); every task of a schedule must have the same space, and pose tasks need a chain of at
+    /// least 6 active joints.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub space: Option<Space>,
     /// EM settings of the task's Cartesian and joint GMMs.
