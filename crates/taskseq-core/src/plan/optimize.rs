@@ -385,13 +385,13 @@ fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResu
 }
 
 /// FK(q_n) of every row of a trajectory (N x d, row-major).
-/// The tip orientation FK(q_n) per row of q (`qw >= 0`).
+/// The tip orientation FK(q_n) per row of q (canonical, `qw >= 0`).
 fn hand_orientations(chain: &crate::robot::Chain, q: &[f64]) -> Vec<UnitQuaternion<f64>> {
     let mut kin = chain.workspace();
     q.chunks(chain.dof())
         .map(|row| {
             chain.fk_unchecked(row, &mut kin);
-            so3::canonical(&so3::from_rotation_matrix(&kin.rotation))
+            so3::from_rotation_matrix(&kin.rotation)
         })
         .collect()
 }
