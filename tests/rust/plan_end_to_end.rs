@@ -287,6 +287,31 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Every entry of the exact gradient `g` at `theta` against central differences (h = 1e-5), to
+/// 1e-6 of max(max |g|, |fd|); the gradient must not vanish.
+fn assert_central_differences(
+    obj: &taskseq_core::rollout::objective::Objective,
+    theta: &[f64],
+    g: &[f64],
+    label: &str,
+) {
+    let mut ws = obj.workspace();
+    let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(gmax > 0.0);
+    for i in 0..theta.len() {
+        let h = 1e-5;
+        let (mut tp, mut tm) = (theta.to_vec(), theta.to_vec());
+        tp[i] += h;
+        tm[i] -= h;
+        let fd = (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
+        assert!(
+            (fd - g[i]).abs() <= 1e-6 * gmax.max(fd.abs()),
+            "{label}: d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
+            g[i]
+        );
+    }
+}
+
 #[test]
 fn the_exact_gradient_matches_central_finite_differences() {
     let dir = common::temp_dir("gradient");
@@ -319,21 +344,7 @@ fn the_exact_gradient_matches_central_finite_differences() {
             c_ref.to_bits(),
             "{mode}/{limits}: cost {c} vs {c_ref}"
         );
-        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        assert!(gmax > 0.0);
-        for i in 0..n {
-            let h = 1e-5;
-            let (mut tp, mut tm) = (theta.clone(), theta.clone());
-            tp[i] += h;
-            tm[i] -= h;
-            let fd =
-                (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
-            assert!(
-                (fd - g[i]).abs() <= 1e-6 * gmax.max(fd.abs()),
-                "{mode}/{limits}: d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
-                g[i]
-            );
-        }
+        assert_central_differences(obj, &theta, &g, &format!("{mode}/{limits}"));
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -498,21 +509,7 @@ fn the_exact_pose_gradient_matches_finite_differences_on_the_pour_and_wipe_examp
             "{mode:?}: cost {c} vs {}",
             ev.cost
         );
-        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        assert!(gmax > 0.0);
-        for i in 0..n {
-            let h = 1e-5;
-            let (mut tp, mut tm) = (theta.clone(), theta.clone());
-            tp[i] += h;
-            tm[i] -= h;
-            let fd =
-                (obj.evaluate(&tp, &mut ws).cost - obj.evaluate(&tm, &mut ws).cost) / (2.0 * h);
-            assert!(
-                (fd - g[i]).abs() <= 1e-6 * gmax.max(fd.abs()),
-                "{mode:?}: d/dtheta[{i}]: exact {} vs finite differences {fd} (max |g| {gmax})",
-                g[i]
-            );
-        }
+        assert_central_differences(obj, &theta, &g, &format!("{mode:?}"));
     }
 }
 

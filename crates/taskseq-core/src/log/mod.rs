@@ -411,10 +411,7 @@ impl<W: Write + Seek> Log<W> {
             ns,
             &json!({"timestamp": ts, "joints": joints(&plan.q_ik[n * d..(n + 1) * d])}),
         )?;
-        let blended = plan
-            .pose
-            .as_ref()
-            .map(|p| (&p.reference.orientation[n], &p.reference.covariance[n]));
+        let blended = plan.blended_pose(n);
         log.write(
             ch.blend,
             ns,
@@ -424,10 +421,7 @@ impl<W: Write + Seek> Log<W> {
         let p = kin.position;
         log.write(ch.achieved, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
         for (k, task) in plan.tasks.iter().enumerate() {
-            let pose = task
-                .pose
-                .as_ref()
-                .map(|p| (&p.orientation[n], &p.covariance[n]));
+            let pose = task.pose_at(n);
             log.write(
                 ch.ref_x[k],
                 ns,

@@ -38,6 +38,15 @@ pub struct TaskReference {
     pub q_cov: Vec<DMatrix<f64>>,
 }
 
+impl TaskReference {
+    /// A pose task's mean orientation and 6 x 6 covariance at grid point n; None for position tasks.
+    pub fn pose_at(&self, n: usize) -> Option<(&UnitQuaternion<f64>, &Matrix6<f64>)> {
+        self.pose
+            .as_ref()
+            .map(|p| (&p.orientation[n], &p.covariance[n]))
+    }
+}
+
 /// A pose task's model on R × R³ × S³ and its regression on the grid (docs/METHOD.md 7.2-7.3).
 #[derive(Debug, Clone)]
 pub struct TaskPose {
@@ -332,6 +341,13 @@ impl PlanResult {
     /// Grid length.
     pub fn n_steps(&self) -> usize {
         self.t.len()
+    }
+    /// A pose plan's blended orientation and 6 x 6 covariance at grid point n; None for position
+    /// plans.
+    pub fn blended_pose(&self, n: usize) -> Option<(&UnitQuaternion<f64>, &Matrix6<f64>)> {
+        self.pose
+            .as_ref()
+            .map(|p| (&p.reference.orientation[n], &p.reference.covariance[n]))
     }
     /// Row n of q*.
     ///

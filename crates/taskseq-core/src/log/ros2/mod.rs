@@ -334,20 +334,14 @@ fn write_step<W: Write + Seek>(
             },
         }
     };
-    let blended = plan
-        .pose
-        .as_ref()
-        .map(|p| (&p.reference.orientation[n], &p.reference.covariance[n]));
+    let blended = plan.blended_pose(n);
     log.write(
         ch.blend,
         ns,
         &gaussian(&plan.x_ref[n], &plan.x_ref_cov[n], blended),
     )?;
     for (k, task) in plan.tasks.iter().enumerate() {
-        let pose = task
-            .pose
-            .as_ref()
-            .map(|p| (&p.orientation[n], &p.covariance[n]));
+        let pose = task.pose_at(n);
         log.write(
             ch.ref_x[k],
             ns,
