@@ -15,9 +15,9 @@
 //! the generator checks that every sample is inside the URDF joint limits.
 
 use std::f64::consts::PI;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use nalgebra::{DVector, Vector3};
+use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
@@ -27,85 +27,8 @@ use taskseq_core::robot::{Chain, ChainOptions};
 const RATE_HZ: f64 = 100.0;
 const N_DEMOS: usize = 5;
 
-/// Minimum-jerk interpolation between waypoints `(t, p)`; held before the first and after the last.
-fn min_jerk(waypoints: &[(f64, Vector3<f64>)], t: f64) -> Vector3<f64> {
-    if t <= waypoints[0].0 {
-        return waypoints[0].1;
-    }
-    for w in waypoints.windows(2) {
-        let ((t0, p0), (t1, p1)) = (w[0], w[1]);
-        if t <= t1 {
-            let u = (t - t0) / (t1 - t0);
-            let s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
-            return p0 + (p1 - p0) * s;
-        }
-    }
-    waypoints[waypoints.len() - 1].1
-}
-
-/// Resolved-rate IK along `path` with null-space attraction to `posture`; returns q per sample.
-fn follow(
-    chain: &Chain,
-    times: &[f64],
-    path: impl Fn(f64) -> Vector3<f64>,
-    posture: &[f64],
-) -> Vec<Vec<f64>> {
-    let d = chain.dof();
-    let mut ws = chain.workspace();
-    let mut q = posture.to_vec();
-    let mut step = |q: &mut Vec<f64>, target: Vector3<f64>, gain: f64| {
-        chain.fk_jacobian(q, &mut ws).expect("finite posture");
-        let j = ws.jacobian.clone();
-        let jjt = &j * j.transpose();
-        let inv = (jjt + nalgebra::Matrix3::identity() * 1e-6)
-            .try_inverse()
-            .expect("damped J J' is invertible");
-        let jp = j.transpose() * inv;
-        let err = target - ws.position;
-        let pref = DVector::from_iterator(d, (0..d).map(|i| gain * (posture[i] - q[i])));
-        let null = &pref - &jp * (&j * &pref);
-        let dq = &jp * err + null;
-        for i in 0..d {
-            q[i] += dq[i];
-        }
-    };
-    // Settle onto the start of the path, keeping the posture.
-    for _ in 0..300 {
-        step(&mut q, path(times[0]), 0.1);
-    }
-    let mut out = Vec::with_capacity(times.len());
-    for &t in times {
-        for _ in 0..3 {
-            step(&mut q, path(t), 0.05);
-        }
-        out.push(q.clone());
-    }
-    out
-}
-
-fn write_csv(chain: &Chain, path: &Path, times: &[f64], qs: &[Vec<f64>]) {
-    let mut ws = chain.workspace();
-    let mut text = format!("t,x,y,z,{}\n", chain.joint_names().join(","));
-    for (t, q) in times.iter().zip(qs) {
-        for (i, v) in q.iter().enumerate() {
-            let (lo, hi) = (chain.lower()[i], chain.upper()[i]);
-            assert!(
-                *v >= lo && *v <= hi,
-                "{}: joint {} = {v} outside [{lo}, {hi}] at t = {t}",
-                path.display(),
-                chain.joint_names()[i]
-            );
-        }
-        chain.fk(q, &mut ws).expect("finite posture");
-        let p = ws.position;
-        text.push_str(&format!("{t},{},{},{}", p[0], p[1], p[2]));
-        for v in q {
-            text.push_str(&format!(",{v}"));
-        }
-        text.push('\n');
-    }
-    std::fs::write(path, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
-}
+mod common;
+use common::{follow, min_jerk, write_csv};
 
 fn main() {
     let mut args = std::env::args().skip(1);

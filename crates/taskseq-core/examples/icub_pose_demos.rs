@@ -33,24 +33,8 @@ use taskseq_core::robot::{Chain, ChainOptions, Workspace};
 const RATE_HZ: f64 = 100.0;
 const N_DEMOS: usize = 5;
 
-/// Minimum-jerk interpolation between waypoints `(t, v)`; held before the first and after the last.
-fn min_jerk<const N: usize>(
-    waypoints: &[(f64, nalgebra::SVector<f64, N>)],
-    t: f64,
-) -> nalgebra::SVector<f64, N> {
-    if t <= waypoints[0].0 {
-        return waypoints[0].1;
-    }
-    for w in waypoints.windows(2) {
-        let ((t0, p0), (t1, p1)) = (w[0], w[1]);
-        if t <= t1 {
-            let u = (t - t0) / (t1 - t0);
-            let s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
-            return p0 + (p1 - p0) * s;
-        }
-    }
-    waypoints[waypoints.len() - 1].1
-}
+mod common;
+use common::min_jerk;
 
 fn orientation(ws: &Workspace) -> UnitQuaternion<f64> {
     so3::from_rotation_matrix(&ws.rotation)
