@@ -13,6 +13,7 @@
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
+pub mod frame;
 pub mod gaussian;
 pub mod so3;
 

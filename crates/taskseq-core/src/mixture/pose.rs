@@ -768,7 +768,6 @@ pub fn pose_product(
             iterations: 0,
         });
     }
-    let mut lam = Matrix6::zeros();
     let mut precs = Vec::with_capacity(weights.len());
     for (k, (c, &w)) in covariances.iter().zip(weights).enumerate() {
         if w == 0.0 {
@@ -782,8 +781,25 @@ pub fn pose_product(
                 context: format!("pose covariance of task {k} in the blend"),
                 hint: "increase the task's reg_covar or give demonstrations that vary".into(),
             })?;
-        lam += w * p;
         precs.push(p);
+    }
+    pose_product_precisions(positions, orientations, &precs, weights)
+}
+
+/// [`pose_product`] given the Gaussians' precisions instead of their covariances, so that a
+/// Gaussian may leave a direction free (a zero block: a via-point without orientation). The
+/// weighted precision sum must be positive definite; no single-Gaussian shortcut is taken.
+pub fn pose_product_precisions(
+    positions: &[Vector3<f64>],
+    orientations: &[UnitQuaternion<f64>],
+    precs: &[Matrix6<f64>],
+    weights: &[f64],
+) -> Result<PoseGaussian> {
+    let mut lam = Matrix6::zeros();
+    for (p, &w) in precs.iter().zip(weights) {
+        if w != 0.0 {
+            lam += w * p;
+        }
     }
     let heaviest = (0..weights.len())
         .max_by(|&a, &b| weights[a].total_cmp(&weights[b]))

@@ -48,7 +48,7 @@ pub use prepare::{
 };
 pub use result::{
     BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,
-    TaskReference, Timings,
+    TaskReference, Timings, Via, ViaReport,
 };
 
 /// Run-time options that are not part of the schedule.
@@ -93,6 +93,8 @@ pub struct Prepared {
     pub blend_jump_max: (f64, f64),
     /// The blended pose reference of a pose plan; None for position plans.
     pub pose: Option<BlendedPose>,
+    /// The via-points blended into the reference (`tasks[].via`).
+    pub vias: Vec<Via>,
     /// The objective the optimizers minimize.
     pub objective: Objective,
     /// Warnings so far.

@@ -10,7 +10,8 @@ use crate::optim::lbfgs::lbfgs;
 use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{
-    LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport, Timings,
+    LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport, Timings, Via,
+    ViaReport,
 };
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::{Evaluation, Objective};
@@ -63,6 +64,7 @@ pub fn optimize(
         error_max: fin.best.orientation_error_max,
         error_max_ik: ik_summary.orientation_error_max,
     });
+    let via = via_reports(&prep.vias, times, &fin.x, &fin.x_ik, pose.as_ref());
     Ok(PlanResult {
         urdf_text: prep.urdf_text,
         t: prep.times,
@@ -85,6 +87,7 @@ pub fn optimize(
         tracking_error_max_ik: ik_summary.tracking_error_max,
         blend_jump_max: prep.blend_jump_max,
         pose,
+        via,
         limits: fin.limits,
         limits_ik: fin.limits_ik,
         optimizer_method: choice.method.name(),
@@ -386,6 +389,36 @@ fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResu
 
 /// FK(q_n) of every row of a trajectory (N x d, row-major).
 /// The tip orientation FK(q_n) per row of q (canonical, `qw >= 0`).
+/// How close q* and plain IK pass each via-point, at the grid point nearest its time.
+fn via_reports(
+    vias: &[Via],
+    times: &[f64],
+    x: &[Vector3<f64>],
+    x_ik: &[Vector3<f64>],
+    pose: Option<&PosePlan>,
+) -> Vec<ViaReport> {
+    vias.iter()
+        .map(|v| {
+            let n = times
+                .iter()
+                .enumerate()
+                .min_by(|a, b| (a.1 - v.t).abs().total_cmp(&(b.1 - v.t).abs()))
+                .map_or(0, |(n, _)| n);
+            ViaReport {
+                task: v.task.clone(),
+                t: v.t,
+                std_m: v.std,
+                distance_m: (x[n] - v.position).norm(),
+                distance_ik_m: (x_ik[n] - v.position).norm(),
+                angle_rad: v
+                    .orientation
+                    .zip(pose)
+                    .map(|(o, p)| so3::angle_between(&p.achieved[n], &o)),
+            }
+        })
+        .collect()
+}
+
 fn hand_orientations(chain: &crate::robot::Chain, q: &[f64]) -> Vec<UnitQuaternion<f64>> {
     let mut kin = chain.workspace();
     q.chunks(chain.dof())

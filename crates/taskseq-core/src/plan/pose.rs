@@ -4,12 +4,14 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::math::so3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::DEFAULT_JITTER;
-use crate::mixture::pose::{PoseData, PoseGmm, PoseRegressor, pose_product};
-use crate::plan::result::{BlendedPose, TaskPose};
+use crate::mixture::pose::{
+    PoseData, PoseGmm, PoseRegressor, pose_product, pose_product_precisions,
+};
+use crate::plan::result::{BlendedPose, TaskPose, Via};
 use crate::robot::Chain;
 use crate::rollout::ik::StepGeometry;
 use crate::rollout::space::{Dim, TaskSpace};
@@ -95,6 +97,7 @@ pub(crate) fn regress_pose(
 pub(crate) fn blend_pose(
     x_mean: &[&[Vector3<f64>]],
     poses: &[&TaskPose],
+    vias: &[Via],
     pi: &DMatrix<f64>,
     times: &[f64],
 ) -> Result<WithPositions<BlendedPose>> {
@@ -108,8 +111,16 @@ pub(crate) fn blend_pose(
         let q: Vec<UnitQuaternion<f64>> = poses.iter().map(|t| t.orientation[n]).collect();
         let c: Vec<Matrix6<f64>> = poses.iter().map(|t| t.covariance[n]).collect();
         let w: Vec<f64> = (0..k).map(|j| pi[(n, j)]).collect();
-        let g = pose_product(&p, &q, &c, &w)
-            .map_err(|e| e.context(format!("blending the poses at t = {} s", times[n])))?;
+        let active: Vec<&Via> = vias
+            .iter()
+            .filter(|v| v.activation(times[n]) > 0.0)
+            .collect();
+        let g = if active.is_empty() {
+            pose_product(&p, &q, &c, &w)
+        } else {
+            via_product(p, q, &c, w, &active, times[n])
+        }
+        .map_err(|e| e.context(format!("blending the poses at t = {} s", times[n])))?;
         x.push(g.position);
         xc.push(g.covariance.fixed_view::<3, 3>(0, 0).into_owned());
         orientation.push(g.orientation);
@@ -131,6 +142,53 @@ pub(crate) fn blend_pose(
             jump_max,
         },
     ))
+}
+
+/// The tasks' pose product with the active via-points added in precision form (docs/METHOD.md
+/// 8): a via-point's precision is `blockdiag(I / std², I / orientation_std²)`, or
+/// `blockdiag(I / std², 0)` when it gives no orientation.
+fn via_product(
+    mut p: Vec<Vector3<f64>>,
+    mut q: Vec<UnitQuaternion<f64>>,
+    c: &[Matrix6<f64>],
+    mut w: Vec<f64>,
+    vias: &[&Via],
+    t: f64,
+) -> Result<crate::mixture::pose::PoseGaussian> {
+    let mut precs = Vec::with_capacity(c.len() + vias.len());
+    for (k, (c, &wk)) in c.iter().zip(&w).enumerate() {
+        precs.push(if wk == 0.0 {
+            Matrix6::zeros()
+        } else {
+            c.cholesky()
+                .map(|ch| ch.inverse())
+                .ok_or_else(|| Error::NotPositiveDefinite {
+                    context: format!("pose covariance of task {k} in the blend"),
+                    hint: "increase the task's reg_covar or give demonstrations that vary".into(),
+                })?
+        });
+    }
+    for via in vias {
+        let mut lam = Matrix6::zeros();
+        for a in 0..3 {
+            lam[(a, a)] = 1.0 / (via.std * via.std);
+        }
+        let orientation = match via.orientation {
+            Some(o) => {
+                for a in 3..6 {
+                    lam[(a, a)] = 1.0 / (via.orientation_std * via.orientation_std);
+                }
+                o
+            }
+            // No orientation: the rotation block stays 0, the mean's orientation is unused.
+            None => UnitQuaternion::identity(),
+        };
+        p.push(via.position);
+        q.push(orientation);
+        precs.push(lam);
+        w.push(via.activation(t));
+    }
+    pose_product_precisions(&p, &q, &precs, &w)
 }
 
 /// Refines `q` by at most `steps` closed-loop steps on the 6-D pose error with the rank-dropping

@@ -7,14 +7,18 @@ use std::time::Instant;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::error::{Error, Result};
+use crate::math::frame::FramePose;
 use crate::math::inverse_sym3;
 use crate::math::so3;
+use crate::mixture::gmm::tp::{TpData, TpGmm};
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use crate::plan::pose;
 use crate::plan::schedule::Space;
-use crate::plan::schedule::{PlanConfig, TaskConfig};
-use crate::plan::{BlendedPose, Prepared, TaskPose, TaskReference};
+use crate::plan::schedule::{
+    DEFAULT_VIA_ORIENTATION_STD, DEFAULT_VIA_WIDTH, PlanConfig, TaskConfig,
+};
+use crate::plan::{BlendedPose, Prepared, TaskPose, TaskReference, Via};
 use crate::robot::{Chain, ChainOptions};
 use crate::rollout::cost::{CostTerms, JointReferences};
 use crate::rollout::ik::{IkMode, IkProblem, StepGeometry};
@@ -22,7 +26,9 @@ use crate::rollout::limits::{JointLimits, LimitPenalty};
 use crate::rollout::objective::Objective;
 use crate::sequence::basis::basis_functions;
 use crate::sequence::blend::{Keyframes, activations, gaussian_product};
-use crate::sequence::demos::{Demonstration, expand_patterns, load_demonstration};
+use crate::sequence::demos::{
+    BASE_FRAME, Demonstration, expand_patterns, load_demonstration_with_frames,
+};
 use crate::sequence::recording::{demonstration_from_joints, read_joint_states};
 
 fn load_task(
@@ -37,12 +43,23 @@ fn load_task(
     let mut demos = Vec::with_capacity(files.len());
     for f in &files {
         let is_recording = f.is_dir() || f.extension().is_some_and(|e| e == "mcap");
+        if is_recording && !task.frames.is_empty() {
+            return Err(Error::config(
+                format!("tasks[{k}].frames"),
+                format!(
+                    "task '{}' is learned in frames ({}) but {} is a recording, which carries no frame poses; convert it with `taskseq demos import` and add the columns <frame>.x, <frame>.y, <frame>.z to each CSV",
+                    task.name,
+                    task.frames.join(", "),
+                    f.display()
+                ),
+            ));
+        }
         let demo = if is_recording {
             let rec = read_joint_states(f, &task.topic)?;
             let q = rec.select(names)?;
             demonstration_from_joints(chain, f, rec.t, q)
         } else {
-            let mut demo = load_demonstration(f, names)?;
+            let mut demo = load_demonstration_with_frames(f, names, &task.frames)?;
             fk_positions(chain, &mut demo, cfg.robot.allow_fk_mismatch, warnings)?;
             demo
         };
@@ -90,6 +107,15 @@ fn check_spaces(
                     "task '{}' is \"pose\" but {} has no quaternion columns qx, qy, qz, qw (`taskseq demos import --space pose` writes them from the joints)",
                     task.name,
                     d.path.display()
+                ),
+            ));
+        }
+        if space == Space::Pose && !task.frames.is_empty() {
+            return Err(Error::config(
+                format!("tasks[{k}].frames"),
+                format!(
+                    "task '{}' is a pose task with frames; task-parameterized pose models are not implemented yet (docs/METHOD.md 8): set \"space\": \"position\" to learn the positions in the frames",
+                    task.name
                 ),
             ));
         }
@@ -329,9 +355,10 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         .zip(loaded)
         .map(|(task, (files, demos))| task_reference(task, files, demos, d, &times, space))
         .collect::<Result<Vec<_>>>()?;
+    let vias = via_points(cfg, space)?;
     let (x_ref, x_ref_cov, pose) = match space {
         Space::Position => {
-            let (x, c) = blend(&tasks, &pi, &times)?;
+            let (x, c) = blend(&tasks, &vias, &pi, &times)?;
             (x, c, None)
         }
         Space::Pose => {
@@ -340,7 +367,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
                 .iter()
                 .map(|t| t.pose.as_ref().expect("pose tasks in a pose plan"))
                 .collect();
-            let (x, c, p) = pose::blend_pose(&x_mean, &poses, &pi, &times)?;
+            let (x, c, p) = pose::blend_pose(&x_mean, &poses, &vias, &pi, &times)?;
             (x, c, Some(p))
         }
     };
@@ -390,6 +417,7 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         x_ref_cov,
         blend_jump_max,
         pose,
+        vias,
         objective,
         warnings,
         start,
@@ -479,10 +507,17 @@ fn task_reference(
         .map(|&t| (t - task.start).clamp(0.0, duration))
         .collect();
     let local = DMatrix::from_column_slice(n_steps, 1, &local_t);
+    let mut task_parameterized = None;
     let (cart, joint, x_mean, x_cov, pose) = match space {
         Space::Position => {
             let config = gmm_config(task);
-            let cart = fit_cartesian(task, &demos, &config)?;
+            let cart = if task.frames.is_empty() {
+                fit_cartesian(task, &demos, &config)?
+            } else {
+                let (tp, cart) = fit_task_parameterized(task, &demos, &config)?;
+                task_parameterized = Some(tp);
+                cart
+            };
             let joint = fit_joint(task, &demos, d, &config)?;
             let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
             let x_mean = (0..n_steps)
@@ -517,7 +552,47 @@ fn task_reference(
         cartesian_gmm: cart,
         joint_gmm: joint,
         pose,
+        task_parameterized,
     })
+}
+
+/// A task's task-parameterized GMM on `[t, x, y, z]` in its frames (docs/METHOD.md 8), and its
+/// reproduction for the plan-time frame poses (`tasks[].frames_at_plan`).
+fn fit_task_parameterized(
+    task: &TaskConfig,
+    demos: &[Demonstration],
+    config: &GmmConfig,
+) -> Result<(TpGmm, Gmm)> {
+    let (mut t, mut x) = (Vec::new(), Vec::new());
+    let mut frames: Vec<Vec<FramePose>> = vec![Vec::new(); task.frames.len()];
+    for demo in demos {
+        t.extend_from_slice(&demo.t);
+        x.extend_from_slice(&demo.x);
+        for (j, track) in demo.frames.iter().enumerate() {
+            frames[j].extend_from_slice(&track.poses);
+        }
+    }
+    let data = TpData::new(t, x, frames)?;
+    let tp = TpGmm::fit(&data, config)
+        .map_err(|e| e.context(format!("task '{}': task-parameterized GMM", task.name)))?;
+    let poses = task
+        .frames
+        .iter()
+        .map(|f| {
+            if f == BASE_FRAME {
+                return Ok(FramePose::identity());
+            }
+            let p = &task.frames_at_plan[f];
+            FramePose::from_xyzw(p.position, p.orientation.unwrap_or([0.0, 0.0, 0.0, 1.0]))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let cart = tp.reproduce(&poses).map_err(|e| {
+        e.context(format!(
+            "task '{}': the task-parameterized GMM for the plan's frame poses",
+            task.name
+        ))
+    })?;
+    Ok((tp, cart))
 }
 
 /// A task's joint GMM on `[t, q]`.
@@ -545,21 +620,67 @@ fn fit_joint(
 /// The blended Cartesian means and covariances per grid point.
 type Blended = (Vec<Vector3<f64>>, Vec<Matrix3<f64>>);
 
-/// The blended Cartesian reference (docs/METHOD.md 3.1) per grid point.
-fn blend(tasks: &[TaskReference], pi: &DMatrix<f64>, times: &[f64]) -> Result<Blended> {
+/// Every task's via-points (`tasks[].via`), with their defaults filled in; an orientation in a
+/// position plan is an error naming the field.
+fn via_points(cfg: &PlanConfig, space: Space) -> Result<Vec<Via>> {
+    let mut out = Vec::new();
+    for (k, task) in cfg.tasks.iter().enumerate() {
+        for (v, via) in task.via.iter().enumerate() {
+            let orientation = match (via.orientation, space) {
+                (Some(_), Space::Position) => {
+                    return Err(Error::config(
+                        format!("tasks[{k}].via[{v}].orientation"),
+                        "the plan tracks positions only; an orientation needs pose tasks (demonstrations with qx, qy, qz, qw)",
+                    ));
+                }
+                (Some(q), Space::Pose) => Some(so3::from_xyzw(q).map_err(|e| {
+                    Error::config(format!("tasks[{k}].via[{v}].orientation"), e.to_string())
+                })?),
+                (None, _) => None,
+            };
+            out.push(Via {
+                task: task.name.clone(),
+                t: via.t,
+                position: Vector3::from(via.position),
+                orientation,
+                std: via.std,
+                orientation_std: via.orientation_std.unwrap_or(DEFAULT_VIA_ORIENTATION_STD),
+                width: via.width.unwrap_or(DEFAULT_VIA_WIDTH),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The blended Cartesian reference (docs/METHOD.md 3.1) per grid point, via-points included
+/// (docs/METHOD.md 8): each adds `N(x_v, std² I)` with weight `pi_v(t)` to the product.
+fn blend(
+    tasks: &[TaskReference],
+    vias: &[Via],
+    pi: &DMatrix<f64>,
+    times: &[f64],
+) -> Result<Blended> {
     let (k, n_steps) = (tasks.len(), times.len());
     let mut x_ref = Vec::with_capacity(n_steps);
     let mut x_ref_cov = Vec::with_capacity(n_steps);
     for n in 0..n_steps {
-        let means: Vec<DVector<f64>> = tasks
+        let mut means: Vec<DVector<f64>> = tasks
             .iter()
             .map(|t| DVector::from_column_slice(t.x_mean[n].as_slice()))
             .collect();
-        let covs: Vec<DMatrix<f64>> = tasks
+        let mut covs: Vec<DMatrix<f64>> = tasks
             .iter()
             .map(|t| DMatrix::from_column_slice(3, 3, t.x_cov[n].as_slice()))
             .collect();
-        let w: Vec<f64> = (0..k).map(|j| pi[(n, j)]).collect();
+        let mut w: Vec<f64> = (0..k).map(|j| pi[(n, j)]).collect();
+        for via in vias {
+            let a = via.activation(times[n]);
+            if a > 0.0 {
+                means.push(DVector::from_column_slice(via.position.as_slice()));
+                covs.push(DMatrix::identity(3, 3) * (via.std * via.std));
+                w.push(a);
+            }
+        }
         let (m, s) = gaussian_product(&means, &covs, &w)
             .map_err(|e| e.context(format!("blending at t = {} s", times[n])))?;
         x_ref.push(Vector3::new(m[0], m[1], m[2]));

@@ -5,6 +5,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::mixture::gmm::Gmm;
+use crate::mixture::gmm::tp::TpGmm;
 use crate::mixture::pose::PoseGmm;
 use crate::robot::Chain;
 use crate::sequence::demos::Demonstration;
@@ -28,6 +29,9 @@ pub struct TaskReference {
     pub pose: Option<TaskPose>,
     /// GMM on [t, q].
     pub joint_gmm: Gmm,
+    /// A task with frames (`tasks[].frames`): its task-parameterized model, whose reproduction
+    /// for the plan's frame poses is `cartesian_gmm`; None for tasks without frames.
+    pub task_parameterized: Option<TpGmm>,
     /// Cartesian GMR mean per grid point.
     pub x_mean: Vec<Vector3<f64>>,
     /// Cartesian GMR covariance per grid point.
@@ -45,6 +49,56 @@ impl TaskReference {
             .as_ref()
             .map(|p| (&p.orientation[n], &p.covariance[n]))
     }
+}
+
+/// A via-point of the plan (`tasks[].via` with its defaults filled in, docs/METHOD.md 8).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Via {
+    /// The task that lists it.
+    pub task: String,
+    /// Plan time t_v, seconds.
+    pub t: f64,
+    /// Hand position, base frame.
+    pub position: Vector3<f64>,
+    /// Hand orientation (pose plans), or None to constrain the position only.
+    pub orientation: Option<UnitQuaternion<f64>>,
+    /// Position standard deviation, metres.
+    pub std: f64,
+    /// Orientation standard deviation, radians (used when `orientation` is given).
+    pub orientation_std: f64,
+    /// Width of the activation bump, seconds.
+    pub width: f64,
+}
+
+impl Via {
+    /// The bump `pi_v(t) = exp(-(t - t_v)² / (2 width²))`, exactly 0 beyond 8 widths (where it is
+    /// below 1.3e-14).
+    pub fn activation(&self, t: f64) -> f64 {
+        let u = (t - self.t) / self.width;
+        if u.abs() > 8.0 {
+            0.0
+        } else {
+            (-0.5 * u * u).exp()
+        }
+    }
+}
+
+/// How close a plan passes a via-point (`summary.json`'s `via_points`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ViaReport {
+    /// The task that lists it.
+    pub task: String,
+    /// Its time, seconds.
+    pub t: f64,
+    /// Its position standard deviation, metres.
+    pub std_m: f64,
+    /// Distance of FK(q*) from its position at the grid point nearest t, metres.
+    pub distance_m: f64,
+    /// Same for plain IK.
+    pub distance_ik_m: f64,
+    /// Pose plans with an orientation: angle of q*'s tip orientation from it, radians.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angle_rad: Option<f64>,
 }
 
 /// A pose task's model on R × R³ × S³ and its regression on the grid (docs/METHOD.md 7.2-7.3).
@@ -187,6 +241,8 @@ pub struct PlanResult {
     pub blend_jump_max: (f64, f64),
     /// The orientation part of a pose plan; None for position plans.
     pub pose: Option<PosePlan>,
+    /// How close q* and plain IK pass each via-point (empty without via-points).
+    pub via: Vec<ViaReport>,
     /// Joint-limit violations of q*.
     pub limits: LimitViolations,
     /// Joint-limit violations of plain IK.
@@ -262,6 +318,9 @@ pub struct Summary {
     pub tracking_error_max_ik_m: f64,
     /// Largest per-step jump of the blended mean, metres.
     pub blend_jump_max_m: f64,
+    /// Per via-point (`tasks[].via`): how close q* and plain IK pass it; absent without.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub via_points: Vec<ViaReport>,
     /// Time of that jump, seconds.
     pub blend_jump_max_t: f64,
     /// (grid point, joint) pairs of q* outside the joint limits.
@@ -377,6 +436,7 @@ impl PlanResult {
             orientation_jump_max_t: self.pose.as_ref().map(|p| p.reference.jump_max.1),
             tracking_error_max_ik_m: self.tracking_error_max_ik,
             blend_jump_max_m: self.blend_jump_max.0,
+            via_points: self.via.clone(),
             blend_jump_max_t: self.blend_jump_max.1,
             joint_limit_violations: self.limits.count,
             joint_limit_worst_excess: self.limits.worst_excess,

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::math::so3;
 use crate::mixture::gmm::InitMethod;
 use crate::optim::cmaes::BlackBoxSettings;
 use crate::optim::lbfgs::LbfgsSettings;
@@ -20,6 +21,7 @@ use crate::rollout::cost::Regularization;
 use crate::rollout::ik::IkMode;
 use crate::rollout::limits::JointLimits;
 use crate::sequence::blend::Interpolation;
+use crate::sequence::demos::BASE_FRAME;
 
 /// A whole plan: robot, time grid, tasks, activations, IK and optimizer settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,6 +129,68 @@ pub struct TaskConfig {
     /// EM settings of the task's Cartesian and joint GMMs.
     #[serde(default)]
     pub gmm: GmmSettings,
+    /// The frames (objects, targets) the task is learned in (docs/METHOD.md 8): with frames the
+    /// task's Cartesian model is a task-parameterized GMM, and its reference follows the frames'
+    /// poses at plan time (`frames_at_plan`). Every demonstration gives each frame's pose in the
+    /// base frame as columns `<frame>.x, <frame>.y, <frame>.z` and optionally
+    /// `<frame>.qx, .qy, .qz, .qw` (identity when absent), constant or varying per row. The name
+    /// `base` is the robot's base frame: it needs no columns and no plan-time pose. Default: none
+    /// (the plain GMM).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub frames: Vec<String>,
+    /// The pose of every frame of `frames` (but `base`) at plan time:
+    /// `{"<frame>": {"position": [x, y, z], "orientation": [qx, qy, qz, qw]}}` in the base frame,
+    /// metres; `orientation` defaults to the identity.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub frames_at_plan: BTreeMap<String, FrameAtPlan>,
+    /// Via-points the plan's Cartesian reference passes through (docs/METHOD.md 8): each a
+    /// Gaussian around `position` (and `orientation` in pose plans) at plan time `t`, blended in
+    /// by precision with a Gaussian bump of temporal `width` (default [`DEFAULT_VIA_WIDTH`] s).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub via: Vec<ViaPoint>,
+}
+
+/// `tasks[].frames_at_plan.<frame>`: a frame's pose in the base frame at plan time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameAtPlan {
+    /// Origin in the base frame, metres.
+    pub position: [f64; 3],
+    /// Orientation `(qx, qy, qz, qw)` (default identity); normalized, and refused when its norm
+    /// is off 1 by more than 1e-3.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<[f64; 4]>,
+}
+
+/// The activation width of a via-point when `tasks[].via[].width` is not given, seconds.
+pub const DEFAULT_VIA_WIDTH: f64 = 0.3;
+
+/// The orientation standard deviation of a via-point when `tasks[].via[].orientation_std` is
+/// not given, radians.
+pub const DEFAULT_VIA_ORIENTATION_STD: f64 = 0.05;
+
+/// `tasks[].via[]`: a point the Cartesian reference is pulled through.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViaPoint {
+    /// Plan time, seconds, on the grid `[0, time.duration]`.
+    pub t: f64,
+    /// Hand position in the base frame, metres.
+    pub position: [f64; 3],
+    /// Hand orientation `(qx, qy, qz, qw)`; pose plans only (optional there: without it the
+    /// via-point constrains the position only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<[f64; 4]>,
+    /// Standard deviation of the position, metres (> 0): the smaller, the closer the plan passes.
+    pub std: f64,
+    /// Standard deviation of the orientation, radians (> 0; default
+    /// [`DEFAULT_VIA_ORIENTATION_STD`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation_std: Option<f64>,
+    /// Width of the activation bump `exp(-(t - t_v)² / (2 width²))`, seconds (> 0; default
+    /// [`DEFAULT_VIA_WIDTH`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<f64>,
 }
 
 /// `tasks[].space`.
@@ -394,6 +458,18 @@ impl OptimizerConfig {
     }
 }
 
+/// A `(qx, qy, qz, qw)` of the schedule: finite, with norm 1 within [`so3::NORM_TOLERANCE`].
+fn check_quaternion(q: [f64; 4]) -> std::result::Result<(), String> {
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !norm.is_finite() || (norm - 1.0).abs() > so3::NORM_TOLERANCE {
+        return Err(format!(
+            "(qx, qy, qz, qw) = {q:?} has norm {norm}; a unit quaternion needs |norm - 1| <= {}",
+            so3::NORM_TOLERANCE
+        ));
+    }
+    Ok(())
+}
+
 impl PlanConfig {
     /// Parses schedule JSON. `source` names the file in errors; `base_dir` is where relative paths
     /// resolve. Syntax and type errors carry the line and column.
@@ -542,6 +618,119 @@ impl PlanConfig {
             }
             if g.n_init == 0 {
                 return Err(self.err(f("gmm.n_init"), "must be at least 1"));
+            }
+            self.validate_frames(i, task)?;
+            self.validate_via(i, task)?;
+        }
+        Ok(())
+    }
+
+    /// `tasks[i].frames` and `frames_at_plan`: unique names usable as column prefixes, a finite
+    /// plan-time pose with a unit quaternion for every frame but `base`, and no pose for a frame
+    /// the task does not have.
+    fn validate_frames(&self, i: usize, task: &TaskConfig) -> Result<()> {
+        let f = |s: &str| format!("tasks[{i}].{s}");
+        for (j, name) in task.frames.iter().enumerate() {
+            if name.trim().is_empty() || name.contains([',', '.']) || name.trim() != name {
+                return Err(self.err(
+                    format!("tasks[{i}].frames[{j}]"),
+                    format!("'{name}' is not a usable frame name (it prefixes the CSV columns <frame>.x, ...: no '.', ',' or surrounding spaces)"),
+                ));
+            }
+            if task.frames[..j].contains(name) {
+                return Err(self.err(
+                    format!("tasks[{i}].frames[{j}]"),
+                    format!("'{name}' is listed twice"),
+                ));
+            }
+        }
+        for (name, pose) in &task.frames_at_plan {
+            let field = f(&format!("frames_at_plan.{name}"));
+            if name == BASE_FRAME {
+                return Err(self.err(
+                    field,
+                    "the base frame is the robot's own (identity); it takes no plan-time pose",
+                ));
+            }
+            if !task.frames.contains(name) {
+                let known = if task.frames.is_empty() {
+                    "the task declares no frames (tasks[].frames)".to_string()
+                } else {
+                    format!("its frames are: {}", task.frames.join(", "))
+                };
+                return Err(self.err(
+                    field,
+                    format!("names no frame of task '{}'; {known}", task.name),
+                ));
+            }
+            if pose.position.iter().any(|v| !v.is_finite()) {
+                return Err(self.err(
+                    format!("{field}.position"),
+                    format!("must be finite, got {:?}", pose.position),
+                ));
+            }
+            if let Some(q) = pose.orientation {
+                check_quaternion(q).map_err(|m| self.err(format!("{field}.orientation"), m))?;
+            }
+        }
+        for name in &task.frames {
+            if name != BASE_FRAME && !task.frames_at_plan.contains_key(name) {
+                return Err(self.err(
+                    f("frames_at_plan"),
+                    format!(
+                        "gives no pose for frame '{name}' of task '{}'; give {{\"{name}\": {{\"position\": [x, y, z], \"orientation\": [qx, qy, qz, qw]}}}} (the frame's pose in the base frame at plan time)",
+                        task.name
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// `tasks[i].via`: times on the grid, finite positions, positive deviations and widths, unit
+    /// quaternions.
+    fn validate_via(&self, i: usize, task: &TaskConfig) -> Result<()> {
+        for (v, via) in task.via.iter().enumerate() {
+            let f = |s: &str| format!("tasks[{i}].via[{v}].{s}");
+            if !(via.t >= 0.0 && via.t <= self.time.duration) {
+                return Err(self.err(
+                    f("t"),
+                    format!(
+                        "{} is outside the time grid [0, {}] (time.duration)",
+                        via.t, self.time.duration
+                    ),
+                ));
+            }
+            if via.position.iter().any(|x| !x.is_finite()) {
+                return Err(self.err(
+                    f("position"),
+                    format!("must be finite, got {:?}", via.position),
+                ));
+            }
+            if !(via.std > 0.0) || !via.std.is_finite() {
+                return Err(self.err(
+                    f("std"),
+                    format!("must be finite and > 0 (metres), got {}", via.std),
+                ));
+            }
+            if let Some(s) = via.orientation_std
+                && (!(s > 0.0) || !s.is_finite())
+            {
+                return Err(self.err(
+                    f("orientation_std"),
+                    format!("must be finite and > 0 (radians), got {s}"),
+                ));
+            }
+            if let Some(w) = via.width
+                && (!(w > 0.0) || !w.is_finite())
+            {
+                return Err(self.err(
+                    f("width"),
+                    format!("must be finite and > 0 (seconds), got {w}"),
+                ));
+            }
+            if let Some(q) = via.orientation {
+                check_quaternion(q).map_err(|m| self.err(f("orientation"), m))?;
             }
         }
         Ok(())

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::math::frame::FramePose;
 use crate::math::so3;
 
 /// One demonstration: times (strictly increasing), positions x (N x 3) and joints q (N x d, in the
@@ -29,6 +30,18 @@ pub struct Demonstration {
     pub q: Vec<f64>,
     /// Number of joints d.
     pub dof: usize,
+    /// The poses of the task's frames at every sample, in the task's `frames` order (empty for
+    /// a task without frames).
+    pub frames: Vec<FrameTrack>,
+}
+
+/// One frame's pose in the base frame at every sample of a demonstration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTrack {
+    /// The frame's name (`tasks[].frames`).
+    pub name: String,
+    /// Its pose per sample.
+    pub poses: Vec<FramePose>,
 }
 
 impl Demonstration {
@@ -145,29 +158,62 @@ pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     Ok(table)
 }
 
-/// Slots of [`column_slots`]: t, x, y, z, qx, qy, qz, qw, then the joints.
+/// Slots of [`column_slots`]: t, x, y, z, qx, qy, qz, qw, then the joints, then per frame
+/// `<frame>.x, .y, .z, .qx, .qy, .qz, .qw`.
 const FIXED: [&str; 8] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw"];
 
-/// The column of t, x, y, z, qx, qy, qz, qw and of each joint (in `joint_names` order) in a parsed
-/// table (`usize::MAX` for the optional groups x, y, z and qx, qy, qz, qw when absent); an unknown,
+/// The suffixes of a frame's columns: position, then the optional orientation.
+const FRAME_SUFFIXES: [&str; 7] = ["x", "y", "z", "qx", "qy", "qz", "qw"];
+
+/// The frame name that needs no columns: the robot's base frame (identity pose).
+pub const BASE_FRAME: &str = "base";
+
+/// The column of every slot (see [`FIXED`]) in a parsed table (`usize::MAX` for the optional
+/// groups x, y, z, qx, qy, qz, qw and each frame's orientation when absent); an unknown,
 /// repeated or missing column is an error naming the file, line and column.
-fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Vec<usize>> {
+fn column_slots(
+    table: &Table,
+    path: &Path,
+    joint_names: &[String],
+    frames: &[String],
+) -> Result<Vec<usize>> {
     let d = joint_names.len();
     let nf = FIXED.len();
-    let mut slots: Vec<Option<usize>> = vec![None; nf + d];
+    let frames: Vec<&String> = frames.iter().filter(|f| *f != BASE_FRAME).collect();
+    let mut slots: Vec<Option<usize>> = vec![None; nf + d + 7 * frames.len()];
+    let frame_slot = |name: &str| {
+        frames.iter().enumerate().find_map(|(j, f)| {
+            let suffix = name.strip_prefix(f.as_str())?.strip_prefix('.')?;
+            let a = FRAME_SUFFIXES.iter().position(|s| *s == suffix)?;
+            Some(nf + d + 7 * j + a)
+        })
+    };
     let mut col_pos = 1;
     for (c, name) in table.names.iter().enumerate() {
         let slot = FIXED
             .iter()
             .position(|f| f == name)
-            .or_else(|| joint_names.iter().position(|j| j == name).map(|i| nf + i));
+            .or_else(|| joint_names.iter().position(|j| j == name).map(|i| nf + i))
+            .or_else(|| frame_slot(name));
         let Some(slot) = slot else {
+            let frame_text = if frames.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    ", and for each of the task's frames ({}) <frame>.x, .y, .z and optionally .qx, .qy, .qz, .qw",
+                    frames
+                        .iter()
+                        .map(|f| f.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
             return Err(parse_err(
                 path,
                 table.header_line,
                 col_pos,
                 format!(
-                    "unknown column '{name}'; expected t, x, y, z, optionally qx, qy, qz, qw, and the robot's active joints: {}",
+                    "unknown column '{name}'; expected t, x, y, z, optionally qx, qy, qz, qw, the robot's active joints: {}{frame_text}",
                     joint_names.join(", ")
                 ),
             ));
@@ -184,29 +230,52 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
         col_pos += name.len() + 1;
     }
     // x, y, z are all present or all absent (joint-only demonstrations get them from FK); so are
-    // qx, qy, qz, qw (position-only demonstrations have none).
+    // qx, qy, qz, qw (position-only demonstrations have none) and each frame's quaternion.
     let xyz_absent = slots[1..4].iter().all(Option::is_none);
     let quat_absent = slots[4..8].iter().all(Option::is_none);
+    let frame_quat_absent: Vec<bool> = (0..frames.len())
+        .map(|j| {
+            let o = nf + d + 7 * j;
+            slots[o + 3..o + 7].iter().all(Option::is_none)
+        })
+        .collect();
+    let optional = |i: usize| {
+        (xyz_absent && (1..4).contains(&i))
+            || (quat_absent && (4..8).contains(&i))
+            || (i >= nf + d && (i - nf - d) % 7 >= 3 && frame_quat_absent[(i - nf - d) / 7])
+    };
     let missing: Vec<String> = slots
         .iter()
         .enumerate()
-        .filter(|(i, s)| {
-            s.is_none()
-                && !(xyz_absent && (1..4).contains(i))
-                && !(quat_absent && (4..8).contains(i))
-        })
+        .filter(|&(i, s)| s.is_none() && !optional(i))
         .map(|(i, _)| {
-            FIXED
-                .get(i)
-                .map_or_else(|| joint_names[i - nf].clone(), |f| f.to_string())
+            if i < nf {
+                FIXED[i].to_string()
+            } else if i < nf + d {
+                joint_names[i - nf].clone()
+            } else {
+                let (j, a) = ((i - nf - d) / 7, (i - nf - d) % 7);
+                format!("{}.{}", frames[j], FRAME_SUFFIXES[a])
+            }
         })
         .collect();
     if !missing.is_empty() {
+        let hint = if missing.iter().any(|m| m.contains('.')) {
+            " (the task declares the frames ".to_string()
+                + &frames
+                    .iter()
+                    .map(|f| f.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+                + ": every demonstration gives each frame's pose in the base frame)"
+        } else {
+            String::new()
+        };
         return Err(parse_err(
             path,
             table.header_line,
             1,
-            format!("missing column(s): {}", missing.join(", ")),
+            format!("missing column(s): {}{hint}", missing.join(", ")),
         ));
     }
     if !quat_absent && xyz_absent {
@@ -220,15 +289,50 @@ fn column_slots(table: &Table, path: &Path, joint_names: &[String]) -> Result<Ve
     Ok(slots.into_iter().map(|s| s.unwrap_or(usize::MAX)).collect())
 }
 
+/// A unit quaternion from a row's `(qx, qy, qz, qw)` cells; an error names the file, line and
+/// the columns (`what`).
+fn row_quaternion(path: &Path, line: usize, what: &str, raw: [f64; 4]) -> Result<[f64; 4]> {
+    let unit = so3::from_xyzw(raw).map_err(|_| {
+        let norm = raw.iter().map(|v| v * v).sum::<f64>().sqrt();
+        parse_err(
+            path,
+            line,
+            1,
+            format!(
+                "{what} ({}, {}, {}, {}) has norm {norm}; a unit quaternion needs |norm - 1| <= {}",
+                raw[0],
+                raw[1],
+                raw[2],
+                raw[3],
+                so3::NORM_TOLERANCE
+            ),
+        )
+    })?;
+    Ok(so3::to_xyzw(&unit))
+}
+
 /// Parses demonstration CSV text; `path` is used in error messages.
 pub fn parse_demonstration(
     text: &str,
     path: &Path,
     joint_names: &[String],
 ) -> Result<Demonstration> {
+    parse_demonstration_with_frames(text, path, joint_names, &[])
+}
+
+/// Parses demonstration CSV text with the poses of `frames` (docs/METHOD.md 8): columns
+/// `<frame>.x, <frame>.y, <frame>.z` and optionally `<frame>.qx, .qy, .qz, .qw` (identity when
+/// absent) for every frame but [`BASE_FRAME`], which needs none.
+pub fn parse_demonstration_with_frames(
+    text: &str,
+    path: &Path,
+    joint_names: &[String],
+    frames: &[String],
+) -> Result<Demonstration> {
     let table = parse_table(text, path)?;
     let d = joint_names.len();
-    let slots = column_slots(&table, path, joint_names)?;
+    let slots = column_slots(&table, path, joint_names, frames)?;
+    let named: Vec<&String> = frames.iter().filter(|f| *f != BASE_FRAME).collect();
     let mut demo = Demonstration {
         path: path.to_owned(),
         t: Vec::new(),
@@ -236,6 +340,13 @@ pub fn parse_demonstration(
         quat: Vec::new(),
         q: Vec::new(),
         dof: d,
+        frames: frames
+            .iter()
+            .map(|f| FrameTrack {
+                name: f.clone(),
+                poses: Vec::new(),
+            })
+            .collect(),
     };
     for (row, &line) in table.rows.iter().zip(&table.row_lines) {
         let t = row[slots[0]];
@@ -257,32 +368,64 @@ pub fn parse_demonstration(
         }
         if slots[4] != usize::MAX {
             let raw = [row[slots[4]], row[slots[5]], row[slots[6]], row[slots[7]]];
-            let unit = so3::from_xyzw(raw).map_err(|_| {
-                let norm = raw.iter().map(|v| v * v).sum::<f64>().sqrt();
-                parse_err(
-                    path,
-                    line,
-                    1,
-                    format!(
-                        "quaternion (qx, qy, qz, qw) = ({}, {}, {}, {}) has norm {norm}; a unit quaternion needs |norm - 1| <= {}",
-                        raw[0], raw[1], raw[2], raw[3], so3::NORM_TOLERANCE
-                    ),
-                )
-            })?;
-            demo.quat.push(so3::to_xyzw(&unit));
+            demo.quat.push(row_quaternion(
+                path,
+                line,
+                "quaternion (qx, qy, qz, qw) =",
+                raw,
+            )?);
         }
-        demo.q.extend(slots[FIXED.len()..].iter().map(|&c| row[c]));
+        demo.q
+            .extend(slots[FIXED.len()..FIXED.len() + d].iter().map(|&c| row[c]));
+        let mut j = 0;
+        for track in &mut demo.frames {
+            if track.name == BASE_FRAME {
+                track.poses.push(FramePose::identity());
+                continue;
+            }
+            let o = FIXED.len() + d + 7 * j;
+            let position = [row[slots[o]], row[slots[o + 1]], row[slots[o + 2]]];
+            let q = if slots[o + 3] == usize::MAX {
+                [0.0, 0.0, 0.0, 1.0]
+            } else {
+                let raw = [
+                    row[slots[o + 3]],
+                    row[slots[o + 4]],
+                    row[slots[o + 5]],
+                    row[slots[o + 6]],
+                ];
+                let what = format!(
+                    "frame '{}' quaternion ({0}.qx, {0}.qy, {0}.qz, {0}.qw) =",
+                    named[j]
+                );
+                row_quaternion(path, line, &what, raw)?
+            };
+            track
+                .poses
+                .push(FramePose::from_xyzw(position, q).expect("normalized above"));
+            j += 1;
+        }
     }
     Ok(demo)
 }
 
 /// Reads and parses one demonstration file.
 pub fn load_demonstration(path: &Path, joint_names: &[String]) -> Result<Demonstration> {
+    load_demonstration_with_frames(path, joint_names, &[])
+}
+
+/// Reads and parses one demonstration file with the poses of `frames`
+/// (see [`parse_demonstration_with_frames`]).
+pub fn load_demonstration_with_frames(
+    path: &Path,
+    joint_names: &[String],
+    frames: &[String],
+) -> Result<Demonstration> {
     let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
         path: path.to_owned(),
         source,
     })?;
-    parse_demonstration(&text, path, joint_names)
+    parse_demonstration_with_frames(&text, path, joint_names, frames)
 }
 
 /// Expands file names and glob patterns (relative to `base_dir`) into a sorted, de-duplicated list.

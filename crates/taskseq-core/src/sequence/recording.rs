@@ -584,6 +584,7 @@ pub fn demonstration_from_joints(
         quat: Vec::new(),
         q,
         dof: d,
+        frames: Vec::new(),
     }
 }
 

@@ -10,6 +10,7 @@
 
 mod kernel;
 mod kmeans;
+pub mod tp;
 
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;

@@ -1,0 +1,555 @@
+//! Task-parameterized GMMs (docs/METHOD.md 8; Calinon, "A tutorial on task-parameterized
+//! movement learning and retrieval", 2016): one mixture learned in several frames at once, whose
+//! components are shared across the frames, and its reproduction for new frame poses.
+//!
+//! Each sample `[t, p]` (time, hand position in the base frame) is seen from every frame j as
+//! `z^(j) = [t, A_j' (p - b_j)]`, with the frame's pose `(A_j, b_j)` at that sample. EM keeps one
+//! responsibility per sample and component, `g_nh ∝ eta_h prod_j N(z_n^(j) | mu_h^(j), S_h^(j))`,
+//! and updates each frame's Gaussians from that frame's data with the shared responsibilities
+//! (scikit-learn's M-step, `reg_covar` on every diagonal). Reproduction maps every component's
+//! frame Gaussians to the base frame, `mu = B_j mu^(j) + c_j`, `S = B_j S^(j) B_j'` with
+//! `B_j = blockdiag(1, A_j)`, `c_j = [0; b_j]`, and multiplies them in precision form: a plain
+//! [`Gmm`] on `[t, p]`, which GMR conditions on time as before.
+//!
+//! ```
+//! use taskseq_core::math::frame::FramePose;
+//! use taskseq_core::mixture::gmm::GmmConfig;
+//! use taskseq_core::mixture::gmm::tp::{TpData, TpGmm};
+//!
+//! // Two demonstrations of a reach to an object, each with the object's frame.
+//! let (mut t, mut x, mut object) = (Vec::new(), Vec::new(), Vec::new());
+//! for (m, b) in [[0.3, 0.0, 0.1], [0.3, 0.2, 0.1]].into_iter().enumerate() {
+//!     for i in 0..50 {
+//!         let s = i as f64 / 49.0;
+//!         t.push(s);
+//!         // From the origin to 1 cm above the object, with a little variation.
+//!         x.push([s * b[0], s * b[1] + 0.002 * m as f64 * s * (1.0 - s), s * (b[2] + 0.01)]);
+//!         object.push(FramePose::from_xyzw(b, [0.0, 0.0, 0.0, 1.0])?);
+//!     }
+//! }
+//! let data = TpData::new(t, x, vec![object])?;
+//! let config = GmmConfig { n_components: 2, reg_covar: 1e-6, ..Default::default() };
+//! let model = TpGmm::fit(&data, &config)?;
+//! // For an object 10 cm further along y, the reaching end moves with it.
+//! let moved = model.reproduce(&[FramePose::from_xyzw([0.3, 0.3, 0.1], [0.0, 0.0, 0.0, 1.0])?])?;
+//! assert_eq!(moved.dim(), 4);
+//! # Ok::<(), taskseq_core::Error>(())
+//! ```
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+use super::{
+    Data, Gmm, GmmConfig, Scratch, check_settings, estimate_parameters, initial_resp,
+    precision_cholesky, validate_data,
+};
+use crate::error::{Error, Result};
+use crate::math::frame::FramePose;
+use crate::math::gaussian::cholesky_lower;
+
+/// The data of a task-parameterized fit: times, hand positions in the base frame, and per frame
+/// its pose at every sample (a frame given by one pose is constant).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TpData {
+    t: Vec<f64>,
+    x: Vec<[f64; 3]>,
+    frames: Vec<Vec<FramePose>>,
+}
+
+impl TpData {
+    /// `t` (n), `x` (n positions in the base frame) and `frames` (J >= 1 frames, each n poses or a
+    /// single constant pose). Lengths that do not match are an error.
+    pub fn new(t: Vec<f64>, x: Vec<[f64; 3]>, frames: Vec<Vec<FramePose>>) -> Result<Self> {
+        let n = t.len();
+        if x.len() != n {
+            return Err(Error::invalid(
+                "x",
+                format!("{} positions for {n} times", x.len()),
+            ));
+        }
+        if frames.is_empty() {
+            return Err(Error::invalid(
+                "frames",
+                "a task-parameterized model needs at least one frame",
+            ));
+        }
+        for (j, f) in frames.iter().enumerate() {
+            if f.len() != n && f.len() != 1 {
+                return Err(Error::invalid(
+                    format!("frames[{j}]"),
+                    format!(
+                        "{} poses for {n} samples; give one per sample or one for all",
+                        f.len()
+                    ),
+                ));
+            }
+        }
+        Ok(TpData { t, x, frames })
+    }
+
+    /// Number of samples n.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    /// Number of frames J.
+    pub fn n_frames(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// The samples seen from frame j, n x 4: `[t, A_j' (x - b_j)]` (the base frame's identity
+    /// pose copies `x` unchanged).
+    pub fn local(&self, j: usize) -> DMatrix<f64> {
+        let f = &self.frames[j];
+        let mut z = DMatrix::zeros(self.len(), 4);
+        for i in 0..self.len() {
+            let pose = if f.len() == 1 { &f[0] } else { &f[i] };
+            z[(i, 0)] = self.t[i];
+            let p = Vector3::from(self.x[i]);
+            let l = if pose.is_identity() {
+                p
+            } else {
+                pose.to_local(&p)
+            };
+            for a in 0..3 {
+                z[(i, 1 + a)] = l[a];
+            }
+        }
+        z
+    }
+}
+
+/// A task-parameterized mixture: H components shared by J frames, each frame holding one
+/// Gaussian per component over `[t, p^(j)]` (time, position in the frame's coordinates).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TpGmm {
+    /// Per frame, its mixture (all with the same weights).
+    frames: Vec<Gmm>,
+    converged: bool,
+    n_iter: usize,
+    lower_bound: f64,
+}
+
+impl TpGmm {
+    /// A model from per-frame mixtures over `[t, x, y, z]` with the same number of components
+    /// and the same weights (to 1e-12).
+    pub fn from_frames(frames: Vec<Gmm>) -> Result<Self> {
+        let Some(first) = frames.first() else {
+            return Err(Error::invalid("frames", "needs at least one frame"));
+        };
+        for (j, g) in frames.iter().enumerate() {
+            if g.dim() != 4 || g.n_components() != first.n_components() {
+                return Err(Error::invalid(
+                    format!("frames[{j}]"),
+                    format!(
+                        "has {} components over {} dimensions; every frame needs {} over 4 (t, x, y, z)",
+                        g.n_components(),
+                        g.dim(),
+                        first.n_components()
+                    ),
+                ));
+            }
+            if (g.weights() - first.weights()).amax() > 1e-12 {
+                return Err(Error::invalid(
+                    format!("frames[{j}].weights"),
+                    "differ from frames[0].weights; the components are shared across frames",
+                ));
+            }
+        }
+        Ok(TpGmm {
+            frames,
+            converged: false,
+            n_iter: 0,
+            lower_bound: f64::NEG_INFINITY,
+        })
+    }
+
+    /// Fits H components by EM in every frame at once (see the module docs). `config` is the
+    /// plain model's: `n_components`, `reg_covar`, `tol`, `max_iter`, `n_init`, `init` (on the
+    /// samples stacked across frames, `[z^(1), ..., z^(J)]`; `time` bins the time column) and
+    /// `seed`. The Euclidean `weights_init`, `means_init` and `precisions_init` are refused.
+    pub fn fit(data: &TpData, config: &GmmConfig) -> Result<Self> {
+        check_settings(config)?;
+        if config.weights_init.is_some()
+            || config.means_init.is_some()
+            || config.precisions_init.is_some()
+        {
+            return Err(Error::invalid(
+                "init",
+                "weights_init, means_init and precisions_init are not supported by task-parameterized models; choose an init method",
+            ));
+        }
+        let h = config.n_components;
+        let locals: Vec<DMatrix<f64>> = (0..data.n_frames()).map(|j| data.local(j)).collect();
+        for z in &locals {
+            validate_data(z, h)?;
+        }
+        let n = data.len();
+        let stacked = DMatrix::from_fn(n, 4 * locals.len(), |i, c| locals[c / 4][(i, c % 4)]);
+        let stacked = Data::new(&stacked);
+        let datas: Vec<Data> = locals.iter().map(Data::new).collect();
+        let mut rng = StdRng::seed_from_u64(config.seed);
+        let mut best: Option<TpGmm> = None;
+        for _ in 0..config.n_init {
+            let resp = initial_resp(&stacked, config, &mut rng)?;
+            let mut w = DMatrix::zeros(n, 4);
+            let frames = datas
+                .iter()
+                .map(|d| {
+                    let (nk, m, c) = estimate_parameters(d, &resp, h, config.reg_covar, &mut w);
+                    initial_frame(nk / n as f64, m, c)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let mut model = TpGmm {
+                frames,
+                converged: false,
+                n_iter: 0,
+                lower_bound: f64::NEG_INFINITY,
+            };
+            model.run_em(&datas, config)?;
+            if best
+                .as_ref()
+                .is_none_or(|b| model.lower_bound > b.lower_bound)
+            {
+                best = Some(model);
+            }
+        }
+        Ok(best.expect("n_init >= 1"))
+    }
+
+    fn run_em(&mut self, datas: &[Data], config: &GmmConfig) -> Result<()> {
+        let (n, h) = (datas[0].n, self.n_components());
+        let mut resp = vec![0.0; n * h];
+        let mut scratch = Scratch::new(n, 4, h);
+        let mut total = DMatrix::zeros(n, h);
+        let mut lower_bound = f64::NEG_INFINITY;
+        self.converged = false;
+        for iter in 1..=config.max_iter {
+            let prev = lower_bound;
+            lower_bound = self.e_step(datas, &mut resp, &mut scratch, &mut total);
+            if !lower_bound.is_finite() {
+                return Err(Error::Data(format!(
+                    "task-parameterized EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
+                )));
+            }
+            for (g, d) in self.frames.iter_mut().zip(datas) {
+                let (nk, m, c) = estimate_parameters(d, &resp, h, config.reg_covar, &mut scratch.w);
+                g.set_parameters(nk, m, c, iter)?;
+            }
+            self.n_iter = iter;
+            if (lower_bound - prev).abs() < config.tol {
+                self.converged = true;
+                break;
+            }
+        }
+        self.lower_bound = lower_bound;
+        Ok(())
+    }
+
+    /// Shared responsibilities into `resp` (n x H, row-major) from
+    /// `ln eta_h + sum_j ln N(z^(j) | mu_h^(j), S_h^(j))`; returns the mean log-likelihood.
+    fn e_step(
+        &self,
+        datas: &[Data],
+        resp: &mut [f64],
+        scratch: &mut Scratch,
+        total: &mut DMatrix<f64>,
+    ) -> f64 {
+        let (n, h) = (datas[0].n, self.n_components());
+        total.fill(0.0);
+        for (j, (g, d)) in self.frames.iter().zip(datas).enumerate() {
+            // log_prob_into adds ln eta_h in every frame; keep it once.
+            g.log_prob_into(&d.cols, &mut scratch.lp, &mut scratch.y);
+            for k in 0..h {
+                let lw = if j == 0 { 0.0 } else { g.weights[k].ln() };
+                for i in 0..n {
+                    total[(i, k)] += scratch.lp[(i, k)] - lw;
+                }
+            }
+        }
+        let mut sum_ll = 0.0;
+        for i in 0..n {
+            let r = &mut resp[i * h..(i + 1) * h];
+            let mut m = f64::NEG_INFINITY;
+            for k in 0..h {
+                r[k] = total[(i, k)];
+                m = m.max(r[k]);
+            }
+            let mut s = 0.0;
+            for v in r.iter_mut() {
+                *v = (*v - m).exp();
+                s += *v;
+            }
+            sum_ll += m + s.ln();
+            r.iter_mut().for_each(|v| *v /= s);
+        }
+        sum_ll / n as f64
+    }
+
+    /// The mixture in the base frame for new frame poses (one per frame, in the model's frame
+    /// order): per component, each frame's Gaussian mapped to the base frame and the J Gaussians
+    /// multiplied, `S = inv(sum_j inv(S_j))`, `mu = S sum_j inv(S_j) mu_j`. With one frame the
+    /// mapped Gaussian is returned as is (for the identity pose: the frame's mixture unchanged).
+    pub fn reproduce(&self, poses: &[FramePose]) -> Result<Gmm> {
+        if poses.len() != self.frames.len() {
+            return Err(Error::invalid(
+                "frames",
+                format!(
+                    "{} frame poses for a model of {} frames",
+                    poses.len(),
+                    self.frames.len()
+                ),
+            ));
+        }
+        let h = self.n_components();
+        let mut means = DMatrix::zeros(h, 4);
+        let mut covs = Vec::with_capacity(h);
+        let eye = DMatrix::<f64>::identity(4, 4);
+        for k in 0..h {
+            let mapped: Vec<(DVector<f64>, DMatrix<f64>)> = self
+                .frames
+                .iter()
+                .zip(poses)
+                .map(|(g, pose)| map_to_base(g, k, pose))
+                .collect();
+            let (mu, sigma) = if mapped.len() == 1 {
+                mapped.into_iter().next().expect("one frame")
+            } else {
+                let mut lambda = DMatrix::zeros(4, 4);
+                let mut eta = DVector::zeros(4);
+                for (j, (m, s)) in mapped.iter().enumerate() {
+                    let l = cholesky_lower(s, &format!("component {k} in frame {j}"))?;
+                    let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
+                    let prec = linv.transpose() * &linv;
+                    eta += &prec * m;
+                    lambda += prec;
+                }
+                let lambda = (&lambda + lambda.transpose()) * 0.5;
+                let l = cholesky_lower(&lambda, &format!("product of component {k}"))?;
+                let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
+                let sigma = linv.transpose() * &linv;
+                let mu = &sigma * eta;
+                (mu, (&sigma + sigma.transpose()) * 0.5)
+            };
+            means.set_row(k, &mu.transpose());
+            covs.push(sigma);
+        }
+        Gmm::from_params(self.weights().clone(), means, covs)
+    }
+
+    /// Number of components H.
+    pub fn n_components(&self) -> usize {
+        self.frames[0].n_components()
+    }
+
+    /// Number of frames J.
+    pub fn n_frames(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// The shared component weights.
+    pub fn weights(&self) -> &DVector<f64> {
+        self.frames[0].weights()
+    }
+
+    /// Frame j's mixture over `[t, p^(j)]`, in that frame's coordinates.
+    pub fn frame(&self, j: usize) -> &Gmm {
+        &self.frames[j]
+    }
+
+    /// Whether EM met `tol` before `max_iter`.
+    pub fn converged(&self) -> bool {
+        self.converged
+    }
+
+    /// EM iterations of the kept initialization.
+    pub fn n_iter(&self) -> usize {
+        self.n_iter
+    }
+
+    /// Mean log-likelihood (of the product over frames) at the last E-step.
+    pub fn lower_bound(&self) -> f64 {
+        self.lower_bound
+    }
+}
+
+/// Component k of frame mixture `g`, mapped to the base frame by `pose`.
+fn map_to_base(g: &Gmm, k: usize, pose: &FramePose) -> (DVector<f64>, DMatrix<f64>) {
+    let mu = g.means().row(k).transpose();
+    let s = &g.covariances()[k];
+    if pose.is_identity() {
+        return (mu, s.clone());
+    }
+    let a: &Matrix3<f64> = &pose.rotation;
+    let mut b = DMatrix::<f64>::identity(4, 4);
+    b.view_mut((1, 1), (3, 3)).copy_from(a);
+    let mut m = &b * mu;
+    for i in 0..3 {
+        m[1 + i] += pose.position[i];
+    }
+    let c = &b * s * b.transpose();
+    (m, (&c + c.transpose()) * 0.5)
+}
+
+/// A frame's mixture from the initial M-step (scikit-learn's `_initialize`: weights `nk / n`).
+fn initial_frame(
+    weights: DVector<f64>,
+    means: DMatrix<f64>,
+    covs: Vec<DMatrix<f64>>,
+) -> Result<Gmm> {
+    let h = weights.len();
+    let mut precisions_chol = Vec::with_capacity(h);
+    let mut log_det_prec_chol = Vec::with_capacity(h);
+    for (k, c) in covs.iter().enumerate() {
+        let (p, ld) = precision_cholesky(c, || {
+            format!("task-parameterized GMM component {k} of {h} (initialization)")
+        })?;
+        precisions_chol.push(p);
+        log_det_prec_chol.push(ld);
+    }
+    Ok(Gmm {
+        weights,
+        means,
+        covariances: covs,
+        precisions_chol,
+        log_det_prec_chol,
+        converged: false,
+        n_iter: 0,
+        lower_bound: f64::NEG_INFINITY,
+        lower_bound_history: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::so3;
+    use crate::mixture::gmm::InitMethod;
+
+    /// Demonstrations of a reach from a fixed start to an object frame that moves (and turns
+    /// about z) from demonstration to demonstration.
+    fn reaches() -> (TpData, Vec<FramePose>) {
+        let (mut t, mut x, mut obj, mut poses) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for m in 0..4 {
+            let b = Vector3::new(0.3 + 0.03 * m as f64, -0.1 + 0.07 * m as f64, 0.1);
+            let pose = FramePose::new(b, so3::exp(&Vector3::new(0.0, 0.0, 0.3 * m as f64)));
+            poses.push(pose);
+            for i in 0..80 {
+                let s = i as f64 / 79.0;
+                // Approach along the object's own x axis, ending on it.
+                let local = Vector3::new(
+                    -0.1 * (1.0 - s),
+                    0.01 * (m as f64 - 1.5) * s * (1.0 - s),
+                    0.05 * (1.0 - s),
+                );
+                let start = Vector3::new(0.0, 0.0, 0.2);
+                // Blended from the start into the object's frame, all in it from s = 0.7 on.
+                let u = (s / 0.7).min(1.0);
+                let w = u * u * (3.0 - 2.0 * u);
+                let p = start * (1.0 - w) + pose.to_base(&local) * w;
+                t.push(s);
+                x.push([p[0], p[1], p[2]]);
+                obj.push(pose);
+            }
+        }
+        let n = t.len();
+        let base = vec![FramePose::identity(); n];
+        (TpData::new(t, x, vec![base, obj]).unwrap(), poses)
+    }
+
+    fn config() -> GmmConfig {
+        GmmConfig {
+            n_components: 4,
+            init: InitMethod::Time,
+            reg_covar: 1e-8,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn one_base_frame_is_the_plain_gmm() {
+        let (data, _) = reaches();
+        let base_only = TpData::new(
+            data.t.clone(),
+            data.x.clone(),
+            vec![vec![FramePose::identity()]],
+        )
+        .unwrap();
+        let tp = TpGmm::fit(&base_only, &config()).unwrap();
+        let plain = Gmm::fit(&data.local(0), &config()).unwrap();
+        let g = tp.reproduce(&[FramePose::identity()]).unwrap();
+        assert_eq!(tp.n_iter(), plain.n_iter());
+        assert!((g.weights() - plain.weights()).amax() < 1e-9);
+        assert!((g.means() - plain.means()).amax() < 1e-9);
+        for k in 0..4 {
+            assert!((&g.covariances()[k] - &plain.covariances()[k]).amax() < 1e-9);
+        }
+        assert!((tp.lower_bound() - plain.lower_bound()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn moving_every_frame_by_a_rigid_transform_moves_the_reproduction() {
+        let (data, poses) = reaches();
+        let tp = TpGmm::fit(&data, &config()).unwrap();
+        // A new object pose inside the demonstrated range.
+        let new_obj = FramePose::new(
+            Vector3::new(0.33, 0.0, 0.1),
+            so3::exp(&Vector3::new(0.0, 0.0, 0.45)),
+        );
+        let g = tp.reproduce(&[FramePose::identity(), new_obj]).unwrap();
+        // Apply T = (R, c) to both frames: the product is T's image of the original.
+        let r = so3::exp(&Vector3::new(0.2, -0.5, 0.9));
+        let (rm, c) = (
+            r.to_rotation_matrix().into_inner(),
+            Vector3::new(0.4, -0.3, 0.2),
+        );
+        let move_frame = |f: &FramePose| FramePose::new(rm * f.position + c, r * f.orientation);
+        let moved = tp
+            .reproduce(&[move_frame(&FramePose::identity()), move_frame(&new_obj)])
+            .unwrap();
+        for k in 0..4 {
+            let m0 = g.means().row(k).transpose();
+            let m1 = moved.means().row(k).transpose();
+            assert!((m1[0] - m0[0]).abs() < 1e-9);
+            let p = rm * Vector3::new(m0[1], m0[2], m0[3]) + c;
+            assert!((Vector3::new(m1[1], m1[2], m1[3]) - p).norm() < 1e-9);
+            let mut b = DMatrix::<f64>::identity(4, 4);
+            b.view_mut((1, 1), (3, 3)).copy_from(&rm);
+            let s = &b * &g.covariances()[k] * b.transpose();
+            assert!((&moved.covariances()[k] - s).amax() < 1e-9);
+        }
+        // And the reach ends on the new object: GMR at t = 1 is at its origin.
+        let r = crate::mixture::gmr::Regressor::new(&g, &[0], 1e-8).unwrap();
+        let end = r.predict(&DMatrix::from_element(1, 1, 1.0)).unwrap().mean;
+        let end = Vector3::new(end[(0, 0)], end[(0, 1)], end[(0, 2)]);
+        assert!((end - new_obj.position).norm() < 5e-3, "{end}");
+        let _ = poses;
+    }
+
+    #[test]
+    fn shapes_and_inits_are_checked() {
+        let (data, _) = reaches();
+        assert!(
+            TpData::new(
+                vec![0.0, 1.0],
+                vec![[0.0; 3]],
+                vec![vec![FramePose::identity()]]
+            )
+            .is_err()
+        );
+        assert!(TpData::new(vec![0.0], vec![[0.0; 3]], vec![]).is_err());
+        let tp = TpGmm::fit(&data, &config()).unwrap();
+        assert!(tp.reproduce(&[FramePose::identity()]).is_err());
+        let bad = GmmConfig {
+            means_init: Some(DMatrix::zeros(4, 4)),
+            ..config()
+        };
+        assert!(TpGmm::fit(&data, &bad).is_err());
+    }
+}
