@@ -19,8 +19,10 @@ use pyo3::types::PyDict;
 use rand::SeedableRng;
 
 use taskseq_core::Error;
+use taskseq_core::math::frame::FramePose;
 use taskseq_core::math::gaussian;
 use taskseq_core::math::so3;
+use taskseq_core::mixture::gmm::tp::{TpData, TpGmm};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::Regressor;
 use taskseq_core::mixture::kl;
@@ -37,6 +39,13 @@ create_exception!(
 
 /// A pair of numpy arrays returned to Python, e.g. (mean, covariance).
 type Pair<'py, A, B> = PyResult<(Bound<'py, A>, Bound<'py, B>)>;
+
+/// A mixture returned to Python: (weights (H,), means (H, D), covariances (H, D, D)).
+type MixtureArrays<'py> = PyResult<(
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray3<f64>>,
+)>;
 
 /// One step of a batched Gaussian product: the tasks' means, covariances and weights.
 type ProductStep = (Vec<DVector<f64>>, Vec<DMatrix<f64>>, Vec<f64>);
@@ -129,6 +138,129 @@ fn gmm_fit<'py>(
     out.set_item("lower_bound", g.lower_bound())?;
     out.set_item("lower_bounds", g.lower_bound_history().to_vec())?;
     Ok(out)
+}
+
+/// Frame poses from numpy: positions (J, n, 3) and quaternions (J, n, 4), `(qx, qy, qz, qw)`;
+/// an error names the frame and sample of a non-unit quaternion.
+fn frame_poses(
+    positions: ArrayView3<'_, f64>,
+    quaternions: ArrayView3<'_, f64>,
+) -> PyResult<Vec<Vec<FramePose>>> {
+    let (j, n, _) = positions.dim();
+    (0..j)
+        .map(|f| {
+            (0..n)
+                .map(|i| {
+                    let p = [
+                        positions[[f, i, 0]],
+                        positions[[f, i, 1]],
+                        positions[[f, i, 2]],
+                    ];
+                    let q = [
+                        quaternions[[f, i, 0]],
+                        quaternions[[f, i, 1]],
+                        quaternions[[f, i, 2]],
+                        quaternions[[f, i, 3]],
+                    ];
+                    FramePose::from_xyzw(p, q).map_err(|e| {
+                        TaskseqError::new_err(format!("frames[{f}] orientation at sample {i}: {e}"))
+                    })
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Fits a task-parameterized GMM on `[t, x]` in J frames; returns a dict of the per-frame
+/// parameters (weights (H,), means (J, H, 4), covariances (J, H, 4, 4)) and EM's report.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn tpgmm_fit<'py>(
+    py: Python<'py>,
+    t: PyReadonlyArray1<'py, f64>,
+    x: PyReadonlyArray2<'py, f64>,
+    frame_positions: PyReadonlyArray3<'py, f64>,
+    frame_quaternions: PyReadonlyArray3<'py, f64>,
+    n_components: usize,
+    tol: f64,
+    reg_covar: f64,
+    max_iter: usize,
+    n_init: usize,
+    init_params: &str,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let config = GmmConfig {
+        n_components,
+        reg_covar,
+        tol,
+        max_iter,
+        n_init,
+        init: InitMethod::parse(init_params).map_err(core_err)?,
+        seed,
+        ..Default::default()
+    };
+    let t: Vec<f64> = t.as_array().iter().copied().collect();
+    let xa = x.as_array();
+    let x: Vec<[f64; 3]> = (0..xa.nrows())
+        .map(|i| [xa[[i, 0]], xa[[i, 1]], xa[[i, 2]]])
+        .collect();
+    let frames = frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?;
+    let data = TpData::new(t, x, frames).map_err(core_err)?;
+    let g = py.detach(|| TpGmm::fit(&data, &config)).map_err(core_err)?;
+    let (j, h) = (g.n_frames(), g.n_components());
+    let out = PyDict::new(py);
+    out.set_item("weights", arr1(g.weights().as_slice()).into_pyarray(py))?;
+    let means = Array3::from_shape_fn((j, h, 4), |(f, k, i)| g.frame(f).means()[(k, i)]);
+    out.set_item("means", means.into_pyarray(py))?;
+    let covs = numpy::ndarray::Array4::from_shape_fn((j, h, 4, 4), |(f, k, a, b)| {
+        g.frame(f).covariances()[k][(a, b)]
+    });
+    out.set_item("covariances", covs.into_pyarray(py))?;
+    out.set_item("converged", g.converged())?;
+    out.set_item("n_iter", g.n_iter())?;
+    out.set_item("lower_bound", g.lower_bound())?;
+    Ok(out)
+}
+
+/// A task-parameterized GMM's mixture in the base frame for one pose per frame (positions
+/// (J, 3), quaternions (J, 4)); returns (weights (H,), means (H, 4), covariances (H, 4, 4)).
+#[pyfunction]
+fn tpgmm_reproduce<'py>(
+    py: Python<'py>,
+    weights: PyReadonlyArray1<'py, f64>,
+    means: numpy::PyReadonlyArray3<'py, f64>,
+    covariances: numpy::PyReadonlyArray4<'py, f64>,
+    frame_positions: PyReadonlyArray3<'py, f64>,
+    frame_quaternions: PyReadonlyArray3<'py, f64>,
+) -> MixtureArrays<'py> {
+    let (m, c) = (means.as_array(), covariances.as_array());
+    let (j, h, _) = m.dim();
+    let w = DVector::from_iterator(weights.len()?, weights.as_array().iter().copied());
+    let frames = (0..j)
+        .map(|f| {
+            Gmm::from_params(
+                w.clone(),
+                DMatrix::from_fn(h, 4, |k, i| m[[f, k, i]]),
+                (0..h)
+                    .map(|k| DMatrix::from_fn(4, 4, |a, b| c[[f, k, a, b]]))
+                    .collect(),
+            )
+            .map_err(|e| e.context(format!("frame {f}")))
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(core_err)?;
+    let model = TpGmm::from_frames(frames).map_err(core_err)?;
+    let poses: Vec<FramePose> =
+        frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?
+            .into_iter()
+            .map(|f| f[0])
+            .collect();
+    let g = py.detach(|| model.reproduce(&poses)).map_err(core_err)?;
+    Ok((
+        arr1(g.weights().as_slice()).into_pyarray(py),
+        arr2(g.means()).into_pyarray(py),
+        arr3(g.covariances(), 4, 4).into_pyarray(py),
+    ))
 }
 
 /// Log-density of a GMM at each row of `x`.
@@ -1244,6 +1376,8 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("TaskseqError", m.py().get_type::<TaskseqError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(gmm_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(tpgmm_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(tpgmm_reproduce, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmm_fit, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmm_score, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmr_predict, m)?)?;

@@ -490,6 +490,57 @@ mod tests {
     }
 
     #[test]
+    fn frame_columns_give_each_frame_its_pose_per_row() {
+        let frames = vec!["base".to_string(), "cup".to_string(), "goal".to_string()];
+        let text = "t,x,y,z,j1,j2,cup.x,cup.y,cup.z,goal.z,goal.y,goal.x,goal.qx,goal.qy,goal.qz,goal.qw\n\
+                    0,0,0,0,0,0,0.1,0.2,0.3,1,2,3,0,0,0,1\n\
+                    1,0,0,0,0,0,0.1,0.2,0.4,1,2,3,0,0,1,0\n";
+        let d =
+            parse_demonstration_with_frames(text, Path::new("d.csv"), &names(), &frames).unwrap();
+        assert_eq!(d.frames.len(), 3);
+        assert!(d.frames[0].poses.iter().all(FramePose::is_identity));
+        assert_eq!(
+            d.frames[1].poses[1].position,
+            nalgebra::Vector3::new(0.1, 0.2, 0.4)
+        );
+        assert!(d.frames[1].poses[0].orientation.angle() == 0.0);
+        // Columns by name, whatever their order.
+        assert_eq!(
+            d.frames[2].poses[0].position,
+            nalgebra::Vector3::new(3.0, 2.0, 1.0)
+        );
+        let e = parse_demonstration_with_frames(text, Path::new("d.csv"), &names(), &frames[..2])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("unknown column 'goal.z'") && e.contains("(cup)"),
+            "{e}"
+        );
+        assert!((d.frames[2].poses[1].orientation.angle() - std::f64::consts::PI).abs() < 1e-12);
+        let bad = "t,x,y,z,j1,j2,cup.x,cup.y,cup.z,goal.x,goal.y,goal.z,goal.qx,goal.qy,goal.qz,goal.qw\n\
+                   0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,3\n";
+        let e = parse_demonstration_with_frames(bad, Path::new("d.csv"), &names(), &frames)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.csv:2") && e.contains("frame 'goal' quaternion") && e.contains("norm 3"),
+            "{e}"
+        );
+        let e = parse_demonstration_with_frames(
+            "t,x,y,z,j1,j2,cup.x,cup.y\n0,0,0,0,0,0,0,0\n",
+            Path::new("d.csv"),
+            &names(),
+            &frames[..2],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("missing column(s): cup.z") && e.contains("declares the frames cup"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn columns_in_any_order_are_mapped_by_name() {
         let d = parse_demonstration(
             "j2,t,z,y,x,j1\n0.2,0,3,2,1,0.1\n0.4,0.1,6,5,4,0.3\n",

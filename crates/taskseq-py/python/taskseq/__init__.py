@@ -8,6 +8,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   primitives of the method (docs/METHOD.md sections 3.1 and 3.6);
 - :class:`PoseMixture` and :func:`pose_product` are the same on time × position × orientation
   (quaternions ``(qx, qy, qz, qw)``, docs/METHOD.md 7);
+- :class:`TaskParameterizedGMM` learns a mixture in several object frames at once and reproduces
+  it for new frame poses (docs/METHOD.md 8);
 - :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
 - :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
   :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV.
@@ -36,6 +38,7 @@ __all__ = [
     "GaussianMixture",
     "PlanResult",
     "PoseMixture",
+    "TaskParameterizedGMM",
     "pose_product",
     "plan",
     "Robot",
@@ -270,6 +273,150 @@ class GaussianMixture(_Settings):
         if not np.isfinite(cov_jitter) or cov_jitter < 0:
             raise ValueError(f"cov_jitter: must be finite and >= 0, got {cov_jitter}")
         return _taskseq.gmr_predict(self.weights_, self.means_, self.covariances_, X_in, in_dims, float(cov_jitter))
+
+
+def _frame_arrays(frames, n: Optional[int], name: str):
+    """Frame poses as (names, positions (J, m, 3), quaternions (J, m, 4)); m = n, or 1 for one pose."""
+    if isinstance(frames, dict):
+        names = [str(k) for k in frames]
+        items = list(frames.values())
+    elif isinstance(frames, (list, tuple)):
+        names = [f"frame_{j}" for j in range(len(frames))]
+        items = list(frames)
+    else:
+        raise ValueError(f"{name}: expected a dict {{name: (position, orientation)}} or a list of (position, orientation), got {type(frames).__name__}")
+    if not items:
+        raise ValueError(f"{name}: give at least one frame")
+    m = 1 if n is None else n
+    positions, quats = [], []
+    for key, item in zip(names, items):
+        if isinstance(item, dict):
+            unknown = set(item) - {"position", "orientation"}
+            if unknown:
+                raise ValueError(f"{name}[{key!r}]: unknown key(s) {sorted(unknown)}; expected 'position' and optionally 'orientation'")
+            pos, quat = item.get("position"), item.get("orientation")
+        elif isinstance(item, (list, tuple)) and len(item) == 2 and np.ndim(item[0]) >= 1:
+            pos, quat = item
+        else:
+            pos, quat = item, None
+        pos = np.asarray(pos, dtype=np.float64)
+        if pos.shape == (3,):
+            pos = np.broadcast_to(pos, (m, 3))
+        pos = _array(pos, f"{name}[{key!r}].position", 2, (m, 3), f"(3,) or ({m}, 3)")
+        quat = np.array([0.0, 0.0, 0.0, 1.0]) if quat is None else np.asarray(quat, dtype=np.float64)
+        if quat.shape == (4,):
+            quat = np.broadcast_to(quat, (m, 4))
+        quat = _array(quat, f"{name}[{key!r}].orientation", 2, (m, 4), f"(4,) or ({m}, 4), (qx, qy, qz, qw)")
+        positions.append(pos)
+        quats.append(quat)
+    return names, np.ascontiguousarray(np.stack(positions)), np.ascontiguousarray(np.stack(quats))
+
+
+class TaskParameterizedGMM(_Settings):
+    """A Gaussian mixture on ``[t, x, y, z]`` learned in several frames at once (docs/METHOD.md 8).
+
+    Each sample's position is seen from every frame ``j`` as ``A_j' (p - b_j)`` (``A_j``, ``b_j``:
+    the frame's orientation and origin in the base frame at that sample). EM shares the components
+    across frames: one responsibility per sample and component from the product of the frames'
+    densities, one Gaussian per frame and component. :meth:`reproduce` maps every component to the
+    base frame for new frame poses and multiplies the frames' Gaussians, which gives a plain
+    :class:`GaussianMixture` whose :meth:`GaussianMixture.regress` on time is the adapted path.
+    Include a frame equal to the base frame (position ``(0, 0, 0)``) for parts of the motion that do
+    not move with any object, such as a rest pose.
+
+    Parameters are :class:`GaussianMixture`'s (``init_params`` initializes on the samples stacked
+    across frames; ``"time"`` bins the time column). Fitted attributes: ``weights_`` (H,),
+    ``means_`` (J, H, 4) and ``covariances_`` (J, H, 4, 4) in each frame's coordinates,
+    ``frame_names_``, ``converged_``, ``n_iter_``, ``lower_bound_``.
+
+    Examples
+    --------
+    >>> tp = TaskParameterizedGMM(5, init_params="time").fit(t, X, {"base": ([0, 0, 0], None),
+    ...                                                          "object": (object_positions, None)})
+    >>> gm = tp.reproduce({"base": [0, 0, 0], "object": [0.3, 0.1, 0.05]})
+    >>> mean, cov = gm.regress(t_plan)
+    """
+
+    def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
+                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
+        self.n_components = n_components
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.random_state = random_state
+
+    _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
+
+    def __repr__(self) -> str:
+        return f"TaskParameterizedGMM(n_components={self.n_components}, init_params={self.init_params!r})"
+
+    def fit(self, t, X, frames) -> "TaskParameterizedGMM":
+        """Fits the model; returns self.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Sample times, seconds.
+        X : array_like, shape (n, 3)
+            Hand positions in the base frame, metres.
+        frames : dict or list
+            Per frame its pose in the base frame: ``{name: (position, orientation)}`` (or a list of
+            such pairs, or a dict ``{"position": ..., "orientation": ...}`` per frame), position
+            (3,) or (n, 3) metres, orientation ``(qx, qy, qz, qw)`` (4,) or (n, 4), or None for the
+            identity. A (3,) or (4,) value holds for every sample.
+        """
+        for name in ("n_components", "max_iter", "n_init"):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Integral) or v < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+        for name in ("tol", "reg_covar"):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+        t = _array(t, "t", 1)
+        X = _array(X, "X", 2, (t.shape[0], 3), f"({t.shape[0]}, 3)")
+        names, positions, quats = _frame_arrays(frames, t.shape[0], "frames")
+        out = _taskseq.tpgmm_fit(t, X, positions, quats, int(self.n_components), float(self.tol), float(self.reg_covar),
+                                 int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
+        self.weights_ = out["weights"]
+        self.means_ = out["means"]
+        self.covariances_ = out["covariances"]
+        self.frame_names_ = names
+        self.converged_ = bool(out["converged"])
+        self.n_iter_ = int(out["n_iter"])
+        self.lower_bound_ = float(out["lower_bound"])
+        return self
+
+    def reproduce(self, frames) -> GaussianMixture:
+        """The mixture on ``[t, x, y, z]`` in the base frame for new frame poses.
+
+        Parameters
+        ----------
+        frames : dict or list
+            One pose per frame, as in :meth:`fit` but with a single position (3,) and orientation
+            (4,) or None each; a dict must name the fitted frames (``frame_names_``).
+
+        Returns
+        -------
+        GaussianMixture
+            H components over ``[t, x, y, z]``; ``.regress(t)`` gives the adapted path.
+        """
+        if not hasattr(self, "means_"):
+            raise ValueError("this TaskParameterizedGMM is not fitted yet; call fit(t, X, frames) first")
+        if isinstance(frames, dict):
+            unknown = [k for k in frames if k not in self.frame_names_]
+            missing = [k for k in self.frame_names_ if k not in frames]
+            if unknown or missing:
+                raise ValueError(f"frames: the model's frames are {self.frame_names_}; "
+                                 f"unknown {unknown}, missing {missing}")
+            frames = {k: frames[k] for k in self.frame_names_}
+        _, positions, quats = _frame_arrays(frames, None, "frames")
+        if positions.shape[0] != len(self.frame_names_):
+            raise ValueError(f"frames: {positions.shape[0]} poses for a model of {len(self.frame_names_)} frames")
+        w, m, c = _taskseq.tpgmm_reproduce(self.weights_, self.means_, self.covariances_, positions, quats)
+        return GaussianMixture.from_params(w, m, c)
 
 
 class PoseMixture(_Settings):
@@ -614,18 +761,69 @@ class PlanResult:
         return repr(self._inner)
 
 
-def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None) -> PlanResult:
+def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
+    """The schedule dict with `frames_at_plan` and `via` ({task name: value}) put into its tasks."""
+    tasks = cfg.get("tasks")
+    names = [t.get("name") for t in tasks] if isinstance(tasks, list) else []
+    for field, overrides in (("frames_at_plan", frames_at_plan), ("via", via)):
+        if overrides is None:
+            continue
+        if not isinstance(overrides, dict):
+            raise ValueError(f"{field}: expected a dict {{task name: value}}, got {type(overrides).__name__}")
+        for name, value in overrides.items():
+            if name not in names:
+                raise ValueError(f"{field}: {name!r} names no task of the schedule; the tasks are {names}")
+            task = tasks[names.index(name)]
+            if field == "frames_at_plan":
+                merged = dict(task.get("frames_at_plan", {}))
+                for frame, pose in value.items():
+                    if not isinstance(pose, dict):
+                        pose = {"position": pose}
+                    merged[frame] = {k: np.asarray(v, dtype=np.float64).tolist() for k, v in pose.items() if v is not None}
+                task["frames_at_plan"] = merged
+            else:
+                task["via"] = [{k: (np.asarray(v, dtype=np.float64).tolist() if k in ("position", "orientation") else v)
+                                for k, v in point.items() if v is not None} for point in value]
+    return cfg
+
+
+def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None, frames_at_plan=None,
+         via=None) -> PlanResult:
     """Runs the whole method on a schedule and returns a :class:`PlanResult`.
 
     `schedule` is a path to a schedule JSON file (relative paths inside resolve against its folder)
     or a dict of the same schema (relative paths resolve against the current directory). `threads`
     sets the rollout pool size (default: all cores; results do not depend on it); `seed` overrides
     ``optimizer.seed``. The GIL is released while planning, so plans can run in parallel threads.
+
+    `frames_at_plan` and `via` override the schedule's ``tasks[].frames_at_plan`` and
+    ``tasks[].via`` without rewriting it: ``{task name: value}``, where a ``frames_at_plan`` value
+    is ``{frame: {"position": (3,), "orientation": (4,)}}`` (or ``{frame: position}``), merged
+    into the task's, and a ``via`` value is the task's whole list of via-points
+    ``[{"t": ..., "position": (3,), "std": ..., ...}]`` (docs/METHOD.md 8). numpy arrays are
+    accepted.
     """
     if threads is not None and (not isinstance(threads, numbers.Integral) or threads < 1):
         raise ValueError(f"threads: must be an integer >= 1 or None, got {threads!r}")
     if seed is not None and (not isinstance(seed, numbers.Integral) or seed < 0):
         raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+    if frames_at_plan is not None or via is not None:
+        if isinstance(schedule, (str, os.PathLike)):
+            path = os.fspath(schedule)
+            with open(path, encoding="utf-8") as f:
+                try:
+                    cfg = json.load(f)
+                except json.JSONDecodeError as exc:
+                    raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
+            base = os.path.dirname(os.path.abspath(path))
+            cfg = _task_overrides(cfg, frames_at_plan, via)
+            try:
+                text = json.dumps(cfg, allow_nan=False)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"frames_at_plan/via: cannot encode as JSON ({exc})") from None
+            return PlanResult(_taskseq.plan(text, path, base, threads, seed))
+        if isinstance(schedule, dict):
+            schedule = _task_overrides(json.loads(json.dumps(schedule)), frames_at_plan, via)
     if isinstance(schedule, dict):
         try:
             text = json.dumps(schedule, allow_nan=False)
