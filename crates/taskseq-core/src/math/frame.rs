@@ -77,7 +77,7 @@ mod tests {
 
     #[test]
     fn local_and_base_coordinates_are_inverse_maps() {
-        let f = FramePose::from_xyzw([0.1, -0.2, 0.3], [0.1, 0.2, 0.3, 0.9]).unwrap();
+        let f = FramePose::from_xyzw([0.1, -0.2, 0.3], [0.1, 0.2, 0.3, 0.86f64.sqrt()]).unwrap();
         let p = Vector3::new(0.4, 0.5, -0.6);
         assert!((f.to_base(&f.to_local(&p)) - p).norm() < 1e-15);
         let q = so3::exp(&Vector3::new(0.3, -0.1, 0.7));

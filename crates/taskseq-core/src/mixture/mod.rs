@@ -1,5 +1,6 @@
-//! Mixture models: full-covariance Gaussian mixtures fitted by EM ([`gmm`]), Gaussian mixture
-//! regression ([`gmr`]) and the variational KL of a mixture against a Gaussian ([`kl`]).
+//! Mixture models: full-covariance Gaussian mixtures fitted by EM ([`gmm`], and in several frames at
+//! once, [`gmm::tp`]), Gaussian mixture regression ([`gmr`]), the variational KL of a mixture
+//! against a Gaussian ([`kl`]) and mixtures on R × R³ × S³ ([`pose`]).
 //! Built on [`crate::math`] and the crate's vector kernels (`simd/`).
 //!
 //! ```

@@ -114,7 +114,7 @@ fn check_spaces(
             return Err(Error::config(
                 format!("tasks[{k}].frames"),
                 format!(
-                    "task '{}' is a pose task with frames; task-parameterized pose models are not implemented yet (docs/METHOD.md 8): set \"space\": \"position\" to learn the positions in the frames",
+                    "task '{}' is a pose task with frames; task-parameterized pose models are not implemented yet (docs/METHOD.md 8.4): set \"space\": \"position\" to learn the positions in the frames",
                     task.name
                 ),
             ));
