@@ -15,14 +15,11 @@
 //! the generator checks that every sample is inside the URDF joint limits.
 
 use std::f64::consts::PI;
-use std::path::PathBuf;
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
-
-use taskseq_core::robot::{Chain, ChainOptions};
 
 const RATE_HZ: f64 = 100.0;
 const N_DEMOS: usize = 5;
@@ -31,19 +28,7 @@ mod common;
 use common::{follow, min_jerk, write_csv};
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(args.next().unwrap_or_else(|| "assets/icub".into()));
-    let seed: u64 = args
-        .next()
-        .map(|s| s.parse().expect("seed must be an integer"))
-        .unwrap_or(7);
-    let chain = Chain::from_urdf_file(
-        dir.join("model.urdf"),
-        "root_link",
-        "r_hand",
-        &ChainOptions::default(),
-    )
-    .expect("the iCub URDF loads");
+    let (dir, seed, chain) = common::icub_arm(7);
     let mut rng = StdRng::seed_from_u64(seed);
     let n01 = Normal::new(0.0, 1.0).expect("valid normal");
     let mut g = move |sd: f64| sd * n01.sample(&mut rng);

@@ -20,7 +20,7 @@
 //! rows. The generator checks that every sample is inside the URDF joint limits.
 
 use std::f64::consts::PI;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3, Vector6};
 use rand::rngs::StdRng;
@@ -28,7 +28,7 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use taskseq_core::math::so3;
-use taskseq_core::robot::{Chain, ChainOptions, Workspace};
+use taskseq_core::robot::{Chain, Workspace};
 
 const RATE_HZ: f64 = 100.0;
 const N_DEMOS: usize = 5;
@@ -167,19 +167,7 @@ fn write_csv(
 }
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(args.next().unwrap_or_else(|| "assets/icub".into()));
-    let seed: u64 = args
-        .next()
-        .map(|s| s.parse().expect("seed must be an integer"))
-        .unwrap_or(11);
-    let chain = Chain::from_urdf_file(
-        dir.join("model.urdf"),
-        "root_link",
-        "r_hand",
-        &ChainOptions::default(),
-    )
-    .expect("the iCub URDF loads");
+    let (dir, seed, chain) = common::icub_arm(11);
     let mut rng = StdRng::seed_from_u64(seed);
     let mut signs_rng = StdRng::seed_from_u64(seed ^ 0x5157);
     let n01 = Normal::new(0.0, 1.0).expect("valid normal");

@@ -21,14 +21,10 @@
 //! (`assets/icub/demos/reach_and_place_heldout/`) at object and target places inside the
 //! demonstrated range that no demonstration used, for the leave-out comparisons of EXPERIMENTS.md.
 
-use std::path::PathBuf;
-
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal, Uniform};
-
-use taskseq_core::robot::{Chain, ChainOptions};
 
 mod common;
 use common::{follow, min_jerk, write_csv_with};
@@ -43,19 +39,7 @@ const OBJECT: [f64; 3] = [-0.28, 0.12, 0.05];
 const TARGET: [f64; 3] = [-0.22, 0.25, 0.05];
 
 fn main() {
-    let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(args.next().unwrap_or_else(|| "assets/icub".into()));
-    let seed: u64 = args
-        .next()
-        .map(|s| s.parse().expect("seed must be an integer"))
-        .unwrap_or(5);
-    let chain = Chain::from_urdf_file(
-        dir.join("model.urdf"),
-        "root_link",
-        "r_hand",
-        &ChainOptions::default(),
-    )
-    .expect("the iCub URDF loads");
+    let (dir, seed, chain) = common::icub_arm(5);
     let mut rng = StdRng::seed_from_u64(seed);
     let n01 = Normal::new(0.0, 1.0).expect("valid normal");
     let u11 = Uniform::new(-1.0, 1.0).expect("valid range");

@@ -140,6 +140,29 @@ fn gmm_fit<'py>(
     Ok(out)
 }
 
+/// The EM settings of the models without Euclidean `*_init` arguments (pose and
+/// task-parameterized mixtures).
+fn em_config(
+    n_components: usize,
+    tol: f64,
+    reg_covar: f64,
+    max_iter: usize,
+    n_init: usize,
+    init_params: &str,
+    seed: u64,
+) -> PyResult<GmmConfig> {
+    Ok(GmmConfig {
+        n_components,
+        reg_covar,
+        tol,
+        max_iter,
+        n_init,
+        init: InitMethod::parse(init_params).map_err(core_err)?,
+        seed,
+        ..Default::default()
+    })
+}
+
 /// Frame poses from numpy: positions (J, n, 3) and quaternions (J, n, 4), `(qx, qy, qz, qw)`;
 /// an error names the frame and sample of a non-unit quaternion.
 fn frame_poses(
@@ -189,16 +212,15 @@ fn tpgmm_fit<'py>(
     init_params: &str,
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = GmmConfig {
+    let config = em_config(
         n_components,
-        reg_covar,
         tol,
+        reg_covar,
         max_iter,
         n_init,
-        init: InitMethod::parse(init_params).map_err(core_err)?,
+        init_params,
         seed,
-        ..Default::default()
-    };
+    )?;
     let t: Vec<f64> = t.as_array().iter().copied().collect();
     let xa = x.as_array();
     let x: Vec<[f64; 3]> = (0..xa.nrows())
@@ -514,16 +536,15 @@ fn pose_gmm_fit<'py>(
     seed: u64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = pose_data(&t, &p, &q)?;
-    let config = GmmConfig {
+    let config = em_config(
         n_components,
-        reg_covar,
         tol,
+        reg_covar,
         max_iter,
         n_init,
-        init: InitMethod::parse(init_params).map_err(core_err)?,
+        init_params,
         seed,
-        ..Default::default()
-    };
+    )?;
     let g = py
         .detach(|| PoseGmm::fit(&data, &config))
         .map_err(core_err)?;

@@ -4,11 +4,31 @@
 // Each generator uses part of this module.
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nalgebra::{DVector, SVector, Vector3};
 
-use taskseq_core::robot::Chain;
+use taskseq_core::robot::{Chain, ChainOptions};
+
+/// The generators' command line, `[asset folder, default assets/icub] [seed, default
+/// default_seed]`, and the iCub right arm with torso (`root_link` -> `r_hand`, 10 joints) of the
+/// folder's `model.urdf`.
+pub fn icub_arm(default_seed: u64) -> (PathBuf, u64, Chain) {
+    let mut args = std::env::args().skip(1);
+    let dir = PathBuf::from(args.next().unwrap_or_else(|| "assets/icub".into()));
+    let seed: u64 = args
+        .next()
+        .map(|s| s.parse().expect("seed must be an integer"))
+        .unwrap_or(default_seed);
+    let chain = Chain::from_urdf_file(
+        dir.join("model.urdf"),
+        "root_link",
+        "r_hand",
+        &ChainOptions::default(),
+    )
+    .expect("the iCub URDF loads");
+    (dir, seed, chain)
+}
 
 /// Minimum-jerk interpolation between waypoints `(t, v)`; held before the first and after the last.
 pub fn min_jerk<const N: usize>(waypoints: &[(f64, SVector<f64, N>)], t: f64) -> SVector<f64, N> {

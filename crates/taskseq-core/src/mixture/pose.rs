@@ -41,7 +41,7 @@ use crate::error::{Error, Result};
 use crate::math::gaussian::LN_2PI;
 use crate::math::log_sum_exp;
 use crate::math::so3;
-use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp};
+use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
 /// Responsibilities more than this many nats below a sample's total are flushed to 0 (as in
 /// [`crate::mixture::gmm`]): products with them would be subnormal, and they change nothing.
@@ -306,15 +306,7 @@ impl PoseGmm {
     /// and `precisions_init` are Euclidean and are refused here.
     pub fn fit(data: &PoseData, config: &GmmConfig) -> Result<Self> {
         check_settings(config)?;
-        if config.weights_init.is_some()
-            || config.means_init.is_some()
-            || config.precisions_init.is_some()
-        {
-            return Err(Error::invalid(
-                "init",
-                "weights_init, means_init and precisions_init are not supported by pose models; choose an init method",
-            ));
-        }
+        refuse_euclidean_inits(config, "pose models")?;
         let h = config.n_components;
         if data.len() < h.max(2) {
             return Err(Error::Data(format!(

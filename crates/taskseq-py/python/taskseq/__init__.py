@@ -312,7 +312,26 @@ def _frame_arrays(frames, n: Optional[int], name: str):
     return names, np.ascontiguousarray(np.stack(positions)), np.ascontiguousarray(np.stack(quats))
 
 
-class TaskParameterizedGMM(_Settings):
+class _EmSettings(_Settings):
+    """The EM settings of the mixtures without Euclidean ``*_init`` arguments (:class:`PoseMixture`,
+    :class:`TaskParameterizedGMM`): :class:`GaussianMixture`'s others, checked the same way."""
+
+    _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
+    # GaussianMixture._check_settings reads covariance_type.
+    covariance_type = "full"
+
+    def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
+                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
+        self.n_components = n_components
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.random_state = random_state
+
+
+class TaskParameterizedGMM(_EmSettings):
     """A Gaussian mixture on ``[t, x, y, z]`` learned in several frames at once (docs/METHOD.md 8).
 
     Each sample's position is seen from every frame ``j`` as ``A_j' (p - b_j)`` (``A_j``, ``b_j``:
@@ -337,17 +356,6 @@ class TaskParameterizedGMM(_Settings):
     >>> mean, cov = gm.regress(t_plan)
     """
 
-    def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
-                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
-        self.n_components = n_components
-        self.tol = tol
-        self.reg_covar = reg_covar
-        self.max_iter = max_iter
-        self.n_init = n_init
-        self.init_params = init_params
-        self.random_state = random_state
-
-    _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
 
     def __repr__(self) -> str:
         return f"TaskParameterizedGMM(n_components={self.n_components}, init_params={self.init_params!r})"
@@ -367,14 +375,7 @@ class TaskParameterizedGMM(_Settings):
             (3,) or (n, 3) metres, orientation ``(qx, qy, qz, qw)`` (4,) or (n, 4), or None for the
             identity. A (3,) or (4,) value holds for every sample.
         """
-        for name in ("n_components", "max_iter", "n_init"):
-            v = getattr(self, name)
-            if not isinstance(v, numbers.Integral) or v < 1:
-                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
-        for name in ("tol", "reg_covar"):
-            v = getattr(self, name)
-            if not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+        GaussianMixture._check_settings(self)
         t = _array(t, "t", 1)
         X = _array(X, "X", 2, (t.shape[0], 3), f"({t.shape[0]}, 3)")
         names, positions, quats = _frame_arrays(frames, t.shape[0], "frames")
@@ -419,7 +420,7 @@ class TaskParameterizedGMM(_Settings):
         return GaussianMixture.from_params(w, m, c)
 
 
-class PoseMixture(_Settings):
+class PoseMixture(_EmSettings):
     """Gaussian mixture on time × position × orientation (R × R³ × S³), fitted by EM on the manifold.
 
     Each component has a mean time, position and unit quaternion and a 7×7 covariance on the
@@ -439,17 +440,6 @@ class PoseMixture(_Settings):
     (True, (1, 6, 6))
     """
 
-    _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
-
-    def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
-                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
-        self.n_components = n_components
-        self.tol = tol
-        self.reg_covar = reg_covar
-        self.max_iter = max_iter
-        self.n_init = n_init
-        self.init_params = init_params
-        self.random_state = random_state
 
     def __repr__(self) -> str:
         return f"PoseMixture(n_components={self.n_components}, init_params={self.init_params!r})"
@@ -469,9 +459,6 @@ class PoseMixture(_Settings):
                                     int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
         self._set(out)
         return self
-
-    # GaussianMixture._check_settings reads covariance_type.
-    covariance_type = "full"
 
     def _set(self, out) -> None:
         for name in ("weights", "means_t", "means_p", "means_q", "covariances"):

@@ -792,6 +792,23 @@ fn estimate_parameters(
 /// Checks a mixture's parameters (shapes, finite values, weights non-negative summing to 1 within
 /// 1e-6) before they are used; positive definiteness is left to the factorizations.
 /// Checks the EM settings every model shares (components, regularization, tolerance, iterations).
+/// Refuses the Euclidean `weights_init`, `means_init` and `precisions_init` for a model that has
+/// no use for them (`what`: "pose models", ...).
+pub(crate) fn refuse_euclidean_inits(config: &GmmConfig, what: &str) -> Result<()> {
+    if config.weights_init.is_some()
+        || config.means_init.is_some()
+        || config.precisions_init.is_some()
+    {
+        return Err(Error::invalid(
+            "init",
+            format!(
+                "weights_init, means_init and precisions_init are not supported by {what}; choose an init method"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 pub(crate) fn check_settings(config: &GmmConfig) -> Result<()> {
     let h = config.n_components;
     if h == 0 {

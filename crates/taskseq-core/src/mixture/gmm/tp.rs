@@ -42,7 +42,7 @@ use rand::rngs::StdRng;
 
 use super::{
     Data, Gmm, GmmConfig, Scratch, check_settings, estimate_parameters, initial_resp,
-    precision_cholesky, validate_data,
+    precision_cholesky, refuse_euclidean_inits, validate_data,
 };
 use crate::error::{Error, Result};
 use crate::math::frame::FramePose;
@@ -176,15 +176,7 @@ impl TpGmm {
     /// `seed`. The Euclidean `weights_init`, `means_init` and `precisions_init` are refused.
     pub fn fit(data: &TpData, config: &GmmConfig) -> Result<Self> {
         check_settings(config)?;
-        if config.weights_init.is_some()
-            || config.means_init.is_some()
-            || config.precisions_init.is_some()
-        {
-            return Err(Error::invalid(
-                "init",
-                "weights_init, means_init and precisions_init are not supported by task-parameterized models; choose an init method",
-            ));
-        }
+        refuse_euclidean_inits(config, "task-parameterized models")?;
         let h = config.n_components;
         let locals: Vec<DMatrix<f64>> = (0..data.n_frames()).map(|j| data.local(j)).collect();
         for z in &locals {
