@@ -260,3 +260,113 @@ def test_bad_frames_and_via_points_name_file_field_and_value(tmp_path):
         taskseq.plan(icub_schedule(), via={"nope": []})
     with pytest.raises(taskseq.TaskseqError, match=r"frames\[1\] orientation at sample 0"):
         taskseq.TaskParameterizedGMM(2).fit(t, X, {"base": [0, 0, 0], "object": ([0, 0, 0], [0, 0, 0, 3])})
+
+
+# --- Pose tasks in frames (docs/METHOD.md 8.4) ---
+
+ROBOT = taskseq.Robot.from_urdf(ICUB / "model.urdf", "root_link", "r_hand")
+
+
+def hand_quaternions(path):
+    """FK orientations (qx, qy, qz, qw) of a demonstration's joints."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    Q = np.array([[float(r[j]) for j in ROBOT.joint_names] for r in rows])
+    out = []
+    for q in Q:
+        _, R = ROBOT.fk(q)
+        out.append(Rotation.from_matrix(R).as_quat())
+    return np.array(out)
+
+
+def pose_demo_folder(tmp_path, files, keep_frames=True):
+    """The reach demonstrations with their FK orientations as qx, qy, qz, qw columns (and without
+    the frame columns unless `keep_frames`)."""
+    folder = tmp_path / ("pose_demos" if keep_frames else "pose_demos_no_frames")
+    folder.mkdir(exist_ok=True)
+    for p in files:
+        q = hand_quaternions(p)
+        lines = [l.split(",") for l in p.read_text().splitlines()]
+        keep = [i for i, name in enumerate(lines[0]) if keep_frames or "." not in name]
+        out = [",".join(lines[0][i] for i in keep) + ",qx,qy,qz,qw"]
+        out += [",".join(l[i] for i in keep) + "," + ",".join(repr(float(v)) for v in qr) for l, qr in zip(lines[1:], q)]
+        (folder / p.name).write_text("\n".join(out) + "\n")
+    return folder
+
+
+def test_pose_em_in_frames_matches_the_numpy_reference_and_turns_with_the_frames():
+    files = sorted((ICUB / "demos" / "reach_and_place").glob("*.csv"))[:5]
+    # Every third row keeps the numpy reference's Karcher loops short.
+    demos = [tuple(x[::3] if i < 2 else {f: v[::3] for f, v in x.items()} for i, x in enumerate(load(p)))
+             for p in files]
+    t = np.concatenate([d[0] for d in demos])
+    X = np.concatenate([d[1] for d in demos])
+    Q = np.concatenate([hand_quaternions(p)[::3] for p in files])
+    # The object frame turns about z from one demonstration to the next (so the mapping
+    # q_A* ⊗ q is exercised), the target frame tilts.
+    yaw = np.concatenate([np.full(len(d[0]), 0.2 * m) for m, d in enumerate(demos)])
+    obj_q = Rotation.from_euler("z", yaw[:, None]).as_quat()
+    tgt_q = Rotation.from_euler("x", 0.5 * yaw[:, None]).as_quat()
+    obj_p = np.concatenate([d[2]["object"] for d in demos])
+    tgt_p = np.concatenate([d[2]["target"] for d in demos])
+    frames = {"base": ([0, 0, 0], None), "object": (obj_p, obj_q), "target": (tgt_p, tgt_q)}
+    tp = taskseq.TaskParameterizedGMM(5, init_params="time").fit(t, X, frames, quaternions=Q)
+    assert tp.space_ == "pose"
+    pos = np.stack([np.zeros_like(X), obj_p, tgt_p])
+    quats = np.stack([np.tile([0, 0, 0, 1.0], (len(t), 1)), obj_q, tgt_q])
+    models, n_iter, lb = tp_reference.fit_pose(t, X, Q, pos, quats, 5)
+    assert tp.n_iter_ == n_iter
+    assert abs(tp.lower_bound_ - lb) < 1e-9
+    for fm, (w, mt, mp, mq, c) in zip(tp.frames_, models):
+        np.testing.assert_allclose(fm.weights_, w, atol=1e-9)
+        np.testing.assert_allclose(fm.means_t_, mt, atol=1e-9)
+        np.testing.assert_allclose(fm.means_p_, mp, atol=1e-9)
+        np.testing.assert_allclose(fm.means_q_, mq, atol=1e-9)
+        np.testing.assert_allclose(fm.covariances_, c, atol=1e-9, rtol=1e-7)
+    # Reproduction against the reference, and rigid motion of every frame.
+    new_p = np.array([[0, 0, 0], [-0.27, 0.1, 0.05], [-0.21, 0.24, 0.05]], float)
+    new_q = np.array([[0, 0, 0, 1], Rotation.from_euler("z", 0.3).as_quat(), Rotation.from_euler("x", 0.1).as_quat()])
+    pm = tp.reproduce({k: {"position": p, "orientation": q} for k, p, q in zip(tp.frame_names_, new_p, new_q)})
+    rt, rp, rq, rc = tp_reference.reproduce_pose(models, new_p, new_q)
+    np.testing.assert_allclose(pm.means_t_, rt, atol=1e-9)
+    np.testing.assert_allclose(pm.means_p_, rp, atol=1e-9)
+    np.testing.assert_allclose(pm.means_q_, rq, atol=1e-9)
+    np.testing.assert_allclose(pm.covariances_, rc, atol=1e-9, rtol=1e-7)
+    M = Rotation.from_rotvec([0.3, -0.2, 0.8])
+    c = np.array([0.05, -0.1, 0.2])
+    moved = tp.reproduce({k: {"position": M.apply(p) + c, "orientation": (M * Rotation.from_quat(q)).as_quat()}
+                          for k, p, q in zip(tp.frame_names_, new_p, new_q)})
+    times = np.linspace(0.2, 7.8, 39)
+    p0, q0, S0 = pm.regress(times)
+    p1, q1, S1 = moved.regress(times)
+    np.testing.assert_allclose(p1, M.apply(p0) + c, atol=1e-9)
+    turned = (M * Rotation.from_quat(q0)).as_quat()
+    assert np.abs(np.abs(np.sum(turned * q1, axis=1)) - 1).max() < 1e-12
+    B = np.eye(6)
+    B[:3, :3] = B[3:, 3:] = M.as_matrix()
+    np.testing.assert_allclose(S1, B @ S0 @ B.T, atol=1e-9)
+
+
+def test_a_pose_task_in_frames_plans_to_a_held_out_object(tmp_path):
+    files = sorted((ICUB / "demos" / "reach_and_place").glob("*.csv"))
+    folder = pose_demo_folder(tmp_path, files)
+    cfg = icub_schedule()
+    cfg["tasks"][0]["demos"] = [str(folder / "*.csv")]
+    cfg["optimizer"] = {"method": "lbfgs", "max_evaluations": 10, "repetitions": 1}
+    demo = HELD_OUT[1]
+    cfg["tasks"][0]["frames_at_plan"] = {f: {"position": demo[2][f][0].tolist()} for f in FRAMES}
+    r = taskseq.plan(cfg, threads=2)
+    assert r.space == "pose"
+    sel = (r.t >= GRASP[0]) & (r.t <= GRASP[1])
+    assert np.linalg.norm(r.x[sel] - demo[2]["object"][0], axis=1).max() < 0.01
+    assert r.orientation_error_max < 0.01
+    # The same task with only the base frame is the plain pose plan.
+    cfg["tasks"][0]["demos"] = [str(pose_demo_folder(tmp_path, files, keep_frames=False) / "*.csv")]
+    cfg["tasks"][0].pop("frames_at_plan")
+    cfg["tasks"][0]["frames"] = ["base"]
+    framed = taskseq.plan(cfg, threads=1)
+    cfg["tasks"][0].pop("frames")
+    plain = taskseq.plan(cfg, threads=1)
+    np.testing.assert_allclose(framed.x_ref, plain.x_ref, atol=1e-9)
+    np.testing.assert_allclose(framed.x_ref_quat, plain.x_ref_quat, atol=1e-9)
+    np.testing.assert_allclose(framed.q, plain.q, atol=1e-9)

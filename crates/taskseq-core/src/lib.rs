@@ -15,7 +15,7 @@
 //! | [`ros2`] | ROS 2 message types and their CDR encoding (data only) |
 //! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves, unit quaternions (`so3`), rigid frames (`frame`) |
 //! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
-//! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), task-parameterized GMMs (`gmm::tp`), GMR, the variational KL of a mixture, pose models on R × R³ × S³ (`pose`) |
+//! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), task-parameterized GMMs (`gmm::tp`), GMR, the variational KL of a mixture, pose models on R × R³ × S³ (`pose`, in frames `pose::tp`) |
 //! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
 //! | [`sequence`] | demonstration files, recordings (ROS 2 bags, MCAP and joint logs) turned into demonstrations, activation schedules and blending, basis functions |
 //! | [`rollout`] | null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient |

@@ -26,6 +26,7 @@ use taskseq_core::mixture::gmm::tp::{TpData, TpGmm};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::Regressor;
 use taskseq_core::mixture::kl;
+use taskseq_core::mixture::pose::tp::TpPoseGmm;
 use taskseq_core::mixture::pose::{self, Matrix7, PoseData, PoseGmm, PoseRegressor};
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::blend;
@@ -548,6 +549,73 @@ fn pose_gmm_fit<'py>(
     let g = py
         .detach(|| PoseGmm::fit(&data, &config))
         .map_err(core_err)?;
+    pose_gmm_dict(py, &g)
+}
+
+/// Fits a task-parameterized pose GMM; returns a dict with `frames` (per frame the dict of
+/// `pose_gmm_fit`, in that frame's coordinates) and EM's report.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn tp_pose_fit<'py>(
+    py: Python<'py>,
+    t: PyReadonlyArray1<'py, f64>,
+    p: PyReadonlyArray2<'py, f64>,
+    q: PyReadonlyArray2<'py, f64>,
+    frame_positions: PyReadonlyArray3<'py, f64>,
+    frame_quaternions: PyReadonlyArray3<'py, f64>,
+    n_components: usize,
+    tol: f64,
+    reg_covar: f64,
+    max_iter: usize,
+    n_init: usize,
+    init_params: &str,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let data = pose_data(&t, &p, &q)?;
+    let frames = frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?;
+    let config = em_config(
+        n_components,
+        tol,
+        reg_covar,
+        max_iter,
+        n_init,
+        init_params,
+        seed,
+    )?;
+    let g = py
+        .detach(|| TpPoseGmm::fit(&data, &frames, &config))
+        .map_err(core_err)?;
+    let out = PyDict::new(py);
+    let per_frame = (0..g.n_frames())
+        .map(|j| pose_gmm_dict(py, g.frame(j)))
+        .collect::<PyResult<Vec<_>>>()?;
+    out.set_item("frames", per_frame)?;
+    out.set_item("converged", g.converged())?;
+    out.set_item("n_iter", g.n_iter())?;
+    out.set_item("lower_bound", g.lower_bound())?;
+    Ok(out)
+}
+
+/// A task-parameterized pose GMM (per frame its parameters) in the base frame for one pose per
+/// frame (positions (J, 1, 3), quaternions (J, 1, 4)); returns the pose GMM's dict.
+#[pyfunction]
+fn tp_pose_reproduce<'py>(
+    py: Python<'py>,
+    frames: Vec<PoseParams<'py>>,
+    frame_positions: PyReadonlyArray3<'py, f64>,
+    frame_quaternions: PyReadonlyArray3<'py, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let models = frames
+        .into_iter()
+        .map(pose_gmm_from)
+        .collect::<PyResult<Vec<_>>>()?;
+    let model = TpPoseGmm::from_frames(models).map_err(core_err)?;
+    let poses: Vec<FramePose> =
+        frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?
+            .into_iter()
+            .map(|f| f[0])
+            .collect();
+    let g = py.detach(|| model.reproduce(&poses)).map_err(core_err)?;
     pose_gmm_dict(py, &g)
 }
 
@@ -1399,6 +1467,8 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gmm_fit, m)?)?;
     m.add_function(wrap_pyfunction!(tpgmm_fit, m)?)?;
     m.add_function(wrap_pyfunction!(tpgmm_reproduce, m)?)?;
+    m.add_function(wrap_pyfunction!(tp_pose_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(tp_pose_reproduce, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmm_fit, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmm_score, m)?)?;
     m.add_function(wrap_pyfunction!(pose_gmr_predict, m)?)?;

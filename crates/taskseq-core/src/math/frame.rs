@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::math::so3;
 
 /// A frame's pose in the base frame: rotation `A` (as a unit quaternion and its matrix) and
@@ -69,6 +69,40 @@ impl FramePose {
     pub fn is_identity(&self) -> bool {
         self.position == Vector3::zeros() && self.rotation == Matrix3::identity()
     }
+}
+
+/// Checks the frames of a task-parameterized fit: at least one, each with one pose per sample
+/// (`n`) or a single pose for all.
+pub(crate) fn check_frame_tracks(frames: &[Vec<FramePose>], n: usize) -> Result<()> {
+    if frames.is_empty() {
+        return Err(Error::invalid(
+            "frames",
+            "a task-parameterized model needs at least one frame",
+        ));
+    }
+    for (j, f) in frames.iter().enumerate() {
+        if f.len() != n && f.len() != 1 {
+            return Err(Error::invalid(
+                format!("frames[{j}]"),
+                format!(
+                    "{} poses for {n} samples; give one per sample or one for all",
+                    f.len()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that a reproduction gets one pose per frame of the model.
+pub(crate) fn check_frame_count(poses: usize, frames: usize) -> Result<()> {
+    if poses != frames {
+        return Err(Error::invalid(
+            "frames",
+            format!("{poses} frame poses for a model of {frames} frames"),
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

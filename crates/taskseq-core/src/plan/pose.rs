@@ -5,13 +5,17 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 
 use crate::error::{Error, Result};
+use crate::math::frame::FramePose;
 use crate::math::so3;
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::DEFAULT_JITTER;
+use crate::mixture::pose::tp::TpPoseGmm;
 use crate::mixture::pose::{
     PoseData, PoseGmm, PoseRegressor, pose_product, pose_product_precisions,
 };
+use crate::plan::prepare::plan_frame_poses;
 use crate::plan::result::{BlendedPose, TaskPose, Via};
+use crate::plan::schedule::TaskConfig;
 use crate::robot::Chain;
 use crate::rollout::ik::StepGeometry;
 use crate::rollout::space::{Dim, TaskSpace};
@@ -20,15 +24,18 @@ use crate::sequence::demos::Demonstration;
 /// Positions and the position blocks of the covariances per grid point, with the pose part `P`.
 type WithPositions<P> = (Vec<Vector3<f64>>, Vec<Matrix3<f64>>, P);
 
-/// Fits a pose task's model on `[t, x, y, z, q]` of every demonstration; returns it with its exact
-/// marginal on `[t, x, y, z]` (the tangent coordinates of time and position are Euclidean), which
-/// serves as the task's Cartesian GMM in reports and figures.
+/// Fits a pose task's model on `[t, x, y, z, q]` of every demonstration (with `tasks[].frames`:
+/// the task-parameterized model, docs/METHOD.md 8.4, reproduced for the plan's frame poses);
+/// returns it with its exact marginal on `[t, x, y, z]` (the tangent coordinates of time and
+/// position are Euclidean), which serves as the task's Cartesian GMM in reports and figures.
 pub(crate) fn fit_pose_model(
-    name: &str,
+    task: &TaskConfig,
     demos: &[Demonstration],
     config: &GmmConfig,
-) -> Result<(PoseGmm, Gmm)> {
+) -> Result<(PoseGmm, Gmm, Option<TpPoseGmm>)> {
+    let name = &task.name;
     let mut data: Option<PoseData> = None;
+    let mut frames: Vec<Vec<FramePose>> = vec![Vec::new(); task.frames.len()];
     for demo in demos {
         let part = PoseData::new(demo.t.clone(), demo.x.clone(), demo.quat.clone())
             .map_err(|e| e.context(format!("task '{name}': {}", demo.path.display())))?;
@@ -36,10 +43,25 @@ pub(crate) fn fit_pose_model(
             Some(d) => d.extend(&part),
             None => data = Some(part),
         }
+        for (j, track) in demo.frames.iter().enumerate() {
+            frames[j].extend_from_slice(&track.poses);
+        }
     }
     let data = data.expect("a task has at least one demonstration");
-    let pose =
-        PoseGmm::fit(&data, config).map_err(|e| e.context(format!("task '{name}': pose GMM")))?;
+    let (pose, tp) = if task.frames.is_empty() {
+        let g = PoseGmm::fit(&data, config)
+            .map_err(|e| e.context(format!("task '{name}': pose GMM")))?;
+        (g, None)
+    } else {
+        let tp = TpPoseGmm::fit(&data, &frames, config)
+            .map_err(|e| e.context(format!("task '{name}': task-parameterized pose GMM")))?;
+        let g = tp.reproduce(&plan_frame_poses(task)?).map_err(|e| {
+            e.context(format!(
+                "task '{name}': the task-parameterized pose GMM for the plan's frame poses"
+            ))
+        })?;
+        (g, Some(tp))
+    };
     let h = pose.n_components();
     let means = DMatrix::from_fn(h, 4, |k, a| {
         if a == 0 {
@@ -55,7 +77,7 @@ pub(crate) fn fit_pose_model(
         .collect();
     let cart = Gmm::from_params(DVector::from_column_slice(pose.weights()), means, covs)
         .map_err(|e| e.context(format!("task '{name}': position marginal of the pose GMM")))?;
-    Ok((pose, cart))
+    Ok((pose, cart, tp))
 }
 
 /// A pose task's regression at the local times `local` (docs/METHOD.md 7.3): mean positions, the
@@ -86,6 +108,7 @@ pub(crate) fn regress_pose(
         xc,
         TaskPose {
             gmm,
+            task_parameterized: None,
             orientation,
             covariance,
         },

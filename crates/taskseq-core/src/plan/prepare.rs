@@ -110,15 +110,6 @@ fn check_spaces(
                 ),
             ));
         }
-        if space == Space::Pose && !task.frames.is_empty() {
-            return Err(Error::config(
-                format!("tasks[{k}].frames"),
-                format!(
-                    "task '{}' is a pose task with frames; task-parameterized pose models are not implemented yet (docs/METHOD.md 8.4): set \"space\": \"position\" to learn the positions in the frames",
-                    task.name
-                ),
-            ));
-        }
         spaces.push(space);
     }
     let name = |s: Space| match s {
@@ -532,9 +523,10 @@ fn task_reference(
         }
         Space::Pose => {
             let config = gmm_config(task);
-            let (pose_gmm, cart) = pose::fit_pose_model(&task.name, &demos, &config)?;
+            let (pose_gmm, cart, tp) = pose::fit_pose_model(task, &demos, &config)?;
             let joint = fit_joint(task, &demos, d, &config)?;
-            let (x_mean, x_cov, p) = pose::regress_pose(&task.name, pose_gmm, &local_t)?;
+            let (x_mean, x_cov, mut p) = pose::regress_pose(&task.name, pose_gmm, &local_t)?;
+            p.task_parameterized = tp;
             (cart, joint, x_mean, x_cov, Some(p))
         }
     };
@@ -556,6 +548,21 @@ fn task_reference(
     })
 }
 
+/// The plan-time pose of every frame of a task, in `tasks[].frames` order (`base`: the identity;
+/// the others from `tasks[].frames_at_plan`, which validation made complete).
+pub(crate) fn plan_frame_poses(task: &TaskConfig) -> Result<Vec<FramePose>> {
+    task.frames
+        .iter()
+        .map(|f| {
+            if f == BASE_FRAME {
+                return Ok(FramePose::identity());
+            }
+            let p = &task.frames_at_plan[f];
+            FramePose::from_xyzw(p.position, p.orientation.unwrap_or([0.0, 0.0, 0.0, 1.0]))
+        })
+        .collect()
+}
+
 /// A task's task-parameterized GMM on `[t, x, y, z]` in its frames (docs/METHOD.md 8), and its
 /// reproduction for the plan-time frame poses (`tasks[].frames_at_plan`).
 fn fit_task_parameterized(
@@ -575,18 +582,7 @@ fn fit_task_parameterized(
     let data = TpData::new(t, x, frames)?;
     let tp = TpGmm::fit(&data, config)
         .map_err(|e| e.context(format!("task '{}': task-parameterized GMM", task.name)))?;
-    let poses = task
-        .frames
-        .iter()
-        .map(|f| {
-            if f == BASE_FRAME {
-                return Ok(FramePose::identity());
-            }
-            let p = &task.frames_at_plan[f];
-            FramePose::from_xyzw(p.position, p.orientation.unwrap_or([0.0, 0.0, 0.0, 1.0]))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let cart = tp.reproduce(&poses).map_err(|e| {
+    let cart = tp.reproduce(&plan_frame_poses(task)?).map_err(|e| {
         e.context(format!(
             "task '{}': the task-parameterized GMM for the plan's frame poses",
             task.name

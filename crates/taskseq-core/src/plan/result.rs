@@ -7,6 +7,7 @@ use serde::Serialize;
 use crate::mixture::gmm::Gmm;
 use crate::mixture::gmm::tp::TpGmm;
 use crate::mixture::pose::PoseGmm;
+use crate::mixture::pose::tp::TpPoseGmm;
 use crate::robot::Chain;
 use crate::sequence::demos::Demonstration;
 
@@ -29,8 +30,9 @@ pub struct TaskReference {
     pub pose: Option<TaskPose>,
     /// GMM on [t, q].
     pub joint_gmm: Gmm,
-    /// A task with frames (`tasks[].frames`): its task-parameterized model, whose reproduction
-    /// for the plan's frame poses is `cartesian_gmm`; None for tasks without frames.
+    /// A position task with frames (`tasks[].frames`): its task-parameterized model, whose
+    /// reproduction for the plan's frame poses is `cartesian_gmm`; None otherwise (a pose task's
+    /// is in `pose`).
     pub task_parameterized: Option<TpGmm>,
     /// Cartesian GMR mean per grid point.
     pub x_mean: Vec<Vector3<f64>>,
@@ -104,8 +106,11 @@ pub struct ViaReport {
 /// A pose task's model on R × R³ × S³ and its regression on the grid (docs/METHOD.md 7.2-7.3).
 #[derive(Debug, Clone)]
 pub struct TaskPose {
-    /// GMM on [t, x, y, z, orientation].
+    /// GMM on [t, x, y, z, orientation] (for a task with frames: the task-parameterized model's
+    /// reproduction for the plan's frame poses).
     pub gmm: PoseGmm,
+    /// A task with frames: its task-parameterized pose model; None otherwise.
+    pub task_parameterized: Option<TpPoseGmm>,
     /// Mean orientation per grid point.
     pub orientation: Vec<UnitQuaternion<f64>>,
     /// 6 x 6 covariance per grid point on `[position; rotation vector]`, in the tangent space at

@@ -135,7 +135,8 @@ pub struct TaskConfig {
     /// base frame as columns `<frame>.x, <frame>.y, <frame>.z` and optionally
     /// `<frame>.qx, .qy, .qz, .qw` (identity when absent), constant or varying per row. The name
     /// `base` is the robot's base frame: it needs no columns and no plan-time pose. Default: none
-    /// (the plain GMM).
+    /// (the plain GMM). Pose tasks are learned in the frames too (docs/METHOD.md 8.4), the
+    /// orientation turning with the frames'.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub frames: Vec<String>,
     /// The pose of every frame of `frames` (but `base`) at plan time:

@@ -343,10 +343,16 @@ class TaskParameterizedGMM(_EmSettings):
     Include a frame equal to the base frame (position ``(0, 0, 0)``) for parts of the motion that do
     not move with any object, such as a rest pose.
 
+    Given hand orientations (``quaternions=`` in :meth:`fit`) the model is on time × position ×
+    orientation instead (a :class:`PoseMixture` per frame, docs/METHOD.md 8.4): each frame sees
+    ``q_A* ⊗ q``, and :meth:`reproduce` returns a :class:`PoseMixture` whose orientations turn with
+    the frames.
+
     Parameters are :class:`GaussianMixture`'s (``init_params`` initializes on the samples stacked
     across frames; ``"time"`` bins the time column). Fitted attributes: ``weights_`` (H,),
-    ``means_`` (J, H, 4) and ``covariances_`` (J, H, 4, 4) in each frame's coordinates,
-    ``frame_names_``, ``converged_``, ``n_iter_``, ``lower_bound_``.
+    ``frame_names_``, ``space_`` (``"position"`` or ``"pose"``), ``converged_``, ``n_iter_``,
+    ``lower_bound_``; for positions ``means_`` (J, H, 4) and ``covariances_`` (J, H, 4, 4) in each
+    frame's coordinates, for poses ``frames_`` (J fitted :class:`PoseMixture`, frame coordinates).
 
     Examples
     --------
@@ -360,7 +366,7 @@ class TaskParameterizedGMM(_EmSettings):
     def __repr__(self) -> str:
         return f"TaskParameterizedGMM(n_components={self.n_components}, init_params={self.init_params!r})"
 
-    def fit(self, t, X, frames) -> "TaskParameterizedGMM":
+    def fit(self, t, X, frames, quaternions=None) -> "TaskParameterizedGMM":
         """Fits the model; returns self.
 
         Parameters
@@ -374,24 +380,44 @@ class TaskParameterizedGMM(_EmSettings):
             such pairs, or a dict ``{"position": ..., "orientation": ...}`` per frame), position
             (3,) or (n, 3) metres, orientation ``(qx, qy, qz, qw)`` (4,) or (n, 4), or None for the
             identity. A (3,) or (4,) value holds for every sample.
+        quaternions : array_like, shape (n, 4), optional
+            Hand orientations ``(qx, qy, qz, qw)``: fit a pose model (time × position ×
+            orientation) instead of a position model.
         """
         GaussianMixture._check_settings(self)
         t = _array(t, "t", 1)
         X = _array(X, "X", 2, (t.shape[0], 3), f"({t.shape[0]}, 3)")
         names, positions, quats = _frame_arrays(frames, t.shape[0], "frames")
-        out = _taskseq.tpgmm_fit(t, X, positions, quats, int(self.n_components), float(self.tol), float(self.reg_covar),
-                                 int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
-        self.weights_ = out["weights"]
-        self.means_ = out["means"]
-        self.covariances_ = out["covariances"]
         self.frame_names_ = names
+        if quaternions is not None:
+            Q = _array(quaternions, "quaternions", 2, (t.shape[0], 4), f"({t.shape[0]}, 4) as (qx, qy, qz, qw)")
+            out = _taskseq.tp_pose_fit(t, X, Q, positions, quats, int(self.n_components), float(self.tol),
+                                       float(self.reg_covar), int(self.max_iter), int(self.n_init),
+                                       str(self.init_params), _seed(self.random_state))
+            self.frames_ = []
+            for d in out["frames"]:
+                pm = PoseMixture(int(self.n_components))
+                pm._set(d)
+                self.frames_.append(pm)
+            self.weights_ = self.frames_[0].weights_
+            self.space_ = "pose"
+            for name in ("means_", "covariances_"):
+                self.__dict__.pop(name, None)
+        else:
+            out = _taskseq.tpgmm_fit(t, X, positions, quats, int(self.n_components), float(self.tol), float(self.reg_covar),
+                                     int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
+            self.weights_ = out["weights"]
+            self.means_ = out["means"]
+            self.covariances_ = out["covariances"]
+            self.space_ = "position"
+            self.__dict__.pop("frames_", None)
         self.converged_ = bool(out["converged"])
         self.n_iter_ = int(out["n_iter"])
         self.lower_bound_ = float(out["lower_bound"])
         return self
 
-    def reproduce(self, frames) -> GaussianMixture:
-        """The mixture on ``[t, x, y, z]`` in the base frame for new frame poses.
+    def reproduce(self, frames):
+        """The mixture in the base frame for new frame poses.
 
         Parameters
         ----------
@@ -401,10 +427,11 @@ class TaskParameterizedGMM(_EmSettings):
 
         Returns
         -------
-        GaussianMixture
-            H components over ``[t, x, y, z]``; ``.regress(t)`` gives the adapted path.
+        GaussianMixture or PoseMixture
+            H components over ``[t, x, y, z]`` (a :class:`PoseMixture` for a pose model);
+            ``.regress(t)`` gives the adapted path.
         """
-        if not hasattr(self, "means_"):
+        if not hasattr(self, "space_"):
             raise ValueError("this TaskParameterizedGMM is not fitted yet; call fit(t, X, frames) first")
         if isinstance(frames, dict):
             unknown = [k for k in frames if k not in self.frame_names_]
@@ -416,6 +443,11 @@ class TaskParameterizedGMM(_EmSettings):
         _, positions, quats = _frame_arrays(frames, None, "frames")
         if positions.shape[0] != len(self.frame_names_):
             raise ValueError(f"frames: {positions.shape[0]} poses for a model of {len(self.frame_names_)} frames")
+        if self.space_ == "pose":
+            out = _taskseq.tp_pose_reproduce([f._params() for f in self.frames_], positions, quats)
+            pm = PoseMixture(int(self.n_components))
+            pm._set(out)
+            return pm
         w, m, c = _taskseq.tpgmm_reproduce(self.weights_, self.means_, self.covariances_, positions, quats)
         return GaussianMixture.from_params(w, m, c)
 

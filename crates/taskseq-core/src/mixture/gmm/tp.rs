@@ -45,7 +45,7 @@ use super::{
     precision_cholesky, refuse_euclidean_inits, validate_data,
 };
 use crate::error::{Error, Result};
-use crate::math::frame::FramePose;
+use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
 use crate::math::gaussian::cholesky_lower;
 
 /// The data of a task-parameterized fit: times, hand positions in the base frame, and per frame
@@ -68,23 +68,7 @@ impl TpData {
                 format!("{} positions for {n} times", x.len()),
             ));
         }
-        if frames.is_empty() {
-            return Err(Error::invalid(
-                "frames",
-                "a task-parameterized model needs at least one frame",
-            ));
-        }
-        for (j, f) in frames.iter().enumerate() {
-            if f.len() != n && f.len() != 1 {
-                return Err(Error::invalid(
-                    format!("frames[{j}]"),
-                    format!(
-                        "{} poses for {n} samples; give one per sample or one for all",
-                        f.len()
-                    ),
-                ));
-            }
-        }
+        check_frame_tracks(&frames, n)?;
         Ok(TpData { t, x, frames })
     }
 
@@ -289,16 +273,7 @@ impl TpGmm {
     /// multiplied, `S = inv(sum_j inv(S_j))`, `mu = S sum_j inv(S_j) mu_j`. With one frame the
     /// mapped Gaussian is returned as is (for the identity pose: the frame's mixture unchanged).
     pub fn reproduce(&self, poses: &[FramePose]) -> Result<Gmm> {
-        if poses.len() != self.frames.len() {
-            return Err(Error::invalid(
-                "frames",
-                format!(
-                    "{} frame poses for a model of {} frames",
-                    poses.len(),
-                    self.frames.len()
-                ),
-            ));
-        }
+        check_frame_count(poses.len(), self.frames.len())?;
         let h = self.n_components();
         let mut means = DMatrix::zeros(h, 4);
         let mut covs = Vec::with_capacity(h);

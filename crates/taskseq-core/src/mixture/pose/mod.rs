@@ -43,6 +43,8 @@ use crate::math::log_sum_exp;
 use crate::math::so3;
 use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
+pub mod tp;
+
 /// Responsibilities more than this many nats below a sample's total are flushed to 0 (as in
 /// [`crate::mixture::gmm`]): products with them would be subnormal, and they change nothing.
 pub const FLUSH_NATS: f64 = 460.0;
@@ -614,15 +616,19 @@ impl PoseGmm {
 /// The Euclidean embedding the k-means and random initializations run on: `[t, p, Log_m(q)]` at the
 /// Karcher mean m of all orientations (the time init only reads t).
 fn init_embedding(data: &PoseData) -> Data {
+    Data::new(&init_embedding_matrix(data))
+}
+
+/// [`init_embedding`]'s matrix, n x 7.
+fn init_embedding_matrix(data: &PoseData) -> nalgebra::DMatrix<f64> {
     let n = data.len();
     let ones = vec![1.0; n];
     let (m, _) = so3::karcher_mean(&data.q, &ones, so3::chordal_mean(&data.q, &ones));
-    let x = nalgebra::DMatrix::from_fn(n, 7, |i, j| match j {
+    nalgebra::DMatrix::from_fn(n, 7, |i, j| match j {
         0 => data.t[i],
         1..=3 => data.p[i][j - 1],
         _ => so3::log_at(&m, &data.q[i])[j - 4],
-    });
-    Data::new(&x)
+    })
 }
 
 /// A Gaussian on R³ × S³: a mean pose and its 6×6 covariance in the tangent space at the mean (a
