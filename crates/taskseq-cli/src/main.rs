@@ -67,6 +67,7 @@ Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
 taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)\n  \
 taskseq plan --schedule assets/icub/pour_and_wipe.json   (pose tasks: the hand's orientation is learned and tracked too)\n  \
+taskseq plan --schedule assets/icub/reach_and_place.json   (a task learned in object frames, planned for where the objects are: tasks[].frames, frames_at_plan; tasks[].via pulls the plan through points)\n  \
 taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log that starts at t = 60 s)"
     )]
     Plan {
