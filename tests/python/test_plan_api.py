@@ -106,13 +106,14 @@ def test_bad_schedules_raise_taskseq_error_naming_the_field(tmp_path):
 
 
 def test_array_arguments_are_validated_with_clear_messages():
-    with pytest.raises(ValueError, match=r"X: expected an array of shape \(n_samples, n_features\), got shape \(3,\)"):
+    # GaussianMixture validates X with scikit-learn's own messages (test_sklearn_estimator.py).
+    with pytest.raises(ValueError, match=r"Expected a 2-dimensional container but got <class 'list'> instead|Expected 2D array, got 1D array"):
         taskseq.GaussianMixture(2).fit([1.0, 2.0, 3.0])
-    with pytest.raises(ValueError, match="X: value nan at index"):
+    with pytest.raises(ValueError, match="Input X contains NaN"):
         taskseq.GaussianMixture(1).fit([[0.0, 1.0], [np.nan, 2.0], [1.0, 1.0]])
     with pytest.raises(ValueError, match="only 'full' is supported"):
         taskseq.GaussianMixture(2, covariance_type="diag").fit(np.zeros((10, 2)))
-    with pytest.raises(taskseq.TaskseqError, match="fewer than the 5 components"):
+    with pytest.raises(ValueError, match="Expected n_samples >= n_components but got n_components = 5, n_samples = 3"):
         taskseq.GaussianMixture(5).fit(np.random.default_rng(0).normal(size=(3, 2)))
     robot = taskseq.Robot.from_urdf(ROOT / "tests" / "fixtures" / "arm5.urdf", "base", "tool")
     with pytest.raises(ValueError, match=r"q: expected an array of shape \(5\)"):

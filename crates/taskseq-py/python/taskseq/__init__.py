@@ -25,6 +25,7 @@ import json
 import numbers
 import os
 import secrets
+import warnings
 from typing import Optional, Sequence
 
 import numpy as np
@@ -43,6 +44,8 @@ __all__ = [
     "plan",
     "Robot",
     "TaskseqError",
+    "NotFittedError",
+    "ConvergenceWarning",
     "gaussian_product",
     "kl_gaussian",
     "kl_variational",
@@ -102,7 +105,28 @@ class _Settings:
         return self
 
 
-class GaussianMixture(_Settings):
+try:  # scikit-learn is optional: with it, GaussianMixture is a scikit-learn estimator.
+    from sklearn.base import BaseEstimator as _SkBaseEstimator
+    from sklearn.base import DensityMixin as _SkDensityMixin
+    from sklearn.exceptions import ConvergenceWarning, NotFittedError
+    from sklearn.utils.validation import check_is_fitted as _sk_check_is_fitted
+    from sklearn.utils.validation import validate_data as _sk_validate_data
+
+    _HAVE_SKLEARN = True
+    _GaussianMixtureBases: tuple = (_SkDensityMixin, _SkBaseEstimator)
+except ImportError:  # pragma: no cover - exercised where scikit-learn is not installed
+    _HAVE_SKLEARN = False
+
+    class NotFittedError(ValueError, AttributeError):
+        """Raised when a model is used before it is fitted (scikit-learn's class when installed)."""
+
+    class ConvergenceWarning(UserWarning):
+        """Warned when EM stops at max_iter (scikit-learn's class when installed)."""
+
+    _GaussianMixtureBases = (_Settings,)
+
+
+class GaussianMixture(*_GaussianMixtureBases):
     """Full-covariance Gaussian mixture fitted by EM, with scikit-learn's interface.
 
     Given the same ``weights_init``, ``means_init`` and ``precisions_init``, :meth:`fit` reproduces
@@ -111,6 +135,29 @@ class GaussianMixture(_Settings):
     ``"k-means++"``, ``"random"``, ``"random_from_data"`` and taskseq's ``"time"`` (equal bins over
     the first column, the natural start for trajectory data). Random initializations draw from
     taskseq's own generator, so they differ from scikit-learn's for the same ``random_state``.
+
+    When scikit-learn is installed the class is a scikit-learn estimator (``clone``, ``Pipeline``,
+    ``GridSearchCV``, ``cross_val_score``, ``check_is_fitted`` work): inputs are validated by
+    scikit-learn's own ``validate_data`` (so complex, sparse, NaN, 1-D and too-small inputs are
+    refused with its messages, and ``n_features_in_`` / ``feature_names_in_`` are set), a model
+    used before :meth:`fit` raises ``NotFittedError``, and a fit that stops at ``max_iter`` warns
+    ``ConvergenceWarning``. Importing taskseq never requires scikit-learn.
+
+    Parameters
+    ----------
+    n_components : int, default 1
+        Number of components H.
+    covariance_type : {"full"}
+        Only full covariances.
+    tol, reg_covar, max_iter, n_init, init_params, weights_init, means_init, precisions_init, random_state
+        As scikit-learn's ``GaussianMixture``.
+    warm_start : bool, default False
+        Start each :meth:`fit` from the previous fit's weights, means and precisions (one
+        initialization).
+    verbose : int, default 0
+        1 prints the fit's outcome, 2 also the lower bound every ``verbose_interval`` iterations.
+    verbose_interval : int, default 10
+        Iterations between the lines of ``verbose=2``.
     """
 
     def __init__(
@@ -127,6 +174,9 @@ class GaussianMixture(_Settings):
         means_init=None,
         precisions_init=None,
         random_state=None,
+        warm_start: bool = False,
+        verbose: int = 0,
+        verbose_interval: int = 10,
     ):
         self.n_components = n_components
         self.covariance_type = covariance_type
@@ -139,23 +189,28 @@ class GaussianMixture(_Settings):
         self.means_init = means_init
         self.precisions_init = precisions_init
         self.random_state = random_state
+        self.warm_start = warm_start
+        self.verbose = verbose
+        self.verbose_interval = verbose_interval
 
     _settings = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
-                 "weights_init", "means_init", "precisions_init", "random_state"]
+                 "weights_init", "means_init", "precisions_init", "random_state", "warm_start", "verbose",
+                 "verbose_interval"]
 
-    def __repr__(self) -> str:
-        return f"GaussianMixture(n_components={self.n_components}, init_params={self.init_params!r})"
+    if not _HAVE_SKLEARN:  # scikit-learn's BaseEstimator gives the repr otherwise
+        def __repr__(self) -> str:
+            return f"GaussianMixture(n_components={self.n_components}, init_params={self.init_params!r})"
 
     def _check_settings(self) -> None:
         if self.covariance_type != "full":
             raise ValueError(f"covariance_type: only 'full' is supported, got {self.covariance_type!r}")
         for name in ("n_components", "max_iter", "n_init"):
             v = getattr(self, name)
-            if not isinstance(v, numbers.Integral) or v < 1:
+            if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
         for name in ("tol", "reg_covar"):
             v = getattr(self, name)
-            if not isinstance(v, numbers.Real) or not np.isfinite(v) or v < 0:
+            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
 
     @classmethod
@@ -185,16 +240,52 @@ class GaussianMixture(_Settings):
         self.precisions_ = np.einsum("hij,hkj->hik", self.precisions_cholesky_, self.precisions_cholesky_)
         self.n_features_in_ = self.means_.shape[1]
 
+    def _validate_X(self, X, reset: bool) -> np.ndarray:
+        """X as a C-contiguous float64 (n_samples, n_features) array; with scikit-learn its own
+        validation (and, when `reset`, ``n_features_in_`` / ``feature_names_in_``)."""
+        if _HAVE_SKLEARN:
+            X = _sk_validate_data(self, X, dtype=[np.float64, np.float32], ensure_min_samples=2 if reset else 1,
+                                  reset=reset)
+            return np.ascontiguousarray(X, dtype=np.float64)
+        if reset:
+            X = _array(X, "X", 2, shape_text="(n_samples, n_features)")
+            self.n_features_in_ = X.shape[1]
+            return X
+        d = self.n_features_in_
+        return _array(X, "X", 2, (None, d), f"(n_samples, {d})")
+
     def fit(self, X, y=None) -> "GaussianMixture":
-        """Fits the mixture to X (n_samples, n_features) by EM; returns self."""
+        """Fits the mixture to X (n_samples, n_features) by EM; returns self.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+            Samples (a DataFrame's column names become ``feature_names_in_``).
+        y : ignored
+            Accepted for scikit-learn's API.
+
+        Returns
+        -------
+        GaussianMixture
+            self, fitted: ``weights_`` (H,), ``means_`` (H, D), ``covariances_`` (H, D, D),
+            ``precisions_``, ``precisions_cholesky_``, ``converged_``, ``n_iter_``,
+            ``lower_bound_``, ``lower_bounds_``, ``n_features_in_``.
+        """
         self._check_settings()
-        X = _array(X, "X", 2, shape_text="(n_samples, n_features)")
+        X = self._validate_X(X, reset=True)
         n, d = X.shape
         h = int(self.n_components)
-        w0 = None if self.weights_init is None else _array(self.weights_init, "weights_init", 1, (h,))
-        m0 = None if self.means_init is None else _array(self.means_init, "means_init", 2, (h, d))
-        p0 = None if self.precisions_init is None else _array(self.precisions_init, "precisions_init", 3, (h, d, d))
-        out = _taskseq.gmm_fit(X, h, float(self.tol), float(self.reg_covar), int(self.max_iter), int(self.n_init),
+        if n < h:
+            raise ValueError(f"Expected n_samples >= n_components but got n_components = {h}, n_samples = {n}")
+        warm = bool(self.warm_start) and hasattr(self, "means_") and self.means_.shape == (h, d)
+        if warm:
+            w0, m0, p0, n_init = self.weights_, self.means_, self.precisions_, 1
+        else:
+            w0 = None if self.weights_init is None else _array(self.weights_init, "weights_init", 1, (h,))
+            m0 = None if self.means_init is None else _array(self.means_init, "means_init", 2, (h, d))
+            p0 = None if self.precisions_init is None else _array(self.precisions_init, "precisions_init", 3, (h, d, d))
+            n_init = int(self.n_init)
+        out = _taskseq.gmm_fit(X, h, float(self.tol), float(self.reg_covar), int(self.max_iter), n_init,
                                str(self.init_params), _seed(self.random_state), w0, m0, p0)
         self.weights_ = out["weights"]
         self.means_ = out["means"]
@@ -205,7 +296,16 @@ class GaussianMixture(_Settings):
         self.n_iter_ = int(out["n_iter"])
         self.lower_bound_ = float(out["lower_bound"])
         self.lower_bounds_ = list(out["lower_bounds"])
-        self.n_features_in_ = d
+        if self.verbose:
+            if self.verbose >= 2:
+                for it in range(0, len(self.lower_bounds_), max(1, int(self.verbose_interval))):
+                    print(f"  Iteration {it + 1}\t lower bound {self.lower_bounds_[it]:.5f}")
+            state = "converged" if self.converged_ else "did not converge"
+            print(f"Initialization {state}. iterations: {self.n_iter_}, lower bound: {self.lower_bound_:.5f}")
+        if not self.converged_:
+            warnings.warn(
+                "Best performing initialization did not converge. Try different init parameters, or increase "
+                "max_iter, tol, or check for degenerate data.", ConvergenceWarning, stacklevel=2)
         return self
 
     def fit_predict(self, X, y=None) -> np.ndarray:
@@ -214,15 +314,18 @@ class GaussianMixture(_Settings):
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "means_"):
-            raise ValueError("this GaussianMixture is not fitted yet; call fit(X) or use from_params first")
+            raise NotFittedError(
+                f"This {type(self).__name__} instance is not fitted yet. Call 'fit' with appropriate arguments "
+                "before using this estimator (or build one with GaussianMixture.from_params).")
 
     def _x(self, X) -> np.ndarray:
         self._check_fitted()
-        return _array(X, "X", 2, (None, self.means_.shape[1]), f"(n_samples, {self.means_.shape[1]})")
+        return self._validate_X(X, reset=False)
 
     def score_samples(self, X) -> np.ndarray:
         """Log-density of the mixture at each sample, shape (n_samples,)."""
-        return _taskseq.gmm_score_samples(self.weights_, self.means_, self.covariances_, self._x(X))
+        X = self._x(X)
+        return _taskseq.gmm_score_samples(self.weights_, self.means_, self.covariances_, X)
 
     def score(self, X, y=None) -> float:
         """Mean log-likelihood of the samples."""
@@ -230,7 +333,8 @@ class GaussianMixture(_Settings):
 
     def predict_proba(self, X) -> np.ndarray:
         """Posterior probability of each component, shape (n_samples, n_components)."""
-        return _taskseq.gmm_predict_proba(self.weights_, self.means_, self.covariances_, self._x(X))
+        X = self._x(X)
+        return _taskseq.gmm_predict_proba(self.weights_, self.means_, self.covariances_, X)
 
     def predict(self, X) -> np.ndarray:
         """Most probable component of each sample, shape (n_samples,)."""

@@ -9,6 +9,8 @@ from numpy.typing import ArrayLike, NDArray
 __version__: str
 
 class TaskseqError(ValueError): ...
+class NotFittedError(ValueError, AttributeError): ...
+class ConvergenceWarning(UserWarning): ...
 
 class GaussianMixture:
     n_components: int
@@ -22,6 +24,9 @@ class GaussianMixture:
     means_init: Optional[ArrayLike]
     precisions_init: Optional[ArrayLike]
     random_state: Any
+    warm_start: bool
+    verbose: int
+    verbose_interval: int
     weights_: NDArray[np.float64]
     means_: NDArray[np.float64]
     covariances_: NDArray[np.float64]
@@ -32,6 +37,7 @@ class GaussianMixture:
     lower_bound_: float
     lower_bounds_: list[float]
     n_features_in_: int
+    feature_names_in_: NDArray[Any]
     def __init__(
         self,
         n_components: int = 1,
@@ -46,6 +52,9 @@ class GaussianMixture:
         means_init: Optional[ArrayLike] = None,
         precisions_init: Optional[ArrayLike] = None,
         random_state: Any = None,
+        warm_start: bool = False,
+        verbose: int = 0,
+        verbose_interval: int = 10,
     ) -> None: ...
     def get_params(self, deep: bool = True) -> dict[str, Any]: ...
     def set_params(self, **params: Any) -> "GaussianMixture": ...
