@@ -41,9 +41,30 @@ def main():
             robot.fk(q)
             robot.jacobian(q)
 
+    def ours_fk():
+        for q in Q:
+            robot.fk(q)
+
+    def ours_jacobian():
+        for q in Q:
+            robot.jacobian(q)
+
+    def peer_fk():
+        for q in Qfull:
+            pin.forwardKinematics(model, data, q)
+            pin.updateFramePlacement(model, data, fid)
+
+    def peer_jacobian():
+        for q in Qfull:
+            pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+
     t_ours = median_time(ours) / 1000
     report("FK + J, per configuration (batched ours)", t_ours, median_time(peer) / 1000, "pinocchio")
     report("FK + J, per configuration (both per call)", median_time(ours_single) / 1000, median_time(peer) / 1000, "pinocchio")
+    # One call each from Python: taskseq's fk / jacobian against Pinocchio's forwardKinematics +
+    # updateFramePlacement / computeFrameJacobian (float64 arrays; lists take a slower path).
+    report("FK, one call", median_time(ours_fk) / 1000, median_time(peer_fk) / 1000, "pinocchio")
+    report("Jacobian, one call", median_time(ours_jacobian) / 1000, median_time(peer_jacobian) / 1000, "pinocchio")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 file, field or value, and nothing is written."""
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -116,3 +117,30 @@ def test_sampling_more_than_memory_holds_is_refused():
     gm = taskseq.GaussianMixture(2).fit(rng.normal(size=(200, 3)))
     with pytest.raises(ValueError, match="n_samples = 1000000000000 needs about"):
         gm.sample(10**12)
+
+
+def test_fk_and_jacobian_check_their_argument_in_the_compiled_module_with_the_same_messages():
+    root = pathlib.Path(__file__).resolve().parents[2]
+    robot = taskseq.Robot.from_urdf(root / "assets" / "icub" / "model.urdf", "root_link", "r_hand")
+    q = np.linspace(-0.2, 0.3, robot.dof)
+    p, R = robot.fk(q)
+    J = robot.jacobian(q, full=True)
+    # Every other input form (list, float32, strided view, ints) gives the same result.
+    for other in (q.tolist(), tuple(q), np.repeat(q, 2)[::2]):
+        np.testing.assert_array_equal(robot.fk(other)[0], p)
+        np.testing.assert_array_equal(robot.jacobian(other, full=True), J)
+    q32 = q.astype(np.float32)
+    np.testing.assert_array_equal(robot.fk(q32)[0], robot.fk(q32.astype(np.float64))[0])
+    np.testing.assert_array_equal(robot.fk(np.zeros(robot.dof, dtype=int))[0], robot.fk(np.zeros(robot.dof))[0])
+    for bad, pattern in [
+        (np.zeros(3), r"q: expected an array of shape \(10\), got shape \(3,\)"),
+        (np.zeros((1, 10)), r"q: expected an array of shape \(10\), got shape \(1, 10\)"),
+        (np.r_[np.inf, np.zeros(9)], r"q: value inf at index \(0,\) is not finite"),
+        (np.r_[np.zeros(9), -np.inf], r"q: value -inf at index \(9,\) is not finite"),
+        (np.r_[np.zeros(4), np.nan, np.zeros(5)], r"q: value nan at index \(4,\) is not finite"),
+        (["a"] * 10, r"q: cannot convert to a float64 array"),
+    ]:
+        with pytest.raises(ValueError, match=pattern):
+            robot.fk(bad)
+        with pytest.raises(ValueError, match=pattern):
+            robot.jacobian(bad)

@@ -1010,6 +1010,51 @@ impl Robot {
         self.state.clone()
     }
 
+    /// One configuration from Python: a C-contiguous float64 1-D array is read in place; anything
+    /// else goes through the package's `_array` (its conversions and messages). The shape and
+    /// finiteness errors name `q` as the Python layer does.
+    fn joint_vector(&self, py: Python<'_>, q: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let d = self.chain.dof();
+        let values: Vec<f64> = match q.cast::<PyArray1<f64>>() {
+            Ok(a) if numpy::PyUntypedArrayMethods::is_contiguous(a) => {
+                numpy::PyArrayMethods::try_readonly(a)
+                    .map_err(|e| PyValueError::new_err(format!("q: {e}")))?
+                    .as_slice()?
+                    .to_vec()
+            }
+            _ => {
+                let taskseq = py.import("taskseq")?;
+                let shape = (d,);
+                let arr = taskseq.getattr("_array")?.call1((q, "q", 1, shape))?;
+                let arr = arr.cast::<PyArray1<f64>>()?;
+                return Ok(numpy::PyArrayMethods::try_readonly(arr)
+                    .map_err(|e| PyValueError::new_err(format!("q: {e}")))?
+                    .as_slice()?
+                    .to_vec());
+            }
+        };
+        if values.len() != d {
+            return Err(PyValueError::new_err(format!(
+                "q: expected an array of shape ({d}), got shape ({},)",
+                values.len()
+            )));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            let v = values[i];
+            let text = if v.is_nan() {
+                "nan".to_string()
+            } else if v > 0.0 {
+                "inf".to_string()
+            } else {
+                "-inf".to_string()
+            };
+            return Err(PyValueError::new_err(format!(
+                "q: value {text} at index ({i},) is not finite"
+            )));
+        }
+        Ok(values)
+    }
+
     /// Active joint names, base to tip.
     #[getter]
     fn joint_names(&self) -> Vec<String> {
@@ -1041,15 +1086,16 @@ impl Robot {
         self.chain.tip().to_owned()
     }
 
-    /// Tip position (3,) and rotation (3, 3) in the base frame.
+    /// Tip position (3,) and rotation (3, 3) in the base frame at `q` (d,): any float sequence;
+    /// a float64 1-D array is checked (shape, finiteness) here without a Python-level copy.
     fn fk<'py>(
         &self,
         py: Python<'py>,
-        q: PyReadonlyArray1<'py, f64>,
+        q: &Bound<'py, PyAny>,
     ) -> Pair<'py, PyArray1<f64>, PyArray2<f64>> {
-        let q: Vec<f64> = q.as_array().iter().copied().collect();
         let mut ws = self.chain.workspace();
-        self.chain.fk(&q, &mut ws).map_err(core_err)?;
+        let q = self.joint_vector(py, q)?;
+        self.chain.fk_unchecked(&q, &mut ws);
         let r = Array2::from_shape_fn((3, 3), |(i, j)| ws.rotation[(i, j)]);
         Ok((
             arr1(ws.position.as_slice()).into_pyarray(py),
@@ -1062,12 +1108,12 @@ impl Robot {
     fn jacobian<'py>(
         &self,
         py: Python<'py>,
-        q: PyReadonlyArray1<'py, f64>,
+        q: &Bound<'py, PyAny>,
         full: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q: Vec<f64> = q.as_array().iter().copied().collect();
+        let q = self.joint_vector(py, q)?;
         let mut ws = self.chain.workspace();
-        self.chain.fk_jacobian(&q, &mut ws).map_err(core_err)?;
+        self.chain.fk_jacobian_unchecked(&q, &mut ws);
         let d = self.chain.dof();
         let a = if full {
             let j = ws.jacobian_full();

@@ -766,12 +766,16 @@ class Robot:
         return _array(Q, "Q", 2, (None, self.dof), f"(n, {self.dof})")
 
     def fk(self, q):
-        """Tip position (3,) and rotation (3, 3) in the base frame at joint positions q (d,)."""
-        return self._inner.fk(self._q(q))
+        """Tip position (3,) and rotation (3, 3) in the base frame at joint positions q (d,).
+
+        The arguments are checked in the compiled module (shape, finiteness), so one call costs
+        about a microsecond; see BENCHMARKS.md.
+        """
+        return self._inner.fk(q)
 
     def jacobian(self, q, full: bool = False) -> np.ndarray:
         """Positional Jacobian (3, d), or with full=True the (6, d) Jacobian [linear; angular], at the tip."""
-        return self._inner.jacobian(self._q(q), bool(full))
+        return self._inner.jacobian(q, full is True or bool(full))
 
     def fk_batch(self, Q) -> np.ndarray:
         """Tip positions (n, 3) for each row of Q (n, d)."""
