@@ -378,6 +378,38 @@ fn fk_fit_and_inspect_print_json() {
     ] {
         assert!(topics.contains(&t), "missing channel {t}");
     }
+    // The plan's outcome, from the log and the summary.json beside it.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let plan = &r["plan"];
+    for k in [
+        "cost_initial",
+        "cost_final",
+        "tracking_error_max_m",
+        "joint_limit_violations",
+        "optimizer_method",
+        "tasks",
+    ] {
+        assert_eq!(plan[k], summary[k], "{k}");
+    }
+    assert_eq!(plan["joints"], summary["joint_names"]);
+    assert_eq!(plan["wall_s"], summary["elapsed_s"]);
+    assert_eq!(plan["base"], "base");
+    let o = taskseq(&["inspect", out.join("plan.mcap").to_str().unwrap()]);
+    let text = String::from_utf8(o.stdout).unwrap();
+    let cost = format!(
+        "cost: {:.6} -> {:.6}",
+        summary["cost_initial"].as_f64().unwrap(),
+        summary["cost_final"].as_f64().unwrap()
+    );
+    assert!(
+        text.contains(&cost) && text.contains("wall time:"),
+        "{text}"
+    );
+    assert!(
+        text.contains("tasks: reach, wipe (position space)"),
+        "{text}"
+    );
     assert_eq!(r["metadata"][0]["name"], "taskseq");
     let o = taskseq(&["inspect", schedule.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(65));

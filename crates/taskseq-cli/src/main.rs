@@ -176,7 +176,9 @@ demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demo
     /// joints with types and limits, the chains from the root to each leaf).
     #[command(
         long_about = "Summarizes FILE: an MCAP log (a plan.mcap in either format, or any MCAP: its channels, schemas, \
-message counts, time range and metadata), or a URDF (.urdf or .xml: the robot's links, its joints with their \
+message counts, time range and metadata; for a taskseq plan log first the plan's outcome: the robot and its \
+chain, the tasks, the optimizer that ran, the cost before and after, tracking errors, joint-limit violations, \
+and the wall time from the summary.json beside the log), or a URDF (.urdf or .xml: the robot's links, its joints with their \
 types and limits, and every chain from the root link to a leaf link with its number of movable joints, which \
 tells the base and tip links a schedule can use). A URDF is checked as the planner checks it.\n\n\
 Examples:\n  taskseq inspect taskseq-out/pick_and_clean/plan.mcap\n  taskseq inspect assets/icub/model.urdf --json"
@@ -794,6 +796,75 @@ fn inspect_urdf(file: &Path, as_json: bool) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The `plan:` block of `taskseq inspect` on a plan log.
+fn print_outcome(o: &Value, wall: Option<f64>) {
+    let f = |k: &str| o.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+    let u = |k: &str| o.get(k).and_then(Value::as_u64).unwrap_or(0);
+    let strs = |k: &str| -> Vec<String> {
+        o.get(k)
+            .and_then(Value::as_array)
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(str::to_owned))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let s = |k: &str| o.get(k).and_then(Value::as_str).unwrap_or("?").to_owned();
+    let joints = strs("joints");
+    out!("  plan:");
+    out!(
+        "    robot: {}, {} -> {}, {} joints ({})",
+        s("robot"),
+        s("base"),
+        s("tip"),
+        joints.len(),
+        joints.join(", ")
+    );
+    out!(
+        "    tasks: {} ({} space), {} steps of {} s",
+        strs("tasks").join(", "),
+        s("space"),
+        u("n_steps"),
+        f("dt")
+    );
+    out!(
+        "    method: {} (requested {}), {} cost evaluations",
+        s("optimizer_method"),
+        s("optimizer_requested"),
+        u("evaluations_total")
+    );
+    out!(
+        "    cost: {:.6} -> {:.6} (ratio {:.3}; KL {:.6}, limit penalty {:.6})",
+        f("cost_initial"),
+        f("cost_final"),
+        f("cost_final") / f("cost_initial"),
+        f("kl_final"),
+        f("limit_penalty_final")
+    );
+    let orientation = o
+        .get("orientation_error_max_rad")
+        .and_then(Value::as_f64)
+        .map(|a| format!(", orientation {:.4} deg", a.to_degrees()))
+        .unwrap_or_default();
+    out!(
+        "    tracking: {:.4} mm (plain IK {:.4} mm){orientation}",
+        f("tracking_error_max_m") * 1e3,
+        f("tracking_error_max_ik_m") * 1e3
+    );
+    out!(
+        "    joint-limit violations: {} (plain IK {}); failed rollouts: {}; warnings: {}",
+        u("joint_limit_violations"),
+        u("joint_limit_violations_ik"),
+        u("failed_rollouts"),
+        u("warnings")
+    );
+    match wall {
+        Some(w) => out!("    wall time: {w:.2} s (summary.json)"),
+        None => out!("    wall time: not in the log (see the plan's summary.json)"),
+    }
+}
+
 fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
     let is_urdf = file
         .extension()
@@ -843,10 +914,30 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
         "schemas": schemas.iter().map(|s| json!({"id": s.id, "name": s.name, "encoding": s.encoding, "bytes": s.data.len()})).collect::<Vec<_>>(),
         "metadata": metadata.iter().map(|m| json!({"name": m.name, "entries": m.metadata})).collect::<Vec<_>>(),
     });
+    // A taskseq plan log: its outcome, and the wall time from the summary.json beside it.
+    let outcome: Option<Value> = metadata
+        .iter()
+        .find(|m| m.name == "taskseq")
+        .and_then(|m| m.metadata.get("outcome"))
+        .and_then(|v| serde_json::from_str(v).ok());
+    let wall = file
+        .parent()
+        .map(|d| d.join("summary.json"))
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v.get("elapsed_s").and_then(Value::as_f64));
+    let mut report = report;
+    if let Some(o) = &outcome {
+        report["plan"] = o.clone();
+        report["plan"]["wall_s"] = json!(wall);
+    }
     if as_json {
         return print_json(&report);
     }
     out!("{}", file.display());
+    if let Some(o) = &outcome {
+        print_outcome(o, wall);
+    }
     out!(
         "  messages: {} in {} chunk(s)",
         stats.message_count,
@@ -881,6 +972,9 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
     for m in &metadata {
         out!("  metadata '{}':", m.name);
         for (k, v) in &m.metadata {
+            if m.name == "taskseq" && k == "outcome" {
+                continue; // shown as the plan: block
+            }
             let shown: String = if v.chars().count() > 60 {
                 format!(
                     "{}... ({} bytes)",

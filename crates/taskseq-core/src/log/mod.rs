@@ -19,7 +19,9 @@
 //! | `/activation` | `taskseq.Activation` | `[{task, value}]` per step |
 //! | `/optimizer/cost` | `taskseq.OptimizerCost` | one per (repetition, update), stamped 1 ms apart in that order |
 //!
-//! A metadata record `taskseq` holds the version, seed, thread count and schedule text.
+//! A metadata record `taskseq` holds the version, seed, thread count, schedule text and the
+//! plan's outcome (`outcome`: JSON with the chain, tasks, method, costs, tracking and limit
+//! violations; `taskseq inspect` shows it).
 //! The output is deterministic: compression is single-threaded and no wall-clock value is logged.
 //!
 //! ```
@@ -197,6 +199,7 @@ impl<W: Write + Seek> Sink<W> {
         meta.insert("seed".to_owned(), plan.seed.to_string());
         meta.insert("threads".to_owned(), plan.threads.to_string());
         meta.insert("schedule".to_owned(), plan.schedule_json.clone());
+        meta.insert("outcome".to_owned(), outcome_json(plan));
         self.w
             .write_metadata(&mcap::records::Metadata {
                 name: "taskseq".into(),
@@ -206,6 +209,53 @@ impl<W: Write + Seek> Sink<W> {
         self.w.finish().map_err(mcap_err)?;
         Ok(self.w.into_inner())
     }
+}
+
+/// The plan's outcome for `taskseq inspect` (metadata key `outcome`, JSON): the robot chain, the
+/// tasks, the method, the costs, tracking and limit violations. Wall time is left out so that the
+/// log stays byte-reproducible (it is in summary.json).
+fn outcome_json(plan: &PlanResult) -> String {
+    let s = plan.summary();
+    json!({
+        "robot": urdf_robot_name(&plan.urdf_text),
+        "base": plan.chain.base(),
+        "tip": plan.chain.tip(),
+        "joints": s.joint_names,
+        "tasks": s.tasks,
+        "space": s.space,
+        "n_steps": s.n_steps,
+        "dt": s.dt,
+        "optimizer_method": s.optimizer_method,
+        "optimizer_requested": s.optimizer_requested,
+        "cost_initial": s.cost_initial,
+        "cost_final": s.cost_final,
+        "kl_final": s.kl_final,
+        "limit_penalty_final": s.limit_penalty_final,
+        "tracking_error_max_m": s.tracking_error_max_m,
+        "tracking_error_max_ik_m": s.tracking_error_max_ik_m,
+        "orientation_error_max_rad": s.orientation_error_max_rad,
+        "joint_limit_violations": s.joint_limit_violations,
+        "joint_limit_violations_ik": s.joint_limit_violations_ik,
+        "failed_rollouts": s.failed_rollouts,
+        "evaluations_total": s.evaluations_total,
+        "warnings": s.warnings.len(),
+    })
+    .to_string()
+}
+
+/// The `name` attribute of the URDF's `<robot>` element ("" when there is none).
+fn urdf_robot_name(urdf: &str) -> String {
+    let Some(start) = urdf.find("<robot") else {
+        return String::new();
+    };
+    let tag = &urdf[start..urdf[start..].find('>').map_or(urdf.len(), |e| start + e)];
+    tag.split("name=")
+        .nth(1)
+        .and_then(|rest| {
+            let quote = rest.chars().next()?;
+            rest[1..].split(quote).next().map(str::to_owned)
+        })
+        .unwrap_or_default()
 }
 
 fn stamp(ns: u64) -> Value {
