@@ -354,6 +354,7 @@ fn bench_experiment(c: &mut Criterion) {
                 &PlanOptions {
                     threads: 2,
                     seed: None,
+                    ..Default::default()
                 },
                 &|_| {},
             )
@@ -371,6 +372,7 @@ fn bench_log(c: &mut Criterion) {
         &PlanOptions {
             threads: 2,
             seed: None,
+            ..Default::default()
         },
         &|_| {},
     )

@@ -17,6 +17,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
         &PlanOptions {
             threads: 1,
             seed: None,
+            ..Default::default()
         },
         &|_| {},
     )
@@ -26,6 +27,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
         &PlanOptions {
             threads: 2,
             seed: None,
+            ..Default::default()
         },
         &|_| {},
     )
@@ -67,6 +69,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
         &PlanOptions {
             threads: 2,
             seed: Some(99),
+            ..Default::default()
         },
         &|_| {},
     )
@@ -116,6 +119,7 @@ fn one_task_without_null_space_ignores_theta() {
         &PlanOptions {
             threads: 2,
             seed: None,
+            ..Default::default()
         },
         &|_| {},
     )
@@ -147,6 +151,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
             &PlanOptions {
                 threads: 1,
                 seed: None,
+                ..Default::default()
             },
             &|_| {},
         )
@@ -156,6 +161,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
             &PlanOptions {
                 threads: 2,
                 seed: None,
+                ..Default::default()
             },
             &|_| {},
         )
@@ -222,6 +228,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
             &PlanOptions {
                 threads: 2,
                 seed: None,
+                ..Default::default()
             },
             &|_| {},
         )
@@ -438,6 +445,7 @@ fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
             &PlanOptions {
                 threads,
                 seed: None,
+                ..Default::default()
             },
             &|_| {},
         )

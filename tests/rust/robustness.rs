@@ -11,7 +11,16 @@ use taskseq_core::plan::{PlanOptions, PlanResult, plan};
 const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 4, "rollouts": 5, "repetitions": 2, "noise_variance": 0.001, "seed": 5}"#;
 
 fn run(cfg: &PlanConfig, threads: usize, seed: Option<u64>) -> PlanResult {
-    plan(cfg, &PlanOptions { threads, seed }, &|_| {}).unwrap()
+    plan(
+        cfg,
+        &PlanOptions {
+            threads,
+            seed,
+            ..Default::default()
+        },
+        &|_| {},
+    )
+    .unwrap()
 }
 
 fn mcap_bytes(r: &PlanResult) -> Vec<u8> {
@@ -146,6 +155,7 @@ fn a_nearly_fully_extended_arm_plans_without_non_finite_values() {
         &PlanOptions {
             threads: 2,
             seed: None,
+            ..Default::default()
         },
         &|_| {},
     ) {
@@ -215,5 +225,50 @@ fn a_full_disk_while_logging_is_an_error_not_a_panic() {
         )
         .is_ok()
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_cancelled_plan_stops_with_the_cancelled_error() {
+    let dir = common::temp_dir("cancel");
+    let cfg = PlanConfig::from_file(&common::two_task_problem(
+        &dir,
+        r#"{"method": "pi2", "updates": 100000, "rollouts": 8, "repetitions": 3}"#,
+    ))
+    .unwrap();
+    // Cancelled before it starts.
+    let token = taskseq_core::plan::CancelToken::new();
+    token.cancel();
+    let options = PlanOptions {
+        threads: 2,
+        cancel: token,
+        ..Default::default()
+    };
+    assert!(matches!(
+        plan(&cfg, &options, &|_| {}),
+        Err(taskseq_core::Error::Cancelled)
+    ));
+    // Cancelled from another thread while 300000 updates are running.
+    let token = taskseq_core::plan::CancelToken::new();
+    let options = PlanOptions {
+        threads: 2,
+        cancel: token.clone(),
+        ..Default::default()
+    };
+    let updates = std::sync::atomic::AtomicUsize::new(0);
+    let r = std::thread::scope(|s| {
+        let h = s.spawn(|| {
+            plan(&cfg, &options, &|_| {
+                updates.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            })
+        });
+        while updates.load(std::sync::atomic::Ordering::Relaxed) < 5 {
+            std::thread::yield_now();
+        }
+        token.cancel();
+        h.join().unwrap()
+    });
+    assert!(matches!(r, Err(taskseq_core::Error::Cancelled)));
+    assert!(updates.into_inner() < 300_000);
     let _ = std::fs::remove_dir_all(&dir);
 }

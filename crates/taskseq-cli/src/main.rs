@@ -566,6 +566,7 @@ fn cmd_plan(
     let options = PlanOptions {
         threads: threads.map(|t| t as usize).unwrap_or(0),
         seed,
+        ..Default::default()
     };
     let result = plan(&cfg, &options, &|p| {
         bar.set_length(p.total as u64);

@@ -85,6 +85,11 @@ pub enum Error {
     #[error("{0}")]
     Runtime(String),
 
+    /// The computation was cancelled by its caller (a [`crate::plan::CancelToken`]; in Python,
+    /// Ctrl-C), before it finished.
+    #[error("cancelled")]
+    Cancelled,
+
     /// Another error, with where it happened (e.g. `task 'cleaning': joint GMM`).
     #[error("{context}: {source}")]
     Context {

@@ -13,7 +13,7 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
 };
 use pyo3::create_exception;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
@@ -1478,9 +1478,16 @@ impl PlanResult {
 }
 
 /// Runs the planner. `schedule_json` is the schedule text; `path` is the schedule file (None for a
-/// dict) and `base_dir` where relative paths resolve.
+/// dict) and `base_dir` where relative paths resolve. `progress`, when given, is called with a
+/// dict `{repetition, update, cost, done, total}` after every update (from the planning
+/// threads, holding the GIL only for the call).
+///
+/// The plan runs on its own thread while this one waits without the GIL and checks for signals
+/// every 50 ms: Ctrl-C cancels the plan (its evaluations stop at once) and raises
+/// `KeyboardInterrupt` here. An exception raised by `progress` cancels the plan the same way and
+/// is raised here.
 #[pyfunction]
-#[pyo3(signature = (schedule_json, path, base_dir, threads=None, seed=None))]
+#[pyo3(signature = (schedule_json, path, base_dir, threads=None, seed=None, progress=None))]
 fn plan(
     py: Python<'_>,
     schedule_json: &str,
@@ -1488,6 +1495,7 @@ fn plan(
     base_dir: std::path::PathBuf,
     threads: Option<usize>,
     seed: Option<u64>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<PlanResult> {
     let cfg = taskseq_core::plan::schedule::PlanConfig::from_json(
         schedule_json,
@@ -1495,13 +1503,71 @@ fn plan(
         &base_dir,
     )
     .map_err(core_err)?;
+    let cancel = taskseq_core::plan::CancelToken::new();
     let options = taskseq_core::plan::PlanOptions {
         threads: threads.unwrap_or(0),
         seed,
+        cancel: cancel.clone(),
     };
-    let inner = py
-        .detach(|| taskseq_core::plan::plan(&cfg, &options, &|_| {}))
-        .map_err(core_err)?;
+    let callback_error: std::sync::Mutex<Option<PyErr>> = std::sync::Mutex::new(None);
+    let report = |p: taskseq_core::optim::Progress| {
+        let Some(f) = &progress else { return };
+        if cancel.is_cancelled() {
+            return; // the remaining updates of a cancelled plan fail at once; no more reports
+        }
+        Python::attach(|py| {
+            let d = PyDict::new(py);
+            let r = (|| -> PyResult<()> {
+                d.set_item("repetition", p.repetition)?;
+                d.set_item("update", p.update)?;
+                d.set_item("cost", p.cost)?;
+                d.set_item("done", p.done)?;
+                d.set_item("total", p.total)?;
+                f.call1(py, (d,))?;
+                Ok(())
+            })();
+            if let Err(e) = r {
+                let mut slot = callback_error.lock().unwrap_or_else(|p| p.into_inner());
+                slot.get_or_insert(e);
+                cancel.cancel();
+            }
+        });
+    };
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    // Shared with the GIL-free waits below (a Receiver alone is not Sync).
+    let rx = std::sync::Mutex::new(rx);
+    let outcome = std::thread::scope(|scope| {
+        let worker = scope.spawn(|| {
+            let r = taskseq_core::plan::plan(&cfg, &options, &report);
+            let _ = tx.send(());
+            r
+        });
+        loop {
+            let finished = py.detach(|| {
+                rx.lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .recv_timeout(std::time::Duration::from_millis(50))
+                    .is_ok()
+            });
+            if finished {
+                break;
+            }
+            if let Err(e) = py.check_signals() {
+                cancel.cancel();
+                let _ = py.detach(|| worker.join());
+                return Err(e);
+            }
+        }
+        let r = py.detach(|| worker.join());
+        r.map_err(|_| PyRuntimeError::new_err("the planning thread panicked; this is a bug"))
+    })?;
+    if let Some(e) = callback_error
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+    {
+        return Err(e);
+    }
+    let inner = outcome.map_err(core_err)?;
     Ok(PlanResult { inner })
 }
 

@@ -10,6 +10,12 @@ use crate::error::{Error, Result};
 pub trait BatchEvaluator: Sync {
     /// Costs of `thetas`, in the same order.
     fn evaluate(&self, thetas: &[Vec<f64>]) -> Vec<f64>;
+
+    /// True when the caller wants the optimization to stop (the sampling loop then returns what
+    /// it has at the next generation). Default: never.
+    fn stopped(&self) -> bool {
+        false
+    }
 }
 
 impl<F: Fn(&[Vec<f64>]) -> Vec<f64> + Sync> BatchEvaluator for F {
@@ -24,6 +30,7 @@ pub struct RolloutPool<W, F> {
     pool: rayon::ThreadPool,
     workspaces: Vec<Mutex<W>>,
     f: F,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
@@ -46,7 +53,15 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
             pool,
             workspaces,
             f,
+            stop: None,
         })
+    }
+
+    /// The pool's [`BatchEvaluator::stopped`] reads `flag` (set from another thread to stop the
+    /// optimizer running on the pool).
+    pub fn with_stop(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {
+        self.stop = Some(flag);
+        self
     }
 
     /// Number of worker threads.
@@ -94,6 +109,12 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> BatchEvaluator for RolloutPoo
                 })
                 .collect()
         })
+    }
+
+    fn stopped(&self) -> bool {
+        self.stop
+            .as_ref()
+            .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed))
     }
 }
 

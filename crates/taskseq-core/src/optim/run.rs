@@ -69,6 +69,10 @@ pub fn run<U: Updater>(
         let mut spent = 0usize;
         let mut stopped = false;
         for generation in 0..s.generations {
+            if eval.stopped() {
+                stopped = true;
+                break;
+            }
             if s.max_evaluations
                 .is_some_and(|b| spent + u.population() > b)
             {
@@ -112,6 +116,9 @@ pub fn run<U: Updater>(
         res.history_rollouts.push(log.hist_rollouts);
         res.final_thetas.push(u.center().to_vec());
         res.clipped_eigenvalues += u.clipped();
+        if eval.stopped() {
+            break;
+        }
     }
     res
 }

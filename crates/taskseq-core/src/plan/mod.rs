@@ -58,6 +58,47 @@ pub struct PlanOptions {
     pub threads: usize,
     /// Overrides `optimizer.seed` when set.
     pub seed: Option<u64>,
+    /// Set it (from another thread) to stop the plan: [`plan`] then returns
+    /// [`crate::Error::Cancelled`] within one batch of rollouts or one gradient evaluation.
+    pub cancel: CancelToken,
+}
+
+/// A flag another thread raises to cancel a running plan (shared by clones).
+#[derive(Debug, Clone, Default)]
+pub struct CancelToken(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl CancelToken {
+    /// A token that is not cancelled.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Asks the plan holding a clone of this token to stop.
+    pub fn cancel(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+    /// Whether [`CancelToken::cancel`] was called.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    /// The shared flag (for [`crate::optim::RolloutPool::with_stop`]).
+    pub fn flag(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+        self.0.clone()
+    }
+    /// `Err(Cancelled)` once cancelled.
+    pub fn check(&self) -> Result<()> {
+        if self.is_cancelled() {
+            Err(crate::Error::Cancelled)
+        } else {
+            Ok(())
+        }
+    }
+}
+
+/// Two tokens are equal when they are the same flag.
+impl PartialEq for CancelToken {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
 }
 
 /// Runs the whole pipeline: [`prepare`] then [`optimize`]. `progress` is called after every PI^2
@@ -67,7 +108,10 @@ pub fn plan(
     options: &PlanOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
-    optimize(prepare(cfg)?, options, progress)
+    options.cancel.check()?;
+    let prepared = prepare(cfg)?;
+    options.cancel.check()?;
+    optimize(prepared, options, progress)
 }
 
 /// Everything before the optimization: models, references, the objective `Theta -> J_KL`.

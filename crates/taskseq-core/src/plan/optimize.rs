@@ -10,8 +10,8 @@ use crate::optim::lbfgs::lbfgs;
 use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{
-    LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport, Timings, Via,
-    ViaReport,
+    CancelToken, LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport,
+    Timings, Via, ViaReport,
 };
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::{Evaluation, Objective};
@@ -36,8 +36,7 @@ pub fn optimize(
         objective,
         &rec_ik,
         times,
-        options.threads,
-        seed,
+        (options.threads, seed, &options.cancel),
         progress,
         &mut warnings,
     )?;
@@ -146,14 +145,21 @@ fn search(
     objective: &Objective,
     rec_ik: &TrajectoryRecorder,
     times: &[f64],
-    threads: usize,
-    seed: u64,
+    (threads, seed, cancel): (usize, u64, &CancelToken),
     progress: &(dyn Fn(Progress) + Sync),
     warnings: &mut Vec<String>,
 ) -> Result<(MethodChoice, OptimResult, usize)> {
     let choice = choose_method(cfg, objective, rec_ik, times)?;
     warnings.extend(choice.warning.iter().cloned());
-    let (res, threads) = run_method(cfg, objective, choice.method, threads, seed, progress)?;
+    let (res, threads) = run_method(
+        cfg,
+        objective,
+        choice.method,
+        (threads, seed, cancel),
+        progress,
+    )?;
+    // A cancelled run's evaluations returned +inf so that every optimizer stopped at once.
+    cancel.check()?;
     if !res.best_cost.is_finite() {
         return Err(Error::Runtime("every evaluation failed, including plain IK; this is a bug: please report it with the schedule".into()));
     }
@@ -327,20 +333,25 @@ fn run_method(
     cfg: &PlanConfig,
     objective: &Objective,
     method: OptimizerMethod,
-    threads: usize,
-    seed: u64,
+    (threads, seed, cancel): (usize, u64, &CancelToken),
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(OptimResult, usize)> {
     let o = &cfg.optimizer;
     let settings = o.pi2_settings(seed);
     let black_box = o.black_box_settings(seed);
+    // Once cancelled, every evaluation fails at once (+inf): the sampling methods skip their
+    // remaining updates and L-BFGS stops, within one batch or one gradient evaluation.
     let pool = RolloutPool::new(
         threads,
         || objective.workspace(),
         |theta: &[f64], ws: &mut crate::rollout::objective::RolloutWorkspace| {
+            if cancel.is_cancelled() {
+                return f64::INFINITY;
+            }
             objective.evaluate(theta, ws).cost
         },
-    )?;
+    )?
+    .with_stop(cancel.flag());
     let threads = pool.threads();
     let dim = objective.problem.n_params();
     let res = match method {
@@ -353,7 +364,12 @@ fn run_method(
             lbfgs(
                 dim,
                 &ls,
-                &|theta: &[f64]| objective.evaluate_with_gradient(theta),
+                &|theta: &[f64]| {
+                    if cancel.is_cancelled() {
+                        return (f64::INFINITY, vec![0.0; theta.len()]);
+                    }
+                    objective.evaluate_with_gradient(theta)
+                },
                 &pool,
                 progress,
             )

@@ -914,8 +914,51 @@ def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
     return cfg
 
 
+class _ProgressBar:
+    """``plan(progress=True)``: a tqdm bar when tqdm is installed, else a one-line bar on stderr;
+    nothing when stderr is not a terminal."""
+
+    def __init__(self):
+        import sys
+
+        self._bar, self._tty = None, sys.stderr.isatty()
+        if not self._tty:
+            return
+        try:
+            from tqdm.auto import tqdm
+        except ImportError:
+            tqdm = None
+        self._tqdm = tqdm
+
+    def __call__(self, p: dict) -> None:
+        if not self._tty:
+            return
+        import sys
+
+        if self._tqdm is not None:
+            if self._bar is None:
+                self._bar = self._tqdm(total=p["total"], desc="optimizing", unit="update")
+            self._bar.total = p["total"]
+            self._bar.n = p["done"]
+            self._bar.set_postfix(cost=f"{p['cost']:.1f}", refresh=True)
+        else:
+            width = 30
+            filled = int(width * p["done"] / max(p["total"], 1))
+            sys.stderr.write(f"\roptimizing [{'=' * filled}{' ' * (width - filled)}] {p['done']}/{p['total']} "
+                             f"cost {p['cost']:.1f}")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        elif self._tty and self._tqdm is None:
+            import sys
+
+            sys.stderr.write("\n")
+
+
 def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None, frames_at_plan=None,
-         via=None) -> PlanResult:
+         via=None, progress=None) -> PlanResult:
     """Runs the whole method on a schedule and returns a :class:`PlanResult`.
 
     `schedule` is a path to a schedule JSON file (relative paths inside resolve against its folder)
@@ -929,7 +972,31 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
     into the task's, and a ``via`` value is the task's whole list of via-points
     ``[{"t": ..., "position": (3,), "std": ..., ...}]`` (docs/METHOD.md 8). numpy arrays are
     accepted.
+
+    `progress` is None (silent), True (a progress bar on stderr, tqdm's when it is installed,
+    hidden when stderr is not a terminal) or a callable taking a dict ``{"repetition", "update",
+    "cost", "done", "total"}`` after every optimizer update (called from the planning threads; an
+    exception it raises stops the plan and is raised here). Ctrl-C stops a running plan and raises
+    ``KeyboardInterrupt`` within a fraction of a second.
     """
+    if progress is None or progress is False:
+        callback, bar = None, None
+    elif progress is True:
+        bar = _ProgressBar()
+        callback = bar
+    elif callable(progress):
+        callback, bar = progress, None
+    else:
+        raise ValueError(f"progress: expected None, True or a callable, got {type(progress).__name__}")
+    try:
+        return _plan(schedule, threads, seed, frames_at_plan, via, callback)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _plan(schedule, threads, seed, frames_at_plan, via, callback) -> PlanResult:
+    """:func:`plan` without its progress-bar bookkeeping."""
     if threads is not None and (not isinstance(threads, numbers.Integral) or threads < 1):
         raise ValueError(f"threads: must be an integer >= 1 or None, got {threads!r}")
     if seed is not None and (not isinstance(seed, numbers.Integral) or seed < 0):
@@ -948,7 +1015,7 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
                 text = json.dumps(cfg, allow_nan=False)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"frames_at_plan/via: cannot encode as JSON ({exc})") from None
-            return PlanResult(_taskseq.plan(text, path, base, threads, seed))
+            return PlanResult(_taskseq.plan(text, path, base, threads, seed, callback))
         if isinstance(schedule, dict):
             schedule = _task_overrides(json.loads(json.dumps(schedule)), frames_at_plan, via)
     if isinstance(schedule, dict):
@@ -956,13 +1023,13 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
             text = json.dumps(schedule, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"schedule: cannot encode the dict as JSON ({exc})") from None
-        inner = _taskseq.plan(text, None, os.getcwd(), threads, seed)
+        inner = _taskseq.plan(text, None, os.getcwd(), threads, seed, callback)
     elif isinstance(schedule, (str, os.PathLike)):
         path = os.fspath(schedule)
         with open(path, encoding="utf-8") as f:
             text = f.read()
         base = os.path.dirname(os.path.abspath(path))
-        inner = _taskseq.plan(text, path, base, threads, seed)
+        inner = _taskseq.plan(text, path, base, threads, seed, callback)
     else:
         raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
     return PlanResult(inner)

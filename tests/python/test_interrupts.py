@@ -1,0 +1,87 @@
+"""plan(progress=...) and Ctrl-C during plan() (#21)."""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+import taskseq
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+ICUB = ROOT / "assets" / "icub" / "pick_and_clean_paper.json"
+
+
+def test_progress_callback_sees_every_update_and_changes_nothing():
+    seen = []
+    r = taskseq.plan(ICUB, threads=2, progress=seen.append)
+    plain = taskseq.plan(ICUB, threads=2)
+    np.testing.assert_array_equal(r.q, plain.q)
+    assert seen and set(seen[0]) == {"repetition", "update", "cost", "done", "total"}
+    assert seen[-1]["done"] == seen[-1]["total"] > 0
+    assert all(np.isfinite(p["cost"]) for p in seen)
+    # progress=True prints nothing off-terminal (pytest captures stderr) and also changes nothing.
+    np.testing.assert_array_equal(taskseq.plan(ICUB, threads=2, progress=True).q, plain.q)
+    with pytest.raises(ValueError, match="progress: expected None, True or a callable"):
+        taskseq.plan(ICUB, progress="yes")
+
+
+def test_an_exception_in_the_progress_callback_stops_the_plan_and_is_raised():
+    calls = []
+
+    def stop(p):
+        calls.append(p)
+        raise RuntimeError("enough")
+
+    with pytest.raises(RuntimeError, match="enough"):
+        taskseq.plan(ICUB, threads=2, progress=stop)
+    # The plan stopped: the callback ran about once, not once per update of 5 x 20.
+    assert len(calls) <= 3
+
+
+CHILD = textwrap.dedent("""
+    import json, sys, time
+    import taskseq
+    cfg = json.loads(open(sys.argv[1]).read())
+    started = []
+    def progress(p):
+        if not started:
+            started.append(time.time())
+            print("started", flush=True)
+    try:
+        taskseq.plan(sys.argv[2], threads=2, progress=progress)
+    except KeyboardInterrupt:
+        print("interrupted", time.time(), flush=True)
+        sys.exit(0)
+    print("finished", flush=True)
+""")
+
+
+def test_ctrl_c_interrupts_a_running_plan(tmp_path):
+    # A plan of about a minute: the paper's PI² with 2000 updates per repetition.
+    cfg = json.loads(ICUB.read_text())
+    cfg["optimizer"]["updates"] = 2000
+    schedule = ICUB.parent / "_interrupt_test.json"
+    schedule = tmp_path / "long.json"
+    cfg["robot"]["urdf"] = str(ICUB.parent / cfg["robot"]["urdf"])
+    for t in cfg["tasks"]:
+        t["demos"] = [str(ICUB.parent / d) for d in t["demos"]]
+    schedule.write_text(json.dumps(cfg))
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(schedule), str(schedule)],
+                             stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "started"
+    time.sleep(0.3)
+    sent = time.time()
+    child.send_signal(signal.SIGINT)
+    line = child.stdout.readline().split()
+    child.wait(timeout=60)
+    assert line and line[0] == "interrupted", line
+    latency = float(line[1]) - sent
+    print(f"KeyboardInterrupt {latency * 1e3:.0f} ms after SIGINT")
+    assert child.returncode == 0
