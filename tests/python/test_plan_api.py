@@ -155,3 +155,21 @@ def test_plan_result_arrays_are_built_once_and_read_only():
     copy = r.q.copy()
     copy[0, 0] = 1.0
     assert r.q[0, 0] != 1.0
+
+
+def test_every_public_function_has_a_numpydoc_docstring():
+    import inspect
+
+    missing = []
+    for name in taskseq.__all__:
+        obj = getattr(taskseq, name)
+        if isinstance(obj, type) and issubclass(obj, BaseException) or not callable(obj):
+            continue
+        members = [(name, obj)] if not inspect.isclass(obj) else [
+            (f"{name}.{m}", getattr(obj, m)) for m in dir(obj)
+            if not m.startswith("_") and callable(getattr(obj, m, None))]
+        for qual, f in members:
+            doc = inspect.getdoc(f) or ""
+            if "Parameters\n----------" not in doc and "Returns\n-------" not in doc:
+                missing.append(qual)
+    assert not missing, f"no numpydoc Parameters/Returns section: {missing}"

@@ -93,11 +93,31 @@ class _Settings:
     _settings: list = []
 
     def get_params(self, deep: bool = True) -> dict:
-        """Constructor arguments, as scikit-learn estimators return them."""
+        """Constructor arguments, as scikit-learn estimators return them.
+
+        Parameters
+        ----------
+        deep : bool
+            Accepted for scikit-learn's API (there are no nested estimators).
+
+        Returns
+        -------
+        dict
+        """
         return {n: getattr(self, n) for n in self._settings}
 
     def set_params(self, **params):
-        """Sets constructor arguments; unknown names raise ValueError."""
+        """Sets constructor arguments; unknown names raise ValueError.
+
+        Parameters
+        ----------
+        **params
+            Constructor arguments by name.
+
+        Returns
+        -------
+        self
+        """
         for k, v in params.items():
             if k not in self._settings:
                 raise ValueError(f"set_params: unknown parameter {k!r}; valid: {', '.join(self._settings)}")
@@ -215,7 +235,21 @@ class GaussianMixture(*_GaussianMixtureBases):
 
     @classmethod
     def from_params(cls, weights, means, covariances) -> "GaussianMixture":
-        """A fitted-looking mixture from its parameters: weights (H,), means (H, D), covariances (H, D, D)."""
+        """A fitted mixture from its parameters (validated by the core: positive definite covariances).
+
+        Parameters
+        ----------
+        weights : array_like, shape (H,)
+            Component weights, summing to 1.
+        means : array_like, shape (H, D)
+        covariances : array_like, shape (H, D, D)
+
+        Returns
+        -------
+        GaussianMixture
+            With ``weights_``, ``means_``, ``covariances_``, ``precisions_``, ``precisions_cholesky_``
+            and ``n_features_in_`` set; ``converged_`` False, ``n_iter_`` 0.
+        """
         means = _array(means, "means", 2)
         h, d = means.shape
         weights = _array(weights, "weights", 1, (h,))
@@ -309,7 +343,17 @@ class GaussianMixture(*_GaussianMixtureBases):
         return self
 
     def fit_predict(self, X, y=None) -> np.ndarray:
-        """Fits, then returns the most probable component of each sample."""
+        """Fits the mixture, then returns the most probable component of each sample.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+        y : ignored
+
+        Returns
+        -------
+        ndarray of int, shape (n_samples,)
+        """
         return self.fit(X).predict(X)
 
     def _check_fitted(self) -> None:
@@ -323,21 +367,61 @@ class GaussianMixture(*_GaussianMixtureBases):
         return self._validate_X(X, reset=False)
 
     def score_samples(self, X) -> np.ndarray:
-        """Log-density of the mixture at each sample, shape (n_samples,)."""
+        """Log-density of the mixture at each sample.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+
+        Returns
+        -------
+        ndarray, shape (n_samples,)
+            ``ln p(x)`` in nats.
+        """
         X = self._x(X)
         return _taskseq.gmm_score_samples(self.weights_, self.means_, self.covariances_, X)
 
     def score(self, X, y=None) -> float:
-        """Mean log-likelihood of the samples."""
+        """Mean log-likelihood of the samples.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+        y : ignored
+
+        Returns
+        -------
+        float
+            Nats per sample.
+        """
         return float(np.mean(self.score_samples(X)))
 
     def predict_proba(self, X) -> np.ndarray:
-        """Posterior probability of each component, shape (n_samples, n_components)."""
+        """Posterior probability of each component for each sample.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+
+        Returns
+        -------
+        ndarray, shape (n_samples, n_components)
+            Rows sum to 1.
+        """
         X = self._x(X)
         return _taskseq.gmm_predict_proba(self.weights_, self.means_, self.covariances_, X)
 
     def predict(self, X) -> np.ndarray:
-        """Most probable component of each sample, shape (n_samples,)."""
+        """Most probable component of each sample.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+
+        Returns
+        -------
+        ndarray of int, shape (n_samples,)
+        """
         return np.argmax(self.predict_proba(X), axis=1)
 
     def _n_parameters(self) -> int:
@@ -345,17 +429,50 @@ class GaussianMixture(*_GaussianMixtureBases):
         return h * d * (d + 1) // 2 + h * d + h - 1
 
     def bic(self, X) -> float:
-        """Bayesian information criterion on X (lower is better)."""
+        """Bayesian information criterion on X (lower is better).
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+
+        Returns
+        -------
+        float
+            ``-2 n score(X) + p ln n`` with p the number of free parameters.
+        """
         X = self._x(X)
         return -2 * self.score(X) * X.shape[0] + self._n_parameters() * np.log(X.shape[0])
 
     def aic(self, X) -> float:
-        """Akaike information criterion on X (lower is better)."""
+        """Akaike information criterion on X (lower is better).
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features)
+
+        Returns
+        -------
+        float
+            ``-2 n score(X) + 2 p`` with p the number of free parameters.
+        """
         X = self._x(X)
         return -2 * self.score(X) * X.shape[0] + 2 * self._n_parameters()
 
     def sample(self, n_samples: int = 1):
-        """Draws samples; returns (X (n_samples, n_features), labels (n_samples,)) grouped by component."""
+        """Draws samples from the fitted mixture (taskseq's generator, seeded by ``random_state``).
+
+        Parameters
+        ----------
+        n_samples : int, default 1
+            Refused with an error naming the estimate when the samples would not fit in memory.
+
+        Returns
+        -------
+        X : ndarray, shape (n_samples, n_features)
+            Samples grouped by component.
+        labels : ndarray of int, shape (n_samples,)
+            The component of each sample.
+        """
         self._check_fitted()
         if not isinstance(n_samples, numbers.Integral) or n_samples < 1:
             raise ValueError(f"n_samples: must be an integer >= 1, got {n_samples!r}")
@@ -364,9 +481,19 @@ class GaussianMixture(*_GaussianMixtureBases):
     def regress(self, X_in, in_dims=(0,), *, cov_jitter: float = 1e-8):
         """Gaussian mixture regression: condition on the dimensions `in_dims` at each row of `X_in`.
 
-        `X_in` is (T, len(in_dims)) or, for one input dimension, (T,). Returns ``(mean (T, D_out),
-        cov (T, D_out, D_out))`` over the remaining dimensions in order: the moment-matched
-        conditional Gaussians, with `cov_jitter` added to each covariance diagonal (docs/METHOD.md 2.2).
+        Parameters
+        ----------
+        X_in : array_like, shape (T, len(in_dims)) or (T,) for one input dimension
+        in_dims : int or sequence of int, default (0,)
+            The conditioning dimensions (time is column 0 in taskseq's models).
+        cov_jitter : float, default 1e-8
+            Added to each output covariance diagonal (docs/METHOD.md 2.2).
+
+        Returns
+        -------
+        mean : ndarray, shape (T, D_out)
+        cov : ndarray, shape (T, D_out, D_out)
+            The moment-matched conditional Gaussians over the remaining dimensions, in order.
         """
         self._check_fitted()
         in_dims = [int(i) for i in (in_dims if isinstance(in_dims, (list, tuple, np.ndarray)) else (in_dims,))]
@@ -588,7 +715,23 @@ class PoseMixture(_EmSettings):
                 _array(quaternions, "quaternions", 2, (n, 4), f"({n}, 4) as (qx, qy, qz, qw)"))
 
     def fit(self, t, positions, quaternions) -> "PoseMixture":
-        """Fits the mixture to samples: times (n,), positions (n, 3), quaternions (n, 4); returns self."""
+        """Fits the mixture by EM on the manifold; returns self.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+            Times, seconds.
+        positions : array_like, shape (n, 3)
+            Hand positions, metres.
+        quaternions : array_like, shape (n, 4)
+            Orientations ``(qx, qy, qz, qw)``; the sign of a row does not matter.
+
+        Returns
+        -------
+        PoseMixture
+            self, with ``weights_`` (H,), ``means_t_`` (H,), ``means_p_`` (H, 3), ``means_q_`` (H, 4),
+            ``covariances_`` (H, 7, 7), ``converged_``, ``n_iter_``, ``lower_bound_``.
+        """
         GaussianMixture._check_settings(self)
         t, p, q = self._data(t, positions, quaternions)
         out = _taskseq.pose_gmm_fit(t, p, q, int(self.n_components), float(self.tol), float(self.reg_covar),
@@ -606,7 +749,22 @@ class PoseMixture(_EmSettings):
 
     @classmethod
     def from_params(cls, weights, means_t, means_p, means_q, covariances) -> "PoseMixture":
-        """A mixture from its parameters: weights (H,), means_t (H,), means_p (H, 3), means_q (H, 4), covariances (H, 7, 7)."""
+        """A mixture from its parameters (validated by the core).
+
+        Parameters
+        ----------
+        weights : array_like, shape (H,)
+        means_t : array_like, shape (H,)
+        means_p : array_like, shape (H, 3)
+        means_q : array_like, shape (H, 4)
+            Unit quaternions ``(qx, qy, qz, qw)``.
+        covariances : array_like, shape (H, 7, 7)
+            On ``[t, position, rotation vector]``.
+
+        Returns
+        -------
+        PoseMixture
+        """
         weights = _array(weights, "weights", 1, shape_text="(H,)")
         h = weights.shape[0]
         params = (weights, _array(means_t, "means_t", 1, (h,)), _array(means_p, "means_p", 2, (h, 3)),
@@ -623,23 +781,65 @@ class PoseMixture(_EmSettings):
         return self.weights_, self.means_t_, self.means_p_, self.means_q_, self.covariances_
 
     def score_samples(self, t, positions, quaternions) -> np.ndarray:
-        """Log-density of each sample (in the tangent coordinates of each component), shape (n,)."""
+        """Log-density at each pose sample (on the tangent coordinates of docs/METHOD.md 7).
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+        positions : array_like, shape (n, 3)
+        quaternions : array_like, shape (n, 4)
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[0]
 
     def score(self, t, positions, quaternions) -> float:
-        """Mean log-likelihood of the samples."""
+        """Mean log-likelihood of the pose samples.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+        positions : array_like, shape (n, 3)
+        quaternions : array_like, shape (n, 4)
+
+        Returns
+        -------
+        float
+        """
         return float(np.mean(self.score_samples(t, positions, quaternions)))
 
     def predict_proba(self, t, positions, quaternions) -> np.ndarray:
-        """Posterior probability of each component, shape (n, n_components)."""
+        """Posterior probability of each component for each pose sample.
+
+        Parameters
+        ----------
+        t : array_like, shape (n,)
+        positions : array_like, shape (n, 3)
+        quaternions : array_like, shape (n, 4)
+
+        Returns
+        -------
+        ndarray, shape (n, n_components)
+        """
         return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[1]
 
     def regress(self, t):
-        """Manifold GMR on time (docs/METHOD.md 7.3) at query times t (T,).
+        """Manifold GMR on time (docs/METHOD.md 7.3).
 
-        Returns ``(positions (T, 3), quaternions (T, 4), covariances (T, 6, 6))``: the weighted
-        Karcher mean pose of the conditioned components and the covariance in the tangent space at
-        that mean, ordered ``[position; rotation vector]`` (m², rad²).
+        Parameters
+        ----------
+        t : array_like, shape (T,)
+            Query times, seconds.
+
+        Returns
+        -------
+        positions : ndarray, shape (T, 3)
+        quaternions : ndarray, shape (T, 4)
+            The weighted Karcher mean pose of the conditioned components, ``(qx, qy, qz, qw)``.
+        covariances : ndarray, shape (T, 6, 6)
+            In the tangent space at that mean, ordered ``[position; rotation vector]`` (m², rad²).
         """
         t = _array(np.atleast_1d(np.asarray(t, dtype=np.float64)), "t", 1, shape_text="(T,)")
         return _taskseq.pose_gmr_predict(*self._params(), t)
@@ -648,10 +848,23 @@ class PoseMixture(_EmSettings):
 def pose_product(positions, quaternions, covariances, weights):
     """Activation-weighted product of K pose Gaussians at T steps on R³ × S³ (docs/METHOD.md 7.4).
 
-    positions (K, T, 3), quaternions (K, T, 4), covariances (K, T, 6, 6), weights (K, T) ->
-    ``(positions (T, 3), quaternions (T, 4), covariances (T, 6, 6), iterations (T,))``, solved by
-    Gauss-Newton in the tangent space of the current estimate to 1e-12; a step with one non-zero
-    weight returns that task's Gaussian.
+    Solved by Gauss-Newton in the tangent space of the current estimate to 1e-12; a step with one
+    non-zero weight returns that task's Gaussian.
+
+    Parameters
+    ----------
+    positions : array_like, shape (K, T, 3)
+    quaternions : array_like, shape (K, T, 4)
+    covariances : array_like, shape (K, T, 6, 6)
+        On ``[position; rotation vector]``.
+    weights : array_like, shape (K, T)
+
+    Returns
+    -------
+    positions : ndarray, shape (T, 3)
+    quaternions : ndarray, shape (T, 4)
+    covariances : ndarray, shape (T, 6, 6)
+    iterations : ndarray of int, shape (T,)
     """
     positions = _array(positions, "positions", 3, shape_text="(K, T, 3)")
     k, t, _ = positions.shape
@@ -663,8 +876,19 @@ def pose_product(positions, quaternions, covariances, weights):
 def gaussian_product(means, covariances, weights):
     """Activation-weighted Gaussian product of K tasks at T steps (docs/METHOD.md 3.1, precision form).
 
-    means (K, T, D), covariances (K, T, D, D), weights (K, T) >= 0 -> (mean (T, D), cov (T, D, D)).
     A step where exactly one task has a non-zero weight returns that task's Gaussian unchanged.
+
+    Parameters
+    ----------
+    means : array_like, shape (K, T, D)
+    covariances : array_like, shape (K, T, D, D)
+    weights : array_like, shape (K, T)
+        Non-negative; at least one positive per step.
+
+    Returns
+    -------
+    mean : ndarray, shape (T, D)
+    cov : ndarray, shape (T, D, D)
     """
     means = _array(means, "means", 3, shape_text="(K, T, D)")
     k, t, d = means.shape
@@ -674,14 +898,39 @@ def gaussian_product(means, covariances, weights):
 
 
 def kl_gaussian(m0, S0, m1, S1) -> float:
-    """KL(N(m0, S0) || N(m1, S1)) in closed form."""
+    """KL divergence ``KL(N(m0, S0) || N(m1, S1))``.
+
+    Parameters
+    ----------
+    m0, m1 : array_like, shape (D,)
+    S0, S1 : array_like, shape (D, D)
+
+    Returns
+    -------
+    float
+        Nats.
+    """
     m0 = _array(m0, "m0", 1)
     d = m0.shape[0]
     return _taskseq.kl_gaussian(m0, _array(S0, "S0", 2, (d, d)), _array(m1, "m1", 1, (d,)), _array(S1, "S1", 2, (d, d)))
 
 
 def kl_variational(weights, means, covariances, m, S) -> float:
-    """Hershey-Olsen variational KL of sum_k w_k N(means[k], covariances[k]) against N(m, S) (docs/METHOD.md 3.6)."""
+    """The variational KL of a mixture against a Gaussian (docs/METHOD.md 3.6).
+
+    Parameters
+    ----------
+    weights : array_like, shape (K,)
+    means : array_like, shape (K, D)
+    covariances : array_like, shape (K, D, D)
+    m : array_like, shape (D,)
+    S : array_like, shape (D, D)
+
+    Returns
+    -------
+    float
+        Nats.
+    """
     means = _array(means, "means", 2, shape_text="(K, D)")
     k, d = means.shape
     return _taskseq.kl_variational(_array(weights, "weights", 1, (k,)), means, _array(covariances, "covariances", 3, (k, d, d)),
@@ -711,13 +960,40 @@ class Robot:
 
     @classmethod
     def from_urdf(cls, path, base: str, tip: str, joints=None, locked=None) -> "Robot":
-        """Loads the chain `base` -> `tip` from the URDF file at `path`."""
+        """A chain from a URDF file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        base, tip : str
+            Link names: the chain runs from ``base`` to ``tip``.
+        joints : list of str, optional
+            The joints to plan (the others are locked at 0 or at ``locked``); default every movable joint.
+        locked : dict of str to float, optional
+            Values of locked joints.
+
+        Returns
+        -------
+        Robot
+        """
         return cls(_taskseq.Robot.from_urdf(str(path), base, tip, None if joints is None else list(joints),
                                             None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
 
     @classmethod
     def from_urdf_string(cls, text: str, base: str, tip: str, joints=None, locked=None) -> "Robot":
-        """Builds the chain `base` -> `tip` from URDF text."""
+        """A chain from URDF text (as :meth:`from_urdf`).
+
+        Parameters
+        ----------
+        text : str
+        base, tip : str
+        joints : list of str, optional
+        locked : dict of str to float, optional
+
+        Returns
+        -------
+        Robot
+        """
         return cls(_taskseq.Robot.from_urdf_string(text, base, tip, None if joints is None else list(joints),
                                                    None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
 
@@ -766,23 +1042,65 @@ class Robot:
         return _array(Q, "Q", 2, (None, self.dof), f"(n, {self.dof})")
 
     def fk(self, q):
-        """Tip position (3,) and rotation (3, 3) in the base frame at joint positions q (d,).
+        """Tip position and rotation in the base frame.
 
-        The arguments are checked in the compiled module (shape, finiteness), so one call costs
-        about a microsecond; see BENCHMARKS.md.
+        The argument is checked in the compiled module (shape, finiteness): about a microsecond per
+        call for a float64 array (lists take a slower conversion path); see BENCHMARKS.md.
+
+        Parameters
+        ----------
+        q : array_like, shape (dof,)
+            Joint positions (rad, or m for prismatic joints), in ``joint_names`` order.
+
+        Returns
+        -------
+        position : ndarray, shape (3,)
+            Metres.
+        rotation : ndarray, shape (3, 3)
         """
         return self._inner.fk(q)
 
     def jacobian(self, q, full: bool = False) -> np.ndarray:
-        """Positional Jacobian (3, d), or with full=True the (6, d) Jacobian [linear; angular], at the tip."""
+        """The geometric Jacobian at the tip, in the base frame.
+
+        Parameters
+        ----------
+        q : array_like, shape (dof,)
+        full : bool, default False
+            False: the positional rows (3, dof); True: ``[linear; angular]`` (6, dof).
+
+        Returns
+        -------
+        ndarray, shape (3, dof) or (6, dof)
+        """
         return self._inner.jacobian(q, full is True or bool(full))
 
     def fk_batch(self, Q) -> np.ndarray:
-        """Tip positions (n, 3) for each row of Q (n, d)."""
+        """Tip positions for many configurations in one call.
+
+        Parameters
+        ----------
+        Q : array_like or pandas.DataFrame, shape (n, dof)
+            A DataFrame's columns are matched to ``joint_names`` by name, in any order.
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+        """
         return self._inner.fk_batch(self._Q(Q))
 
     def jacobian_batch(self, Q, full: bool = False) -> np.ndarray:
-        """Jacobians (n, 3, d), or (n, 6, d) with full=True, for each row of Q (n, d)."""
+        """Jacobians for many configurations in one call.
+
+        Parameters
+        ----------
+        Q : array_like or pandas.DataFrame, shape (n, dof)
+        full : bool, default False
+
+        Returns
+        -------
+        ndarray, shape (n, 3, dof) or (n, 6, dof)
+        """
         return self._inner.jacobian_batch(self._Q(Q), bool(full))
 
     def fk_jacobian_batch(self, Q):
@@ -857,12 +1175,26 @@ class PlanResult:
     task_names = property(lambda self: self._inner.task_names, doc="Task names, schedule order.")
 
     def task_references(self) -> dict:
-        """Per-task GMR references: ``{task: {"x_mean", "x_cov", "q_mean", "q_cov"}}`` as numpy arrays;
-        pose tasks add ``"quat_mean"`` (N, 4) and ``"pose_cov"`` (N, 6, 6)."""
+        """Per-task GMR references on the plan's grid.
+
+        Returns
+        -------
+        dict
+            ``{task: {"x_mean" (N, 3), "x_cov" (N, 3, 3), "q_mean" (N, d), "q_cov" (N, d, d)}}`` as
+            numpy arrays (metres, radians); pose tasks add ``"quat_mean"`` (N, 4) and ``"pose_cov"``
+            (N, 6, 6).
+        """
         return self._inner.task_references()
 
     def summary(self) -> dict:
-        """The same dict as the CLI's summary.json."""
+        """The same dict as the CLI's summary.json.
+
+        Returns
+        -------
+        dict
+            Costs, tracking errors (metres; radians for orientations), limit violations, the optimizer
+            that ran and why, per-start reports, timings (seconds) and warnings.
+        """
         return json.loads(self._inner.summary_json())
 
     def write_mcap(self, path, format: str = "ros2", start_time: float = 0.0) -> None:
@@ -881,7 +1213,14 @@ class PlanResult:
         self._inner.write_mcap(os.fspath(path), format, float(start_time))
 
     def write_csv(self, path) -> None:
-        """Writes the CLI's trajectory CSV (t, joints, x, y, z, ref_x, ref_y, ref_z) to `path`, atomically."""
+        """Writes the CLI's trajectory CSV, atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file: columns ``t, <joints>, x, y, z, ref_x, ref_y, ref_z`` (pose plans add
+            ``qx, qy, qz, qw, ref_qx, ref_qy, ref_qz, ref_qw``).
+        """
         self._inner.write_csv(os.fspath(path))
 
     def __repr__(self) -> str:
@@ -961,23 +1300,40 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
          via=None, progress=None) -> PlanResult:
     """Runs the whole method on a schedule and returns a :class:`PlanResult`.
 
-    `schedule` is a path to a schedule JSON file (relative paths inside resolve against its folder)
-    or a dict of the same schema (relative paths resolve against the current directory). `threads`
-    sets the rollout pool size (default: all cores; results do not depend on it); `seed` overrides
-    ``optimizer.seed``. The GIL is released while planning, so plans can run in parallel threads.
+    The GIL is released while planning, so plans can run in parallel threads.
 
-    `frames_at_plan` and `via` override the schedule's ``tasks[].frames_at_plan`` and
-    ``tasks[].via`` without rewriting it: ``{task name: value}``, where a ``frames_at_plan`` value
-    is ``{frame: {"position": (3,), "orientation": (4,)}}`` (or ``{frame: position}``), merged
-    into the task's, and a ``via`` value is the task's whole list of via-points
-    ``[{"t": ..., "position": (3,), "std": ..., ...}]`` (docs/METHOD.md 8). numpy arrays are
-    accepted.
+    Parameters
+    ----------
+    schedule : str, os.PathLike or dict
+        A schedule JSON file (relative paths inside resolve against its folder) or a dict of the
+        same schema (relative paths resolve against the current directory).
+    threads : int, optional
+        Rollout pool size (default: all cores); results do not depend on it.
+    seed : int, optional
+        Overrides ``optimizer.seed``.
+    frames_at_plan : dict, optional
+        ``{task name: {frame: {"position": (3,), "orientation": (4,)}}}`` (or ``{frame:
+        position}``), merged into the task's ``frames_at_plan`` without rewriting the schedule
+        (docs/METHOD.md 8).
+    via : dict, optional
+        ``{task name: [{"t": ..., "position": (3,), "std": ..., ...}]}``: the task's whole list of
+        via-points. numpy arrays are accepted in both overrides.
+    progress : None, True or callable, optional
+        True: a progress bar on stderr (tqdm's when installed; hidden when stderr is not a
+        terminal); a callable gets a dict ``{"repetition", "update", "cost", "done", "total"}``
+        after every optimizer update (from the planning threads; an exception it raises stops the
+        plan and is raised here).
 
-    `progress` is None (silent), True (a progress bar on stderr, tqdm's when it is installed,
-    hidden when stderr is not a terminal) or a callable taking a dict ``{"repetition", "update",
-    "cost", "done", "total"}`` after every optimizer update (called from the planning threads; an
-    exception it raises stops the plan and is raised here). Ctrl-C stops a running plan and raises
-    ``KeyboardInterrupt`` within a fraction of a second.
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    TaskseqError
+        Bad schedule, demonstrations or URDF (the message names the file, field and value).
+    KeyboardInterrupt
+        On Ctrl-C, which stops the running plan within a fraction of a second.
     """
     if progress is None or progress is False:
         callback, bar = None, None
