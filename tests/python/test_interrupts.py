@@ -85,3 +85,30 @@ def test_ctrl_c_interrupts_a_running_plan(tmp_path):
     latency = float(line[1]) - sent
     print(f"KeyboardInterrupt {latency * 1e3:.0f} ms after SIGINT")
     assert child.returncode == 0
+
+
+FIT_CHILD = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    import taskseq
+    X = np.random.default_rng(0).normal(size=(400000, 6))
+    print("started", flush=True)
+    try:
+        taskseq.GaussianMixture(20, tol=0.0, max_iter=100000, random_state=0).fit(X)
+    except KeyboardInterrupt:
+        print("interrupted", time.time(), flush=True)
+        sys.exit(0)
+    print("finished", flush=True)
+""")
+
+
+def test_ctrl_c_interrupts_a_long_em_fit():
+    child = subprocess.Popen([sys.executable, "-c", FIT_CHILD], stdout=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "started"
+    time.sleep(1.0)
+    sent = time.time()
+    child.send_signal(signal.SIGINT)
+    line = child.stdout.readline().split()
+    child.wait(timeout=60)
+    assert line and line[0] == "interrupted", line
+    print(f"KeyboardInterrupt {(float(line[1]) - sent) * 1e3:.0f} ms after SIGINT (EM fit)")

@@ -12,6 +12,7 @@
 //! | module | what |
 //! | --- | --- |
 //! | [`error`] | the [`Error`] every fallible function returns, naming the file, field or value |
+//! | [`cancel`] | the [`cancel::CancelToken`] a caller raises to stop a plan or a fit from another thread |
 //! | [`ros2`] | ROS 2 message types and their CDR encoding (data only) |
 //! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves, unit quaternions (`so3`), rigid frames (`frame`) |
 //! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
@@ -40,6 +41,7 @@
 // Index loops over several parallel arrays read closer to the formulas of docs/METHOD.md.
 #![allow(clippy::needless_range_loop)]
 
+pub mod cancel;
 pub mod error;
 pub mod log;
 pub mod math;

@@ -121,9 +121,12 @@ fn gmm_fit<'py>(
         means_init: means_init.map(|m| mat(m.as_array())),
         precisions_init: precisions_init.map(|p| mats(p.as_array())),
         seed,
+        cancel: Default::default(),
     };
     let x = mat(x.as_array());
-    let g = py.detach(|| Gmm::fit(&x, &config)).map_err(core_err)?;
+    // Ctrl-C stops EM at its next iteration (KeyboardInterrupt).
+    let g =
+        interruptible(py, &config.cancel.clone(), || Gmm::fit(&x, &config))?.map_err(core_err)?;
     let d = g.dim();
     let out = PyDict::new(py);
     out.set_item("weights", arr1(g.weights().as_slice()).into_pyarray(py))?;
@@ -1477,6 +1480,44 @@ impl PlanResult {
     }
 }
 
+/// Runs `work` on its own thread while this one waits without the GIL and checks for signals
+/// every 50 ms. A signal (Ctrl-C) raises `cancel`, waits for `work` to stop (the computations
+/// check the token) and returns the signal's Python exception (`KeyboardInterrupt`).
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    cancel: &taskseq_core::cancel::CancelToken,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    // Shared with the GIL-free waits below (a Receiver alone is not Sync).
+    let rx = std::sync::Mutex::new(rx);
+    std::thread::scope(|scope| {
+        let worker = scope.spawn(move || {
+            let r = work();
+            let _ = tx.send(());
+            r
+        });
+        loop {
+            let finished = py.detach(|| {
+                rx.lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .recv_timeout(std::time::Duration::from_millis(50))
+                    .is_ok()
+            });
+            if finished {
+                break;
+            }
+            if let Err(e) = py.check_signals() {
+                cancel.cancel();
+                let _ = py.detach(|| worker.join());
+                return Err(e);
+            }
+        }
+        py.detach(|| worker.join())
+            .map_err(|_| PyRuntimeError::new_err("the computing thread panicked; this is a bug"))
+    })
+}
+
 /// Runs the planner. `schedule_json` is the schedule text; `path` is the schedule file (None for a
 /// dict) and `base_dir` where relative paths resolve. `progress`, when given, is called with a
 /// dict `{repetition, update, cost, done, total}` after every update (from the planning
@@ -1533,33 +1574,8 @@ fn plan(
             }
         });
     };
-    let (tx, rx) = std::sync::mpsc::channel::<()>();
-    // Shared with the GIL-free waits below (a Receiver alone is not Sync).
-    let rx = std::sync::Mutex::new(rx);
-    let outcome = std::thread::scope(|scope| {
-        let worker = scope.spawn(|| {
-            let r = taskseq_core::plan::plan(&cfg, &options, &report);
-            let _ = tx.send(());
-            r
-        });
-        loop {
-            let finished = py.detach(|| {
-                rx.lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .recv_timeout(std::time::Duration::from_millis(50))
-                    .is_ok()
-            });
-            if finished {
-                break;
-            }
-            if let Err(e) = py.check_signals() {
-                cancel.cancel();
-                let _ = py.detach(|| worker.join());
-                return Err(e);
-            }
-        }
-        let r = py.detach(|| worker.join());
-        r.map_err(|_| PyRuntimeError::new_err("the planning thread panicked; this is a bug"))
+    let outcome = interruptible(py, &cancel, || {
+        taskseq_core::plan::plan(&cfg, &options, &report)
     })?;
     if let Some(e) = callback_error
         .into_inner()

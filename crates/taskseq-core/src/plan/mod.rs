@@ -36,6 +36,7 @@ use std::time::Instant;
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
+pub use crate::cancel::CancelToken;
 use crate::error::Result;
 use crate::optim::Progress;
 use crate::plan::schedule::PlanConfig;
@@ -45,6 +46,7 @@ use crate::rollout::objective::Objective;
 pub use optimize::optimize;
 pub use prepare::{
     FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, load_robot, memory_estimate, prepare,
+    prepare_cancellable,
 };
 pub use result::{
     BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,
@@ -63,44 +65,6 @@ pub struct PlanOptions {
     pub cancel: CancelToken,
 }
 
-/// A flag another thread raises to cancel a running plan (shared by clones).
-#[derive(Debug, Clone, Default)]
-pub struct CancelToken(std::sync::Arc<std::sync::atomic::AtomicBool>);
-
-impl CancelToken {
-    /// A token that is not cancelled.
-    pub fn new() -> Self {
-        Self::default()
-    }
-    /// Asks the plan holding a clone of this token to stop.
-    pub fn cancel(&self) {
-        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
-    }
-    /// Whether [`CancelToken::cancel`] was called.
-    pub fn is_cancelled(&self) -> bool {
-        self.0.load(std::sync::atomic::Ordering::Relaxed)
-    }
-    /// The shared flag (for [`crate::optim::RolloutPool::with_stop`]).
-    pub fn flag(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-        self.0.clone()
-    }
-    /// `Err(Cancelled)` once cancelled.
-    pub fn check(&self) -> Result<()> {
-        if self.is_cancelled() {
-            Err(crate::Error::Cancelled)
-        } else {
-            Ok(())
-        }
-    }
-}
-
-/// Two tokens are equal when they are the same flag.
-impl PartialEq for CancelToken {
-    fn eq(&self, other: &Self) -> bool {
-        std::sync::Arc::ptr_eq(&self.0, &other.0)
-    }
-}
-
 /// Runs the whole pipeline: [`prepare`] then [`optimize`]. `progress` is called after every PI^2
 /// update (from the planning thread); pass `&|_| {}` for silence.
 pub fn plan(
@@ -109,7 +73,7 @@ pub fn plan(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
     options.cancel.check()?;
-    let prepared = prepare(cfg)?;
+    let prepared = prepare_cancellable(cfg, &options.cancel)?;
     options.cancel.check()?;
     optimize(prepared, options, progress)
 }

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
+use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
 use crate::math::frame::FramePose;
 use crate::math::inverse_sym3;
@@ -288,7 +289,7 @@ pub const FK_MISMATCH_M: f64 = 1e-3;
 pub const FK_MISMATCH_RAD: f64 = std::f64::consts::PI / 180.0;
 
 /// The EM settings of a task.
-fn gmm_config(task: &TaskConfig) -> GmmConfig {
+fn gmm_config(task: &TaskConfig, cancel: &CancelToken) -> GmmConfig {
     let g = &task.gmm;
     GmmConfig {
         n_components: g.components,
@@ -298,6 +299,7 @@ fn gmm_config(task: &TaskConfig) -> GmmConfig {
         n_init: g.n_init,
         init: g.init,
         seed: g.seed,
+        cancel: cancel.clone(),
         ..Default::default()
     }
 }
@@ -321,6 +323,11 @@ fn fit_cartesian(task: &TaskConfig, demos: &[Demonstration], config: &GmmConfig)
 
 /// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
 pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
+    prepare_cancellable(cfg, &CancelToken::default())
+}
+
+/// [`prepare`] whose EM fits stop with [`Error::Cancelled`] once `cancel` is raised.
+pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Prepared> {
     let start = Instant::now();
     cfg.validate()?;
     let mut warnings = Vec::new();
@@ -344,7 +351,9 @@ pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
         .tasks
         .iter()
         .zip(loaded)
-        .map(|(task, (files, demos))| task_reference(task, files, demos, d, &times, space))
+        .map(|(task, (files, demos))| {
+            task_reference(task, (files, demos), d, &times, space, cancel)
+        })
         .collect::<Result<Vec<_>>>()?;
     let vias = via_points(cfg, space)?;
     let (x_ref, x_ref_cov, pose) = match space {
@@ -482,11 +491,11 @@ fn task_activations(cfg: &PlanConfig, times: &[f64]) -> Result<DMatrix<f64>> {
 /// Fits a task's models and regresses them on its local clock over the grid.
 fn task_reference(
     task: &TaskConfig,
-    files: Vec<std::path::PathBuf>,
-    demos: Vec<Demonstration>,
+    (files, demos): (Vec<std::path::PathBuf>, Vec<Demonstration>),
     d: usize,
     times: &[f64],
     space: Space,
+    cancel: &CancelToken,
 ) -> Result<TaskReference> {
     let n_steps = times.len();
     let duration = demos
@@ -501,7 +510,7 @@ fn task_reference(
     let mut task_parameterized = None;
     let (cart, joint, x_mean, x_cov, pose) = match space {
         Space::Position => {
-            let config = gmm_config(task);
+            let config = gmm_config(task, cancel);
             let cart = if task.frames.is_empty() {
                 fit_cartesian(task, &demos, &config)?
             } else {
@@ -522,7 +531,7 @@ fn task_reference(
             (cart, joint, x_mean, x_cov, None)
         }
         Space::Pose => {
-            let config = gmm_config(task);
+            let config = gmm_config(task, cancel);
             let (pose_gmm, cart, tp) = pose::fit_pose_model(task, &demos, &config)?;
             let joint = fit_joint(task, &demos, d, &config)?;
             let (x_mean, x_cov, mut p) = pose::regress_pose(&task.name, pose_gmm, &local_t)?;

@@ -663,7 +663,7 @@ class TaskParameterizedGMM(_EmSettings):
             ``.regress(t)`` gives the adapted path.
         """
         if not hasattr(self, "space_"):
-            raise ValueError("this TaskParameterizedGMM is not fitted yet; call fit(t, X, frames) first")
+            raise NotFittedError("this TaskParameterizedGMM is not fitted yet; call fit(t, X, frames) first")
         if isinstance(frames, dict):
             unknown = [k for k in frames if k not in self.frame_names_]
             missing = [k for k in self.frame_names_ if k not in frames]
@@ -777,7 +777,7 @@ class PoseMixture(_EmSettings):
 
     def _params(self):
         if not hasattr(self, "means_q_"):
-            raise ValueError("this PoseMixture is not fitted yet; call fit(t, positions, quaternions) or use from_params")
+            raise NotFittedError("this PoseMixture is not fitted yet; call fit(t, positions, quaternions) or use from_params")
         return self.weights_, self.means_t_, self.means_p_, self.means_q_, self.covariances_
 
     def score_samples(self, t, positions, quaternions) -> np.ndarray:

@@ -59,13 +59,13 @@ pub(crate) fn plusplus_indices<R: Rng + ?Sized>(
     centres
 }
 
-/// Hard labels from k-means++ seeding followed by Lloyd's algorithm (at most 300 iterations).
+/// Hard labels from k-means++ seeding followed by Lloyd's algorithm (at most 300 iterations;
+/// fewer once `stop()` says so, and the caller then discards the labels).
 pub(crate) fn kmeans_labels<R: Rng + ?Sized>(
     x: &[f64],
-    n: usize,
-    d: usize,
-    k: usize,
+    (n, d, k): (usize, usize, usize),
     rng: &mut R,
+    stop: &dyn Fn() -> bool,
 ) -> Vec<usize> {
     let row = |i: usize| &x[i * d..(i + 1) * d];
     let mut centres: Vec<f64> = plusplus_indices(x, n, d, k, rng)
@@ -81,6 +81,9 @@ pub(crate) fn kmeans_labels<R: Rng + ?Sized>(
     let tol = 1e-4 * var_sum / d as f64;
     let mut labels = vec![0usize; n];
     for _ in 0..300 {
+        if stop() {
+            break;
+        }
         for (i, label) in labels.iter_mut().enumerate() {
             let mut best = (0, f64::INFINITY);
             for c in 0..k {
@@ -131,7 +134,7 @@ mod tests {
             x.extend_from_slice(&[10.0 + e, 10.0 - e]);
         }
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
-        let labels = kmeans_labels(&x, 100, 2, 2, &mut rng);
+        let labels = kmeans_labels(&x, (100, 2, 2), &mut rng, &|| false);
         for i in 0..50 {
             assert_eq!(labels[2 * i], labels[0]);
             assert_ne!(labels[2 * i + 1], labels[0]);

@@ -18,6 +18,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::cancel::CancelToken;
 use crate::error::{Error, Result, check_finite, check_symmetric};
 use crate::math::gaussian::{LN_2PI, cholesky_lower};
 use crate::math::log_sum_exp;
@@ -87,6 +88,9 @@ pub struct GmmConfig {
     pub precisions_init: Option<Vec<DMatrix<f64>>>,
     /// Seed of the RNG used by the random initializations.
     pub seed: u64,
+    /// Raised from another thread, it stops EM at its next iteration with
+    /// [`Error::Cancelled`] (for every model fitted with these settings).
+    pub cancel: CancelToken,
 }
 
 impl Default for GmmConfig {
@@ -102,6 +106,7 @@ impl Default for GmmConfig {
             means_init: None,
             precisions_init: None,
             seed: 0,
+            cancel: CancelToken::default(),
         }
     }
 }
@@ -311,6 +316,7 @@ impl Gmm {
         self.converged = false;
         self.lower_bound_history.clear();
         for iter in 1..=config.max_iter {
+            config.cancel.check()?;
             let prev = lower_bound;
             lower_bound = match &mut fused {
                 Some((kernel, blocks)) => {
@@ -923,7 +929,9 @@ pub(crate) fn initial_resp(data: &Data, config: &GmmConfig, rng: &mut StdRng) ->
     let mut resp = vec![0.0; n * h];
     match config.init {
         InitMethod::KMeans => {
-            let labels = kmeans::kmeans_labels(&data.x, n, d, h, rng);
+            let stop = || config.cancel.is_cancelled();
+            let labels = kmeans::kmeans_labels(&data.x, (n, d, h), rng, &stop);
+            config.cancel.check()?;
             for (i, &l) in labels.iter().enumerate() {
                 resp[i * h + l] = 1.0;
             }
@@ -1050,6 +1058,19 @@ mod tests {
             let z: f64 = StandardNormal.sample(&mut rng);
             c + z * if j == 0 { 1.0 } else { 0.5 }
         })
+    }
+
+    #[test]
+    fn a_cancelled_token_stops_em_with_the_cancelled_error() {
+        let config = GmmConfig {
+            n_components: 2,
+            ..Default::default()
+        };
+        config.cancel.cancel();
+        assert!(matches!(
+            Gmm::fit(&two_blobs(50), &config),
+            Err(Error::Cancelled)
+        ));
     }
 
     #[test]

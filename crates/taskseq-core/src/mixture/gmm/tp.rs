@@ -207,6 +207,7 @@ impl TpGmm {
         let mut lower_bound = f64::NEG_INFINITY;
         self.converged = false;
         for iter in 1..=config.max_iter {
+            config.cancel.check()?;
             let prev = lower_bound;
             lower_bound = self.e_step(datas, &mut resp, &mut scratch, &mut total);
             if !lower_bound.is_finite() {

@@ -353,6 +353,7 @@ impl PoseGmm {
         let mut rot = vec![[0.0; 3]; data.len() * h];
         let mut prev = f64::NEG_INFINITY;
         for iter in 1..=config.max_iter {
+            config.cancel.check()?;
             let lb = self.e_step(data, &mut resp, &mut rot);
             self.m_step(data, &resp, Some(&rot), config.reg_covar, iter)?;
             self.n_iter = iter;

@@ -157,6 +157,7 @@ impl TpPoseGmm {
         let mut rot = vec![vec![[0.0; 3]; n * h]; locals.len()];
         let mut prev = f64::NEG_INFINITY;
         for iter in 1..=config.max_iter {
+            config.cancel.check()?;
             let lb = self.e_step(locals, &mut resp, &mut rot);
             if !lb.is_finite() {
                 return Err(Error::Data(format!(
