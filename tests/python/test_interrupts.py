@@ -91,10 +91,17 @@ FIT_CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np
     import taskseq
-    X = np.random.default_rng(0).normal(size=(400000, 6))
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(400000, 6))
+    q = rng.normal(size=(200000, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
     print("started", flush=True)
     try:
-        taskseq.GaussianMixture(20, tol=0.0, max_iter=100000, random_state=0).fit(X)
+        if sys.argv[1] == "gmm":
+            taskseq.GaussianMixture(20, tol=0.0, max_iter=100000, random_state=0).fit(X)
+        else:
+            taskseq.PoseMixture(10, tol=0.0, max_iter=100000, init_params="time").fit(
+                np.linspace(0, 1, len(q)), X[: len(q), :3], q)
     except KeyboardInterrupt:
         print("interrupted", time.time(), flush=True)
         sys.exit(0)
@@ -102,8 +109,9 @@ FIT_CHILD = textwrap.dedent("""
 """)
 
 
-def test_ctrl_c_interrupts_a_long_em_fit():
-    child = subprocess.Popen([sys.executable, "-c", FIT_CHILD], stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("model", ["gmm", "pose"])
+def test_ctrl_c_interrupts_a_long_em_fit(model):
+    child = subprocess.Popen([sys.executable, "-c", FIT_CHILD, model], stdout=subprocess.PIPE, text=True)
     assert child.stdout.readline().strip() == "started"
     time.sleep(1.0)
     sent = time.time()
@@ -111,4 +119,4 @@ def test_ctrl_c_interrupts_a_long_em_fit():
     line = child.stdout.readline().split()
     child.wait(timeout=60)
     assert line and line[0] == "interrupted", line
-    print(f"KeyboardInterrupt {(float(line[1]) - sent) * 1e3:.0f} ms after SIGINT (EM fit)")
+    print(f"KeyboardInterrupt {(float(line[1]) - sent) * 1e3:.0f} ms after SIGINT ({model} EM fit)")

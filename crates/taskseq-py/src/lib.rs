@@ -232,7 +232,8 @@ fn tpgmm_fit<'py>(
         .collect();
     let frames = frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?;
     let data = TpData::new(t, x, frames).map_err(core_err)?;
-    let g = py.detach(|| TpGmm::fit(&data, &config)).map_err(core_err)?;
+    let g = interruptible(py, &config.cancel.clone(), || TpGmm::fit(&data, &config))?
+        .map_err(core_err)?;
     let (j, h) = (g.n_frames(), g.n_components());
     let out = PyDict::new(py);
     out.set_item("weights", arr1(g.weights().as_slice()).into_pyarray(py))?;
@@ -549,8 +550,7 @@ fn pose_gmm_fit<'py>(
         init_params,
         seed,
     )?;
-    let g = py
-        .detach(|| PoseGmm::fit(&data, &config))
+    let g = interruptible(py, &config.cancel.clone(), || PoseGmm::fit(&data, &config))?
         .map_err(core_err)?;
     pose_gmm_dict(py, &g)
 }
@@ -585,9 +585,10 @@ fn tp_pose_fit<'py>(
         init_params,
         seed,
     )?;
-    let g = py
-        .detach(|| TpPoseGmm::fit(&data, &frames, &config))
-        .map_err(core_err)?;
+    let g = interruptible(py, &config.cancel.clone(), || {
+        TpPoseGmm::fit(&data, &frames, &config)
+    })?
+    .map_err(core_err)?;
     let out = PyDict::new(py);
     let per_frame = (0..g.n_frames())
         .map(|j| pose_gmm_dict(py, g.frame(j)))
