@@ -63,28 +63,31 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def test_ctrl_c_interrupts_a_running_plan(tmp_path):
-    # A plan of about a minute: the paper's PI² with 2000 updates per repetition.
-    cfg = json.loads(ICUB.read_text())
-    cfg["optimizer"]["updates"] = 2000
-    schedule = ICUB.parent / "_interrupt_test.json"
-    schedule = tmp_path / "long.json"
-    cfg["robot"]["urdf"] = str(ICUB.parent / cfg["robot"]["urdf"])
-    for t in cfg["tasks"]:
-        t["demos"] = [str(ICUB.parent / d) for d in t["demos"]]
-    schedule.write_text(json.dumps(cfg))
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(schedule), str(schedule)],
-                             stdout=subprocess.PIPE, text=True)
+def interrupt(args, wait=0.3):
+    """Runs a child that prints "started", sends it SIGINT `wait` s later, and returns the
+    milliseconds until it printed "interrupted <time>" (it must, and exit 0)."""
+    child = subprocess.Popen([sys.executable, "-c", *args], stdout=subprocess.PIPE, text=True)
     assert child.stdout.readline().strip() == "started"
-    time.sleep(0.3)
+    time.sleep(wait)
     sent = time.time()
     child.send_signal(signal.SIGINT)
     line = child.stdout.readline().split()
     child.wait(timeout=60)
     assert line and line[0] == "interrupted", line
-    latency = float(line[1]) - sent
-    print(f"KeyboardInterrupt {latency * 1e3:.0f} ms after SIGINT")
     assert child.returncode == 0
+    return (float(line[1]) - sent) * 1e3
+
+
+def test_ctrl_c_interrupts_a_running_plan(tmp_path):
+    # A plan of about a minute: the paper's PI² with 2000 updates per repetition.
+    cfg = json.loads(ICUB.read_text())
+    cfg["optimizer"]["updates"] = 2000
+    schedule = tmp_path / "long.json"
+    cfg["robot"]["urdf"] = str(ICUB.parent / cfg["robot"]["urdf"])
+    for t in cfg["tasks"]:
+        t["demos"] = [str(ICUB.parent / d) for d in t["demos"]]
+    schedule.write_text(json.dumps(cfg))
+    print(f"KeyboardInterrupt {interrupt([CHILD, str(schedule), str(schedule)]):.0f} ms after SIGINT")
 
 
 FIT_CHILD = textwrap.dedent("""
@@ -111,12 +114,4 @@ FIT_CHILD = textwrap.dedent("""
 
 @pytest.mark.parametrize("model", ["gmm", "pose"])
 def test_ctrl_c_interrupts_a_long_em_fit(model):
-    child = subprocess.Popen([sys.executable, "-c", FIT_CHILD, model], stdout=subprocess.PIPE, text=True)
-    assert child.stdout.readline().strip() == "started"
-    time.sleep(1.0)
-    sent = time.time()
-    child.send_signal(signal.SIGINT)
-    line = child.stdout.readline().split()
-    child.wait(timeout=60)
-    assert line and line[0] == "interrupted", line
-    print(f"KeyboardInterrupt {(float(line[1]) - sent) * 1e3:.0f} ms after SIGINT ({model} EM fit)")
+    print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0):.0f} ms after SIGINT ({model} EM fit)")

@@ -141,6 +141,36 @@ impl Gaussian {
 
 /// Lower Cholesky factor of a symmetric positive definite matrix; `context` names the matrix in the
 /// error. Only the lower triangle is read.
+/// The weighted product of Gaussians in precision form over the entries with weight > 0:
+/// `Lambda = sum w_j inv(S_j)`, `S = inv(Lambda)`, `mu = S sum w_j inv(S_j) mu_j` (both
+/// symmetrized); `what(j)` names entry j in a not-positive-definite error. The caller handles the
+/// single-entry case (returned unchanged) and validates shapes.
+pub(crate) fn precision_product(
+    means: &[DVector<f64>],
+    covariances: &[DMatrix<f64>],
+    weights: &[f64],
+    what: &dyn Fn(usize) -> String,
+    what_product: &str,
+) -> Result<(DVector<f64>, DMatrix<f64>)> {
+    let d = means[0].len();
+    let mut lambda = DMatrix::zeros(d, d);
+    let mut eta = DVector::zeros(d);
+    let eye = DMatrix::identity(d, d);
+    for j in (0..means.len()).filter(|&j| weights[j] > 0.0) {
+        let l = cholesky_lower(&covariances[j], &what(j))?;
+        let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
+        let prec = linv.transpose() * &linv;
+        eta += &prec * &means[j] * weights[j];
+        lambda += prec * weights[j];
+    }
+    let lambda = (&lambda + lambda.transpose()) * 0.5;
+    let l = cholesky_lower(&lambda, what_product)?;
+    let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
+    let sigma = linv.transpose() * &linv;
+    let mu = &sigma * eta;
+    Ok((mu, (&sigma + sigma.transpose()) * 0.5))
+}
+
 pub(crate) fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let mut l = DMatrix::zeros(n, n);

@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, check_finite, check_symmetric};
-use crate::math::gaussian::cholesky_lower;
+use crate::math::gaussian::precision_product;
 
 /// How activation values are interpolated between keyframes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -171,22 +171,13 @@ pub fn gaussian_product(
         let j = active[0];
         return Ok((means[j].clone(), covariances[j].clone()));
     }
-    let mut lambda = DMatrix::zeros(d, d);
-    let mut eta = DVector::zeros(d);
-    let eye = DMatrix::identity(d, d);
-    for &j in &active {
-        let l = cholesky_lower(&covariances[j], &format!("covariance of task {j}"))?;
-        let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
-        let prec = linv.transpose() * &linv;
-        eta += &prec * &means[j] * weights[j];
-        lambda += prec * weights[j];
-    }
-    let lambda = (&lambda + lambda.transpose()) * 0.5;
-    let l = cholesky_lower(&lambda, "blended precision")?;
-    let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
-    let sigma = linv.transpose() * &linv;
-    let mu = &sigma * eta;
-    Ok((mu, (&sigma + sigma.transpose()) * 0.5))
+    precision_product(
+        means,
+        covariances,
+        weights,
+        &|j| format!("covariance of task {j}"),
+        "blended precision",
+    )
 }
 
 /// Moments of the mixture `sum_k pi_k N(mu_k, S_k)` (docs/METHOD.md 3.2):

@@ -46,7 +46,7 @@ use super::{
 };
 use crate::error::{Error, Result};
 use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
-use crate::math::gaussian::cholesky_lower;
+use crate::math::gaussian::precision_product;
 
 /// The data of a task-parameterized fit: times, hand positions in the base frame, and per frame
 /// its pose at every sample (a frame given by one pose is constant).
@@ -278,7 +278,6 @@ impl TpGmm {
         let h = self.n_components();
         let mut means = DMatrix::zeros(h, 4);
         let mut covs = Vec::with_capacity(h);
-        let eye = DMatrix::<f64>::identity(4, 4);
         for k in 0..h {
             let mapped: Vec<(DVector<f64>, DMatrix<f64>)> = self
                 .frames
@@ -289,21 +288,14 @@ impl TpGmm {
             let (mu, sigma) = if mapped.len() == 1 {
                 mapped.into_iter().next().expect("one frame")
             } else {
-                let mut lambda = DMatrix::zeros(4, 4);
-                let mut eta = DVector::zeros(4);
-                for (j, (m, s)) in mapped.iter().enumerate() {
-                    let l = cholesky_lower(s, &format!("component {k} in frame {j}"))?;
-                    let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
-                    let prec = linv.transpose() * &linv;
-                    eta += &prec * m;
-                    lambda += prec;
-                }
-                let lambda = (&lambda + lambda.transpose()) * 0.5;
-                let l = cholesky_lower(&lambda, &format!("product of component {k}"))?;
-                let linv = l.solve_lower_triangular(&eye).expect("positive diagonal");
-                let sigma = linv.transpose() * &linv;
-                let mu = &sigma * eta;
-                (mu, (&sigma + sigma.transpose()) * 0.5)
+                let (m, c): (Vec<_>, Vec<_>) = mapped.into_iter().unzip();
+                precision_product(
+                    &m,
+                    &c,
+                    &vec![1.0; m.len()],
+                    &|j| format!("component {k} in frame {j}"),
+                    &format!("product of component {k}"),
+                )?
             };
             means.set_row(k, &mu.transpose());
             covs.push(sigma);
