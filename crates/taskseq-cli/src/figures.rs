@@ -61,7 +61,7 @@ fn err<E: std::fmt::Display>(e: E) -> String {
 
 /// A tick label with at most four significant digits and no trailing zeros: `90000` -> `9e4`,
 /// `0.25` -> `0.25`, `3.0` -> `3`.
-fn tick(v: f64) -> String {
+pub(crate) fn tick(v: f64) -> String {
     if !v.is_finite() {
         return v.to_string();
     }

@@ -9,6 +9,7 @@ mod demos;
 mod export;
 mod figures;
 mod output;
+mod sweep;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -119,6 +120,45 @@ taskseq export plan.mcap --out plan.csv"
         /// Output format [default: from OUT's extension].
         #[arg(long, value_enum)]
         format: Option<ExportFormat>,
+    },
+    /// Plan one schedule for every variant of a grid, on local cores, into one results table.
+    #[command(
+        long_about = "Plans SCHEDULE once per variant of GRID, --jobs plans at a time (each on one rollout thread), and \
+writes the table of outcomes. GRID is a JSON file holding either a grid, {\"field.path\": [values, ...], ...}, expanded to \
+the product of its axes (keys in sorted order, the last varying fastest), or a list of override objects, \
+[{\"field.path\": value, ...}, ...]. Field paths are dotted schedule fields; [i] indexes a list and [name] picks the task \
+of that name: optimizer.noise_variance, optimizer.seed, tasks[1].start, tasks[cleaning].gmm.components.\n\n\
+A variant's plan is the plan of its schedule (its seed is optimizer.seed after the overrides: sweep optimizer.seed to \
+repeat a configuration over seeds), so a row does not depend on --jobs or on what ran beside it.\n\n\
+Writes into OUT: results.csv and results.json (one row per variant: variant id, the overrides, error, wall_s, then every \
+summary.json field, objects flattened to dotted names such as timings.total_s), best_cost.svg (the lowest cost_final \
+reached with each value of each swept field) and variants/<id>/ with variant.json and summary.json (--full-outputs: \
+everything `taskseq plan` writes). A variant whose plan fails gets its error in the error column and the sweep goes on; \
+the exit code is then still 0, with a warning that counts the failures. A variant's folder appears only once it is \
+complete, so an interrupted sweep continues with --resume, planning only the variants without a folder.\n\n\
+Examples:\n  echo '{\"optimizer.seed\": [0, 1, 2], \"tasks[cleaning].start\": [4.5, 5.0]}' > grid.json\n  \
+taskseq sweep --schedule assets/icub/pick_and_clean_paper.json --grid grid.json --out taskseq-out/sweep --jobs 2\n  \
+taskseq sweep --schedule assets/icub/pick_and_clean_paper.json --grid grid.json --out taskseq-out/sweep --resume"
+    )]
+    Sweep {
+        /// Schedule file (JSON) every variant starts from; paths inside it are relative to its folder.
+        #[arg(long, value_name = "FILE")]
+        schedule: PathBuf,
+        /// Grid ({"field.path": [values]}) or list of override objects, as a JSON file.
+        #[arg(long, value_name = "FILE")]
+        grid: PathBuf,
+        /// Output folder.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Plans at once [default: all cores].
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
+        jobs: Option<u64>,
+        /// Continue the sweep in OUT: variants that already have a folder there are not planned again.
+        #[arg(long)]
+        resume: bool,
+        /// Write every plan output (plan.mcap, trajectory.csv, figures) per variant, not only summary.json.
+        #[arg(long)]
+        full_outputs: bool,
     },
     /// Turn robot recordings (ROS 2 bags, MCAP logs, joint CSVs) into demonstration CSVs.
     Demos {
@@ -402,6 +442,42 @@ fn main() -> ExitCode {
             )
         }
         Command::Export { file, out, format } => export::cmd_export(&file, &out, format),
+        Command::Sweep {
+            schedule,
+            grid,
+            out,
+            jobs,
+            resume,
+            full_outputs,
+        } => {
+            let args = sweep::SweepArgs {
+                schedule,
+                grid,
+                out,
+                jobs: jobs
+                    .map(|j| j as usize)
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                resume,
+                full_outputs,
+                quiet: cli.quiet,
+                log: output::LogChoice {
+                    format: LogFormat::Ros2,
+                    start_time: 0.0,
+                },
+            };
+            sweep::cmd_sweep(&args).map(|r| {
+                if r.failed > 0 {
+                    tracing::warn!(
+                        "{} of {} variant(s) failed: their error is in the error column of results.csv",
+                        r.failed,
+                        r.total
+                    );
+                }
+                if r.resumed > 0 {
+                    tracing::info!("{} variant(s) resumed from the earlier run", r.resumed);
+                }
+            })
+        }
         Command::Demos {
             command:
                 DemosCommand::Import {

@@ -30,8 +30,16 @@ fn sibling(target: &Path, tag: &str) -> PathBuf {
 }
 
 impl Staging {
-    /// Creates the staging folder beside `target` (and `target`'s parents).
+    /// Creates the staging folder beside `target` (and `target`'s parents), with its `figures/`.
     pub fn new(target: &Path) -> Result<Self, Failure> {
+        let s = Self::bare(target)?;
+        std::fs::create_dir_all(s.tmp.join("figures"))
+            .map_err(|e| io_fail("cannot write into the output folder", &s.tmp, e))?;
+        Ok(s)
+    }
+
+    /// Creates an empty staging folder beside `target` (and `target`'s parents).
+    pub fn bare(target: &Path) -> Result<Self, Failure> {
         let target = if target.file_name().is_none() {
             target.join(".")
         } else {
@@ -43,7 +51,7 @@ impl Staging {
         }
         let tmp = sibling(&target, "tmp");
         let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(tmp.join("figures"))
+        std::fs::create_dir_all(&tmp)
             .map_err(|e| io_fail("cannot write into the output folder", &tmp, e))?;
         Ok(Staging {
             target,
@@ -52,7 +60,8 @@ impl Staging {
         })
     }
 
-    fn file(&self, rel: &str, bytes: &[u8]) -> Result<(), Failure> {
+    /// Writes one file of the staging folder.
+    pub fn file(&self, rel: &str, bytes: &[u8]) -> Result<(), Failure> {
         let path = self.tmp.join(rel);
         let mut f = std::fs::File::create(&path).map_err(|e| io_fail("cannot create", &path, e))?;
         f.write_all(bytes)
@@ -89,6 +98,9 @@ impl Staging {
         let text = serde_json::to_string_pretty(summary)
             .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
         self.file("summary.json", text.as_bytes())?;
+        let figures_dir = self.tmp.join("figures");
+        std::fs::create_dir_all(&figures_dir)
+            .map_err(|e| io_fail("cannot create", &figures_dir, e))?;
         for (name, svg) in
             figures::all(result).map_err(|e| runtime(format!("drawing the figures: {e}")))?
         {
@@ -124,6 +136,21 @@ impl Drop for Staging {
     fn drop(&mut self) {
         if !self.committed {
             let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+/// Removes the staging folders and files (`.<name>.tmp-<pid>`, `.<name>.old-<pid>`) that a killed
+/// run left in `dir`.
+pub fn remove_stale_staging(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && (name.contains(".tmp-") || name.contains(".old-")) {
+            let p = e.path();
+            let _ = std::fs::remove_dir_all(&p).or_else(|_| std::fs::remove_file(&p));
         }
     }
 }

@@ -31,6 +31,7 @@ mod pose;
 mod prepare;
 mod result;
 pub mod schedule;
+pub mod sweep;
 
 use std::time::Instant;
 
@@ -45,8 +46,8 @@ use crate::rollout::objective::Objective;
 
 pub use optimize::optimize;
 pub use prepare::{
-    FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, load_robot, memory_estimate, prepare,
-    prepare_cancellable,
+    FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, input_files, load_robot, memory_estimate,
+    prepare, prepare_cancellable,
 };
 pub use result::{
     BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,

@@ -426,6 +426,24 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
     })
 }
 
+/// Every file a plan of `cfg` reads: the URDF, then per task the demonstration files its
+/// `demos` patterns expand to (bag folders as folders), all resolved against the schedule's folder.
+/// A sweep ships these to workers that have no access to the driver's file system.
+///
+/// # Errors
+///
+/// [`Error::Config`] naming `tasks[k].demos` when a pattern matches nothing.
+pub fn input_files(cfg: &PlanConfig) -> Result<(std::path::PathBuf, Vec<Vec<std::path::PathBuf>>)> {
+    let urdf = cfg.resolve(&cfg.robot.urdf);
+    let demos = cfg
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(k, t)| expand_patterns(&t.demos, &cfg.base_dir, &format!("tasks[{k}].demos")))
+        .collect::<Result<_>>()?;
+    Ok((urdf, demos))
+}
+
 /// Reads the URDF and builds the chain; errors name the URDF file or the schedule field.
 /// The schedule's URDF text and chain (`robot.urdf`, `base`, `tip`, `joints`, `locked`); errors name the
 /// URDF file or the schedule field.

@@ -42,6 +42,7 @@ __all__ = [
     "TaskParameterizedGMM",
     "pose_product",
     "plan",
+    "sweep",
     "Robot",
     "TaskseqError",
     "NotFittedError",
@@ -1257,9 +1258,10 @@ class _ProgressBar:
     """``plan(progress=True)``: a tqdm bar when tqdm is installed, else a one-line bar on stderr;
     nothing when stderr is not a terminal."""
 
-    def __init__(self):
+    def __init__(self, desc: str = "optimizing", unit: str = "update"):
         import sys
 
+        self._desc, self._unit = desc, unit
         self._bar, self._tty = None, sys.stderr.isatty()
         if not self._tty:
             return
@@ -1276,14 +1278,14 @@ class _ProgressBar:
 
         if self._tqdm is not None:
             if self._bar is None:
-                self._bar = self._tqdm(total=p["total"], desc="optimizing", unit="update")
+                self._bar = self._tqdm(total=p["total"], desc=self._desc, unit=self._unit)
             self._bar.total = p["total"]
             self._bar.n = p["done"]
             self._bar.set_postfix(cost=f"{p['cost']:.1f}", refresh=True)
         else:
             width = 30
             filled = int(width * p["done"] / max(p["total"], 1))
-            sys.stderr.write(f"\roptimizing [{'=' * filled}{' ' * (width - filled)}] {p['done']}/{p['total']} "
+            sys.stderr.write(f"\r{self._desc} [{'=' * filled}{' ' * (width - filled)}] {p['done']}/{p['total']} "
                              f"cost {p['cost']:.1f}")
             sys.stderr.flush()
 
@@ -1456,3 +1458,6 @@ def align_dtw(reference, Q) -> np.ndarray:
     the result is (n, d): on the reference's times, the demonstration with its timing removed.
     """
     return _taskseq.align_dtw(np.ascontiguousarray(reference, dtype=np.float64), np.ascontiguousarray(Q, dtype=np.float64))
+
+
+from ._sweep import sweep  # noqa: E402  (the sweep module uses the helpers above)

@@ -1,0 +1,465 @@
+//! `taskseq sweep`: one schedule planned for every variant of a grid, on local cores.
+//!
+//! The variants come from the core (`taskseq_core::plan::sweep`), which also builds the rows, so
+//! this table matches `taskseq.sweep`'s in Python column for column. Each worker thread plans one
+//! variant at a time on one rollout thread; a plan is deterministic, so a variant's row does not
+//! depend on `--jobs` or on which variants ran next to it.
+//!
+//! OUT holds `results.csv`, `results.json`, `best_cost.svg` and `variants/<id>/` per variant:
+//! `variant.json` (id, overrides, error, wall time) and `summary.json` (or, with
+//! `--full-outputs`, everything `taskseq plan` writes). A variant's folder appears whole (it is
+//! staged and renamed), so after an interrupted sweep `--resume` reruns exactly the variants that
+//! have no folder.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use plotters::prelude::*;
+use serde_json::{Value, json};
+use taskseq_core::Error;
+use taskseq_core::plan::schedule::PlanConfig;
+use taskseq_core::plan::sweep::{self, Variant};
+use taskseq_core::plan::{PlanOptions, plan};
+
+use crate::output::{self, LogChoice, Staging};
+use crate::{Failure, runtime};
+
+/// What `taskseq sweep` was asked to do.
+pub struct SweepArgs {
+    /// The schedule every variant starts from.
+    pub schedule: PathBuf,
+    /// The grid or variant list (JSON).
+    pub grid: PathBuf,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Plans run at once.
+    pub jobs: usize,
+    /// Keep the variants OUT already holds.
+    pub resume: bool,
+    /// Write every plan output per variant, not just its summary.
+    pub full_outputs: bool,
+    /// No progress bar.
+    pub quiet: bool,
+    /// plan.mcap's format with `full_outputs`.
+    pub log: LogChoice,
+}
+
+/// What a finished sweep reports.
+pub struct SweepReport {
+    /// Variants in the sweep.
+    pub total: usize,
+    /// Variants whose plan failed (their row carries the error).
+    pub failed: usize,
+    /// Variants taken from an earlier run (`--resume`).
+    pub resumed: usize,
+}
+
+fn read_json(path: &Path) -> Result<Value, Failure> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        Error::Parse {
+            path: path.to_owned(),
+            position: Some((e.line(), e.column())),
+            message: e.to_string(),
+        }
+        .into()
+    })
+}
+
+/// A finished variant: its row (without position) as the table wants it.
+struct Done {
+    index: usize,
+    row: Vec<(String, Value)>,
+    error: bool,
+    cost: Option<f64>,
+}
+
+fn variant_record(v: &Variant, error: Option<&str>, wall_s: f64) -> String {
+    let record =
+        json!({"id": v.id, "overrides": v.overrides_json(), "error": error, "wall_s": wall_s});
+    serde_json::to_string_pretty(&record).unwrap_or_default()
+}
+
+/// Reads a finished variant back from `variants/<id>/` (None when it is not there or unreadable,
+/// in which case it is planned again).
+fn load_finished(dir: &Path, v: &Variant) -> Option<Done> {
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("variant.json")).ok()?).ok()?;
+    if record.get("overrides")? != &v.overrides_json() {
+        return None;
+    }
+    let wall = record.get("wall_s").and_then(Value::as_f64).unwrap_or(0.0);
+    match record.get("error").and_then(Value::as_str) {
+        Some(e) => Some(Done {
+            index: v.index,
+            row: sweep::row(v, Err(e), wall),
+            error: true,
+            cost: None,
+        }),
+        None => {
+            let summary: Value =
+                serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()?;
+            let cost = summary.get("cost_final").and_then(Value::as_f64);
+            Some(Done {
+                index: v.index,
+                row: sweep::row(v, Ok(&summary), wall),
+                error: false,
+                cost,
+            })
+        }
+    }
+}
+
+/// Plans one variant and writes its folder; a failure of the plan is the row's error, a failure
+/// to write the folder fails the sweep.
+fn run_variant(
+    base: &Value,
+    v: &Variant,
+    args: &SweepArgs,
+    base_dir: &Path,
+    variants_dir: &Path,
+) -> Result<Done, Failure> {
+    let start = Instant::now();
+    let outcome = (|| -> Result<_, Error> {
+        let schedule = sweep::apply_overrides(base, &v.overrides)?;
+        let text = serde_json::to_string(&schedule)
+            .map_err(|e| Error::config("schedule", format!("cannot encode: {e}")))?;
+        let cfg = PlanConfig::from_json(&text, Some(&args.schedule), base_dir)?;
+        let options = PlanOptions {
+            threads: 1,
+            ..Default::default()
+        };
+        let result = plan(&cfg, &options, &|_| {})?;
+        let summary = serde_json::to_value(result.summary())
+            .map_err(|e| Error::Data(format!("encoding the summary: {e}")))?;
+        Ok((result, summary))
+    })();
+    let wall = start.elapsed().as_secs_f64();
+    let dir = variants_dir.join(&v.id);
+    let staging = Staging::bare(&dir)?;
+    let done = match outcome {
+        Ok((result, summary)) => {
+            if args.full_outputs {
+                staging.write_all(&result, &summary, args.log)?;
+            } else {
+                let text = serde_json::to_string_pretty(&summary)
+                    .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
+                staging.file("summary.json", text.as_bytes())?;
+            }
+            staging.file("variant.json", variant_record(v, None, wall).as_bytes())?;
+            Done {
+                index: v.index,
+                row: sweep::row(v, Ok(&summary), wall),
+                error: false,
+                cost: Some(result.cost_final),
+            }
+        }
+        Err(e) => {
+            let message = e.to_string();
+            staging.file(
+                "variant.json",
+                variant_record(v, Some(&message), wall).as_bytes(),
+            )?;
+            Done {
+                index: v.index,
+                row: sweep::row(v, Err(&message), wall),
+                error: true,
+                cost: None,
+            }
+        }
+    };
+    staging.commit()?;
+    Ok(done)
+}
+
+/// Runs the sweep; see the module documentation.
+pub fn cmd_sweep(args: &SweepArgs) -> Result<SweepReport, Failure> {
+    let base = read_json(&args.schedule)?;
+    if !base.is_object() {
+        return Err(Error::config("schedule", "expected a JSON object").into());
+    }
+    let spec = read_json(&args.grid)?;
+    let variants = sweep::variants(&spec).map_err(|e| Failure {
+        code: 65,
+        message: format!("{}: {e}", args.grid.display()),
+    })?;
+    let base_dir = args
+        .schedule
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let variants_dir = args.out.join("variants");
+    let occupied = std::fs::read_dir(&variants_dir)
+        .map(|mut d| d.next().is_some())
+        .unwrap_or(false);
+    if occupied && !args.resume {
+        return Err(Failure {
+            code: 2,
+            message: format!(
+                "{} already holds a sweep; pass --resume to continue it (finished variants are kept) or choose another --out",
+                args.out.display()
+            ),
+        });
+    }
+    std::fs::create_dir_all(&variants_dir).map_err(|e| {
+        runtime(format!(
+            "cannot create the output folder {}: {e}",
+            variants_dir.display()
+        ))
+    })?;
+    output::remove_stale_staging(&variants_dir);
+
+    let mut done: Vec<Done> = Vec::new();
+    let mut pending: Vec<&Variant> = Vec::new();
+    for v in &variants {
+        match load_finished(&variants_dir.join(&v.id), v) {
+            Some(d) if args.resume => done.push(d),
+            _ => pending.push(v),
+        }
+    }
+    let resumed = done.len();
+    tracing::info!(
+        "sweeping {} variant(s) of {} ({} to plan, {} resumed) on {} job(s)",
+        variants.len(),
+        args.schedule.display(),
+        pending.len(),
+        resumed,
+        args.jobs
+    );
+
+    let bar = if args.quiet || !std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(pending.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} sweeping [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b
+    };
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel::<Result<Done, Failure>>();
+    let mut write_failure = None;
+    std::thread::scope(|s| {
+        for _ in 0..args.jobs.min(pending.len()).max(1) {
+            let tx = tx.clone();
+            let (next, pending, base, base_dir, variants_dir) =
+                (&next, &pending, &base, &base_dir, &variants_dir);
+            s.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(v) = pending.get(i) else { break };
+                    let r = run_variant(base, v, args, base_dir, variants_dir);
+                    let stop = r.is_err();
+                    if tx.send(r).is_err() || stop {
+                        // Claim the rest so every worker stops after its current plan.
+                        next.store(pending.len(), Ordering::Relaxed);
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut best = f64::INFINITY;
+        for r in rx {
+            match r {
+                Ok(d) => {
+                    if let Some(c) = d.cost {
+                        best = best.min(c);
+                        bar.set_message(format!("best cost {best:.1}"));
+                    }
+                    done.push(d);
+                    bar.inc(1);
+                }
+                Err(f) => write_failure = Some(f),
+            }
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(f) = write_failure {
+        return Err(f);
+    }
+
+    done.sort_by_key(|d| d.index);
+    let failed = done.iter().filter(|d| d.error).count();
+    let rows: Vec<Vec<(String, Value)>> = done.iter().map(|d| d.row.clone()).collect();
+    output::write_file_atomic(
+        &args.out.join("results.csv"),
+        sweep::table_csv(&rows).as_bytes(),
+    )?;
+    output::write_file_atomic(
+        &args.out.join("results.json"),
+        sweep::table_json(&rows).as_bytes(),
+    )?;
+    let svg = best_cost_figure(&variants, &done)
+        .map_err(|e| runtime(format!("drawing best_cost.svg: {e}")))?;
+    output::write_file_atomic(&args.out.join("best_cost.svg"), svg.as_bytes())?;
+    if let Some(best) = done
+        .iter()
+        .filter_map(|d| d.cost.map(|c| (c, d.index)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+    {
+        tracing::info!(
+            "best cost {:.1}: variant {} {}",
+            best.0,
+            variants[best.1].id,
+            variants[best.1].overrides_json()
+        );
+    }
+    tracing::info!("wrote {}", args.out.display());
+    Ok(SweepReport {
+        total: variants.len(),
+        failed,
+        resumed,
+    })
+}
+
+/// A JSON value as an axis label.
+fn label(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// `best_cost.svg`: per swept field, the lowest `cost_final` among the variants with each of its
+/// values (what the best setting of that field reaches over the rest of the grid).
+fn best_cost_figure(variants: &[Variant], done: &[Done]) -> Result<String, String> {
+    let mut keys: Vec<&str> = Vec::new();
+    for v in variants {
+        for (k, _) in &v.overrides {
+            if !keys.contains(&k.as_str()) {
+                keys.push(k);
+            }
+        }
+    }
+    keys.truncate(12);
+    let cols = keys.len().clamp(1, 3);
+    let rows = keys.len().div_ceil(cols).max(1);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (420 * cols as u32, 320 * rows as u32))
+            .into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        if keys.is_empty() || done.iter().all(|d| d.cost.is_none()) {
+            root.draw(&Text::new(
+                "no successful variant with a swept field: nothing to draw",
+                (20, 30),
+                ("sans-serif", 16),
+            ))
+            .map_err(|e| e.to_string())?;
+        }
+        let areas = root.split_evenly((rows, cols));
+        for (key, area) in keys.iter().zip(areas.iter()) {
+            // value (as label) -> (numeric value if any, best cost)
+            let mut best: Vec<(String, Option<f64>, f64)> = Vec::new();
+            for d in done {
+                let Some(c) = d.cost else { continue };
+                let Some((_, val)) = variants[d.index].overrides.iter().find(|(k, _)| k == key)
+                else {
+                    continue;
+                };
+                let l = label(val);
+                match best.iter_mut().find(|(x, _, _)| *x == l) {
+                    Some(e) => e.2 = e.2.min(c),
+                    None => best.push((l, val.as_f64(), c)),
+                }
+            }
+            if best.is_empty() {
+                continue;
+            }
+            let numeric = best.iter().all(|(_, x, _)| x.is_some());
+            let positive = numeric && best.iter().all(|(_, x, _)| x.unwrap_or(0.0) > 0.0);
+            let (lo, hi) = best
+                .iter()
+                .filter_map(|(_, x, _)| *x)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                    (a.min(x), b.max(x))
+                });
+            let log = positive && hi / lo >= 50.0;
+            let mut pts: Vec<(f64, f64, String)> = best
+                .iter()
+                .enumerate()
+                .map(|(i, (l, x, c))| {
+                    let px = match x {
+                        Some(x) if numeric && log => x.log10(),
+                        Some(x) if numeric => *x,
+                        _ => i as f64,
+                    };
+                    (px, *c, l.clone())
+                })
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (x0, x1) = if numeric {
+                let (a, b) = (pts[0].0, pts[pts.len() - 1].0);
+                let pad = ((b - a) * 0.08).max(0.5 * (b.abs() * 0.1).max(1e-3));
+                (a - pad, b + pad)
+            } else {
+                (-0.5, pts.len() as f64 - 0.5)
+            };
+            let (y0, y1) = pts
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                    (a.min(p.1), b.max(p.1))
+                });
+            let pad = ((y1 - y0) * 0.1).max(y1.abs() * 1e-2).max(1e-9);
+            let labels: Vec<String> = pts.iter().map(|p| p.2.clone()).collect();
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("best cost_final by {key}"), ("sans-serif", 15))
+                .margin(10)
+                .x_label_area_size(34)
+                .y_label_area_size(64)
+                .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+                .map_err(|e| e.to_string())?;
+            let x_fmt = |x: &f64| -> String {
+                if !numeric {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 {
+                        return labels.get(i as usize).cloned().unwrap_or_default();
+                    }
+                    return String::new();
+                }
+                crate::figures::tick(if log { 10f64.powf(*x) } else { *x })
+            };
+            let mut mesh = chart.configure_mesh();
+            mesh.x_desc(if log {
+                format!("{key} (log scale)")
+            } else {
+                key.to_string()
+            })
+            .y_desc("best cost_final")
+            .x_label_formatter(&x_fmt)
+            .y_label_formatter(&|y| crate::figures::tick(*y));
+            if !numeric {
+                mesh.x_labels(pts.len().max(2) * 2 + 1);
+            }
+            mesh.draw().map_err(|e| e.to_string())?;
+            let color = RGBColor(31, 119, 180);
+            if numeric {
+                chart
+                    .draw_series(LineSeries::new(
+                        pts.iter().map(|p| (p.0, p.1)),
+                        color.stroke_width(2),
+                    ))
+                    .map_err(|e| e.to_string())?;
+            }
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|p| Circle::new((p.0, p.1), 4, color.filled())),
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}

@@ -1,0 +1,479 @@
+"""``taskseq.sweep``: one schedule planned for many variants, on local cores, any
+``concurrent.futures`` executor, or a Ray cluster.
+
+The driver loads the schedule, expands the variants and reads every input file (URDF,
+demonstrations) once into a *bundle*: the files' bytes keyed by their path relative to the
+schedule's folder. Workers receive the bundle as data (for Ray through ``ray.put``, once per
+cluster), write it into a private temporary folder once per process, and plan there, so they need
+the wheel but no project checkout and no shared file system. Every executor runs the same worker
+function on the same bundle, and a plan is deterministic, so a variant's row does not depend on
+the executor, the number of workers or the order of completion.
+
+The table's columns and the output folder's layout come from the compiled core, shared with
+``taskseq sweep`` on the command line: a sweep written by one can be resumed by the other.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import os
+import tempfile
+import threading
+import time
+from typing import Optional
+
+from . import _taskseq
+from ._taskseq import TaskseqError
+
+__all__ = ["sweep"]
+
+#: Columns that hold wall-clock times; compare tables without them.
+TIMING_COLUMNS = ("wall_s", "elapsed_s", "timings.load_s", "timings.model_s", "timings.optimize_s",
+                  "timings.finish_s", "timings.total_s")
+
+
+class _Bundle:
+    """The schedule's input files as data: ``files`` maps a relative path to its bytes."""
+
+    def __init__(self, files: dict):
+        self.files = files
+        h = hashlib.sha256()
+        for rel in sorted(files):
+            h.update(rel.encode())
+            h.update(b"\0")
+            h.update(hashlib.sha256(files[rel]).digest())
+        self.digest = h.hexdigest()[:20]
+
+    def __reduce__(self):
+        return (_Bundle, (self.files,))
+
+
+_MATERIALIZED: dict = {}
+_MATERIALIZE_LOCK = threading.Lock()
+
+
+def _materialize(bundle: _Bundle) -> str:
+    """The folder holding the bundle's files on this machine: ``<tmp>/taskseq-sweep-<digest>``,
+    written once (staged under a private name and renamed, so concurrent workers agree), the same
+    path for every worker so that messages naming an input file do not depend on the worker."""
+    with _MATERIALIZE_LOCK:
+        got = _MATERIALIZED.get(bundle.digest)
+        if got is not None:
+            return got
+        root = os.path.join(tempfile.gettempdir(), f"taskseq-sweep-{bundle.digest}")
+        if not os.path.isfile(os.path.join(root, ".complete")):
+            stage = tempfile.mkdtemp(prefix=f".taskseq-sweep-{bundle.digest}-")
+            for rel, data in bundle.files.items():
+                path = os.path.join(stage, rel)
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                with open(path, "wb") as f:
+                    f.write(data)
+            with open(os.path.join(stage, ".complete"), "wb"):
+                pass
+            try:
+                os.rename(stage, root)
+            except OSError:  # another worker got there first (same digest, same files)
+                import shutil
+
+                shutil.rmtree(stage, ignore_errors=True)
+                if not os.path.isfile(os.path.join(root, ".complete")):
+                    raise
+        _MATERIALIZED[bundle.digest] = root
+        return root
+
+
+def _run_chunk(bundle: _Bundle, items: list, threads: int, full_outputs: bool) -> list:
+    """Plans each ``(index, schedule_json, source)`` of ``items`` on the bundle; one result dict
+    per item. A failing plan is a result with its error; this never raises for a bad variant."""
+    base = _materialize(bundle)
+    out = []
+    for index, text, source in items:
+        start = time.perf_counter()
+        result = {"index": index, "summary": None, "error": None, "files": None}
+        try:
+            r = _taskseq.plan(text, source, base, threads, None, None)
+            result["summary"] = json.loads(r.summary_json())
+            if full_outputs:
+                result["files"] = _plan_files(r)
+        except (TaskseqError, ValueError) as exc:
+            result["error"] = str(exc)
+        result["wall_s"] = time.perf_counter() - start
+        out.append(result)
+    return out
+
+
+def _plan_files(r) -> dict:
+    """plan.mcap and trajectory.csv of a plan, as bytes."""
+    with tempfile.TemporaryDirectory(prefix="taskseq-sweep-out-") as d:
+        files = {}
+        for name, write in (("plan.mcap", r.write_mcap), ("trajectory.csv", r.write_csv)):
+            write(os.path.join(d, name))
+            with open(os.path.join(d, name), "rb") as f:
+                files[name] = f.read()
+        return files
+
+
+def _read_tree(path: str) -> dict:
+    """``{relative path: bytes}`` of a file, or of every file under a folder (a bag)."""
+    if os.path.isdir(path):
+        out = {}
+        for root, _, names in os.walk(path):
+            for n in sorted(names):
+                p = os.path.join(root, n)
+                out[os.path.relpath(p, path)] = _read_file(p)
+        return out
+    return {"": _read_file(path)}
+
+
+def _read_file(path: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as exc:
+        raise TaskseqError(f"{path}: {exc.strerror}") from None
+
+
+def _relative_name(path: str, base_dir: str) -> str:
+    """Where an input file goes in the bundle: its path relative to the schedule's folder, or
+    ``_external/<hash>/<name>`` for a file outside it."""
+    ap = os.path.abspath(path)
+    rel = os.path.relpath(ap, base_dir)
+    if rel.startswith(os.pardir) or os.path.isabs(rel):
+        tag = hashlib.sha256(ap.encode()).hexdigest()[:12]
+        rel = os.path.join("_external", tag, os.path.basename(ap))
+    return rel.replace(os.sep, "/")
+
+
+def _load(schedule):
+    """(schedule JSON text, source path or None, base folder) of a path or a dict."""
+    if isinstance(schedule, dict):
+        try:
+            return json.dumps(schedule, allow_nan=False), None, os.getcwd()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"schedule: cannot encode the dict as JSON ({exc})") from None
+    if isinstance(schedule, (str, os.PathLike)):
+        path = os.fspath(schedule)
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        try:
+            json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
+        return text, path, os.path.dirname(os.path.abspath(path))
+    raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+
+
+def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict):
+    """The variant's schedule JSON with its input paths pointing into the bundle (adding the
+    files to ``files``), or raises the variant's error."""
+    pairs = list(json.loads(overrides_json).items())
+    applied = _taskseq.sweep_apply(text, json.dumps(pairs))
+    urdf, demos = _taskseq.schedule_inputs(applied, source, base_dir)
+    cfg = json.loads(applied)
+
+    def add(path: str) -> str:
+        rel = _relative_name(path, base_dir)
+        for sub, data in _read_tree(path).items():
+            files[rel if not sub else f"{rel}/{sub}"] = data
+        return rel
+
+    cfg["robot"]["urdf"] = add(os.fspath(urdf))
+    for k, task_files in enumerate(demos):
+        cfg["tasks"][k]["demos"] = [add(os.fspath(p)) for p in task_files]
+    return json.dumps(cfg), pairs
+
+
+def _write_atomic(path: str, data: bytes) -> None:
+    tmp = f"{path}.tmp-{os.getpid()}-{threading.get_ident()}"
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _write_variant(variants_dir: str, vid: str, overrides_json: str, rec: dict) -> None:
+    """``variants/<id>/`` staged beside its place and renamed whole (the CLI's layout)."""
+    final = os.path.join(variants_dir, vid)
+    tmp = os.path.join(variants_dir, f".{vid}.tmp-{os.getpid()}")
+    os.makedirs(tmp, exist_ok=True)
+    if rec["error"] is None:
+        with open(os.path.join(tmp, "summary.json"), "w", encoding="utf-8") as f:
+            json.dump(rec["summary"], f, indent=2)
+        for name, data in (rec.get("files") or {}).items():
+            with open(os.path.join(tmp, name), "wb") as f:
+                f.write(data)
+    record = ('{\n  "error": ' + json.dumps(rec["error"]) + ',\n  "id": ' + json.dumps(vid)
+              + ',\n  "overrides": ' + overrides_json + ',\n  "wall_s": ' + json.dumps(rec["wall_s"]) + "\n}")
+    with open(os.path.join(tmp, "variant.json"), "w", encoding="utf-8") as f:
+        f.write(record)
+    if os.path.exists(final):
+        import shutil
+
+        shutil.rmtree(final)
+    os.rename(tmp, final)
+
+
+def _load_finished(variants_dir: str, vid: str, overrides_json: str):
+    """The record of a variant an earlier run finished, or None."""
+    d = os.path.join(variants_dir, vid)
+    try:
+        with open(os.path.join(d, "variant.json"), encoding="utf-8") as f:
+            record = json.load(f)
+        if record.get("overrides") != json.loads(overrides_json):
+            return None
+        summary = None
+        if record.get("error") is None:
+            with open(os.path.join(d, "summary.json"), encoding="utf-8") as f:
+                summary = json.load(f)
+        return {"summary": summary, "error": record.get("error"), "wall_s": float(record.get("wall_s", 0.0))}
+    except (OSError, ValueError, TypeError):
+        return None
+
+
+def _remove_stale(variants_dir: str) -> None:
+    import shutil
+
+    for name in os.listdir(variants_dir):
+        if name.startswith(".") and (".tmp-" in name or ".old-" in name):
+            shutil.rmtree(os.path.join(variants_dir, name), ignore_errors=True)
+
+
+class _RayRunner:
+    """Chunks as Ray tasks on an existing (or, for ``"ray"`` without one, a local) cluster."""
+
+    def __init__(self, address, threads: int, retries: int):
+        try:
+            import ray
+        except ImportError:
+            raise ImportError("executor='ray' needs Ray: pip install 'ray[default]'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            ray.init(address=None if address == "ray" else address, ignore_reinit_error=True,
+                     log_to_driver=False)
+        self.remote = ray.remote(_run_chunk).options(num_cpus=threads, max_retries=retries,
+                                                      retry_exceptions=False)
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
+
+    def run(self, bundle, chunks, threads, full_outputs, on_done):
+        ray = self.ray
+        ref = ray.put(bundle)
+        pending = {self.remote.remote(ref, items, threads, full_outputs): items for items in chunks}
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for fut in ready:
+                    items = pending.pop(fut)
+                    try:
+                        on_done(ray.get(fut), None)
+                    except (ray.exceptions.RayError, OSError) as exc:
+                        on_done(None, (items, f"the Ray task failed after its retries: {type(exc).__name__}: {exc}"))
+        except BaseException:
+            for fut in pending:
+                ray.cancel(fut, force=True)
+            raise
+
+
+class _PoolRunner:
+    """Chunks on a ``concurrent.futures`` executor (ours for ``executor=None``)."""
+
+    def __init__(self, executor, own: bool):
+        self.executor, self.own = executor, own
+        self.workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+
+    def run(self, bundle, chunks, threads, full_outputs, on_done):
+        futures = {self.executor.submit(_run_chunk, bundle, items, threads, full_outputs): items for items in chunks}
+        try:
+            for fut in cf.as_completed(futures):
+                items = futures[fut]
+                try:
+                    on_done(fut.result(), None)
+                except Exception as exc:  # a dead process-pool worker, a lost Dask worker, ...
+                    on_done(None, (items, f"the executor failed: {type(exc).__name__}: {exc}"))
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+        finally:
+            if self.own:
+                self.executor.shutdown(wait=True, cancel_futures=True)
+
+
+def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=None, resume: bool = False,
+          chunk_size: Optional[int] = None, full_outputs: bool = False, retries: int = 3, progress=None):
+    """Plans ``schedule`` once per variant and returns the table of outcomes.
+
+    Parameters
+    ----------
+    schedule : str, os.PathLike or dict
+        The schedule every variant starts from (as for :func:`taskseq.plan`).
+    variants : list of dict or dict
+        A list of override dicts, ``[{"optimizer.noise_variance": 0.02}, ...]``, or a grid,
+        ``{"optimizer.seed": [0, 1, 2], "tasks[1].start": [4.5, 5.0]}``, expanded to the product
+        of its axes (keys in sorted order, the last varying fastest). Keys are dotted schedule
+        fields; ``[i]`` indexes a list and ``[name]`` picks the task of that name.
+    executor : None, concurrent.futures.Executor, "ray" or str, optional
+        None: local cores (a thread pool of ``cpu_count // threads_per_plan``; the GIL is released
+        while planning). An ``Executor`` (a ``ThreadPoolExecutor``, ``ProcessPoolExecutor``, a
+        Dask client's ``get_executor()``): chunks are submitted to it. ``"ray"``: the Ray cluster
+        ``ray.init()`` finds (the one ``ray.init`` already joined, else the one ``ray start``
+        started on this machine or ``RAY_ADDRESS`` names, else a new local one); any other string
+        is a cluster address for ``ray.init(address=...)``.
+    threads_per_plan : int
+        Rollout threads of each plan (and Ray CPUs per task). Results do not depend on it.
+    out : str or os.PathLike, optional
+        Folder for ``results.csv``, ``results.json`` and ``variants/<id>/`` (``variant.json``,
+        ``summary.json``; with ``full_outputs`` also ``plan.mcap`` and ``trajectory.csv``), the
+        layout of ``taskseq sweep``. A variant's folder is written whole once it is finished.
+    resume : bool
+        With ``out``: keep the variants ``out`` already holds (failed ones included, their error
+        is deterministic) and plan only the others. Without it, an ``out`` that holds a sweep is
+        refused.
+    chunk_size : int, optional
+        Variants per executor task (default: about four chunks per worker).
+    full_outputs : bool
+        Also keep each plan's ``plan.mcap`` and ``trajectory.csv`` in ``out``.
+    retries : int
+        Ray: how often a task whose worker died is run again.
+    progress : None, True or callable, optional
+        True: a progress bar on stderr (hidden when stderr is not a terminal); a callable gets
+        ``{"done", "total", "cost"}`` (``cost`` the best ``cost_final`` so far) after each chunk.
+
+    Returns
+    -------
+    pandas.DataFrame or list of dict
+        One row per variant in variant order: ``variant`` (its id: a hash of its overrides), the
+        overrides under their keys, ``error`` (None on success), ``wall_s``, then every
+        ``summary.json`` field (objects flattened: ``timings.total_s``). A DataFrame when pandas
+        is installed.
+
+    Raises
+    ------
+    TaskseqError
+        An unreadable schedule or a malformed ``variants`` (naming the entry). A variant whose
+        plan fails does not raise: its row carries the error.
+
+    Notes
+    -----
+    Each variant plans with the seed its schedule gives (``optimizer.seed`` after the
+    overrides); sweep ``"optimizer.seed"`` to repeat a configuration over seeds. On Ctrl-C the
+    sweep stops submitting work and raises ``KeyboardInterrupt`` once the running plans end;
+    finished variants are in ``out`` for ``resume=True``.
+    """
+    if not isinstance(threads_per_plan, int) or threads_per_plan < 1:
+        raise ValueError(f"threads_per_plan: must be an integer >= 1, got {threads_per_plan!r}")
+    if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ValueError(f"chunk_size: must be an integer >= 1 or None, got {chunk_size!r}")
+    if resume and out is None:
+        raise ValueError("resume=True needs out=DIR (the folder of the sweep to continue)")
+    text, source, base_dir = _load(schedule)
+    try:
+        spec = json.dumps(variants, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"variants: cannot encode as JSON ({exc})") from None
+    vs = _taskseq.sweep_variants(spec)
+
+    variants_dir = None
+    if out is not None:
+        variants_dir = os.path.join(os.fspath(out), "variants")
+        if os.path.isdir(variants_dir) and any(not n.startswith(".") for n in os.listdir(variants_dir)) and not resume:
+            raise TaskseqError(f"{os.fspath(out)} already holds a sweep; pass resume=True to continue it "
+                               "(finished variants are kept) or choose another out")
+        os.makedirs(variants_dir, exist_ok=True)
+        _remove_stale(variants_dir)
+
+    records = {}
+    files: dict = {}
+    work = []
+    for index, vid, overrides_json in vs:
+        pairs = list(json.loads(overrides_json).items())
+        if resume:
+            done = _load_finished(variants_dir, vid, overrides_json)
+            if done is not None:
+                records[index] = dict(done, index=index, id=vid, overrides=pairs)
+                continue
+        try:
+            vtext, pairs = _prepare(text, source, base_dir, overrides_json, files)
+        except (TaskseqError, ValueError) as exc:
+            rec = {"index": index, "id": vid, "overrides": pairs, "summary": None, "error": str(exc), "wall_s": 0.0}
+            records[index] = rec
+            if variants_dir is not None:
+                _write_variant(variants_dir, vid, overrides_json, rec)
+            continue
+        work.append((index, vid, overrides_json, pairs, vtext))
+    bundle = _Bundle(files)
+
+    own = False
+    if executor is None:
+        runner = _PoolRunner(cf.ThreadPoolExecutor(max(1, (os.cpu_count() or 1) // threads_per_plan)), own=True)
+    elif isinstance(executor, str):
+        runner = _RayRunner(executor, threads_per_plan, retries)
+    elif isinstance(executor, cf.Executor):
+        runner = _PoolRunner(executor, own=own)
+    else:
+        raise ValueError(f"executor: expected None, a concurrent.futures.Executor, 'ray' or a Ray address, got "
+                         f"{type(executor).__name__}")
+    size = chunk_size or max(1, len(work) // (4 * runner.workers))
+    by_index = {w[0]: w for w in work}
+    chunks = [[(w[0], w[4], source) for w in work[i:i + size]] for i in range(0, len(work), size)]
+
+    bar = None
+    if progress is True:
+        from . import _ProgressBar
+
+        bar = _ProgressBar(desc="sweeping", unit="plan")
+        callback = bar
+    elif progress is None or progress is False:
+        callback = None
+    elif callable(progress):
+        callback = progress
+    else:
+        raise ValueError(f"progress: expected None, True or a callable, got {type(progress).__name__}")
+    best = [float("nan")]
+    count = [0]
+
+    def on_done(results, failure):
+        if failure is not None:
+            items, message = failure
+            results = [{"index": i, "summary": None, "error": message, "wall_s": 0.0, "files": None, "lost": True}
+                       for i, _, _ in items]
+        for r in results:
+            _, vid, overrides_json, pairs, _ = by_index[r["index"]]
+            rec = {"index": r["index"], "id": vid, "overrides": pairs, "summary": r["summary"],
+                   "error": r["error"], "wall_s": r["wall_s"], "files": r.get("files")}
+            records[r["index"]] = rec
+            if variants_dir is not None and not r.get("lost"):
+                _write_variant(variants_dir, vid, overrides_json, rec)
+            if r["summary"] is not None:
+                c = r["summary"]["cost_final"]
+                best[0] = c if not best[0] <= c else best[0]
+        count[0] += len(results)
+        if callback is not None:
+            callback({"done": count[0], "total": len(work), "cost": best[0]})
+
+    try:
+        if chunks:
+            runner.run(bundle, chunks, threads_per_plan, full_outputs, on_done)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    ordered = [records[i] for i in sorted(records)]
+    table_json, table_csv = _taskseq.sweep_tables(json.dumps(
+        [{k: r[k] for k in ("index", "id", "overrides", "summary", "error", "wall_s")} for r in ordered]))
+    if out is not None:
+        _write_atomic(os.path.join(os.fspath(out), "results.json"), table_json.encode())
+        _write_atomic(os.path.join(os.fspath(out), "results.csv"), table_csv.encode())
+    rows = json.loads(table_json)
+    try:
+        import pandas as pd
+    except ImportError:
+        return rows
+    return pd.DataFrame(rows, columns=list(dict.fromkeys(k for r in rows for k in r)))
