@@ -165,9 +165,9 @@ def _load(schedule):
     raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
 
 
-def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict):
+def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict, seen: set):
     """The variant's schedule JSON with its input paths pointing into the bundle (adding the
-    files to ``files``), or raises the variant's error."""
+    files not yet ``seen`` to ``files``), or raises the variant's error."""
     pairs = list(json.loads(overrides_json).items())
     applied = _taskseq.sweep_apply(text, json.dumps(pairs))
     urdf, demos = _taskseq.schedule_inputs(applied, source, base_dir)
@@ -175,8 +175,10 @@ def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict)
 
     def add(path: str) -> str:
         rel = _relative_name(path, base_dir)
-        for sub, data in _read_tree(path).items():
-            files[rel if not sub else f"{rel}/{sub}"] = data
+        if rel not in seen:
+            seen.add(rel)
+            for sub, data in _read_tree(path).items():
+                files[rel if not sub else f"{rel}/{sub}"] = data
         return rel
 
     cfg["robot"]["urdf"] = add(os.fspath(urdf))
@@ -391,6 +393,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
 
     records = {}
     files: dict = {}
+    seen: set = set()
     work = []
     for index, vid, overrides_json in vs:
         pairs = list(json.loads(overrides_json).items())
@@ -400,7 +403,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
                 records[index] = dict(done, index=index, id=vid, overrides=pairs)
                 continue
         try:
-            vtext, pairs = _prepare(text, source, base_dir, overrides_json, files)
+            vtext, pairs = _prepare(text, source, base_dir, overrides_json, files, seen)
         except (TaskseqError, ValueError) as exc:
             rec = {"index": index, "id": vid, "overrides": pairs, "summary": None, "error": str(exc), "wall_s": 0.0}
             records[index] = rec
