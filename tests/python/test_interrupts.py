@@ -98,10 +98,19 @@ FIT_CHILD = textwrap.dedent("""
     X = rng.normal(size=(400000, 6))
     q = rng.normal(size=(200000, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    print("started", flush=True)
+    if sys.argv[1] != "sample":
+        print("started", flush=True)
     try:
         if sys.argv[1] == "gmm":
             taskseq.GaussianMixture(20, tol=0.0, max_iter=100000, random_state=0).fit(X)
+        elif sys.argv[1] == "sample":
+            # D = 1000: ~0.6 ms a sample, so 200 000 samples take minutes uninterrupted (the
+            # parent's 60 s wait fails then); 1.6 GB reserved, little of it touched.
+            D = 1000
+            gm = taskseq.GaussianMixture(1)
+            gm.weights_, gm.means_, gm.covariances_ = np.ones(1), np.zeros((1, D)), np.eye(D)[None]
+            print("started", flush=True)
+            gm.sample(200000)
         else:
             taskseq.PoseMixture(10, tol=0.0, max_iter=100000, init_params="time").fit(
                 np.linspace(0, 1, len(q)), X[: len(q), :3], q)
@@ -112,6 +121,7 @@ FIT_CHILD = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("model", ["gmm", "pose"])
-def test_ctrl_c_interrupts_a_long_em_fit(model):
-    print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0):.0f} ms after SIGINT ({model} EM fit)")
+@pytest.mark.parametrize("model", ["gmm", "pose", "sample"])
+def test_ctrl_c_interrupts_a_long_em_fit_or_sample(model):
+    print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0 if model != 'sample' else 0.3):.0f} ms after "
+          f"SIGINT ({model})")

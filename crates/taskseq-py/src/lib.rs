@@ -320,7 +320,8 @@ fn gmm_predict_proba<'py>(
     Ok(arr2(&p).into_pyarray(py))
 }
 
-/// Draws `n` samples from a GMM; returns (samples (n, D), labels (n,)).
+/// Draws `n` samples from a GMM; returns (samples (n, D), labels (n,)). Ctrl-C stops it
+/// (`KeyboardInterrupt`).
 #[pyfunction]
 fn gmm_sample<'py>(
     py: Python<'py>,
@@ -342,15 +343,17 @@ fn gmm_sample<'py>(
             available / 1e9
         )));
     }
-    let (x, labels) = py
-        .detach(|| {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            g.sample(n, &mut rng)
-        })
-        .map_err(core_err)?;
+    let cancel = taskseq_core::cancel::CancelToken::new();
+    let (rows, labels) = interruptible(py, &cancel, || {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        g.sample_rows_cancellable(n, &mut rng, &cancel)
+    })?
+    .map_err(core_err)?;
     let labels: Vec<i64> = labels.into_iter().map(|l| l as i64).collect();
+    let x = Array2::from_shape_vec((n, g.dim()), rows)
+        .map_err(|e| PyRuntimeError::new_err(format!("sample buffer: {e}")))?;
     Ok((
-        arr2(&x).into_pyarray(py),
+        x.into_pyarray(py),
         Array1::from_vec(labels).into_pyarray(py),
     ))
 }
