@@ -1,4 +1,4 @@
-"""Robot, GaussianMixture and TaskseqError cross process boundaries: pickle, deepcopy, and a
+"""Robot, GaussianMixture, PlanResult and TaskseqError cross process boundaries: pickle, deepcopy, and a
 spawn-started multiprocessing Pool (what joblib/loky and Ray also rely on)."""
 
 import copy
@@ -53,3 +53,75 @@ def test_robots_and_errors_cross_a_spawn_pool():
             pool.apply(_fails_in_worker, (str(ICUB_URDF),))
     err = pickle.loads(pickle.dumps(taskseq.TaskseqError("x: bad")))
     assert isinstance(err, taskseq.TaskseqError) and str(err) == "x: bad"
+
+
+ASSETS = ICUB_URDF.parent
+ARRAYS = ["t", "q", "x", "x_ref", "x_ref_cov", "q_ik", "activations", "cost_history", "theta", "x_quat",
+          "x_ref_quat", "x_ref_pose_cov"]
+
+
+def _plan_in_worker(schedule):
+    return taskseq.plan(schedule, threads=1)
+
+
+def assert_same_plan(a, b, tmp_path):
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        if x is None:
+            assert y is None, name
+            continue
+        np.testing.assert_array_equal(x, y, err_msg=name)  # NaN equal to NaN, bits otherwise
+        assert not y.flags.writeable, name
+    assert a.summary() == b.summary()
+    assert (a.space, a.joint_names, a.task_names) == (b.space, b.joint_names, b.task_names)
+    ra, rb = a.task_references(), b.task_references()
+    assert ra.keys() == rb.keys()
+    for task in ra:
+        for key in ra[task]:
+            np.testing.assert_array_equal(ra[task][key], rb[task][key], err_msg=f"{task}.{key}")
+    # The log needs everything else (demonstrations, models, chain): byte-identical files.
+    for i, r in enumerate([a, b]):
+        r.write_mcap(tmp_path / f"{i}.mcap")
+        r.write_csv(tmp_path / f"{i}.csv")
+    assert (tmp_path / "0.mcap").read_bytes() == (tmp_path / "1.mcap").read_bytes()
+    assert (tmp_path / "0.csv").read_bytes() == (tmp_path / "1.csv").read_bytes()
+
+
+@pytest.mark.parametrize("schedule", ["pick_and_clean_paper.json", "reach_and_place.json", "pour_and_wipe.json"])
+def test_plan_results_pickle_and_deep_copy_bit_exact(schedule, tmp_path):
+    r = taskseq.plan(ASSETS / schedule, threads=2)
+    assert_same_plan(r, pickle.loads(pickle.dumps(r)), tmp_path)
+    assert_same_plan(r, copy.deepcopy(r), tmp_path)
+
+
+def _use_in_worker(r):
+    return r, r.summary()["cost_final"], float(r.q.sum())
+
+
+def test_plan_results_cross_a_spawn_pool_and_joblib(tmp_path):
+    import joblib
+
+    from taskseq._sweep import TIMING_COLUMNS
+
+    schedule = str(ASSETS / "pick_and_clean_paper.json")
+    local = taskseq.plan(schedule, threads=1)
+    with mp.get_context("spawn").Pool(2) as pool:
+        # There and back: the worker unpickles the parent's result, uses it and returns it.
+        back, cost, qsum = pool.map(_use_in_worker, [local])[0]
+        assert (cost, qsum) == (local.cost_final, float(local.q.sum()))
+        assert_same_plan(local, back, tmp_path)
+        # A result made in the worker: the same plan (only its wall times differ).
+        made = pool.map(_plan_in_worker, [schedule])[0]
+    np.testing.assert_array_equal(made.q, local.q)
+    strip = lambda s: {k: v for k, v in s.items() if k not in TIMING_COLUMNS and k != "timings"}
+    assert strip(made.summary()) == strip(local.summary())
+    for r, cost, _ in joblib.Parallel(n_jobs=2, backend="loky")(joblib.delayed(_use_in_worker)(local) for _ in range(2)):
+        assert cost == local.cost_final
+        assert_same_plan(local, r, tmp_path)
+
+
+def test_a_corrupt_plan_pickle_is_a_clear_error():
+    r = taskseq.plan(ASSETS / "pick_and_clean_paper.json", threads=2)
+    rebuild, (data,) = r._inner.__reduce__()
+    with pytest.raises(ValueError, match="not a pickled taskseq PlanResult"):
+        rebuild(data[: len(data) // 2])

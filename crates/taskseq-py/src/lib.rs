@@ -15,7 +15,7 @@ use numpy::{
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 use rand::SeedableRng;
 
 use taskseq_core::Error;
@@ -1284,6 +1284,20 @@ fn rows_of(flat: &[f64], n: usize, d: usize) -> Array2<f64> {
 
 #[pymethods]
 impl PlanResult {
+    /// Pickling: the whole core result (trajectories, models, demonstrations, chain) as CBOR,
+    /// which keeps every f64 bit-exact, NaN included.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let mut buf = Vec::new();
+        ciborium::into_writer(&self.inner, &mut buf)
+            .map_err(|e| PyRuntimeError::new_err(format!("pickling a PlanResult: {e}")))?;
+        let rebuild = py
+            .import("taskseq._taskseq")?
+            .getattr("_plan_result_from_bytes")?;
+        Ok((rebuild, (PyBytes::new(py, &buf),)))
+    }
     /// Grid times (N,).
     #[getter]
     fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
@@ -1681,6 +1695,17 @@ fn sweep_tables(records_json: &str) -> PyResult<(String, String)> {
     ))
 }
 
+/// Unpickling of a `PlanResult` (see `PlanResult.__reduce__`).
+#[pyfunction]
+fn _plan_result_from_bytes(data: &[u8]) -> PyResult<PlanResult> {
+    let inner = ciborium::from_reader(data).map_err(|e| {
+        PyValueError::new_err(format!(
+            "not a pickled taskseq PlanResult of this version: {e}"
+        ))
+    })?;
+    Ok(PlanResult { inner })
+}
+
 /// The compiled core of the `taskseq` Python package.
 #[pymodule]
 fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -1708,6 +1733,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Robot>()?;
     m.add_class::<PlanResult>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(_plan_result_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_variants, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_apply, m)?)?;
     m.add_function(wrap_pyfunction!(schedule_inputs, m)?)?;

@@ -2,13 +2,14 @@
 //! base frame, and the maps between base coordinates and the frame's own.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::math::so3;
 
 /// A frame's pose in the base frame: rotation `A` (as a unit quaternion and its matrix) and
 /// origin `b`. A point `p` in base coordinates is `A' (p - b)` in the frame's coordinates.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FramePose {
     /// Origin `b` in the base frame, metres.
     pub position: Vector3<f64>,

@@ -2,7 +2,7 @@
 //! stable [`Summary`] (`summary.json`).
 
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::mixture::gmm::Gmm;
 use crate::mixture::gmm::tp::TpGmm;
@@ -12,7 +12,7 @@ use crate::robot::Chain;
 use crate::sequence::demos::Demonstration;
 
 /// A task's fitted models and its references on the grid.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TaskReference {
     /// Task name.
     pub name: String,
@@ -86,7 +86,7 @@ impl Via {
 }
 
 /// How close a plan passes a via-point (`summary.json`'s `via_points`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ViaReport {
     /// The task that lists it.
     pub task: String,
@@ -104,7 +104,7 @@ pub struct ViaReport {
 }
 
 /// A pose task's model on R × R³ × S³ and its regression on the grid (docs/METHOD.md 7.2-7.3).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TaskPose {
     /// GMM on [t, x, y, z, orientation] (for a task with frames: the task-parameterized model's
     /// reproduction for the plan's frame poses).
@@ -119,7 +119,7 @@ pub struct TaskPose {
 }
 
 /// The blended pose reference of a pose plan (docs/METHOD.md 7.4).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BlendedPose {
     /// Blended orientation per grid point (`qw >= 0`).
     pub orientation: Vec<UnitQuaternion<f64>>,
@@ -131,7 +131,7 @@ pub struct BlendedPose {
 }
 
 /// The orientation part of a pose plan.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PosePlan {
     /// The blended pose reference.
     pub reference: BlendedPose,
@@ -146,7 +146,7 @@ pub struct PosePlan {
 }
 
 /// Joint-limit violations of a trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct LimitViolations {
     /// Number of (grid point, joint) pairs outside the limits.
     pub count: usize,
@@ -171,7 +171,7 @@ impl LimitViolations {
 }
 
 /// Wall time of each phase, in seconds.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Timings {
     /// Loading the URDF and demonstrations.
     pub load_s: f64,
@@ -200,7 +200,7 @@ impl Timings {
 }
 
 /// Everything a plan produces.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PlanResult {
     /// The chain planned for.
     pub chain: Chain,
@@ -253,9 +253,9 @@ pub struct PlanResult {
     /// Joint-limit violations of plain IK.
     pub limits_ik: LimitViolations,
     /// The optimizer used (`pi2`, `pi2-cma`, `cmaes`, `lbfgs`; never `auto`).
-    pub optimizer_method: &'static str,
+    pub optimizer_method: String,
     /// `optimizer.method` as the schedule gives it (`auto` by default).
-    pub optimizer_requested: &'static str,
+    pub optimizer_requested: String,
     /// Why `optimizer_method` ran (what `auto` found, or "requested").
     pub optimizer_reason: String,
     /// Per L-BFGS start (empty for the other methods).
@@ -460,8 +460,8 @@ impl PlanResult {
             seed: self.seed,
             best_repetition: self.best_repetition,
             best_update: self.best_update,
-            optimizer_method: self.optimizer_method.into(),
-            optimizer_requested: self.optimizer_requested.into(),
+            optimizer_method: self.optimizer_method.clone(),
+            optimizer_requested: self.optimizer_requested.clone(),
             optimizer_reason: self.optimizer_reason.clone(),
             starts: self.starts.clone(),
             near_singular_steps: self.near_singular_steps,
@@ -485,7 +485,7 @@ impl PlanResult {
 }
 
 /// One L-BFGS descent of a multi-start run (docs/METHOD.md 6.5), as `summary.json` reports it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StartReport {
     /// Start index: 0 is Theta = 0, the others seeded random points.
     pub start: usize,

@@ -17,12 +17,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::robot::urdf::{path_down, read_robot, root_link};
 
 /// A rigid transform (rotation, translation): `x_parent = r * x_child + p`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Transform {
     /// Rotation matrix.
     pub r: Matrix3<f64>,
@@ -56,7 +57,7 @@ impl Transform {
 }
 
 /// The kind of an active joint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum JointKind {
     /// Rotation about the axis (revolute or continuous).
     Revolute,
@@ -64,7 +65,7 @@ pub enum JointKind {
     Prismatic,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct ActiveJoint {
     /// Transform from the previous active joint's (aligned) frame to this joint's aligned frame at q = 0.
     before: Transform,
@@ -83,7 +84,7 @@ pub struct ChainOptions {
 }
 
 /// A description of one joint of the chain, active or locked, for logging (e.g. `/tf` frames).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChainJointInfo {
     /// URDF joint name.
     pub name: String,
@@ -104,7 +105,7 @@ pub struct ChainJointInfo {
 }
 
 /// An immutable serial chain from `base` to `tip` built from a URDF.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Chain {
     base: String,
     tip: String,

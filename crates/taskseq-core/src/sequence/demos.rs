@@ -6,6 +6,7 @@
 //! Every problem is an [`Error::Parse`] naming the file, the 1-based line and column, and the
 //! column name where one applies.
 
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
@@ -14,7 +15,7 @@ use crate::math::so3;
 
 /// One demonstration: times (strictly increasing), positions x (N x 3) and joints q (N x d, in the
 /// order of the `joint_names` it was loaded with), stored row-major.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Demonstration {
     /// The file it came from.
     pub path: PathBuf,
@@ -36,7 +37,7 @@ pub struct Demonstration {
 }
 
 /// One frame's pose in the base frame at every sample of a demonstration.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FrameTrack {
     /// The frame's name (`tasks[].frames`).
     pub name: String,

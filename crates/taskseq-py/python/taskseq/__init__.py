@@ -1144,6 +1144,11 @@ class PlanResult:
         self._inner = inner
         self._arrays = {}
 
+    def __reduce__(self):
+        # Pickle and deepcopy carry the compiled result (bit-exact, CBOR); the read-only array
+        # cache is rebuilt on first access.
+        return (PlanResult, (self._inner,))
+
     def _array(self, name):
         # Built once from the core result and returned read-only: an access in a loop costs a
         # dict lookup, and a write raises instead of being silently lost on the next access.

@@ -112,7 +112,7 @@ impl Default for GmmConfig {
 }
 
 /// A fitted (or given) full-covariance Gaussian mixture over D dimensions.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Gmm {
     weights: DVector<f64>,
     means: DMatrix<f64>,

@@ -39,6 +39,7 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
 
 use super::{
     Data, Gmm, GmmConfig, Scratch, check_settings, estimate_parameters, initial_resp,
@@ -111,7 +112,7 @@ impl TpData {
 
 /// A task-parameterized mixture: H components shared by J frames, each frame holding one
 /// Gaussian per component over `[t, p^(j)]` (time, position in the frame's coordinates).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TpGmm {
     /// Per frame, its mixture (all with the same weights).
     frames: Vec<Gmm>,

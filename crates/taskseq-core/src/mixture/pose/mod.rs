@@ -36,6 +36,7 @@ use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::math::gaussian::LN_2PI;
@@ -145,7 +146,7 @@ struct ComponentUpdate {
 }
 
 /// A mixture of Gaussians on R × R³ × S³.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PoseGmm {
     weights: Vec<f64>,
     means_t: Vec<f64>,

@@ -13,6 +13,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
 
 use super::{
     FLUSH_NATS, Matrix7, PoseData, PoseGmm, Vector7, init_embedding_matrix, mahalanobis_rot,
@@ -29,7 +30,7 @@ use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_
 pub const PRODUCT_MAX_ITER: usize = 50;
 
 /// A task-parameterized mixture on R × R³ × S³: H components shared by J frames.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TpPoseGmm {
     frames: Vec<PoseGmm>,
     converged: bool,
