@@ -123,5 +123,5 @@ FIT_CHILD = textwrap.dedent("""
 
 @pytest.mark.parametrize("model", ["gmm", "pose", "sample"])
 def test_ctrl_c_interrupts_a_long_em_fit_or_sample(model):
-    print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0 if model != 'sample' else 0.3):.0f} ms after "
+    print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0):.0f} ms after "
           f"SIGINT ({model})")

@@ -229,10 +229,25 @@ pub fn karcher_mean_from(
     start: UnitQuaternion<f64>,
     first: Option<KarcherSums>,
 ) -> (UnitQuaternion<f64>, usize) {
+    karcher_mean_until(qs, weights, start, first, &|| false)
+}
+
+/// [`karcher_mean_from`] that returns early (with the iterate reached so far) once `stop()` is
+/// true; `stop` is asked before each pass over the samples. For cancellable EM fits.
+pub fn karcher_mean_until(
+    qs: &[UnitQuaternion<f64>],
+    weights: &[f64],
+    start: UnitQuaternion<f64>,
+    first: Option<KarcherSums>,
+    stop: &dyn Fn() -> bool,
+) -> (UnitQuaternion<f64>, usize) {
     let total: f64 = weights.iter().sum();
     let mut mu = start;
     let mut known = first;
     for it in 1..=KARCHER_MAX_ITER {
+        if known.is_none() && stop() {
+            return (mu, it - 1);
+        }
         let sums = known.take().unwrap_or_else(|| {
             let mu_inv = mu.inverse();
             let mut acc = KarcherSums::new();

@@ -38,6 +38,7 @@ use rand::rngs::StdRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
 use crate::math::gaussian::LN_2PI;
 use crate::math::log_sum_exp;
@@ -323,7 +324,7 @@ impl PoseGmm {
         for _ in 0..config.n_init {
             let resp = initial_resp(&embedding, config, &mut rng)?;
             let mut g = PoseGmm::empty(h);
-            g.m_step(data, &resp, None, config.reg_covar, 0)?;
+            g.m_step(data, &resp, None, config.reg_covar, 0, &config.cancel)?;
             g.run_em(data, config)?;
             if best.as_ref().is_none_or(|b| g.lower_bound > b.lower_bound) {
                 best = Some(g);
@@ -355,8 +356,16 @@ impl PoseGmm {
         let mut prev = f64::NEG_INFINITY;
         for iter in 1..=config.max_iter {
             config.cancel.check()?;
-            let lb = self.e_step(data, &mut resp, &mut rot);
-            self.m_step(data, &resp, Some(&rot), config.reg_covar, iter)?;
+            let lb = self.e_step(data, &mut resp, &mut rot, &config.cancel);
+            config.cancel.check()?;
+            self.m_step(
+                data,
+                &resp,
+                Some(&rot),
+                config.reg_covar,
+                iter,
+                &config.cancel,
+            )?;
             self.n_iter = iter;
             self.lower_bound = lb;
             if (lb - prev).abs() < config.tol {
@@ -389,12 +398,24 @@ impl PoseGmm {
     /// position (the first four rows of the forward substitution), is more than [`FLUSH_NATS`]
     /// below the sample's best is not evaluated further (`-inf`): its responsibility would be
     /// flushed to 0 anyway, and the orientation's logarithm is not taken.
-    fn weighted_log_prob(&self, data: &PoseData, out: &mut [f64], rot: &mut [[f64; 3]]) {
+    /// Once `cancel` is raised the remaining chunks are skipped (their rows are left as they
+    /// were): the caller checks the token and discards the result.
+    fn weighted_log_prob(
+        &self,
+        data: &PoseData,
+        out: &mut [f64],
+        rot: &mut [[f64; 3]],
+        cancel: &CancelToken,
+    ) {
         let h = self.weights.len();
         out.par_chunks_mut(CHUNK * h)
             .zip(rot.par_chunks_mut(CHUNK * h))
             .enumerate()
-            .for_each(|(b, (o, r))| self.log_prob_rows(data, b * CHUNK, o, r));
+            .for_each(|(b, (o, r))| {
+                if !cancel.is_cancelled() {
+                    self.log_prob_rows(data, b * CHUNK, o, r)
+                }
+            });
     }
 
     /// [`PoseGmm::weighted_log_prob`] for the samples from `start` on (as many as `out` holds).
@@ -440,9 +461,15 @@ impl PoseGmm {
     /// Euclidean EM does) and the rotation tangents at the current means into `rot`; returns the
     /// mean log-likelihood. Runs on the current rayon pool in fixed chunks of samples, so the
     /// result does not depend on the number of threads.
-    fn e_step(&self, data: &PoseData, resp: &mut [f64], rot: &mut [[f64; 3]]) -> f64 {
+    fn e_step(
+        &self,
+        data: &PoseData,
+        resp: &mut [f64],
+        rot: &mut [[f64; 3]],
+        cancel: &CancelToken,
+    ) -> f64 {
         let h = self.weights.len();
-        self.weighted_log_prob(data, resp, rot);
+        self.weighted_log_prob(data, resp, rot, cancel);
         let partial: Vec<f64> = resp
             .par_chunks_mut(CHUNK * h)
             .map(|block| {
@@ -471,12 +498,14 @@ impl PoseGmm {
         rot: Option<&[[f64; 3]]>,
         reg: f64,
         iter: usize,
+        cancel: &CancelToken,
     ) -> Result<()> {
         let h = self.weights.len();
         let parts: Vec<ComponentUpdate> = (0..h)
             .into_par_iter()
-            .map(|k| self.update_component(data, resp, rot, reg, k))
+            .map(|k| self.update_component(data, resp, rot, reg, k, cancel))
             .collect();
+        cancel.check()?;
         let mut covs = Vec::with_capacity(h);
         for (k, u) in parts.into_iter().enumerate() {
             self.weights[k] = u.nk;
@@ -504,7 +533,9 @@ impl PoseGmm {
         rot: Option<&[[f64; 3]]>,
         reg: f64,
         k: usize,
+        cancel: &CancelToken,
     ) -> ComponentUpdate {
+        let stop = || cancel.is_cancelled();
         let h = self.weights.len();
         let n = data.len();
         let (mut idx, mut w, mut qs) = (Vec::new(), Vec::new(), Vec::new());
@@ -531,9 +562,9 @@ impl PoseGmm {
             for (&i, &wi) in idx.iter().zip(&w) {
                 first.add(wi, &Vector3::from(rot[i * h + k]));
             }
-            so3::karcher_mean_from(&qs, &w, self.means_q[k], Some(first))
+            so3::karcher_mean_until(&qs, &w, self.means_q[k], Some(first), &stop)
         } else {
-            so3::karcher_mean_from(&qs, &w, so3::chordal_mean(&qs, &w), None)
+            so3::karcher_mean_until(&qs, &w, so3::chordal_mean(&qs, &w), None, &stop)
         };
         let mut cov = Matrix7::zeros();
         let mu_inv = mean_q.inverse();
@@ -561,7 +592,12 @@ impl PoseGmm {
     pub fn score_samples(&self, data: &PoseData) -> Vec<f64> {
         let h = self.weights.len();
         let mut lp = vec![0.0; data.len() * h];
-        self.weighted_log_prob(data, &mut lp, &mut vec![[0.0; 3]; data.len() * h]);
+        self.weighted_log_prob(
+            data,
+            &mut lp,
+            &mut vec![[0.0; 3]; data.len() * h],
+            &CancelToken::default(),
+        );
         lp.chunks(h).map(log_sum_exp).collect()
     }
 
@@ -569,7 +605,12 @@ impl PoseGmm {
     pub fn predict_proba(&self, data: &PoseData) -> Vec<f64> {
         let h = self.weights.len();
         let mut resp = vec![0.0; data.len() * h];
-        self.e_step(data, &mut resp, &mut vec![[0.0; 3]; data.len() * h]);
+        self.e_step(
+            data,
+            &mut resp,
+            &mut vec![[0.0; 3]; data.len() * h],
+            &CancelToken::default(),
+        );
         resp
     }
 

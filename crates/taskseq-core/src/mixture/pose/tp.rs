@@ -19,6 +19,7 @@ use super::{
     FLUSH_NATS, Matrix7, PoseData, PoseGmm, Vector7, init_embedding_matrix, mahalanobis_rot,
     mahalanobis_tp,
 };
+use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
 use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
 use crate::math::gaussian::LN_2PI;
@@ -138,7 +139,7 @@ impl TpPoseGmm {
             };
             for d in &locals {
                 let mut g = PoseGmm::empty(h);
-                g.m_step(d, &resp, None, config.reg_covar, 0)?;
+                g.m_step(d, &resp, None, config.reg_covar, 0, &config.cancel)?;
                 model.frames.push(g);
             }
             model.run_em(&locals, config)?;
@@ -159,14 +160,15 @@ impl TpPoseGmm {
         let mut prev = f64::NEG_INFINITY;
         for iter in 1..=config.max_iter {
             config.cancel.check()?;
-            let lb = self.e_step(locals, &mut resp, &mut rot);
+            let lb = self.e_step(locals, &mut resp, &mut rot, &config.cancel);
+            config.cancel.check()?;
             if !lb.is_finite() {
                 return Err(Error::Data(format!(
                     "task-parameterized pose EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
                 )));
             }
             for ((g, d), r) in self.frames.iter_mut().zip(locals).zip(&rot) {
-                g.m_step(d, &resp, Some(r), config.reg_covar, iter)?;
+                g.m_step(d, &resp, Some(r), config.reg_covar, iter, &config.cancel)?;
             }
             self.n_iter = iter;
             self.lower_bound = lb;
@@ -187,10 +189,20 @@ impl TpPoseGmm {
     /// Shared responsibilities (flushed below `e^-FLUSH_NATS` as [`PoseGmm`]'s E-step does, but
     /// only after the frames' log-densities are summed) and every frame's rotation tangents;
     /// returns the mean log-likelihood.
-    fn e_step(&self, locals: &[PoseData], resp: &mut [f64], rot: &mut [Vec<[f64; 3]>]) -> f64 {
+    /// Returns early (the caller checks `cancel` and discards the result) once `cancel` is raised.
+    fn e_step(
+        &self,
+        locals: &[PoseData],
+        resp: &mut [f64],
+        rot: &mut [Vec<[f64; 3]>],
+        cancel: &CancelToken,
+    ) -> f64 {
         let (n, h) = (locals[0].len(), self.n_components());
         resp.iter_mut().for_each(|v| *v = 0.0);
         for (j, (g, d)) in self.frames.iter().zip(locals).enumerate() {
+            if cancel.is_cancelled() {
+                return f64::NAN;
+            }
             let c: Vec<f64> = (0..h)
                 .map(|k| {
                     let w = if j == 0 { g.weights[k].ln() } else { 0.0 };
@@ -200,6 +212,9 @@ impl TpPoseGmm {
             let mu_inv: Vec<UnitQuaternion<f64>> = g.means_q.iter().map(|q| q.inverse()).collect();
             let mut y = [0.0; 7];
             for i in 0..n {
+                if i % 4096 == 0 && cancel.is_cancelled() {
+                    return f64::NAN;
+                }
                 for k in 0..h {
                     let dp = d.p[i] - g.means_p[k];
                     let u = [d.t[i] - g.means_t[k], dp[0], dp[1], dp[2]];
