@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix3xX, Matrix6xX, Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -254,13 +254,20 @@ fn describe_joint(
     Ok((info, lo, hi))
 }
 
+/// A rotation whose third column is `axis` (unit) exactly, so that the joint's local z is the URDF
+/// axis bit for bit: the branch-free orthonormal basis of Duff et al., "Building an Orthonormal
+/// Basis, Revisited" (JCGT 2017). No `acos` or cross product of nearly parallel vectors, so an
+/// axis 1e-12 off ±z is as exact as one on it (columns orthonormal to ~1 ulp).
 fn rotation_aligning_z_to(axis: &Vector3<f64>) -> Matrix3<f64> {
-    let z = Vector3::z();
-    match UnitQuaternion::rotation_between(&z, axis) {
-        Some(q) => *q.to_rotation_matrix().matrix(),
-        // axis = -z: rotate by pi about x.
-        None => *Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI).matrix(),
-    }
+    let n = axis;
+    let sign = 1f64.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    Matrix3::from_columns(&[
+        Vector3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+        Vector3::new(b, sign + n.y * n.y * a, -n.y),
+        *n,
+    ])
 }
 
 impl Chain {
@@ -747,6 +754,73 @@ mod tests {
             assert!((ws.jacobian[(0, i)] - jx[i]).abs() < 1e-14);
             assert!((ws.jacobian[(1, i)] - jy[i]).abs() < 1e-14);
             assert!((ws.angular[(2, i)] - 1.0).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn axis_alignment_is_exact_near_and_on_plus_minus_z() {
+        let mut axes = vec![Vector3::z(), -Vector3::z(), Vector3::x(), -Vector3::y()];
+        for eps in [
+            1e-300,
+            1e-16,
+            2.220446049250313e-16,
+            1e-12,
+            1e-10,
+            1e-8,
+            1e-6,
+            1e-3,
+            0.3,
+        ] {
+            for sz in [1.0, -1.0] {
+                axes.push(Vector3::new(eps, 0.0, sz).normalize());
+                axes.push(Vector3::new(-0.6 * eps, 0.8 * eps, sz).normalize());
+            }
+        }
+        axes.push(Vector3::new(-0.258819, -2.0285226262510233e-17, -0.965926).normalize());
+        axes.push(Vector3::new(0.3, -0.5, 0.1).normalize());
+        for n in &axes {
+            let r = rotation_aligning_z_to(n);
+            assert_eq!(
+                r.column(2).into_owned(),
+                *n,
+                "z maps onto the axis bit for bit"
+            );
+            let err = (r.transpose() * r - Matrix3::identity()).abs().max();
+            assert!(
+                err <= 4.0 * f64::EPSILON,
+                "not orthonormal by {err:e} for {n:?}"
+            );
+            assert!((r.determinant() - 1.0).abs() <= 4.0 * f64::EPSILON, "{n:?}");
+        }
+    }
+
+    #[test]
+    fn fk_about_an_axis_barely_off_z_matches_rodrigues_to_1e_15() {
+        // One revolute joint about `axis`, the tip 1 m along x: the tip is Rodrigues' rotation of
+        // (1, 0, 0) about the axis. The acos-based alignment lost up to 2e-8 m here.
+        for eps in [1e-10, 1e-8, 1e-6] {
+            for (ax, az) in [(eps, 1.0), (eps, -1.0), (-eps, 1.0)] {
+                let urdf = format!(
+                    r#"<robot name="r"><link name="b"/><link name="l"/><link name="t"/>
+                    <joint name="j" type="continuous"><parent link="b"/><child link="l"/><axis xyz="{ax:e} 0 {az}"/></joint>
+                    <joint name="f" type="fixed"><parent link="l"/><child link="t"/><origin xyz="1 0 0"/></joint></robot>"#
+                );
+                let chain =
+                    Chain::from_urdf_str(&urdf, "b", "t", &ChainOptions::default()).unwrap();
+                let k = Vector3::new(ax, 0.0, az).normalize();
+                let v = Vector3::x();
+                let mut ws = chain.workspace();
+                for q in [0.0, 0.7, -2.9] {
+                    chain.fk(&[q], &mut ws).unwrap();
+                    let want =
+                        v * q.cos() + k.cross(&v) * q.sin() + k * k.dot(&v) * (1.0 - q.cos());
+                    let err = (ws.position - want).norm();
+                    assert!(
+                        err < 1e-15,
+                        "axis ({ax:e}, 0, {az}), q = {q}: off by {err:e}"
+                    );
+                }
+            }
         }
     }
 
