@@ -125,3 +125,31 @@ FIT_CHILD = textwrap.dedent("""
 def test_ctrl_c_interrupts_a_long_em_fit_or_sample(model):
     print(f"KeyboardInterrupt {interrupt([FIT_CHILD, model], wait=1.0):.0f} ms after "
           f"SIGINT ({model})")
+
+
+SWEEP_CHILD = textwrap.dedent("""
+    import sys, time
+    import taskseq
+    started = []
+    def progress(p):
+        if not started:
+            started.append(1)
+            print("started", flush=True)
+    try:
+        taskseq.sweep(sys.argv[1], {"optimizer.seed": list(range(40))}, out=sys.argv[2], progress=progress,
+                      chunk_size=1)
+    except KeyboardInterrupt:
+        print("interrupted", time.time(), flush=True)
+        sys.exit(0)
+    print("finished", flush=True)
+""")
+
+
+def test_ctrl_c_interrupts_a_sweep_and_it_resumes(tmp_path):
+    # 40 plans of ~0.5 s on 2 threads: ~10 s uninterrupted.
+    out = tmp_path / "sweep"
+    print(f"KeyboardInterrupt {interrupt([SWEEP_CHILD, str(ICUB), str(out)], wait=0.5):.0f} ms after SIGINT (sweep)")
+    finished = [d for d in (out / "variants").iterdir() if not d.name.startswith(".")]
+    assert 0 < len(finished) < 40
+    df = taskseq.sweep(ICUB, {"optimizer.seed": list(range(40))[:8]}, out=out, resume=True)
+    assert df["error"].isna().all() and len(df) == 8

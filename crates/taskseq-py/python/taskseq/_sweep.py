@@ -300,12 +300,15 @@ class _PoolRunner:
                 except Exception as exc:  # a dead process-pool worker, a lost Dask worker, ...
                     on_done(None, (items, f"the executor failed: {type(exc).__name__}: {exc}"))
         except BaseException:
+            # Ctrl-C (or an error writing `out`): queued chunks are dropped and the exception is
+            # raised at once; the chunks already running finish in the background, unrecorded.
             for fut in futures:
                 fut.cancel()
-            raise
-        finally:
             if self.own:
-                self.executor.shutdown(wait=True, cancel_futures=True)
+                self.executor.shutdown(wait=False, cancel_futures=True)
+            raise
+        if self.own:
+            self.executor.shutdown(wait=True)
 
 
 def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=None, resume: bool = False,
@@ -365,9 +368,10 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     Notes
     -----
     Each variant plans with the seed its schedule gives (``optimizer.seed`` after the
-    overrides); sweep ``"optimizer.seed"`` to repeat a configuration over seeds. On Ctrl-C the
-    sweep stops submitting work and raises ``KeyboardInterrupt`` once the running plans end;
-    finished variants are in ``out`` for ``resume=True``.
+    overrides); sweep ``"optimizer.seed"`` to repeat a configuration over seeds. Ctrl-C raises
+    ``KeyboardInterrupt`` at once: queued work is dropped (Ray tasks are cancelled), plans
+    already running on local threads finish in the background unrecorded, and the variants
+    finished before are in ``out`` for ``resume=True``.
     """
     if not isinstance(threads_per_plan, int) or threads_per_plan < 1:
         raise ValueError(f"threads_per_plan: must be an integer >= 1, got {threads_per_plan!r}")
