@@ -57,6 +57,14 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
         })
     }
 
+    /// Runs `f` on one of the pool's threads (the caller waits). An optimizer run this way
+    /// evaluates each batch from inside the pool: the thread that submits the batch works on it
+    /// at once and only the others are woken, instead of waking every worker from outside for
+    /// each batch (on a VM a sleeping vCPU takes a while to come back, batch after batch).
+    pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(f)
+    }
+
     /// The pool's [`BatchEvaluator::stopped`] reads `flag` (set from another thread to stop the
     /// optimizer running on the pool).
     pub fn with_stop(mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Self {

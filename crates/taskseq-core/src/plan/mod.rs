@@ -74,7 +74,20 @@ pub fn plan(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
     options.cancel.check()?;
-    let prepared = prepare_cancellable(cfg, &options.cancel)?;
+    // The setup (loading, EM, GMR) runs on a pool of the plan's size, the tasks and their models
+    // side by side; its results do not depend on the pool.
+    let threads = if options.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        options.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("taskseq-setup-{i}"))
+        .build()
+        .map_err(|e| crate::Error::Runtime(format!("cannot start {threads} setup threads: {e}")))?;
+    let prepared = pool.install(|| prepare_cancellable(cfg, &options.cancel))?;
+    drop(pool);
     options.cancel.check()?;
     optimize(prepared, options, progress)
 }

@@ -354,7 +354,7 @@ fn run_method(
     .with_stop(cancel.flag());
     let threads = pool.threads();
     let dim = objective.problem.n_params();
-    let res = match method {
+    let res = pool.install(|| match method {
         OptimizerMethod::Pi2 => pi2(dim, &settings, &pool, progress),
         OptimizerMethod::Pi2Cma => pi2_cma(dim, &black_box, &pool, progress),
         OptimizerMethod::Cmaes => cmaes(dim, &black_box, &pool, progress),
@@ -374,7 +374,7 @@ fn run_method(
                 progress,
             )
         }
-    };
+    });
     Ok((res, threads))
 }
 

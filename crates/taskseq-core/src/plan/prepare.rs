@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use rayon::prelude::*;
 
 use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
@@ -335,26 +336,40 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
     let (urdf_text, chain) = load_robot(cfg)?;
     let d = chain.dof();
     check_memory(cfg, d, available_memory())?;
-    let loaded = cfg
-        .tasks
-        .iter()
-        .enumerate()
-        .map(|(k, t)| load_task(cfg, k, t, &chain, &mut warnings))
-        .collect::<Result<Vec<_>>>()?;
+    // Tasks load and fit in parallel on the current rayon pool (the plan's, see `plan`); each
+    // task's result depends on the task only, and the first error and the warnings are taken in
+    // task order, so the outcome does not depend on the thread count.
+    let loaded = first_error(
+        cfg.tasks
+            .par_iter()
+            .enumerate()
+            .map(|(k, t)| {
+                let mut w = Vec::new();
+                load_task(cfg, k, t, &chain, &mut w).map(|loaded| (loaded, w))
+            })
+            .collect(),
+    )?
+    .into_iter()
+    .map(|(loaded, w)| {
+        warnings.extend(w);
+        loaded
+    })
+    .collect::<Vec<_>>();
     let space = check_spaces(cfg, &loaded, d)?;
     let t_load = start.elapsed().as_secs_f64();
 
     // 2. Models and references.
     let times = cfg.time.grid();
     let pi = task_activations(cfg, &times)?;
-    let tasks = cfg
-        .tasks
-        .iter()
-        .zip(loaded)
-        .map(|(task, (files, demos))| {
-            task_reference(task, (files, demos), d, &times, space, cancel)
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let tasks = first_error(
+        cfg.tasks
+            .par_iter()
+            .zip(loaded)
+            .map(|(task, (files, demos))| {
+                task_reference(task, (files, demos), d, &times, space, cancel)
+            })
+            .collect(),
+    )?;
     let vias = via_points(cfg, space)?;
     let (x_ref, x_ref_cov, pose) = match space {
         Space::Position => {
@@ -506,7 +521,13 @@ fn task_activations(cfg: &PlanConfig, times: &[f64]) -> Result<DMatrix<f64>> {
     })
 }
 
-/// Fits a task's models and regresses them on its local clock over the grid.
+/// The values in order, or the first error in order (not whichever thread failed first).
+fn first_error<T>(results: Vec<Result<T>>) -> Result<Vec<T>> {
+    results.into_iter().collect()
+}
+
+/// Fits a task's models and regresses them on its local clock over the grid. The Cartesian (or
+/// pose) model and the joint model are fitted side by side.
 fn task_reference(
     task: &TaskConfig,
     (files, demos): (Vec<std::path::PathBuf>, Vec<Demonstration>),
@@ -529,14 +550,19 @@ fn task_reference(
     let (cart, joint, x_mean, x_cov, pose) = match space {
         Space::Position => {
             let config = gmm_config(task, cancel);
-            let cart = if task.frames.is_empty() {
-                fit_cartesian(task, &demos, &config)?
-            } else {
-                let (tp, cart) = fit_task_parameterized(task, &demos, &config)?;
-                task_parameterized = Some(tp);
-                cart
-            };
-            let joint = fit_joint(task, &demos, d, &config)?;
+            let (cart, joint) = rayon::join(
+                || {
+                    if task.frames.is_empty() {
+                        fit_cartesian(task, &demos, &config).map(|c| (None, c))
+                    } else {
+                        fit_task_parameterized(task, &demos, &config).map(|(tp, c)| (Some(tp), c))
+                    }
+                },
+                || fit_joint(task, &demos, d, &config),
+            );
+            let (tp, cart) = cart?;
+            task_parameterized = tp;
+            let joint = joint?;
             let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
             let x_mean = (0..n_steps)
                 .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
@@ -550,8 +576,12 @@ fn task_reference(
         }
         Space::Pose => {
             let config = gmm_config(task, cancel);
-            let (pose_gmm, cart, tp) = pose::fit_pose_model(task, &demos, &config)?;
-            let joint = fit_joint(task, &demos, d, &config)?;
+            let (pose_model, joint) = rayon::join(
+                || pose::fit_pose_model(task, &demos, &config),
+                || fit_joint(task, &demos, d, &config),
+            );
+            let (pose_gmm, cart, tp) = pose_model?;
+            let joint = joint?;
             let (x_mean, x_cov, mut p) = pose::regress_pose(&task.name, pose_gmm, &local_t)?;
             p.task_parameterized = tp;
             (cart, joint, x_mean, x_cov, Some(p))
