@@ -71,3 +71,68 @@ def test_weights_stay_finite_far_from_the_data(fitted):
     g, _ = fitted
     mean, cov = g.regress([1e6, -1e6])
     assert np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))
+
+
+def test_regress_scalar_list_and_array_inputs_agree_with_numpy(fitted):
+    g = fitted[0]
+    ts = np.linspace(0.0, 1.0, 7)
+    ref_mu, ref_cov = numpy_gmr(g.weights_, g.means_, g.covariances_, ts[:, None], [0])
+    ref_cov = ref_cov + 1e-8 * np.eye(ref_cov.shape[1])
+    for x in (ts, ts[:, None], list(ts), tuple(ts), np.asfortranarray(ts[:, None])):
+        mu, cov = g.regress(x)
+        np.testing.assert_allclose(mu, ref_mu, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cov, ref_cov, rtol=0, atol=1e-12)
+    # Strided input (every other row) goes through the checked path.
+    mu, _ = g.regress(np.repeat(ts, 2)[::2])
+    np.testing.assert_allclose(mu, ref_mu, rtol=0, atol=1e-12)
+    # A number: one Gaussian, without the query axis.
+    for t in (0.3, np.float64(0.3), 0.3 * np.ones(())):
+        mu, cov = g.regress(t)
+        assert mu.shape == (g.means_.shape[1] - 1,) and cov.shape == (mu.size, mu.size)
+        np.testing.assert_array_equal(mu, g.regress(np.array([0.3]))[0][0])
+
+
+def test_regress_rebuilds_its_model_when_the_parameters_change(fitted):
+    import copy
+    import pickle
+
+    g = copy.deepcopy(fitted[0])
+    ts = np.linspace(0.0, 1.0, 5)
+    before, _ = g.regress(ts)
+    # The fitted arrays are read-only once regress compiled them: no silent in-place change.
+    with pytest.raises(ValueError, match="read-only"):
+        g.means_[0, 1] += 1.0
+    # Assigning new parameters is seen at the next call.
+    means = g.means_.copy()
+    means[:, 1:] += 0.5
+    g.means_ = means
+    after, _ = g.regress(ts)
+    np.testing.assert_allclose(after, before + 0.5, rtol=0, atol=1e-12)
+    # Other in_dims / cov_jitter are other models, not stale ones.
+    _, c0 = g.regress(ts, cov_jitter=0.0)
+    _, c1 = g.regress(ts, cov_jitter=1e-3)
+    np.testing.assert_allclose(c1 - c0, np.broadcast_to(1e-3 * np.eye(c0.shape[1]), c0.shape), rtol=0, atol=1e-12)
+    # Pickling skips the compiled cache; the copy regresses the same.
+    back = pickle.loads(pickle.dumps(g))
+    np.testing.assert_array_equal(back.regress(ts)[0], after)
+    # Refitting replaces the arrays, so the cache follows.
+    X = np.column_stack([np.linspace(0, 1, 200), np.sin(np.linspace(0, 3, 200)), np.cos(np.linspace(0, 3, 200))])
+    g2 = taskseq.GaussianMixture(2, init_params="time").fit(X)
+    m1, _ = g2.regress(ts)
+    g2.fit(X[::-1].copy())
+    np.testing.assert_allclose(g2.regress(ts)[0], numpy_gmr(g2.weights_, g2.means_, g2.covariances_, ts[:, None], [0])[0],
+                               rtol=0, atol=1e-12)
+
+
+def test_regress_input_errors_name_the_argument(fitted):
+    g = fitted[0]
+    with pytest.raises(ValueError, match=r"X_in: value nan at index \(2,\) is not finite"):
+        g.regress(np.array([0.1, 0.2, np.nan]))
+    with pytest.raises(ValueError, match=r"X_in: value inf is not finite"):
+        g.regress(float("inf"))
+    with pytest.raises(ValueError, match=r"X_in: value -inf at index \(1, 0\) is not finite"):
+        g.regress(np.array([[0.1], [-np.inf]]))
+    with pytest.raises(ValueError, match=r"X_in: expected an array of shape \(T, 1\)"):
+        g.regress(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="cov_jitter"):
+        g.regress([0.1], cov_jitter=-1.0)

@@ -392,6 +392,118 @@ fn gmr_predict<'py>(
     Ok((mean.into_pyarray(py), cov.into_pyarray(py)))
 }
 
+/// A GMM conditioned once on fixed input dimensions (`GaussianMixture.regress` keeps one per
+/// model and input choice): `predict` only checks its input and writes the outputs, straight into
+/// fresh numpy arrays (no zero-filled buffer first, no copy after).
+#[pyclass(frozen, module = "taskseq._taskseq")]
+struct GmrModel {
+    inner: Regressor,
+    din: usize,
+    dout: usize,
+}
+
+#[pymethods]
+impl GmrModel {
+    #[new]
+    fn new(
+        weights: PyReadonlyArray1<'_, f64>,
+        means: PyReadonlyArray2<'_, f64>,
+        covariances: PyReadonlyArray3<'_, f64>,
+        in_dims: Vec<usize>,
+        jitter: f64,
+    ) -> PyResult<Self> {
+        let w: Vec<f64> = weights.as_array().iter().copied().collect();
+        let (m, c) = (mat(means.as_array()), mats(covariances.as_array()));
+        let inner = Regressor::from_parts(&w, &m, &c, &in_dims, jitter).map_err(core_err)?;
+        let dout = inner.out_dims().len();
+        Ok(GmrModel {
+            inner,
+            din: in_dims.len(),
+            dout,
+        })
+    }
+
+    /// `(mean (T, D_out), cov (T, D_out, D_out))` at the rows of `x_in`: a float64 array (T, d_in),
+    /// or (T,) when d_in = 1; a number gives `(mean (D_out,), cov (D_out, D_out))`. Anything else
+    /// returns None (the Python side converts and checks it, then calls again).
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        x_in: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
+        use numpy::{PyArrayMethods, PyUntypedArrayMethods};
+        let (din, dout) = (self.din, self.dout);
+        let scalar;
+        let (rows, t, one): (&[f64], usize, bool) =
+            if let Ok(v) = x_in.cast::<pyo3::types::PyFloat>() {
+                scalar = [v.value()];
+                if din != 1 {
+                    return Ok(None);
+                }
+                (&scalar[..], 1, true)
+            } else if let Ok(a) = x_in.cast::<PyArray2<f64>>() {
+                if !a.is_c_contiguous() || a.shape()[1] != din {
+                    return Ok(None);
+                }
+                let t = a.shape()[0];
+                // Safety: the array is C-contiguous float64 and stays alive (and unmodified: we hold
+                // the GIL) while `rows` is read, before anything else runs.
+                (unsafe { a.as_slice() }?, t, false)
+            } else if let Ok(a) = x_in.cast::<PyArray1<f64>>() {
+                if !a.is_c_contiguous() || din != 1 {
+                    return Ok(None);
+                }
+                let t = a.len();
+                (unsafe { a.as_slice() }?, t, false)
+            } else {
+                return Ok(None);
+            };
+        if let Some(i) = rows.iter().position(|v| !v.is_finite()) {
+            // The message `_array` gives for the same input (numpy's spelling of the value).
+            let v = rows[i];
+            let text = if v.is_nan() {
+                "nan"
+            } else if v > 0.0 {
+                "inf"
+            } else {
+                "-inf"
+            };
+            let at = if one {
+                String::new()
+            } else if x_in.cast::<PyArray1<f64>>().is_ok() {
+                format!(" at index ({i},)")
+            } else {
+                format!(" at index ({}, {})", i / din, i % din)
+            };
+            return Err(PyValueError::new_err(format!(
+                "X_in: value {text}{at} is not finite"
+            )));
+        }
+        // Safety: both arrays are written in full by predict_into before Python sees them.
+        let mean = unsafe { PyArray2::<f64>::new(py, [t, dout], false) };
+        let cov = unsafe { PyArray3::<f64>::new(py, [t, dout, dout], false) };
+        {
+            let m = unsafe { mean.as_slice_mut() }?;
+            let c = unsafe { cov.as_slice_mut() }?;
+            if t >= 512 {
+                // Long calls let other Python threads run; the input is copied first, since
+                // another thread could write to the caller's array meanwhile.
+                let rows = rows.to_vec();
+                py.detach(|| self.inner.predict_into(&rows, m, c))
+                    .map_err(core_err)?;
+            } else {
+                self.inner.predict_into(rows, m, c).map_err(core_err)?;
+            }
+        }
+        if one {
+            let m = mean.reshape([dout])?.into_any();
+            let c = cov.reshape([dout, dout])?.into_any();
+            return Ok(Some((m, c)));
+        }
+        Ok(Some((mean.into_any(), cov.into_any())))
+    }
+}
+
 /// Activation-weighted Gaussian product over K tasks at T steps.
 #[pyfunction]
 fn gaussian_product<'py>(
@@ -1732,6 +1844,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(align_dtw, m)?)?;
     m.add_class::<Robot>()?;
     m.add_class::<PlanResult>()?;
+    m.add_class::<GmrModel>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(_plan_result_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_variants, m)?)?;

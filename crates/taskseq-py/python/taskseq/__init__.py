@@ -484,7 +484,7 @@ class GaussianMixture(*_GaussianMixtureBases):
 
         Parameters
         ----------
-        X_in : array_like, shape (T, len(in_dims)) or (T,) for one input dimension
+        X_in : array_like, shape (T, len(in_dims)), or (T,) or a number for one input dimension
         in_dims : int or sequence of int, default (0,)
             The conditioning dimensions (time is column 0 in taskseq's models).
         cov_jitter : float, default 1e-8
@@ -492,19 +492,56 @@ class GaussianMixture(*_GaussianMixtureBases):
 
         Returns
         -------
-        mean : ndarray, shape (T, D_out)
-        cov : ndarray, shape (T, D_out, D_out)
+        mean : ndarray, shape (T, D_out) ((D_out,) for a number)
+        cov : ndarray, shape (T, D_out, D_out) ((D_out, D_out) for a number)
             The moment-matched conditional Gaussians over the remaining dimensions, in order.
+
+        Notes
+        -----
+        The conditioned model is compiled on the first call and reused while the parameters and
+        the arguments stay the same; the fitted arrays are then read-only (assign new arrays, or
+        refit, to change the model).
         """
+        # The conditioned model is built once per (parameters, in_dims, cov_jitter) and kept until
+        # weights_, means_ or covariances_ are replaced (fit, warm start, assignment); fitted
+        # arrays are read-only, so they cannot change under it in place.
+        key = (in_dims if isinstance(in_dims, int) else tuple(in_dims), cov_jitter)
+        cache = self.__dict__.get("_gmr")
+        if (cache is None or cache[0] != key or cache[1] is not self.__dict__.get("weights_")
+                or cache[2] is not self.__dict__.get("means_") or cache[3] is not self.__dict__.get("covariances_")):
+            cache = self._gmr_model(key, in_dims, cov_jitter)
+        out = cache[4].predict(X_in)
+        if out is not None:
+            return out
+        # Lists, other dtypes, non-contiguous or wrongly shaped input: convert and check here.
+        n_in = cache[5]
+        X = np.asarray(X_in, dtype=np.float64)
+        if X.ndim == 0 and n_in == 1:
+            return cache[4].predict(float(X))
+        if X.ndim == 1 and n_in == 1:
+            X = X[:, None]
+        X = _array(X, "X_in", 2, (None, n_in), f"(T, {n_in})")
+        return cache[4].predict(X)
+
+    def __getstate__(self):
+        # The compiled regressor of regress() is a cache: rebuilt on demand, never pickled.
+        parent = getattr(super(), "__getstate__", None)
+        state = dict(parent() if parent is not None else self.__dict__)
+        state.pop("_gmr", None)
+        return state
+
+    def _gmr_model(self, key, in_dims, cov_jitter):
+        """Builds and caches the compiled regressor of :meth:`regress`."""
         self._check_fitted()
         in_dims = [int(i) for i in (in_dims if isinstance(in_dims, (list, tuple, np.ndarray)) else (in_dims,))]
-        X_in = np.asarray(X_in, dtype=np.float64)
-        if X_in.ndim == 1 and len(in_dims) == 1:
-            X_in = X_in[:, None]
-        X_in = _array(X_in, "X_in", 2, (None, len(in_dims)), f"(T, {len(in_dims)})")
         if not np.isfinite(cov_jitter) or cov_jitter < 0:
             raise ValueError(f"cov_jitter: must be finite and >= 0, got {cov_jitter}")
-        return _taskseq.gmr_predict(self.weights_, self.means_, self.covariances_, X_in, in_dims, float(cov_jitter))
+        for name in ("weights_", "means_", "covariances_"):
+            getattr(self, name).flags.writeable = False
+        model = _taskseq.GmrModel(self.weights_, self.means_, self.covariances_, in_dims, float(cov_jitter))
+        cache = (key, self.weights_, self.means_, self.covariances_, model, len(in_dims))
+        self.__dict__["_gmr"] = cache
+        return cache
 
 
 def _frame_arrays(frames, n: Optional[int], name: str):
