@@ -8,6 +8,8 @@
 //! candidate (non-finite cost) is counted, and a generation in which every candidate failed is
 //! skipped ([`Updater::skip`]) instead of updating from nothing.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use crate::optim::{BatchEvaluator, OptimResult, Progress};
 
 /// A search distribution over parameter vectors, updated from the costs of its samples.
@@ -45,95 +47,136 @@ pub struct LoopSettings {
 }
 
 /// Runs `s.repetitions` repetitions of `make(rep)`'s updater on `eval` (see the module docs).
-pub fn run<U: Updater>(
+///
+/// The repetitions are independent (each from Theta = 0, its noise from its own streams), so they
+/// run side by side on the current rayon pool, each submitting its batches to `eval`; their
+/// results are merged in repetition order exactly as one repetition after the other would have
+/// recorded them, so the outcome does not depend on the pool or the scheduling.
+pub fn run<U: Updater + Send>(
     dim: usize,
     s: &LoopSettings,
-    mut make: impl FnMut(usize) -> U,
+    make: impl Fn(usize) -> U + Sync,
     eval: &dyn BatchEvaluator,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> OptimResult {
+    use rayon::prelude::*;
     let theta0 = vec![0.0; dim];
     let j0 = eval.evaluate(std::slice::from_ref(&theta0))[0];
-    let mut res = OptimResult::start(dim, j0);
     let total = s.repetitions * s.generations;
-    for rep in 0..s.repetitions {
-        let mut u = make(rep);
-        let mut log = RepetitionLog {
-            rep,
-            generations: s.generations,
-            hist: vec![j0],
-            hist_rollouts: vec![0],
-            rep_best: j0,
-            since_best: 0,
-        };
-        let mut spent = 0usize;
-        let mut stopped = false;
-        for generation in 0..s.generations {
-            if eval.stopped() {
-                stopped = true;
-                break;
-            }
-            if s.max_evaluations
-                .is_some_and(|b| spent + u.population() > b)
-            {
-                break;
-            }
-            let candidates = u.candidates(rep, generation);
-            let mut batch: Vec<Vec<f64>> = Vec::with_capacity(candidates.len() + 1);
-            if generation > 0 {
-                batch.push(u.center().to_vec());
-            }
-            batch.extend(candidates);
-            let all = eval.evaluate(&batch);
-            res.evaluations += all.len();
-            let costs = if generation > 0 {
-                let at = (generation, spent, total);
-                if log.record(&mut res, all[0], u.center(), at, s.patience, progress) {
-                    stopped = true;
-                    break;
-                }
-                &all[1..]
-            } else {
-                &all[..]
-            };
-            res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
-            spent += costs.len();
-            res.rollouts += costs.len();
-            if costs.iter().any(|c| c.is_finite()) {
-                u.update(costs);
-            } else {
-                res.skipped_updates += 1;
-                u.skip();
-            }
+    let done = AtomicUsize::new(0);
+    let reps: Vec<OptimResult> = (0..s.repetitions)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|rep| repetition(rep, make(rep), dim, j0, s, eval, (&done, total), progress))
+        .collect();
+    let mut res = OptimResult::start(dim, j0);
+    for r in reps {
+        if r.best_cost < res.best_cost || !res.best_cost.is_finite() && r.best_cost.is_finite() {
+            res.best_cost = r.best_cost;
+            res.best_theta = r.best_theta;
+            res.best_repetition = r.best_repetition;
+            res.best_update = r.best_update;
         }
-        if !stopped {
-            let j = eval.evaluate(&[u.center().to_vec()])[0];
-            res.evaluations += 1;
-            let at = (log.hist.len(), spent, total);
-            log.record(&mut res, j, u.center(), at, s.patience, progress);
-        }
-        res.history.push(log.hist);
-        res.history_rollouts.push(log.hist_rollouts);
-        res.final_thetas.push(u.center().to_vec());
-        res.clipped_eigenvalues += u.clipped();
-        if eval.stopped() {
-            break;
-        }
+        res.evaluations += r.evaluations;
+        res.failed_rollouts += r.failed_rollouts;
+        res.skipped_updates += r.skipped_updates;
+        res.rollouts += r.rollouts;
+        res.clipped_eigenvalues += r.clipped_eigenvalues;
+        res.history.extend(r.history);
+        res.history_rollouts.extend(r.history_rollouts);
+        res.final_thetas.extend(r.final_thetas);
     }
     res
 }
 
-/// The history of one repetition and its patience counter.
-struct RepetitionLog {
+/// One repetition of [`run`], its counters from 0 and its best starting at `j0` (the merge in
+/// [`run`] keeps the first strict improvement in repetition order, as a sequential run would).
+#[allow(clippy::too_many_arguments)]
+fn repetition<U: Updater>(
     rep: usize,
-    generations: usize,
+    mut u: U,
+    dim: usize,
+    j0: f64,
+    s: &LoopSettings,
+    eval: &dyn BatchEvaluator,
+    (done, total): (&AtomicUsize, usize),
+    progress: &(dyn Fn(Progress) + Sync),
+) -> OptimResult {
+    let mut res = OptimResult::start(dim, j0);
+    res.evaluations = 0;
+    let mut log = RepetitionLog {
+        rep,
+        hist: vec![j0],
+        hist_rollouts: vec![0],
+        rep_best: j0,
+        since_best: 0,
+        done,
+    };
+    let mut spent = 0usize;
+    let mut stopped = false;
+    for generation in 0..s.generations {
+        if eval.stopped() {
+            stopped = true;
+            break;
+        }
+        if s.max_evaluations
+            .is_some_and(|b| spent + u.population() > b)
+        {
+            break;
+        }
+        let candidates = u.candidates(rep, generation);
+        let mut batch: Vec<Vec<f64>> = Vec::with_capacity(candidates.len() + 1);
+        if generation > 0 {
+            batch.push(u.center().to_vec());
+        }
+        batch.extend(candidates);
+        let all = eval.evaluate(&batch);
+        res.evaluations += all.len();
+        let costs = if generation > 0 {
+            let at = (generation, spent, total);
+            if log.record(&mut res, all[0], u.center(), at, s.patience, progress) {
+                stopped = true;
+                break;
+            }
+            &all[1..]
+        } else {
+            &all[..]
+        };
+        res.failed_rollouts += costs.iter().filter(|c| !c.is_finite()).count();
+        spent += costs.len();
+        res.rollouts += costs.len();
+        if costs.iter().any(|c| c.is_finite()) {
+            u.update(costs);
+        } else {
+            res.skipped_updates += 1;
+            u.skip();
+        }
+    }
+    if !stopped {
+        let j = eval.evaluate(&[u.center().to_vec()])[0];
+        res.evaluations += 1;
+        let at = (log.hist.len(), spent, total);
+        log.record(&mut res, j, u.center(), at, s.patience, progress);
+    }
+    res.history.push(log.hist);
+    res.history_rollouts.push(log.hist_rollouts);
+    res.final_thetas.push(u.center().to_vec());
+    res.clipped_eigenvalues += u.clipped();
+    res
+}
+
+/// The history of one repetition and its patience counter.
+struct RepetitionLog<'a> {
+    rep: usize,
     hist: Vec<f64>,
     hist_rollouts: Vec<usize>,
     rep_best: f64,
     since_best: usize,
+    /// Updates recorded over every repetition (for progress: repetitions run side by side).
+    done: &'a AtomicUsize,
 }
 
-impl RepetitionLog {
+impl RepetitionLog<'_> {
     /// Records the noise-free cost `j` of `theta` as the result of update `at.0` (with `at.1`
     /// rollouts spent; `at.2` the total for progress), updates the best-so-far and reports
     /// progress. Returns true when patience says stop.
@@ -159,7 +202,7 @@ impl RepetitionLog {
             update,
             cost: j,
             total,
-            done: (self.rep * self.generations + update).min(total),
+            done: (self.done.fetch_add(1, Ordering::Relaxed) + 1).min(total),
         });
         if j < self.rep_best {
             self.rep_best = j;
