@@ -55,7 +55,8 @@ def main():
 
     vs = _taskseq.sweep_variants(json.dumps({"optimizer.seed": list(range(1000))}))
     files, seen = {}, set()
-    t, _ = timed(lambda: [_sweep._prepare(text, str(SCHEDULE), str(SCHEDULE.parent), o, files, seen) for _, _, o in vs])
+    t, _ = timed(lambda: [_sweep._prepare(text, str(SCHEDULE), str(SCHEDULE.parent), list(json.loads(o).items()), files,
+                                           seen) for _, _, o in vs])
     bundle = _sweep._Bundle(files)
     summary = taskseq.plan(SCHEDULE, threads=1).summary()
     records = [{"index": i, "id": vid, "overrides": list(json.loads(o).items()), "summary": summary, "error": None,

@@ -51,6 +51,18 @@ type MixtureArrays<'py> = PyResult<(
 /// One step of a batched Gaussian product: the tasks' means, covariances and weights.
 type ProductStep = (Vec<DVector<f64>>, Vec<DMatrix<f64>>, Vec<f64>);
 
+/// A non-finite value as numpy prints it (`nan`, `inf`, `-inf`), for messages that match
+/// `taskseq._array`'s.
+fn numpy_text(v: f64) -> &'static str {
+    if v.is_nan() {
+        "nan"
+    } else if v > 0.0 {
+        "inf"
+    } else {
+        "-inf"
+    }
+}
+
 fn core_err(e: Error) -> PyErr {
     TaskseqError::new_err(e.to_string())
 }
@@ -358,40 +370,6 @@ fn gmm_sample<'py>(
     ))
 }
 
-/// GMR: conditions a GMM on `in_dims` at each row of `x_in`; returns (mean (T, D_out), cov (T, D_out, D_out)).
-#[pyfunction]
-#[pyo3(signature = (weights, means, covariances, x_in, in_dims, jitter))]
-fn gmr_predict<'py>(
-    py: Python<'py>,
-    weights: PyReadonlyArray1<'py, f64>,
-    means: PyReadonlyArray2<'py, f64>,
-    covariances: PyReadonlyArray3<'py, f64>,
-    x_in: PyReadonlyArray2<'py, f64>,
-    in_dims: Vec<usize>,
-    jitter: f64,
-) -> Pair<'py, PyArray2<f64>, PyArray3<f64>> {
-    let w: Vec<f64> = weights.as_array().iter().copied().collect();
-    let (m, c) = (mat(means.as_array()), mats(covariances.as_array()));
-    let xa = x_in.as_array();
-    let t = xa.nrows();
-    let rows: Vec<f64> = xa.iter().copied().collect();
-    let (mean, cov, dout) = py
-        .detach(|| {
-            let r = Regressor::from_parts(&w, &m, &c, &in_dims, jitter)?;
-            let dout = r.out_dims().len();
-            let mut mean = vec![0.0; t * dout];
-            let mut cov = vec![0.0; t * dout * dout];
-            r.predict_into(&rows, &mut mean, &mut cov)?;
-            Ok::<_, Error>((mean, cov, dout))
-        })
-        .map_err(core_err)?;
-    let mean = Array2::from_shape_vec((t, dout), mean)
-        .map_err(|e| TaskseqError::new_err(e.to_string()))?;
-    let cov = Array3::from_shape_vec((t, dout, dout), cov)
-        .map_err(|e| TaskseqError::new_err(e.to_string()))?;
-    Ok((mean.into_pyarray(py), cov.into_pyarray(py)))
-}
-
 /// A GMM conditioned once on fixed input dimensions (`GaussianMixture.regress` keeps one per
 /// model and input choice): `predict` only checks its input and writes the outputs, straight into
 /// fresh numpy arrays (no zero-filled buffer first, no copy after).
@@ -459,15 +437,8 @@ impl GmrModel {
                 return Ok(None);
             };
         if let Some(i) = rows.iter().position(|v| !v.is_finite()) {
-            // The message `_array` gives for the same input (numpy's spelling of the value).
-            let v = rows[i];
-            let text = if v.is_nan() {
-                "nan"
-            } else if v > 0.0 {
-                "inf"
-            } else {
-                "-inf"
-            };
+            // The message `_array` gives for the same input.
+            let text = numpy_text(rows[i]);
             let at = if one {
                 String::new()
             } else if x_in.cast::<PyArray1<f64>>().is_ok() {
@@ -1159,14 +1130,7 @@ impl Robot {
             )));
         }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            let v = values[i];
-            let text = if v.is_nan() {
-                "nan".to_string()
-            } else if v > 0.0 {
-                "inf".to_string()
-            } else {
-                "-inf".to_string()
-            };
+            let text = numpy_text(values[i]);
             return Err(PyValueError::new_err(format!(
                 "q: value {text} at index ({i},) is not finite"
             )));
@@ -1835,7 +1799,6 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gmm_score_samples, m)?)?;
     m.add_function(wrap_pyfunction!(gmm_predict_proba, m)?)?;
     m.add_function(wrap_pyfunction!(gmm_sample, m)?)?;
-    m.add_function(wrap_pyfunction!(gmr_predict, m)?)?;
     m.add_function(wrap_pyfunction!(gaussian_product, m)?)?;
     m.add_function(wrap_pyfunction!(kl_gaussian, m)?)?;
     m.add_function(wrap_pyfunction!(kl_variational, m)?)?;

@@ -88,23 +88,7 @@ pub fn lbfgs(
         .map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner()));
     let mut res = runs.next().flatten().expect("the first start always runs");
     for (k, r) in runs.enumerate() {
-        let r = r.expect("every start runs");
-        let k = k + 1;
-        if r.best_cost < res.best_cost || !res.best_cost.is_finite() && r.best_cost.is_finite() {
-            res.best_cost = r.best_cost;
-            res.best_theta = r.best_theta;
-            res.best_repetition = k;
-            res.best_update = r.best_update;
-        }
-        res.evaluations += r.evaluations;
-        res.rollouts += r.rollouts;
-        res.failed_rollouts += r.failed_rollouts;
-        res.skipped_updates += r.skipped_updates;
-        res.history.extend(r.history);
-        res.history_rollouts.extend(r.history_rollouts);
-        res.start_evaluations.extend(r.start_evaluations);
-        res.clipped_eigenvalues += r.clipped_eigenvalues;
-        res.final_thetas.extend(r.final_thetas);
+        res.merge(r.expect("every start runs"), k + 1);
     }
     res
 }

@@ -141,6 +141,28 @@ impl OptimResult {
         }
     }
 
+    /// Appends the result of a later repetition (or start) `rep`, as recording it after this
+    /// one's would have: its histories and counters add up, and its best replaces the best so
+    /// far only when strictly lower (or the first finite one), so the earliest of equal bests
+    /// stays.
+    pub(crate) fn merge(&mut self, r: OptimResult, rep: usize) {
+        if r.best_cost < self.best_cost || !self.best_cost.is_finite() && r.best_cost.is_finite() {
+            self.best_cost = r.best_cost;
+            self.best_theta = r.best_theta;
+            self.best_repetition = rep;
+            self.best_update = r.best_update;
+        }
+        self.evaluations += r.evaluations;
+        self.rollouts += r.rollouts;
+        self.failed_rollouts += r.failed_rollouts;
+        self.skipped_updates += r.skipped_updates;
+        self.history.extend(r.history);
+        self.history_rollouts.extend(r.history_rollouts);
+        self.start_evaluations.extend(r.start_evaluations);
+        self.clipped_eigenvalues += r.clipped_eigenvalues;
+        self.final_thetas.extend(r.final_thetas);
+    }
+
     /// J(Theta_0), the first entry of every repetition's history.
     pub fn history_initial(&self) -> f64 {
         self.history

@@ -70,21 +70,8 @@ pub fn run<U: Updater + Send>(
         .map(|rep| repetition(rep, make(rep), dim, j0, s, eval, (&done, total), progress))
         .collect();
     let mut res = OptimResult::start(dim, j0);
-    for r in reps {
-        if r.best_cost < res.best_cost || !res.best_cost.is_finite() && r.best_cost.is_finite() {
-            res.best_cost = r.best_cost;
-            res.best_theta = r.best_theta;
-            res.best_repetition = r.best_repetition;
-            res.best_update = r.best_update;
-        }
-        res.evaluations += r.evaluations;
-        res.failed_rollouts += r.failed_rollouts;
-        res.skipped_updates += r.skipped_updates;
-        res.rollouts += r.rollouts;
-        res.clipped_eigenvalues += r.clipped_eigenvalues;
-        res.history.extend(r.history);
-        res.history_rollouts.extend(r.history_rollouts);
-        res.final_thetas.extend(r.final_thetas);
+    for (rep, r) in reps.into_iter().enumerate() {
+        res.merge(r, rep);
     }
     res
 }

@@ -165,10 +165,9 @@ def _load(schedule):
     raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
 
 
-def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict, seen: set):
+def _prepare(text: str, source, base_dir: str, pairs: list, files: dict, seen: set) -> str:
     """The variant's schedule JSON with its input paths pointing into the bundle (adding the
     files not yet ``seen`` to ``files``), or raises the variant's error."""
-    pairs = list(json.loads(overrides_json).items())
     applied = _taskseq.sweep_apply(text, json.dumps(pairs))
     urdf, demos = _taskseq.schedule_inputs(applied, source, base_dir)
     cfg = json.loads(applied)
@@ -184,7 +183,7 @@ def _prepare(text: str, source, base_dir: str, overrides_json: str, files: dict,
     cfg["robot"]["urdf"] = add(os.fspath(urdf))
     for k, task_files in enumerate(demos):
         cfg["tasks"][k]["demos"] = [add(os.fspath(p)) for p in task_files]
-    return json.dumps(cfg), pairs
+    return json.dumps(cfg)
 
 
 def _write_atomic(path: str, data: bytes) -> None:
@@ -407,7 +406,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
                 records[index] = dict(done, index=index, id=vid, overrides=pairs)
                 continue
         try:
-            vtext, pairs = _prepare(text, source, base_dir, overrides_json, files, seen)
+            vtext = _prepare(text, source, base_dir, pairs, files, seen)
         except (TaskseqError, ValueError) as exc:
             rec = {"index": index, "id": vid, "overrides": pairs, "summary": None, "error": str(exc), "wall_s": 0.0}
             records[index] = rec
@@ -417,13 +416,12 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
         work.append((index, vid, overrides_json, pairs, vtext))
     bundle = _Bundle(files)
 
-    own = False
     if executor is None:
         runner = _PoolRunner(cf.ThreadPoolExecutor(max(1, (os.cpu_count() or 1) // threads_per_plan)), own=True)
     elif isinstance(executor, str):
         runner = _RayRunner(executor, threads_per_plan, retries)
     elif isinstance(executor, cf.Executor):
-        runner = _PoolRunner(executor, own=own)
+        runner = _PoolRunner(executor, own=False)
     else:
         raise ValueError(f"executor: expected None, a concurrent.futures.Executor, 'ray' or a Ray address, got "
                          f"{type(executor).__name__}")
