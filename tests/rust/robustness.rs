@@ -272,3 +272,56 @@ fn a_cancelled_plan_stops_with_the_cancelled_error() {
     assert!(updates.into_inner() < 300_000);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Files load in parallel (and while the URDF is read), but the error reported is the one a
+/// sequential load meets first: the robot, then task by task and file by file, whatever the
+/// stage each file fails in and whatever the thread count.
+#[test]
+fn the_first_failing_file_in_order_is_the_error_for_any_thread_count() {
+    let dir = common::temp_dir("error-order");
+    let schedule = common::two_task_problem(&dir, OPTIMIZER);
+    let demo = |task: &str, m: usize| dir.join(format!("demos/{task}/demo_{m}.csv"));
+    let text = std::fs::read_to_string(demo("reach", 1)).unwrap();
+    // reach/demo_1: a joint column renamed (fails when matched to the chain's joints);
+    // reach/demo_3 and wipe/demo_0: a cell that is no number (fails while parsing).
+    std::fs::write(demo("reach", 1), text.replacen("yaw", "yaw_renamed", 1)).unwrap();
+    let corrupt = |p: &std::path::Path| {
+        let t = std::fs::read_to_string(p).unwrap();
+        let mut lines: Vec<String> = t.lines().map(str::to_owned).collect();
+        lines[3] = lines[3].replacen(',', ",oops", 1);
+        std::fs::write(p, lines.join("\n") + "\n").unwrap();
+    };
+    corrupt(&demo("reach", 3));
+    corrupt(&demo("wipe", 0));
+    let cfg = PlanConfig::from_file(&schedule).unwrap();
+    let message = |threads: usize| {
+        let options = PlanOptions {
+            threads,
+            ..Default::default()
+        };
+        plan(&cfg, &options, &|_| {}).unwrap_err().to_string()
+    };
+    for threads in [1, 2, 4] {
+        let e = message(threads);
+        assert!(
+            e.contains("demo_1.csv") && e.contains("yaw_renamed"),
+            "{threads} threads: {e}"
+        );
+    }
+    // With reach/demo_1 mended, reach/demo_3's parse error comes before wipe/demo_0's.
+    std::fs::write(demo("reach", 1), &text).unwrap();
+    for threads in [1, 2, 4] {
+        let e = message(threads);
+        assert!(
+            e.contains("reach/demo_3.csv") && e.contains("oops"),
+            "{threads} threads: {e}"
+        );
+    }
+    // A broken URDF comes before every file.
+    std::fs::write(dir.join("arm5.urdf"), "<robot name='x'><link name='base'/>").unwrap();
+    for threads in [1, 2, 4] {
+        let e = message(threads);
+        assert!(e.contains("arm5.urdf"), "{threads} threads: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

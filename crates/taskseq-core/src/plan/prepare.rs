@@ -29,44 +29,94 @@ use crate::rollout::objective::Objective;
 use crate::sequence::basis::basis_functions;
 use crate::sequence::blend::{Keyframes, activations, gaussian_product};
 use crate::sequence::demos::{
-    BASE_FRAME, Demonstration, expand_patterns, load_demonstration_with_frames,
+    BASE_FRAME, Demonstration, Table, demonstration_from_table, expand_patterns, parse_table,
 };
-use crate::sequence::recording::{demonstration_from_joints, read_joint_states};
+use crate::sequence::recording::{JointRecording, demonstration_from_joints, read_joint_states};
 
-fn load_task(
+/// A demonstration file read and parsed: what needs no robot, so that it runs while the URDF
+/// is read.
+enum RawDemo {
+    /// A CSV table, its columns not yet matched to the chain's joints.
+    Table(Table),
+    /// A joint-state recording (a bag folder or an MCAP file).
+    Recording(JointRecording),
+}
+
+/// Expands a task's `demos` patterns and reads every file (in parallel); each file's result is
+/// kept apart so that [`load_task`] reports the first failing file in order.
+fn read_task(
     cfg: &PlanConfig,
     k: usize,
     task: &TaskConfig,
+) -> Result<(Vec<std::path::PathBuf>, Vec<Result<RawDemo>>)> {
+    let files = expand_patterns(&task.demos, &cfg.base_dir, &format!("tasks[{k}].demos"))?;
+    let raw = files
+        .par_iter()
+        .with_max_len(1)
+        .map(|f| {
+            let is_recording = f.is_dir() || f.extension().is_some_and(|e| e == "mcap");
+            if is_recording && !task.frames.is_empty() {
+                return Err(Error::config(
+                    format!("tasks[{k}].frames"),
+                    format!(
+                        "task '{}' is learned in frames ({}) but {} is a recording, which carries no frame poses; convert it with `taskseq demos import` and add the columns <frame>.x, <frame>.y, <frame>.z to each CSV",
+                        task.name,
+                        task.frames.join(", "),
+                        f.display()
+                    ),
+                ));
+            }
+            if is_recording {
+                return read_joint_states(f, &task.topic).map(RawDemo::Recording);
+            }
+            let text = std::fs::read_to_string(f).map_err(|source| Error::Io {
+                path: f.clone(),
+                source,
+            })?;
+            parse_table(&text, f).map(RawDemo::Table)
+        })
+        .collect();
+    Ok((files, raw))
+}
+
+/// A task's demonstrations from its files read by [`read_task`]: columns matched to the chain's
+/// joints and positions checked against (or, for recordings, computed by) its FK, file by file
+/// in parallel; the first failing file in order is the error, and the warnings come in file order.
+fn load_task(
+    cfg: &PlanConfig,
+    task: &TaskConfig,
+    (files, raw): (Vec<std::path::PathBuf>, Vec<Result<RawDemo>>),
     chain: &Chain,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<std::path::PathBuf>, Vec<Demonstration>)> {
-    let files = expand_patterns(&task.demos, &cfg.base_dir, &format!("tasks[{k}].demos"))?;
     let names = chain.joint_names();
-    let mut demos = Vec::with_capacity(files.len());
-    for f in &files {
-        let is_recording = f.is_dir() || f.extension().is_some_and(|e| e == "mcap");
-        if is_recording && !task.frames.is_empty() {
-            return Err(Error::config(
-                format!("tasks[{k}].frames"),
-                format!(
-                    "task '{}' is learned in frames ({}) but {} is a recording, which carries no frame poses; convert it with `taskseq demos import` and add the columns <frame>.x, <frame>.y, <frame>.z to each CSV",
-                    task.name,
-                    task.frames.join(", "),
-                    f.display()
-                ),
-            ));
-        }
-        let demo = if is_recording {
-            let rec = read_joint_states(f, &task.topic)?;
-            let q = rec.select(names)?;
-            demonstration_from_joints(chain, f, rec.t, q)
-        } else {
-            let mut demo = load_demonstration_with_frames(f, names, &task.frames)?;
-            fk_positions(chain, &mut demo, cfg.robot.allow_fk_mismatch, warnings)?;
+    let demos = files
+        .par_iter()
+        .zip(raw)
+        .with_max_len(1)
+        .map(|(f, raw)| {
+            let mut w = Vec::new();
+            let demo = match raw? {
+                RawDemo::Recording(rec) => {
+                    let q = rec.select(names)?;
+                    demonstration_from_joints(chain, f, rec.t, q)
+                }
+                RawDemo::Table(table) => {
+                    let mut demo = demonstration_from_table(&table, f, names, &task.frames)?;
+                    fk_positions(chain, &mut demo, cfg.robot.allow_fk_mismatch, &mut w)?;
+                    demo
+                }
+            };
+            Ok((demo, w))
+        })
+        .collect();
+    let demos = first_error(demos)?
+        .into_iter()
+        .map(|(demo, w)| {
+            warnings.extend(w);
             demo
-        };
-        demos.push(demo);
-    }
+        })
+        .collect();
     Ok((files, demos))
 }
 
@@ -332,20 +382,31 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
     let start = Instant::now();
     cfg.validate()?;
     let mut warnings = Vec::new();
-    // 1. Robot and demonstrations.
-    let (urdf_text, chain) = load_robot(cfg)?;
+    // 1. Robot and demonstrations. The demonstration files are read while the URDF is; then
+    // tasks, and each task's files, load in parallel on the current rayon pool (the plan's, see
+    // `plan`). Each result depends on its file only, and the first error and the warnings are
+    // taken in order (the robot, then task by task, file by file), so the outcome does not
+    // depend on the thread count.
+    let (robot, raw) = rayon::join(
+        || load_robot(cfg),
+        || {
+            cfg.tasks
+                .par_iter()
+                .enumerate()
+                .map(|(k, t)| read_task(cfg, k, t))
+                .collect::<Vec<_>>()
+        },
+    );
+    let (urdf_text, chain) = robot?;
     let d = chain.dof();
     check_memory(cfg, d, available_memory())?;
-    // Tasks load and fit in parallel on the current rayon pool (the plan's, see `plan`); each
-    // task's result depends on the task only, and the first error and the warnings are taken in
-    // task order, so the outcome does not depend on the thread count.
     let loaded = first_error(
         cfg.tasks
             .par_iter()
-            .enumerate()
-            .map(|(k, t)| {
+            .zip(raw)
+            .map(|(t, raw)| {
                 let mut w = Vec::new();
-                load_task(cfg, k, t, &chain, &mut w).map(|loaded| (loaded, w))
+                load_task(cfg, t, raw?, &chain, &mut w).map(|loaded| (loaded, w))
             })
             .collect(),
     )?

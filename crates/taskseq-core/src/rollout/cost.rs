@@ -85,21 +85,98 @@ pub(crate) struct NullIsoStep<const M: usize> {
     pub(crate) clamped: bool,
 }
 
+/// The Theta-independent terms of one grid point (see [`CostTerms::new`]).
+struct StepTerms<const M: usize> {
+    ld_sbar: f64,
+    sbar_chol: SMatrix<f64, M, M>,
+    sbar_inv: SMatrix<f64, M, M>,
+    mu_mix: DVector<f64>,
+    s_mix: DMatrix<f64>,
+    base: f64,
+}
+
+impl<const M: usize> StepTerms<M>
+where
+    Dim<M>: TaskSpace<M>,
+{
+    /// The terms of grid point `n` from its blended covariance `s` and joint references.
+    fn new(n: usize, s: &SMatrix<f64, M, M>, refs: &JointReferences, d: usize) -> Result<Self> {
+        let sd = DMatrix::from_fn(M, M, |i, j| s[(i, j)]);
+        let l = cholesky_lower(
+            &sd,
+            &format!("blended Cartesian covariance at grid step {n}"),
+        )?;
+        let gs: Vec<Option<Gaussian>> = refs
+            .weights
+            .iter()
+            .enumerate()
+            .map(|(k, &w)| {
+                if w > 0.0 {
+                    Gaussian::new(refs.means[k].clone(), refs.covariances[k].clone())
+                        .map(Some)
+                        .map_err(|e| match e {
+                            Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
+                                context: format!(
+                                    "joint reference covariance of task {k} at grid step {n}"
+                                ),
+                                hint,
+                            },
+                            other => other,
+                        })
+                } else {
+                    Ok(None)
+                }
+            })
+            .collect::<Result<_>>()?;
+        let mut base = -0.5 * d as f64;
+        let mut terms = Vec::with_capacity(gs.len());
+        for (k, gk) in gs.iter().enumerate() {
+            let Some(gk) = gk else { continue };
+            terms.clear();
+            for (kk, gkk) in gs.iter().enumerate() {
+                if let Some(gkk) = gkk {
+                    terms.push(refs.weights[kk].ln() - gk.kl(gkk)?);
+                }
+            }
+            base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
+        }
+        let (mu_mix, s_mix) =
+            crate::sequence::blend::mixture_moments(&refs.means, &refs.covariances, &refs.weights);
+        Ok(StepTerms {
+            ld_sbar: log_det_from_chol(&l),
+            sbar_chol: SMatrix::from_fn(|i, j| l[(i, j)]),
+            sbar_inv: Dim::<M>::ld_inv(s).1,
+            mu_mix,
+            s_mix,
+            base,
+        })
+    }
+}
+
 impl<const M: usize> CostTerms<M>
 where
     Dim<M>: TaskSpace<M>,
 {
     /// Precomputes the cost terms from the blended task-space covariances `sbar[n]` (M x M) and a
-    /// closure giving the joint references at grid point n.
+    /// closure giving the joint references at grid point n. The grid points are independent, so
+    /// they are computed in parallel on the current rayon pool (the same values for any thread
+    /// count); an error is the one of the earliest failing grid point.
     pub fn new(
         sbar: &[SMatrix<f64, M, M>],
-        joint_refs: impl Fn(usize) -> JointReferences,
+        joint_refs: impl Fn(usize) -> JointReferences + Sync,
         d: usize,
         sigma2: f64,
         damping: f64,
         regularization: Regularization,
     ) -> Result<Self> {
+        use rayon::prelude::*;
         let n_steps = sbar.len();
+        let steps: Vec<Result<StepTerms<M>>> = sbar
+            .par_iter()
+            .enumerate()
+            .with_min_len(64)
+            .map(|(n, s)| StepTerms::new(n, s, &joint_refs(n), d))
+            .collect();
         let mut t = CostTerms {
             d,
             sigma2,
@@ -114,59 +191,19 @@ where
             tr_s_mix: Vec::with_capacity(n_steps),
             base: Vec::with_capacity(n_steps),
         };
-        for (n, s) in sbar.iter().enumerate() {
-            let sd = DMatrix::from_fn(M, M, |i, j| s[(i, j)]);
-            let l = cholesky_lower(
-                &sd,
-                &format!("blended Cartesian covariance at grid step {n}"),
-            )?;
-            t.ld_sbar.push(log_det_from_chol(&l));
-            t.sbar_chol.push(SMatrix::from_fn(|i, j| l[(i, j)]));
-            t.sbar_inv.push(Dim::<M>::ld_inv(s).1);
-            let refs = joint_refs(n);
-            let gs: Vec<Option<Gaussian>> = refs
-                .weights
-                .iter()
-                .enumerate()
-                .map(|(k, &w)| {
-                    if w > 0.0 {
-                        Gaussian::new(refs.means[k].clone(), refs.covariances[k].clone()).map(Some).map_err(|e| match e {
-                            Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
-                                context: format!("joint reference covariance of task {k} at grid step {n}"),
-                                hint,
-                            },
-                            other => other,
-                        })
-                    } else {
-                        Ok(None)
-                    }
-                })
-                .collect::<Result<_>>()?;
-            let mut base = -0.5 * d as f64;
-            let mut terms = Vec::with_capacity(gs.len());
-            for (k, gk) in gs.iter().enumerate() {
-                let Some(gk) = gk else { continue };
-                terms.clear();
-                for (kk, gkk) in gs.iter().enumerate() {
-                    if let Some(gkk) = gkk {
-                        terms.push(refs.weights[kk].ln() - gk.kl(gkk)?);
-                    }
-                }
-                base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
-            }
-            let (mu, sm) = crate::sequence::blend::mixture_moments(
-                &refs.means,
-                &refs.covariances,
-                &refs.weights,
-            );
-            t.mu_mix.extend_from_slice(mu.as_slice());
+        for step in steps {
+            let step = step?;
+            t.ld_sbar.push(step.ld_sbar);
+            t.sbar_chol.push(step.sbar_chol);
+            t.sbar_inv.push(step.sbar_inv);
+            t.mu_mix.extend_from_slice(step.mu_mix.as_slice());
             for i in 0..d {
                 for j in 0..d {
-                    t.s_mix.push(sm[(i, j)]);
+                    t.s_mix.push(step.s_mix[(i, j)]);
                 }
             }
-            t.tr_s_mix.push(sm.trace());
-            t.base.push(base);
+            t.tr_s_mix.push(step.s_mix.trace());
+            t.base.push(step.base);
         }
         Ok(t)
     }

@@ -330,9 +330,20 @@ pub fn parse_demonstration_with_frames(
     joint_names: &[String],
     frames: &[String],
 ) -> Result<Demonstration> {
-    let table = parse_table(text, path)?;
+    demonstration_from_table(&parse_table(text, path)?, path, joint_names, frames)
+}
+
+/// The demonstration in a table that [`parse_table`] read from `path`, its joint columns matched
+/// to `joint_names` and its frame columns to `frames` (see [`parse_demonstration_with_frames`]).
+/// Parsing needs no robot, so a planner can parse the files while it reads the URDF.
+pub fn demonstration_from_table(
+    table: &Table,
+    path: &Path,
+    joint_names: &[String],
+    frames: &[String],
+) -> Result<Demonstration> {
     let d = joint_names.len();
-    let slots = column_slots(&table, path, joint_names, frames)?;
+    let slots = column_slots(table, path, joint_names, frames)?;
     let named: Vec<&String> = frames.iter().filter(|f| *f != BASE_FRAME).collect();
     let mut demo = Demonstration {
         path: path.to_owned(),
