@@ -35,7 +35,12 @@ pub struct RolloutPool<W, F> {
 
 impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
     /// A pool of `threads` workers (0: all cores), each with a workspace from `make`.
-    pub fn new(threads: usize, make: impl Fn() -> W, f: F) -> Result<Self> {
+    ///
+    /// Each worker makes its own workspace on its own thread, so the workspaces' buffers come
+    /// from that thread's allocator arena and never share a cache line with another worker's
+    /// (allocated one after the other on one thread, the buffers of two workspaces sat side by
+    /// side, and two workers writing them slowed each other down).
+    pub fn new(threads: usize, make: impl Fn() -> W + Sync, f: F) -> Result<Self> {
         let threads = if threads == 0 {
             std::thread::available_parallelism()
                 .map(|n| n.get())
@@ -48,7 +53,7 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
             .thread_name(|i| format!("taskseq-rollout-{i}"))
             .build()
             .map_err(|e| Error::Runtime(format!("cannot start {threads} rollout threads: {e}")))?;
-        let workspaces = (0..threads).map(|_| Mutex::new(make())).collect();
+        let workspaces = pool.broadcast(|_| Mutex::new(make())).into_iter().collect();
         Ok(RolloutPool {
             pool,
             workspaces,
