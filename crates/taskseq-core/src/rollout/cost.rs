@@ -85,6 +85,9 @@ pub(crate) struct NullIsoStep<const M: usize> {
     pub(crate) clamped: bool,
 }
 
+/// Grid points [`CostTerms::new`] computes in parallel before appending them.
+const STEP_CHUNK: usize = 4096;
+
 /// The Theta-independent terms of one grid point (see [`CostTerms::new`]).
 struct StepTerms<const M: usize> {
     ld_sbar: f64,
@@ -171,12 +174,6 @@ where
     ) -> Result<Self> {
         use rayon::prelude::*;
         let n_steps = sbar.len();
-        let steps: Vec<Result<StepTerms<M>>> = sbar
-            .par_iter()
-            .enumerate()
-            .with_min_len(64)
-            .map(|(n, s)| StepTerms::new(n, s, &joint_refs(n), d))
-            .collect();
         let mut t = CostTerms {
             d,
             sigma2,
@@ -191,19 +188,29 @@ where
             tr_s_mix: Vec::with_capacity(n_steps),
             base: Vec::with_capacity(n_steps),
         };
-        for step in steps {
-            let step = step?;
-            t.ld_sbar.push(step.ld_sbar);
-            t.sbar_chol.push(step.sbar_chol);
-            t.sbar_inv.push(step.sbar_inv);
-            t.mu_mix.extend_from_slice(step.mu_mix.as_slice());
-            for i in 0..d {
-                for j in 0..d {
-                    t.s_mix.push(step.s_mix[(i, j)]);
+        // In chunks of grid points, so that the per-step terms waiting to be appended never
+        // hold a second copy of the whole grid's (d x d per step) mixture covariances.
+        for c0 in (0..n_steps).step_by(STEP_CHUNK) {
+            let steps: Vec<Result<StepTerms<M>>> = sbar[c0..n_steps.min(c0 + STEP_CHUNK)]
+                .par_iter()
+                .enumerate()
+                .with_min_len(64)
+                .map(|(i, s)| StepTerms::new(c0 + i, s, &joint_refs(c0 + i), d))
+                .collect();
+            for step in steps {
+                let step = step?;
+                t.ld_sbar.push(step.ld_sbar);
+                t.sbar_chol.push(step.sbar_chol);
+                t.sbar_inv.push(step.sbar_inv);
+                t.mu_mix.extend_from_slice(step.mu_mix.as_slice());
+                for i in 0..d {
+                    for j in 0..d {
+                        t.s_mix.push(step.s_mix[(i, j)]);
+                    }
                 }
+                t.tr_s_mix.push(step.s_mix.trace());
+                t.base.push(step.base);
             }
-            t.tr_s_mix.push(step.s_mix.trace());
-            t.base.push(step.base);
         }
         Ok(t)
     }
@@ -476,6 +483,66 @@ mod tests {
             .flat_map(|i| (0..M).map(move |a| j[(a, i)]))
             .collect();
         StepGeometry::<M>::from_jacobian(&flat, damping)
+    }
+
+    /// The terms of every grid point, computed in parallel chunks, are the terms of that grid
+    /// point alone: across chunk boundaries, at any thread count, and the earliest failing grid
+    /// point names the error.
+    #[test]
+    fn cost_terms_of_a_long_grid_are_its_grid_points_terms_in_order() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let (d, n) = (2, 2 * STEP_CHUNK + 5);
+        let sbar: Vec<SMatrix<f64, 3, 3>> = (0..n)
+            .map(|_| {
+                let m = spd(&mut rng, 3, 0.01);
+                SMatrix::from_fn(|i, j| m[(i, j)])
+            })
+            .collect();
+        let means: Vec<DVector<f64>> = (0..n).map(|k| DVector::from_element(d, k as f64)).collect();
+        let covs: Vec<DMatrix<f64>> = (0..n).map(|_| spd(&mut rng, d, 0.1)).collect();
+        let refs = |n: usize| JointReferences {
+            weights: vec![0.3, 0.7],
+            means: vec![means[n].clone(), means[n].clone() * 2.0],
+            covariances: vec![covs[n].clone(), covs[(n + 1) % covs.len()].clone()],
+        };
+        let reg = Regularization::NullIso;
+        let pool = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+        };
+        let all = pool(3)
+            .install(|| CostTerms::new(&sbar, refs, d, 0.01, 0.0, reg))
+            .unwrap();
+        let one = pool(1)
+            .install(|| CostTerms::new(&sbar, refs, d, 0.01, 0.0, reg))
+            .unwrap();
+        assert_eq!(all.base, one.base);
+        assert_eq!(all.s_mix, one.s_mix);
+        for k in [
+            0,
+            STEP_CHUNK - 1,
+            STEP_CHUNK,
+            STEP_CHUNK + 1,
+            2 * STEP_CHUNK,
+            n - 1,
+        ] {
+            let alone = CostTerms::new(&sbar[k..k + 1], |_| refs(k), d, 0.01, 0.0, reg).unwrap();
+            assert_eq!(all.base[k], alone.base[0], "grid point {k}");
+            assert_eq!(all.mu_mix[k * d..(k + 1) * d], alone.mu_mix[..]);
+            assert_eq!(all.s_mix[k * d * d..(k + 1) * d * d], alone.s_mix[..]);
+            assert_eq!(all.sbar_inv[k], alone.sbar_inv[0]);
+            assert_eq!(all.ld_sbar[k], alone.ld_sbar[0]);
+        }
+        let mut bad = sbar.clone();
+        bad[STEP_CHUNK + 7] = -bad[STEP_CHUNK + 7];
+        bad[2 * STEP_CHUNK + 1] = -bad[2 * STEP_CHUNK + 1];
+        let e = pool(3)
+            .install(|| CostTerms::new(&bad, refs, d, 0.01, 0.0, reg))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&format!("grid step {}", STEP_CHUNK + 7)), "{e}");
     }
 
     /// Sigma^C formed densely: Jp Sbar Jp' + sigma^2 P_N (or + eps I), with P_N from the SVD of J.
