@@ -454,9 +454,7 @@ fn main() -> ExitCode {
                 schedule,
                 grid,
                 out,
-                jobs: jobs
-                    .map(|j| j as usize)
-                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+                jobs: taskseq_core::optim::thread_count(jobs.map_or(0, |j| j as usize)),
                 resume,
                 full_outputs,
                 quiet: cli.quiet,

@@ -34,7 +34,7 @@ pub mod run;
 pub mod weights;
 
 pub use pi2::{Pi2Result, Pi2Settings, pi2};
-pub use pool::{BatchEvaluator, ParallelJobs, RolloutPool, Sequential};
+pub use pool::{BatchEvaluator, ParallelJobs, RolloutPool, Sequential, thread_count};
 pub use weights::pi2_weights;
 
 use rand::SeedableRng;

@@ -24,6 +24,16 @@ impl<F: Fn(&[Vec<f64>]) -> Vec<f64> + Sync> BatchEvaluator for F {
     }
 }
 
+/// The number of threads a `threads` setting means: itself, or for 0 every core this process
+/// may use (1 when that is unknown).
+pub fn thread_count(threads: usize) -> usize {
+    if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    }
+}
+
 /// A pool of worker threads, each owning a workspace `W`, that evaluates `f(theta, &mut W)` for a
 /// batch of thetas in parallel.
 pub struct RolloutPool<W, F> {
@@ -41,13 +51,7 @@ impl<W: Send, F: Fn(&[f64], &mut W) -> f64 + Sync> RolloutPool<W, F> {
     /// (allocated one after the other on one thread, the buffers of two workspaces sat side by
     /// side, and two workers writing them slowed each other down).
     pub fn new(threads: usize, make: impl Fn() -> W + Sync, f: F) -> Result<Self> {
-        let threads = if threads == 0 {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        } else {
-            threads
-        };
+        let threads = thread_count(threads);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("taskseq-rollout-{i}"))

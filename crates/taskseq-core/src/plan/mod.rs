@@ -76,11 +76,7 @@ pub fn plan(
     options.cancel.check()?;
     // The setup (loading, EM, GMR) runs on a pool of the plan's size, the tasks and their models
     // side by side; its results do not depend on the pool.
-    let threads = if options.threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        options.threads
-    };
+    let threads = crate::optim::thread_count(options.threads);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .thread_name(|i| format!("taskseq-setup-{i}"))
