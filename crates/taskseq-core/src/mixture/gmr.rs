@@ -355,7 +355,12 @@ impl Kernel for Predict<'_, '_> {
     type Output = ();
     #[inline(always)]
     fn run<S: Simd>(self) {
-        predict_body::<S>(self.job)
+        // One input (time, the usual case) gets a build whose input loops the compiler unrolls.
+        if self.job.din == 1 {
+            predict_body::<S, 1>(self.job)
+        } else {
+            predict_body::<S, 0>(self.job)
+        }
     }
 }
 
@@ -380,9 +385,12 @@ struct Job<'a> {
 ///
 /// Long on purpose, like the EM pass: one loop nest per block of eight queries whose lane
 /// accumulators stay in registers.
+///
+/// `DIN` is the number of inputs when it is known at compile time, 0 when it is read from `job`.
 #[inline(always)]
-fn predict_body<S: Simd>(job: &mut Job) {
-    let (din, dout, hn) = (job.din, job.dout, job.hn);
+fn predict_body<S: Simd, const DIN: usize>(job: &mut Job) {
+    let din = if DIN == 0 { job.din } else { DIN };
+    let (dout, hn) = (job.dout, job.hn);
     let f = job.f;
     let t = job.x_in.len() / din;
     let dd = dout * dout;
@@ -459,20 +467,28 @@ fn predict_body<S: Simd>(job: &mut Job) {
             }
         }
         // The covariances of the block, entry-major (entry a * D_out + b, eight queries each):
-        // the upper triangle row by row, component by component, then mirrored.
+        // the upper triangle, component by component (so that consecutive updates of one entry
+        // are a whole triangle apart), then the jitter and the mirror.
         for a in 0..dout {
-            let row = &mut cov_blk[a * dout + a..(a + 1) * dout];
-            row.iter_mut().for_each(|v| *v = V::default());
-            for &h in &active {
-                let wh = S::load(&w[h]);
-                let dev = &m[h * dout + a..(h + 1) * dout];
-                let wdm = S::mul(wh, S::load(&dev[0]));
-                let c = &f.conds[h * dd + a * dout + a..h * dd + (a + 1) * dout];
-                for ((acc, &c), d) in row.iter_mut().zip(c).zip(dev) {
+            cov_blk[a * dout + a..(a + 1) * dout]
+                .iter_mut()
+                .for_each(|v| *v = V::default());
+        }
+        for &h in &active {
+            let wh = S::load(&w[h]);
+            let dev = &m[h * dout..(h + 1) * dout];
+            let cond = &f.conds[h * dd..(h + 1) * dd];
+            for a in 0..dout {
+                let wdm = S::mul(wh, S::load(&dev[a]));
+                let row = &mut cov_blk[a * dout + a..(a + 1) * dout];
+                let c = &cond[a * dout + a..(a + 1) * dout];
+                for ((acc, &c), d) in row.iter_mut().zip(c).zip(&dev[a..]) {
                     let v = S::fma(wh, S::splat(c), S::load(acc));
                     S::store(S::fma(wdm, S::load(d), v), acc);
                 }
             }
+        }
+        for a in 0..dout {
             let diag = &mut cov_blk[a * dout + a];
             S::store(S::add(S::load(diag), S::splat(job.jitter)), diag);
             for b in a + 1..dout {
@@ -543,8 +559,8 @@ mod tests {
 
     #[test]
     fn every_simd_build_gives_the_moments_of_the_mixture_at_every_query() {
-        // Two input dimensions, three outputs, 3 components, 21 queries (a partial last block),
-        // some far from every centre.
+        // 3 components over 5 dimensions, 21 queries (a partial last block), some far from every
+        // centre.
         let mut cov = Vec::new();
         for (a, b) in [(0.5, 0.1), (0.8, -0.2), (1.1, 0.05)] {
             let l = DMatrix::from_fn(5, 5, |i, j| {
@@ -560,35 +576,37 @@ mod tests {
         }
         let means = DMatrix::from_fn(3, 5, |h, j| (h as f64 - 1.0) * 2.0 + 0.3 * j as f64);
         let g = Gmm::from_params(DVector::from_vec(vec![0.2, 0.5, 0.3]), means, cov).unwrap();
-        let r = Regressor::new(&g, &[3, 0], 1e-6).unwrap();
-        let queries: Vec<[f64; 2]> = (0..21)
-            .map(|q| {
-                [
-                    q as f64 * 0.4 - 4.0,
-                    if q == 20 { 1e4 } else { 0.7 - 0.2 * q as f64 },
-                ]
-            })
-            .collect();
-        let x: Vec<f64> = queries.iter().flatten().copied().collect();
-        for isa in Isa::all_available() {
-            let mut mean = vec![0.0; 21 * 3];
-            let mut covs = vec![0.0; 21 * 9];
-            r.predict_into_with(isa, &x, &mut mean, &mut covs).unwrap();
-            for (q, xq) in queries.iter().enumerate() {
-                let (mu, s) = moments(&r.mixture(xq).unwrap(), 1e-6);
-                for a in 0..3 {
-                    assert!(
-                        (mean[q * 3 + a] - mu[a]).abs() < 1e-12 * (1.0 + mu[a].abs()),
-                        "{isa:?} q {q}"
-                    );
-                    for b in 0..3 {
-                        let got = covs[q * 9 + a * 3 + b];
+        // Two inputs (the general build) and one (the build for a single input).
+        for in_dims in [&[3, 0][..], &[2][..]] {
+            let r = Regressor::new(&g, in_dims, 1e-6).unwrap();
+            let (din, dout) = (in_dims.len(), 5 - in_dims.len());
+            let queries: Vec<Vec<f64>> = (0..21)
+                .map(|q| {
+                    let far = if q == 20 { 1e4 } else { 0.7 - 0.2 * q as f64 };
+                    [q as f64 * 0.4 - 4.0, far][2 - din..].to_vec()
+                })
+                .collect();
+            let x: Vec<f64> = queries.iter().flatten().copied().collect();
+            for isa in Isa::all_available() {
+                let mut mean = vec![0.0; 21 * dout];
+                let mut covs = vec![0.0; 21 * dout * dout];
+                r.predict_into_with(isa, &x, &mut mean, &mut covs).unwrap();
+                for (q, xq) in queries.iter().enumerate() {
+                    let (mu, s) = moments(&r.mixture(xq).unwrap(), 1e-6);
+                    for a in 0..dout {
                         assert!(
-                            (got - s[(a, b)]).abs() < 1e-12,
-                            "{isa:?} q {q} ({a}, {b}): {got} vs {}",
-                            s[(a, b)]
+                            (mean[q * dout + a] - mu[a]).abs() < 1e-12 * (1.0 + mu[a].abs()),
+                            "{isa:?} {in_dims:?} q {q}"
                         );
-                        assert_eq!(got, covs[q * 9 + b * 3 + a], "exactly symmetric");
+                        for b in 0..dout {
+                            let got = covs[(q * dout + a) * dout + b];
+                            assert!(
+                                (got - s[(a, b)]).abs() < 1e-12,
+                                "{isa:?} {in_dims:?} q {q} ({a}, {b}): {got} vs {}",
+                                s[(a, b)]
+                            );
+                            assert_eq!(got, covs[(q * dout + b) * dout + a], "exactly symmetric");
+                        }
                     }
                 }
             }
