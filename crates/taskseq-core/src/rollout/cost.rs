@@ -273,8 +273,8 @@ where
     }
 
     /// The null_iso D_n at grid step `n` for posture `q` with geometry `g`, and the intermediate
-    /// terms the exact gradient reuses ([`crate::rollout::gradient`]). `J S` (M x d, column-major)
-    /// is left in `scratch[..3 d]`. The one formulation of D_n: the rollout's cost and the
+    /// terms the exact gradient reuses ([`crate::rollout::gradient`]). `J S` (M x d, row-major)
+    /// is left in `scratch[..M d]`. The one formulation of D_n: the rollout's cost and the
     /// gradient's forward pass both call it.
     ///
     /// # Panics
@@ -318,13 +318,22 @@ where
                 je[a] += ji[a] * ei;
             }
         }
-        // JS = J S (M x d) into scratch, then M = JS J'.
-        let js: &mut [[f64; M]] = scratch[..M * d].as_chunks_mut::<M>().0;
-        js.fill([0.0; M]);
-        for (ji, row) in jc.iter().zip(s.chunks_exact(d)) {
-            for (out, &sv) in js.iter_mut().zip(row) {
-                for a in 0..M {
-                    out[a] += ji[a] * sv;
+        // JS = J S (M x d, row-major: row a is contiguous) into scratch, then M = JS J'. Rows of
+        // JS are updated together from one row of S at a time, two columns per vector, with no
+        // shuffles (the column-major layout needed them); every entry is still the sum over i in
+        // order, so the bits are the same.
+        let js = &mut scratch[..M * d];
+        js.fill(0.0);
+        {
+            let mut rows = js.chunks_exact_mut(d);
+            let rows: [&mut [f64]; M] = std::array::from_fn(|_| rows.next().expect("M rows"));
+            for (ji, srow) in jc.iter().zip(s.chunks_exact(d)) {
+                let srow = &srow[..d];
+                for c in 0..d {
+                    let sv = srow[c];
+                    for a in 0..M {
+                        rows[a][c] += ji[a] * sv;
+                    }
                 }
             }
         }
@@ -332,9 +341,9 @@ where
         // the bits they always had); for pose tasks the upper triangle is mirrored (21 of 36 sums).
         let first = |a: usize| if M == 3 { 0 } else { a };
         let mut mm = [[0.0; M]; M];
-        for (jcc, out) in jc.iter().zip(js.iter()) {
+        for (c, jcc) in jc.iter().enumerate() {
             for a in 0..M {
-                let v = out[a];
+                let v = js[a * d + c];
                 for b in first(a)..M {
                     mm[a][b] += v * jcc[b];
                 }

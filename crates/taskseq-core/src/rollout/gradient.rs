@@ -235,7 +235,7 @@ struct Step<'a, const M: usize> {
     os: &'a [Vector3<f64>],
     pos: Vector3<f64>,
     jm: &'a [f64],
-    /// `J S_mix` (M x d, column-major); column i is `(S_mix J')_i` since S_mix is symmetric.
+    /// `J S_mix` (M x d, row-major); column i is `(S_mix J')_i` since S_mix is symmetric.
     js: &'a [f64],
     e: &'a [f64],
     v: &'a [f64],
@@ -296,7 +296,7 @@ impl<const M: usize> Step<'_, M> {
         for i in 0..d {
             let dc = col::<M>(dj, i);
             dj_jt += dc * col::<M>(jm, i).transpose();
-            dj_k += dc * col::<M>(js, i).transpose();
+            dj_k += dc * SVector::<f64, M>::from_fn(|a, _| js[a * d + i]).transpose();
             dje += dc * e[i];
             djv += dc * v[i];
         }
