@@ -8,6 +8,7 @@
 //! largest is 0 (it could not change the moments by one ulp).
 
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 use crate::error::{Error, Result, check_finite};
 use crate::math::gaussian::{LN_2PI, cholesky_lower, log_det_from_chol};
@@ -140,6 +141,11 @@ impl Flat {
     }
 }
 
+/// Queries per parallel chunk of [`Regressor::predict`]: a multiple of the kernel's lanes, and
+/// 25-100 µs of work at D_out = 3-10, well above rayon's cost per task.
+const PREDICT_CHUNK: usize = 128 * LANES;
+const _: () = assert!(PREDICT_CHUNK.is_multiple_of(LANES));
+
 /// Default jitter added to the moment-matched covariance diagonal (docs/METHOD.md 2.2).
 pub const DEFAULT_JITTER: f64 = 1e-8;
 
@@ -270,7 +276,8 @@ impl Regressor {
         })
     }
 
-    /// Moment-matched mean and covariance for each row of `x_in` (T x d_in).
+    /// Moment-matched mean and covariance for each row of `x_in` (T x d_in), in chunks of queries
+    /// on the current rayon pool (the same values for any thread count).
     pub fn predict(&self, x_in: &DMatrix<f64>) -> Result<Regression> {
         if x_in.ncols() != self.in_dims.len() {
             return Err(Error::invalid(
@@ -288,7 +295,15 @@ impl Regressor {
             .collect();
         let mut mean = vec![0.0; t * dout];
         let mut cov = vec![0.0; t * dout * dout];
-        self.predict_into(&rows, &mut mean, &mut cov)?;
+        // Chunks of queries in parallel; each chunk starts on a multiple of the kernel's eight
+        // lanes, so the blocks, and the bits, are those of one serial call for any thread count.
+        // The input is checked whole first, so that an error names its index in `x_in`.
+        check_finite("X_in", &rows)?;
+        let isa = Isa::detect();
+        rows.par_chunks(PREDICT_CHUNK * din)
+            .zip(mean.par_chunks_mut(PREDICT_CHUNK * dout))
+            .zip(cov.par_chunks_mut(PREDICT_CHUNK * dout * dout))
+            .try_for_each(|((x, m), c)| self.predict_into_with(isa, x, m, c))?;
         Ok(Regression {
             mean: DMatrix::from_row_slice(t, dout, &mean),
             covariances: cov
@@ -648,5 +663,47 @@ mod tests {
         let p = r.predict(&DMatrix::from_element(1, 1, t)).unwrap();
         assert!((p.mean.row(0).transpose() - mu).abs().max() < 1e-12);
         assert!((&p.covariances[0] - s).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn chunked_prediction_is_one_serial_call_for_any_thread_count() {
+        let g = Gmm::from_params(
+            DVector::from_vec(vec![0.3, 0.7]),
+            DMatrix::from_row_slice(2, 3, &[0.0, 1.0, 0.0, 1.0, -1.0, 2.0]),
+            vec![
+                DMatrix::from_row_slice(3, 3, &[0.5, 0.1, 0.0, 0.1, 1.0, 0.2, 0.0, 0.2, 1.0]),
+                DMatrix::from_row_slice(3, 3, &[0.4, -0.1, 0.05, -0.1, 0.8, 0.0, 0.05, 0.0, 0.6]),
+            ],
+        )
+        .unwrap();
+        let r = Regressor::new(&g, &[0], 1e-8).unwrap();
+        // Two full chunks and a partial one whose last block is partial too.
+        let t = 2 * PREDICT_CHUNK + 13;
+        let ts: Vec<f64> = (0..t).map(|i| -2.0 + 4.0 * i as f64 / t as f64).collect();
+        let (mut mean, mut cov) = (vec![0.0; t * 2], vec![0.0; t * 4]);
+        r.predict_into(&ts, &mut mean, &mut cov).unwrap();
+        let x = DMatrix::from_column_slice(t, 1, &ts);
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let p = pool.install(|| r.predict(&x)).unwrap();
+            for q in 0..t {
+                for a in 0..2 {
+                    assert_eq!(p.mean[(q, a)].to_bits(), mean[q * 2 + a].to_bits());
+                    for b in 0..2 {
+                        let want = cov[(q * 2 + a) * 2 + b];
+                        assert_eq!(p.covariances[q][(a, b)].to_bits(), want.to_bits());
+                    }
+                }
+            }
+            // A bad query is named by its index in the whole input, not in its chunk.
+            let mut bad = x.clone();
+            bad[(PREDICT_CHUNK + 5, 0)] = f64::NAN;
+            let err = pool.install(|| r.predict(&bad)).unwrap_err().to_string();
+            let at = format!("flat index {}", PREDICT_CHUNK + 5);
+            assert!(err.contains(&at), "{threads} threads: {err}");
+        }
     }
 }

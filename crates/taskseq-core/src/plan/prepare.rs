@@ -587,6 +587,22 @@ fn first_error<T>(results: Vec<Result<T>>) -> Result<Vec<T>> {
     results.into_iter().collect()
 }
 
+/// `f(n)` for every grid point `n < n_steps`, in parallel on the current rayon pool, in order;
+/// the error is the one of the earliest failing grid point, the one a loop would meet. For the
+/// per-step setup work (blending, pose regression), which is independent from step to step.
+pub(crate) fn per_step<T: Send>(
+    n_steps: usize,
+    f: impl Fn(usize) -> Result<T> + Sync,
+) -> Result<Vec<T>> {
+    first_error(
+        (0..n_steps)
+            .into_par_iter()
+            .with_min_len(64)
+            .map(&f)
+            .collect(),
+    )
+}
+
 /// Fits a task's models and regresses them on its local clock over the grid. The Cartesian (or
 /// pose) model and the joint model are fitted side by side.
 fn task_reference(
@@ -767,17 +783,16 @@ fn via_points(cfg: &PlanConfig, space: Space) -> Result<Vec<Via>> {
 }
 
 /// The blended Cartesian reference (docs/METHOD.md 3.1) per grid point, via-points included
-/// (docs/METHOD.md 8): each adds `N(x_v, std² I)` with weight `pi_v(t)` to the product.
+/// (docs/METHOD.md 8): each adds `N(x_v, std² I)` with weight `pi_v(t)` to the product. The grid
+/// points are blended in parallel ([`per_step`]).
 fn blend(
     tasks: &[TaskReference],
     vias: &[Via],
     pi: &DMatrix<f64>,
     times: &[f64],
 ) -> Result<Blended> {
-    let (k, n_steps) = (tasks.len(), times.len());
-    let mut x_ref = Vec::with_capacity(n_steps);
-    let mut x_ref_cov = Vec::with_capacity(n_steps);
-    for n in 0..n_steps {
+    let k = tasks.len();
+    let steps = per_step(times.len(), |n| {
         let mut means: Vec<DVector<f64>> = tasks
             .iter()
             .map(|t| DVector::from_column_slice(t.x_mean[n].as_slice()))
@@ -797,10 +812,12 @@ fn blend(
         }
         let (m, s) = gaussian_product(&means, &covs, &w)
             .map_err(|e| e.context(format!("blending at t = {} s", times[n])))?;
-        x_ref.push(Vector3::new(m[0], m[1], m[2]));
-        x_ref_cov.push(Matrix3::from_fn(|i, j| s[(i, j)]));
-    }
-    Ok((x_ref, x_ref_cov))
+        Ok((
+            Vector3::new(m[0], m[1], m[2]),
+            Matrix3::from_fn(|i, j| s[(i, j)]),
+        ))
+    })?;
+    Ok(steps.into_iter().unzip())
 }
 
 /// The largest per-step jump of the blended mean and when it happens.
@@ -1000,4 +1017,34 @@ fn user_initial(
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_step_keeps_the_order_and_the_earliest_error_for_any_thread_count() {
+        for threads in [1, 2, 4] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let squares = pool.install(|| per_step(1000, |n| Ok(n * n))).unwrap();
+            assert_eq!(squares, (0..1000).map(|n| n * n).collect::<Vec<_>>());
+            // Grid points 300 and 900 fail; 900 sits in another task and may well finish first.
+            let err = pool
+                .install(|| {
+                    per_step(1000, |n| {
+                        if n == 300 || n == 900 {
+                            Err(Error::invalid("step", format!("grid point {n}")))
+                        } else {
+                            Ok(n)
+                        }
+                    })
+                })
+                .unwrap_err();
+            assert!(err.to_string().contains("grid point 300"), "{err}");
+        }
+    }
 }
