@@ -13,7 +13,7 @@ use crate::mixture::pose::tp::TpPoseGmm;
 use crate::mixture::pose::{
     PoseData, PoseGmm, PoseRegressor, pose_product, pose_product_precisions,
 };
-use crate::plan::prepare::{per_step, plan_frame_poses};
+use crate::plan::prepare::plan_frame_poses;
 use crate::plan::result::{BlendedPose, TaskPose, Via};
 use crate::plan::schedule::TaskConfig;
 use crate::robot::Chain;
@@ -82,24 +82,21 @@ pub(crate) fn fit_pose_model(
 
 /// A pose task's regression at the local times `local` (docs/METHOD.md 7.3): mean positions, the
 /// position blocks of the covariances, and the pose part. As for position tasks (METHOD 2.2), the
-/// planner adds [`DEFAULT_JITTER`] to the diagonal of each 6 x 6 covariance. The query times are
-/// regressed in parallel ([`per_step`]).
+/// planner adds [`DEFAULT_JITTER`] to the diagonal of each 6 x 6 covariance.
 pub(crate) fn regress_pose(
     name: &str,
     gmm: PoseGmm,
     local: &[f64],
 ) -> Result<WithPositions<TaskPose>> {
     let reg = PoseRegressor::new(&gmm);
-    let steps = per_step(local.len(), |i| {
-        let t = local[i];
-        reg.predict(t)
-            .map_err(|e| e.context(format!("task '{name}': pose regression at t = {t} s")))
-    })?;
     let mut x = Vec::with_capacity(local.len());
     let mut xc = Vec::with_capacity(local.len());
     let mut orientation = Vec::with_capacity(local.len());
     let mut covariance = Vec::with_capacity(local.len());
-    for g in steps {
+    for &t in local {
+        let g = reg
+            .predict(t)
+            .map_err(|e| e.context(format!("task '{name}': pose regression at t = {t} s")))?;
         let c = g.covariance + Matrix6::identity() * DEFAULT_JITTER;
         x.push(g.position);
         xc.push(c.fixed_view::<3, 3>(0, 0).into_owned());
@@ -119,7 +116,7 @@ pub(crate) fn regress_pose(
 }
 
 /// The blended pose reference per grid point (docs/METHOD.md 7.4), with its positions and the
-/// position blocks of its covariances; the grid points are blended in parallel ([`per_step`]).
+/// position blocks of its covariances.
 pub(crate) fn blend_pose(
     x_mean: &[&[Vector3<f64>]],
     poses: &[&TaskPose],
@@ -128,7 +125,11 @@ pub(crate) fn blend_pose(
     times: &[f64],
 ) -> Result<WithPositions<BlendedPose>> {
     let (k, n_steps) = (poses.len(), times.len());
-    let steps = per_step(n_steps, |n| {
+    let mut x = Vec::with_capacity(n_steps);
+    let mut xc = Vec::with_capacity(n_steps);
+    let mut orientation = Vec::with_capacity(n_steps);
+    let mut covariance = Vec::with_capacity(n_steps);
+    for n in 0..n_steps {
         let p: Vec<Vector3<f64>> = x_mean.iter().map(|m| m[n]).collect();
         let q: Vec<UnitQuaternion<f64>> = poses.iter().map(|t| t.orientation[n]).collect();
         let c: Vec<Matrix6<f64>> = poses.iter().map(|t| t.covariance[n]).collect();
@@ -137,18 +138,12 @@ pub(crate) fn blend_pose(
             .iter()
             .filter(|v| v.activation(times[n]) > 0.0)
             .collect();
-        if active.is_empty() {
+        let g = if active.is_empty() {
             pose_product(&p, &q, &c, &w)
         } else {
             via_product(p, q, &c, w, &active, times[n])
         }
-        .map_err(|e| e.context(format!("blending the poses at t = {} s", times[n])))
-    })?;
-    let mut x = Vec::with_capacity(n_steps);
-    let mut xc = Vec::with_capacity(n_steps);
-    let mut orientation = Vec::with_capacity(n_steps);
-    let mut covariance = Vec::with_capacity(n_steps);
-    for g in steps {
+        .map_err(|e| e.context(format!("blending the poses at t = {} s", times[n])))?;
         x.push(g.position);
         xc.push(g.covariance.fixed_view::<3, 3>(0, 0).into_owned());
         orientation.push(g.orientation);

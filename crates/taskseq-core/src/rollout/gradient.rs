@@ -121,7 +121,10 @@ struct Forward<const M: usize> {
     q: Vec<f64>,
     v: Vec<f64>,
     e: Vec<f64>,
+    /// `J S_mix` as the cost leaves it (M x d, row-major).
     js: Vec<f64>,
+    /// The same, column-major, for the per-column reads of the backward terms.
+    js_cols: Vec<f64>,
     dj: Vec<f64>,
     f_all: Vec<f64>,
     g_cur: Vec<f64>,
@@ -143,6 +146,7 @@ where
             v: vec![0.0; d],
             e: vec![0.0; d],
             js: vec![0.0; M * d],
+            js_cols: vec![0.0; M * d],
             dj: vec![0.0; M * d],
             f_all: vec![0.0; (n_steps - 1) * d * d],
             g_cur: vec![0.0; (n_steps - 1) * d],
@@ -184,6 +188,11 @@ where
             return None;
         }
         let sc = t.null_iso_step(n, &self.q, &self.geo, &mut self.js);
+        for (i, c) in self.js_cols.chunks_exact_mut(M).enumerate() {
+            for (a, v) in c.iter_mut().enumerate() {
+                *v = self.js[a * d + i];
+            }
+        }
         let jm = &self.geo.j;
         let b = self.geo.a_pinv;
         let mu = &t.mu_mix[n * d..(n + 1) * d];
@@ -200,7 +209,7 @@ where
             os: self.kin.origins(),
             pos,
             jm,
-            js: &self.js,
+            js: &self.js_cols,
             e: &self.e,
             v: &self.v,
             x: sc.x,
@@ -235,7 +244,7 @@ struct Step<'a, const M: usize> {
     os: &'a [Vector3<f64>],
     pos: Vector3<f64>,
     jm: &'a [f64],
-    /// `J S_mix` (M x d, row-major); column i is `(S_mix J')_i` since S_mix is symmetric.
+    /// `J S_mix` (M x d, column-major); column i is `(S_mix J')_i` since S_mix is symmetric.
     js: &'a [f64],
     e: &'a [f64],
     v: &'a [f64],
@@ -296,7 +305,7 @@ impl<const M: usize> Step<'_, M> {
         for i in 0..d {
             let dc = col::<M>(dj, i);
             dj_jt += dc * col::<M>(jm, i).transpose();
-            dj_k += dc * SVector::<f64, M>::from_fn(|a, _| js[a * d + i]).transpose();
+            dj_k += dc * col::<M>(js, i).transpose();
             dje += dc * e[i];
             djv += dc * v[i];
         }
