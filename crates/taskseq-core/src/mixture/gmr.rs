@@ -646,9 +646,9 @@ mod tests {
         assert!(err.to_string().contains("weights"), "{err}");
     }
 
-    #[test]
-    fn batched_prediction_equals_the_moments_of_the_mixture() {
-        let g = Gmm::from_params(
+    /// Two correlated components over (t, x, y).
+    fn two_components() -> Gmm {
+        Gmm::from_params(
             DVector::from_vec(vec![0.3, 0.7]),
             DMatrix::from_row_slice(2, 3, &[0.0, 1.0, 0.0, 1.0, -1.0, 2.0]),
             vec![
@@ -656,7 +656,12 @@ mod tests {
                 DMatrix::from_row_slice(3, 3, &[0.4, -0.1, 0.05, -0.1, 0.8, 0.0, 0.05, 0.0, 0.6]),
             ],
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn batched_prediction_equals_the_moments_of_the_mixture() {
+        let g = two_components();
         let r = Regressor::new(&g, &[0], 0.0).unwrap();
         let t = 0.4;
         let (mu, s) = moments(&r.mixture(&[t]).unwrap(), 0.0);
@@ -667,15 +672,7 @@ mod tests {
 
     #[test]
     fn chunked_prediction_is_one_serial_call_for_any_thread_count() {
-        let g = Gmm::from_params(
-            DVector::from_vec(vec![0.3, 0.7]),
-            DMatrix::from_row_slice(2, 3, &[0.0, 1.0, 0.0, 1.0, -1.0, 2.0]),
-            vec![
-                DMatrix::from_row_slice(3, 3, &[0.5, 0.1, 0.0, 0.1, 1.0, 0.2, 0.0, 0.2, 1.0]),
-                DMatrix::from_row_slice(3, 3, &[0.4, -0.1, 0.05, -0.1, 0.8, 0.0, 0.05, 0.0, 0.6]),
-            ],
-        )
-        .unwrap();
+        let g = two_components();
         let r = Regressor::new(&g, &[0], 1e-8).unwrap();
         // Two full chunks and a partial one whose last block is partial too.
         let t = 2 * PREDICT_CHUNK + 13;
