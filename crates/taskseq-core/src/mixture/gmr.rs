@@ -297,13 +297,13 @@ impl Regressor {
         let mut cov = vec![0.0; t * dout * dout];
         // Chunks of queries in parallel; each chunk starts on a multiple of the kernel's eight
         // lanes, so the blocks, and the bits, are those of one serial call for any thread count.
-        // The input is checked whole first, so that an error names its index in `x_in`.
+        // The input is checked whole, once, so that an error names its index in `x_in`.
         check_finite("X_in", &rows)?;
         let isa = Isa::detect();
         rows.par_chunks(PREDICT_CHUNK * din)
             .zip(mean.par_chunks_mut(PREDICT_CHUNK * dout))
             .zip(cov.par_chunks_mut(PREDICT_CHUNK * dout * dout))
-            .try_for_each(|((x, m), c)| self.predict_into_with(isa, x, m, c))?;
+            .for_each(|((x, m), c)| self.run_kernel(isa, x, m, c));
         Ok(Regression {
             mean: DMatrix::from_row_slice(t, dout, &mean),
             covariances: cov
@@ -326,11 +326,7 @@ impl Regressor {
         mean: &mut [f64],
         cov: &mut [f64],
     ) -> Result<()> {
-        let (din, dout, hn) = (
-            self.in_dims.len(),
-            self.out_dims.len(),
-            self.components.len(),
-        );
+        let (din, dout) = (self.in_dims.len(), self.out_dims.len());
         if din == 0 || !x_in.len().is_multiple_of(din) {
             return Err(Error::invalid(
                 "X_in",
@@ -345,19 +341,28 @@ impl Regressor {
             ));
         }
         check_finite("X_in", x_in)?;
+        self.run_kernel(isa, x_in, mean, cov);
+        Ok(())
+    }
+
+    /// The batched kernel on inputs already checked: whole rows of finite values, and outputs
+    /// of their sizes.
+    fn run_kernel(&self, isa: Isa, x_in: &[f64], mean: &mut [f64], cov: &mut [f64]) {
+        let (din, dout) = (self.in_dims.len(), self.out_dims.len());
+        debug_assert!(x_in.len().is_multiple_of(din));
+        debug_assert_eq!(mean.len(), x_in.len() / din * dout);
+        debug_assert_eq!(cov.len(), x_in.len() / din * dout * dout);
         let mut job = Job {
             f: &self.flat,
             din,
             dout,
-            hn,
+            hn: self.components.len(),
             jitter: self.jitter,
             x_in,
             mean,
             cov,
         };
-        let job = &mut job;
-        isa.run(Predict { job });
-        Ok(())
+        isa.run(Predict { job: &mut job });
     }
 }
 

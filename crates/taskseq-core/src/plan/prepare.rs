@@ -590,10 +590,7 @@ fn first_error<T>(results: Vec<Result<T>>) -> Result<Vec<T>> {
 /// `f(n)` for every grid point `n < n_steps`, in parallel on the current rayon pool, in order;
 /// the error is the one of the earliest failing grid point, the one a loop would meet. For the
 /// per-step setup work (the position blending), which is independent from step to step.
-pub(crate) fn per_step<T: Send>(
-    n_steps: usize,
-    f: impl Fn(usize) -> Result<T> + Sync,
-) -> Result<Vec<T>> {
+fn per_step<T: Send>(n_steps: usize, f: impl Fn(usize) -> Result<T> + Sync) -> Result<Vec<T>> {
     first_error(
         (0..n_steps)
             .into_par_iter()
