@@ -175,8 +175,9 @@ def test_bad_specifications_raise_naming_the_entry(tmp_path):
         taskseq.sweep(SCHEDULE, {"optimizer.seed": []})
     with pytest.raises(taskseq.TaskseqError, match=r"variants\[1\].*repeats variants\[0\]"):
         taskseq.sweep(SCHEDULE, [{"optimizer.seed": 1}, {"optimizer.seed": 1}])
-    df = taskseq.sweep(SCHEDULE, [{"tasks[nope].start": 1.0}])
-    assert "no element named 'nope'" in df.loc[0, "error"]
+    # A key that names no task is the same mistake in every variant: refused before planning.
+    with pytest.raises(taskseq.TaskseqError, match=r"tasks\[nope\]\.start = 1\.0: .*no element named 'nope'"):
+        taskseq.sweep(SCHEDULE, [{"tasks[nope].start": 1.0}])
     with pytest.raises(ValueError, match="resume=True needs out"):
         taskseq.sweep(SCHEDULE, GRID, resume=True)
     taskseq.sweep(SCHEDULE, [{"optimizer.seed": 0}], out=tmp_path)

@@ -8,11 +8,20 @@ use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::Demonstration;
 use taskseq_core::sequence::recording::{
-    JointRecording, TimeUnit, align_dtw, demonstration_from_joints, read_joint_csv,
-    read_joint_states, resample, segments_at_rest, segments_by_windows, trim_rests,
+    CutNames, CutOptions, JointRecording, TimeUnit, align_dtw, cut, demonstration_from_joints,
+    read_joint_csv, read_joint_states,
 };
 
+use crate::guard::{Output, refuse_overwriting};
 use crate::{EXIT_DATA, Failure, runtime};
+
+/// The flags behind [`CutOptions`], for the errors.
+const FLAGS: CutNames = CutNames {
+    rate: "--rate",
+    segments: "--segment",
+    rest_speed: "--rest-speed",
+    rest_duration: "--rest-duration",
+};
 
 /// Where the chain comes from.
 pub enum ChainSource {
@@ -89,14 +98,21 @@ pub fn cmd_import(
     chain: &ChainSource,
     o: &ImportOptions,
 ) -> Result<(), Failure> {
-    if !(o.rate.is_finite() && o.rate > 0.0) {
-        return Err(usage(format!(
-            "--rate must be a positive number of Hz, got {}",
-            o.rate
-        )));
-    }
+    let cut_options = CutOptions {
+        rate: o.rate,
+        windows: o.segments.clone(),
+        at_rest: o.at_rest,
+        rest_speed: o.rest_speed,
+        rest_duration: o.rest_duration,
+        trim_rests: o.trim_rests,
+    };
+    // The flags alone are a usage error, before anything is read.
+    cut_options
+        .check(&FLAGS)
+        .map_err(|e| usage(e.to_string()))?;
     let chain = chain_of(chain)?;
     let d = chain.dof();
+    let available = taskseq_core::plan::available_memory();
     let mut demos: Vec<Demonstration> = Vec::new();
     for input in inputs {
         let rec = read(input, o)?;
@@ -111,35 +127,16 @@ pub fn cmd_import(
                 ),
             });
         }
-        let (t, q) = resample(&rec.t, &q, d, o.rate);
-        let ranges = if !o.segments.is_empty() {
-            segments_by_windows(&t, &o.segments, input)?
-        } else if o.at_rest {
-            let r = segments_at_rest(&t, &q, d, o.rest_speed, o.rest_duration);
-            if r.is_empty() {
-                return Err(Failure {
-                    code: EXIT_DATA,
-                    message: format!(
-                        "{}: no motion between rests (joint speed below {} for the whole recording)",
-                        input.display(),
-                        o.rest_speed
-                    ),
-                });
-            }
-            r
-        } else {
-            std::iter::once(0..t.len()).collect()
-        };
-        for mut r in ranges {
-            if o.trim_rests {
-                let k = trim_rests(&t[r.clone()], &q[r.start * d..r.end * d], d, o.rest_speed);
-                r = r.start + k.start..r.start + k.end;
-            }
-            let t0 = t[r.start];
-            let ts: Vec<f64> = t[r.clone()].iter().map(|x| x - t0).collect();
-            let qs = q[r.start * d..r.end * d].to_vec();
-            demos.push(demonstration_from_joints(&chain, input, ts, qs));
+        let got = cut(&chain, input, &rec.t, &q, &cut_options, &FLAGS, available)?;
+        for w in &got.warnings {
+            tracing::warn!("{w}");
         }
+        demos.extend(got.demos);
+    }
+    // Every output name, now that the count is known (an input named demo_<i>.csv in OUT).
+    for i in 0..demos.len() {
+        let name = format!("demo_{i}.csv");
+        refuse_overwriting("--out", Output::File(&out.join(name)), inputs)?;
     }
     if o.align_dtw && demos.len() > 1 {
         let reference = demos[0].clone();

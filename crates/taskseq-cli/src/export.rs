@@ -4,13 +4,21 @@
 use std::path::Path;
 
 use taskseq_core::Error;
+use taskseq_core::log::integrity;
 use taskseq_core::log::ros2::msgs::JointTrajectory;
 use taskseq_core::log::ros2::{decode, joint_trajectory_from};
 
+use crate::guard::{Output, refuse_overwriting};
 use crate::{EXIT_DATA, ExportFormat, Failure, runtime};
 
-/// Reads the plan from `file` and writes it to `out` in `format` (default: from `out`'s extension).
-pub fn cmd_export(file: &Path, out: &Path, format: Option<ExportFormat>) -> Result<(), Failure> {
+/// Reads the plan from `file` and writes it to `out` in `format` (default: from `out`'s
+/// extension). A damaged log is refused unless `salvage`, which exports its intact messages.
+pub fn cmd_export(
+    file: &Path,
+    out: &Path,
+    format: Option<ExportFormat>,
+    salvage: bool,
+) -> Result<(), Failure> {
     let bad = |m: String| Failure {
         code: EXIT_DATA,
         message: format!("{}: {m}", file.display()),
@@ -37,11 +45,37 @@ pub fn cmd_export(file: &Path, out: &Path, format: Option<ExportFormat>) -> Resu
             }
         },
     };
+    refuse_overwriting("--out", Output::File(out), &[file.to_owned()])?;
     let bytes = std::fs::read(file).map_err(|source| Error::Io {
         path: file.to_owned(),
         source,
     })?;
-    let traj = read_trajectory(&bytes).map_err(bad)?;
+    let report = integrity::check(&bytes).map_err(bad)?;
+    let intact = match &report.damage {
+        None => None,
+        Some(_) if salvage => Some(report.intact_messages),
+        Some(_) => {
+            return Err(bad(format!(
+                "{}; nothing was written (--salvage exports the intact part)",
+                report.describe()
+            )));
+        }
+    };
+    let traj = read_trajectory(&bytes, intact).map_err(|m| match intact {
+        Some(_) => bad(format!(
+            "{m} in the intact part; nothing could be salvaged ({})",
+            report.describe()
+        )),
+        None => bad(m),
+    })?;
+    if intact.is_some() {
+        tracing::warn!(
+            "{}: salvaged {} point(s) of the plan; the log is {}",
+            file.display(),
+            traj.points.len(),
+            report.describe()
+        );
+    }
     let text = match format {
         ExportFormat::Yaml => yaml(&traj),
         ExportFormat::Json => {
@@ -51,20 +85,22 @@ pub fn cmd_export(file: &Path, out: &Path, format: Option<ExportFormat>) -> Resu
         }
         ExportFormat::Csv => csv(&traj),
     };
-    write_atomic(out, text.as_bytes())
+    crate::output::write_file_atomic(out, text.as_bytes())
 }
 
-/// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON log.
-fn read_trajectory(bytes: &[u8]) -> Result<JointTrajectory, String> {
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(
-            "not a readable MCAP file (it does not start with the MCAP magic bytes)".into(),
-        );
-    }
-    let stream =
-        mcap::MessageStream::new(bytes).map_err(|e| format!("not a readable MCAP file ({e})"))?;
+/// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON
+/// log. With `intact = Some(n)` (a damaged log being salvaged) only its first `n` messages, the
+/// ones [`integrity::check`] found intact, are read.
+fn read_trajectory(bytes: &[u8], intact: Option<u64>) -> Result<JointTrajectory, String> {
+    use mcap::read::Options;
+    let options = match intact {
+        Some(_) => Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+        None => Options::ValidateChunkCrcs.into(),
+    };
+    let stream = mcap::MessageStream::new_with_options(bytes, options)
+        .map_err(|e| format!("not a readable MCAP file ({e})"))?;
     let mut states: Vec<(u64, Vec<String>, Vec<f64>)> = Vec::new();
-    for m in stream {
+    for m in stream.take(intact.map_or(usize::MAX, |n| n as usize)) {
         let m = m.map_err(|e| format!("reading a message: {e}"))?;
         match (
             m.channel.topic.as_str(),
@@ -178,24 +214,4 @@ fn csv(t: &JointTrajectory) -> String {
         out.push('\n');
     }
     out
-}
-
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    use std::io::Write;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        runtime(format!("cannot write {}: {e}", path.display()))
-    })
 }

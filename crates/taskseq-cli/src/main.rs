@@ -8,6 +8,7 @@
 mod demos;
 mod export;
 mod figures;
+mod guard;
 mod output;
 mod sweep;
 
@@ -106,6 +107,8 @@ taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log
 trajectory_msgs/msg/JointTrajectory message that `ros2 topic pub` accepts (.yaml or .json: joint_names, points with \
 positions, velocities by finite differences and time_from_start) or as a CSV (t, then the joints). The format follows \
 OUT's extension unless --format says otherwise. Nothing is re-planned.\n\n\
+The log is checked first (its framing and every CRC it carries): a truncated or corrupted log is refused with what is \
+damaged and which messages are intact, unless --salvage exports the intact part. OUT may not be PLAN.\n\n\
 Examples:\n  taskseq export taskseq-out/pick_and_clean/plan.mcap --out plan.yaml\n  \
 ros2 topic pub --once /arm_controller/joint_trajectory trajectory_msgs/msg/JointTrajectory \"$(cat plan.yaml)\"\n  \
 taskseq export plan.mcap --out plan.csv"
@@ -120,6 +123,10 @@ taskseq export plan.mcap --out plan.csv"
         /// Output format [default: from OUT's extension].
         #[arg(long, value_enum)]
         format: Option<ExportFormat>,
+        /// Export what is intact of a truncated or corrupted log (the messages before the
+        /// damage) instead of refusing it; a warning says what was lost.
+        #[arg(long)]
+        salvage: bool,
     },
     /// Plan one schedule for every variant of a grid, on local cores, into one results table.
     #[command(
@@ -134,7 +141,9 @@ Writes into OUT: results.csv and results.json (one row per variant: variant id, 
 summary.json field, objects flattened to dotted names such as timings.total_s), best_cost.svg (the lowest cost_final \
 reached with each value of each swept field) and variants/<id>/ with variant.json and summary.json (--full-outputs: \
 everything `taskseq plan` writes). A variant whose plan fails gets its error in the error column and the sweep goes on; \
-the exit code is then still 0, with a warning that counts the failures. A variant's folder appears only once it is \
+the exit code is then still 0, with a warning that counts the failures. Before the first plan every override is \
+checked against the schedule's schema: an empty GRID, an axis that is not a list, a key that names no field or task \
+or a value of the wrong type is an error naming GRID (exit 65), and nothing is written. A variant's folder appears only once it is \
 complete, so an interrupted sweep continues with --resume, planning only the variants without a folder.\n\n\
 Examples:\n  echo '{\"optimizer.seed\": [0, 1, 2], \"tasks[cleaning].start\": [4.5, 5.0]}' > grid.json\n  \
 taskseq sweep --schedule assets/icub/pick_and_clean_paper.json --grid grid.json --out taskseq-out/sweep --jobs 2\n  \
@@ -220,7 +229,9 @@ message counts, time range and metadata; for a taskseq plan log first the plan's
 chain, the tasks, the optimizer that ran, the cost before and after, tracking errors, joint-limit violations, \
 and the wall time from the summary.json beside the log), or a URDF (.urdf or .xml: the robot's links, its joints with their \
 types and limits, and every chain from the root link to a leaf link with its number of movable joints, which \
-tells the base and tip links a schedule can use). A URDF is checked as the planner checks it.\n\n\
+tells the base and tip links a schedule can use). A URDF is checked as the planner checks it; an MCAP log's framing and \
+every CRC it carries are checked, and a truncated or corrupted log is an error that says what is damaged and which \
+messages are intact.\n\n\
 Examples:\n  taskseq inspect taskseq-out/pick_and_clean/plan.mcap\n  taskseq inspect assets/icub/model.urdf --json"
     )]
     Inspect {
@@ -245,10 +256,14 @@ The hand position of every sample is the forward kinematics of the chain, from -
 Each recording is resampled to --rate Hz by linear interpolation from its first sample (its clock starts at 0, \
 whatever the stamps: Unix time is fine), then optionally cut: --segment t0:t1,... keeps time windows (seconds \
 from the first sample); --segment-at-rest cuts wherever every joint moves slower than --rest-speed for at least \
---rest-duration seconds, keeping one rest sample at each end of each demonstration; --trim-rests drops the rests \
+--rest-duration seconds (both > 0), keeping one rest sample at each end of each demonstration; --trim-rests drops the rests \
 at the start and end of each demonstration the same way. Each demonstration's clock is reset to 0. --align dtw then aligns every demonstration to the first by dynamic time warping (joint-space \
 Euclidean distance; each aligned sample is the mean of the samples the optimal path matches to it), so all share the \
 first one's times and length. Nothing is written unless every input imports.\n\n\
+Refused before anything is written: a --rate that gives a recording fewer than 2 samples, or more samples than \
+this machine's memory holds (the estimate is in the message); --segment windows that overlap (they may touch) or are \
+not finite; an OUT/demo_<i>.csv that is one of the inputs. A window reaching past its recording is clipped to it, with \
+a warning.\n\n\
 Examples:\n  taskseq demos import recordings/wipe_1 recordings/wipe_2 --schedule assets/icub/pick_and_clean.json --out demos/wipe\n  \
 taskseq demos import session.mcap --urdf robot.urdf --base base_link --tip tool0 --segment-at-rest --out demos/pick\n  \
 taskseq demos import wipe_*.mcap --schedule schedule.json --align dtw --out demos/wipe\n  \
@@ -441,7 +456,12 @@ fn main() -> ExitCode {
                 allow_fk_mismatch,
             )
         }
-        Command::Export { file, out, format } => export::cmd_export(&file, &out, format),
+        Command::Export {
+            file,
+            out,
+            format,
+            salvage,
+        } => export::cmd_export(&file, &out, format, salvage),
         Command::Sweep {
             schedule,
             grid,
@@ -616,6 +636,14 @@ fn cmd_plan(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "plan".into());
     let out = out.unwrap_or_else(|| PathBuf::from("taskseq-out").join(stem));
+    // The output folder is replaced whole: it may not hold the schedule or a file it reads.
+    // (Inputs that cannot be listed are the plan's error to report, in its order.)
+    let mut inputs = vec![schedule.to_owned()];
+    if let Ok((urdf, demos)) = taskseq_core::plan::input_files(&cfg) {
+        inputs.push(urdf);
+        inputs.extend(demos.into_iter().flatten());
+    }
+    guard::refuse_overwriting("--out", guard::Output::Folder(&out), &inputs)?;
     // Fail fast on an unusable output folder, before the (possibly long) plan.
     let staging = output::Staging::new(&out)?;
     tracing::info!(
@@ -776,6 +804,7 @@ fn cmd_fit(
     });
     match out {
         Some(path) => {
+            guard::refuse_overwriting("--out", guard::Output::File(&path), &files)?;
             let text = serde_json::to_string_pretty(&model)
                 .map_err(|e| runtime(format!("encoding JSON: {e}")))?;
             output::write_file_atomic(&path, text.as_bytes())?;
@@ -955,6 +984,10 @@ fn cmd_inspect(file: &Path, as_json: bool) -> Result<(), Failure> {
         code: EXIT_DATA,
         message: format!("{}: {m}", file.display()),
     };
+    let report = taskseq_core::log::integrity::check(&bytes).map_err(bad)?;
+    if report.damage.is_some() {
+        return Err(bad(report.describe()));
+    }
     let summary = mcap::Summary::read(&bytes)
         .map_err(|e| bad(format!("not a readable MCAP file ({e})")))?
         .ok_or_else(|| bad("the MCAP file has no summary section".into()))?;

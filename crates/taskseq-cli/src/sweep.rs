@@ -24,6 +24,7 @@ use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::sweep::{self, Variant};
 use taskseq_core::plan::{PlanOptions, plan};
 
+use crate::guard::{Output, refuse_overwriting};
 use crate::output::{self, LogChoice, Staging};
 use crate::{Failure, runtime};
 
@@ -178,6 +179,27 @@ fn run_variant(
     Ok(done)
 }
 
+/// Refuses an `--out` whose table, figure or variant folders would replace the schedule, the
+/// grid or a file the schedule reads.
+fn refuse_overwriting_inputs(
+    args: &SweepArgs,
+    base: &Value,
+    base_dir: &Path,
+    variants_dir: &Path,
+) -> Result<(), Failure> {
+    let mut inputs = vec![args.schedule.clone(), args.grid.clone()];
+    if let Ok(cfg) = PlanConfig::from_json(&base.to_string(), Some(&args.schedule), base_dir)
+        && let Ok((urdf, demos)) = taskseq_core::plan::input_files(&cfg)
+    {
+        inputs.push(urdf);
+        inputs.extend(demos.into_iter().flatten());
+    }
+    for name in ["results.csv", "results.json", "best_cost.svg"] {
+        refuse_overwriting("--out", Output::File(&args.out.join(name)), &inputs)?;
+    }
+    refuse_overwriting("--out", Output::Folder(variants_dir), &inputs)
+}
+
 /// Runs the sweep; see the module documentation.
 pub fn cmd_sweep(args: &SweepArgs) -> Result<SweepReport, Failure> {
     let base = read_json(&args.schedule)?;
@@ -185,16 +207,19 @@ pub fn cmd_sweep(args: &SweepArgs) -> Result<SweepReport, Failure> {
         return Err(Error::config("schedule", "expected a JSON object").into());
     }
     let spec = read_json(&args.grid)?;
-    let variants = sweep::variants(&spec).map_err(|e| Failure {
-        code: 65,
-        message: format!("{}: {e}", args.grid.display()),
-    })?;
+    let variants = sweep::variants(&spec)
+        .and_then(|vs| sweep::check_variants(&base, &vs).map(|()| vs))
+        .map_err(|e| Failure {
+            code: 65,
+            message: format!("{}: {e}", args.grid.display()),
+        })?;
     let base_dir = args
         .schedule
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_default();
     let variants_dir = args.out.join("variants");
+    refuse_overwriting_inputs(args, &base, &base_dir, &variants_dir)?;
     let occupied = std::fs::read_dir(&variants_dir)
         .map(|mut d| d.next().is_some())
         .unwrap_or(false);

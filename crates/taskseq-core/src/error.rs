@@ -201,3 +201,13 @@ pub(crate) fn check_finite(what: &str, values: &[f64]) -> Result<()> {
     }
     Ok(())
 }
+
+/// A number for a message: plain decimals in the usual range, an exponent for very large or
+/// small magnitudes (`1e-300`, not three hundred zeros).
+pub(crate) fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e7).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}

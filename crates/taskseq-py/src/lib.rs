@@ -996,29 +996,38 @@ fn demos_from_joints<'py>(
             "t must be finite and strictly increasing",
         ));
     }
-    if !(rate.is_finite() && rate > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "rate must be > 0 Hz, got {rate}"
-        )));
-    }
+    let options = r::CutOptions {
+        rate,
+        windows: segments.unwrap_or_default(),
+        at_rest,
+        rest_speed,
+        rest_duration,
+        trim_rests: false,
+    };
+    let names = r::CutNames {
+        rate: "rate",
+        segments: "segments",
+        rest_speed: "rest_speed",
+        rest_duration: "rest_duration",
+    };
+    options
+        .check(&names)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let flat: Vec<f64> = qv.iter().copied().collect();
     let t0 = t[0];
     let t: Vec<f64> = t.iter().map(|v| v - t0).collect();
-    let (rt, rq) = r::resample(&t, &flat, d, rate);
     let source = std::path::Path::new("<array>");
-    let ranges = match segments {
-        Some(w) => r::segments_by_windows(&rt, &w, source)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?,
-        None if at_rest => r::segments_at_rest(&rt, &rq, d, rest_speed, rest_duration),
-        None => std::iter::once(0..rt.len()).collect(),
-    };
-    ranges
+    let available = taskseq_core::plan::available_memory();
+    let got = py
+        .detach(|| r::cut(chain, source, &t, &flat, &options, &names, available))
+        .map_err(core_err)?;
+    let warnings = py.import("warnings")?;
+    for w in &got.warnings {
+        warnings.call_method1("warn", (w.as_str(),))?;
+    }
+    got.demos
         .into_iter()
-        .map(|range| {
-            let s = rt[range.start];
-            let ts: Vec<f64> = rt[range.clone()].iter().map(|v| v - s).collect();
-            let qs = rq[range.start * d..range.end * d].to_vec();
-            let demo = r::demonstration_from_joints(chain, source, ts, qs);
+        .map(|demo| {
             let n = demo.len();
             let x = Array2::from_shape_fn((n, 3), |(i, a)| demo.x[i][a]);
             let q = Array2::from_shape_vec((n, d), demo.q).expect("n x d");
@@ -1687,12 +1696,22 @@ fn json_err(what: &str, e: serde_json::Error) -> PyErr {
 
 /// The variants of a sweep specification (JSON text of a grid object or a list of override
 /// objects) as `[(index, id, overrides_json)]`, `overrides_json` the canonical JSON object of the
-/// overrides. Errors name the entry.
+/// overrides. With `schedule_json`, every variant is checked against that schedule first
+/// (`sweep::check_variants`). Errors name the entry.
 #[pyfunction]
-fn sweep_variants(spec_json: &str) -> PyResult<Vec<(usize, String, String)>> {
+#[pyo3(signature = (spec_json, schedule_json = None))]
+fn sweep_variants(
+    spec_json: &str,
+    schedule_json: Option<&str>,
+) -> PyResult<Vec<(usize, String, String)>> {
     let spec: serde_json::Value =
         serde_json::from_str(spec_json).map_err(|e| json_err("variants", e))?;
     let vs = taskseq_core::plan::sweep::variants(&spec).map_err(core_err)?;
+    if let Some(text) = schedule_json {
+        let schedule: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| json_err("schedule", e))?;
+        taskseq_core::plan::sweep::check_variants(&schedule, &vs).map_err(core_err)?;
+    }
     Ok(vs
         .into_iter()
         .map(|v| (v.index, v.id.clone(), v.overrides_json().to_string()))

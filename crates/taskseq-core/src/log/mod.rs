@@ -53,6 +53,7 @@ use serde_json::{Value, json};
 use crate::error::{Error, Result};
 use crate::plan::PlanResult;
 
+pub mod integrity;
 pub mod ros2;
 
 /// The encoding of a plan's MCAP log (`--log-format`).

@@ -432,6 +432,7 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
             .collect(),
     )?;
     let vias = via_points(cfg, space)?;
+    warnings.extend(cfg.via_conflicts());
     let (x_ref, x_ref_cov, pose) = match space {
         Space::Position => {
             let (x, c) = blend(&tasks, &vias, &pi, &times)?;
@@ -447,6 +448,7 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
             (x, c, Some(p))
         }
     };
+    check_frames_reach(cfg, &chain, &x_ref, &pi, &times)?;
     let blend_jump_max = largest_jump(&x_ref, &times);
     if blend_jump_max.0 > cfg.ik.blend_jump_warning {
         warnings.push(format!(
@@ -742,6 +744,67 @@ fn fit_joint(
         }
     }
     Gmm::fit(&xq, config).map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))
+}
+
+/// Refuses a plan whose blended reference leaves the ball the chain can reach ([`Chain::reach`])
+/// while a task reproduced for its `frames_at_plan` is active: the frames put the motion out of
+/// the arm's reach, and the error names them (rather than the plain IK failing later, blaming
+/// the demonstrations). Plans without object frames are left to the IK's own check.
+fn check_frames_reach(
+    cfg: &PlanConfig,
+    chain: &Chain,
+    x_ref: &[Vector3<f64>],
+    pi: &DMatrix<f64>,
+    times: &[f64],
+) -> Result<()> {
+    let Some((center, radius)) = chain.reach() else {
+        return Ok(());
+    };
+    let framed: Vec<usize> = (0..cfg.tasks.len())
+        .filter(|&k| !cfg.tasks[k].frames_at_plan.is_empty())
+        .collect();
+    if framed.is_empty() {
+        return Ok(());
+    }
+    // The farthest point out of reach, where a framed task is active.
+    let Some((n, far)) = x_ref
+        .iter()
+        .enumerate()
+        .map(|(n, x)| (n, (x - center).norm()))
+        .filter(|&(n, far)| far > radius && framed.iter().any(|&k| pi[(n, k)] > 1e-3))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+    else {
+        return Ok(());
+    };
+    let k = framed
+        .iter()
+        .copied()
+        .max_by(|&a, &b| pi[(n, a)].total_cmp(&pi[(n, b)]))
+        .expect("a framed task is active");
+    let frames: Vec<String> = cfg.tasks[k]
+        .frames_at_plan
+        .iter()
+        .map(|(name, f)| {
+            let p = Vector3::from(f.position);
+            format!(
+                "{name} at [{}, {}, {}], {:.3} m from the first joint",
+                f.position[0],
+                f.position[1],
+                f.position[2],
+                (p - center).norm()
+            )
+        })
+        .collect();
+    Err(Error::Config {
+        path: cfg.source.clone(),
+        field: format!("tasks[{k}].frames_at_plan"),
+        message: format!(
+            "puts the motion out of the arm's reach: at t = {:.2} s the reference of task '{}' reproduced for these frames ({}) is {far:.3} m from the chain's first joint, farther than the {radius:.3} m the chain can reach at all; move the frames closer to the robot",
+            times[n],
+            cfg.tasks[k].name,
+            frames.join("; ")
+        ),
+    })
 }
 
 /// The blended Cartesian means and covariances per grid point.

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, num};
 use crate::math::so3;
 use crate::mixture::gmm::InitMethod;
 use crate::optim::cmaes::BlackBoxSettings;
@@ -170,6 +170,16 @@ pub const DEFAULT_VIA_WIDTH: f64 = 0.3;
 /// not given, radians.
 pub const DEFAULT_VIA_ORIENTATION_STD: f64 = 0.05;
 
+/// The smallest `std` and `orientation_std` of a via-point (metres, radians). The blend adds a
+/// via-point's precision `1 / std²` to the tasks' precisions: at 1e-6 it is 1e12, already
+/// beyond anything a robot can track; much below it the products overflow or lose every digit
+/// of the tasks' own precision.
+pub const MIN_VIA_STD: f64 = 1e-6;
+
+/// How far apart (in units of their combined standard deviation) two via-points whose
+/// activations overlap may be before [`PlanConfig::via_conflicts`] warns.
+pub const VIA_CONFLICT_SIGMAS: f64 = 3.0;
+
 /// `tasks[].via[]`: a point the Cartesian reference is pulled through.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -182,9 +192,10 @@ pub struct ViaPoint {
     /// via-point constrains the position only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orientation: Option<[f64; 4]>,
-    /// Standard deviation of the position, metres (> 0): the smaller, the closer the plan passes.
+    /// Standard deviation of the position, metres (at least [`MIN_VIA_STD`]): the smaller, the
+    /// closer the plan passes.
     pub std: f64,
-    /// Standard deviation of the orientation, radians (> 0; default
+    /// Standard deviation of the orientation, radians (at least [`MIN_VIA_STD`]; default
     /// [`DEFAULT_VIA_ORIENTATION_STD`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orientation_std: Option<f64>,
@@ -475,6 +486,18 @@ impl PlanConfig {
     /// Parses schedule JSON. `source` names the file in errors; `base_dir` is where relative paths
     /// resolve. Syntax and type errors carry the line and column.
     pub fn from_json(text: &str, source: Option<&Path>, base_dir: &Path) -> Result<Self> {
+        let cfg = Self::deserialize_json(text, source, base_dir)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// [`PlanConfig::from_json`] without [`PlanConfig::validate`]: the schema alone (field names
+    /// and types), which is what a sweep checks of every override before planning.
+    pub(crate) fn deserialize_json(
+        text: &str,
+        source: Option<&Path>,
+        base_dir: &Path,
+    ) -> Result<Self> {
         // serde_path_to_error names the field (`tasks[1].gmm.components`) where serde_json alone
         // gives only a line and column, which for a dict built in Python is all on line 1.
         let de = &mut serde_json::Deserializer::from_str(text);
@@ -503,7 +526,6 @@ impl PlanConfig {
         })?;
         cfg.base_dir = base_dir.to_owned();
         cfg.source = source.map(Path::to_owned);
-        cfg.validate()?;
         Ok(cfg)
     }
 
@@ -708,18 +730,26 @@ impl PlanConfig {
                     format!("must be finite, got {:?}", via.position),
                 ));
             }
-            if !(via.std > 0.0) || !via.std.is_finite() {
+            if !(via.std >= MIN_VIA_STD) || !via.std.is_finite() {
                 return Err(self.err(
                     f("std"),
-                    format!("must be finite and > 0 (metres), got {}", via.std),
+                    format!(
+                        "must be finite and at least {} (metres; a tighter via-point's precision 1/std² cannot be blended), got {}",
+                        num(MIN_VIA_STD),
+                        num(via.std)
+                    ),
                 ));
             }
             if let Some(s) = via.orientation_std
-                && (!(s > 0.0) || !s.is_finite())
+                && (!(s >= MIN_VIA_STD) || !s.is_finite())
             {
                 return Err(self.err(
                     f("orientation_std"),
-                    format!("must be finite and > 0 (radians), got {s}"),
+                    format!(
+                        "must be finite and at least {} (radians; a tighter via-point's precision 1/std² cannot be blended), got {}",
+                        num(MIN_VIA_STD),
+                        num(s)
+                    ),
                 ));
             }
             if let Some(w) = via.width
@@ -735,6 +765,50 @@ impl PlanConfig {
             }
         }
         Ok(())
+    }
+
+    /// Warnings for via-points that ask for two places at once: pairs (of any tasks) whose
+    /// activation bumps overlap (`|t_a - t_b|` below the sum of their widths) and whose positions
+    /// are more than [`VIA_CONFLICT_SIGMAS`] combined deviations `sqrt(std_a² + std_b²)` apart.
+    /// The precision-weighted product then passes between them, near neither.
+    pub fn via_conflicts(&self) -> Vec<String> {
+        let points: Vec<(String, &ViaPoint)> = self
+            .tasks
+            .iter()
+            .enumerate()
+            .flat_map(|(k, task)| {
+                task.via
+                    .iter()
+                    .enumerate()
+                    .map(move |(v, via)| (format!("tasks[{k}].via[{v}]"), via))
+            })
+            .collect();
+        let mut out = Vec::new();
+        for (i, (name_a, a)) in points.iter().enumerate() {
+            for (name_b, b) in &points[i + 1..] {
+                let widths =
+                    a.width.unwrap_or(DEFAULT_VIA_WIDTH) + b.width.unwrap_or(DEFAULT_VIA_WIDTH);
+                if (a.t - b.t).abs() >= widths {
+                    continue;
+                }
+                let distance = (0..3)
+                    .map(|j| (a.position[j] - b.position[j]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let sigma = (a.std * a.std + b.std * b.std).sqrt();
+                if distance > VIA_CONFLICT_SIGMAS * sigma {
+                    out.push(format!(
+                        "{name_a} (t = {} s) and {name_b} (t = {} s) are {:.1} mm apart, {:.0} times their combined std of {:.2} mm, and their activations overlap (|dt| below the sum of their widths, {widths} s): the plan passes between them, near neither; move one by more than the widths in time, or loosen a std",
+                        a.t,
+                        b.t,
+                        distance * 1e3,
+                        distance / sigma,
+                        sigma * 1e3
+                    ));
+                }
+            }
+        }
+        out
     }
 
     /// `activation.keyframes`: one entry per task and only for tasks.

@@ -31,7 +31,10 @@
 
 use serde_json::{Map, Value};
 
+use std::path::Path;
+
 use crate::error::{Error, Result};
+use crate::plan::schedule::PlanConfig;
 
 /// Most variants one sweep expands to; a grid beyond it is refused before anything runs.
 pub const MAX_VARIANTS: usize = 1_000_000;
@@ -65,12 +68,13 @@ impl Variant {
 ///
 /// - a JSON array of objects: one variant per object, its keys the overrides;
 /// - a JSON object of arrays (a grid): the product of the arrays, keys in sorted order with the
-///   last key varying fastest; a value that is not an array is one fixed value.
+///   last key varying fastest; every axis is a non-empty array (one value is `[value]`).
 ///
 /// # Errors
 ///
-/// [`Error::Config`] naming the entry when the specification is neither, a grid axis is empty,
-/// a path is malformed, the grid exceeds [`MAX_VARIANTS`] or two variants are identical.
+/// [`Error::Config`] naming the entry when the specification is neither, it is empty (`[]` or
+/// `{}`), a grid axis is empty or not an array, a path is malformed, the grid exceeds
+/// [`MAX_VARIANTS`] or two variants are identical.
 pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
     let list: Vec<Vec<(String, Value)>> = match spec {
         Value::Array(items) => items
@@ -84,6 +88,7 @@ pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
                 )),
             })
             .collect::<Result<_>>()?,
+        Value::Object(axes) if axes.is_empty() => Vec::new(),
         Value::Object(axes) => {
             let mut total: usize = 1;
             let axes: Vec<(&String, Vec<&Value>)> = axes
@@ -91,7 +96,15 @@ pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
                 .map(|(k, v)| {
                     let values: Vec<&Value> = match v {
                         Value::Array(a) => a.iter().collect(),
-                        one => vec![one],
+                        one => {
+                            return Err(Error::config(
+                                format!("grid.{k}"),
+                                format!(
+                                    "is {}, not a list of values (one value is written [{one}])",
+                                    kind(one)
+                                ),
+                            ));
+                        }
                     };
                     if values.is_empty() {
                         return Err(Error::config(
@@ -132,6 +145,12 @@ pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
             ));
         }
     };
+    if list.is_empty() {
+        return Err(Error::config(
+            if spec.is_array() { "variants" } else { "grid" },
+            "is empty: a sweep needs at least one variant (a grid at least one axis, a list at least one override object)",
+        ));
+    }
     if list.len() > MAX_VARIANTS {
         return Err(Error::config(
             "variants",
@@ -321,6 +340,59 @@ fn set(root: &mut Value, steps: &[Step], value: Value) -> std::result::Result<()
     Ok(())
 }
 
+/// Checks every variant against `schedule` before anything is planned: each override alone on
+/// the schedule (when the schedule alone reads), then each variant's whole set, against the
+/// schedule's schema (no file is read). A key that names no field or no task, or a value of the
+/// wrong type, is the same mistake in every variant that has it, so it is found here rather than
+/// after every variant has failed. A value of the right type that a plan refuses (a component
+/// count of 0) stays that variant's error row.
+///
+/// # Errors
+///
+/// [`Error::Config`] whose field names the override (`optimizer.seed = "x"`) or, when only the
+/// combination fails, the variant (`variants[3]`), and whose message is the schedule's error.
+pub fn check_variants(schedule: &Value, variants: &[Variant]) -> Result<()> {
+    let valid = |s: &Value| PlanConfig::deserialize_json(&s.to_string(), None, Path::new("."));
+    if valid(schedule).is_ok() {
+        let mut seen = std::collections::HashSet::new();
+        for v in variants {
+            for (key, value) in &v.overrides {
+                if !seen.insert((key.as_str(), value.to_string())) {
+                    continue;
+                }
+                let one = [(key.clone(), value.clone())];
+                if let Err(e) = apply_overrides(schedule, &one).and_then(|s| valid(&s)) {
+                    return Err(Error::config(
+                        format!("{key} = {value}"),
+                        schedule_message(&e),
+                    ));
+                }
+            }
+        }
+    }
+    for v in variants {
+        if let Err(e) = apply_overrides(schedule, &v.overrides).and_then(|s| valid(&s)) {
+            return Err(Error::config(
+                format!("variants[{}] {}", v.index, v.overrides_json()),
+                schedule_message(&e),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A schedule error without the schedule's source and position (a variant's schedule is built in
+/// memory, so those would point nowhere).
+fn schedule_message(e: &Error) -> String {
+    match e {
+        Error::Parse { message, .. } => format!("the schedule would be invalid: {message}"),
+        Error::Config { field, message, .. } => {
+            format!("the schedule would be invalid: {field}: {message}")
+        }
+        other => format!("the schedule would be invalid: {other}"),
+    }
+}
+
 /// Summary fields whose values change from run to run (wall-clock times); tables compared across
 /// executors leave these out.
 pub const TIMING_COLUMNS: &[&str] = &[
@@ -484,6 +556,15 @@ mod tests {
             e.contains("variants[1]") && e.contains("repeats variants[0]"),
             "{e}"
         );
+        let e = variants(&json!({"a": 3})).unwrap_err().to_string();
+        assert!(
+            e.contains("grid.a") && e.contains("not a list") && e.contains("[3]"),
+            "{e}"
+        );
+        for empty in [json!([]), json!({})] {
+            let e = variants(&empty).unwrap_err().to_string();
+            assert!(e.contains("is empty"), "{empty}: {e}");
+        }
         let e = variants(&json!("x")).unwrap_err().to_string();
         assert!(e.contains("a string"), "{e}");
         let e = variants(&json!([{"a..b": 1}])).unwrap_err().to_string();
@@ -550,6 +631,46 @@ mod tests {
         assert!(e.contains("not an array"), "{e}");
         let e = err("tasks[0");
         assert!(e.contains("malformed"), "{e}");
+    }
+
+    #[test]
+    fn variants_are_checked_against_the_schedule_before_planning() {
+        let s = json!({"robot": {"urdf": "arm.urdf", "base": "base", "tip": "tool"},
+            "time": {"duration": 4.0, "dt": 0.01},
+            "tasks": [{"name": "reach", "demos": ["demos/*.csv"]}],
+            "activation": {"keyframes": {"reach": [[0, 1], [4, 1]]}}});
+        let check = |spec: Value| check_variants(&s, &variants(&spec).unwrap());
+        check(json!({"optimizer.seed": [0, 1], "tasks[reach].gmm.components": [2, 3]})).unwrap();
+        let e = check(json!({"optimizer.seed": [0, "x"]}))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("optimizer.seed = \"x\": ") && e.contains("invalid type"),
+            "{e}"
+        );
+        let e = check(json!({"optimizer.seedd": [1]}))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("optimizer.seedd = 1: ") && e.contains("unknown field `seedd`"),
+            "{e}"
+        );
+        let e = check(json!({"tasks[nope].start": [1.0]}))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no element named 'nope'"), "{e}");
+        // A value a plan refuses, of the right type, is left to the plan (an error row).
+        check(json!({"time.dt": [-1.0], "tasks[0].gmm.components": [0]})).unwrap();
+        // Readable alone, not together: the variant is named.
+        let broken = json!({"robot": {"urdf": "arm.urdf", "base": "base", "tip": "tool"},
+            "time": {"duration": 4.0, "dt": 0.01}, "tasks": 3,
+            "activation": {"keyframes": {}}});
+        let vs = variants(&json!([{"tasks": [], "optimizer.seed": 1}])).unwrap();
+        check_variants(&broken, &vs).unwrap();
+        let vs = variants(&json!([{"optimizer.seed": 1}])).unwrap();
+        let e = check_variants(&broken, &vs).unwrap_err().to_string();
+        assert!(e.starts_with("variants[0] "), "{e}");
+        assert!(!e.contains("<schedule>"), "{e}");
     }
 
     #[test]

@@ -521,6 +521,29 @@ impl Chain {
         }
     }
 
+    /// A ball that holds every tip position the chain can reach, whatever its joint values:
+    /// `(center, radius)` with the center at the first active joint's origin (fixed in the base
+    /// frame) and the radius the sum of the link offsets after it, the tip offset and each
+    /// prismatic joint's largest travel. `None` without active joints or with an unbounded
+    /// prismatic joint. An upper bound: a point outside the ball is out of reach for certain.
+    pub fn reach(&self) -> Option<(Vector3<f64>, f64)> {
+        let first = self.joints.first()?;
+        let mut radius = self.tip_offset.p.norm();
+        for (i, j) in self.joints.iter().enumerate() {
+            if i > 0 {
+                radius += j.before.p.norm();
+            }
+            if j.kind == JointKind::Prismatic {
+                let travel = self.lower[i].abs().max(self.upper[i].abs());
+                if !travel.is_finite() {
+                    return None;
+                }
+                radius += travel;
+            }
+        }
+        Some((first.before.p, radius))
+    }
+
     /// Checks `q` (length d, finite) and that `ws` fits this chain.
     pub(crate) fn check_q(&self, q: &[f64], ws: &Workspace) -> Result<()> {
         if q.len() != self.dof() {

@@ -30,7 +30,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from . import _taskseq
+from . import _json, _taskseq
 from ._taskseq import TaskseqError
 
 __version__ = _taskseq.__version__
@@ -54,8 +54,38 @@ __all__ = [
 ]
 
 
+def _check_numbers(value, name: str) -> None:
+    """Refuses what is not numbers: strings, bytes, dates and other objects (numpy alone would
+    parse ``"0.1"``), and complex numbers (numpy would drop the imaginary part)."""
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+        return
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot convert to a float64 array ({exc})") from None
+    kind = raw.dtype.kind
+    if kind == "O":
+        bad = [v for v in raw.flat if not isinstance(v, numbers.Real)][:1]
+        if bad:
+            raise ValueError(f"{name}: expected numbers, got {type(bad[0]).__name__} {bad[0]!r}")
+    elif kind not in "biuf":
+        example = raw.flat[0] if raw.size else raw.dtype
+        raise ValueError(f"{name}: expected numbers, got an array of {raw.dtype} (e.g. {example!r})")
+
+
+def _floats(value, name: str) -> np.ndarray:
+    """``np.asarray(value, dtype=float64)`` of numbers only (:func:`_check_numbers`)."""
+    _check_numbers(value, name)
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot convert to a float64 array ({exc})") from None
+
+
 def _array(value, name: str, ndim: int, shape: Optional[Sequence[Optional[int]]] = None, shape_text: str = "") -> np.ndarray:
-    """Converts `value` to a C-contiguous float64 array and checks its rank, shape and finiteness."""
+    """Converts `value` (numbers only, :func:`_check_numbers`) to a C-contiguous float64 array and
+    checks its rank, shape and finiteness."""
+    _check_numbers(value, name)
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -515,7 +545,7 @@ class GaussianMixture(*_GaussianMixtureBases):
             return out
         # Lists, other dtypes, non-contiguous or wrongly shaped input: convert and check here.
         n_in = cache[5]
-        X = np.asarray(X_in, dtype=np.float64)
+        X = _floats(X_in, "X_in")
         if X.ndim == 0 and n_in == 1:
             return cache[4].predict(float(X))
         if X.ndim == 1 and n_in == 1:
@@ -568,11 +598,11 @@ def _frame_arrays(frames, n: Optional[int], name: str):
             pos, quat = item
         else:
             pos, quat = item, None
-        pos = np.asarray(pos, dtype=np.float64)
+        pos = _floats(pos, f"{name}[{key!r}].position")
         if pos.shape == (3,):
             pos = np.broadcast_to(pos, (m, 3))
         pos = _array(pos, f"{name}[{key!r}].position", 2, (m, 3), f"(3,) or ({m}, 3)")
-        quat = np.array([0.0, 0.0, 0.0, 1.0]) if quat is None else np.asarray(quat, dtype=np.float64)
+        quat = np.array([0.0, 0.0, 0.0, 1.0]) if quat is None else _floats(quat, f"{name}[{key!r}].orientation")
         if quat.shape == (4,):
             quat = np.broadcast_to(quat, (m, 4))
         quat = _array(quat, f"{name}[{key!r}].orientation", 2, (m, 4), f"(4,) or ({m}, 4), (qx, qy, qz, qw)")
@@ -879,7 +909,7 @@ class PoseMixture(_EmSettings):
         covariances : ndarray, shape (T, 6, 6)
             In the tangent space at that mean, ordered ``[position; rotation vector]`` (m², rad²).
         """
-        t = _array(np.atleast_1d(np.asarray(t, dtype=np.float64)), "t", 1, shape_text="(T,)")
+        t = _array(np.atleast_1d(_floats(t, "t")), "t", 1, shape_text="(T,)")
         return _taskseq.pose_gmr_predict(*self._params(), t)
 
 
@@ -1270,8 +1300,43 @@ class PlanResult:
         return repr(self._inner)
 
 
+def _pose_part(key: str, value, where: str):
+    """A ``position`` (3,) or ``orientation`` (4,) of a frame or via-point, as a list."""
+    if key == "position":
+        return _array(value, f"{where}['position']", 1, (3,)).tolist()
+    return _array(value, f"{where}['orientation']", 1, (4,), "(4,) as (qx, qy, qz, qw)").tolist()
+
+
+def _pose(value, name: str) -> dict:
+    """A frame's pose of ``frames_at_plan``: a dict with ``position`` (3,) and optional
+    ``orientation`` (4,), or a position alone."""
+    if not isinstance(value, dict):
+        return {"position": _array(value, name, 1, (3,)).tolist()}
+    unknown = sorted(set(value) - {"position", "orientation"})
+    if unknown:
+        raise ValueError(f"{name}: unknown key {unknown[0]!r} (a pose has 'position' and 'orientation')")
+    return {k: _pose_part(k, v, name) for k, v in value.items() if v is not None}
+
+
+def _via_points(value, name: str) -> list:
+    """A task's ``via`` list: dicts with ``t``, ``position`` (3,), ``std`` and optional
+    ``orientation`` (4,), ``orientation_std``, ``width``."""
+    if isinstance(value, dict) or not isinstance(value, (list, tuple)):
+        raise ValueError(f"{name}: expected a list of via-point dicts [{{'t': ..., 'position': (3,), 'std': ...}}, ...], "
+                         f"got {type(value).__name__}")
+    points = []
+    for i, point in enumerate(value):
+        where = f"{name}[{i}]"
+        if not isinstance(point, dict):
+            raise ValueError(f"{where}: expected a dict {{'t': ..., 'position': (3,), 'std': ...}}, got {type(point).__name__}")
+        points.append({k: (_pose_part(k, v, where) if k in ("position", "orientation") else _json.to_json(v, f"{where}['{k}']"))
+                       for k, v in point.items() if v is not None})
+    return points
+
+
 def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
-    """The schedule dict with `frames_at_plan` and `via` ({task name: value}) put into its tasks."""
+    """The schedule dict with `frames_at_plan` and `via` ({task name: value}) put into its tasks;
+    a value of the wrong shape is a ``ValueError`` naming the argument and the shape expected."""
     tasks = cfg.get("tasks")
     names = [t.get("name") for t in tasks] if isinstance(tasks, list) else []
     for field, overrides in (("frames_at_plan", frames_at_plan), ("via", via)):
@@ -1283,16 +1348,17 @@ def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
             if name not in names:
                 raise ValueError(f"{field}: {name!r} names no task of the schedule; the tasks are {names}")
             task = tasks[names.index(name)]
+            where = f"{field}[{name!r}]"
             if field == "frames_at_plan":
+                if not isinstance(value, dict):
+                    raise ValueError(f"{where}: expected a dict {{frame: {{'position': (3,), 'orientation': (4,)}}}}, "
+                                     f"got {type(value).__name__}")
                 merged = dict(task.get("frames_at_plan", {}))
                 for frame, pose in value.items():
-                    if not isinstance(pose, dict):
-                        pose = {"position": pose}
-                    merged[frame] = {k: np.asarray(v, dtype=np.float64).tolist() for k, v in pose.items() if v is not None}
+                    merged[frame] = _pose(pose, f"{where}[{frame!r}]")
                 task["frames_at_plan"] = merged
             else:
-                task["via"] = [{k: (np.asarray(v, dtype=np.float64).tolist() if k in ("position", "orientation") else v)
-                                for k, v in point.items() if v is not None} for point in value]
+                task["via"] = _via_points(value, where)
     return cfg
 
 
@@ -1361,7 +1427,8 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
         (docs/METHOD.md 8).
     via : dict, optional
         ``{task name: [{"t": ..., "position": (3,), "std": ..., ...}]}``: the task's whole list of
-        via-points. numpy arrays are accepted in both overrides.
+        via-points. numpy arrays are accepted in both overrides; a value of the wrong shape, a
+        NaN or an infinity is a ``ValueError`` naming it (``via['wipe'][0]['position']``).
     progress : None, True or callable, optional
         True: a progress bar on stderr (tqdm's when installed; hidden when stderr is not a
         terminal); a callable gets a dict ``{"repetition", "update", "cost", "done", "total"}``
@@ -1411,18 +1478,12 @@ def _plan(schedule, threads, seed, frames_at_plan, via, callback) -> PlanResult:
                     raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
             base = os.path.dirname(os.path.abspath(path))
             cfg = _task_overrides(cfg, frames_at_plan, via)
-            try:
-                text = json.dumps(cfg, allow_nan=False)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"frames_at_plan/via: cannot encode as JSON ({exc})") from None
+            text = _json.dumps(cfg, "schedule")
             return PlanResult(_taskseq.plan(text, path, base, threads, seed, callback))
         if isinstance(schedule, dict):
-            schedule = _task_overrides(json.loads(json.dumps(schedule)), frames_at_plan, via)
+            schedule = _task_overrides(_json.to_json(schedule, "schedule"), frames_at_plan, via)
     if isinstance(schedule, dict):
-        try:
-            text = json.dumps(schedule, allow_nan=False)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"schedule: cannot encode the dict as JSON ({exc})") from None
+        text = _json.dumps(schedule, "schedule")
         inner = _taskseq.plan(text, None, os.getcwd(), threads, seed, callback)
     elif isinstance(schedule, (str, os.PathLike)):
         path = os.fspath(schedule)
@@ -1483,9 +1544,23 @@ def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_res
     -------
     list of (t, x, q)
         Per demonstration: times from 0 (m,), hand positions by FK (m, 3), joints (m, dof).
+
+    Raises
+    ------
+    ValueError
+        A non-positive or non-finite ``rate``, ``rest_speed`` or ``rest_duration``; windows that
+        are not finite, reversed or overlapping (they may touch).
+    TaskseqError
+        A rate that gives fewer than 2 samples, or more than this machine's memory holds (with
+        the estimate); a window holding fewer than 2 samples.
+
+    Warns
+    -----
+    UserWarning
+        A window reaching past the recording, clipped to it.
     """
-    Q = np.ascontiguousarray(Q, dtype=np.float64)
-    t = np.ascontiguousarray(t, dtype=np.float64)
+    Q = np.ascontiguousarray(_floats(Q, "Q"))
+    t = np.ascontiguousarray(_floats(t, "t"))
     inner = robot._inner if hasattr(robot, "_inner") else robot
     return _taskseq.demos_from_joints(inner, t, Q, float(rate),
                                   None if segments is None else [(float(a), float(b)) for a, b in segments],
@@ -1499,7 +1574,7 @@ def align_dtw(reference, Q) -> np.ndarray:
     result is the mean of the rows of ``Q`` the path matches to row ``i`` of ``reference``, so
     the result is (n, d): on the reference's times, the demonstration with its timing removed.
     """
-    return _taskseq.align_dtw(np.ascontiguousarray(reference, dtype=np.float64), np.ascontiguousarray(Q, dtype=np.float64))
+    return _taskseq.align_dtw(np.ascontiguousarray(_floats(reference, "reference")), np.ascontiguousarray(_floats(Q, "Q")))
 
 
 from ._sweep import sweep  # noqa: E402  (the sweep module uses the helpers above)

@@ -24,7 +24,9 @@ import threading
 import time
 from typing import Optional
 
-from . import _taskseq
+import numpy as np
+
+from . import _json, _taskseq
 from ._taskseq import TaskseqError
 
 __all__ = ["sweep"]
@@ -149,10 +151,7 @@ def _relative_name(path: str, base_dir: str) -> str:
 def _load(schedule):
     """(schedule JSON text, source path or None, base folder) of a path or a dict."""
     if isinstance(schedule, dict):
-        try:
-            return json.dumps(schedule, allow_nan=False), None, os.getcwd()
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"schedule: cannot encode the dict as JSON ({exc})") from None
+        return _json.dumps(schedule, "schedule"), None, os.getcwd()
     if isinstance(schedule, (str, os.PathLike)):
         path = os.fspath(schedule)
         with open(path, encoding="utf-8") as f:
@@ -247,6 +246,28 @@ def _remove_stale(variants_dir: str) -> None:
             shutil.rmtree(os.path.join(variants_dir, name), ignore_errors=True)
 
 
+def _refuse_overwriting(out: str, text: str, source, base_dir: str) -> None:
+    """Refuses an ``out`` whose tables or variant folders would replace the schedule or a file it
+    reads (compared as real paths)."""
+    inputs = [source] if source is not None else []
+    try:
+        urdf, demos = _taskseq.schedule_inputs(text, source, base_dir)
+        inputs += [os.fspath(urdf)] + [os.fspath(p) for files in demos for p in files]
+    except (TaskseqError, ValueError):
+        pass  # the plans report their inputs' errors
+    real = [os.path.realpath(p) for p in inputs]
+    variants_dir = os.path.realpath(os.path.join(out, "variants"))
+    for name in ("results.csv", "results.json"):
+        target = os.path.realpath(os.path.join(out, name))
+        for given, r in zip(inputs, real):
+            if r == target:
+                raise ValueError(f"out: {os.path.join(out, name)} is the input {given}; nothing was written (choose another out)")
+    for given, r in zip(inputs, real):
+        if r == variants_dir or r.startswith(variants_dir + os.sep):
+            raise ValueError(f"out: {os.path.join(out, 'variants')} holds the input {given}; nothing was written "
+                             "(choose another out)")
+
+
 class _RayRunner:
     """Chunks as Ray tasks on an existing (or, for ``"ray"`` without one, a local) cluster."""
 
@@ -321,8 +342,10 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     variants : list of dict or dict
         A list of override dicts, ``[{"optimizer.noise_variance": 0.02}, ...]``, or a grid,
         ``{"optimizer.seed": [0, 1, 2], "tasks[1].start": [4.5, 5.0]}``, expanded to the product
-        of its axes (keys in sorted order, the last varying fastest). Keys are dotted schedule
-        fields; ``[i]`` indexes a list and ``[name]`` picks the task of that name.
+        of its axes (keys in sorted order, the last varying fastest); every axis is a non-empty
+        list or numpy array (one value is ``[value]``), and values may be numpy scalars. Keys are
+        dotted schedule fields; ``[i]`` indexes a list and ``[name]`` picks the task of that name.
+        Every key and value is checked against the schedule's schema before the first plan.
     executor : None, concurrent.futures.Executor, "ray" or str, optional
         None: local cores (a thread pool of ``cpu_count // threads_per_plan``; the GIL is released
         while planning). An ``Executor`` (a ``ThreadPoolExecutor``, ``ProcessPoolExecutor``, a
@@ -345,7 +368,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     full_outputs : bool
         Also keep each plan's ``plan.mcap`` and ``trajectory.csv`` in ``out``.
     retries : int
-        Ray: how often a task whose worker died is run again.
+        Ray: how often a task whose worker died is run again (>= 0).
     progress : None, True or callable, optional
         True: a progress bar on stderr (hidden when stderr is not a terminal); a callable gets
         ``{"done", "total", "cost"}`` (``cost`` the best ``cost_final`` so far) after each chunk.
@@ -361,8 +384,13 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     Raises
     ------
     TaskseqError
-        An unreadable schedule or a malformed ``variants`` (naming the entry). A variant whose
-        plan fails does not raise: its row carries the error.
+        An unreadable schedule or a malformed ``variants`` (naming the entry): an empty sweep, a
+        key that names no field or task, a value of the wrong type. A variant whose plan fails
+        (a value of the right type the plan refuses, a missing file) does not raise: its row
+        carries the error.
+    ValueError
+        A NaN or infinity in ``variants`` (naming where), ``retries < 0``, or an ``out`` whose
+        files would replace an input.
 
     Notes
     -----
@@ -376,14 +404,24 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
         raise ValueError(f"threads_per_plan: must be an integer >= 1, got {threads_per_plan!r}")
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
         raise ValueError(f"chunk_size: must be an integer >= 1 or None, got {chunk_size!r}")
+    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+        raise ValueError(f"retries: must be an integer >= 0, got {retries!r}")
     if resume and out is None:
         raise ValueError("resume=True needs out=DIR (the folder of the sweep to continue)")
     text, source, base_dir = _load(schedule)
-    try:
-        spec = json.dumps(variants, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"variants: cannot encode as JSON ({exc})") from None
-    vs = _taskseq.sweep_variants(spec)
+    if isinstance(variants, np.ndarray):
+        variants = variants.tolist()
+    if not isinstance(variants, (dict, list, tuple)):
+        raise ValueError(f"variants: expected a grid dict {{'field.path': [values]}} or a list of override dicts, "
+                         f"got {type(variants).__name__}")
+    if isinstance(variants, dict):
+        # A numpy array is an axis like a list; a scalar is refused by the core, naming the axis.
+        variants = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in variants.items()}
+    spec = _json.dumps(variants, "variants")
+    # Every key and value checked against the schedule before the first plan.
+    vs = _taskseq.sweep_variants(spec, text)
+    if out is not None:
+        _refuse_overwriting(os.fspath(out), text, source, base_dir)
 
     variants_dir = None
     if out is not None:
