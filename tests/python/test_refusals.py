@@ -29,9 +29,9 @@ def robot():
                                np.array([1j] * 5), [None] * 5, [object()] * 5])
 def test_robot_refuses_what_is_not_numbers(robot, q):
     for call in (robot.fk, robot.jacobian):
-        with pytest.raises(ValueError, match=r"^q: expected numbers"):
+        with pytest.raises(ValueError, match=r"^q: cannot convert to a float64 array \(expected numbers"):
             call(q)
-    with pytest.raises(ValueError, match=r"^Q: expected numbers"):
+    with pytest.raises(ValueError, match=r"^Q: cannot convert to a float64 array \(expected numbers"):
         robot.fk_batch([q, q])
 
 
@@ -41,9 +41,9 @@ def test_numbers_of_every_numeric_kind_are_still_accepted(robot):
         np.testing.assert_allclose(robot.fk(q)[0], ref, atol=1e-7)
     np.testing.assert_array_equal(robot.fk([0, 0, 0, 0, 0])[0], robot.fk(np.zeros(5))[0])
     np.testing.assert_array_equal(robot.fk([True, False, 0, 0, 0])[0], robot.fk([1.0, 0, 0, 0, 0])[0])
-    with pytest.raises(ValueError, match=r"^Q: expected numbers"):
+    with pytest.raises(ValueError, match=r"^Q: cannot convert to a float64 array \(expected numbers"):
         taskseq.demos_from_joints(robot, [0.0, 1.0], [["0.1"] * 5] * 2)
-    with pytest.raises(ValueError, match=r"^reference: expected numbers"):
+    with pytest.raises(ValueError, match=r"^reference: cannot convert to a float64 array \(expected numbers"):
         taskseq.align_dtw([["a"]], [[1.0]])
 
 
@@ -55,7 +55,7 @@ def test_numbers_of_every_numeric_kind_are_still_accepted(robot):
     ({"reach": [{"t": 2.0, "position": [0.3, 0.1, 0.5], "orientation": [0, 0, 1], "std": 0.01}]}, r"\['orientation'\]: expected an array of shape \(4,\)"),
     ({"reach": [{"t": float("nan"), "position": [0.3, 0.1, 0.5], "std": 0.01}]}, r"via\['reach'\]\[0\]\['t'\] is nan"),
     ({"reach": [{"t": 2.0, "position": [0.3, np.inf, 0.5], "std": 0.01}]}, r"\['position'\]: value inf at index \(1,\)"),
-    ({"reach": [{"t": 2.0, "position": ["0.3", 0.1, 0.5], "std": 0.01}]}, r"\['position'\]: expected numbers"),
+    ({"reach": [{"t": 2.0, "position": ["0.3", 0.1, 0.5], "std": 0.01}]}, r"\['position'\]: cannot convert to a float64 array \(expected numbers"),
 ])
 def test_via_of_the_wrong_shape_names_the_argument_and_the_shape(problem, via, needle):
     with pytest.raises(ValueError, match=needle):

@@ -114,7 +114,7 @@ fn demos_import_refuses_rates_and_cuts_that_cannot_be_right_and_writes_nothing()
             65,
             &["rec.csv", "--rate 1e9 Hz", "GB", "lower the rate"],
         ),
-        (&["--rate", "1e7"], 65, &["rec.csv", "--rate 1e7 Hz", "GB"]),
+        (&["--rate", "1e8"], 65, &["rec.csv", "--rate 1e8 Hz", "GB"]),
         (&["--rate", "3e8"], 65, &["--rate", "GB"]),
         (
             &["--rate", "1e-9"],
@@ -131,7 +131,16 @@ fn demos_import_refuses_rates_and_cuts_that_cannot_be_right_and_writes_nothing()
             2,
             &["--segment", "segments 0 (0:3) and 1 (2:5) overlap"],
         ),
-        (&["--segment", "4:6,1:4.5"], 2, &["--segment", "overlap"]),
+        (
+            &["--segment", "4:6,1:4.5"],
+            2,
+            &["segments 0 (4:6) and 1 (1:4.5) overlap: the samples between 4 and 4.5 s"],
+        ),
+        (
+            &["--segment", "2:3,0:10"],
+            2,
+            &["segments 0 (2:3) and 1 (0:10) overlap: the samples between 2 and 3 s"],
+        ),
         (
             &["--segment", "nan:2"],
             2,
@@ -424,7 +433,7 @@ fn via_points_and_frames_that_cannot_be_met_are_named() {
         refused(
             &o,
             65,
-            &["tasks[0].via[0].std", needle, "at least 1e-6"],
+            &["tasks[0].via[0].std", needle, "> 0 (metres), at least 1e-6"],
             std,
         );
         assert!(!out.exists());

@@ -8,8 +8,8 @@ use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::demos::Demonstration;
 use taskseq_core::sequence::recording::{
-    CutNames, CutOptions, JointRecording, TimeUnit, align_dtw, cut, demonstration_from_joints,
-    read_joint_csv, read_joint_states,
+    CutNames, CutOptions, JointRecording, TimeUnit, align_dtw, check_dtw_memory, cut,
+    demonstration_from_joints, read_joint_csv, read_joint_states,
 };
 
 use crate::guard::{Output, refuse_overwriting};
@@ -113,6 +113,7 @@ pub fn cmd_import(
     let chain = chain_of(chain)?;
     let d = chain.dof();
     let available = taskseq_core::plan::available_memory();
+    let mut used = 0.0;
     let mut demos: Vec<Demonstration> = Vec::new();
     for input in inputs {
         let rec = read(input, o)?;
@@ -127,7 +128,9 @@ pub fn cmd_import(
                 ),
             });
         }
-        let got = cut(&chain, input, &rec.t, &q, &cut_options, &FLAGS, available)?;
+        let left = available.map(|a| a - used);
+        let got = cut(&chain, input, &rec.t, &q, &cut_options, &FLAGS, left)?;
+        used += got.bytes;
         for w in &got.warnings {
             tracing::warn!("{w}");
         }
@@ -139,6 +142,13 @@ pub fn cmd_import(
         refuse_overwriting("--out", Output::File(&out.join(name)), inputs)?;
     }
     if o.align_dtw && demos.len() > 1 {
+        let n = demos[0].len();
+        for demo in &demos[1..] {
+            check_dtw_memory(n, demo.len(), available, "--align dtw").map_err(|e| Failure {
+                code: EXIT_DATA,
+                message: format!("{}: {e}", demo.path.display()),
+            })?;
+        }
         let reference = demos[0].clone();
         for demo in demos.iter_mut().skip(1) {
             let q = align_dtw(&reference.q, &demo.q, d);

@@ -14,28 +14,37 @@ pub enum Output<'a> {
     Folder(&'a Path),
 }
 
-/// The canonical form of `p`, also for a path that does not exist yet: its nearest existing
-/// ancestor made canonical, the rest appended.
+/// The canonical form of `p`, also for a path that does not exist yet: the part that exists is
+/// made canonical by the file system (symbolic links resolved), and the rest, which will be
+/// created as real folders, is appended with `.` and `..` resolved lexically, which is exact for
+/// folders without links.
 fn canonical(p: &Path) -> PathBuf {
+    use std::path::Component;
     let absolute = if p.is_absolute() {
         p.to_owned()
     } else {
         std::env::current_dir().unwrap_or_default().join(p)
     };
-    let mut rest = Vec::new();
-    let mut here = absolute.as_path();
-    loop {
-        if let Ok(c) = here.canonicalize() {
-            return rest.iter().rev().fold(c, |acc, part| acc.join(part));
-        }
-        match (here.parent(), here.file_name()) {
-            (Some(parent), Some(name)) => {
-                rest.push(name.to_owned());
-                here = parent;
+    let mut here = PathBuf::new();
+    let mut exists = true;
+    for part in absolute.components() {
+        match part {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                here.pop();
             }
-            _ => return absolute,
+            other => {
+                here.push(other);
+                if exists {
+                    match here.canonicalize() {
+                        Ok(c) => here = c,
+                        Err(_) => exists = false,
+                    }
+                }
+            }
         }
     }
+    here
 }
 
 /// Refuses (exit code 2, naming the flag and both paths) when an output is an input or, for a
@@ -93,6 +102,11 @@ mod tests {
         );
         assert!(refuse_overwriting("--out", Output::Folder(&dir.join("a")), &input).is_err());
         assert!(refuse_overwriting("--out", Output::Folder(&dir.join("a/c/new")), &input).is_ok());
+        // `..` after a folder that does not exist yet (it would be created, then left).
+        let around = dir.join("a/b/new/../in.mcap");
+        assert!(refuse_overwriting("--out", Output::File(&around), &input).is_err());
+        let around = dir.join("x/y/../../a");
+        assert!(refuse_overwriting("--out", Output::Folder(&around), &input).is_err());
         #[cfg(unix)]
         {
             std::os::unix::fs::symlink(dir.join("a/b"), dir.join("link")).unwrap();

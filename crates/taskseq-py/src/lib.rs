@@ -948,6 +948,13 @@ fn align_dtw<'py>(
             qv.shape()
         )));
     }
+    taskseq_core::sequence::recording::check_dtw_memory(
+        r.nrows(),
+        qv.nrows(),
+        taskseq_core::plan::available_memory(),
+        "Q",
+    )
+    .map_err(core_err)?;
     let d = r.ncols();
     let a: Vec<f64> = r.iter().copied().collect();
     let b: Vec<f64> = qv.iter().copied().collect();
@@ -994,6 +1001,11 @@ fn demos_from_joints<'py>(
     if t.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) || t.iter().any(|v| !v.is_finite()) {
         return Err(PyValueError::new_err(
             "t must be finite and strictly increasing",
+        ));
+    }
+    if segments.as_ref().is_some_and(Vec::is_empty) {
+        return Err(PyValueError::new_err(
+            "segments: an empty list keeps nothing; pass None for the whole recording",
         ));
     }
     let options = r::CutOptions {

@@ -93,11 +93,14 @@ pub fn check(bytes: &[u8]) -> std::result::Result<Integrity, String> {
         .with_validate_data_section_crc(true)
         .with_validate_summary_section_crc(true)
         .with_check_finishes_after_end_magic(true)
-        // A damaged length field must be an error, not an allocation of that many bytes; a
-        // chunk may decompress to more than the file, so the limit leaves room for that.
-        .with_record_length_limit(bytes.len().saturating_mul(64).max(1 << 30));
+        // A damaged length field is an error rather than an allocation of that many bytes, as
+        // long as it claims more than the larger of the file's size and 1 GiB (a chunk may
+        // decompress to more than the file, so the bound leaves room for that).
+        .with_record_length_limit(bytes.len().max(1 << 30));
     let mut reader = LinearReader::new_with_options(options);
     let mut fed = false;
+    // Where the reader was when it failed: past the data end record every message was read.
+    let mut past_data_end = false;
     let mut reached_footer = false;
     let mut report = Integrity {
         len: bytes.len(),
@@ -116,6 +119,7 @@ pub fn check(bytes: &[u8]) -> std::result::Result<Integrity, String> {
                 fed = true;
             }
             Ok(LinearReadEvent::Record { opcode, data }) => {
+                past_data_end |= opcode == op::DATA_END;
                 reached_footer |= opcode == op::FOOTER;
                 if opcode != op::MESSAGE {
                     continue;
@@ -140,17 +144,50 @@ pub fn check(bytes: &[u8]) -> std::result::Result<Integrity, String> {
                 }
             }
             Err(e) => {
-                report.all_messages_read = matches!(
-                    e,
-                    McapError::BadDataCrc { .. } | McapError::BadSummaryCrc { .. }
-                ) || (matches!(e, McapError::BadMagic)
-                    && reached_footer);
-                report.damage = Some(describe_error(&e, bytes.len()));
+                let len = bytes.len();
+                report.all_messages_read = past_data_end;
+                report.damage = Some(match e {
+                    McapError::UnexpectedEof | McapError::UnexpectedEoc if reached_footer => {
+                        format!("truncated: the file ends at byte {len}, inside its end magic")
+                    }
+                    McapError::UnexpectedEof | McapError::UnexpectedEoc if past_data_end => {
+                        format!(
+                            "truncated: the file ends at byte {len}, inside the summary section after the last message"
+                        )
+                    }
+                    McapError::BadDataCrc { .. } => {
+                        let outside = unchunked_messages(bytes);
+                        if outside > 0 {
+                            // No other CRC covers messages outside chunks: any may be damaged.
+                            report.intact_messages = 0;
+                            report.intact_span_ns = None;
+                            format!(
+                                "{}, and {outside} of its messages lie outside chunks, where no other CRC can tell which is damaged",
+                                describe_error(&e, len)
+                            )
+                        } else {
+                            report.all_messages_read = true;
+                            describe_error(&e, len)
+                        }
+                    }
+                    other => describe_error(&other, len),
+                });
                 return Ok(report);
             }
         }
     }
     Ok(report)
+}
+
+/// Messages stored outside chunks (top-level records), counted up to the first unreadable one.
+fn unchunked_messages(bytes: &[u8]) -> usize {
+    mcap::read::LinearReader::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+        .map(|r| {
+            r.take_while(Result::is_ok)
+                .filter(|r| matches!(r, Ok(Record::Message { .. })))
+                .count()
+        })
+        .unwrap_or(0)
 }
 
 /// The reader's error in words a user can act on.
@@ -171,8 +208,9 @@ fn describe_error(e: &McapError, len: usize) -> String {
         McapError::RecordTooLarge { len: n, .. } | McapError::ChunkTooLarge(n) => format!(
             "a record claims {n} bytes, more than a file of {len} bytes can hold (a damaged length field)"
         ),
-        McapError::BadMagic => {
-            "the end magic is damaged or bytes follow it (truncated, or something appended)".into()
+        McapError::BadMagic => "the end magic is damaged".into(),
+        McapError::BytesAfterEndMagic => {
+            "bytes follow the end magic (something was appended to the file)".into()
         }
         other => format!("a record cannot be read ({other})"),
     }
@@ -190,6 +228,7 @@ mod tests {
         let mut bytes = Vec::new();
         {
             let options = mcap::WriteOptions::new()
+                .use_chunks(chunk_size.is_some())
                 .chunk_size(chunk_size)
                 .compression(compression);
             let mut w = options
@@ -282,6 +321,56 @@ mod tests {
             r.describe().contains("all 400 message(s) were read"),
             "{}",
             r.describe()
+        );
+    }
+
+    #[test]
+    fn damage_after_the_last_message_says_every_message_was_read() {
+        let bytes = log(100, Some(1024), Some(mcap::Compression::Zstd));
+        let len = bytes.len();
+        let r = check(&bytes[..len - 3]).unwrap();
+        assert!(
+            r.damage
+                .as_deref()
+                .unwrap()
+                .contains("inside its end magic"),
+            "{r:?}"
+        );
+        assert!(r.all_messages_read && r.intact_messages == 100);
+        let r = check(&bytes[..len - 40]).unwrap();
+        assert!(
+            r.damage
+                .as_deref()
+                .unwrap()
+                .contains("inside the summary section"),
+            "{r:?}"
+        );
+        assert!(r.all_messages_read);
+        let r = check(&[&bytes[..], b"x"].concat()).unwrap();
+        assert!(r.damage.as_deref().unwrap().contains("appended"), "{r:?}");
+        assert!(r.all_messages_read);
+    }
+
+    #[test]
+    fn a_data_crc_failure_with_messages_outside_chunks_trusts_none_of_them() {
+        let bytes = log(50, None, None);
+        let at = bytes
+            .windows(8)
+            .position(|w| w == b"\"i\": 30,")
+            .expect("message 30 in the file");
+        let mut broken = bytes.clone();
+        broken[at + 6] ^= 0x01;
+        let r = check(&broken).unwrap();
+        let damage = r.damage.clone().unwrap();
+        assert!(
+            damage.contains("data section fails its CRC")
+                && damage.contains("50 of its messages lie outside chunks"),
+            "{damage}"
+        );
+        assert!(!r.all_messages_read && r.intact_messages == 0, "{r:?}");
+        assert!(
+            r.describe()
+                .contains("no message before the damage is intact")
         );
     }
 

@@ -448,7 +448,7 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
             (x, c, Some(p))
         }
     };
-    check_frames_reach(cfg, &chain, &x_ref, &pi, &times)?;
+    check_frames_reach(cfg, &chain, &tasks, &pi, &times)?;
     let blend_jump_max = largest_jump(&x_ref, &times);
     if blend_jump_max.0 > cfg.ik.blend_jump_warning {
         warnings.push(format!(
@@ -746,14 +746,15 @@ fn fit_joint(
     Gmm::fit(&xq, config).map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))
 }
 
-/// Refuses a plan whose blended reference leaves the ball the chain can reach ([`Chain::reach`])
-/// while a task reproduced for its `frames_at_plan` is active: the frames put the motion out of
-/// the arm's reach, and the error names them (rather than the plain IK failing later, blaming
-/// the demonstrations). Plans without object frames are left to the IK's own check.
+/// Refuses a plan in which a task reproduced for its `frames_at_plan` asks, while it is active,
+/// for a hand position outside the ball the chain can reach ([`Chain::reach`]): the frames put
+/// that task's motion out of the arm's reach, and the error names them (rather than the plain IK
+/// failing later, blaming the demonstrations). Tasks without object frames are left to the IK's
+/// own check.
 fn check_frames_reach(
     cfg: &PlanConfig,
     chain: &Chain,
-    x_ref: &[Vector3<f64>],
+    tasks: &[TaskReference],
     pi: &DMatrix<f64>,
     times: &[f64],
 ) -> Result<()> {
@@ -766,21 +767,21 @@ fn check_frames_reach(
     if framed.is_empty() {
         return Ok(());
     }
-    // The farthest point out of reach, where a framed task is active.
-    let Some((n, far)) = x_ref
+    // The farthest point out of reach of a framed task's own reference, where it is active.
+    let Some((k, n, far)) = framed
         .iter()
-        .enumerate()
-        .map(|(n, x)| (n, (x - center).norm()))
-        .filter(|&(n, far)| far > radius && framed.iter().any(|&k| pi[(n, k)] > 1e-3))
-        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .flat_map(|&k| {
+            tasks[k]
+                .x_mean
+                .iter()
+                .enumerate()
+                .map(move |(n, x)| (k, n, (x - center).norm()))
+        })
+        .filter(|&(k, n, far)| far > radius && pi[(n, k)] > 1e-3)
+        .max_by(|a, b| a.2.total_cmp(&b.2))
     else {
         return Ok(());
     };
-    let k = framed
-        .iter()
-        .copied()
-        .max_by(|&a, &b| pi[(n, a)].total_cmp(&pi[(n, b)]))
-        .expect("a framed task is active");
     let frames: Vec<String> = cfg.tasks[k]
         .frames_at_plan
         .iter()

@@ -734,7 +734,7 @@ impl PlanConfig {
                 return Err(self.err(
                     f("std"),
                     format!(
-                        "must be finite and at least {} (metres; a tighter via-point's precision 1/std² cannot be blended), got {}",
+                        "must be finite and > 0 (metres), at least {}: a tighter via-point's precision 1/std² cannot be blended; got {}",
                         num(MIN_VIA_STD),
                         num(via.std)
                     ),
@@ -746,7 +746,7 @@ impl PlanConfig {
                 return Err(self.err(
                     f("orientation_std"),
                     format!(
-                        "must be finite and at least {} (radians; a tighter via-point's precision 1/std² cannot be blended), got {}",
+                        "must be finite and > 0 (radians), at least {}: a tighter via-point's precision 1/std² cannot be blended; got {}",
                         num(MIN_VIA_STD),
                         num(s)
                     ),

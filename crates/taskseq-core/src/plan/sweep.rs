@@ -340,43 +340,43 @@ fn set(root: &mut Value, steps: &[Step], value: Value) -> std::result::Result<()
     Ok(())
 }
 
-/// Checks every variant against `schedule` before anything is planned: each override alone on
-/// the schedule (when the schedule alone reads), then each variant's whole set, against the
-/// schedule's schema (no file is read). A key that names no field or no task, or a value of the
-/// wrong type, is the same mistake in every variant that has it, so it is found here rather than
-/// after every variant has failed. A value of the right type that a plan refuses (a component
-/// count of 0) stays that variant's error row.
+/// Checks every variant against `schedule` before anything is planned: each variant's whole set
+/// of overrides is applied and the result read against the schedule's schema (no file is read).
+/// A key that names no field or no task, or a value of the wrong type, is the same mistake in
+/// every variant that has it, so it is found here rather than after every variant has failed. A
+/// value of the right type that a plan refuses (a component count of 0), and a schedule that
+/// fails by itself whatever the overrides, stay each variant's error row.
 ///
 /// # Errors
 ///
-/// [`Error::Config`] whose field names the override (`optimizer.seed = "x"`) or, when only the
-/// combination fails, the variant (`variants[3]`), and whose message is the schedule's error.
+/// [`Error::Config`] whose field names the override that fails alone on the schedule
+/// (`optimizer.seed = "x"`) or, when only the combination fails, the variant (`variants[3]
+/// {...}`), and whose message is the schedule's error.
 pub fn check_variants(schedule: &Value, variants: &[Variant]) -> Result<()> {
-    let valid = |s: &Value| PlanConfig::deserialize_json(&s.to_string(), None, Path::new("."));
-    if valid(schedule).is_ok() {
-        let mut seen = std::collections::HashSet::new();
-        for v in variants {
-            for (key, value) in &v.overrides {
-                if !seen.insert((key.as_str(), value.to_string())) {
-                    continue;
-                }
-                let one = [(key.clone(), value.clone())];
-                if let Err(e) = apply_overrides(schedule, &one).and_then(|s| valid(&s)) {
-                    return Err(Error::config(
-                        format!("{key} = {value}"),
-                        schedule_message(&e),
-                    ));
-                }
+    let read = |s: &Value| PlanConfig::deserialize_json(&s.to_string(), None, Path::new("."));
+    let message = |r: Result<PlanConfig>| r.err().map(|e| schedule_message(&e));
+    let own = message(read(schedule));
+    for v in variants {
+        let Some(found) = message(apply_overrides(schedule, &v.overrides).and_then(|s| read(&s)))
+        else {
+            continue;
+        };
+        if own.as_ref() == Some(&found) {
+            continue; // the schedule's own error, not the grid's
+        }
+        // Name the override that fails alone, when one does.
+        for (key, value) in &v.overrides {
+            let one = [(key.clone(), value.clone())];
+            if let Some(alone) = message(apply_overrides(schedule, &one).and_then(|s| read(&s)))
+                && own.as_ref() != Some(&alone)
+            {
+                return Err(Error::config(format!("{key} = {value}"), alone));
             }
         }
-    }
-    for v in variants {
-        if let Err(e) = apply_overrides(schedule, &v.overrides).and_then(|s| valid(&s)) {
-            return Err(Error::config(
-                format!("variants[{}] {}", v.index, v.overrides_json()),
-                schedule_message(&e),
-            ));
-        }
+        return Err(Error::config(
+            format!("variants[{}] {}", v.index, v.overrides_json()),
+            found,
+        ));
     }
     Ok(())
 }
@@ -661,16 +661,26 @@ mod tests {
         assert!(e.contains("no element named 'nope'"), "{e}");
         // A value a plan refuses, of the right type, is left to the plan (an error row).
         check(json!({"time.dt": [-1.0], "tasks[0].gmm.components": [0]})).unwrap();
-        // Readable alone, not together: the variant is named.
+        // Valid only together (a new task list, then a field of its new task): accepted.
+        let vs = variants(
+            &json!([{"tasks": [{"name": "new", "demos": ["d/*.csv"]}], "tasks[new].start": 1.0}]),
+        )
+        .unwrap();
+        check_variants(&s, &vs).unwrap();
+        // Each fine alone, not together (the new task list has no task 'reach'): the variant.
+        let vs = variants(
+            &json!([{"tasks": [{"name": "new", "demos": ["d/*.csv"]}], "tasks[reach].start": 1.0}]),
+        )
+        .unwrap();
+        let e = check_variants(&s, &vs).unwrap_err().to_string();
+        assert!(e.starts_with("variants[0] "), "{e}");
+        assert!(!e.contains("<schedule>"), "{e}");
+        // A schedule that fails by itself is the schedule's error, left to the plans' rows.
         let broken = json!({"robot": {"urdf": "arm.urdf", "base": "base", "tip": "tool"},
             "time": {"duration": 4.0, "dt": 0.01}, "tasks": 3,
             "activation": {"keyframes": {}}});
-        let vs = variants(&json!([{"tasks": [], "optimizer.seed": 1}])).unwrap();
+        let vs = variants(&json!([{"optimizer.seed": 1}, {"tasks": []}])).unwrap();
         check_variants(&broken, &vs).unwrap();
-        let vs = variants(&json!([{"optimizer.seed": 1}])).unwrap();
-        let e = check_variants(&broken, &vs).unwrap_err().to_string();
-        assert!(e.starts_with("variants[0] "), "{e}");
-        assert!(!e.contains("<schedule>"), "{e}");
     }
 
     #[test]

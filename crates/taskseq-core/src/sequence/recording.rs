@@ -639,6 +639,28 @@ pub struct CutOptions {
     pub trim_rests: bool,
 }
 
+/// The memory [`cut`] and [`check_dtw_memory`] assume when the machine's is unknown (no
+/// `/proc/meminfo`), bytes.
+pub const MEMORY_WITHOUT_MEMINFO: f64 = 4e9;
+
+/// Refuses a dynamic time warping of `n` against `m` samples whose cost matrix (`n m` floats)
+/// would exceed `available` bytes ([`MEMORY_WITHOUT_MEMINFO`] when unknown), naming `what`.
+pub fn check_dtw_memory(n: usize, m: usize, available: Option<f64>, what: &str) -> Result<()> {
+    let need = 8.0 * n as f64 * m as f64;
+    let available = available.unwrap_or(MEMORY_WITHOUT_MEMINFO);
+    if need > available {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "aligning {m} samples to {n} by dynamic time warping needs a {n} x {m} cost matrix, about {:.1} GB, more than the {:.1} GB this machine has available; resample at a lower rate first",
+                need / 1e9,
+                available / 1e9
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Bytes one resampled sample of `d` joints costs on its way to a demonstration CSV: the
 /// resampled row and its copy in the demonstration (`(d + 1)` floats each), the FK position (3
 /// floats) and about 24 bytes of text per value of the CSV row.
@@ -684,13 +706,17 @@ impl CutOptions {
         let mut order: Vec<usize> = (0..self.windows.len()).collect();
         order.sort_by(|&i, &j| self.windows[i].0.total_cmp(&self.windows[j].0));
         for w in order.windows(2) {
-            let ((a0, b0), (a1, b1)) = (self.windows[w[0]], self.windows[w[1]]);
-            if a1 < b0 {
+            // Sorted by start, two windows overlap exactly when some neighbours do.
+            let (first, second) = (self.windows[w[0]], self.windows[w[1]]);
+            if second.0 < first.1 {
                 let (i, j) = (w[0].min(w[1]), w[0].max(w[1]));
+                let ((a0, b0), (a1, b1)) = (self.windows[i], self.windows[j]);
                 return Err(Error::invalid(
                     names.segments,
                     format!(
-                        "segments {i} ({a0}:{b0}) and {j} ({a1}:{b1}) overlap: the samples between {a1} and {b0} s would be in two demonstrations (windows may touch, t1 of one = t0 of the next)"
+                        "segments {i} ({a0}:{b0}) and {j} ({a1}:{b1}) overlap: the samples between {} and {} s would be in two demonstrations (windows may touch, t1 of one = t0 of the next)",
+                        second.0,
+                        first.1.min(second.1)
                     ),
                 ));
             }
@@ -706,6 +732,9 @@ pub struct Cut {
     pub demos: Vec<Demonstration>,
     /// Warnings (a window clipped to the recording), each naming the source.
     pub warnings: Vec<String>,
+    /// The memory estimate of the cut, bytes: what a caller cutting several recordings takes
+    /// off the `available` of the next.
+    pub bytes: f64,
 }
 
 /// Resamples one recording (`t` strictly increasing, `q` rows of the chain's joints) at
@@ -713,8 +742,8 @@ pub struct Cut {
 /// `taskseq demos import` and `taskseq.demos_from_joints`.
 ///
 /// `available` is the memory (bytes) the resampled recording may take, when known
-/// ([`crate::plan::available_memory`]): a rate that would need more is refused with the estimate
-/// before anything is allocated.
+/// ([`crate::plan::available_memory`]; [`MEMORY_WITHOUT_MEMINFO`] otherwise): a rate that would
+/// need more is refused with the estimate before anything is allocated.
 ///
 /// # Errors
 ///
@@ -757,9 +786,8 @@ pub fn cut(
         ));
     }
     let need = count * bytes_per_sample(d);
-    if let Some(available) = available
-        && need > available
-    {
+    let available = available.unwrap_or(MEMORY_WITHOUT_MEMINFO);
+    if need > available {
         return Err(bad(
             source,
             format!(
@@ -807,7 +835,11 @@ pub fn cut(
             demonstration_from_joints(chain, source, ts, qs)
         })
         .collect();
-    Ok(Cut { demos, warnings })
+    Ok(Cut {
+        demos,
+        warnings,
+        bytes: need,
+    })
 }
 
 #[cfg(test)]

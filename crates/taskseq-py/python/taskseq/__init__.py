@@ -67,10 +67,10 @@ def _check_numbers(value, name: str) -> None:
     if kind == "O":
         bad = [v for v in raw.flat if not isinstance(v, numbers.Real)][:1]
         if bad:
-            raise ValueError(f"{name}: expected numbers, got {type(bad[0]).__name__} {bad[0]!r}")
+            raise ValueError(f"{name}: cannot convert to a float64 array (expected numbers, got {type(bad[0]).__name__} {bad[0]!r})")
     elif kind not in "biuf":
         example = raw.flat[0] if raw.size else raw.dtype
-        raise ValueError(f"{name}: expected numbers, got an array of {raw.dtype} (e.g. {example!r})")
+        raise ValueError(f"{name}: cannot convert to a float64 array (expected numbers, got an array of {raw.dtype}, e.g. {example!r})")
 
 
 def _floats(value, name: str) -> np.ndarray:
@@ -1549,10 +1549,12 @@ def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_res
     ------
     ValueError
         A non-positive or non-finite ``rate``, ``rest_speed`` or ``rest_duration``; windows that
-        are not finite, reversed or overlapping (they may touch).
+        are not finite, reversed or overlapping (they may touch); an empty ``segments`` list
+        (None keeps the whole recording).
     TaskseqError
         A rate that gives fewer than 2 samples, or more than this machine's memory holds (with
-        the estimate); a window holding fewer than 2 samples.
+        the estimate); a window holding fewer than 2 samples; with ``at_rest``, a recording with
+        no motion between rests.
 
     Warns
     -----
