@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::Failure;
+use crate::failure::Failure;
 
 /// What a command will write.
 pub enum Output<'a> {

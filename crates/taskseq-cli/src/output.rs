@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use taskseq_core::plan::PlanResult;
 
-use crate::{Failure, figures, runtime};
+use crate::failure::{Failure, runtime};
+use crate::figures;
 
 fn io_fail(what: &str, path: &Path, e: std::io::Error) -> Failure {
     runtime(format!("{what} {}: {e}", path.display()))

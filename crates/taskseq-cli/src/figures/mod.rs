@@ -8,7 +8,8 @@
 //! - `cost.svg` (Fig. 7): the noise-free cost against cost evaluations for the method that ran,
 //!   one line per repetition (or start), the mean ± std where repetitions share an evaluation
 //!   count, and the plain-IK cost for reference;
-//! - `path3d.svg`: the hand path in 3-D with the demonstrations.
+//! - `path3d.svg`: the hand path in 3-D with the demonstrations;
+//! - a sweep's `best_cost.svg` ([`sweep`]).
 //!
 //! Demonstrations are drawn on the plan's clock (shifted by the task's `start`). Long series are
 //! thinned to about 1000 points, demonstrations to 400 (every sample is in trajectory.csv and
@@ -20,6 +21,8 @@ use plotters::prelude::*;
 use taskseq_core::math::so3;
 use taskseq_core::plan::PlanResult;
 use taskseq_core::robot::JointKind;
+
+pub mod sweep;
 
 type Res<T> = Result<T, String>;
 

@@ -8,21 +8,20 @@ use taskseq_core::log::integrity;
 use taskseq_core::log::ros2::msgs::JointTrajectory;
 use taskseq_core::log::ros2::{decode, joint_trajectory_from};
 
+use crate::failure::{Failure, bad_data, runtime, usage};
+use crate::flags::ExportFormat;
 use crate::guard::{Output, refuse_overwriting};
-use crate::{EXIT_DATA, ExportFormat, Failure, runtime};
+use crate::output::write_file_atomic;
 
 /// Reads the plan from `file` and writes it to `out` in `format` (default: from `out`'s
 /// extension). A damaged log is refused unless `salvage`, which exports its intact messages.
-pub fn cmd_export(
+pub fn run(
     file: &Path,
     out: &Path,
     format: Option<ExportFormat>,
     salvage: bool,
 ) -> Result<(), Failure> {
-    let bad = |m: String| Failure {
-        code: EXIT_DATA,
-        message: format!("{}: {m}", file.display()),
-    };
+    let bad = |m: String| bad_data(file, m);
     let format = match format {
         Some(f) => f,
         None => match out
@@ -35,13 +34,10 @@ pub fn cmd_export(
             Some("json") => ExportFormat::Json,
             Some("csv") => ExportFormat::Csv,
             _ => {
-                return Err(Failure {
-                    code: 2,
-                    message: format!(
-                        "--out {}: cannot tell the format from the extension; use .yaml, .json or .csv, or pass --format",
-                        out.display()
-                    ),
-                });
+                return Err(usage(format!(
+                    "--out {}: cannot tell the format from the extension; use .yaml, .json or .csv, or pass --format",
+                    out.display()
+                )));
             }
         },
     };
@@ -85,7 +81,7 @@ pub fn cmd_export(
         }
         ExportFormat::Csv => csv(&traj),
     };
-    crate::output::write_file_atomic(out, text.as_bytes())
+    write_file_atomic(out, text.as_bytes())
 }
 
 /// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON

@@ -12,8 +12,8 @@ use taskseq_core::sequence::recording::{
     demonstration_from_joints, read_joint_csv, read_joint_states,
 };
 
+use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::guard::{Output, refuse_overwriting};
-use crate::{EXIT_DATA, Failure, runtime};
 
 /// The flags behind [`CutOptions`], for the errors.
 const FLAGS: CutNames = CutNames {
@@ -61,10 +61,6 @@ pub struct ImportOptions {
     pub pose: bool,
 }
 
-fn usage(message: String) -> Failure {
-    Failure { code: 2, message }
-}
-
 fn chain_of(source: &ChainSource) -> Result<Chain, Failure> {
     match source {
         ChainSource::Schedule(path) => {
@@ -92,7 +88,7 @@ fn read(input: &Path, o: &ImportOptions) -> Result<JointRecording, Failure> {
 }
 
 /// Reads every input, builds every demonstration, and only then writes `out/demo_<i>.csv`.
-pub fn cmd_import(
+pub fn run(
     inputs: &[PathBuf],
     out: &Path,
     chain: &ChainSource,
@@ -111,31 +107,8 @@ pub fn cmd_import(
         .check(&FLAGS)
         .map_err(|e| usage(e.to_string()))?;
     let chain = chain_of(chain)?;
-    let d = chain.dof();
     let available = taskseq_core::plan::available_memory();
-    let mut used = 0.0;
-    let mut demos: Vec<Demonstration> = Vec::new();
-    for input in inputs {
-        let rec = read(input, o)?;
-        let q = rec.select(chain.joint_names())?;
-        if rec.len() < 2 {
-            return Err(Failure {
-                code: EXIT_DATA,
-                message: format!(
-                    "{}: only {} joint-state sample(s); a demonstration needs at least 2",
-                    input.display(),
-                    rec.len()
-                ),
-            });
-        }
-        let left = available.map(|a| a - used);
-        let got = cut(&chain, input, &rec.t, &q, &cut_options, &FLAGS, left)?;
-        used += got.bytes;
-        for w in &got.warnings {
-            tracing::warn!("{w}");
-        }
-        demos.extend(got.demos);
-    }
+    let mut demos = read_all(inputs, &chain, o, &cut_options, available)?;
     // Every output name, now that the count is known (an input named demo_<i>.csv in OUT).
     for i in 0..demos.len() {
         let name = format!("demo_{i}.csv");
@@ -144,23 +117,72 @@ pub fn cmd_import(
     if o.align_dtw && demos.len() > 1 {
         let n = demos[0].len();
         for demo in &demos[1..] {
-            check_dtw_memory(n, demo.len(), available, "--align dtw").map_err(|e| Failure {
-                code: EXIT_DATA,
-                message: format!("{}: {e}", demo.path.display()),
-            })?;
+            check_dtw_memory(n, demo.len(), available, "--align dtw")
+                .map_err(|e| bad_data(&demo.path, e))?;
         }
         let reference = demos[0].clone();
         for demo in demos.iter_mut().skip(1) {
-            let q = align_dtw(&reference.q, &demo.q, d);
+            let q = align_dtw(&reference.q, &demo.q, chain.dof());
             *demo = demonstration_from_joints(&chain, &demo.path, reference.t.clone(), q);
         }
     }
+    write_all(out, &demos, &chain, o.pose)?;
+    tracing::info!(
+        "wrote {} demonstration(s) to {}",
+        demos.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Every input's demonstrations, in input order, then segment order; each recording's memory
+/// estimate is taken off what the next may use.
+fn read_all(
+    inputs: &[PathBuf],
+    chain: &Chain,
+    o: &ImportOptions,
+    cut_options: &CutOptions,
+    available: Option<f64>,
+) -> Result<Vec<Demonstration>, Failure> {
+    let mut used = 0.0;
+    let mut demos: Vec<Demonstration> = Vec::new();
+    for input in inputs {
+        let rec = read(input, o)?;
+        let q = rec.select(chain.joint_names())?;
+        if rec.len() < 2 {
+            return Err(bad_data(
+                input,
+                format!(
+                    "only {} joint-state sample(s); a demonstration needs at least 2",
+                    rec.len()
+                ),
+            ));
+        }
+        let left = available.map(|a| a - used);
+        let got = cut(chain, input, &rec.t, &q, cut_options, &FLAGS, left)?;
+        used += got.bytes;
+        for w in &got.warnings {
+            tracing::warn!("{w}");
+        }
+        demos.extend(got.demos);
+    }
+    Ok(demos)
+}
+
+/// `out/demo_<i>.csv`: every file staged first, then renamed into place; on a failure the staged
+/// files are removed.
+fn write_all(
+    out: &Path,
+    demos: &[Demonstration],
+    chain: &Chain,
+    pose: bool,
+) -> Result<(), Failure> {
     std::fs::create_dir_all(out)
         .map_err(|e| runtime(format!("cannot create {}: {e}", out.display())))?;
     let mut written = Vec::new();
     for (i, demo) in demos.iter().enumerate() {
         let tmp = out.join(format!(".demo_{i}.csv.tmp-{}", std::process::id()));
-        if let Err(e) = std::fs::write(&tmp, csv(demo, &chain, o.pose)) {
+        if let Err(e) = std::fs::write(&tmp, csv(demo, chain, pose)) {
             let _ = std::fs::remove_file(&tmp);
             for p in &written {
                 let _ = std::fs::remove_file(p);
@@ -173,11 +195,6 @@ pub fn cmd_import(
         std::fs::rename(tmp, out.join(format!("demo_{i}.csv")))
             .map_err(|e| runtime(format!("cannot write {}: {e}", out.display())))?;
     }
-    tracing::info!(
-        "wrote {} demonstration(s) to {}",
-        demos.len(),
-        out.display()
-    );
     Ok(())
 }
 

@@ -1,0 +1,162 @@
+//! `taskseq fit`: a full-covariance GMM of demonstration CSV columns, printed or saved as JSON.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::DMatrix;
+use serde_json::{Value, json};
+use taskseq_core::Error;
+use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
+use taskseq_core::sequence::demos::{expand_patterns, parse_table};
+
+use crate::failure::{Failure, runtime};
+use crate::guard::{Output, refuse_overwriting};
+use crate::output::write_file_atomic;
+use crate::terminal::print_json;
+
+/// `fit`'s options.
+pub struct FitArgs {
+    /// Demonstration files or glob patterns.
+    pub patterns: Vec<String>,
+    /// Model the joint columns (else x, y, z) next to t.
+    pub joint_space: bool,
+    /// Number of components.
+    pub components: usize,
+    /// Initialization method name.
+    pub init: String,
+    /// Covariance regularization.
+    pub reg_covar: f64,
+    /// Seed of the random initializations.
+    pub seed: u64,
+    /// Where to write the model (default: stdout).
+    pub out: Option<PathBuf>,
+}
+
+/// Fits the GMM and prints or writes it.
+pub fn run(args: &FitArgs) -> Result<(), Failure> {
+    let init = InitMethod::parse(&args.init)?;
+    let files = expand_patterns(&args.patterns, Path::new("."), "--demos")?;
+    let (columns, rows) = read_columns(&files, args.joint_space)?;
+    let x = DMatrix::from_fn(rows.len(), columns.len(), |i, j| rows[i][j]);
+    let cfg = GmmConfig {
+        n_components: args.components,
+        init,
+        reg_covar: args.reg_covar,
+        seed: args.seed,
+        ..Default::default()
+    };
+    let g = Gmm::fit(&x, &cfg)?;
+    let model = model_json(&g, &x, &columns, &files)?;
+    match &args.out {
+        Some(path) => {
+            refuse_overwriting("--out", Output::File(path), &files)?;
+            let text = serde_json::to_string_pretty(&model)
+                .map_err(|e| runtime(format!("encoding JSON: {e}")))?;
+            write_file_atomic(path, text.as_bytes())?;
+            tracing::info!(
+                "fitted {} components on {} samples from {} file(s); wrote {}",
+                args.components,
+                rows.len(),
+                files.len(),
+                path.display()
+            );
+            Ok(())
+        }
+        None => print_json(&model),
+    }
+}
+
+/// The columns the model covers (t, then x, y, z or the joints) and every file's rows of them;
+/// the files must agree on the columns.
+fn read_columns(
+    files: &[PathBuf],
+    joint_space: bool,
+) -> Result<(Vec<String>, Vec<Vec<f64>>), Failure> {
+    let mut columns: Option<Vec<String>> = None;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(f).map_err(|source| Error::Io {
+            path: f.clone(),
+            source,
+        })?;
+        let table = parse_table(&text, f)?;
+        let wanted: Vec<String> = if !joint_space {
+            vec!["t".into(), "x".into(), "y".into(), "z".into()]
+        } else {
+            std::iter::once("t".to_owned())
+                .chain(
+                    table
+                        .names
+                        .iter()
+                        .filter(|n| !["t", "x", "y", "z"].contains(&n.as_str()))
+                        .cloned(),
+                )
+                .collect()
+        };
+        let idx: Vec<usize> = wanted
+            .iter()
+            .map(|w| {
+                table
+                    .names
+                    .iter()
+                    .position(|n| n == w)
+                    .ok_or_else(|| Error::Parse {
+                        path: f.clone(),
+                        position: Some((table.header_line, 1)),
+                        message: format!("missing column '{w}'"),
+                    })
+            })
+            .collect::<Result<_, _>>()?;
+        match &columns {
+            None => columns = Some(wanted.clone()),
+            Some(c) if *c != wanted => {
+                return Err(Error::Parse {
+                    path: f.clone(),
+                    position: Some((table.header_line, 1)),
+                    message: format!(
+                        "columns {} differ from the first file's {}",
+                        wanted.join(","),
+                        c.join(",")
+                    ),
+                }
+                .into());
+            }
+            _ => {}
+        }
+        rows.extend(
+            table
+                .rows
+                .iter()
+                .map(|r| idx.iter().map(|&i| r[i]).collect::<Vec<f64>>()),
+        );
+    }
+    Ok((columns.unwrap_or_default(), rows))
+}
+
+/// The fitted model as JSON, with the data's scores.
+fn model_json(
+    g: &Gmm,
+    x: &DMatrix<f64>,
+    columns: &[String],
+    files: &[PathBuf],
+) -> Result<Value, Failure> {
+    let mat = |m: &DMatrix<f64>| -> Value {
+        Value::Array(
+            (0..m.nrows())
+                .map(|i| json!((0..m.ncols()).map(|j| m[(i, j)]).collect::<Vec<_>>()))
+                .collect(),
+        )
+    };
+    Ok(json!({
+        "columns": columns,
+        "files": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+        "n_samples": x.nrows(),
+        "weights": g.weights().as_slice(),
+        "means": mat(g.means()),
+        "covariances": g.covariances().iter().map(mat).collect::<Vec<_>>(),
+        "n_iter": g.n_iter(),
+        "converged": g.converged(),
+        "score": g.score(x)?,
+        "bic": g.bic(x)?,
+        "aic": g.aic(x)?,
+    }))
+}
