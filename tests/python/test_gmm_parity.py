@@ -86,7 +86,8 @@ def test_time_init_gives_ordered_components_on_trajectories():
     X = trajectory_data(3)
     g = taskseq.GaussianMixture(5, init_params="time").fit(X)
     assert g.converged_
-    assert np.all(np.diff(np.sort(g.means_[:, 0])) > 0.3)
+    # In time order as fitted (not sorted here), and well apart.
+    assert np.all(np.diff(g.means_[:, 0]) > 0.3), g.means_[:, 0]
 
 
 @pytest.mark.parametrize("init", ["kmeans", "k-means++", "random", "random_from_data", "time"])

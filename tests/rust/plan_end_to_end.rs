@@ -59,9 +59,27 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
     assert_eq!(r1.theta, r2.theta);
     assert_eq!((r1.threads, r2.threads), (1, 2));
 
-    // The plan of the best Theta reproduces the reported final cost, and plain IK the initial one.
+    // The reported final cost is the best of the history, and re-planning the best Theta (and
+    // plain IK, Theta = 0) on a fresh model reproduces the final (and initial) cost.
     let best_from_history = r1.cost_history[r1.best_repetition][r1.best_update];
     assert_eq!(best_from_history, r1.cost_final);
+    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+    let mut ws = prep.objective.workspace();
+    let replanned = prep.objective.evaluate(&r1.theta, &mut ws).cost;
+    assert!(
+        (replanned - r1.cost_final).abs() <= 1e-9 * r1.cost_final.abs(),
+        "reported {} but the best Theta costs {replanned}",
+        r1.cost_final
+    );
+    let plain = prep
+        .objective
+        .evaluate(&vec![0.0; r1.theta.len()], &mut ws)
+        .cost;
+    assert!(
+        (plain - r1.cost_initial).abs() <= 1e-9 * r1.cost_initial.abs(),
+        "reported {} initially but plain IK costs {plain}",
+        r1.cost_initial
+    );
 
     // Another seed explores differently.
     let r3 = plan(

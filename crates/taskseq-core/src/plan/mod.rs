@@ -6,8 +6,9 @@
 //!    demonstration time of the task (docs/METHOD.md 1, 2.2).
 //! 3. Blend the Cartesian references by the activation-weighted product; keep the joint references
 //!    as a mixture (docs/METHOD.md 3.1-3.2); precompute the Theta-independent cost terms.
-//! 4. Optimize Theta with PI^2 on a rollout pool (docs/METHOD.md 3.7) and return the plan of the best
-//!    Theta seen, next to the plain IK plan (Theta = 0).
+//! 4. Optimize Theta with `optimizer.method` (by default L-BFGS on the exact gradient from several
+//!    starts; PI^2, PI^BB-CMA or CMA-ES otherwise, docs/METHOD.md 3.7 and 6) on a rollout pool, and
+//!    return the plan of the best Theta seen, next to the plain IK plan (Theta = 0).
 //!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
 //!
@@ -66,8 +67,9 @@ pub struct PlanOptions {
     pub cancel: CancelToken,
 }
 
-/// Runs the whole pipeline: [`prepare`] then [`optimize`]. `progress` is called after every PI^2
-/// update (from the planning thread); pass `&|_| {}` for silence.
+/// Runs the whole pipeline: [`prepare`] then [`optimize`]. `progress` is called after every
+/// optimizer update (a generation of the sampling methods, an iteration of L-BFGS) from the
+/// planning thread; pass `&|_| {}` for silence.
 pub fn plan(
     cfg: &PlanConfig,
     options: &PlanOptions,

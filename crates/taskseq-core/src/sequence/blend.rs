@@ -272,7 +272,7 @@ mod tests {
             points: vec![(0.0, 0.0), (1.0, 1.0)],
         };
         let e = 1e-6;
-        assert!((kf.value(e, Interpolation::Smoothstep) - 0.0) < 1e-10);
+        assert!(kf.value(e, Interpolation::Smoothstep).abs() < 1e-10);
         assert!((kf.value(0.5, Interpolation::Smoothstep) - 0.5).abs() < 1e-15);
         assert!((kf.value(0.25, Interpolation::Linear) - 0.25).abs() < 1e-15);
     }

@@ -50,6 +50,9 @@ __all__ = [
     "gaussian_product",
     "kl_gaussian",
     "kl_variational",
+    "read_joint_states",
+    "demos_from_joints",
+    "align_dtw",
     "__version__",
 ]
 
@@ -1575,6 +1578,23 @@ def align_dtw(reference, Q) -> np.ndarray:
     The optimal warping path uses the Euclidean distance between joint vectors; row ``i`` of the
     result is the mean of the rows of ``Q`` the path matches to row ``i`` of ``reference``, so
     the result is (n, d): on the reference's times, the demonstration with its timing removed.
+
+    Parameters
+    ----------
+    reference : array_like, shape (n, d)
+        The demonstration to align to (numbers only).
+    Q : array_like, shape (m, d)
+        The demonstration to align.
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+        ``Q`` on ``reference``'s samples.
+
+    Raises
+    ------
+    TaskseqError
+        When the n x m cost matrix would not fit in memory (with the estimate).
     """
     return _taskseq.align_dtw(np.ascontiguousarray(_floats(reference, "reference")), np.ascontiguousarray(_floats(Q, "Q")))
 

@@ -659,7 +659,7 @@ impl Gmm {
         self.sample_cancellable(n, rng, &crate::cancel::CancelToken::default())
     }
 
-    /// [`Gmm::sample`] that stops with [`Error::Cancelled`](crate::Error::Cancelled) once `cancel`
+    /// [`Gmm::sample`] that stops with [`Error::Cancelled`] once `cancel`
     /// is raised; the samples drawn are the same.
     pub fn sample_cancellable<R: Rng + ?Sized>(
         &self,
