@@ -1,6 +1,10 @@
 //! The command line's schema (clap) and its conversion into each command's options: every flag
 //! is read here, checked where clap cannot check it, and handed to its command in `cmd/` as a
 //! plain options struct.
+//!
+//! The doc comments of the flags are clap's help text, written for a terminal (`<i>`, `[values]`),
+//! not rustdoc markup.
+#![allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags)]
 
 use std::path::PathBuf;
 
@@ -23,21 +27,21 @@ Cartesian path and the joint posture (Duan et al., IROS 2019).\n\n\
 Start with the shipped iCub example:\n  taskseq plan --schedule assets/icub/pick_and_clean.json\n\n\
 Exit codes: 0 success, 2 usage error, 65 bad input content (schedule, CSV, URDF), 66 missing input file, 1 other failure."
 )]
-pub struct Cli {
+pub(crate) struct Cli {
     /// What to do.
     #[command(subcommand)]
-    pub command: Command,
+    pub(crate) command: Command,
     /// Only print errors.
     #[arg(short, long, global = true, conflicts_with = "verbose")]
-    pub quiet: bool,
+    pub(crate) quiet: bool,
     /// Print debug information.
     #[arg(short, long, global = true)]
-    pub verbose: bool,
+    pub(crate) verbose: bool,
 }
 
 /// The commands.
 #[derive(Subcommand)]
-pub enum Command {
+pub(crate) enum Command {
     /// Optimize a multi-task plan from a schedule file and write its log, trajectory, summary and figures.
     #[command(
         long_about = "Runs Algorithm 1: fits a GMM per task and space, regresses the references, blends them by the \
@@ -227,7 +231,7 @@ Examples:\n  taskseq inspect taskseq-out/pick_and_clean/plan.mcap\n  taskseq ins
 
 /// The `demos` commands.
 #[derive(Subcommand)]
-pub enum DemosCommand {
+pub(crate) enum DemosCommand {
     /// Import recordings as demonstrations: joints by name, hand positions by FK, resampled, cut.
     #[command(
         long_about = "Reads each INPUT, a ROS 2 bag folder (metadata.yaml + .mcap files; sqlite3 bags are refused with \
@@ -257,64 +261,64 @@ taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urd
 
 /// `demos import`'s flags.
 #[derive(clap::Args)]
-pub struct ImportFlags {
+pub(crate) struct ImportFlags {
     /// Recordings: bag folders, .mcap files or joint CSVs.
     #[arg(value_name = "INPUT", required = true, num_args = 1..)]
-    pub inputs: Vec<PathBuf>,
+    pub(crate) inputs: Vec<PathBuf>,
     /// Output folder for demo_<i>.csv.
     #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Take the chain from this schedule's robot section.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["urdf", "base", "tip"], required_unless_present = "urdf")]
-    pub schedule: Option<PathBuf>,
+    pub(crate) schedule: Option<PathBuf>,
     /// URDF of the chain (with --base and --tip).
     #[arg(long, value_name = "FILE", requires_all = ["base", "tip"])]
-    pub urdf: Option<PathBuf>,
+    pub(crate) urdf: Option<PathBuf>,
     /// Base link (with --urdf).
     #[arg(long)]
-    pub base: Option<String>,
+    pub(crate) base: Option<String>,
     /// Tip link (with --urdf).
     #[arg(long)]
-    pub tip: Option<String>,
+    pub(crate) tip: Option<String>,
     /// sensor_msgs/msg/JointState topic of bags and MCAP files.
     #[arg(long, default_value = "/joint_states")]
-    pub topic: String,
+    pub(crate) topic: String,
     /// Resampling rate in Hz.
     #[arg(long, default_value_t = 100.0)]
-    pub rate: f64,
+    pub(crate) rate: f64,
     /// Keep these time windows of each recording, seconds from its first sample: t0:t1,t2:t3.
     #[arg(long, value_name = "T0:T1,...", conflicts_with = "segment_at_rest")]
-    pub segment: Option<String>,
+    pub(crate) segment: Option<String>,
     /// Cut each recording at its rests.
     #[arg(long)]
-    pub segment_at_rest: bool,
+    pub(crate) segment_at_rest: bool,
     /// Drop the rests at the start and end of each demonstration (one rest sample kept).
     #[arg(long)]
-    pub trim_rests: bool,
+    pub(crate) trim_rests: bool,
     /// The demonstrations' space: position writes t, x, y, z and the joints; pose also the hand
     /// orientation qx, qy, qz, qw (the tip frame in the base frame from FK, qw >= 0).
     #[arg(long, value_enum, default_value = "position")]
-    pub space: SpaceArg,
+    pub(crate) space: SpaceArg,
     /// Rest: every joint slower than this (rad/s or m/s).
     #[arg(long, default_value_t = 0.05)]
-    pub rest_speed: f64,
+    pub(crate) rest_speed: f64,
     /// Rest: at least this long (s).
     #[arg(long, default_value_t = 0.5)]
-    pub rest_duration: f64,
+    pub(crate) rest_duration: f64,
     /// Time column of joint CSVs.
     #[arg(long, default_value = "t")]
-    pub time_column: String,
+    pub(crate) time_column: String,
     /// Unit of the CSV time column.
     #[arg(long, value_enum, default_value = "s")]
-    pub time_unit: TimeUnitArg,
+    pub(crate) time_unit: TimeUnitArg,
     /// Align the demonstrations in time: dtw aligns each to the first by dynamic time warping.
     #[arg(long, value_enum)]
-    pub align: Option<AlignArg>,
+    pub(crate) align: Option<AlignArg>,
 }
 
 /// `demos import --space`.
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-pub enum SpaceArg {
+pub(crate) enum SpaceArg {
     /// Hand position.
     Position,
     /// Hand position and orientation.
@@ -323,14 +327,14 @@ pub enum SpaceArg {
 
 /// `demos import --align`.
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-pub enum AlignArg {
+pub(crate) enum AlignArg {
     /// Dynamic time warping to the first demonstration.
     Dtw,
 }
 
 /// `demos import --time-unit`.
 #[derive(Clone, Copy, ValueEnum)]
-pub enum TimeUnitArg {
+pub(crate) enum TimeUnitArg {
     /// Seconds.
     S,
     /// Nanoseconds.
@@ -339,7 +343,7 @@ pub enum TimeUnitArg {
 
 /// `plan --log-format`.
 #[derive(Clone, Copy, ValueEnum)]
-pub enum LogFormatArg {
+pub(crate) enum LogFormatArg {
     /// CDR-encoded ROS 2 messages (profile ros2).
     Ros2,
     /// JSON messages with JSON Schema schemas.
@@ -348,7 +352,7 @@ pub enum LogFormatArg {
 
 /// `export --format`.
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq, Debug)]
-pub enum ExportFormat {
+pub(crate) enum ExportFormat {
     /// trajectory_msgs/msg/JointTrajectory as YAML (what `ros2 topic pub` takes).
     Yaml,
     /// The same message as JSON.
@@ -359,7 +363,7 @@ pub enum ExportFormat {
 
 /// `fit --space`.
 #[derive(Clone, Copy, ValueEnum)]
-pub enum Space {
+pub(crate) enum Space {
     /// x, y, z.
     Cartesian,
     /// Every column other than t, x, y, z.
@@ -368,7 +372,7 @@ pub enum Space {
 
 impl Command {
     /// Converts the flags into the command's options and runs it.
-    pub fn run(self, quiet: bool) -> Result<(), Failure> {
+    pub(crate) fn run(self, quiet: bool) -> Result<(), Failure> {
         match self {
             Command::Plan {
                 schedule,
