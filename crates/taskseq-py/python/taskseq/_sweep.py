@@ -469,7 +469,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
 
     bar = None
     if progress is True:
-        from . import _ProgressBar
+        from ._progress import _ProgressBar
 
         bar = _ProgressBar(desc="sweeping", unit="plan")
         callback = bar

@@ -1,0 +1,271 @@
+"""The whole method on a schedule: :func:`plan` and its :class:`PlanResult`."""
+
+from __future__ import annotations
+
+import json
+import numbers
+import os
+from typing import Optional
+
+from . import _json, _taskseq
+from ._progress import _ProgressBar
+from ._taskseq import TaskseqError
+from ._validation import _array
+
+
+class PlanResult:
+    """The outcome of :func:`plan`: the optimized and plain-IK trajectories, references and costs.
+
+    Arrays: ``t`` (N,), ``q`` (N, d) the optimized joints q*, ``x`` (N, 3) = FK(q*), ``x_ref`` (N, 3)
+    and ``x_ref_cov`` (N, 3, 3) the blended Cartesian reference, ``q_ik`` (N, d) plain IK (Theta = 0),
+    ``activations`` (N, K), ``cost_history`` (repetitions, updates + 1), ``theta`` (O, d).
+    Floats: ``cost_initial`` (Theta = 0), ``cost_final`` (the returned plan), ``tracking_error_max``.
+    Pose plans (``space == "pose"``) add ``x_quat`` (N, 4) = the FK orientation of q*, ``x_ref_quat``
+    (N, 4) the blended orientation (both ``(qx, qy, qz, qw)`` with ``qw >= 0``), ``x_ref_pose_cov``
+    (N, 6, 6) the blended covariance on ``[position; rotation vector]`` and
+    ``orientation_error_max`` (radians); these are None for position plans.
+    """
+
+    def __init__(self, inner):
+        self._inner = inner
+        self._arrays = {}
+
+    def __reduce__(self):
+        # Pickle and deepcopy carry the compiled result (bit-exact, CBOR); the read-only array
+        # cache is rebuilt on first access.
+        return (PlanResult, (self._inner,))
+
+    def _array(self, name):
+        # Built once from the core result and returned read-only: an access in a loop costs a
+        # dict lookup, and a write raises instead of being silently lost on the next access.
+        if name in self._arrays:
+            return self._arrays[name]
+        a = getattr(self._inner, name)
+        if a is not None:
+            a.flags.writeable = False
+        self._arrays[name] = a
+        return a
+
+    t = property(lambda self: self._array("t"), doc="Grid times (N,), read-only.")
+    q = property(lambda self: self._array("q"), doc="Optimized joint trajectory q* (N, d), read-only.")
+    x = property(lambda self: self._array("x"), doc="Achieved positions FK(q*) (N, 3), read-only.")
+    x_ref = property(lambda self: self._array("x_ref"), doc="Blended Cartesian mean (N, 3), read-only.")
+    x_ref_cov = property(lambda self: self._array("x_ref_cov"), doc="Blended Cartesian covariance (N, 3, 3), read-only.")
+    q_ik = property(lambda self: self._array("q_ik"), doc="Plain IK trajectory, Theta = 0 (N, d), read-only.")
+    activations = property(lambda self: self._array("activations"), doc="Task activations (N, K); rows sum to 1; read-only.")
+    cost_history = property(lambda self: self._array("cost_history"), doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop; read-only.")
+    theta = property(lambda self: self._array("theta"), doc="The best null-space parameters Theta (O, d), read-only.")
+    space = property(lambda self: self._inner.space, doc='"position" or "pose": what the hand tracks.')
+    x_quat = property(lambda self: self._array("x_quat"), doc="Pose plans: FK orientation of q* (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
+    x_ref_quat = property(lambda self: self._array("x_ref_quat"), doc="Pose plans: blended orientation (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
+    x_ref_pose_cov = property(lambda self: self._array("x_ref_pose_cov"), doc="Pose plans: blended covariance on [position; rotation vector] (N, 6, 6), read-only; None for position plans.")
+    orientation_error_max = property(lambda self: self._inner.orientation_error_max, doc="Pose plans: max angle (rad) between FK(q*) and the orientation reference; None for position plans.")
+    cost_initial = property(lambda self: self._inner.cost_initial, doc="J_KL of Theta = 0 (plain IK).")
+    cost_final = property(lambda self: self._inner.cost_final, doc="J_KL of the returned plan.")
+    tracking_error_max = property(lambda self: self._inner.tracking_error_max, doc="max |FK(q*) - x_ref| in metres.")
+    joint_names = property(lambda self: self._inner.joint_names, doc="Active joint names, chain order.")
+    task_names = property(lambda self: self._inner.task_names, doc="Task names, schedule order.")
+
+    def task_references(self) -> dict:
+        """Per-task GMR references on the plan's grid.
+
+        Returns
+        -------
+        dict
+            ``{task: {"x_mean" (N, 3), "x_cov" (N, 3, 3), "q_mean" (N, d), "q_cov" (N, d, d)}}`` as
+            numpy arrays (metres, radians); pose tasks add ``"quat_mean"`` (N, 4) and ``"pose_cov"``
+            (N, 6, 6).
+        """
+        return self._inner.task_references()
+
+    def summary(self) -> dict:
+        """The same dict as the CLI's summary.json.
+
+        Returns
+        -------
+        dict
+            Costs, tracking errors (metres; radians for orientations), limit violations, the optimizer
+            that ran and why, per-start reports, timings (seconds) and warnings.
+        """
+        return json.loads(self._inner.summary_json())
+
+    def write_mcap(self, path, format: str = "ros2", start_time: float = 0.0) -> None:
+        """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        format : {"ros2", "foxglove-json"}
+            ``"ros2"`` (default): CDR-encoded ROS 2 messages (Foxglove, Rerun, rosbags,
+            ``ros2 bag play``); ``"foxglove-json"``: JSON messages (Foxglove), as ``--log-format``.
+        start_time : float
+            Seconds added to every log time and header stamp (>= 0), as ``--start-time``.
+        """
+        self._inner.write_mcap(os.fspath(path), format, float(start_time))
+
+    def write_csv(self, path) -> None:
+        """Writes the CLI's trajectory CSV, atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file: columns ``t, <joints>, x, y, z, ref_x, ref_y, ref_z`` (pose plans add
+            ``qx, qy, qz, qw, ref_qx, ref_qy, ref_qz, ref_qw``).
+        """
+        self._inner.write_csv(os.fspath(path))
+
+    def __repr__(self) -> str:
+        return repr(self._inner)
+
+
+def _pose_part(key: str, value, where: str):
+    """A ``position`` (3,) or ``orientation`` (4,) of a frame or via-point, as a list."""
+    if key == "position":
+        return _array(value, f"{where}['position']", 1, (3,)).tolist()
+    return _array(value, f"{where}['orientation']", 1, (4,), "(4,) as (qx, qy, qz, qw)").tolist()
+
+
+def _pose(value, name: str) -> dict:
+    """A frame's pose of ``frames_at_plan``: a dict with ``position`` (3,) and optional
+    ``orientation`` (4,), or a position alone."""
+    if not isinstance(value, dict):
+        return {"position": _array(value, name, 1, (3,)).tolist()}
+    unknown = sorted(set(value) - {"position", "orientation"})
+    if unknown:
+        raise ValueError(f"{name}: unknown key {unknown[0]!r} (a pose has 'position' and 'orientation')")
+    return {k: _pose_part(k, v, name) for k, v in value.items() if v is not None}
+
+
+def _via_points(value, name: str) -> list:
+    """A task's ``via`` list: dicts with ``t``, ``position`` (3,), ``std`` and optional
+    ``orientation`` (4,), ``orientation_std``, ``width``."""
+    if isinstance(value, dict) or not isinstance(value, (list, tuple)):
+        raise ValueError(f"{name}: expected a list of via-point dicts [{{'t': ..., 'position': (3,), 'std': ...}}, ...], "
+                         f"got {type(value).__name__}")
+    points = []
+    for i, point in enumerate(value):
+        where = f"{name}[{i}]"
+        if not isinstance(point, dict):
+            raise ValueError(f"{where}: expected a dict {{'t': ..., 'position': (3,), 'std': ...}}, got {type(point).__name__}")
+        points.append({k: (_pose_part(k, v, where) if k in ("position", "orientation") else _json.to_json(v, f"{where}['{k}']"))
+                       for k, v in point.items() if v is not None})
+    return points
+
+
+def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
+    """The schedule dict with `frames_at_plan` and `via` ({task name: value}) put into its tasks;
+    a value of the wrong shape is a ``ValueError`` naming the argument and the shape expected."""
+    tasks = cfg.get("tasks")
+    names = [t.get("name") for t in tasks] if isinstance(tasks, list) else []
+    for field, overrides in (("frames_at_plan", frames_at_plan), ("via", via)):
+        if overrides is None:
+            continue
+        if not isinstance(overrides, dict):
+            raise ValueError(f"{field}: expected a dict {{task name: value}}, got {type(overrides).__name__}")
+        for name, value in overrides.items():
+            if name not in names:
+                raise ValueError(f"{field}: {name!r} names no task of the schedule; the tasks are {names}")
+            task = tasks[names.index(name)]
+            where = f"{field}[{name!r}]"
+            if field == "frames_at_plan":
+                if not isinstance(value, dict):
+                    raise ValueError(f"{where}: expected a dict {{frame: {{'position': (3,), 'orientation': (4,)}}}}, "
+                                     f"got {type(value).__name__}")
+                merged = dict(task.get("frames_at_plan", {}))
+                for frame, pose in value.items():
+                    merged[frame] = _pose(pose, f"{where}[{frame!r}]")
+                task["frames_at_plan"] = merged
+            else:
+                task["via"] = _via_points(value, where)
+    return cfg
+
+
+def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None, frames_at_plan=None,
+         via=None, progress=None) -> PlanResult:
+    """Runs the whole method on a schedule and returns a :class:`PlanResult`.
+
+    The GIL is released while planning, so plans can run in parallel threads.
+
+    Parameters
+    ----------
+    schedule : str, os.PathLike or dict
+        A schedule JSON file (relative paths inside resolve against its folder) or a dict of the
+        same schema (relative paths resolve against the current directory).
+    threads : int, optional
+        Rollout pool size (default: all cores); results do not depend on it.
+    seed : int, optional
+        Overrides ``optimizer.seed``.
+    frames_at_plan : dict, optional
+        ``{task name: {frame: {"position": (3,), "orientation": (4,)}}}`` (or ``{frame:
+        position}``), merged into the task's ``frames_at_plan`` without rewriting the schedule
+        (docs/METHOD.md 8).
+    via : dict, optional
+        ``{task name: [{"t": ..., "position": (3,), "std": ..., ...}]}``: the task's whole list of
+        via-points. numpy arrays are accepted in both overrides; a value of the wrong shape, a
+        NaN or an infinity is a ``ValueError`` naming it (``via['wipe'][0]['position']``).
+    progress : None, True or callable, optional
+        True: a progress bar on stderr (tqdm's when installed; hidden when stderr is not a
+        terminal); a callable gets a dict ``{"repetition", "update", "cost", "done", "total"}``
+        after every optimizer update (from the planning threads; an exception it raises stops the
+        plan and is raised here).
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    TaskseqError
+        Bad schedule, demonstrations or URDF (the message names the file, field and value).
+    KeyboardInterrupt
+        On Ctrl-C, which stops the running plan within a fraction of a second.
+    """
+    if progress is None or progress is False:
+        callback, bar = None, None
+    elif progress is True:
+        bar = _ProgressBar()
+        callback = bar
+    elif callable(progress):
+        callback, bar = progress, None
+    else:
+        raise ValueError(f"progress: expected None, True or a callable, got {type(progress).__name__}")
+    try:
+        return _plan(schedule, threads, seed, frames_at_plan, via, callback)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _plan(schedule, threads, seed, frames_at_plan, via, callback) -> PlanResult:
+    """:func:`plan` without its progress-bar bookkeeping."""
+    if threads is not None and (not isinstance(threads, numbers.Integral) or threads < 1):
+        raise ValueError(f"threads: must be an integer >= 1 or None, got {threads!r}")
+    if seed is not None and (not isinstance(seed, numbers.Integral) or seed < 0):
+        raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
+    if frames_at_plan is not None or via is not None:
+        if isinstance(schedule, (str, os.PathLike)):
+            path = os.fspath(schedule)
+            with open(path, encoding="utf-8") as f:
+                try:
+                    cfg = json.load(f)
+                except json.JSONDecodeError as exc:
+                    raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
+            base = os.path.dirname(os.path.abspath(path))
+            cfg = _task_overrides(cfg, frames_at_plan, via)
+            text = _json.dumps(cfg, "schedule")
+            return PlanResult(_taskseq.plan(text, path, base, threads, seed, callback))
+        if isinstance(schedule, dict):
+            schedule = _task_overrides(_json.to_json(schedule, "schedule"), frames_at_plan, via)
+    if isinstance(schedule, dict):
+        text = _json.dumps(schedule, "schedule")
+        inner = _taskseq.plan(text, None, os.getcwd(), threads, seed, callback)
+    elif isinstance(schedule, (str, os.PathLike)):
+        path = os.fspath(schedule)
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        base = os.path.dirname(os.path.abspath(path))
+        inner = _taskseq.plan(text, path, base, threads, seed, callback)
+    else:
+        raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+    return PlanResult(inner)
