@@ -233,3 +233,29 @@ def test_full_outputs_and_list_without_pandas(tmp_path, monkeypatch):
     d = tmp_path / "variants" / rows[0]["variant"]
     assert {p.name for p in d.iterdir()} == {"variant.json", "summary.json", "plan.mcap", "trajectory.csv"}
     assert json.loads((d / "summary.json").read_text())["cost_final"] == rows[0]["cost_final"]
+
+
+def test_a_folder_holding_only_a_killed_runs_staging_is_not_a_sweep_for_either_shell(tmp_path):
+    """Both shells apply one rule: variants/ with only hidden staging folders (what a killed run
+    leaves) holds no sweep, so a new sweep starts there and the staging is cleaned."""
+    grid = tmp_path / "grid.json"
+    grid.write_text(json.dumps({"optimizer.seed": [0]}))
+    for shell in ("cli", "python"):
+        out = tmp_path / shell
+        stale = out / "variants" / f".0123456789abcdef.tmp-{4242}"
+        stale.mkdir(parents=True)
+        (stale / "summary.json").write_text("{")
+        if shell == "cli":
+            p = subprocess.run([str(taskseq_bin()), "sweep", "--schedule", str(SCHEDULE), "--grid", str(grid),
+                                "--out", str(out), "--jobs", "1"], capture_output=True, text=True)
+            assert p.returncode == 0, p.stderr
+        else:
+            taskseq.sweep(SCHEDULE, {"optimizer.seed": [0]}, out=out)
+        assert not stale.exists(), shell
+        assert len([d for d in (out / "variants").iterdir()]) == 1, shell
+    # A real variant folder is a sweep: refused without resume, in both shells.
+    p = subprocess.run([str(taskseq_bin()), "sweep", "--schedule", str(SCHEDULE), "--grid", str(grid),
+                        "--out", str(tmp_path / "python")], capture_output=True, text=True)
+    assert p.returncode == 2 and "already holds a sweep" in p.stderr
+    with pytest.raises(taskseq.TaskseqError, match="already holds a sweep"):
+        taskseq.sweep(SCHEDULE, {"optimizer.seed": [0]}, out=tmp_path / "cli")

@@ -319,8 +319,13 @@ fn sweep(args: &SweepArgs) -> Result<SweepReport, Failure> {
         .unwrap_or_default();
     let variants_dir = args.out.join("variants");
     refuse_overwriting_inputs(args, &base, &base_dir, &variants_dir)?;
+    // A sweep is there when variants/ holds a variant folder; hidden names are a killed run's
+    // staging (removed below) and do not count (the rule taskseq.sweep applies too).
     let occupied = std::fs::read_dir(&variants_dir)
-        .map(|mut d| d.next().is_some())
+        .map(|d| {
+            d.flatten()
+                .any(|e| !e.file_name().to_string_lossy().starts_with('.'))
+        })
         .unwrap_or(false);
     if occupied && !args.resume {
         return Err(usage(format!(
