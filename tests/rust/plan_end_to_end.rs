@@ -63,23 +63,9 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
     // plain IK, Theta = 0) on a fresh model reproduces the final (and initial) cost.
     let best_from_history = r1.cost_history[r1.best_repetition][r1.best_update];
     assert_eq!(best_from_history, r1.cost_final);
-    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
-    let mut ws = prep.objective.workspace();
-    let replanned = prep.objective.evaluate(&r1.theta, &mut ws).cost;
-    assert!(
-        (replanned - r1.cost_final).abs() <= 1e-9 * r1.cost_final.abs(),
-        "reported {} but the best Theta costs {replanned}",
-        r1.cost_final
-    );
-    let plain = prep
-        .objective
-        .evaluate(&vec![0.0; r1.theta.len()], &mut ws)
-        .cost;
-    assert!(
-        (plain - r1.cost_initial).abs() <= 1e-9 * r1.cost_initial.abs(),
-        "reported {} initially but plain IK costs {plain}",
-        r1.cost_initial
-    );
+    assert_theta_costs(&cfg, &r1.theta, r1.cost_final, "the best Theta");
+    let plain = vec![0.0; r1.theta.len()];
+    assert_theta_costs(&cfg, &plain, r1.cost_initial, "plain IK");
 
     // Another seed explores differently.
     let r3 = plan(
@@ -209,14 +195,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
             a.cost_initial
         );
         // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
-        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
-        let mut ws = prep.objective.workspace();
-        let again = prep.objective.evaluate(&a.theta, &mut ws).cost;
-        assert!(
-            (again - a.cost_final).abs() <= 1e-9 * a.cost_final.abs(),
-            "{method}: reported {} but Theta costs {again}",
-            a.cost_final
-        );
+        assert_theta_costs(&cfg, &a.theta, a.cost_final, method);
         assert!(
             (s.kl_final + s.limit_penalty_final - a.cost_final).abs() <= 1e-9 * a.cost_final.abs()
         );
@@ -310,6 +289,18 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
         "the limit term should fall"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Re-plans `theta` on a model prepared afresh from `cfg` and asserts it costs `reported` to 1e-9
+/// (relative); `what` names it in the message.
+fn assert_theta_costs(cfg: &PlanConfig, theta: &[f64], reported: f64, what: &str) {
+    let prep = taskseq_core::plan::prepare(cfg).unwrap();
+    let mut ws = prep.objective.workspace();
+    let cost = prep.objective.evaluate(theta, &mut ws).cost;
+    assert!(
+        (cost - reported).abs() <= 1e-9 * reported.abs(),
+        "{what}: reported {reported} but re-planned it costs {cost}"
+    );
 }
 
 /// Every entry of the exact gradient `g` at `theta` against central differences (h = 1e-5), to

@@ -948,7 +948,7 @@ fn align_dtw<'py>(
             qv.shape()
         )));
     }
-    taskseq_core::sequence::recording::check_dtw_memory(
+    taskseq_core::sequence::cut::check_dtw_memory(
         r.nrows(),
         qv.nrows(),
         taskseq_core::plan::available_memory(),
@@ -986,7 +986,7 @@ fn demos_from_joints<'py>(
         Bound<'py, PyArray2<f64>>,
     )>,
 > {
-    use taskseq_core::sequence::recording as r;
+    use taskseq_core::sequence::cut as c;
     let chain = &robot.chain;
     let d = chain.dof();
     let t = t.as_slice()?.to_vec();
@@ -1008,7 +1008,7 @@ fn demos_from_joints<'py>(
             "segments: an empty list keeps nothing; pass None for the whole recording",
         ));
     }
-    let options = r::CutOptions {
+    let options = c::CutOptions {
         rate,
         windows: segments.unwrap_or_default(),
         at_rest,
@@ -1016,7 +1016,7 @@ fn demos_from_joints<'py>(
         rest_duration,
         trim_rests: false,
     };
-    let names = r::CutNames {
+    let names = c::CutNames {
         rate: "rate",
         segments: "segments",
         rest_speed: "rest_speed",
@@ -1031,7 +1031,7 @@ fn demos_from_joints<'py>(
     let source = std::path::Path::new("<array>");
     let available = taskseq_core::plan::available_memory();
     let got = py
-        .detach(|| r::cut(chain, source, &t, &flat, &options, &names, available))
+        .detach(|| c::cut(chain, source, &t, &flat, &options, &names, available))
         .map_err(core_err)?;
     let warnings = py.import("warnings")?;
     for w in &got.warnings {

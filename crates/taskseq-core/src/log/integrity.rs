@@ -144,39 +144,51 @@ pub fn check(bytes: &[u8]) -> std::result::Result<Integrity, String> {
                 }
             }
             Err(e) => {
-                let len = bytes.len();
-                report.all_messages_read = past_data_end;
-                report.damage = Some(match e {
-                    McapError::UnexpectedEof | McapError::UnexpectedEoc if reached_footer => {
-                        format!("truncated: the file ends at byte {len}, inside its end magic")
-                    }
-                    McapError::UnexpectedEof | McapError::UnexpectedEoc if past_data_end => {
-                        format!(
-                            "truncated: the file ends at byte {len}, inside the summary section after the last message"
-                        )
-                    }
-                    McapError::BadDataCrc { .. } => {
-                        let outside = unchunked_messages(bytes);
-                        if outside > 0 {
-                            // No other CRC covers messages outside chunks: any may be damaged.
-                            report.intact_messages = 0;
-                            report.intact_span_ns = None;
-                            format!(
-                                "{}, and {outside} of its messages lie outside chunks, where no other CRC can tell which is damaged",
-                                describe_error(&e, len)
-                            )
-                        } else {
-                            report.all_messages_read = true;
-                            describe_error(&e, len)
-                        }
-                    }
-                    other => describe_error(&other, len),
-                });
+                record_damage(&mut report, e, bytes, past_data_end, reached_footer);
                 return Ok(report);
             }
         }
     }
     Ok(report)
+}
+
+/// Fills in `report` for the reader's error `e`, where the reader was when it failed: past the
+/// data end record (every message read) and past the footer.
+fn record_damage(
+    report: &mut Integrity,
+    e: McapError,
+    bytes: &[u8],
+    past_data_end: bool,
+    reached_footer: bool,
+) {
+    let len = bytes.len();
+    report.all_messages_read = past_data_end;
+    report.damage = Some(match e {
+        McapError::UnexpectedEof | McapError::UnexpectedEoc if reached_footer => {
+            format!("truncated: the file ends at byte {len}, inside its end magic")
+        }
+        McapError::UnexpectedEof | McapError::UnexpectedEoc if past_data_end => {
+            format!(
+                "truncated: the file ends at byte {len}, inside the summary section after the last message"
+            )
+        }
+        McapError::BadDataCrc { .. } => {
+            let outside = unchunked_messages(bytes);
+            if outside > 0 {
+                // No other CRC covers messages outside chunks: any may be damaged.
+                report.intact_messages = 0;
+                report.intact_span_ns = None;
+                format!(
+                    "{}, and {outside} of its messages lie outside chunks, where no other CRC can tell which is damaged",
+                    describe_error(&e, len)
+                )
+            } else {
+                report.all_messages_read = true;
+                describe_error(&e, len)
+            }
+        }
+        other => describe_error(&other, len),
+    });
 }
 
 /// Messages stored outside chunks (top-level records), counted up to the first unreadable one.

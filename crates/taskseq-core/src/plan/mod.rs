@@ -30,6 +30,7 @@
 mod optimize;
 mod pose;
 mod prepare;
+mod reach;
 mod result;
 pub mod schedule;
 pub mod sweep;

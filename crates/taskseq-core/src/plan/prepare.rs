@@ -15,12 +15,12 @@ use crate::math::so3;
 use crate::mixture::gmm::tp::{TpData, TpGmm};
 use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
-use crate::plan::pose;
 use crate::plan::schedule::Space;
 use crate::plan::schedule::{
     DEFAULT_VIA_ORIENTATION_STD, DEFAULT_VIA_WIDTH, PlanConfig, TaskConfig,
 };
 use crate::plan::{BlendedPose, Prepared, TaskPose, TaskReference, Via};
+use crate::plan::{pose, reach};
 use crate::robot::{Chain, ChainOptions};
 use crate::rollout::cost::{CostTerms, JointReferences};
 use crate::rollout::ik::{IkMode, IkProblem, StepGeometry};
@@ -448,7 +448,7 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
             (x, c, Some(p))
         }
     };
-    check_frames_reach(cfg, &chain, &tasks, &pi, &times)?;
+    reach::check_frames_reach(cfg, &chain, &tasks, &pi, &times)?;
     let blend_jump_max = largest_jump(&x_ref, &times);
     if blend_jump_max.0 > cfg.ik.blend_jump_warning {
         warnings.push(format!(
@@ -744,68 +744,6 @@ fn fit_joint(
         }
     }
     Gmm::fit(&xq, config).map_err(|e| e.context(format!("task '{}': joint GMM", task.name)))
-}
-
-/// Refuses a plan in which a task reproduced for its `frames_at_plan` asks, while it is active,
-/// for a hand position outside the ball the chain can reach ([`Chain::reach`]): the frames put
-/// that task's motion out of the arm's reach, and the error names them (rather than the plain IK
-/// failing later, blaming the demonstrations). Tasks without object frames are left to the IK's
-/// own check.
-fn check_frames_reach(
-    cfg: &PlanConfig,
-    chain: &Chain,
-    tasks: &[TaskReference],
-    pi: &DMatrix<f64>,
-    times: &[f64],
-) -> Result<()> {
-    let Some((center, radius)) = chain.reach() else {
-        return Ok(());
-    };
-    let framed: Vec<usize> = (0..cfg.tasks.len())
-        .filter(|&k| !cfg.tasks[k].frames_at_plan.is_empty())
-        .collect();
-    if framed.is_empty() {
-        return Ok(());
-    }
-    // The farthest point out of reach of a framed task's own reference, where it is active.
-    let Some((k, n, far)) = framed
-        .iter()
-        .flat_map(|&k| {
-            tasks[k]
-                .x_mean
-                .iter()
-                .enumerate()
-                .map(move |(n, x)| (k, n, (x - center).norm()))
-        })
-        .filter(|&(k, n, far)| far > radius && pi[(n, k)] > 1e-3)
-        .max_by(|a, b| a.2.total_cmp(&b.2))
-    else {
-        return Ok(());
-    };
-    let frames: Vec<String> = cfg.tasks[k]
-        .frames_at_plan
-        .iter()
-        .map(|(name, f)| {
-            let p = Vector3::from(f.position);
-            format!(
-                "{name} at [{}, {}, {}], {:.3} m from the first joint",
-                f.position[0],
-                f.position[1],
-                f.position[2],
-                (p - center).norm()
-            )
-        })
-        .collect();
-    Err(Error::Config {
-        path: cfg.source.clone(),
-        field: format!("tasks[{k}].frames_at_plan"),
-        message: format!(
-            "puts the motion out of the arm's reach: at t = {:.2} s the reference of task '{}' reproduced for these frames ({}) is {far:.3} m from the chain's first joint, farther than the {radius:.3} m the chain can reach at all; move the frames closer to the robot",
-            times[n],
-            cfg.tasks[k].name,
-            frames.join("; ")
-        ),
-    })
 }
 
 /// The blended Cartesian means and covariances per grid point.

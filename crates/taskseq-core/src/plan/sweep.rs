@@ -89,52 +89,7 @@ pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
             })
             .collect::<Result<_>>()?,
         Value::Object(axes) if axes.is_empty() => Vec::new(),
-        Value::Object(axes) => {
-            let mut total: usize = 1;
-            let axes: Vec<(&String, Vec<&Value>)> = axes
-                .iter()
-                .map(|(k, v)| {
-                    let values: Vec<&Value> = match v {
-                        Value::Array(a) => a.iter().collect(),
-                        one => {
-                            return Err(Error::config(
-                                format!("grid.{k}"),
-                                format!(
-                                    "is {}, not a list of values (one value is written [{one}])",
-                                    kind(one)
-                                ),
-                            ));
-                        }
-                    };
-                    if values.is_empty() {
-                        return Err(Error::config(
-                            format!("grid.{k}"),
-                            "lists no value (an empty axis makes an empty sweep)",
-                        ));
-                    }
-                    total = total.saturating_mul(values.len());
-                    Ok((k, values))
-                })
-                .collect::<Result<_>>()?;
-            if total > MAX_VARIANTS {
-                return Err(Error::config(
-                    "grid",
-                    format!(
-                        "expands to {total} variants, more than the {MAX_VARIANTS} a sweep allows"
-                    ),
-                ));
-            }
-            (0..total)
-                .map(|mut n| {
-                    let mut picked = vec![(String::new(), Value::Null); axes.len()];
-                    for (a, (k, values)) in axes.iter().enumerate().rev() {
-                        picked[a] = ((*k).clone(), values[n % values.len()].clone());
-                        n /= values.len();
-                    }
-                    picked
-                })
-                .collect()
-        }
+        Value::Object(axes) => grid(axes)?,
         other => {
             return Err(Error::config(
                 "variants",
@@ -182,6 +137,53 @@ pub fn variants(spec: &Value) -> Result<Vec<Variant>> {
             Ok(Variant { id, ..v })
         })
         .collect()
+}
+
+/// The product of a grid's axes, keys in sorted order with the last varying fastest; every axis
+/// a non-empty array, the product at most [`MAX_VARIANTS`].
+fn grid(axes: &Map<String, Value>) -> Result<Vec<Vec<(String, Value)>>> {
+    let mut total: usize = 1;
+    let axes: Vec<(&String, Vec<&Value>)> = axes
+        .iter()
+        .map(|(k, v)| {
+            let values: Vec<&Value> = match v {
+                Value::Array(a) => a.iter().collect(),
+                one => {
+                    return Err(Error::config(
+                        format!("grid.{k}"),
+                        format!(
+                            "is {}, not a list of values (one value is written [{one}])",
+                            kind(one)
+                        ),
+                    ));
+                }
+            };
+            if values.is_empty() {
+                return Err(Error::config(
+                    format!("grid.{k}"),
+                    "lists no value (an empty axis makes an empty sweep)",
+                ));
+            }
+            total = total.saturating_mul(values.len());
+            Ok((k, values))
+        })
+        .collect::<Result<_>>()?;
+    if total > MAX_VARIANTS {
+        return Err(Error::config(
+            "grid",
+            format!("expands to {total} variants, more than the {MAX_VARIANTS} a sweep allows"),
+        ));
+    }
+    Ok((0..total)
+        .map(|mut n| {
+            let mut picked = vec![(String::new(), Value::Null); axes.len()];
+            for (a, (k, values)) in axes.iter().enumerate().rev() {
+                picked[a] = ((*k).clone(), values[n % values.len()].clone());
+                n /= values.len();
+            }
+            picked
+        })
+        .collect())
 }
 
 /// 64-bit FNV-1a: a stable, dependency-free hash for variant ids (not for security).

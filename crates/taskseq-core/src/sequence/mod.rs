@@ -1,6 +1,7 @@
 //! Task sequencing inputs: demonstration files ([`demos`]) and activation schedules with the
 //! weighted Gaussian product and the joint mixture ([`blend`]), and the basis functions of the
-//! null-space velocity ([`basis`]).
+//! null-space velocity ([`basis`]); robot recordings ([`recording`]) and how one becomes
+//! demonstrations ([`cut`]).
 //!
 //! ```
 //! use nalgebra::{DMatrix, DVector};
@@ -20,5 +21,6 @@
 
 pub mod basis;
 pub mod blend;
+pub mod cut;
 pub mod demos;
 pub mod recording;
