@@ -66,6 +66,10 @@ def test_em_and_reproduction_match_an_independent_numpy_tp_gmm():
     w, m, c, n_iter, lb = tp_reference.fit(t, X, pos, quats, 6, reg=1e-6)
     assert tp.n_iter_ == n_iter and tp.converged_
     assert abs(tp.lower_bound_ - lb) < 1e-9
+    assert len(tp.lower_bounds_) == n_iter and tp.lower_bounds_[-1] == tp.lower_bound_
+    for k in (1, n_iter // 2, n_iter - 1):
+        lb_k = tp_reference.fit(t, X, pos, quats, 6, reg=1e-6, max_iter=k)[4]
+        assert abs(tp.lower_bounds_[k - 1] - lb_k) < 1e-9, k
     np.testing.assert_allclose(tp.weights_, w, rtol=0, atol=1e-9)
     np.testing.assert_allclose(tp.means_, m, rtol=0, atol=1e-9)
     np.testing.assert_allclose(tp.covariances_, c, rtol=0, atol=1e-9)

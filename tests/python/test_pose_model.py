@@ -51,6 +51,10 @@ def test_em_matches_the_numpy_reference_to_1e_9():
     np.testing.assert_allclose(pm.covariances_, r["covariances"], atol=1e-9, rtol=1e-7)
     assert abs(pm.lower_bound_ - r["lower_bound"]) < 1e-9
     assert (pm.means_q_[:, 3] >= 0).all()
+    # The lower bound of every iteration: the reference stopped after k iterations ends at the k-th.
+    assert len(pm.lower_bounds_) == pm.n_iter_ and pm.lower_bounds_[-1] == pm.lower_bound_
+    for k in range(1, pm.n_iter_ + 1):
+        assert abs(pm.lower_bounds_[k - 1] - ref.fit_em(t, p, q, 5, max_iter=k)["lower_bound"]) < 1e-9, k
 
 
 def test_gmr_matches_the_numpy_reference_to_1e_9():

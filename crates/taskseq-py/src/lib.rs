@@ -105,35 +105,21 @@ fn gmm_from(
 
 /// Fits a full-covariance GMM by EM; returns a dict of the fitted attributes.
 #[pyfunction]
-#[pyo3(signature = (x, n_components, tol, reg_covar, max_iter, n_init, init_params, seed, weights_init=None, means_init=None, precisions_init=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (x, em, weights_init=None, means_init=None, precisions_init=None))]
 fn gmm_fit<'py>(
     py: Python<'py>,
     x: PyReadonlyArray2<'py, f64>,
-    n_components: usize,
-    tol: f64,
-    reg_covar: f64,
-    max_iter: usize,
-    n_init: usize,
-    init_params: &str,
-    seed: u64,
+    em: EmSettings,
     weights_init: Option<PyReadonlyArray1<'py, f64>>,
     means_init: Option<PyReadonlyArray2<'py, f64>>,
     precisions_init: Option<PyReadonlyArray3<'py, f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let config = GmmConfig {
-        n_components,
-        reg_covar,
-        tol,
-        max_iter,
-        n_init,
-        init: InitMethod::parse(init_params).map_err(core_err)?,
         weights_init: weights_init
             .map(|w| DVector::from_iterator(w.as_array().len(), w.as_array().iter().copied())),
         means_init: means_init.map(|m| mat(m.as_array())),
         precisions_init: precisions_init.map(|p| mats(p.as_array())),
-        seed,
-        cancel: Default::default(),
+        ..em.config()?
     };
     let x = mat(x.as_array());
     // Ctrl-C stops EM at its next iteration (KeyboardInterrupt).
@@ -156,27 +142,34 @@ fn gmm_fit<'py>(
     Ok(out)
 }
 
-/// The EM settings of the models without Euclidean `*_init` arguments (pose and
-/// task-parameterized mixtures).
-fn em_config(
+/// The seven EM settings every mixture's fit takes, from the Python estimator's dict
+/// (`n_components`, `tol`, `reg_covar`, `max_iter`, `n_init`, `init_params`, `seed`).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct EmSettings {
     n_components: usize,
     tol: f64,
     reg_covar: f64,
     max_iter: usize,
     n_init: usize,
-    init_params: &str,
+    init_params: String,
     seed: u64,
-) -> PyResult<GmmConfig> {
-    Ok(GmmConfig {
-        n_components,
-        reg_covar,
-        tol,
-        max_iter,
-        n_init,
-        init: InitMethod::parse(init_params).map_err(core_err)?,
-        seed,
-        ..Default::default()
-    })
+}
+
+impl EmSettings {
+    /// The core's settings (no `*_init`, a fresh cancellation token).
+    fn config(&self) -> PyResult<GmmConfig> {
+        Ok(GmmConfig {
+            n_components: self.n_components,
+            reg_covar: self.reg_covar,
+            tol: self.tol,
+            max_iter: self.max_iter,
+            n_init: self.n_init,
+            init: InitMethod::parse(&self.init_params).map_err(core_err)?,
+            seed: self.seed,
+            ..Default::default()
+        })
+    }
 }
 
 /// Frame poses from numpy: positions (J, n, 3) and quaternions (J, n, 4), `(qx, qy, qz, qw)`;
@@ -213,30 +206,15 @@ fn frame_poses(
 /// Fits a task-parameterized GMM on `[t, x]` in J frames; returns a dict of the per-frame
 /// parameters (weights (H,), means (J, H, 4), covariances (J, H, 4, 4)) and EM's report.
 #[pyfunction]
-#[allow(clippy::too_many_arguments)]
 fn tpgmm_fit<'py>(
     py: Python<'py>,
     t: PyReadonlyArray1<'py, f64>,
     x: PyReadonlyArray2<'py, f64>,
     frame_positions: PyReadonlyArray3<'py, f64>,
     frame_quaternions: PyReadonlyArray3<'py, f64>,
-    n_components: usize,
-    tol: f64,
-    reg_covar: f64,
-    max_iter: usize,
-    n_init: usize,
-    init_params: &str,
-    seed: u64,
+    em: EmSettings,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = em_config(
-        n_components,
-        tol,
-        reg_covar,
-        max_iter,
-        n_init,
-        init_params,
-        seed,
-    )?;
+    let config = em.config()?;
     let t: Vec<f64> = t.as_array().iter().copied().collect();
     let xa = x.as_array();
     let x: Vec<[f64; 3]> = (0..xa.nrows())
@@ -258,6 +236,7 @@ fn tpgmm_fit<'py>(
     out.set_item("converged", g.converged())?;
     out.set_item("n_iter", g.n_iter())?;
     out.set_item("lower_bound", g.lower_bound())?;
+    out.set_item("lower_bounds", g.lower_bound_history().to_vec())?;
     Ok(out)
 }
 
@@ -606,36 +585,22 @@ fn pose_gmm_dict<'py>(py: Python<'py>, g: &PoseGmm) -> PyResult<Bound<'py, PyDic
     out.set_item("converged", g.converged())?;
     out.set_item("n_iter", g.n_iter())?;
     out.set_item("lower_bound", g.lower_bound())?;
+    out.set_item("lower_bounds", g.lower_bound_history().to_vec())?;
     out.set_item("karcher_iter_max", g.karcher_iter_max())?;
     Ok(out)
 }
 
 /// Fits a pose GMM on R × R³ × S³ by EM on the manifold; returns a dict of its parameters.
 #[pyfunction]
-#[allow(clippy::too_many_arguments)]
 fn pose_gmm_fit<'py>(
     py: Python<'py>,
     t: PyReadonlyArray1<'py, f64>,
     p: PyReadonlyArray2<'py, f64>,
     q: PyReadonlyArray2<'py, f64>,
-    n_components: usize,
-    tol: f64,
-    reg_covar: f64,
-    max_iter: usize,
-    n_init: usize,
-    init_params: &str,
-    seed: u64,
+    em: EmSettings,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = pose_data(&t, &p, &q)?;
-    let config = em_config(
-        n_components,
-        tol,
-        reg_covar,
-        max_iter,
-        n_init,
-        init_params,
-        seed,
-    )?;
+    let config = em.config()?;
     let g = interruptible(py, &config.cancel.clone(), || PoseGmm::fit(&data, &config))?
         .map_err(core_err)?;
     pose_gmm_dict(py, &g)
@@ -644,7 +609,6 @@ fn pose_gmm_fit<'py>(
 /// Fits a task-parameterized pose GMM; returns a dict with `frames` (per frame the dict of
 /// `pose_gmm_fit`, in that frame's coordinates) and EM's report.
 #[pyfunction]
-#[allow(clippy::too_many_arguments)]
 fn tp_pose_fit<'py>(
     py: Python<'py>,
     t: PyReadonlyArray1<'py, f64>,
@@ -652,25 +616,11 @@ fn tp_pose_fit<'py>(
     q: PyReadonlyArray2<'py, f64>,
     frame_positions: PyReadonlyArray3<'py, f64>,
     frame_quaternions: PyReadonlyArray3<'py, f64>,
-    n_components: usize,
-    tol: f64,
-    reg_covar: f64,
-    max_iter: usize,
-    n_init: usize,
-    init_params: &str,
-    seed: u64,
+    em: EmSettings,
 ) -> PyResult<Bound<'py, PyDict>> {
     let data = pose_data(&t, &p, &q)?;
     let frames = frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?;
-    let config = em_config(
-        n_components,
-        tol,
-        reg_covar,
-        max_iter,
-        n_init,
-        init_params,
-        seed,
-    )?;
+    let config = em.config()?;
     let g = interruptible(py, &config.cancel.clone(), || {
         TpPoseGmm::fit(&data, &frames, &config)
     })?
@@ -683,6 +633,7 @@ fn tp_pose_fit<'py>(
     out.set_item("converged", g.converged())?;
     out.set_item("n_iter", g.n_iter())?;
     out.set_item("lower_bound", g.lower_bound())?;
+    out.set_item("lower_bounds", g.lower_bound_history().to_vec())?;
     Ok(out)
 }
 

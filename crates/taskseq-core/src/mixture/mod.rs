@@ -16,6 +16,7 @@
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
+pub(crate) mod em;
 pub mod gmm;
 pub mod gmr;
 pub mod kl;

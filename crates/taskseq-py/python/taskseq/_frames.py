@@ -9,9 +9,9 @@ import numpy as np
 
 from . import _taskseq
 from ._base import NotFittedError
-from ._mixture import GaussianMixture, _EmSettings
+from ._mixture import GaussianMixture, _em, _EmSettings
 from ._pose import PoseMixture
-from ._validation import _array, _floats, _seed
+from ._validation import _array, _floats
 
 
 def _frame_arrays(frames, n: Optional[int], name: str):
@@ -71,7 +71,7 @@ class TaskParameterizedGMM(_EmSettings):
     Parameters are :class:`GaussianMixture`'s (``init_params`` initializes on the samples stacked
     across frames; ``"time"`` bins the time column). Fitted attributes: ``weights_`` (H,),
     ``frame_names_``, ``space_`` (``"position"`` or ``"pose"``), ``converged_``, ``n_iter_``,
-    ``lower_bound_``; for positions ``means_`` (J, H, 4) and ``covariances_`` (J, H, 4, 4) in each
+    ``lower_bound_``, ``lower_bounds_`` (one per EM iteration); for positions ``means_`` (J, H, 4) and ``covariances_`` (J, H, 4, 4) in each
     frame's coordinates, for poses ``frames_`` (J fitted :class:`PoseMixture`, frame coordinates).
 
     Examples
@@ -111,9 +111,7 @@ class TaskParameterizedGMM(_EmSettings):
         self.frame_names_ = names
         if quaternions is not None:
             Q = _array(quaternions, "quaternions", 2, (t.shape[0], 4), f"({t.shape[0]}, 4) as (qx, qy, qz, qw)")
-            out = _taskseq.tp_pose_fit(t, X, Q, positions, quats, int(self.n_components), float(self.tol),
-                                       float(self.reg_covar), int(self.max_iter), int(self.n_init),
-                                       str(self.init_params), _seed(self.random_state))
+            out = _taskseq.tp_pose_fit(t, X, Q, positions, quats, _em(self))
             self.frames_ = []
             for d in out["frames"]:
                 pm = PoseMixture(int(self.n_components))
@@ -124,8 +122,7 @@ class TaskParameterizedGMM(_EmSettings):
             for name in ("means_", "covariances_"):
                 self.__dict__.pop(name, None)
         else:
-            out = _taskseq.tpgmm_fit(t, X, positions, quats, int(self.n_components), float(self.tol), float(self.reg_covar),
-                                     int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
+            out = _taskseq.tpgmm_fit(t, X, positions, quats, _em(self))
             self.weights_ = out["weights"]
             self.means_ = out["means"]
             self.covariances_ = out["covariances"]
@@ -134,6 +131,7 @@ class TaskParameterizedGMM(_EmSettings):
         self.converged_ = bool(out["converged"])
         self.n_iter_ = int(out["n_iter"])
         self.lower_bound_ = float(out["lower_bound"])
+        self.lower_bounds_ = list(out["lower_bounds"])
         return self
 
     def reproduce(self, frames):

@@ -189,8 +189,7 @@ class GaussianMixture(*_GaussianMixtureBases):
             m0 = None if self.means_init is None else _array(self.means_init, "means_init", 2, (h, d))
             p0 = None if self.precisions_init is None else _array(self.precisions_init, "precisions_init", 3, (h, d, d))
             n_init = int(self.n_init)
-        out = _taskseq.gmm_fit(X, h, float(self.tol), float(self.reg_covar), int(self.max_iter), n_init,
-                               str(self.init_params), _seed(self.random_state), w0, m0, p0)
+        out = _taskseq.gmm_fit(X, _em(self, n_init), w0, m0, p0)
         self.weights_ = out["weights"]
         self.means_ = out["means"]
         self.covariances_ = out["covariances"]
@@ -411,6 +410,15 @@ class GaussianMixture(*_GaussianMixtureBases):
         cache = (key, self.weights_, self.means_, self.covariances_, model, len(in_dims))
         self.__dict__["_gmr"] = cache
         return cache
+
+
+def _em(model, n_init=None) -> dict:
+    """The seven EM settings the core's fits take, from a model's attributes (checked first by
+    :meth:`GaussianMixture._check_settings`); ``n_init`` overrides the model's (a warm start runs once)."""
+    GaussianMixture._check_settings(model)
+    return {"n_components": int(model.n_components), "tol": float(model.tol), "reg_covar": float(model.reg_covar),
+            "max_iter": int(model.max_iter), "n_init": int(model.n_init if n_init is None else n_init),
+            "init_params": str(model.init_params), "seed": _seed(model.random_state)}
 
 
 class _EmSettings(_Settings):

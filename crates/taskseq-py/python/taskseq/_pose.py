@@ -6,8 +6,8 @@ import numpy as np
 
 from . import _taskseq
 from ._base import NotFittedError
-from ._mixture import GaussianMixture, _EmSettings
-from ._validation import _array, _floats, _seed
+from ._mixture import GaussianMixture, _em, _EmSettings
+from ._validation import _array, _floats
 
 
 class PoseMixture(_EmSettings):
@@ -57,12 +57,11 @@ class PoseMixture(_EmSettings):
         -------
         PoseMixture
             self, with ``weights_`` (H,), ``means_t_`` (H,), ``means_p_`` (H, 3), ``means_q_`` (H, 4),
-            ``covariances_`` (H, 7, 7), ``converged_``, ``n_iter_``, ``lower_bound_``.
+            ``covariances_`` (H, 7, 7), ``converged_``, ``n_iter_``, ``lower_bound_``, ``lower_bounds_`` (one per EM iteration).
         """
         GaussianMixture._check_settings(self)
         t, p, q = self._data(t, positions, quaternions)
-        out = _taskseq.pose_gmm_fit(t, p, q, int(self.n_components), float(self.tol), float(self.reg_covar),
-                                    int(self.max_iter), int(self.n_init), str(self.init_params), _seed(self.random_state))
+        out = _taskseq.pose_gmm_fit(t, p, q, _em(self))
         self._set(out)
         return self
 
@@ -72,6 +71,7 @@ class PoseMixture(_EmSettings):
         self.converged_ = bool(out.get("converged", False))
         self.n_iter_ = int(out.get("n_iter", 0))
         self.lower_bound_ = float(out.get("lower_bound", -np.inf))
+        self.lower_bounds_ = list(out.get("lower_bounds", []))
         self.karcher_iter_max_ = int(out.get("karcher_iter_max", 0))
 
     @classmethod

@@ -14,7 +14,7 @@ pub mod tp;
 
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -22,6 +22,7 @@ use crate::cancel::CancelToken;
 use crate::error::{Error, Result, check_finite, check_symmetric};
 use crate::math::gaussian::{LN_2PI, cholesky_lower};
 use crate::math::log_sum_exp;
+use crate::mixture::em::{self, EmReport, EmSteps};
 use kernel::{Blocks, EmKernel, Moments, packed_upper};
 
 /// How EM chooses its starting point (scikit-learn's `init_params`, plus `time`).
@@ -121,10 +122,8 @@ pub struct Gmm {
     precisions_chol: Vec<DMatrix<f64>>,
     /// sum ln diag(P_h), i.e. -0.5 ln |Sigma_h|.
     log_det_prec_chol: Vec<f64>,
-    converged: bool,
-    n_iter: usize,
-    lower_bound: f64,
-    lower_bound_history: Vec<f64>,
+    #[serde(flatten)]
+    fit: EmReport,
 }
 
 /// Above this dimension the products go through nalgebra's gemm (matrixmultiply, with runtime
@@ -253,10 +252,7 @@ impl Gmm {
             covariances,
             precisions_chol,
             log_det_prec_chol,
-            converged: false,
-            n_iter: 0,
-            lower_bound: f64::NEG_INFINITY,
-            lower_bound_history: Vec::new(),
+            fit: EmReport::unfitted(),
         })
     }
 
@@ -275,75 +271,19 @@ impl Gmm {
         validate_data(x, h)?;
         let data = Data::new(x);
         validate_inits(config, data.d)?;
-        let mut rng = StdRng::seed_from_u64(config.seed);
         // When every parameter is user-given, every initialization is the same: run it once.
         let all_given = config.weights_init.is_some()
             && config.means_init.is_some()
             && config.precisions_init.is_some();
         let n_init = if all_given { 1 } else { config.n_init };
-        let mut best: Option<Gmm> = None;
-        for _ in 0..n_init {
-            let mut model = initialize(&data, config, &mut rng)?;
-            model.run_em(&data, config, allow_fused)?;
-            if best
-                .as_ref()
-                .is_none_or(|b| model.lower_bound > b.lower_bound)
-            {
-                best = Some(model);
-            }
-        }
-        Ok(best.expect("n_init >= 1"))
-    }
-
-    fn run_em(&mut self, data: &Data, config: &GmmConfig, allow_fused: bool) -> Result<()> {
-        let h = self.n_components();
-        // D <= MAX_DIM: one fused, vectorized pass per iteration (crate::mixture::gmm::kernel); larger D: the
-        // E-step and M-step below, on blocked matrix products.
-        let mut fused = EmKernel::new(h, data.d)
-            .filter(|_| allow_fused)
-            .map(|k| (k, Blocks::new(&data.cols)));
-        let mut moments = Moments {
-            nk: Vec::new(),
-            s1: Vec::new(),
-            s2: Vec::new(),
-        };
-        let (mut resp, mut scratch) = if fused.is_some() {
-            (Vec::new(), Scratch::new(0, 0, 0))
-        } else {
-            (vec![0.0; data.n * h], Scratch::new(data.n, data.d, h))
-        };
-        let mut lower_bound = f64::NEG_INFINITY;
-        self.converged = false;
-        self.lower_bound_history.clear();
-        for iter in 1..=config.max_iter {
-            config.cancel.check()?;
-            let prev = lower_bound;
-            lower_bound = match &mut fused {
-                Some((kernel, blocks)) => {
-                    let (means, chol, consts) = self.kernel_params();
-                    kernel.pass(blocks, &means, &chol, &consts, &mut moments) / data.n as f64
-                }
-                None => self.e_step(data, &mut resp, &mut scratch),
-            };
-            if !lower_bound.is_finite() {
-                return Err(Error::Data(format!(
-                    "EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
-                )));
-            }
-            if fused.is_some() {
-                self.m_step_from_moments(&moments, config.reg_covar, iter)?;
-            } else {
-                self.m_step(data, &resp, config.reg_covar, iter, &mut scratch.w)?;
-            }
-            self.lower_bound_history.push(lower_bound);
-            self.n_iter = iter;
-            if (lower_bound - prev).abs() < config.tol {
-                self.converged = true;
-                break;
-            }
-        }
-        self.lower_bound = lower_bound;
-        Ok(())
+        let (mut model, fit) = em::best_of(
+            n_init,
+            config,
+            |rng| initialize(&data, config, rng),
+            |model| em::iterate(&mut GmmSteps::new(model, &data, allow_fused), config, "EM"),
+        )?;
+        model.fit = fit;
+        Ok(model)
     }
 
     /// The current parameters in the fused kernel's layout: means (H x D row-major), precision
@@ -544,19 +484,19 @@ impl Gmm {
     }
     /// Whether EM stopped on the tolerance (false for a mixture built by [`Gmm::from_params`]).
     pub fn converged(&self) -> bool {
-        self.converged
+        self.fit.converged
     }
     /// EM iterations run by the kept initialization.
     pub fn n_iter(&self) -> usize {
-        self.n_iter
+        self.fit.n_iter
     }
     /// Final lower bound (mean log-likelihood of the last E-step) of the kept initialization.
     pub fn lower_bound(&self) -> f64 {
-        self.lower_bound
+        self.fit.lower_bound
     }
     /// Lower bound after each EM iteration of the kept initialization.
     pub fn lower_bound_history(&self) -> &[f64] {
-        &self.lower_bound_history
+        &self.fit.lower_bound_history
     }
 
     fn check_x(&self, x: &DMatrix<f64>) -> Result<Data> {
@@ -728,6 +668,73 @@ impl Gmm {
             }
         }
         Ok((out, labels))
+    }
+}
+
+/// One EM run of a [`Gmm`] on its data: for D <= MAX_DIM one fused, vectorized pass per
+/// iteration (`kernel.rs`); above, the blocked-matrix-product E-step and M-step.
+struct GmmSteps<'a> {
+    model: &'a mut Gmm,
+    data: &'a Data,
+    fused: Option<(EmKernel, Blocks)>,
+    moments: Moments,
+    resp: Vec<f64>,
+    scratch: Scratch,
+}
+
+impl<'a> GmmSteps<'a> {
+    fn new(model: &'a mut Gmm, data: &'a Data, allow_fused: bool) -> Self {
+        let h = model.n_components();
+        let fused = EmKernel::new(h, data.d)
+            .filter(|_| allow_fused)
+            .map(|k| (k, Blocks::new(&data.cols)));
+        let (resp, scratch) = if fused.is_some() {
+            (Vec::new(), Scratch::new(0, 0, 0))
+        } else {
+            (vec![0.0; data.n * h], Scratch::new(data.n, data.d, h))
+        };
+        let moments = Moments {
+            nk: Vec::new(),
+            s1: Vec::new(),
+            s2: Vec::new(),
+        };
+        GmmSteps {
+            model,
+            data,
+            fused,
+            moments,
+            resp,
+            scratch,
+        }
+    }
+}
+
+impl EmSteps for GmmSteps<'_> {
+    fn e_step(&mut self, _config: &GmmConfig) -> f64 {
+        match &mut self.fused {
+            Some((kernel, blocks)) => {
+                let (means, chol, consts) = self.model.kernel_params();
+                kernel.pass(blocks, &means, &chol, &consts, &mut self.moments) / self.data.n as f64
+            }
+            None => self
+                .model
+                .e_step(self.data, &mut self.resp, &mut self.scratch),
+        }
+    }
+
+    fn m_step(&mut self, config: &GmmConfig, iter: usize) -> Result<()> {
+        if self.fused.is_some() {
+            self.model
+                .m_step_from_moments(&self.moments, config.reg_covar, iter)
+        } else {
+            self.model.m_step(
+                self.data,
+                &self.resp,
+                config.reg_covar,
+                iter,
+                &mut self.scratch.w,
+            )
+        }
     }
 }
 
@@ -1079,16 +1086,14 @@ fn initialize(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Gmm> 
         covariances: covs,
         precisions_chol,
         log_det_prec_chol: log_det,
-        converged: false,
-        n_iter: 0,
-        lower_bound: f64::NEG_INFINITY,
-        lower_bound_history: Vec::new(),
+        fit: EmReport::unfitted(),
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
 
     fn two_blobs(n: usize) -> DMatrix<f64> {
         let mut rng = StdRng::seed_from_u64(3);

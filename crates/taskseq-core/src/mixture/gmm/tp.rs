@@ -37,8 +37,6 @@
 //! ```
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use rand::SeedableRng;
-use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -48,6 +46,7 @@ use super::{
 use crate::error::{Error, Result};
 use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
 use crate::math::gaussian::precision_product;
+use crate::mixture::em::{self, EmReport, EmSteps};
 
 /// The data of a task-parameterized fit: times, hand positions in the base frame, and per frame
 /// its pose at every sample (a frame given by one pose is constant).
@@ -116,9 +115,8 @@ impl TpData {
 pub struct TpGmm {
     /// Per frame, its mixture (all with the same weights).
     frames: Vec<Gmm>,
-    converged: bool,
-    n_iter: usize,
-    lower_bound: f64,
+    #[serde(flatten)]
+    fit: EmReport,
 }
 
 impl TpGmm {
@@ -149,9 +147,7 @@ impl TpGmm {
         }
         Ok(TpGmm {
             frames,
-            converged: false,
-            n_iter: 0,
-            lower_bound: f64::NEG_INFINITY,
+            fit: EmReport::unfitted(),
         })
     }
 
@@ -171,77 +167,46 @@ impl TpGmm {
         let stacked = DMatrix::from_fn(n, 4 * locals.len(), |i, c| locals[c / 4][(i, c % 4)]);
         let stacked = Data::new(&stacked);
         let datas: Vec<Data> = locals.iter().map(Data::new).collect();
-        let mut rng = StdRng::seed_from_u64(config.seed);
-        let mut best: Option<TpGmm> = None;
-        for _ in 0..config.n_init {
-            let resp = initial_resp(&stacked, config, &mut rng)?;
-            let mut w = DMatrix::zeros(n, 4);
-            let frames = datas
-                .iter()
-                .map(|d| {
-                    let (nk, m, c) = estimate_parameters(d, &resp, h, config.reg_covar, &mut w);
-                    initial_frame(nk / n as f64, m, c)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            let mut model = TpGmm {
-                frames,
-                converged: false,
-                n_iter: 0,
-                lower_bound: f64::NEG_INFINITY,
-            };
-            model.run_em(&datas, config)?;
-            if best
-                .as_ref()
-                .is_none_or(|b| model.lower_bound > b.lower_bound)
-            {
-                best = Some(model);
-            }
-        }
-        Ok(best.expect("n_init >= 1"))
-    }
-
-    fn run_em(&mut self, datas: &[Data], config: &GmmConfig) -> Result<()> {
-        let (n, h) = (datas[0].n, self.n_components());
-        let mut resp = vec![0.0; n * h];
-        let mut scratch = Scratch::new(n, 4, h);
-        let mut total = DMatrix::zeros(n, h);
-        let mut lower_bound = f64::NEG_INFINITY;
-        self.converged = false;
-        for iter in 1..=config.max_iter {
-            config.cancel.check()?;
-            let prev = lower_bound;
-            lower_bound = self.e_step(datas, &mut resp, &mut scratch, &mut total);
-            if !lower_bound.is_finite() {
-                return Err(Error::Data(format!(
-                    "task-parameterized EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
-                )));
-            }
-            for (g, d) in self.frames.iter_mut().zip(datas) {
-                let (nk, m, c) = estimate_parameters(d, &resp, h, config.reg_covar, &mut scratch.w);
-                g.set_parameters(nk, m, c, iter)?;
-            }
-            self.n_iter = iter;
-            if (lower_bound - prev).abs() < config.tol {
-                self.converged = true;
-                break;
-            }
-        }
-        self.lower_bound = lower_bound;
-        Ok(())
+        let (frames, fit) = em::best_of(
+            config.n_init,
+            config,
+            |rng| {
+                let resp = initial_resp(&stacked, config, rng)?;
+                let mut w = DMatrix::zeros(n, 4);
+                datas
+                    .iter()
+                    .map(|d| {
+                        let (nk, m, c) = estimate_parameters(d, &resp, h, config.reg_covar, &mut w);
+                        initial_frame(nk / n as f64, m, c)
+                    })
+                    .collect::<Result<Vec<_>>>()
+            },
+            |frames| {
+                let mut steps = TpSteps {
+                    frames,
+                    datas: &datas,
+                    resp: vec![0.0; n * h],
+                    scratch: Scratch::new(n, 4, h),
+                    total: DMatrix::zeros(n, h),
+                };
+                em::iterate(&mut steps, config, "task-parameterized EM")
+            },
+        )?;
+        Ok(TpGmm { frames, fit })
     }
 
     /// Shared responsibilities into `resp` (n x H, row-major) from
     /// `ln eta_h + sum_j ln N(z^(j) | mu_h^(j), S_h^(j))`; returns the mean log-likelihood.
     fn e_step(
-        &self,
+        frames: &[Gmm],
         datas: &[Data],
         resp: &mut [f64],
         scratch: &mut Scratch,
         total: &mut DMatrix<f64>,
     ) -> f64 {
-        let (n, h) = (datas[0].n, self.n_components());
+        let (n, h) = (datas[0].n, frames[0].n_components());
         total.fill(0.0);
-        for (j, (g, d)) in self.frames.iter().zip(datas).enumerate() {
+        for (j, (g, d)) in frames.iter().zip(datas).enumerate() {
             // log_prob_into adds ln eta_h in every frame; keep it once.
             g.log_prob_into(&d.cols, &mut scratch.lp, &mut scratch.y);
             for k in 0..h {
@@ -326,17 +291,53 @@ impl TpGmm {
 
     /// Whether EM met `tol` before `max_iter`.
     pub fn converged(&self) -> bool {
-        self.converged
+        self.fit.converged
     }
 
     /// EM iterations of the kept initialization.
     pub fn n_iter(&self) -> usize {
-        self.n_iter
+        self.fit.n_iter
     }
 
     /// Mean log-likelihood (of the product over frames) at the last E-step.
     pub fn lower_bound(&self) -> f64 {
-        self.lower_bound
+        self.fit.lower_bound
+    }
+
+    /// The lower bound after each EM iteration of the kept initialization.
+    pub fn lower_bound_history(&self) -> &[f64] {
+        &self.fit.lower_bound_history
+    }
+}
+
+/// One EM run of a [`TpGmm`]: its frames' mixtures, each frame's data, and the workspaces.
+struct TpSteps<'a> {
+    frames: &'a mut [Gmm],
+    datas: &'a [Data],
+    resp: Vec<f64>,
+    scratch: Scratch,
+    total: DMatrix<f64>,
+}
+
+impl EmSteps for TpSteps<'_> {
+    fn e_step(&mut self, _config: &GmmConfig) -> f64 {
+        TpGmm::e_step(
+            self.frames,
+            self.datas,
+            &mut self.resp,
+            &mut self.scratch,
+            &mut self.total,
+        )
+    }
+
+    fn m_step(&mut self, config: &GmmConfig, iter: usize) -> Result<()> {
+        let h = self.frames[0].n_components();
+        for (g, d) in self.frames.iter_mut().zip(self.datas) {
+            let (nk, m, c) =
+                estimate_parameters(d, &self.resp, h, config.reg_covar, &mut self.scratch.w);
+            g.set_parameters(nk, m, c, iter)?;
+        }
+        Ok(())
     }
 }
 
@@ -380,10 +381,7 @@ fn initial_frame(
         covariances: covs,
         precisions_chol,
         log_det_prec_chol,
-        converged: false,
-        n_iter: 0,
-        lower_bound: f64::NEG_INFINITY,
-        lower_bound_history: Vec::new(),
+        fit: EmReport::unfitted(),
     })
 }
 

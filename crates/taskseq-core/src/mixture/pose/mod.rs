@@ -33,8 +33,6 @@
 //! ```
 
 use nalgebra::{Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
-use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -43,6 +41,7 @@ use crate::error::{Error, Result};
 use crate::math::gaussian::LN_2PI;
 use crate::math::log_sum_exp;
 use crate::math::so3;
+use crate::mixture::em::{self, EmReport, EmSteps};
 use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
 pub mod tp;
@@ -158,9 +157,8 @@ pub struct PoseGmm {
     chol: Vec<Matrix7>,
     /// `sum ln diag L` (= 0.5 ln det Sigma).
     half_log_det: Vec<f64>,
-    converged: bool,
-    n_iter: usize,
-    lower_bound: f64,
+    #[serde(flatten)]
+    fit: EmReport,
     karcher_iter_max: usize,
 }
 
@@ -318,19 +316,36 @@ impl PoseGmm {
                 data.len()
             )));
         }
-        let mut rng = StdRng::seed_from_u64(config.seed);
         let embedding = init_embedding(data);
-        let mut best: Option<PoseGmm> = None;
-        for _ in 0..config.n_init {
-            let resp = initial_resp(&embedding, config, &mut rng)?;
-            let mut g = PoseGmm::empty(h);
-            g.m_step(data, &resp, None, config.reg_covar, 0, &config.cancel)?;
-            g.run_em(data, config)?;
-            if best.as_ref().is_none_or(|b| g.lower_bound > b.lower_bound) {
-                best = Some(g);
-            }
+        let (mut g, fit) = em::best_of(
+            config.n_init,
+            config,
+            |rng| {
+                let resp = initial_resp(&embedding, config, rng)?;
+                let mut g = PoseGmm::empty(h);
+                g.m_step(data, &resp, None, config.reg_covar, 0, &config.cancel)?;
+                Ok(g)
+            },
+            |g| {
+                let mut steps = PoseSteps {
+                    resp: vec![0.0; data.len() * h],
+                    rot: vec![[0.0; 3]; data.len() * h],
+                    model: g,
+                    data,
+                };
+                em::iterate(&mut steps, config, "pose EM")
+            },
+        )?;
+        g.fit = fit;
+        g.canonicalize();
+        Ok(g)
+    }
+
+    /// Every mean orientation with `qw >= 0` (the same rotations).
+    fn canonicalize(&mut self) {
+        for q in &mut self.means_q {
+            *q = so3::canonical(q);
         }
-        Ok(best.expect("n_init >= 1"))
     }
 
     fn empty(h: usize) -> Self {
@@ -342,42 +357,9 @@ impl PoseGmm {
             covariances: Vec::new(),
             chol: Vec::new(),
             half_log_det: Vec::new(),
-            converged: false,
-            n_iter: 0,
-            lower_bound: f64::NEG_INFINITY,
+            fit: EmReport::unfitted(),
             karcher_iter_max: 0,
         }
-    }
-
-    fn run_em(&mut self, data: &PoseData, config: &GmmConfig) -> Result<()> {
-        let h = self.weights.len();
-        let mut resp = vec![0.0; data.len() * h];
-        let mut rot = vec![[0.0; 3]; data.len() * h];
-        let mut prev = f64::NEG_INFINITY;
-        for iter in 1..=config.max_iter {
-            config.cancel.check()?;
-            let lb = self.e_step(data, &mut resp, &mut rot, &config.cancel);
-            config.cancel.check()?;
-            self.m_step(
-                data,
-                &resp,
-                Some(&rot),
-                config.reg_covar,
-                iter,
-                &config.cancel,
-            )?;
-            self.n_iter = iter;
-            self.lower_bound = lb;
-            if (lb - prev).abs() < config.tol {
-                self.converged = true;
-                break;
-            }
-            prev = lb;
-        }
-        for q in &mut self.means_q {
-            *q = so3::canonical(q);
-        }
-        Ok(())
     }
 
     /// The tangent vector `[t - mu_t; p - mu_p; Log_{mu_q}(q)]` of a sample at component `k`.
@@ -640,19 +622,50 @@ impl PoseGmm {
     }
     /// Whether EM converged (false for [`PoseGmm::from_params`]).
     pub fn converged(&self) -> bool {
-        self.converged
+        self.fit.converged
     }
     /// EM iterations run.
     pub fn n_iter(&self) -> usize {
-        self.n_iter
+        self.fit.n_iter
     }
     /// Mean log-likelihood at the last E-step.
     pub fn lower_bound(&self) -> f64 {
-        self.lower_bound
+        self.fit.lower_bound
+    }
+    /// The lower bound after each EM iteration of the kept initialization.
+    pub fn lower_bound_history(&self) -> &[f64] {
+        &self.fit.lower_bound_history
     }
     /// The most Karcher-mean iterations any M-step used (cap [`so3::KARCHER_MAX_ITER`]).
     pub fn karcher_iter_max(&self) -> usize {
         self.karcher_iter_max
+    }
+}
+
+/// One EM run of a [`PoseGmm`]: the model, its data, the responsibilities and the rotation
+/// tangents the E-step leaves for the M-step's Karcher means.
+struct PoseSteps<'a> {
+    model: &'a mut PoseGmm,
+    data: &'a PoseData,
+    resp: Vec<f64>,
+    rot: Vec<[f64; 3]>,
+}
+
+impl EmSteps for PoseSteps<'_> {
+    fn e_step(&mut self, config: &GmmConfig) -> f64 {
+        self.model
+            .e_step(self.data, &mut self.resp, &mut self.rot, &config.cancel)
+    }
+
+    fn m_step(&mut self, config: &GmmConfig, iter: usize) -> Result<()> {
+        self.model.m_step(
+            self.data,
+            &self.resp,
+            Some(&self.rot),
+            config.reg_covar,
+            iter,
+            &config.cancel,
+        )
     }
 }
 

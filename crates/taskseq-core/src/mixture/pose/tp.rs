@@ -11,8 +11,6 @@
 //! the frames' Gaussians by Gauss-Newton on R × R³ × S³ (7.4's product with the time coordinate).
 
 use nalgebra::{UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -25,6 +23,7 @@ use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
 use crate::math::gaussian::LN_2PI;
 use crate::math::log_sum_exp;
 use crate::math::so3;
+use crate::mixture::em::{self, EmReport, EmSteps};
 use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
 /// Iteration cap of the frames' Gauss-Newton product in [`TpPoseGmm::reproduce`].
@@ -34,9 +33,8 @@ pub const PRODUCT_MAX_ITER: usize = 50;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TpPoseGmm {
     frames: Vec<PoseGmm>,
-    converged: bool,
-    n_iter: usize,
-    lower_bound: f64,
+    #[serde(flatten)]
+    fit: EmReport,
 }
 
 /// The samples seen from a frame: `(t, A' (p - b), q_A* ⊗ q)` per sample (a single pose holds for
@@ -99,9 +97,7 @@ impl TpPoseGmm {
         }
         Ok(TpPoseGmm {
             frames,
-            converged: false,
-            n_iter: 0,
-            lower_bound: f64::NEG_INFINITY,
+            fit: EmReport::unfitted(),
         })
     }
 
@@ -127,63 +123,35 @@ impl TpPoseGmm {
             width * locals.len(),
             |i, c| embeddings[c / width][(i, c % width)],
         ));
-        let mut rng = StdRng::seed_from_u64(config.seed);
-        let mut best: Option<TpPoseGmm> = None;
-        for _ in 0..config.n_init {
-            let resp = initial_resp(&stacked, config, &mut rng)?;
-            let mut model = TpPoseGmm {
-                frames: Vec::with_capacity(locals.len()),
-                converged: false,
-                n_iter: 0,
-                lower_bound: f64::NEG_INFINITY,
-            };
-            for d in &locals {
-                let mut g = PoseGmm::empty(h);
-                g.m_step(d, &resp, None, config.reg_covar, 0, &config.cancel)?;
-                model.frames.push(g);
-            }
-            model.run_em(&locals, config)?;
-            if best
-                .as_ref()
-                .is_none_or(|b| model.lower_bound > b.lower_bound)
-            {
-                best = Some(model);
-            }
+        let (frames, fit) = em::best_of(
+            config.n_init,
+            config,
+            |rng| {
+                let resp = initial_resp(&stacked, config, rng)?;
+                locals
+                    .iter()
+                    .map(|d| {
+                        let mut g = PoseGmm::empty(h);
+                        g.m_step(d, &resp, None, config.reg_covar, 0, &config.cancel)?;
+                        Ok(g)
+                    })
+                    .collect::<Result<Vec<_>>>()
+            },
+            |frames| {
+                let mut steps = TpPoseSteps {
+                    frames,
+                    locals: &locals,
+                    resp: vec![0.0; n * h],
+                    rot: vec![vec![[0.0; 3]; n * h]; locals.len()],
+                };
+                em::iterate(&mut steps, config, "task-parameterized pose EM")
+            },
+        )?;
+        let mut model = TpPoseGmm { frames, fit };
+        for g in &mut model.frames {
+            g.canonicalize();
         }
-        Ok(best.expect("n_init >= 1"))
-    }
-
-    fn run_em(&mut self, locals: &[PoseData], config: &GmmConfig) -> Result<()> {
-        let (n, h) = (locals[0].len(), self.n_components());
-        let mut resp = vec![0.0; n * h];
-        let mut rot = vec![vec![[0.0; 3]; n * h]; locals.len()];
-        let mut prev = f64::NEG_INFINITY;
-        for iter in 1..=config.max_iter {
-            config.cancel.check()?;
-            let lb = self.e_step(locals, &mut resp, &mut rot, &config.cancel);
-            config.cancel.check()?;
-            if !lb.is_finite() {
-                return Err(Error::Data(format!(
-                    "task-parameterized pose EM produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
-                )));
-            }
-            for ((g, d), r) in self.frames.iter_mut().zip(locals).zip(&rot) {
-                g.m_step(d, &resp, Some(r), config.reg_covar, iter, &config.cancel)?;
-            }
-            self.n_iter = iter;
-            self.lower_bound = lb;
-            if (lb - prev).abs() < config.tol {
-                self.converged = true;
-                break;
-            }
-            prev = lb;
-        }
-        for g in &mut self.frames {
-            for q in &mut g.means_q {
-                *q = so3::canonical(q);
-            }
-        }
-        Ok(())
+        Ok(model)
     }
 
     /// Shared responsibilities (flushed below `e^-FLUSH_NATS` as [`PoseGmm`]'s E-step does, but
@@ -191,15 +159,15 @@ impl TpPoseGmm {
     /// returns the mean log-likelihood.
     /// Returns early (the caller checks `cancel` and discards the result) once `cancel` is raised.
     fn e_step(
-        &self,
+        frames: &[PoseGmm],
         locals: &[PoseData],
         resp: &mut [f64],
         rot: &mut [Vec<[f64; 3]>],
         cancel: &CancelToken,
     ) -> f64 {
-        let (n, h) = (locals[0].len(), self.n_components());
+        let (n, h) = (locals[0].len(), frames[0].weights.len());
         resp.iter_mut().for_each(|v| *v = 0.0);
-        for (j, (g, d)) in self.frames.iter().zip(locals).enumerate() {
+        for (j, (g, d)) in frames.iter().zip(locals).enumerate() {
             if cancel.is_cancelled() {
                 return f64::NAN;
             }
@@ -283,17 +251,22 @@ impl TpPoseGmm {
 
     /// Whether EM met `tol` before `max_iter`.
     pub fn converged(&self) -> bool {
-        self.converged
+        self.fit.converged
     }
 
     /// EM iterations of the kept initialization.
     pub fn n_iter(&self) -> usize {
-        self.n_iter
+        self.fit.n_iter
     }
 
     /// Mean log-likelihood (of the product over frames) at the last E-step.
     pub fn lower_bound(&self) -> f64 {
-        self.lower_bound
+        self.fit.lower_bound
+    }
+
+    /// The lower bound after each EM iteration of the kept initialization.
+    pub fn lower_bound_history(&self) -> &[f64] {
+        &self.fit.lower_bound_history
     }
 }
 
@@ -363,6 +336,41 @@ fn product7(
         }
     }
     Ok((t, p, q, sigma))
+}
+
+/// One EM run of a [`TpPoseGmm`]: its frames' mixtures, each frame's data, the shared
+/// responsibilities and every frame's rotation tangents.
+struct TpPoseSteps<'a> {
+    frames: &'a mut [PoseGmm],
+    locals: &'a [PoseData],
+    resp: Vec<f64>,
+    rot: Vec<Vec<[f64; 3]>>,
+}
+
+impl EmSteps for TpPoseSteps<'_> {
+    fn e_step(&mut self, config: &GmmConfig) -> f64 {
+        TpPoseGmm::e_step(
+            self.frames,
+            self.locals,
+            &mut self.resp,
+            &mut self.rot,
+            &config.cancel,
+        )
+    }
+
+    fn m_step(&mut self, config: &GmmConfig, iter: usize) -> Result<()> {
+        for ((g, d), r) in self.frames.iter_mut().zip(self.locals).zip(&self.rot) {
+            g.m_step(
+                d,
+                &self.resp,
+                Some(r),
+                config.reg_covar,
+                iter,
+                &config.cancel,
+            )?;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
