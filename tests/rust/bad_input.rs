@@ -275,7 +275,7 @@ fn cases() -> Vec<Case> {
             code: 65,
             needles: &[
                 "arm5.urdf",
-                "joint 'elbow' is revolute but has no <limit",
+                "line 22: joint 'elbow' is revolute but has no <limit",
                 "continuous",
             ],
         },
@@ -301,7 +301,7 @@ fn cases() -> Vec<Case> {
             code: 65,
             needles: &[
                 "arm5.urdf",
-                "of joint 'forearm_roll'",
+                "line 29: <origin> of joint 'forearm_roll'",
                 "xyz=\"${d1}",
                 "xacro",
             ],

@@ -746,7 +746,7 @@ fn whole_tree(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::robot::sanitize_urdf;
+    use crate::robot::prepare_text;
 
     /// A planar 3R arm in the x-y plane, link lengths 1, 0.8, 0.5 to the tip.
     const PLANAR: &str = r#"<robot name="planar">
@@ -920,13 +920,17 @@ mod tests {
             r#"<link name="l1"/>"#,
             r#"<link name="l1"><visual><geometry><box size="1 1 1"/></geometry><material name="m"><texture/></material></visual></link>"#,
         );
-        // Both constructs are rejected by urdf-rs itself (the reason for `sanitize_urdf`).
+        // Both constructs are rejected by urdf-rs itself (the reason for `prepare_text`).
         assert!(urdf_rs::read_from_string(&with_texture).is_err());
         assert!(urdf_rs::read_from_string(PLANAR).is_err());
         let chain =
             Chain::from_urdf_str(&with_texture, "base", "tip", &ChainOptions::default()).unwrap();
         assert_eq!(chain.dof(), 3);
-        let s = sanitize_urdf(r#"<limit lower="-1" upper="1"/><!-- <limit lower="0"/> -->"#);
+        let s = prepare_text(
+            r#"<limit lower="-1" upper="1"/><!-- <limit lower="0"/> -->"#,
+            None,
+        )
+        .unwrap();
         assert_eq!(
             s,
             r#"<limit effort="0" velocity="0" lower="-1" upper="1"/><!-- <limit lower="0"/> -->"#

@@ -19,5 +19,5 @@ mod urdf;
 
 pub use chain::*;
 #[cfg(test)]
-pub(crate) use urdf::sanitize_urdf;
+pub(crate) use urdf::prepare_text;
 pub use urdf::{JointSummary, UrdfSummary};

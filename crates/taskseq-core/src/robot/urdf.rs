@@ -1,206 +1,211 @@
 //! Reading URDF text into a checked robot description, apart from the kinematics built on it
-//! (Pinocchio's parsers/algorithms split): a tolerant pass for what real files contain and
-//! `urdf-rs` rejects ([`sanitize_urdf`]), the uniqueness and reference checks of links and joints,
-//! and the walk from a tip link up to a base link.
+//! (Pinocchio's parsers/algorithms split): one XML pass that checks what `urdf-rs` cannot and
+//! makes real files acceptable to it ([`prepare_text`]), the uniqueness and reference checks of
+//! links and joints, and the walk from a tip link up to a base link.
 
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
 
-/// Makes real-world URDF text acceptable to `urdf-rs`: drops `<texture>` elements without a
-/// `filename` and gives `<limit>` elements a missing `velocity` or `effort` the value 0.
-/// Comments are copied unchanged.
-pub(crate) fn sanitize_urdf(text: &str) -> String {
-    let mut out = String::with_capacity(text.len() + 64);
-    let mut rest = text;
-    while let Some(i) = rest.find('<') {
-        out.push_str(&rest[..i]);
-        rest = &rest[i..];
-        if rest.starts_with("<!--") {
-            let end = rest.find("-->").map(|e| e + 3).unwrap_or(rest.len());
-            out.push_str(&rest[..end]);
-            rest = &rest[end..];
-            continue;
-        }
-        let end = tag_end(rest);
-        let tag = &rest[..end];
-        let name_end = tag[1..]
-            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
-            .map(|e| e + 1)
-            .unwrap_or(tag.len());
-        let name = &tag[1..name_end];
-        rest = &rest[end..];
-        match name {
-            "texture" if !tag.contains("filename") => {
-                if !tag.trim_end_matches('>').ends_with('/') {
-                    // <texture ...></texture>: skip through the closing tag.
-                    if let Some(close) = rest.find("</texture>") {
-                        rest = &rest[close + "</texture>".len()..];
-                    }
-                }
-            }
-            "limit" => {
-                let mut tag = tag.to_owned();
-                for attr in ["velocity", "effort"] {
-                    if !has_attr(&tag, attr) {
-                        tag.insert_str(name_end, &format!(" {attr}=\"0\""));
-                    }
-                }
-                out.push_str(&tag);
-            }
-            _ => out.push_str(tag),
-        }
-    }
-    out.push_str(rest);
-    out
+/// The 1-based line of byte `offset` of `text`.
+fn line_at(text: &str, offset: u64) -> usize {
+    let end = (offset as usize).min(text.len());
+    1 + text.as_bytes()[..end]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
 }
 
-/// Length of the tag starting at `s[0] == '<'`, through its `>` (quotes respected).
-fn tag_end(s: &str) -> usize {
-    let mut quote: Option<char> = None;
-    for (i, c) in s.char_indices() {
-        match (quote, c) {
-            (None, '"' | '\'') => quote = Some(c),
-            (Some(q), c) if c == q => quote = None,
-            (None, '>') => return i + 1,
-            _ => {}
-        }
-    }
-    s.len()
+/// An element being read: its name, `name` attribute and the line of its start tag.
+struct Open {
+    name: String,
+    name_attr: Option<String>,
+    line: usize,
 }
 
-fn has_attr(tag: &str, attr: &str) -> bool {
-    let mut search = tag;
-    while let Some(i) = search.find(attr) {
-        let before = search[..i].chars().last();
-        let after = search[i + attr.len()..].trim_start().starts_with('=');
-        if before.is_some_and(char::is_whitespace) && after {
-            return true;
-        }
-        search = &search[i + attr.len()..];
-    }
-    false
+/// The joint being read: name, type, start line, and whether a `<limit>` was seen.
+struct JointSeen {
+    name: String,
+    kind: String,
+    line: usize,
+    has_limit: bool,
 }
 
-/// The value of attribute `attr` of a start tag, if present.
-fn attr_value<'t>(tag: &'t str, attr: &str) -> Option<&'t str> {
-    let mut search = 0;
-    while let Some(i) = tag[search..].find(attr).map(|i| i + search) {
-        let before = tag[..i].chars().last();
-        let rest = tag[i + attr.len()..].trim_start();
-        if before.is_some_and(char::is_whitespace) && rest.starts_with('=') {
-            let rest = rest[1..].trim_start();
-            let q = rest.chars().next()?;
-            if q == '"' || q == '\'' {
-                return rest[1..].find(q).map(|e| &rest[1..1 + e]);
-            }
-            return None;
-        }
-        search = i + attr.len();
-    }
-    None
-}
-
-/// Checks of the raw text that `urdf-rs` cannot make once it has filled in defaults:
-/// an unexpanded xacro expression (`${...}`, `$(...)`) names its element and attribute, and a
-/// revolute or prismatic joint without `<limit>` is an error (the URDF specification requires
-/// one; `continuous` is the unlimited revolute type). `<transmission>` and `<gazebo>` blocks,
-/// whose `<joint>` elements are references, are skipped.
-pub(crate) fn check_text(text: &str, source: Option<&str>) -> Result<()> {
-    let mut rest = text;
-    let mut skip_until: Option<&str> = None;
-    // The joint being read: (name, type, has a <limit>).
-    let mut joint: Option<(String, String, bool)> = None;
+/// One pass of quick-xml's reader (the XML parser urdf-rs itself reads with) over URDF text:
+/// the checks `urdf-rs` cannot make once it has filled in defaults, and the edits that make
+/// real-world files acceptable to it. Returns the text to hand to `urdf-rs`.
+///
+/// Checks, each error naming the element and its line: well-formed XML (every element closed,
+/// end tags matching, attributes quoted and unique); no unexpanded xacro expression (`${...}`,
+/// `$(...)`) in an attribute; a revolute or prismatic joint has a `<limit>` (the URDF
+/// specification requires one; `continuous` is the unlimited revolute type). `<transmission>`
+/// and `<gazebo>` blocks, whose `<joint>` elements are references, are not checked.
+///
+/// Edits: `<texture>` elements without a `filename` are dropped, and `<limit>` elements without
+/// a `velocity` or `effort` get the value 0. Everything else, comments included, is copied
+/// unchanged.
+pub(crate) fn prepare_text(text: &str, source: Option<&str>) -> Result<String> {
+    use quick_xml::events::Event;
+    let malformed = |line: usize, what: String| {
+        Error::urdf(source, format!("malformed URDF: line {line}: {what}"))
+    };
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut open: Vec<Open> = Vec::new();
+    let mut joint: Option<JointSeen> = None;
+    // The last joint or link entered, for errors about unnamed elements.
     let mut element = String::from("robot");
-    while let Some(i) = rest.find('<') {
-        rest = &rest[i..];
-        if rest.starts_with("<!--") {
-            let end = rest.find("-->").map(|e| e + 3).unwrap_or(rest.len());
-            rest = &rest[end..];
-            continue;
-        }
-        let end = tag_end(rest);
-        let tag = &rest[..end];
-        rest = &rest[end..];
-        let name_end = tag[1..]
-            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
-            .map(|e| e + 1)
-            .unwrap_or(tag.len());
-        let closing = tag.starts_with("</");
-        let name = if closing {
-            let n = &tag[2..];
-            let e = n
-                .find(|c: char| c.is_whitespace() || c == '>')
-                .unwrap_or(n.len());
-            &tag[1..2 + e]
-        } else {
-            &tag[1..name_end]
-        };
-        if let Some(close) = skip_until {
-            if name == close {
-                skip_until = None;
-            }
-            continue;
-        }
-        let self_closing = tag.trim_end_matches('>').ends_with('/');
-        if let Some(at) = tag.find("${").or_else(|| tag.find("$(")) {
-            let attr = tag[..at]
-                .rfind('=')
-                .and_then(|eq| tag[..eq].trim_end().rsplit(char::is_whitespace).next())
-                .unwrap_or("?");
-            let expr: String = tag[at..]
-                .chars()
-                .take_while(|c| *c != '"' && *c != '\'')
-                .collect();
-            let owner = match (&joint, attr_value(tag, "name")) {
-                (_, Some(n)) => format!("<{name} name=\"{n}\">"),
-                (Some((j, _, _)), None) => format!("<{name}> of joint '{j}'"),
-                (None, None) => format!("<{name}> in {element}"),
-            };
-            return Err(Error::urdf(
-                source,
-                format!(
-                    "{owner}: attribute {attr}=\"{expr}...\" holds an unexpanded xacro expression; run xacro first (xacro model.urdf.xacro > model.urdf)"
-                ),
-            ));
-        }
-        match name {
-            "transmission" | "gazebo" if !self_closing => {
-                skip_until = Some(if name == "gazebo" {
-                    "/gazebo"
-                } else {
-                    "/transmission"
-                })
-            }
-            "joint" if !self_closing => {
-                let n = attr_value(tag, "name").unwrap_or("").to_owned();
-                element = format!("joint '{n}'");
-                joint = Some((n, attr_value(tag, "type").unwrap_or("").to_owned(), false));
-            }
-            "link" => {
-                element = format!("link '{}'", attr_value(tag, "name").unwrap_or(""));
-            }
-            "limit" => {
-                if let Some(j) = joint.as_mut() {
-                    j.2 = true;
+    // Depth of an open <transmission> or <gazebo> block (its content is not checked).
+    let mut skip_below: Option<usize> = None;
+    // Start offset and depth of an open <texture> without a filename (dropped through its end).
+    let mut texture_from: Option<(usize, usize)> = None;
+    // Byte ranges to replace, in file order.
+    let mut edits: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    loop {
+        let start = reader.buffer_position() as usize;
+        let event = reader
+            .read_event()
+            .map_err(|e| malformed(line_at(text, reader.error_position()), e.to_string()))?;
+        let end = reader.buffer_position() as usize;
+        let (tag, empty) = match event {
+            Event::Start(tag) => (tag, false),
+            Event::Empty(tag) => (tag, true),
+            Event::End(_) => {
+                let closed = open.pop().expect("quick-xml matches end tags");
+                if skip_below == Some(open.len()) {
+                    skip_below = None;
                 }
-            }
-            "/joint" => {
-                if let Some((n, t, false)) = joint.take()
-                    && (t == "revolute" || t == "prismatic")
+                if let Some((from, depth)) = texture_from
+                    && depth == open.len()
+                {
+                    // Nothing inside the dropped element is edited.
+                    edits.retain(|(r, _)| r.start < from);
+                    edits.push((from..end, String::new()));
+                    texture_from = None;
+                }
+                if closed.name == "joint"
+                    && skip_below.is_none()
+                    && let Some(j) = joint.take()
+                    && !j.has_limit
+                    && (j.kind == "revolute" || j.kind == "prismatic")
                 {
                     return Err(Error::urdf(
                         source,
                         format!(
-                            "joint '{n}' is {t} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)"
+                            "line {}: joint '{}' is {} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)",
+                            j.line, j.name, j.kind
                         ),
                     ));
+                }
+                continue;
+            }
+            Event::Eof => break,
+            _ => continue,
+        };
+        let line = line_at(text, start as u64);
+        let name = String::from_utf8_lossy(tag.name().as_ref()).into_owned();
+        let mut attrs: Vec<(String, String)> = Vec::new();
+        for a in tag.attributes() {
+            let a = a.map_err(|e| malformed(line, format!("<{name}>: {e}")))?;
+            let value = match a.unescape_value() {
+                Ok(v) => v.into_owned(),
+                Err(_) => String::from_utf8_lossy(&a.value).into_owned(),
+            };
+            attrs.push((String::from_utf8_lossy(a.key.as_ref()).into_owned(), value));
+        }
+        let attr = |key: &str| {
+            attrs
+                .iter()
+                .find(|(k, _)| k == key)
+                .map(|(_, v)| v.as_str())
+        };
+        match name.as_str() {
+            "texture" if attr("filename").is_none() && texture_from.is_none() => {
+                if empty {
+                    edits.push((start..end, String::new()));
+                } else {
+                    texture_from = Some((start, open.len()));
+                }
+            }
+            "limit" => {
+                if let Some(j) = joint.as_mut() {
+                    j.has_limit = true;
+                }
+                // Inserted right after the element's name, effort before velocity.
+                let missing: String = ["effort", "velocity"]
+                    .into_iter()
+                    .filter(|k| attr(k).is_none())
+                    .map(|k| format!(" {k}=\"0\""))
+                    .collect();
+                if !missing.is_empty() {
+                    let at = start + 1 + tag.name().as_ref().len();
+                    edits.push((at..at, missing));
                 }
             }
             _ => {}
         }
+        if skip_below.is_none() {
+            if let Some((key, value)) = attrs
+                .iter()
+                .find(|(_, v)| v.contains("${") || v.contains("$("))
+            {
+                let at = value.find("${").or_else(|| value.find("$(")).unwrap_or(0);
+                let owner = match (&joint, attr("name")) {
+                    (_, Some(n)) => format!("<{name} name=\"{n}\">"),
+                    (Some(j), None) => format!("<{name}> of joint '{}'", j.name),
+                    (None, None) => format!("<{name}> in {element}"),
+                };
+                return Err(Error::urdf(
+                    source,
+                    format!(
+                        "line {line}: {owner}: attribute {key}=\"{}...\" holds an unexpanded xacro expression; run xacro first (xacro model.urdf.xacro > model.urdf)",
+                        &value[at..]
+                    ),
+                ));
+            }
+            match name.as_str() {
+                "transmission" | "gazebo" if !empty => skip_below = Some(open.len()),
+                "joint" if !empty => {
+                    let n = attr("name").unwrap_or("").to_owned();
+                    element = format!("joint '{n}'");
+                    joint = Some(JointSeen {
+                        name: n,
+                        kind: attr("type").unwrap_or("").to_owned(),
+                        line,
+                        has_limit: false,
+                    });
+                }
+                "link" => element = format!("link '{}'", attr("name").unwrap_or("")),
+                _ => {}
+            }
+        }
+        if !empty {
+            open.push(Open {
+                name_attr: attr("name").map(str::to_owned),
+                name,
+                line,
+            });
+        }
     }
-    Ok(())
+    if let Some(o) = open.last() {
+        let named = o
+            .name_attr
+            .as_ref()
+            .map(|n| format!(" name=\"{n}\""))
+            .unwrap_or_default();
+        return Err(malformed(
+            o.line,
+            format!("<{}{named}> is never closed", o.name),
+        ));
+    }
+    let mut out = String::with_capacity(text.len() + 16 * edits.len());
+    let mut at = 0;
+    for (range, with) in edits {
+        out.push_str(&text[at..range.start]);
+        out.push_str(&with);
+        at = range.end;
+    }
+    out.push_str(&text[at..]);
+    Ok(out)
 }
 
 /// Link names in `names` closest to `wanted` (edit distance), for "did you mean" hints.
@@ -229,15 +234,14 @@ fn close_matches<'a>(wanted: &str, names: impl Iterator<Item = &'a str>) -> Vec<
         .collect()
 }
 
-/// Parses URDF text (after [`sanitize_urdf`]) and checks that link and joint names are unique,
+/// Parses URDF text (after [`prepare_text`]) and checks that link and joint names are unique,
 /// that every joint's links exist and that no link has two parent joints. `source` names the file
 /// in errors. Returns the robot and, per child link, the index of its parent joint.
 pub(crate) fn read_robot(
     text: &str,
     source: Option<&str>,
 ) -> Result<(urdf_rs::Robot, HashMap<String, usize>)> {
-    check_text(text, source)?;
-    let robot = urdf_rs::read_from_string(&sanitize_urdf(text))
+    let robot = urdf_rs::read_from_string(&prepare_text(text, source)?)
         .map_err(|e| Error::urdf(source, format!("malformed URDF: {e}")))?;
     for j in &robot.joints {
         check_joint_numbers(j, source)?;
@@ -500,5 +504,66 @@ impl UrdfSummary {
             chains,
             chain_dofs,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        prepare_text(text, Some("r.urdf")).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn malformed_xml_names_the_line() {
+        let e = err("<robot name=\"r\">\n  <link name=\"a\">\n</robot>");
+        assert!(
+            e.contains("r.urdf") && e.contains("malformed URDF: line 3"),
+            "{e}"
+        );
+        let e = err("<robot name=\"r\">\n  <link name=\"a\"/>\n  <link name=\"b\">\n");
+        assert!(
+            e.contains("line 3: <link name=\"b\"> is never closed"),
+            "{e}"
+        );
+        let e = err("<robot>\n<joint name=\"a\" name=\"b\"/></robot>");
+        assert!(e.contains("line 2: <joint>"), "{e}");
+    }
+
+    #[test]
+    fn unexpanded_xacro_and_missing_limit_name_the_element_and_line() {
+        let e = err(
+            "<robot name=\"r\">\n<joint name=\"j\" type=\"fixed\">\n<origin xyz=\"${a} 0 0\"/></joint></robot>",
+        );
+        assert!(
+            e.contains("line 3: <origin> of joint 'j': attribute xyz=\"${a} 0 0...\""),
+            "{e}"
+        );
+        let e = err(
+            "<robot>\n\n<joint name=\"e\" type=\"prismatic\"><axis xyz=\"1 0 0\"/></joint></robot>",
+        );
+        assert!(
+            e.contains("line 3: joint 'e' is prismatic but has no <limit"),
+            "{e}"
+        );
+        // A <limit> makes the joint complete; <transmission> and <gazebo> hold only references.
+        let ok = "<robot><joint name=\"e\" type=\"revolute\"><limit lower=\"0\" upper=\"1\"/></joint>\
+                  <transmission><joint name=\"e\" type=\"revolute\"></joint></transmission>\
+                  <gazebo><plugin filename=\"$(find x)\"/></gazebo></robot>";
+        assert!(prepare_text(ok, None).is_ok());
+    }
+
+    #[test]
+    fn edits_drop_empty_textures_and_complete_limits_and_copy_the_rest() {
+        let text = "<robot><!-- <texture/> --><material name=\"m\"><texture><limit/></texture>\
+                    <texture filename=\"t.png\"/><texture/></material>\
+                    <limit velocity=\"2\" lower=\"-1\"/><limit effort=\"1\"/></robot>";
+        assert_eq!(
+            prepare_text(text, None).unwrap(),
+            "<robot><!-- <texture/> --><material name=\"m\">\
+             <texture filename=\"t.png\"/></material>\
+             <limit effort=\"0\" velocity=\"2\" lower=\"-1\"/><limit velocity=\"0\" effort=\"1\"/></robot>"
+        );
     }
 }
