@@ -259,3 +259,23 @@ def test_a_folder_holding_only_a_killed_runs_staging_is_not_a_sweep_for_either_s
     assert p.returncode == 2 and "already holds a sweep" in p.stderr
     with pytest.raises(taskseq.TaskseqError, match="already holds a sweep"):
         taskseq.sweep(SCHEDULE, {"optimizer.seed": [0]}, out=tmp_path / "cli")
+
+
+def test_both_shells_write_a_variant_folder_alike(tmp_path):
+    """One sweep store in the core: the CLI's and Python's folder of the same variant hold the same
+    files with the same text, the wall-clock times aside."""
+    import re
+
+    grid = tmp_path / "grid.json"
+    grid.write_text(json.dumps({"optimizer.seed": [3]}))
+    p = subprocess.run([str(taskseq_bin()), "sweep", "--schedule", str(SCHEDULE), "--grid", str(grid),
+                        "--out", str(tmp_path / "cli"), "--jobs", "1"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rows = taskseq.sweep(SCHEDULE, {"optimizer.seed": [3]}, out=tmp_path / "py")
+    vid = rows["variant"][0]
+    timing = re.compile(r'("(?:wall_s|elapsed_s|load_s|model_s|optimize_s|finish_s|total_s)": )[-+0-9.eE]+')
+    for name in ("variant.json", "summary.json"):
+        cli, py = ((tmp_path / shell / "variants" / vid / name).read_text() for shell in ("cli", "py"))
+        assert timing.sub(r"\1T", cli) == timing.sub(r"\1T", py), name
+    assert sorted(os.listdir(tmp_path / "cli" / "variants" / vid)) == ["summary.json", "variant.json"]
+    assert sorted(os.listdir(tmp_path / "py" / "variants" / vid)) == ["summary.json", "variant.json"]

@@ -13,6 +13,7 @@
 //! | --- | --- |
 //! | [`error`] | the [`Error`] every fallible function returns, naming the file, field or value |
 //! | [`cancel`] | the [`cancel::CancelToken`] a caller raises to stop a plan or a fit from another thread |
+//! | [`atomic`] | outputs that appear whole or not at all: a file or a folder staged beside its place and renamed |
 //! | [`ros2`] | ROS 2 message types and their CDR encoding (data only) |
 //! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves, unit quaternions (`so3`), rigid frames (`frame`) |
 //! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
@@ -21,7 +22,7 @@
 //! | [`sequence`] | demonstration files, recordings (ROS 2 bags, MCAP and joint logs) turned into demonstrations, activation schedules and blending, basis functions |
 //! | [`rollout`] | null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
-//! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary |
+//! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary; sweeps and their folder (`sweep::store`) |
 //! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |
 //!
 //! EM and GMR run vectorized kernels compiled for AVX-512, AVX2+FMA and a portable build, the best
@@ -41,6 +42,7 @@
 // Index loops over several parallel arrays read closer to the formulas of docs/METHOD.md.
 #![allow(clippy::needless_range_loop)]
 
+pub mod atomic;
 pub mod cancel;
 pub mod error;
 pub mod log;

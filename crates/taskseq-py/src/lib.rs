@@ -31,6 +31,8 @@ use taskseq_core::mixture::pose::{self, Matrix7, PoseData, PoseGmm, PoseRegresso
 use taskseq_core::robot::{Chain, ChainOptions};
 use taskseq_core::sequence::blend;
 
+mod sweep;
+
 create_exception!(
     taskseq,
     TaskseqError,
@@ -1288,26 +1290,6 @@ impl Robot {
     }
 }
 
-/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
 /// The result of `taskseq.plan` (see `taskseq.PlanResult`).
 #[pyclass(frozen, module = "taskseq._taskseq")]
 struct PlanResult {
@@ -1524,14 +1506,12 @@ impl PlanResult {
                 other => core_err(other),
             })?
             .into_inner();
-        write_atomic(&path, &bytes)
-            .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))
+        sweep::write_atomic_bytes(&path, &bytes)
     }
     /// Writes the trajectory CSV (the CLI's trajectory.csv) to `path`, atomically.
     fn write_csv(&self, path: std::path::PathBuf) -> PyResult<()> {
         let text = taskseq_core::log::trajectory_csv(&self.inner);
-        write_atomic(&path, text.as_bytes())
-            .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))
+        sweep::write_atomic_bytes(&path, text.as_bytes())
     }
     fn __repr__(&self) -> String {
         format!(
@@ -1653,106 +1633,6 @@ fn plan(
     Ok(PlanResult { inner })
 }
 
-fn json_err(what: &str, e: serde_json::Error) -> PyErr {
-    PyValueError::new_err(format!("{what}: {e}"))
-}
-
-/// The variants of a sweep specification (JSON text of a grid object or a list of override
-/// objects) as `[(index, id, overrides_json)]`, `overrides_json` the canonical JSON object of the
-/// overrides. With `schedule_json`, every variant is checked against that schedule first
-/// (`sweep::check_variants`). Errors name the entry.
-#[pyfunction]
-#[pyo3(signature = (spec_json, schedule_json = None))]
-fn sweep_variants(
-    spec_json: &str,
-    schedule_json: Option<&str>,
-) -> PyResult<Vec<(usize, String, String)>> {
-    let spec: serde_json::Value =
-        serde_json::from_str(spec_json).map_err(|e| json_err("variants", e))?;
-    let vs = taskseq_core::plan::sweep::variants(&spec).map_err(core_err)?;
-    if let Some(text) = schedule_json {
-        let schedule: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| json_err("schedule", e))?;
-        taskseq_core::plan::sweep::check_variants(&schedule, &vs).map_err(core_err)?;
-    }
-    Ok(vs
-        .into_iter()
-        .map(|v| (v.index, v.id.clone(), v.overrides_json().to_string()))
-        .collect())
-}
-
-/// Overrides as (path, value) pairs from `[[path, value], ...]` JSON, in the sweep's order.
-fn override_pairs(overrides_json: &str) -> PyResult<Vec<(String, serde_json::Value)>> {
-    serde_json::from_str(overrides_json).map_err(|e| json_err("overrides", e))
-}
-
-/// The schedule JSON text with one variant's overrides (`[[path, value], ...]` as JSON) written in.
-#[pyfunction]
-fn sweep_apply(schedule_json: &str, overrides_json: &str) -> PyResult<String> {
-    let schedule: serde_json::Value =
-        serde_json::from_str(schedule_json).map_err(|e| json_err("schedule", e))?;
-    let out =
-        taskseq_core::plan::sweep::apply_overrides(&schedule, &override_pairs(overrides_json)?)
-            .map_err(core_err)?;
-    Ok(out.to_string())
-}
-
-/// The files a plan of the schedule reads: `(urdf, [[demo files of task k]])`, validating the
-/// schedule on the way (errors name the file and field).
-#[pyfunction]
-#[pyo3(signature = (schedule_json, path, base_dir))]
-fn schedule_inputs(
-    schedule_json: &str,
-    path: Option<std::path::PathBuf>,
-    base_dir: std::path::PathBuf,
-) -> PyResult<(std::path::PathBuf, Vec<Vec<std::path::PathBuf>>)> {
-    let cfg = taskseq_core::plan::schedule::PlanConfig::from_json(
-        schedule_json,
-        path.as_deref(),
-        &base_dir,
-    )
-    .map_err(core_err)?;
-    taskseq_core::plan::input_files(&cfg).map_err(core_err)
-}
-
-/// The result table of a sweep from its records (JSON list of `{"index", "id", "overrides":
-/// [[path, value], ...], "summary": object or null, "error": string or null, "wall_s"}`), as
-/// `(results.json text, results.csv text)`; rows in record order.
-#[pyfunction]
-fn sweep_tables(records_json: &str) -> PyResult<(String, String)> {
-    #[derive(serde::Deserialize)]
-    struct Record {
-        index: usize,
-        id: String,
-        overrides: Vec<(String, serde_json::Value)>,
-        summary: Option<serde_json::Value>,
-        error: Option<String>,
-        wall_s: f64,
-    }
-    let records: Vec<Record> =
-        serde_json::from_str(records_json).map_err(|e| json_err("sweep records", e))?;
-    let rows: Vec<_> = records
-        .into_iter()
-        .map(|r| {
-            let v = taskseq_core::plan::sweep::Variant {
-                index: r.index,
-                id: r.id,
-                overrides: r.overrides,
-            };
-            let outcome = match (&r.summary, &r.error) {
-                (_, Some(e)) => Err(e.as_str()),
-                (Some(s), None) => Ok(s),
-                (None, None) => Err("no outcome"),
-            };
-            taskseq_core::plan::sweep::row(&v, outcome, r.wall_s)
-        })
-        .collect();
-    Ok((
-        taskseq_core::plan::sweep::table_json(&rows),
-        taskseq_core::plan::sweep::table_csv(&rows),
-    ))
-}
-
 /// Unpickling of a `PlanResult` (see `PlanResult.__reduce__`).
 #[pyfunction]
 fn _plan_result_from_bytes(data: &[u8]) -> PyResult<PlanResult> {
@@ -1792,9 +1672,6 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<GmrModel>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(_plan_result_from_bytes, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep_variants, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep_apply, m)?)?;
-    m.add_function(wrap_pyfunction!(schedule_inputs, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep_tables, m)?)?;
+    sweep::register(m)?;
     Ok(())
 }

@@ -11,7 +11,6 @@ use taskseq_core::log::ros2::{decode, joint_trajectory_from};
 use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::flags::ExportFormat;
 use crate::guard::{Output, refuse_overwriting};
-use crate::output::write_file_atomic;
 
 /// Reads the plan from `file` and writes it to `out` in `format` (default: from `out`'s
 /// extension). A damaged log is refused unless `salvage`, which exports its intact messages.
@@ -81,7 +80,7 @@ pub fn run(
         }
         ExportFormat::Csv => csv(&traj),
     };
-    write_file_atomic(out, text.as_bytes())
+    Ok(taskseq_core::atomic::write_file(out, text.as_bytes())?)
 }
 
 /// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON

@@ -10,7 +10,6 @@ use taskseq_core::sequence::demos::{expand_patterns, parse_table};
 
 use crate::failure::{Failure, runtime};
 use crate::guard::{Output, refuse_overwriting};
-use crate::output::write_file_atomic;
 use crate::terminal::print_json;
 
 /// `fit`'s options.
@@ -51,7 +50,7 @@ pub fn run(args: &FitArgs) -> Result<(), Failure> {
             refuse_overwriting("--out", Output::File(path), &files)?;
             let text = serde_json::to_string_pretty(&model)
                 .map_err(|e| runtime(format!("encoding JSON: {e}")))?;
-            write_file_atomic(path, text.as_bytes())?;
+            taskseq_core::atomic::write_file(path, text.as_bytes())?;
             tracing::info!(
                 "fitted {} components on {} samples from {} file(s); wrote {}",
                 args.components,

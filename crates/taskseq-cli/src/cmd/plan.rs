@@ -3,12 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
+use taskseq_core::atomic::Staging;
 use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, PlanResult, plan};
 
 use crate::failure::{Failure, runtime, usage};
 use crate::guard::{Output, refuse_overwriting};
-use crate::output::{LogChoice, Staging};
+use crate::output::{LogChoice, write_plan};
 use crate::terminal::{print_json, progress_bar};
 
 /// `plan`'s options.
@@ -81,7 +82,10 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     }
     let summary = serde_json::to_value(result.summary())
         .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
-    staging.write_all(&result, &summary, args.log)?;
+    let text = serde_json::to_string_pretty(&summary)
+        .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
+    staging.file("summary.json", text.as_bytes())?;
+    write_plan(&staging, &result, args.log)?;
     staging.commit()?;
     report(&result, &out);
     if args.json {

@@ -16,15 +16,15 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use serde_json::{Value, json};
+use serde_json::Value;
 use taskseq_core::Error;
 use taskseq_core::plan::schedule::PlanConfig;
-use taskseq_core::plan::sweep::{self, Variant};
+use taskseq_core::plan::sweep::{self, Variant, store};
 use taskseq_core::plan::{PlanOptions, plan};
 
 use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::guard::{Output, refuse_overwriting};
-use crate::output::{self, LogChoice, Staging};
+use crate::output::{LogChoice, write_plan};
 use crate::terminal::progress_bar;
 
 /// What `taskseq sweep` was asked to do.
@@ -80,40 +80,23 @@ struct Done {
     cost: Option<f64>,
 }
 
-fn variant_record(v: &Variant, error: Option<&str>, wall_s: f64) -> String {
-    let record =
-        json!({"id": v.id, "overrides": v.overrides_json(), "error": error, "wall_s": wall_s});
-    serde_json::to_string_pretty(&record).unwrap_or_default()
-}
-
-/// Reads a finished variant back from `variants/<id>/` (None when it is not there or unreadable,
-/// in which case it is planned again).
-fn load_finished(dir: &Path, v: &Variant) -> Option<Done> {
-    let record: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("variant.json")).ok()?).ok()?;
-    if record.get("overrides")? != &v.overrides_json() {
-        return None;
-    }
-    let wall = record.get("wall_s").and_then(Value::as_f64).unwrap_or(0.0);
-    match record.get("error").and_then(Value::as_str) {
-        Some(e) => Some(Done {
+/// A variant an earlier run finished (`--resume`), read back by the core's sweep store.
+fn load_finished(variants_dir: &Path, v: &Variant) -> Option<Done> {
+    let f = store::load_finished(variants_dir, v)?;
+    Some(match (&f.summary, &f.error) {
+        (Some(summary), _) => Done {
             index: v.index,
-            row: sweep::row(v, Err(e), wall),
+            row: sweep::row(v, Ok(summary), f.wall_s),
+            error: false,
+            cost: summary.get("cost_final").and_then(Value::as_f64),
+        },
+        (None, e) => Done {
+            index: v.index,
+            row: sweep::row(v, Err(e.as_deref().unwrap_or_default()), f.wall_s),
             error: true,
             cost: None,
-        }),
-        None => {
-            let summary: Value =
-                serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()?;
-            let cost = summary.get("cost_final").and_then(Value::as_f64);
-            Some(Done {
-                index: v.index,
-                row: sweep::row(v, Ok(&summary), wall),
-                error: false,
-                cost,
-            })
-        }
-    }
+        },
+    })
 }
 
 /// Plans one variant and writes its folder; a failure of the plan is the row's error, a failure
@@ -141,18 +124,15 @@ fn run_variant(
         Ok((result, summary))
     })();
     let wall = start.elapsed().as_secs_f64();
-    let dir = variants_dir.join(&v.id);
-    let staging = Staging::bare(&dir)?;
-    let done = match outcome {
+    Ok(match outcome {
         Ok((result, summary)) => {
-            if args.full_outputs {
-                staging.write_all(&result, &summary, args.log)?;
-            } else {
-                let text = serde_json::to_string_pretty(&summary)
-                    .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
-                staging.file("summary.json", text.as_bytes())?;
-            }
-            staging.file("variant.json", variant_record(v, None, wall).as_bytes())?;
+            store::write_variant(variants_dir, v, Ok(&summary), wall, |staging| {
+                if args.full_outputs {
+                    write_plan(staging, &result, args.log)
+                        .map_err(|f| Error::Runtime(f.message))?;
+                }
+                Ok(())
+            })?;
             Done {
                 index: v.index,
                 row: sweep::row(v, Ok(&summary), wall),
@@ -162,10 +142,7 @@ fn run_variant(
         }
         Err(e) => {
             let message = e.to_string();
-            staging.file(
-                "variant.json",
-                variant_record(v, Some(&message), wall).as_bytes(),
-            )?;
+            store::write_variant(variants_dir, v, Err(&message), wall, |_| Ok(()))?;
             Done {
                 index: v.index,
                 row: sweep::row(v, Err(&message), wall),
@@ -173,9 +150,7 @@ fn run_variant(
                 cost: None,
             }
         }
-    };
-    staging.commit()?;
-    Ok(done)
+    })
 }
 
 /// Plans `pending` on `args.jobs` threads, one plan each, and returns their outcomes as they
@@ -237,8 +212,8 @@ fn plan_pending(
 /// `results.csv`, `results.json` and `best_cost.svg` of the finished variants (in order).
 fn write_tables(out: &Path, variants: &[Variant], done: &[Done]) -> Result<(), Failure> {
     let rows: Vec<Vec<(String, Value)>> = done.iter().map(|d| d.row.clone()).collect();
-    output::write_file_atomic(&out.join("results.csv"), sweep::table_csv(&rows).as_bytes())?;
-    output::write_file_atomic(
+    taskseq_core::atomic::write_file(&out.join("results.csv"), sweep::table_csv(&rows).as_bytes())?;
+    taskseq_core::atomic::write_file(
         &out.join("results.json"),
         sweep::table_json(&rows).as_bytes(),
     )?;
@@ -248,7 +223,7 @@ fn write_tables(out: &Path, variants: &[Variant], done: &[Done]) -> Result<(), F
         .collect();
     let svg = crate::figures::sweep::best_cost(variants, &costs)
         .map_err(|e| runtime(format!("drawing best_cost.svg: {e}")))?;
-    output::write_file_atomic(&out.join("best_cost.svg"), svg.as_bytes())?;
+    taskseq_core::atomic::write_file(&out.join("best_cost.svg"), svg.as_bytes())?;
     if let Some(best) = done
         .iter()
         .filter_map(|d| d.cost.map(|c| (c, d.index)))
@@ -317,34 +292,15 @@ fn sweep(args: &SweepArgs) -> Result<SweepReport, Failure> {
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_default();
-    let variants_dir = args.out.join("variants");
-    refuse_overwriting_inputs(args, &base, &base_dir, &variants_dir)?;
-    // A sweep is there when variants/ holds a variant folder; hidden names are a killed run's
-    // staging (removed below) and do not count (the rule taskseq.sweep applies too).
-    let occupied = std::fs::read_dir(&variants_dir)
-        .map(|d| {
-            d.flatten()
-                .any(|e| !e.file_name().to_string_lossy().starts_with('.'))
-        })
-        .unwrap_or(false);
-    if occupied && !args.resume {
-        return Err(usage(format!(
-            "{} already holds a sweep; pass --resume to continue it (finished variants are kept) or choose another --out",
-            args.out.display()
-        )));
-    }
-    std::fs::create_dir_all(&variants_dir).map_err(|e| {
-        runtime(format!(
-            "cannot create the output folder {}: {e}",
-            variants_dir.display()
-        ))
-    })?;
-    output::remove_stale_staging(&variants_dir);
+    refuse_overwriting_inputs(args, &base, &base_dir, &store::variants_dir(&args.out))?;
+    store::refuse_occupied(&args.out, args.resume, "--resume", "--out")
+        .map_err(|e| usage(e.to_string()))?;
+    let variants_dir = store::open(&args.out)?;
 
     let mut done: Vec<Done> = Vec::new();
     let mut pending: Vec<&Variant> = Vec::new();
     for v in &variants {
-        match load_finished(&variants_dir.join(&v.id), v) {
+        match load_finished(&variants_dir, v) {
             Some(d) if args.resume => done.push(d),
             _ => pending.push(v),
         }

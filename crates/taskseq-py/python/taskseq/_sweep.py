@@ -185,65 +185,20 @@ def _prepare(text: str, source, base_dir: str, pairs: list, files: dict, seen: s
     return json.dumps(cfg)
 
 
-def _write_atomic(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp-{os.getpid()}-{threading.get_ident()}"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def _write_variant(variants_dir: str, vid: str, overrides_json: str, rec: dict) -> None:
-    """``variants/<id>/`` staged beside its place and renamed whole (the CLI's layout)."""
-    final = os.path.join(variants_dir, vid)
-    tmp = os.path.join(variants_dir, f".{vid}.tmp-{os.getpid()}")
-    os.makedirs(tmp, exist_ok=True)
-    if rec["error"] is None:
-        with open(os.path.join(tmp, "summary.json"), "w", encoding="utf-8") as f:
-            json.dump(rec["summary"], f, indent=2)
-        for name, data in (rec.get("files") or {}).items():
-            with open(os.path.join(tmp, name), "wb") as f:
-                f.write(data)
-    record = ('{\n  "error": ' + json.dumps(rec["error"]) + ',\n  "id": ' + json.dumps(vid)
-              + ',\n  "overrides": ' + overrides_json + ',\n  "wall_s": ' + json.dumps(rec["wall_s"]) + "\n}")
-    with open(os.path.join(tmp, "variant.json"), "w", encoding="utf-8") as f:
-        f.write(record)
-    if os.path.exists(final):
-        import shutil
-
-        shutil.rmtree(final)
-    os.rename(tmp, final)
+    """``variants/<id>/`` written whole by the core's sweep store (the CLI's layout and code)."""
+    summary = None if rec["summary"] is None else json.dumps(rec["summary"])
+    _taskseq.sweep_write_variant(variants_dir, vid, overrides_json, (summary, rec["error"], float(rec["wall_s"])),
+                                 list((rec.get("files") or {}).items()))
 
 
 def _load_finished(variants_dir: str, vid: str, overrides_json: str):
-    """The record of a variant an earlier run finished, or None."""
-    d = os.path.join(variants_dir, vid)
-    try:
-        with open(os.path.join(d, "variant.json"), encoding="utf-8") as f:
-            record = json.load(f)
-        if record.get("overrides") != json.loads(overrides_json):
-            return None
-        summary = None
-        if record.get("error") is None:
-            with open(os.path.join(d, "summary.json"), encoding="utf-8") as f:
-                summary = json.load(f)
-        return {"summary": summary, "error": record.get("error"), "wall_s": float(record.get("wall_s", 0.0))}
-    except (OSError, ValueError, TypeError):
+    """The record of a variant an earlier run finished, or None (read by the core's sweep store)."""
+    done = _taskseq.sweep_load_finished(variants_dir, vid, overrides_json)
+    if done is None:
         return None
-
-
-def _remove_stale(variants_dir: str) -> None:
-    import shutil
-
-    for name in os.listdir(variants_dir):
-        if name.startswith(".") and (".tmp-" in name or ".old-" in name):
-            shutil.rmtree(os.path.join(variants_dir, name), ignore_errors=True)
+    summary, error, wall_s = done
+    return {"summary": None if summary is None else json.loads(summary), "error": error, "wall_s": wall_s}
 
 
 def _refuse_overwriting(out: str, text: str, source, base_dir: str) -> None:
@@ -425,12 +380,8 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
 
     variants_dir = None
     if out is not None:
-        variants_dir = os.path.join(os.fspath(out), "variants")
-        if os.path.isdir(variants_dir) and any(not n.startswith(".") for n in os.listdir(variants_dir)) and not resume:
-            raise TaskseqError(f"{os.fspath(out)} already holds a sweep; pass resume=True to continue it "
-                               "(finished variants are kept) or choose another out")
-        os.makedirs(variants_dir, exist_ok=True)
-        _remove_stale(variants_dir)
+        # Refused when out already holds a sweep (unless resume); stale staging removed.
+        variants_dir = os.fspath(_taskseq.sweep_open(os.fspath(out), bool(resume)))
 
     records = {}
     files: dict = {}
@@ -512,8 +463,8 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     table_json, table_csv = _taskseq.sweep_tables(json.dumps(
         [{k: r[k] for k in ("index", "id", "overrides", "summary", "error", "wall_s")} for r in ordered]))
     if out is not None:
-        _write_atomic(os.path.join(os.fspath(out), "results.json"), table_json.encode())
-        _write_atomic(os.path.join(os.fspath(out), "results.csv"), table_csv.encode())
+        _taskseq.write_atomic(os.path.join(os.fspath(out), "results.json"), table_json.encode())
+        _taskseq.write_atomic(os.path.join(os.fspath(out), "results.csv"), table_csv.encode())
     rows = json.loads(table_json)
     try:
         import pandas as pd

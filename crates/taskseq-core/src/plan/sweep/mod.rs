@@ -7,9 +7,9 @@
 //! variant into the schedule's JSON, and [`row`] and [`table_csv`] turn the outcomes into the
 //! sweep's result table.
 //!
-//! Nothing here runs a plan or touches a file: the CLI (`taskseq sweep`) and Python
-//! (`taskseq.sweep`) run the variants on their executors and choose where the table goes. Both
-//! build their tables with these functions, so the two agree column for column.
+//! Nothing here runs a plan: the CLI (`taskseq sweep`) and Python (`taskseq.sweep`) run the
+//! variants on their executors. Both build their tables with these functions and keep their
+//! folders with [`store`], so the two agree column for column and file for file.
 //!
 //! A variant's plan is the plan of its schedule: its seed is `optimizer.seed` of the schedule
 //! after the overrides (sweep `"optimizer.seed"` to repeat a configuration over seeds), so its
@@ -35,6 +35,8 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::plan::schedule::PlanConfig;
+
+pub mod store;
 
 /// Most variants one sweep expands to; a grid beyond it is refused before anything runs.
 pub const MAX_VARIANTS: usize = 1_000_000;
