@@ -115,57 +115,29 @@ fn a_demonstration_dimension_with_zero_variance_is_regularized() {
 }
 
 #[test]
-fn a_nearly_fully_extended_arm_plans_without_non_finite_values() {
-    // Both tasks keep the elbow within 0.05 rad of straight: J J' is near-singular along the arm.
-    let dir = common::temp_dir("extended");
-    let path = common::two_task_problem(&dir, r#"{"updates": 2, "rollouts": 3, "repetitions": 1}"#);
-    let urdf = common::fixture("arm5.urdf");
-    let chain =
-        taskseq_core::robot::Chain::from_urdf_file(&urdf, "base", "tool", &Default::default())
-            .unwrap();
-    let mut ws = chain.workspace();
-    for (task, n, amp) in [("reach", 201usize, 0.3), ("wipe", 101, 0.2)] {
-        for m in 0..4 {
-            let mut text = format!("t,x,y,z,{}\n", chain.joint_names().join(","));
-            for i in 0..n {
-                let t = i as f64 * 0.02;
-                let u = (t + 0.1 * m as f64).sin();
-                let q = [
-                    amp * u,
-                    0.3 + 0.05 * u,
-                    0.02 + 0.03 * u * u,
-                    0.1 * u,
-                    0.01 * u,
-                ];
-                chain.fk(&q, &mut ws).unwrap();
-                let p = ws.position;
-                let row: Vec<String> = [t, p[0], p[1], p[2]]
-                    .iter()
-                    .chain(q.iter())
-                    .map(|v| v.to_string())
-                    .collect();
-                text.push_str(&(row.join(",") + "\n"));
-            }
-            std::fs::write(dir.join(format!("demos/{task}/demo_{m}.csv")), text).unwrap();
-        }
-    }
+fn a_near_singular_jjt_plans_without_non_finite_values() {
+    // The planar problem with `forearm_roll` locked 1e-7 rad off 0: the tip can leave the x-z
+    // plane, but only by ~1e-7 of its in-plane reach, so J J' is full rank with
+    // det(J J') / tr(J J')^3 far below NEAR_SINGULAR_DET at every step.
+    let dir = common::temp_dir("near_singular");
+    let path = common::planar_problem(&dir, r#"{"updates": 2, "rollouts": 3, "repetitions": 1}"#);
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace(r#""forearm_roll": 0.0"#, r#""forearm_roll": 1e-7"#);
+    assert!(text.contains("1e-7"));
+    std::fs::write(&path, text).unwrap();
     let cfg = PlanConfig::from_file(&path).unwrap();
-    match plan(
-        &cfg,
-        &PlanOptions {
-            threads: 2,
-            seed: None,
-            ..Default::default()
-        },
-        &|_| {},
-    ) {
-        Ok(r) => {
-            assert!(r.q.iter().all(|v| v.is_finite()), "NaN in q*");
-            assert!(r.cost_final.is_finite());
-        }
-        // Refusing to plan is acceptable only with a clear tracking message, never a NaN or panic.
-        Err(e) => assert!(e.to_string().contains("tracking error"), "{e}"),
-    }
+    let r = run(&cfg, 2, None);
+    let s = r.summary();
+    assert!(
+        s.near_singular_steps_ik > 0 && s.near_singular_steps > 0,
+        "the scenario must be near-singular: {} / {}",
+        s.near_singular_steps_ik,
+        s.near_singular_steps
+    );
+    assert!(r.q.iter().all(|v| v.is_finite()), "NaN in q*");
+    assert!(r.cost_initial.is_finite() && r.cost_final.is_finite());
+    assert!(r.tracking_error_max < cfg.ik.tracking_tolerance);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
