@@ -10,6 +10,12 @@
 //!    starts; PI^2, PI^BB-CMA or CMA-ES otherwise, docs/METHOD.md 3.7 and 6) on a rollout pool, and
 //!    return the plan of the best Theta seen, next to the plain IK plan (Theta = 0).
 //!
+//! One file per stage, each handling position and pose tasks alike: `load.rs` (robot and
+//! demonstrations, with `memory.rs`'s check), `learn.rs` (EM), `reference.rs` (GMR on the
+//! grid), `blend.rs` (activations, via-points, the weighted product), `start.rs` (q_0),
+//! `objective.rs`; `prepare.rs` runs them in order, `optimize.rs` runs the optimizer and builds
+//! the [`PlanResult`] (`result.rs`).
+//!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
 //!
 //! ```
@@ -27,12 +33,18 @@
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
+mod blend;
+mod learn;
+mod load;
+mod memory;
+mod objective;
 mod optimize;
-mod pose;
 mod prepare;
 mod reach;
+mod reference;
 mod result;
 pub mod schedule;
+mod start;
 pub mod sweep;
 
 use std::time::Instant;
@@ -46,11 +58,10 @@ use crate::plan::schedule::PlanConfig;
 use crate::robot::Chain;
 use crate::rollout::objective::Objective;
 
+pub use load::{FK_MISMATCH_M, FK_MISMATCH_RAD, input_files, load_robot};
+pub use memory::{available_memory, memory_estimate};
 pub use optimize::optimize;
-pub use prepare::{
-    FK_MISMATCH_M, FK_MISMATCH_RAD, available_memory, input_files, load_robot, memory_estimate,
-    prepare, prepare_cancellable,
-};
+pub use prepare::{prepare, prepare_cancellable};
 pub use result::{
     BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,
     TaskReference, Timings, Via, ViaReport,

@@ -1,0 +1,91 @@
+//! Stage 6 of [`super::prepare`]: the objective `Theta -> J_KL` (docs/METHOD.md 3.3-3.6): the
+//! IK problem on the blended reference with the basis functions, the Theta-independent cost
+//! terms of the joint mixture, and the joint-limit term.
+
+use nalgebra::{DMatrix, Matrix3, Vector3};
+
+use crate::error::Result;
+use crate::plan::schedule::{BasisConfig, IkConfig};
+use crate::plan::start::{blended_joint_mean, initial_posture};
+use crate::plan::{BlendedPose, TaskReference};
+use crate::robot::Chain;
+use crate::rollout::cost::{CostTerms, JointReferences};
+use crate::rollout::ik::IkProblem;
+use crate::rollout::limits::{JointLimits, LimitPenalty};
+use crate::rollout::objective::Objective;
+use crate::sequence::basis::basis_functions;
+
+/// The cost terms, the initial posture, the IK problem and the limit term.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn build_objective(
+    ik: &IkConfig,
+    basis: &BasisConfig,
+    dt: f64,
+    source: Option<&std::path::Path>,
+    chain: &Chain,
+    tasks: &[TaskReference],
+    pi: &DMatrix<f64>,
+    times: &[f64],
+    x_ref: &[Vector3<f64>],
+    x_ref_cov: &[Matrix3<f64>],
+    pose: Option<&BlendedPose>,
+    warnings: &mut Vec<String>,
+) -> Result<Objective> {
+    let (k, d) = (tasks.len(), chain.dof());
+    let joint_refs = |n| JointReferences {
+        weights: (0..k).map(|j| pi[(n, j)]).collect(),
+        means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
+        covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
+    };
+    let reg = ik.regularization;
+
+    // Initial posture.
+    let blended = blended_joint_mean(tasks, pi, d);
+    let q0 = initial_posture(ik, source, chain, blended, &x_ref[0], pose, warnings)?;
+    let (phi, _h) = basis_functions(times, basis.count, basis.width);
+    let problem = IkProblem::new(
+        chain.clone(),
+        dt,
+        x_ref.to_vec(),
+        phi,
+        basis.count,
+        q0,
+        ik.mode,
+        ik.damping,
+    )?;
+
+    let limits = match ik.joint_limits {
+        JointLimits::Avoid => Some(LimitPenalty::new(
+            chain.lower(),
+            chain.upper(),
+            ik.limit_margin,
+            ik.limit_weight,
+        )),
+        JointLimits::Ignore => None,
+    };
+    match pose {
+        None => {
+            let terms =
+                CostTerms::new(x_ref_cov, joint_refs, d, ik.null_variance, ik.damping, reg)?;
+            Objective::new(problem, terms, ik.tracking_tolerance, limits)
+        }
+        Some(p) => {
+            let terms = CostTerms::<6>::new(
+                &p.covariance,
+                joint_refs,
+                d,
+                ik.null_variance,
+                ik.damping,
+                reg,
+            )?;
+            let problem = problem.with_orientation(p.orientation.clone())?;
+            Objective::new_pose(
+                problem,
+                terms,
+                ik.tracking_tolerance,
+                ik.orientation_tolerance,
+                limits,
+            )
+        }
+    }
+}
