@@ -34,38 +34,45 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
     .unwrap();
 
     assert!(
-        r1.cost_final < r1.cost_initial,
+        r1.optimized.cost < r1.plain_ik.cost,
         "final {} >= initial {}",
-        r1.cost_final,
-        r1.cost_initial
+        r1.optimized.cost,
+        r1.plain_ik.cost
     );
     assert!(
-        r1.tracking_error_max < cfg.ik.tracking_tolerance,
+        r1.optimized.tracking_error_max < cfg.ik.tracking_tolerance,
         "tracking {}",
-        r1.tracking_error_max
+        r1.optimized.tracking_error_max
     );
-    assert_eq!(r1.cost_history.len(), 2);
+    assert_eq!(r1.optimizer.cost_history.len(), 2);
     assert!(
-        r1.cost_history
+        r1.optimizer
+            .cost_history
             .iter()
-            .all(|h| h.len() == 13 && h[0] == r1.cost_initial)
+            .all(|h| h.len() == 13 && h[0] == r1.plain_ik.cost)
     );
-    assert_eq!(r1.q.len(), r1.n_steps() * 5);
-    assert!(r1.q.iter().all(|v| v.is_finite()));
+    assert_eq!(r1.optimized.q.len(), r1.n_steps() * 5);
+    assert!(r1.optimized.q.iter().all(|v| v.is_finite()));
 
     // Bit-identical for 1 and 2 threads.
-    assert_eq!(r1.q, r2.q);
-    assert_eq!(r1.cost_history, r2.cost_history);
-    assert_eq!(r1.theta, r2.theta);
-    assert_eq!((r1.threads, r2.threads), (1, 2));
+    assert_eq!(r1.optimized.q, r2.optimized.q);
+    assert_eq!(r1.optimizer.cost_history, r2.optimizer.cost_history);
+    assert_eq!(r1.optimizer.theta, r2.optimizer.theta);
+    assert_eq!((r1.optimizer.threads, r2.optimizer.threads), (1, 2));
 
     // The reported final cost is the best of the history, and re-planning the best Theta (and
     // plain IK, Theta = 0) on a fresh model reproduces the final (and initial) cost.
-    let best_from_history = r1.cost_history[r1.best_repetition][r1.best_update];
-    assert_eq!(best_from_history, r1.cost_final);
-    assert_theta_costs(&cfg, &r1.theta, r1.cost_final, "the best Theta");
-    let plain = vec![0.0; r1.theta.len()];
-    assert_theta_costs(&cfg, &plain, r1.cost_initial, "plain IK");
+    let best_from_history =
+        r1.optimizer.cost_history[r1.optimizer.best_repetition][r1.optimizer.best_update];
+    assert_eq!(best_from_history, r1.optimized.cost);
+    assert_theta_costs(
+        &cfg,
+        &r1.optimizer.theta,
+        r1.optimized.cost,
+        "the best Theta",
+    );
+    let plain = vec![0.0; r1.optimizer.theta.len()];
+    assert_theta_costs(&cfg, &plain, r1.plain_ik.cost, "plain IK");
 
     // Another seed explores differently.
     let r3 = plan(
@@ -78,7 +85,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
         &|_| {},
     )
     .unwrap();
-    assert_ne!(r3.cost_history, r1.cost_history);
+    assert_ne!(r3.optimizer.cost_history, r1.optimizer.cost_history);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -129,12 +136,12 @@ fn one_task_without_null_space_ignores_theta() {
     )
     .unwrap();
     assert_eq!(r.dof(), 3);
-    for h in &r.cost_history {
+    for h in &r.optimizer.cost_history {
         for c in h {
             assert!(
-                (c - r.cost_initial).abs() <= 1e-9 * r.cost_initial.abs().max(1.0),
+                (c - r.plain_ik.cost).abs() <= 1e-9 * r.plain_ik.cost.abs().max(1.0),
                 "{c} vs {}",
-                r.cost_initial
+                r.plain_ik.cost
             );
         }
     }
@@ -170,8 +177,11 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
             &|_| {},
         )
         .unwrap();
-        assert_eq!(a.q, b.q, "{method}");
-        assert_eq!(a.cost_history, b.cost_history, "{method}");
+        assert_eq!(a.optimized.q, b.optimized.q, "{method}");
+        assert_eq!(
+            a.optimizer.cost_history, b.optimizer.cost_history,
+            "{method}"
+        );
         let s = a.summary();
         assert_eq!(s.optimizer_method, method);
         for h in &s.cost_history_evaluations {
@@ -189,15 +199,16 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
                 .sum::<usize>()
         );
         assert!(
-            a.cost_final < a.cost_initial,
+            a.optimized.cost < a.plain_ik.cost,
             "{method} did not improve on plain IK: {} vs {}",
-            a.cost_final,
-            a.cost_initial
+            a.optimized.cost,
+            a.plain_ik.cost
         );
         // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
-        assert_theta_costs(&cfg, &a.theta, a.cost_final, method);
+        assert_theta_costs(&cfg, &a.optimizer.theta, a.optimized.cost, method);
         assert!(
-            (s.kl_final + s.limit_penalty_final - a.cost_final).abs() <= 1e-9 * a.cost_final.abs()
+            (s.kl_final + s.limit_penalty_final - a.optimized.cost).abs()
+                <= 1e-9 * a.optimized.cost.abs()
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -237,7 +248,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
     let d = free.dof();
     let (mut best, mut lo_hi) = (1, (0.0, 0.0));
     for j in 1..d {
-        let col: Vec<f64> = free.q_ik.chunks(d).map(|r| r[j]).collect();
+        let col: Vec<f64> = free.plain_ik.q.chunks(d).map(|r| r[j]).collect();
         let (mn, mx) = col
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
@@ -249,7 +260,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
         }
     }
     let name = free.chain.joint_names()[best].clone();
-    let q0 = free.q_ik[best];
+    let q0 = free.plain_ik.q[best];
     let (mn, mx) = lo_hi;
     let (lower, upper) = if q0 - mn < mx - q0 {
         (mn - 0.5, mn + 0.75 * (mx - mn))
@@ -270,22 +281,22 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
     let ignore = run("ignore");
     let avoid = run("avoid");
     assert!(
-        ignore.limits_ik.count > 0,
+        ignore.plain_ik.limits.count > 0,
         "plain IK should cross the tightened limit of {name}"
     );
     // A penalty cannot promise zero (the null space may lack the authority early in the motion),
     // but it must remove nearly every violation and shrink the worst one.
     assert!(
-        avoid.limits.count * 10 <= ignore.limits.count
-            && avoid.limits.worst_excess * 10.0 <= ignore.limits.worst_excess,
+        avoid.optimized.limits.count * 10 <= ignore.optimized.limits.count
+            && avoid.optimized.limits.worst_excess * 10.0 <= ignore.optimized.limits.worst_excess,
         "avoid: {} violations (worst {}) vs ignore: {} (worst {}) on {name}",
-        avoid.limits.count,
-        avoid.limits.worst_excess,
-        ignore.limits.count,
-        ignore.limits.worst_excess
+        avoid.optimized.limits.count,
+        avoid.optimized.limits.worst_excess,
+        ignore.optimized.limits.count,
+        ignore.optimized.limits.worst_excess
     );
     assert!(
-        avoid.kl_final.1 < avoid.kl_initial.1,
+        avoid.optimized.limit_penalty < avoid.plain_ik.limit_penalty,
         "the limit term should fall"
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -422,10 +433,10 @@ fn lbfgs_on_a_rollout_with_a_singular_jjt_falls_back_to_cmaes_and_auto_chooses_i
         s.warnings
     );
     assert!(
-        explicit.cost_final < explicit.cost_initial,
+        explicit.optimized.cost < explicit.plain_ik.cost,
         "the fallback must improve on plain IK: {} vs {}",
-        explicit.cost_final,
-        explicit.cost_initial
+        explicit.optimized.cost,
+        explicit.plain_ik.cost
     );
     let auto = run("auto");
     let s = auto.summary();
@@ -436,7 +447,10 @@ fn lbfgs_on_a_rollout_with_a_singular_jjt_falls_back_to_cmaes_and_auto_chooses_i
         s.optimizer_reason
     );
     assert!(s.warnings.is_empty(), "{:?}", s.warnings);
-    assert_eq!(auto.q, explicit.q, "the same method on the same budget");
+    assert_eq!(
+        auto.optimized.q, explicit.optimized.q,
+        "the same method on the same budget"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -461,17 +475,17 @@ fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
         .unwrap()
     };
     let (a, b) = (run(1), run(2));
-    assert_eq!(a.q, b.q);
-    assert_eq!(a.cost_history, b.cost_history);
+    assert_eq!(a.optimized.q, b.optimized.q);
+    assert_eq!(a.optimizer.cost_history, b.optimizer.cost_history);
     let s = a.summary();
     assert_eq!(s.starts.len(), 4);
     assert_eq!(
-        s.starts[0].initial_cost, a.cost_initial,
+        s.starts[0].initial_cost, a.plain_ik.cost,
         "start 0 is Theta = 0"
     );
     for st in &s.starts[1..] {
         assert_ne!(
-            st.initial_cost, a.cost_initial,
+            st.initial_cost, a.plain_ik.cost,
             "start {} is random",
             st.start
         );
@@ -486,12 +500,12 @@ fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
             .all(|st| st.evaluations <= 25 && st.iterations > 0)
     );
     let best = &s.starts[s.best_repetition];
-    assert_eq!(best.final_cost, a.cost_final);
+    assert_eq!(best.final_cost, a.optimized.cost);
     assert!(
-        s.starts.iter().all(|st| st.final_cost >= a.cost_final),
+        s.starts.iter().all(|st| st.final_cost >= a.optimized.cost),
         "the best start is returned"
     );
-    assert!(a.cost_final < a.cost_initial);
+    assert!(a.optimized.cost < a.plain_ik.cost);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -563,13 +577,14 @@ fn a_constant_orientation_leaves_the_position_part_of_a_pose_plan_as_a_position_
         task.demos = vec![folder.join("*.csv").display().to_string()];
     }
     let pose = taskseq_core::plan::prepare(&cfg).unwrap();
+    let (pose, position) = (&pose.reference, &position.reference);
     assert!(pose.pose.is_some() && position.pose.is_none());
-    for n in 0..position.times.len() {
-        let dx = (pose.x_ref[n] - position.x_ref[n]).abs().max();
-        let dc = (pose.x_ref_cov[n] - position.x_ref_cov[n]).abs().max();
+    for n in 0..position.t.len() {
+        let dx = (pose.x[n] - position.x[n]).abs().max();
+        let dc = (pose.x_cov[n] - position.x_cov[n]).abs().max();
         assert!(dx < 1e-9, "x_ref at step {n} differs by {dx}");
         assert!(
-            dc < 1e-9 * position.x_ref_cov[n].abs().max(),
+            dc < 1e-9 * position.x_cov[n].abs().max(),
             "x_ref_cov at step {n} differs by {dc}"
         );
     }

@@ -35,12 +35,15 @@ fn plans_are_bit_identical_across_thread_counts_and_runs_and_differ_across_seeds
     let mut reference = mcap_bytes(&r1);
     for threads in [2, 4] {
         let mut r = run(&cfg, threads, None);
-        assert_eq!(r.q, r1.q, "q* differs with {threads} threads");
-        assert_eq!(r.cost_history, r1.cost_history);
-        assert_eq!(r.theta, r1.theta);
+        assert_eq!(
+            r.optimized.q, r1.optimized.q,
+            "q* differs with {threads} threads"
+        );
+        assert_eq!(r.optimizer.cost_history, r1.optimizer.cost_history);
+        assert_eq!(r.optimizer.theta, r1.optimizer.theta);
         // The MCAP metadata records the thread count; everything else must be byte-identical.
-        assert_eq!(r.threads, threads);
-        r.threads = r1.threads;
+        assert_eq!(r.optimizer.threads, threads);
+        r.optimizer.threads = r1.optimizer.threads;
         assert_eq!(
             mcap_bytes(&r),
             reference,
@@ -48,10 +51,10 @@ fn plans_are_bit_identical_across_thread_counts_and_runs_and_differ_across_seeds
         );
     }
     let again = run(&cfg, 2, None);
-    assert_eq!(again.q, r1.q);
+    assert_eq!(again.optimized.q, r1.optimized.q);
     let other = run(&cfg, 2, Some(6));
-    assert_ne!(other.cost_history, r1.cost_history);
-    assert_ne!(other.q, r1.q);
+    assert_ne!(other.optimizer.cost_history, r1.optimizer.cost_history);
+    assert_ne!(other.optimized.q, r1.optimized.q);
     reference.clear();
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -68,9 +71,14 @@ fn long_schedules_finish_without_non_finite_values() {
     let cfg = PlanConfig::from_file(&path).unwrap();
     let r = run(&cfg, 2, None);
     assert_eq!(r.n_steps(), 100_001);
-    assert!(r.q.iter().all(|v| v.is_finite()));
-    assert!(r.x.iter().all(|v| v.iter().all(|c| c.is_finite())));
-    assert!(r.tracking_error_max < cfg.ik.tracking_tolerance);
+    assert!(r.optimized.q.iter().all(|v| v.is_finite()));
+    assert!(
+        r.optimized
+            .x
+            .iter()
+            .all(|v| v.iter().all(|c| c.is_finite()))
+    );
+    assert!(r.optimized.tracking_error_max < cfg.ik.tracking_tolerance);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -100,16 +108,16 @@ fn a_demonstration_dimension_with_zero_variance_is_regularized() {
     }
     let cfg = PlanConfig::from_file(&path).unwrap();
     let r = run(&cfg, 2, None);
-    assert!(r.q.iter().all(|v| v.is_finite()));
-    assert!(r.cost_initial.is_finite() && r.cost_final.is_finite());
+    assert!(r.optimized.q.iter().all(|v| v.is_finite()));
+    assert!(r.plain_ik.cost.is_finite() && r.optimized.cost.is_finite());
     // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
     let prep = taskseq_core::plan::prepare(&cfg).unwrap();
     let mut ws = prep.objective.workspace();
-    let again = prep.objective.evaluate(&r.theta, &mut ws).cost;
+    let again = prep.objective.evaluate(&r.optimizer.theta, &mut ws).cost;
     assert!(
-        (again - r.cost_final).abs() <= 1e-9 * r.cost_final.abs(),
+        (again - r.optimized.cost).abs() <= 1e-9 * r.optimized.cost.abs(),
         "reported {} but Theta costs {again}",
-        r.cost_final
+        r.optimized.cost
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -135,9 +143,9 @@ fn a_near_singular_jjt_plans_without_non_finite_values() {
         s.near_singular_steps_ik,
         s.near_singular_steps
     );
-    assert!(r.q.iter().all(|v| v.is_finite()), "NaN in q*");
-    assert!(r.cost_initial.is_finite() && r.cost_final.is_finite());
-    assert!(r.tracking_error_max < cfg.ik.tracking_tolerance);
+    assert!(r.optimized.q.iter().all(|v| v.is_finite()), "NaN in q*");
+    assert!(r.plain_ik.cost.is_finite() && r.optimized.cost.is_finite());
+    assert!(r.optimized.tracking_error_max < cfg.ik.tracking_tolerance);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -1331,42 +1331,56 @@ impl PlanResult {
     /// Grid times (N,).
     #[getter]
     fn t<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        arr1(&self.inner.t).into_pyarray(py)
+        arr1(&self.inner.reference.t).into_pyarray(py)
     }
     /// Optimized joint trajectory q* (N, d).
     #[getter]
     fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        rows_of(&self.inner.q, self.inner.n_steps(), self.inner.dof()).into_pyarray(py)
+        rows_of(
+            &self.inner.optimized.q,
+            self.inner.n_steps(),
+            self.inner.dof(),
+        )
+        .into_pyarray(py)
     }
     /// Plain IK trajectory, Theta = 0 (N, d).
     #[getter]
     fn q_ik<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        rows_of(&self.inner.q_ik, self.inner.n_steps(), self.inner.dof()).into_pyarray(py)
+        rows_of(
+            &self.inner.plain_ik.q,
+            self.inner.n_steps(),
+            self.inner.dof(),
+        )
+        .into_pyarray(py)
     }
     /// FK(q*) (N, 3).
     #[getter]
     fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| self.inner.x[n][a])
-            .into_pyarray(py)
+        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| {
+            self.inner.optimized.x[n][a]
+        })
+        .into_pyarray(py)
     }
     /// Blended Cartesian mean (N, 3).
     #[getter]
     fn x_ref<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| self.inner.x_ref[n][a])
-            .into_pyarray(py)
+        Array2::from_shape_fn((self.inner.n_steps(), 3), |(n, a)| {
+            self.inner.reference.x[n][a]
+        })
+        .into_pyarray(py)
     }
     /// Blended Cartesian covariance (N, 3, 3).
     #[getter]
     fn x_ref_cov<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
         Array3::from_shape_fn((self.inner.n_steps(), 3, 3), |(n, a, b)| {
-            self.inner.x_ref_cov[n][(a, b)]
+            self.inner.reference.x_cov[n][(a, b)]
         })
         .into_pyarray(py)
     }
     /// `"position"` or `"pose"`: what the hand tracks.
     #[getter]
     fn space(&self) -> &'static str {
-        if self.inner.pose.is_some() {
+        if self.inner.reference.pose.is_some() {
             "pose"
         } else {
             "position"
@@ -1375,35 +1389,35 @@ impl PlanResult {
     /// Pose plans: tip orientation FK(q*) as (qx, qy, qz, qw), qw >= 0 (N, 4); None otherwise.
     #[getter]
     fn x_quat<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
-        let p = self.inner.pose.as_ref()?;
-        Some(quat_rows(&p.achieved).into_pyarray(py))
+        let achieved = self.inner.optimized.orientation.as_ref()?;
+        Some(quat_rows(achieved).into_pyarray(py))
     }
     /// Pose plans: blended orientation reference as (qx, qy, qz, qw), qw >= 0 (N, 4); None otherwise.
     #[getter]
     fn x_ref_quat<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
-        let p = self.inner.pose.as_ref()?;
-        Some(quat_rows(&p.reference.orientation).into_pyarray(py))
+        let p = self.inner.reference.pose.as_ref()?;
+        Some(quat_rows(&p.orientation).into_pyarray(py))
     }
     /// Pose plans: blended 6 x 6 covariance on [position; rotation vector] (N, 6, 6); None otherwise.
     #[getter]
     fn x_ref_pose_cov<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray3<f64>>> {
-        let p = self.inner.pose.as_ref()?;
-        Some(mat6_stack(&p.reference.covariance).into_pyarray(py))
+        let p = self.inner.reference.pose.as_ref()?;
+        Some(mat6_stack(&p.covariance).into_pyarray(py))
     }
     /// Pose plans: max angle (rad) between FK(q*) and the orientation reference; None otherwise.
     #[getter]
     fn orientation_error_max(&self) -> Option<f64> {
-        self.inner.pose.as_ref().map(|p| p.error_max)
+        self.inner.optimized.orientation_error_max
     }
     /// Activations (N, K), rows sum to 1.
     #[getter]
     fn activations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        arr2(&self.inner.activations).into_pyarray(py)
+        arr2(&self.inner.reference.activations).into_pyarray(py)
     }
     /// Noise-free cost (repetitions, updates + 1); NaN after an early stop.
     #[getter]
     fn cost_history<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let h = &self.inner.cost_history;
+        let h = &self.inner.optimizer.cost_history;
         let cols = h.iter().map(Vec::len).max().unwrap_or(0);
         Array2::from_shape_fn((h.len(), cols), |(r, u)| {
             h[r].get(u).copied().unwrap_or(f64::NAN)
@@ -1413,22 +1427,27 @@ impl PlanResult {
     /// J_KL of Theta = 0.
     #[getter]
     fn cost_initial(&self) -> f64 {
-        self.inner.cost_initial
+        self.inner.plain_ik.cost
     }
     /// J_KL of the returned plan (the best Theta seen).
     #[getter]
     fn cost_final(&self) -> f64 {
-        self.inner.cost_final
+        self.inner.optimized.cost
     }
     /// max_n |FK(q*_n) - x_ref_n| in metres.
     #[getter]
     fn tracking_error_max(&self) -> f64 {
-        self.inner.tracking_error_max
+        self.inner.optimized.tracking_error_max
     }
     /// Best Theta (O, d).
     #[getter]
     fn theta<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        rows_of(&self.inner.theta, self.inner.n_basis, self.inner.dof()).into_pyarray(py)
+        rows_of(
+            &self.inner.optimizer.theta,
+            self.inner.optimizer.n_basis,
+            self.inner.dof(),
+        )
+        .into_pyarray(py)
     }
     /// Active joint names, chain order.
     #[getter]
@@ -1438,14 +1457,19 @@ impl PlanResult {
     /// Task names, schedule order.
     #[getter]
     fn task_names(&self) -> Vec<String> {
-        self.inner.tasks.iter().map(|t| t.name.clone()).collect()
+        self.inner
+            .reference
+            .tasks
+            .iter()
+            .map(|t| t.name.clone())
+            .collect()
     }
     /// Per-task references: {name: {"x_mean" (N,3), "x_cov" (N,3,3), "q_mean" (N,d), "q_cov" (N,d,d)}},
     /// and for pose tasks "quat_mean" (N,4) and "pose_cov" (N,6,6).
     fn task_references<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let out = PyDict::new(py);
         let (n, d) = (self.inner.n_steps(), self.inner.dof());
-        for t in &self.inner.tasks {
+        for t in &self.inner.reference.tasks {
             let r = PyDict::new(py);
             r.set_item(
                 "x_mean",
@@ -1519,9 +1543,9 @@ impl PlanResult {
             self.task_names(),
             self.inner.dof(),
             self.inner.n_steps(),
-            self.inner.cost_initial,
-            self.inner.cost_final,
-            self.inner.tracking_error_max
+            self.inner.plain_ik.cost,
+            self.inner.optimized.cost,
+            self.inner.optimized.tracking_error_max
         )
     }
 }

@@ -107,12 +107,12 @@ fn default_out(schedule: &Path) -> PathBuf {
 fn report(result: &PlanResult, out: &Path) {
     tracing::info!(
         "cost {:.1} -> {:.1} (best: repetition {}, update {}); tracking error {:.2} mm; {} joint-limit violation(s); wrote {}",
-        result.cost_initial,
-        result.cost_final,
-        result.best_repetition + 1,
-        result.best_update,
-        result.tracking_error_max * 1e3,
-        result.limits.count,
+        result.plain_ik.cost,
+        result.optimized.cost,
+        result.optimizer.best_repetition + 1,
+        result.optimizer.best_update,
+        result.optimized.tracking_error_max * 1e3,
+        result.optimized.limits.count,
         out.display()
     );
 }

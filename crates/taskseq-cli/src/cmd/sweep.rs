@@ -137,7 +137,7 @@ fn run_variant(
                 index: v.index,
                 row: sweep::row(v, Ok(&summary), wall),
                 error: false,
-                cost: Some(result.cost_final),
+                cost: Some(result.optimized.cost),
             }
         }
         Err(e) => {

@@ -113,7 +113,7 @@ pub fn all(plan: &PlanResult) -> Res<Vec<(&'static str, String)>> {
         ("cost.svg", cost(plan)?),
         ("path3d.svg", path3d(plan)?),
     ];
-    if plan.pose.is_some() {
+    if plan.reference.pose.is_some() {
         out.push(("orientation.svg", orientation(plan)?));
     }
     Ok(out)
@@ -133,8 +133,8 @@ struct Panel<'a> {
 }
 
 fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &Panel) -> Res<()> {
-    let stride = stride_of(plan.t.len());
-    let t_end = *plan.t.last().unwrap_or(&1.0);
+    let stride = stride_of(plan.reference.t.len());
+    let t_end = *plan.reference.t.last().unwrap_or(&1.0);
     let band = |k: usize, sign: f64| {
         p.means[k]
             .iter()
@@ -183,6 +183,7 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
     for k in 0..p.means.len() {
         let c = task_color(k);
         let upper: Vec<(f64, f64)> = plan
+            .reference
             .t
             .iter()
             .copied()
@@ -190,6 +191,7 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
             .step_by(stride)
             .collect();
         let lower: Vec<(f64, f64)> = plan
+            .reference
             .t
             .iter()
             .copied()
@@ -202,7 +204,8 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
             .map_err(err)?;
         chart
             .draw_series(LineSeries::new(
-                plan.t
+                plan.reference
+                    .t
                     .iter()
                     .copied()
                     .zip(p.means[k].iter().copied())
@@ -210,14 +213,15 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
                 c.stroke_width(2),
             ))
             .map_err(err)?
-            .label(format!("{}: GMR mean ± 2σ", plan.tasks[k].name))
+            .label(format!("{}: GMR mean ± 2σ", plan.reference.tasks[k].name))
             .legend(swatch(c.stroke_width(2)));
     }
     for (label, c, w, v) in &p.lines {
         let (c, w) = (*c, *w);
         chart
             .draw_series(LineSeries::new(
-                plan.t
+                plan.reference
+                    .t
                     .iter()
                     .copied()
                     .zip(v.iter().copied())
@@ -246,7 +250,8 @@ fn demo_lines(
     plan: &PlanResult,
     value: impl Fn(usize, usize, usize) -> f64 + Copy,
 ) -> Vec<Vec<Vec<(f64, f64)>>> {
-    plan.tasks
+    plan.reference
+        .tasks
         .iter()
         .enumerate()
         .map(|(k, task)| {
@@ -277,17 +282,19 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
             .map_err(err)?;
         let panels = body.split_evenly((3, 1));
         for (axis, area) in panels.iter().enumerate() {
-            let demos = demo_lines(plan, |k, m, i| plan.tasks[k].demos[m].x[i][axis]);
+            let demos = demo_lines(plan, |k, m, i| plan.reference.tasks[k].demos[m].x[i][axis]);
             let panel = Panel {
                 y_desc: format!("{} [m]", ["x", "y", "z"][axis]),
                 caption: None,
                 demos,
                 means: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| t.x_mean.iter().map(|m| m[axis]).collect())
                     .collect(),
                 sds: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| t.x_cov.iter().map(|c| c[(axis, axis)].sqrt()).collect())
@@ -297,13 +304,13 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                         "blended reference",
                         BLEND,
                         4,
-                        plan.x_ref.iter().map(|m| m[axis]).collect(),
+                        plan.reference.x.iter().map(|m| m[axis]).collect(),
                     ),
                     (
                         "achieved FK(q*)",
                         OPT,
                         1,
-                        plan.x.iter().map(|m| m[axis]).collect(),
+                        plan.optimized.x.iter().map(|m| m[axis]).collect(),
                     ),
                 ],
                 legend: axis == 0,
@@ -323,10 +330,10 @@ fn task_pose(t: &taskseq_core::plan::TaskReference) -> &taskseq_core::plan::Task
 /// the blended orientation at t = 0 (R = Exp(w) R0), per component: demonstrations, each task's GMR
 /// mean ± 2σ (σ from the rotational block of its 6 x 6 covariance), the blend and FK(q*).
 fn orientation(plan: &PlanResult) -> Res<String> {
-    let Some(pose) = &plan.pose else {
+    let (Some(pose), Some(achieved)) = (&plan.reference.pose, &plan.optimized.orientation) else {
         return Err("not a pose plan".into());
     };
-    let r0 = pose.reference.orientation[0];
+    let r0 = pose.orientation[0];
     let rv = |q: &UnitQuaternion<f64>| so3::log_at(&r0, q);
     let mut svg = String::new();
     {
@@ -342,7 +349,7 @@ fn orientation(plan: &PlanResult) -> Res<String> {
         let panels = body.split_evenly((3, 1));
         for (axis, area) in panels.iter().enumerate() {
             let demos = demo_lines(plan, |k, m, i| {
-                let q = plan.tasks[k].demos[m].quat[i];
+                let q = plan.reference.tasks[k].demos[m].quat[i];
                 rv(&UnitQuaternion::new_normalize(Quaternion::new(
                     q[3], q[0], q[1], q[2],
                 )))[axis]
@@ -352,6 +359,7 @@ fn orientation(plan: &PlanResult) -> Res<String> {
                 caption: None,
                 demos,
                 means: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| {
@@ -363,6 +371,7 @@ fn orientation(plan: &PlanResult) -> Res<String> {
                     })
                     .collect(),
                 sds: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| {
@@ -378,17 +387,13 @@ fn orientation(plan: &PlanResult) -> Res<String> {
                         "blended reference",
                         BLEND,
                         4,
-                        pose.reference
-                            .orientation
-                            .iter()
-                            .map(|q| rv(q)[axis])
-                            .collect(),
+                        pose.orientation.iter().map(|q| rv(q)[axis]).collect(),
                     ),
                     (
                         "achieved FK(q*)",
                         OPT,
                         1,
-                        pose.achieved.iter().map(|q| rv(q)[axis]).collect(),
+                        achieved.iter().map(|q| rv(q)[axis]).collect(),
                     ),
                 ],
                 legend: axis == 0,
@@ -401,12 +406,12 @@ fn orientation(plan: &PlanResult) -> Res<String> {
 }
 
 fn activation(plan: &PlanResult) -> Res<String> {
-    let stride = stride_of(plan.t.len());
+    let stride = stride_of(plan.reference.t.len());
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 320)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let t_end = *plan.t.last().unwrap_or(&1.0);
+        let t_end = *plan.reference.t.last().unwrap_or(&1.0);
         let mut chart = ChartBuilder::on(&root)
             .caption("Activations", ("sans-serif", 20))
             .margin(10)
@@ -422,15 +427,16 @@ fn activation(plan: &PlanResult) -> Res<String> {
             .y_label_formatter(&|v| tick(*v))
             .draw()
             .map_err(err)?;
-        for (k, task) in plan.tasks.iter().enumerate() {
+        for (k, task) in plan.reference.tasks.iter().enumerate() {
             let c = task_color(k);
             chart
                 .draw_series(LineSeries::new(
-                    plan.t
+                    plan.reference
+                        .t
                         .iter()
                         .enumerate()
                         .step_by(stride)
-                        .map(|(n, t)| (*t, plan.activations[(n, k)])),
+                        .map(|(n, t)| (*t, plan.reference.activations[(n, k)])),
                     c.stroke_width(2),
                 ))
                 .map_err(err)?
@@ -472,17 +478,19 @@ fn joints(plan: &PlanResult) -> Res<String> {
                 JointKind::Prismatic => "m",
                 JointKind::Revolute => "rad",
             };
-            let demos = demo_lines(plan, |k, m, i| plan.tasks[k].demos[m].q_row(i)[j]);
+            let demos = demo_lines(plan, |k, m, i| plan.reference.tasks[k].demos[m].q_row(i)[j]);
             let panel = Panel {
                 y_desc: format!("q [{unit}]"),
                 caption: Some(names[j].as_str()),
                 demos,
                 means: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| t.q_mean.iter().map(|m| m[j]).collect())
                     .collect(),
                 sds: plan
+                    .reference
                     .tasks
                     .iter()
                     .map(|t| t.q_cov.iter().map(|c| c[(j, j)].sqrt()).collect())
@@ -492,13 +500,17 @@ fn joints(plan: &PlanResult) -> Res<String> {
                         "plain IK",
                         IK,
                         2,
-                        (0..plan.n_steps()).map(|n| plan.q_ik[n * d + j]).collect(),
+                        (0..plan.n_steps())
+                            .map(|n| plan.plain_ik.q[n * d + j])
+                            .collect(),
                     ),
                     (
                         "optimized q*",
                         OPT,
                         2,
-                        (0..plan.n_steps()).map(|n| plan.q[n * d + j]).collect(),
+                        (0..plan.n_steps())
+                            .map(|n| plan.optimized.q[n * d + j])
+                            .collect(),
                     ),
                 ],
                 legend: j == 0,
@@ -511,8 +523,8 @@ fn joints(plan: &PlanResult) -> Res<String> {
 }
 
 fn cost(plan: &PlanResult) -> Res<String> {
-    let hist = &plan.cost_history;
-    let evals = &plan.cost_history_evaluations;
+    let hist = &plan.optimizer.cost_history;
+    let evals = &plan.optimizer.cost_history_evaluations;
     let x_max = evals
         .iter()
         .flat_map(|e| e.last().copied())
@@ -523,7 +535,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
         hist.iter()
             .flatten()
             .copied()
-            .chain(std::iter::once(plan.cost_initial)),
+            .chain(std::iter::once(plan.plain_ik.cost)),
     );
     // Mean and std over repetitions at each history index where all share the evaluation count.
     let len = hist.iter().map(Vec::len).min().unwrap_or(0);
@@ -545,7 +557,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
     } else {
         Vec::new()
     };
-    let runs = if plan.optimizer_method == "lbfgs" {
+    let runs = if plan.optimizer.method == "lbfgs" {
         "start"
     } else {
         "repetition"
@@ -558,11 +570,11 @@ fn cost(plan: &PlanResult) -> Res<String> {
             .caption(
                 format!(
                     "Cost J against evaluations: {} ({} {runs}{}), best {} = {:.3} of plain IK",
-                    plan.optimizer_method,
+                    plan.optimizer.method,
                     hist.len(),
                     if hist.len() == 1 { "" } else { "s" },
-                    tick(plan.cost_final),
-                    plan.cost_final / plan.cost_initial
+                    tick(plan.optimized.cost),
+                    plan.optimized.cost / plan.plain_ik.cost
                 ),
                 ("sans-serif", 17),
             )
@@ -583,7 +595,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
             .map_err(err)?;
         chart
             .draw_series(DashedLineSeries::new(
-                [(0, plan.cost_initial), (x_max, plan.cost_initial)],
+                [(0, plan.plain_ik.cost), (x_max, plan.plain_ik.cost)],
                 6,
                 4,
                 IK.stroke_width(2),
@@ -640,15 +652,16 @@ fn cost(plan: &PlanResult) -> Res<String> {
 fn path3d(plan: &PlanResult) -> Res<String> {
     // plotters draws its Y axis upwards: plot (x, z, y) of the base frame so that z is up.
     let lift = |p: [f64; 3]| (p[0], p[2], p[1]);
-    let all = plan.x_ref.iter().map(|m| [m[0], m[1], m[2]]).chain(
-        plan.tasks
+    let all = plan.reference.x.iter().map(|m| [m[0], m[1], m[2]]).chain(
+        plan.reference
+            .tasks
             .iter()
             .flat_map(|t| t.demos.iter().flat_map(|d| d.x.iter().copied())),
     );
     let pts: Vec<[f64; 3]> = all.collect();
     let r = |a: usize| range(pts.iter().map(|p| p[a]));
     let ((x0, x1), (y0, y1), (z0, z1)) = (r(0), r(1), r(2));
-    let stride = stride_of(plan.t.len());
+    let stride = stride_of(plan.reference.t.len());
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (900, 800)).into_drawing_area();
@@ -687,7 +700,7 @@ fn path3d(plan: &PlanResult) -> Res<String> {
                 .draw_series(std::iter::once(Text::new(text, at, font.clone())))
                 .map_err(err)?;
         }
-        for (k, task) in plan.tasks.iter().enumerate() {
+        for (k, task) in plan.reference.tasks.iter().enumerate() {
             let c = task_color(k);
             for (m, demo) in task.demos.iter().enumerate() {
                 let s = chart
@@ -707,7 +720,8 @@ fn path3d(plan: &PlanResult) -> Res<String> {
         }
         chart
             .draw_series(LineSeries::new(
-                plan.x_ref
+                plan.reference
+                    .x
                     .iter()
                     .step_by(stride)
                     .map(|m| lift([m[0], m[1], m[2]])),
@@ -718,7 +732,8 @@ fn path3d(plan: &PlanResult) -> Res<String> {
             .legend(swatch(BLEND.stroke_width(4)));
         chart
             .draw_series(LineSeries::new(
-                plan.x
+                plan.optimized
+                    .x
                     .iter()
                     .step_by(stride)
                     .map(|m| lift([m[0], m[1], m[2]])),

@@ -197,8 +197,8 @@ impl<W: Write + Seek> Sink<W> {
     pub(crate) fn finish(mut self, plan: &PlanResult) -> Result<W> {
         let mut meta = BTreeMap::new();
         meta.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
-        meta.insert("seed".to_owned(), plan.seed.to_string());
-        meta.insert("threads".to_owned(), plan.threads.to_string());
+        meta.insert("seed".to_owned(), plan.optimizer.seed.to_string());
+        meta.insert("threads".to_owned(), plan.optimizer.threads.to_string());
         meta.insert("schedule".to_owned(), plan.schedule_json.clone());
         meta.insert("outcome".to_owned(), outcome_json(plan));
         self.w
@@ -326,7 +326,7 @@ fn write_json_mcap<W: Write + Seek>(plan: &PlanResult, w: W, offset: u64) -> Res
     let ch = Channels::open(&mut log, plan)?;
     let chain = &plan.chain;
     let mut kin = chain.workspace();
-    for (n, t) in plan.t.iter().enumerate() {
+    for (n, t) in plan.reference.t.iter().enumerate() {
         let ns = (t * 1e9).round() as u64 + offset;
         log.write_step(&ch, plan, n, ns, &mut kin)?;
     }
@@ -364,6 +364,7 @@ impl Channels {
         let blend = log.channel("/cartesian/blended", "taskseq.GaussianStamped")?;
         let achieved = log.channel("/cartesian/achieved", "foxglove.PoseInFrame")?;
         let ref_x: Vec<u16> = plan
+            .reference
             .tasks
             .iter()
             .map(|t| {
@@ -374,6 +375,7 @@ impl Channels {
             })
             .collect::<Result<_>>()?;
         let ref_q: Vec<u16> = plan
+            .reference
             .tasks
             .iter()
             .map(|t| {
@@ -460,18 +462,18 @@ impl<W: Write + Seek> Log<W> {
         log.write(
             ch.js_ik,
             ns,
-            &json!({"timestamp": ts, "joints": joints(&plan.q_ik[n * d..(n + 1) * d])}),
+            &json!({"timestamp": ts, "joints": joints(&plan.plain_ik.q[n * d..(n + 1) * d])}),
         )?;
         let blended = plan.blended_pose(n);
         log.write(
             ch.blend,
             ns,
-            &gaussian_json(&ts, &plan.x_ref[n], &plan.x_ref_cov[n], blended),
+            &gaussian_json(&ts, &plan.reference.x[n], &plan.reference.x_cov[n], blended),
         )?;
         chain.fk_unchecked(q, kin);
         let p = kin.position;
         log.write(ch.achieved, ns, &json!({"timestamp": ts, "frame_id": base, "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": quat(&kin.rotation)}}))?;
-        for (k, task) in plan.tasks.iter().enumerate() {
+        for (k, task) in plan.reference.tasks.iter().enumerate() {
             let pose = task.pose_at(n);
             log.write(
                 ch.ref_x[k],
@@ -485,10 +487,11 @@ impl<W: Write + Seek> Log<W> {
             log.write(ch.ref_q[k], ns, &json!({"timestamp": ts, "names": names, "mean": task.q_mean[n].as_slice(), "covariance": cov}))?;
         }
         let weights: Vec<Value> = plan
+            .reference
             .tasks
             .iter()
             .enumerate()
-            .map(|(k, t)| json!({"task": t.name, "value": plan.activations[(n, k)]}))
+            .map(|(k, t)| json!({"task": t.name, "value": plan.reference.activations[(n, k)]}))
             .collect();
         log.write(
             ch.activation,
@@ -502,7 +505,7 @@ impl<W: Write + Seek> Log<W> {
     fn write_costs(&mut self, c_cost: u16, plan: &PlanResult) -> Result<()> {
         let log = self;
         let mut k: u64 = 0;
-        for (rep, hist) in plan.cost_history.iter().enumerate() {
+        for (rep, hist) in plan.optimizer.cost_history.iter().enumerate() {
             for (update, cost) in hist.iter().enumerate() {
                 let ns = k * 1_000_000 + log.offset;
                 log.write(
@@ -532,22 +535,22 @@ pub fn trajectory_csv(plan: &PlanResult) -> String {
     out.push_str("t,");
     out.push_str(&names.join(","));
     out.push_str(",x,y,z,ref_x,ref_y,ref_z");
-    if plan.pose.is_some() {
+    if plan.reference.pose.is_some() {
         out.push_str(",qx,qy,qz,qw,ref_qx,ref_qy,ref_qz,ref_qw");
     }
     out.push('\n');
     for n in 0..plan.n_steps() {
-        out.push_str(&plan.t[n].to_string());
+        out.push_str(&plan.reference.t[n].to_string());
         for v in plan.q_row(n) {
             out.push(',');
             out.push_str(&v.to_string());
         }
-        for v in plan.x[n].iter().chain(plan.x_ref[n].iter()) {
+        for v in plan.optimized.x[n].iter().chain(plan.reference.x[n].iter()) {
             out.push(',');
             out.push_str(&v.to_string());
         }
-        if let Some(p) = &plan.pose {
-            let (a, r) = (&p.achieved[n], &p.reference.orientation[n]);
+        if let (Some(achieved), Some(p)) = (&plan.optimized.orientation, &plan.reference.pose) {
+            let (a, r) = (&achieved[n], &p.orientation[n]);
             for v in [a.i, a.j, a.k, a.w, r.i, r.j, r.k, r.w] {
                 out.push(',');
                 out.push_str(&v.to_string());

@@ -14,7 +14,7 @@ use crate::plan::reference::WithPositions;
 use crate::plan::schedule::{
     ActivationConfig, DEFAULT_VIA_ORIENTATION_STD, DEFAULT_VIA_WIDTH, IkConfig, Space, TaskConfig,
 };
-use crate::plan::{BlendedPose, TaskPose, TaskReference, Via};
+use crate::plan::{BlendedPose, Jump, TaskPose, TaskReference, Via};
 use crate::sequence::blend::{Keyframes, activations, gaussian_product};
 
 /// What stage 4 gives: the blended reference per grid point and its largest one-step jump.
@@ -26,7 +26,7 @@ pub(super) struct Blend {
     /// The blended pose reference of a pose plan.
     pub(super) pose: Option<BlendedPose>,
     /// Largest per-step jump of the blended mean and its time.
-    pub(super) jump_max: (f64, f64),
+    pub(super) jump_max: Jump,
 }
 
 /// Blends the tasks' references (and the via-points) in the plan's space; warns (per
@@ -56,16 +56,16 @@ pub(super) fn blend_references(
         }
     };
     let jump_max = largest_jump(&x_ref, times);
-    if jump_max.0 > ik.blend_jump_warning {
+    if jump_max.size > ik.blend_jump_warning {
         warnings.push(format!(
             "the blended Cartesian mean jumps {:.1} mm in one step at t = {:.2} s (threshold {:.1} mm): the tightest task dominates the product until its activation is nearly 0; use longer activation ramps",
-            jump_max.0 * 1e3,
-            jump_max.1,
+            jump_max.size * 1e3,
+            jump_max.t,
             ik.blend_jump_warning * 1e3
         ));
     }
     if let Some(p) = &pose {
-        let (a, t) = p.jump_max;
+        let Jump { size: a, t } = p.jump_max;
         if a > ik.orientation_jump_warning {
             warnings.push(format!(
                 "the blended orientation turns {:.1} degrees in one step at t = {t:.2} s (threshold {:.1} degrees): the task with the tightest orientation covariance dominates the product as soon as its activation is above 0; use longer activation ramps",
@@ -216,11 +216,14 @@ fn blend_pose(
         orientation.push(g.orientation);
         covariance.push(g.covariance);
     }
-    let mut jump_max = (0.0, 0.0);
+    let mut jump_max = Jump::default();
     for n in 1..n_steps {
         let a = so3::angle_between(&orientation[n - 1], &orientation[n]);
-        if a > jump_max.0 {
-            jump_max = (a, times[n]);
+        if a > jump_max.size {
+            jump_max = Jump {
+                size: a,
+                t: times[n],
+            };
         }
     }
     Ok((
@@ -282,12 +285,15 @@ fn via_product(
 }
 
 /// The largest per-step jump of the blended mean and when it happens.
-fn largest_jump(x_ref: &[Vector3<f64>], times: &[f64]) -> (f64, f64) {
-    let mut blend_jump_max = (0.0, 0.0);
+fn largest_jump(x_ref: &[Vector3<f64>], times: &[f64]) -> Jump {
+    let mut blend_jump_max = Jump::default();
     for n in 1..times.len() {
         let j = (x_ref[n] - x_ref[n - 1]).norm();
-        if j > blend_jump_max.0 {
-            blend_jump_max = (j, times[n]);
+        if j > blend_jump_max.size {
+            blend_jump_max = Jump {
+                size: j,
+                t: times[n],
+            };
         }
     }
     blend_jump_max

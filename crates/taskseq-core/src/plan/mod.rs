@@ -45,11 +45,10 @@ mod reference;
 mod result;
 pub mod schedule;
 mod start;
+mod summary;
 pub mod sweep;
 
 use std::time::Instant;
-
-use nalgebra::{DMatrix, Matrix3, Vector3};
 
 pub use crate::cancel::CancelToken;
 use crate::error::Result;
@@ -63,9 +62,10 @@ pub use memory::{available_memory, memory_estimate};
 pub use optimize::optimize;
 pub use prepare::{prepare, prepare_cancellable};
 pub use result::{
-    BlendedPose, LimitViolations, PlanResult, PosePlan, StartReport, Summary, TaskPose,
-    TaskReference, Timings, Via, ViaReport,
+    BlendedPose, Jump, LimitViolations, OptimizerReport, PlanResult, Reference, StartReport,
+    TaskPose, TaskReference, Timings, Trajectory, Via, ViaReport,
 };
+pub use summary::Summary;
 
 /// Run-time options that are not part of the schedule.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -111,20 +111,8 @@ pub struct Prepared {
     pub chain: Chain,
     /// URDF text.
     pub urdf_text: String,
-    /// Grid times.
-    pub times: Vec<f64>,
-    /// Activations, N x K.
-    pub activations: DMatrix<f64>,
-    /// Per-task models and references.
-    pub tasks: Vec<TaskReference>,
-    /// Blended Cartesian mean per grid point.
-    pub x_ref: Vec<Vector3<f64>>,
-    /// Blended Cartesian covariance per grid point.
-    pub x_ref_cov: Vec<Matrix3<f64>>,
-    /// Largest per-step jump of the blended mean and its time.
-    pub blend_jump_max: (f64, f64),
-    /// The blended pose reference of a pose plan; None for position plans.
-    pub pose: Option<BlendedPose>,
+    /// The grid, the activations, the tasks' references and their blend.
+    pub reference: Reference,
     /// The via-points blended into the reference (`tasks[].via`).
     pub vias: Vec<Via>,
     /// The objective the optimizers minimize.

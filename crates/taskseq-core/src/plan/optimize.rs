@@ -10,8 +10,8 @@ use crate::optim::lbfgs::lbfgs;
 use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{
-    CancelToken, LimitViolations, PlanOptions, PlanResult, PosePlan, Prepared, StartReport,
-    Timings, Via, ViaReport,
+    CancelToken, LimitViolations, OptimizerReport, PlanOptions, PlanResult, Prepared, StartReport,
+    Timings, Trajectory, Via, ViaReport,
 };
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::{Evaluation, Objective};
@@ -24,7 +24,8 @@ pub fn optimize(
 ) -> Result<PlanResult> {
     let mut prep = prep;
     let mut warnings = std::mem::take(&mut prep.warnings);
-    let (cfg, objective, times, start) = (&prep.config, &prep.objective, &prep.times, prep.start);
+    let (cfg, objective, times, start) =
+        (&prep.config, &prep.objective, &prep.reference.t, prep.start);
 
     // 3. Plain IK must track, or nothing can.
     let (rec_ik, ik_summary) = plain_ik(cfg, objective, times)?;
@@ -47,65 +48,41 @@ pub fn optimize(
         Vec::new()
     };
 
-    // 5. The plan of the best Theta.
-    let fin = finish(objective, &prep.chain, &res.best_theta, &rec_ik)?;
+    // 5. The plan of the best Theta, next to plain IK's.
+    let pose = prep.reference.pose.is_some();
+    let (optimized, plain_ik) = finish(objective, &prep.chain, &res, (rec_ik, &ik_summary), pose)?;
     let timings = Timings::from_marks(
         prep.t_load,
         prep.t_model,
         t_opt,
         start.elapsed().as_secs_f64(),
     );
-    let cost_initial = res.history_initial();
-    let pose = prep.pose.take().map(|reference| PosePlan {
-        reference,
-        achieved: hand_orientations(&prep.chain, &fin.rec.q),
-        achieved_ik: hand_orientations(&prep.chain, &rec_ik.q),
-        error_max: fin.best.orientation_error_max,
-        error_max_ik: ik_summary.orientation_error_max,
-    });
-    let via = via_reports(&prep.vias, times, &fin.x, &fin.x_ik, pose.as_ref());
-    Ok(PlanResult {
-        urdf_text: prep.urdf_text,
-        t: prep.times,
-        activations: prep.activations,
-        tasks: prep.tasks,
-        x_ref: prep.x_ref,
-        x_ref_cov: prep.x_ref_cov,
-        q: fin.rec.q,
-        x: fin.x,
-        q_ik: rec_ik.q,
-        x_ik: fin.x_ik,
+    let via = via_reports(&prep.vias, times, &optimized, &plain_ik);
+    let optimizer = OptimizerReport {
+        method: choice.method.name().into(),
+        requested: cfg.optimizer.method.name().into(),
+        reason: choice.reason,
+        starts,
         cost_history: res.history,
-        cost_initial,
-        cost_final: res.best_cost,
+        cost_history_evaluations: res.history_rollouts,
         best_repetition: res.best_repetition,
         best_update: res.best_update,
         theta: res.best_theta,
         n_basis: cfg.optimizer.basis.count,
-        tracking_error_max: fin.best.tracking_error_max,
-        tracking_error_max_ik: ik_summary.tracking_error_max,
-        blend_jump_max: prep.blend_jump_max,
-        pose,
-        via,
-        limits: fin.limits,
-        limits_ik: fin.limits_ik,
-        optimizer_method: choice.method.name().into(),
-        optimizer_requested: cfg.optimizer.method.name().into(),
-        optimizer_reason: choice.reason,
-        starts,
-        near_singular_steps: fin.rec.near_singular_steps,
-        near_singular_steps_ik: rec_ik.near_singular_steps,
-        null_quadratic_clamped_steps: fin.e1.clamped_steps,
-        null_quadratic_clamped_steps_ik: fin.e0.clamped_steps,
         eigenvalues_clipped: res.clipped_eigenvalues,
         evaluations: res.rollouts,
         evaluations_total: res.evaluations,
-        cost_history_evaluations: res.history_rollouts,
-        kl_initial: (fin.e0.kl, fin.e0.penalty),
-        kl_final: (fin.e1.kl, fin.e1.penalty),
         failed_rollouts: res.failed_rollouts,
         threads,
         seed,
+    };
+    Ok(PlanResult {
+        urdf_text: prep.urdf_text,
+        reference: prep.reference,
+        optimized,
+        plain_ik,
+        optimizer,
+        via,
         timings,
         warnings,
         schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
@@ -167,46 +144,54 @@ fn search(
     Ok((choice, res, threads))
 }
 
-/// The optimized plan's rollout, hand paths, limit checks and cost breakdowns.
-struct Finished {
-    rec: TrajectoryRecorder,
-    best: RolloutSummary,
-    x: Vec<Vector3<f64>>,
-    x_ik: Vec<Vector3<f64>>,
-    limits: LimitViolations,
-    limits_ik: LimitViolations,
-    /// Plain IK's evaluation (Theta = 0).
-    e0: Evaluation,
-    /// The best Theta's evaluation.
-    e1: Evaluation,
-}
-
-/// Rolls the best Theta out and measures it against plain IK (`rec_ik`).
+/// Rolls the best Theta out and returns its trajectory and plain IK's (`ik`, its recorder and
+/// rollout summary): hand paths, orientations of pose plans, costs and their parts, limit
+/// checks. Plain IK's cost is the optimizer's J(Theta = 0), the optimized one its best cost.
 fn finish(
     objective: &Objective,
     chain: &crate::robot::Chain,
-    best_theta: &[f64],
-    rec_ik: &TrajectoryRecorder,
-) -> Result<Finished> {
-    let d = chain.dof();
+    res: &OptimResult,
+    ik: (TrajectoryRecorder, &RolloutSummary),
+    pose: bool,
+) -> Result<(Trajectory, Trajectory)> {
     let mut ws = objective.workspace();
     let mut rec = TrajectoryRecorder::new(&objective.problem);
-    let best = objective.problem.rollout(best_theta, &mut ws.ik, &mut rec);
+    let best = objective
+        .problem
+        .rollout(&res.best_theta, &mut ws.ik, &mut rec);
     if rec.q.iter().any(|v| !v.is_finite()) {
         return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
     }
     let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
-    let e1 = objective.evaluate(best_theta, &mut ws);
-    Ok(Finished {
+    let e1 = objective.evaluate(&res.best_theta, &mut ws);
+    let optimized = trajectory(chain, rec, &best, &e1, res.best_cost, pose);
+    let plain = trajectory(chain, ik.0, ik.1, &e0, res.history_initial(), pose);
+    Ok((optimized, plain))
+}
+
+/// A rolled-out trajectory with what the plan reports of it.
+fn trajectory(
+    chain: &crate::robot::Chain,
+    rec: TrajectoryRecorder,
+    summary: &RolloutSummary,
+    evaluation: &Evaluation,
+    cost: f64,
+    pose: bool,
+) -> Trajectory {
+    let d = chain.dof();
+    Trajectory {
         x: hand_path(chain, &rec.q),
-        x_ik: hand_path(chain, &rec_ik.q),
+        orientation: pose.then(|| hand_orientations(chain, &rec.q)),
         limits: LimitViolations::of(&rec.q, d, chain.lower(), chain.upper()),
-        limits_ik: LimitViolations::of(&rec_ik.q, d, chain.lower(), chain.upper()),
-        rec,
-        best,
-        e0,
-        e1,
-    })
+        tracking_error_max: summary.tracking_error_max,
+        orientation_error_max: pose.then_some(summary.orientation_error_max),
+        cost,
+        kl: evaluation.kl,
+        limit_penalty: evaluation.penalty,
+        near_singular_steps: rec.near_singular_steps,
+        null_quadratic_clamped_steps: evaluation.clamped_steps,
+        q: rec.q,
+    }
 }
 
 /// Resolves `auto`, and checks that `lbfgs` can run: its exact gradient needs a revolute chain,
@@ -403,15 +388,12 @@ fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResu
     warnings
 }
 
-/// FK(q_n) of every row of a trajectory (N x d, row-major).
-/// The tip orientation FK(q_n) per row of q (canonical, `qw >= 0`).
 /// How close q* and plain IK pass each via-point, at the grid point nearest its time.
 fn via_reports(
     vias: &[Via],
     times: &[f64],
-    x: &[Vector3<f64>],
-    x_ik: &[Vector3<f64>],
-    pose: Option<&PosePlan>,
+    optimized: &Trajectory,
+    plain_ik: &Trajectory,
 ) -> Vec<ViaReport> {
     vias.iter()
         .map(|v| {
@@ -424,17 +406,18 @@ fn via_reports(
                 task: v.task.clone(),
                 t: v.t,
                 std_m: v.std,
-                distance_m: (x[n] - v.position).norm(),
-                distance_ik_m: (x_ik[n] - v.position).norm(),
+                distance_m: (optimized.x[n] - v.position).norm(),
+                distance_ik_m: (plain_ik.x[n] - v.position).norm(),
                 angle_rad: v
                     .orientation
-                    .zip(pose)
-                    .map(|(o, p)| so3::angle_between(&p.achieved[n], &o)),
+                    .zip(optimized.orientation.as_ref())
+                    .map(|(o, achieved)| so3::angle_between(&achieved[n], &o)),
             }
         })
         .collect()
 }
 
+/// The tip orientation FK(q_n) per row of q (canonical, `qw >= 0`).
 fn hand_orientations(chain: &crate::robot::Chain, q: &[f64]) -> Vec<UnitQuaternion<f64>> {
     let mut kin = chain.workspace();
     q.chunks(chain.dof())
@@ -445,6 +428,7 @@ fn hand_orientations(chain: &crate::robot::Chain, q: &[f64]) -> Vec<UnitQuaterni
         .collect()
 }
 
+/// FK(q_n) of every row of a trajectory (N x d, row-major).
 fn hand_path(chain: &crate::robot::Chain, q: &[f64]) -> Vec<Vector3<f64>> {
     let mut kin = chain.workspace();
     q.chunks(chain.dof())

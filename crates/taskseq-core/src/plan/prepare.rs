@@ -9,13 +9,13 @@ use rayon::prelude::*;
 
 use crate::cancel::CancelToken;
 use crate::error::Result;
-use crate::plan::Prepared;
 use crate::plan::blend::{blend_references, task_activations, via_points};
 use crate::plan::load::{first_error, load};
 use crate::plan::objective::build_objective;
 use crate::plan::reach;
 use crate::plan::reference::task_reference;
 use crate::plan::schedule::PlanConfig;
+use crate::plan::{Prepared, Reference};
 
 /// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
 pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
@@ -72,13 +72,15 @@ pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Pre
         config: cfg.clone(),
         chain,
         urdf_text: loaded.urdf_text,
-        times,
-        activations: pi,
-        tasks,
-        x_ref: blend.x_ref,
-        x_ref_cov: blend.x_ref_cov,
-        blend_jump_max: blend.jump_max,
-        pose: blend.pose,
+        reference: Reference {
+            t: times,
+            activations: pi,
+            tasks,
+            x: blend.x_ref,
+            x_cov: blend.x_ref_cov,
+            jump_max: blend.jump_max,
+            pose: blend.pose,
+        },
         vias,
         objective,
         warnings,

@@ -194,13 +194,13 @@ pub fn write_ros2_mcap<W: Write + Seek>(plan: &PlanResult, w: W, start_ns: u64) 
         .filter(|&i| plan.chain.tree()[i].kind.is_some())
         .collect();
     let mut kin = plan.chain.workspace();
-    for (n, t) in plan.t.iter().enumerate() {
+    for (n, t) in plan.reference.t.iter().enumerate() {
         let ns = (t * 1e9).round() as u64 + start_ns;
         write_step(&mut log, &ch, plan, n, ns, &movable, &mut kin)?;
     }
     let c_cost = log.channel("/optimizer/cost", &OPTIMIZER_COST, false)?;
     let mut k: u64 = 0;
-    for (rep, hist) in plan.cost_history.iter().enumerate() {
+    for (rep, hist) in plan.optimizer.cost_history.iter().enumerate() {
         for (update, cost) in hist.iter().enumerate() {
             let ns = k * 1_000_000 + start_ns;
             let msg = OptimizerCost {
@@ -248,7 +248,7 @@ fn open_channels<W: Write + Seek>(
     let blend = topic("/cartesian/blended", &POSE_WITH_COVARIANCE_STAMPED)?;
     let mut ref_x = Vec::new();
     let mut ref_q = Vec::new();
-    for t in &plan.tasks {
+    for t in &plan.reference.tasks {
         ref_x.push(topic(
             &format!("/reference/cartesian/{}", t.name),
             &POSE_WITH_COVARIANCE_STAMPED,
@@ -313,7 +313,7 @@ fn write_step<W: Write + Seek>(
         effort: Vec::new(),
     };
     log.write(ch.js, ns, &state(q))?;
-    log.write(ch.js_ik, ns, &state(&plan.q_ik[n * d..(n + 1) * d]))?;
+    log.write(ch.js_ik, ns, &state(&plan.plain_ik.q[n * d..(n + 1) * d]))?;
     chain.fk_unchecked(q, kin);
     let achieved = PoseStamped {
         header: header(ns, base),
@@ -338,9 +338,9 @@ fn write_step<W: Write + Seek>(
     log.write(
         ch.blend,
         ns,
-        &gaussian(&plan.x_ref[n], &plan.x_ref_cov[n], blended),
+        &gaussian(&plan.reference.x[n], &plan.reference.x_cov[n], blended),
     )?;
-    for (k, task) in plan.tasks.iter().enumerate() {
+    for (k, task) in plan.reference.tasks.iter().enumerate() {
         let pose = task.pose_at(n);
         log.write(
             ch.ref_x[k],
@@ -360,9 +360,14 @@ fn write_step<W: Write + Seek>(
     }
     let activation = Activation {
         header: header(ns, ""),
-        tasks: plan.tasks.iter().map(|t| t.name.clone()).collect(),
-        values: (0..plan.tasks.len())
-            .map(|k| plan.activations[(n, k)])
+        tasks: plan
+            .reference
+            .tasks
+            .iter()
+            .map(|t| t.name.clone())
+            .collect(),
+        values: (0..plan.reference.tasks.len())
+            .map(|k| plan.reference.activations[(n, k)])
             .collect(),
     };
     log.write(ch.activation, ns, &activation)
@@ -370,8 +375,18 @@ fn write_step<W: Write + Seek>(
 
 /// The optimized plan as a `trajectory_msgs/msg/JointTrajectory` (see the module docs).
 pub fn joint_trajectory(plan: &PlanResult) -> JointTrajectory {
-    let ns: Vec<u64> = plan.t.iter().map(|t| (t * 1e9).round() as u64).collect();
-    joint_trajectory_from(plan.chain.joint_names(), plan.chain.base(), &ns, &plan.q)
+    let ns: Vec<u64> = plan
+        .reference
+        .t
+        .iter()
+        .map(|t| (t * 1e9).round() as u64)
+        .collect();
+    joint_trajectory_from(
+        plan.chain.joint_names(),
+        plan.chain.base(),
+        &ns,
+        &plan.optimized.q,
+    )
 }
 
 /// A `JointTrajectory` from a sampled path: joint `names`, the header's `frame`, the sample times
