@@ -8,9 +8,17 @@
 //!
 //! Conditioning (GMR) lives in [`crate::mixture::gmr`].
 
+mod check;
+mod init;
 mod kernel;
 mod kmeans;
+mod sample;
 pub mod tp;
+
+pub(crate) use check::{check_settings, refuse_euclidean_inits, validate_params};
+use check::{validate_data, validate_inits};
+pub(crate) use init::initial_resp;
+use init::initialize;
 
 use nalgebra::{DMatrix, DVector};
 use rand::rngs::StdRng;
@@ -177,23 +185,6 @@ impl Data {
     fn row(&self, i: usize) -> &[f64] {
         &self.x[i * self.d..(i + 1) * self.d]
     }
-}
-
-fn validate_data(x: &DMatrix<f64>, h: usize) -> Result<()> {
-    let (n, d) = x.shape();
-    if d == 0 {
-        return Err(Error::invalid("X", "data have no columns"));
-    }
-    check_finite("X", x.as_slice())?;
-    if n < h {
-        return Err(Error::Data(format!(
-            "{n} samples is fewer than the {h} components requested; use fewer components or more data"
-        )));
-    }
-    if n < 2 {
-        return Err(Error::Data("EM needs at least 2 samples".into()));
-    }
-    Ok(())
 }
 
 /// Upper-triangular precision Cholesky factor P = inv(L)' of a covariance, plus sum ln diag(P).
@@ -588,87 +579,6 @@ impl Gmm {
         let n = x.nrows() as f64;
         Ok(-2.0 * self.score(x)? * n + 2.0 * self.n_parameters() as f64)
     }
-
-    /// Draws `n` samples: counts per component from a multinomial over the weights, then each
-    /// component's samples in order (as scikit-learn does). Returns the samples (n x D) and labels.
-    pub fn sample<R: Rng + ?Sized>(
-        &self,
-        n: usize,
-        rng: &mut R,
-    ) -> Result<(DMatrix<f64>, Vec<usize>)> {
-        self.sample_cancellable(n, rng, &crate::cancel::CancelToken::default())
-    }
-
-    /// [`Gmm::sample`] that stops with [`Error::Cancelled`] once `cancel`
-    /// is raised; the samples drawn are the same.
-    pub fn sample_cancellable<R: Rng + ?Sized>(
-        &self,
-        n: usize,
-        rng: &mut R,
-        cancel: &crate::cancel::CancelToken,
-    ) -> Result<(DMatrix<f64>, Vec<usize>)> {
-        let (rows, labels) = self.sample_rows_cancellable(n, rng, cancel)?;
-        Ok((DMatrix::from_row_slice(n, self.dim(), &rows), labels))
-    }
-
-    /// [`Gmm::sample_cancellable`] with the samples row-major in one `Vec` (n * D), written once
-    /// (no zero-filled matrix first: a numpy array can take the buffer as it is). `cancel` is
-    /// checked about every million floating-point operations, i.e. every few milliseconds.
-    pub fn sample_rows_cancellable<R: Rng + ?Sized>(
-        &self,
-        n: usize,
-        rng: &mut R,
-        cancel: &crate::cancel::CancelToken,
-    ) -> Result<(Vec<f64>, Vec<usize>)> {
-        let h = self.n_components();
-        let d = self.dim();
-        let mut counts = vec![0usize; h];
-        for i in 0..n {
-            if i % (1 << 16) == 0 {
-                cancel.check()?;
-            }
-            let u: f64 = rng.random();
-            let mut acc = 0.0;
-            let mut pick = h - 1;
-            for k in 0..h {
-                acc += self.weights[k];
-                if u < acc {
-                    pick = k;
-                    break;
-                }
-            }
-            counts[pick] += 1;
-        }
-        let check_every = ((1usize << 20) / (d * d + d).max(1)).max(1);
-        let mut out = Vec::new();
-        out.try_reserve_exact(n.saturating_mul(d))
-            .map_err(|_| Error::InvalidInput {
-                what: "n_samples".into(),
-                message: format!("{n} samples of dimension {d} do not fit in memory"),
-            })?;
-        let mut labels = Vec::with_capacity(n);
-        let mut row = 0;
-        let mut z = DVector::zeros(d);
-        let mut lz = DVector::zeros(d);
-        for k in 0..h {
-            cancel.check()?;
-            let l = cholesky_lower(&self.covariances[k], &format!("component {k}"))?;
-            for _ in 0..counts[k] {
-                if row % check_every == 0 {
-                    cancel.check()?;
-                }
-                for v in z.iter_mut() {
-                    *v = StandardNormal.sample(rng);
-                }
-                // mean + L z, summed in the order `mean + &l * &z` sums (same bits as before).
-                lz.gemv(1.0, &l, &z, 0.0);
-                out.extend((0..d).map(|i| self.means[(k, i)] + lz[i]));
-                labels.push(k);
-                row += 1;
-            }
-        }
-        Ok((out, labels))
-    }
 }
 
 /// One EM run of a [`Gmm`] on its data: for D <= MAX_DIM one fused, vectorized pass per
@@ -839,255 +749,6 @@ fn estimate_parameters(
         covs.push(c);
     }
     (nk, means, covs)
-}
-
-/// Checks a mixture's parameters (shapes, finite values, weights non-negative summing to 1 within
-/// 1e-6) before they are used; positive definiteness is left to the factorizations.
-/// Checks the EM settings every model shares (components, regularization, tolerance, iterations).
-/// Refuses the Euclidean `weights_init`, `means_init` and `precisions_init` for a model that has
-/// no use for them (`what`: "pose models", ...).
-pub(crate) fn refuse_euclidean_inits(config: &GmmConfig, what: &str) -> Result<()> {
-    if config.weights_init.is_some()
-        || config.means_init.is_some()
-        || config.precisions_init.is_some()
-    {
-        return Err(Error::invalid(
-            "init",
-            format!(
-                "weights_init, means_init and precisions_init are not supported by {what}; choose an init method"
-            ),
-        ));
-    }
-    Ok(())
-}
-
-pub(crate) fn check_settings(config: &GmmConfig) -> Result<()> {
-    let h = config.n_components;
-    if h == 0 {
-        return Err(Error::invalid("n_components", "must be at least 1"));
-    }
-    if !(config.reg_covar >= 0.0) || !config.reg_covar.is_finite() {
-        return Err(Error::invalid(
-            "reg_covar",
-            format!("must be finite and >= 0, got {}", config.reg_covar),
-        ));
-    }
-    if !(config.tol >= 0.0) {
-        return Err(Error::invalid(
-            "tol",
-            format!("must be >= 0, got {}", config.tol),
-        ));
-    }
-    if config.max_iter == 0 {
-        return Err(Error::invalid("max_iter", "must be at least 1"));
-    }
-    if config.n_init == 0 {
-        return Err(Error::invalid("n_init", "must be at least 1"));
-    }
-    Ok(())
-}
-
-pub(crate) fn validate_params(
-    weights: &[f64],
-    means: &DMatrix<f64>,
-    covariances: &[DMatrix<f64>],
-) -> Result<()> {
-    let h = weights.len();
-    if h == 0 {
-        return Err(Error::invalid(
-            "weights",
-            "a mixture needs at least one component",
-        ));
-    }
-    let d = means.ncols();
-    if means.nrows() != h || d == 0 {
-        return Err(Error::invalid(
-            "means",
-            format!("expected shape ({h}, D), got {:?}", means.shape()),
-        ));
-    }
-    if covariances.len() != h || covariances.iter().any(|c| c.shape() != (d, d)) {
-        return Err(Error::invalid(
-            "covariances",
-            format!("expected {h} matrices of shape ({d}, {d})"),
-        ));
-    }
-    check_finite("weights", weights)?;
-    check_finite("means", means.as_slice())?;
-    for (k, c) in covariances.iter().enumerate() {
-        check_finite("covariances", c.as_slice())?;
-        check_symmetric(&format!("covariances[{k}]"), c)?;
-    }
-    let sum: f64 = weights.iter().sum();
-    if weights.iter().any(|&w| w < 0.0) || (sum - 1.0).abs() > 1e-6 {
-        return Err(Error::invalid(
-            "weights",
-            format!("must be non-negative and sum to 1 (sum is {sum})"),
-        ));
-    }
-    Ok(())
-}
-
-fn validate_inits(config: &GmmConfig, d: usize) -> Result<()> {
-    let h = config.n_components;
-    if let Some(w) = &config.weights_init {
-        if w.len() != h {
-            return Err(Error::invalid(
-                "weights_init",
-                format!("expected length {h}, got {}", w.len()),
-            ));
-        }
-        check_finite("weights_init", w.as_slice())?;
-        if w.iter().any(|&v| v < 0.0) || (w.sum() - 1.0).abs() > 1e-6 {
-            return Err(Error::invalid(
-                "weights_init",
-                format!("must be non-negative and sum to 1 (sum is {})", w.sum()),
-            ));
-        }
-    }
-    if let Some(m) = &config.means_init {
-        if m.shape() != (h, d) {
-            return Err(Error::invalid(
-                "means_init",
-                format!("expected shape ({h}, {d}), got {:?}", m.shape()),
-            ));
-        }
-        check_finite("means_init", m.as_slice())?;
-    }
-    if let Some(p) = &config.precisions_init {
-        if p.len() != h || p.iter().any(|m| m.shape() != (d, d)) {
-            return Err(Error::invalid(
-                "precisions_init",
-                format!("expected {h} matrices of shape ({d}, {d})"),
-            ));
-        }
-        for (k, m) in p.iter().enumerate() {
-            check_finite("precisions_init", m.as_slice())?;
-            check_symmetric(&format!("precisions_init[{k}]"), m)?;
-        }
-    }
-    Ok(())
-}
-
-/// Initial responsibilities (n x H, row-major) for the configured method.
-pub(crate) fn initial_resp(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Vec<f64>> {
-    let (n, d, h) = (data.n, data.d, config.n_components);
-    let mut resp = vec![0.0; n * h];
-    match config.init {
-        InitMethod::KMeans => {
-            let stop = || config.cancel.is_cancelled();
-            let labels = kmeans::kmeans_labels(&data.x, (n, d, h), rng, &stop);
-            config.cancel.check()?;
-            for (i, &l) in labels.iter().enumerate() {
-                resp[i * h + l] = 1.0;
-            }
-        }
-        InitMethod::KMeansPlusPlus => {
-            for (k, i) in kmeans::plusplus_indices(&data.x, n, d, h, rng)
-                .into_iter()
-                .enumerate()
-            {
-                resp[i * h + k] = 1.0;
-            }
-        }
-        InitMethod::Random => {
-            for i in 0..n {
-                let r = &mut resp[i * h..(i + 1) * h];
-                r.iter_mut().for_each(|v| *v = rng.random::<f64>());
-                let s: f64 = r.iter().sum();
-                r.iter_mut().for_each(|v| *v /= s);
-            }
-        }
-        InitMethod::RandomFromData => {
-            let idx = rand::seq::index::sample(rng, n, h);
-            for (k, i) in idx.into_iter().enumerate() {
-                resp[i * h + k] = 1.0;
-            }
-        }
-        InitMethod::Time => {
-            let (lo, hi) = (0..n).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
-                let t = data.x[i * d];
-                (lo.min(t), hi.max(t))
-            });
-            if !(hi > lo) {
-                return Err(Error::Data(format!(
-                    "time init: the time column (column 0) is constant ({lo}); use init kmeans or give varying times"
-                )));
-            }
-            let mut counts = vec![0usize; h];
-            for i in 0..n {
-                let t = data.x[i * d];
-                let b = (((t - lo) / (hi - lo) * h as f64).floor() as usize).min(h - 1);
-                resp[i * h + b] = 1.0;
-                counts[b] += 1;
-            }
-            if let Some(b) = counts.iter().position(|&c| c < 2) {
-                return Err(Error::Data(format!(
-                    "time init: time bin {b} of {h} holds {} samples; use fewer components or init kmeans",
-                    counts[b]
-                )));
-            }
-        }
-    }
-    Ok(resp)
-}
-
-/// scikit-learn's `_initialize`: parameters from initial responsibilities, overridden by `*_init`.
-fn initialize(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> Result<Gmm> {
-    let h = config.n_components;
-    let all_given = config.weights_init.is_some()
-        && config.means_init.is_some()
-        && config.precisions_init.is_some();
-    let (mut weights, mut means, mut covs) = if all_given {
-        (
-            DVector::zeros(h),
-            DMatrix::zeros(h, data.d),
-            vec![DMatrix::zeros(data.d, data.d); h],
-        )
-    } else {
-        let resp = initial_resp(data, config, rng)?;
-        let mut w = DMatrix::zeros(data.n, data.d);
-        let (nk, m, c) = estimate_parameters(data, &resp, h, config.reg_covar, &mut w);
-        (nk / data.n as f64, m, c)
-    };
-    if let Some(w) = &config.weights_init {
-        weights = w.clone();
-    }
-    if let Some(m) = &config.means_init {
-        means = m.clone();
-    }
-    let mut precisions_chol = Vec::with_capacity(h);
-    let mut log_det = Vec::with_capacity(h);
-    if let Some(precs) = &config.precisions_init {
-        for (k, p) in precs.iter().enumerate() {
-            let (pc, ld) = precision_cholesky_from_precision(p, k)?;
-            precisions_chol.push(pc);
-            log_det.push(ld);
-        }
-        covs = precs
-            .iter()
-            .map(|p| {
-                p.clone()
-                    .try_inverse()
-                    .unwrap_or_else(|| DMatrix::zeros(data.d, data.d))
-            })
-            .collect();
-    } else {
-        for (k, c) in covs.iter().enumerate() {
-            let (p, ld) =
-                precision_cholesky(c, || format!("GMM component {k} of {h} (initialization)"))?;
-            precisions_chol.push(p);
-            log_det.push(ld);
-        }
-    }
-    Ok(Gmm {
-        weights,
-        means,
-        covariances: covs,
-        precisions_chol,
-        log_det_prec_chol: log_det,
-        fit: EmReport::unfitted(),
-    })
 }
 
 #[cfg(test)]
