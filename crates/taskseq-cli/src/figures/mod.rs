@@ -132,17 +132,25 @@ struct Panel<'a> {
     legend: bool,
 }
 
+/// Task k's GMR mean shifted by `sign` two standard deviations, per grid point.
+fn band<'p>(p: &'p Panel<'_>, k: usize, sign: f64) -> impl Iterator<Item = f64> + 'p {
+    p.means[k]
+        .iter()
+        .zip(&p.sds[k])
+        .map(move |(m, s)| m + sign * 2.0 * s)
+}
+
+type PanelChart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
 fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &Panel) -> Res<()> {
     let stride = stride_of(plan.reference.t.len());
     let t_end = *plan.reference.t.last().unwrap_or(&1.0);
-    let band = |k: usize, sign: f64| {
-        p.means[k]
-            .iter()
-            .zip(&p.sds[k])
-            .map(move |(m, s)| m + sign * 2.0 * s)
-    };
     let values = (0..p.means.len())
-        .flat_map(|k| band(k, 1.0).chain(band(k, -1.0)))
+        .flat_map(|k| band(p, k, 1.0).chain(band(p, k, -1.0)))
         .chain(p.demos.iter().flatten().flatten().map(|pt| pt.1))
         .chain(p.lines.iter().flat_map(|l| l.3.iter().copied()));
     let (lo, hi) = range(values);
@@ -165,57 +173,8 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
         .light_line_style(WHITE.mix(0.0))
         .draw()
         .map_err(err)?;
-    for (k, demos) in p.demos.iter().enumerate() {
-        let c = task_color(k);
-        for (i, demo) in demos.iter().enumerate() {
-            let s = chart
-                .draw_series(LineSeries::new(
-                    demo.iter().step_by(demo_stride(demo.len())).copied(),
-                    c.mix(0.35).stroke_width(1),
-                ))
-                .map_err(err)?;
-            if i == 0 && k == 0 {
-                s.label("demonstrations (thin)")
-                    .legend(swatch(c.mix(0.35).stroke_width(1)));
-            }
-        }
-    }
-    for k in 0..p.means.len() {
-        let c = task_color(k);
-        let upper: Vec<(f64, f64)> = plan
-            .reference
-            .t
-            .iter()
-            .copied()
-            .zip(band(k, 1.0))
-            .step_by(stride)
-            .collect();
-        let lower: Vec<(f64, f64)> = plan
-            .reference
-            .t
-            .iter()
-            .copied()
-            .zip(band(k, -1.0))
-            .step_by(stride)
-            .collect();
-        let poly: Vec<(f64, f64)> = upper.into_iter().chain(lower.into_iter().rev()).collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15).filled())))
-            .map_err(err)?;
-        chart
-            .draw_series(LineSeries::new(
-                plan.reference
-                    .t
-                    .iter()
-                    .copied()
-                    .zip(p.means[k].iter().copied())
-                    .step_by(stride),
-                c.stroke_width(2),
-            ))
-            .map_err(err)?
-            .label(format!("{}: GMR mean ± 2σ", plan.reference.tasks[k].name))
-            .legend(swatch(c.stroke_width(2)));
-    }
+    draw_panel_demos(&mut chart, p)?;
+    draw_panel_bands(&mut chart, plan, p, stride)?;
     for (label, c, w, v) in &p.lines {
         let (c, w) = (*c, *w);
         chart
@@ -240,6 +199,67 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
             .position(SeriesLabelPosition::UpperRight)
             .draw()
             .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// A panel's demonstrations, thin, in their task's color.
+fn draw_panel_demos(chart: &mut PanelChart<'_, '_>, p: &Panel) -> Res<()> {
+    for (k, demos) in p.demos.iter().enumerate() {
+        let c = task_color(k);
+        for (i, demo) in demos.iter().enumerate() {
+            let s = chart
+                .draw_series(LineSeries::new(
+                    demo.iter().step_by(demo_stride(demo.len())).copied(),
+                    c.mix(0.35).stroke_width(1),
+                ))
+                .map_err(err)?;
+            if i == 0 && k == 0 {
+                s.label("demonstrations (thin)")
+                    .legend(swatch(c.mix(0.35).stroke_width(1)));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A panel's per-task GMR means with their ± 2σ bands.
+fn draw_panel_bands(
+    chart: &mut PanelChart<'_, '_>,
+    plan: &PlanResult,
+    p: &Panel,
+    stride: usize,
+) -> Res<()> {
+    let t = &plan.reference.t;
+    for k in 0..p.means.len() {
+        let c = task_color(k);
+        let upper: Vec<(f64, f64)> = t
+            .iter()
+            .copied()
+            .zip(band(p, k, 1.0))
+            .step_by(stride)
+            .collect();
+        let lower: Vec<(f64, f64)> = t
+            .iter()
+            .copied()
+            .zip(band(p, k, -1.0))
+            .step_by(stride)
+            .collect();
+        let poly: Vec<(f64, f64)> = upper.into_iter().chain(lower.into_iter().rev()).collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15).filled())))
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(
+                t.iter()
+                    .copied()
+                    .zip(p.means[k].iter().copied())
+                    .step_by(stride),
+                c.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(format!("{}: GMR mean ± 2σ", plan.reference.tasks[k].name))
+            .legend(swatch(c.stroke_width(2)));
     }
     Ok(())
 }
@@ -522,6 +542,35 @@ fn joints(plan: &PlanResult) -> Res<String> {
     Ok(svg)
 }
 
+/// Per history index where every repetition has the same evaluation count: (evaluations, mean,
+/// std) of the repetitions' finite costs; empty for a single repetition.
+fn cost_mean_std(hist: &[Vec<f64>], evals: &[Vec<usize>]) -> Vec<(i64, f64, f64)> {
+    if hist.len() <= 1 {
+        return Vec::new();
+    }
+    let len = hist.iter().map(Vec::len).min().unwrap_or(0);
+    (0..len)
+        .filter(|&i| evals.iter().all(|e| e[i] == evals[0][i]))
+        .map(|i| {
+            let v: Vec<f64> = hist
+                .iter()
+                .map(|h| h[i])
+                .filter(|c| c.is_finite())
+                .collect();
+            let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let s =
+                (v.iter().map(|c| (c - m) * (c - m)).sum::<f64>() / v.len().max(1) as f64).sqrt();
+            (evals[0][i] as i64, m, s)
+        })
+        .collect()
+}
+
+type CostChart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordi64, plotters::coord::types::RangedCoordf64>,
+>;
+
 fn cost(plan: &PlanResult) -> Res<String> {
     let hist = &plan.optimizer.cost_history;
     let evals = &plan.optimizer.cost_history_evaluations;
@@ -538,25 +587,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
             .chain(std::iter::once(plan.plain_ik.cost)),
     );
     // Mean and std over repetitions at each history index where all share the evaluation count.
-    let len = hist.iter().map(Vec::len).min().unwrap_or(0);
-    let shared: Vec<(i64, f64, f64)> = if hist.len() > 1 {
-        (0..len)
-            .filter(|&i| evals.iter().all(|e| e[i] == evals[0][i]))
-            .map(|i| {
-                let v: Vec<f64> = hist
-                    .iter()
-                    .map(|h| h[i])
-                    .filter(|c| c.is_finite())
-                    .collect();
-                let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
-                let s = (v.iter().map(|c| (c - m) * (c - m)).sum::<f64>() / v.len().max(1) as f64)
-                    .sqrt();
-                (evals[0][i] as i64, m, s)
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let shared = cost_mean_std(hist, evals);
     let runs = if plan.optimizer.method == "lbfgs" {
         "start"
     } else {
@@ -593,50 +624,7 @@ fn cost(plan: &PlanResult) -> Res<String> {
             .y_label_formatter(&|v| tick(*v))
             .draw()
             .map_err(err)?;
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(0, plan.plain_ik.cost), (x_max, plan.plain_ik.cost)],
-                6,
-                4,
-                IK.stroke_width(2),
-            ))
-            .map_err(err)?
-            .label("plain IK (Θ = 0)")
-            .legend(swatch(IK.stroke_width(2)));
-        for (r, (h, e)) in hist.iter().zip(evals).enumerate() {
-            let c = task_color(r);
-            let s = chart
-                .draw_series(LineSeries::new(
-                    e.iter()
-                        .zip(h)
-                        .filter(|(_, c)| c.is_finite())
-                        .map(|(e, c)| (*e as i64, *c)),
-                    c.mix(0.7).stroke_width(1),
-                ))
-                .map_err(err)?;
-            if r == 0 {
-                s.label(format!("each {runs}"))
-                    .legend(swatch(c.mix(0.7).stroke_width(1)));
-            }
-        }
-        if !shared.is_empty() {
-            for &(x, m, s) in &shared {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(x, m - s), (x, m + s)],
-                        OPT.stroke_width(1),
-                    )))
-                    .map_err(err)?;
-            }
-            chart
-                .draw_series(LineSeries::new(
-                    shared.iter().map(|&(x, m, _)| (x, m)),
-                    OPT.stroke_width(2),
-                ))
-                .map_err(err)?
-                .label("mean ± std over repetitions")
-                .legend(swatch(OPT.stroke_width(2)));
-        }
+        draw_cost_series(&mut chart, plan, x_max, &shared, runs)?;
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -649,9 +637,66 @@ fn cost(plan: &PlanResult) -> Res<String> {
     Ok(svg)
 }
 
+/// The cost figure's series: plain IK's cost, each repetition's (or start's) history, and the
+/// mean ± std over repetitions.
+fn draw_cost_series(
+    chart: &mut CostChart<'_, '_>,
+    plan: &PlanResult,
+    x_max: i64,
+    shared: &[(i64, f64, f64)],
+    runs: &str,
+) -> Res<()> {
+    let hist = &plan.optimizer.cost_history;
+    let evals = &plan.optimizer.cost_history_evaluations;
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0, plan.plain_ik.cost), (x_max, plan.plain_ik.cost)],
+            6,
+            4,
+            IK.stroke_width(2),
+        ))
+        .map_err(err)?
+        .label("plain IK (Θ = 0)")
+        .legend(swatch(IK.stroke_width(2)));
+    for (r, (h, e)) in hist.iter().zip(evals).enumerate() {
+        let c = task_color(r);
+        let s = chart
+            .draw_series(LineSeries::new(
+                e.iter()
+                    .zip(h)
+                    .filter(|(_, c)| c.is_finite())
+                    .map(|(e, c)| (*e as i64, *c)),
+                c.mix(0.7).stroke_width(1),
+            ))
+            .map_err(err)?;
+        if r == 0 {
+            s.label(format!("each {runs}"))
+                .legend(swatch(c.mix(0.7).stroke_width(1)));
+        }
+    }
+    if !shared.is_empty() {
+        for &(x, m, s) in shared {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(x, m - s), (x, m + s)],
+                    OPT.stroke_width(1),
+                )))
+                .map_err(err)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                shared.iter().map(|&(x, m, _)| (x, m)),
+                OPT.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label("mean ± std over repetitions")
+            .legend(swatch(OPT.stroke_width(2)));
+    }
+    Ok(())
+}
+
 fn path3d(plan: &PlanResult) -> Res<String> {
     // plotters draws its Y axis upwards: plot (x, z, y) of the base frame so that z is up.
-    let lift = |p: [f64; 3]| (p[0], p[2], p[1]);
     let all = plan.reference.x.iter().map(|m| [m[0], m[1], m[2]]).chain(
         plan.reference
             .tasks
@@ -700,48 +745,7 @@ fn path3d(plan: &PlanResult) -> Res<String> {
                 .draw_series(std::iter::once(Text::new(text, at, font.clone())))
                 .map_err(err)?;
         }
-        for (k, task) in plan.reference.tasks.iter().enumerate() {
-            let c = task_color(k);
-            for (m, demo) in task.demos.iter().enumerate() {
-                let s = chart
-                    .draw_series(LineSeries::new(
-                        demo.x
-                            .iter()
-                            .step_by(demo_stride(demo.len()))
-                            .map(|p| lift(*p)),
-                        c.mix(0.45).stroke_width(1),
-                    ))
-                    .map_err(err)?;
-                if m == 0 {
-                    s.label(format!("{}: demonstrations", task.name))
-                        .legend(swatch(c.stroke_width(2)));
-                }
-            }
-        }
-        chart
-            .draw_series(LineSeries::new(
-                plan.reference
-                    .x
-                    .iter()
-                    .step_by(stride)
-                    .map(|m| lift([m[0], m[1], m[2]])),
-                BLEND.mix(0.8).stroke_width(4),
-            ))
-            .map_err(err)?
-            .label("blended reference")
-            .legend(swatch(BLEND.stroke_width(4)));
-        chart
-            .draw_series(LineSeries::new(
-                plan.optimized
-                    .x
-                    .iter()
-                    .step_by(stride)
-                    .map(|m| lift([m[0], m[1], m[2]])),
-                OPT.stroke_width(1),
-            ))
-            .map_err(err)?
-            .label("optimized plan FK(q*)")
-            .legend(swatch(OPT.stroke_width(1)));
+        draw_paths3d(&mut chart, plan, stride)?;
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -752,6 +756,65 @@ fn path3d(plan: &PlanResult) -> Res<String> {
         root.present().map_err(err)?;
     }
     Ok(svg)
+}
+
+type Path3dChart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    plotters::coord::cartesian::Cartesian3d<
+        plotters::coord::types::RangedCoordf64,
+        plotters::coord::types::RangedCoordf64,
+        plotters::coord::types::RangedCoordf64,
+    >,
+>;
+
+/// The 3-D path figure's series: each task's demonstrations, the blended reference and FK(q*),
+/// as (x, z, y) so that z is up.
+fn draw_paths3d(chart: &mut Path3dChart<'_, '_>, plan: &PlanResult, stride: usize) -> Res<()> {
+    let lift = |p: [f64; 3]| (p[0], p[2], p[1]);
+    for (k, task) in plan.reference.tasks.iter().enumerate() {
+        let c = task_color(k);
+        for (m, demo) in task.demos.iter().enumerate() {
+            let s = chart
+                .draw_series(LineSeries::new(
+                    demo.x
+                        .iter()
+                        .step_by(demo_stride(demo.len()))
+                        .map(|p| lift(*p)),
+                    c.mix(0.45).stroke_width(1),
+                ))
+                .map_err(err)?;
+            if m == 0 {
+                s.label(format!("{}: demonstrations", task.name))
+                    .legend(swatch(c.stroke_width(2)));
+            }
+        }
+    }
+    chart
+        .draw_series(LineSeries::new(
+            plan.reference
+                .x
+                .iter()
+                .step_by(stride)
+                .map(|m| lift([m[0], m[1], m[2]])),
+            BLEND.mix(0.8).stroke_width(4),
+        ))
+        .map_err(err)?
+        .label("blended reference")
+        .legend(swatch(BLEND.stroke_width(4)));
+    chart
+        .draw_series(LineSeries::new(
+            plan.optimized
+                .x
+                .iter()
+                .step_by(stride)
+                .map(|m| lift([m[0], m[1], m[2]])),
+            OPT.stroke_width(1),
+        ))
+        .map_err(err)?
+        .label("optimized plan FK(q*)")
+        .legend(swatch(OPT.stroke_width(1)));
+    Ok(())
 }
 
 #[cfg(test)]

@@ -31,6 +31,40 @@ struct JointSeen {
     has_limit: bool,
 }
 
+/// A start tag as the pass sees it: name, attributes (unescaped), byte range and line.
+struct Tag {
+    name: String,
+    attrs: Vec<(String, String)>,
+    start: usize,
+    end: usize,
+    line: usize,
+    empty: bool,
+}
+
+impl Tag {
+    fn attr(&self, key: &str) -> Option<&str> {
+        self.attrs
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// The state of [`prepare_text`]'s one pass.
+struct Pass<'s> {
+    source: Option<&'s str>,
+    open: Vec<Open>,
+    joint: Option<JointSeen>,
+    /// The last joint or link entered, for errors about unnamed elements.
+    element: String,
+    /// Depth of an open `<transmission>` or `<gazebo>` block (its content is not checked).
+    skip_below: Option<usize>,
+    /// Start offset and depth of an open `<texture>` without a filename (dropped through its end).
+    texture_from: Option<(usize, usize)>,
+    /// Byte ranges to replace, in file order.
+    edits: Vec<(std::ops::Range<usize>, String)>,
+}
+
 /// One pass of quick-xml's reader (the XML parser urdf-rs itself reads with) over URDF text:
 /// the checks `urdf-rs` cannot make once it has filled in defaults, and the edits that make
 /// real-world files acceptable to it. Returns the text to hand to `urdf-rs`.
@@ -46,56 +80,27 @@ struct JointSeen {
 /// unchanged.
 pub(crate) fn prepare_text(text: &str, source: Option<&str>) -> Result<String> {
     use quick_xml::events::Event;
-    let malformed = |line: usize, what: String| {
-        Error::urdf(source, format!("malformed URDF: line {line}: {what}"))
-    };
     let mut reader = quick_xml::Reader::from_str(text);
-    let mut open: Vec<Open> = Vec::new();
-    let mut joint: Option<JointSeen> = None;
-    // The last joint or link entered, for errors about unnamed elements.
-    let mut element = String::from("robot");
-    // Depth of an open <transmission> or <gazebo> block (its content is not checked).
-    let mut skip_below: Option<usize> = None;
-    // Start offset and depth of an open <texture> without a filename (dropped through its end).
-    let mut texture_from: Option<(usize, usize)> = None;
-    // Byte ranges to replace, in file order.
-    let mut edits: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    let mut pass = Pass {
+        source,
+        open: Vec::new(),
+        joint: None,
+        element: String::from("robot"),
+        skip_below: None,
+        texture_from: None,
+        edits: Vec::new(),
+    };
     loop {
         let start = reader.buffer_position() as usize;
         let event = reader
             .read_event()
-            .map_err(|e| malformed(line_at(text, reader.error_position()), e.to_string()))?;
+            .map_err(|e| pass.malformed(line_at(text, reader.error_position()), e.to_string()))?;
         let end = reader.buffer_position() as usize;
         let (tag, empty) = match event {
             Event::Start(tag) => (tag, false),
             Event::Empty(tag) => (tag, true),
             Event::End(_) => {
-                let closed = open.pop().expect("quick-xml matches end tags");
-                if skip_below == Some(open.len()) {
-                    skip_below = None;
-                }
-                if let Some((from, depth)) = texture_from
-                    && depth == open.len()
-                {
-                    // Nothing inside the dropped element is edited.
-                    edits.retain(|(r, _)| r.start < from);
-                    edits.push((from..end, String::new()));
-                    texture_from = None;
-                }
-                if closed.name == "joint"
-                    && skip_below.is_none()
-                    && let Some(j) = joint.take()
-                    && !j.has_limit
-                    && (j.kind == "revolute" || j.kind == "prismatic")
-                {
-                    return Err(Error::urdf(
-                        source,
-                        format!(
-                            "line {}: joint '{}' is {} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)",
-                            j.line, j.name, j.kind
-                        ),
-                    ));
-                }
+                pass.end(end)?;
                 continue;
             }
             Event::Eof => break,
@@ -103,109 +108,170 @@ pub(crate) fn prepare_text(text: &str, source: Option<&str>) -> Result<String> {
         };
         let line = line_at(text, start as u64);
         let name = String::from_utf8_lossy(tag.name().as_ref()).into_owned();
-        let mut attrs: Vec<(String, String)> = Vec::new();
+        let mut attrs = Vec::new();
         for a in tag.attributes() {
-            let a = a.map_err(|e| malformed(line, format!("<{name}>: {e}")))?;
+            let a = a.map_err(|e| pass.malformed(line, format!("<{name}>: {e}")))?;
             let value = match a.unescape_value() {
                 Ok(v) => v.into_owned(),
                 Err(_) => String::from_utf8_lossy(&a.value).into_owned(),
             };
             attrs.push((String::from_utf8_lossy(a.key.as_ref()).into_owned(), value));
         }
-        let attr = |key: &str| {
-            attrs
-                .iter()
-                .find(|(k, _)| k == key)
-                .map(|(_, v)| v.as_str())
-        };
-        match name.as_str() {
-            "texture" if attr("filename").is_none() && texture_from.is_none() => {
-                if empty {
-                    edits.push((start..end, String::new()));
+        pass.start(Tag {
+            name,
+            attrs,
+            start,
+            end,
+            line,
+            empty,
+        })?;
+    }
+    pass.finish(text)
+}
+
+impl Pass<'_> {
+    fn malformed(&self, line: usize, what: String) -> Error {
+        Error::urdf(self.source, format!("malformed URDF: line {line}: {what}"))
+    }
+
+    /// A start (or empty-element) tag: the edits it needs, then (outside skipped blocks) its checks.
+    fn start(&mut self, tag: Tag) -> Result<()> {
+        self.edit(&tag);
+        if self.skip_below.is_none() {
+            self.check_xacro(&tag)?;
+            match tag.name.as_str() {
+                "transmission" | "gazebo" if !tag.empty => self.skip_below = Some(self.open.len()),
+                "joint" if !tag.empty => {
+                    let n = tag.attr("name").unwrap_or("").to_owned();
+                    self.element = format!("joint '{n}'");
+                    self.joint = Some(JointSeen {
+                        name: n,
+                        kind: tag.attr("type").unwrap_or("").to_owned(),
+                        line: tag.line,
+                        has_limit: false,
+                    });
+                }
+                "link" => self.element = format!("link '{}'", tag.attr("name").unwrap_or("")),
+                _ => {}
+            }
+        }
+        if !tag.empty {
+            self.open.push(Open {
+                name_attr: tag.attr("name").map(str::to_owned),
+                name: tag.name,
+                line: tag.line,
+            });
+        }
+        Ok(())
+    }
+
+    /// The edits of a start tag: a `<texture>` without filename dropped, a `<limit>` completed.
+    fn edit(&mut self, tag: &Tag) {
+        match tag.name.as_str() {
+            "texture" if tag.attr("filename").is_none() && self.texture_from.is_none() => {
+                if tag.empty {
+                    self.edits.push((tag.start..tag.end, String::new()));
                 } else {
-                    texture_from = Some((start, open.len()));
+                    self.texture_from = Some((tag.start, self.open.len()));
                 }
             }
             "limit" => {
-                if let Some(j) = joint.as_mut() {
+                if let Some(j) = self.joint.as_mut() {
                     j.has_limit = true;
                 }
                 // Inserted right after the element's name, effort before velocity.
                 let missing: String = ["effort", "velocity"]
                     .into_iter()
-                    .filter(|k| attr(k).is_none())
+                    .filter(|k| tag.attr(k).is_none())
                     .map(|k| format!(" {k}=\"0\""))
                     .collect();
                 if !missing.is_empty() {
-                    let at = start + 1 + tag.name().as_ref().len();
-                    edits.push((at..at, missing));
+                    let at = tag.start + 1 + tag.name.len();
+                    self.edits.push((at..at, missing));
                 }
             }
             _ => {}
         }
-        if skip_below.is_none() {
-            if let Some((key, value)) = attrs
-                .iter()
-                .find(|(_, v)| v.contains("${") || v.contains("$("))
-            {
-                let at = value.find("${").or_else(|| value.find("$(")).unwrap_or(0);
-                let owner = match (&joint, attr("name")) {
-                    (_, Some(n)) => format!("<{name} name=\"{n}\">"),
-                    (Some(j), None) => format!("<{name}> of joint '{}'", j.name),
-                    (None, None) => format!("<{name}> in {element}"),
-                };
-                return Err(Error::urdf(
-                    source,
-                    format!(
-                        "line {line}: {owner}: attribute {key}=\"{}...\" holds an unexpanded xacro expression; run xacro first (xacro model.urdf.xacro > model.urdf)",
-                        &value[at..]
-                    ),
-                ));
-            }
-            match name.as_str() {
-                "transmission" | "gazebo" if !empty => skip_below = Some(open.len()),
-                "joint" if !empty => {
-                    let n = attr("name").unwrap_or("").to_owned();
-                    element = format!("joint '{n}'");
-                    joint = Some(JointSeen {
-                        name: n,
-                        kind: attr("type").unwrap_or("").to_owned(),
-                        line,
-                        has_limit: false,
-                    });
-                }
-                "link" => element = format!("link '{}'", attr("name").unwrap_or("")),
-                _ => {}
-            }
+    }
+
+    /// An attribute holding an unexpanded xacro expression is an error naming its element.
+    fn check_xacro(&self, tag: &Tag) -> Result<()> {
+        let Some((key, value)) = tag
+            .attrs
+            .iter()
+            .find(|(_, v)| v.contains("${") || v.contains("$("))
+        else {
+            return Ok(());
+        };
+        let at = value.find("${").or_else(|| value.find("$(")).unwrap_or(0);
+        let name = &tag.name;
+        let owner = match (&self.joint, tag.attr("name")) {
+            (_, Some(n)) => format!("<{name} name=\"{n}\">"),
+            (Some(j), None) => format!("<{name}> of joint '{}'", j.name),
+            (None, None) => format!("<{name}> in {}", self.element),
+        };
+        Err(Error::urdf(
+            self.source,
+            format!(
+                "line {}: {owner}: attribute {key}=\"{}...\" holds an unexpanded xacro expression; run xacro first (xacro model.urdf.xacro > model.urdf)",
+                tag.line,
+                &value[at..]
+            ),
+        ))
+    }
+
+    /// An end tag ending at byte `end`: a skipped block or a dropped texture closes, and a
+    /// closing revolute or prismatic joint must have had a `<limit>`.
+    fn end(&mut self, end: usize) -> Result<()> {
+        let closed = self.open.pop().expect("quick-xml matches end tags");
+        if self.skip_below == Some(self.open.len()) {
+            self.skip_below = None;
         }
-        if !empty {
-            open.push(Open {
-                name_attr: attr("name").map(str::to_owned),
-                name,
-                line,
-            });
+        if let Some((from, depth)) = self.texture_from
+            && depth == self.open.len()
+        {
+            // Nothing inside the dropped element is edited.
+            self.edits.retain(|(r, _)| r.start < from);
+            self.edits.push((from..end, String::new()));
+            self.texture_from = None;
         }
+        if closed.name == "joint"
+            && self.skip_below.is_none()
+            && let Some(j) = self.joint.take()
+            && !j.has_limit
+            && (j.kind == "revolute" || j.kind == "prismatic")
+        {
+            return Err(Error::urdf(
+                self.source,
+                format!(
+                    "line {}: joint '{}' is {} but has no <limit lower=... upper=... effort=... velocity=...>; the URDF specification requires one (use type=\"continuous\" for an unlimited revolute joint)",
+                    j.line, j.name, j.kind
+                ),
+            ));
+        }
+        Ok(())
     }
-    if let Some(o) = open.last() {
-        let named = o
-            .name_attr
-            .as_ref()
-            .map(|n| format!(" name=\"{n}\""))
-            .unwrap_or_default();
-        return Err(malformed(
-            o.line,
-            format!("<{}{named}> is never closed", o.name),
-        ));
+
+    /// An element left open is an error; otherwise `text` with the edits applied.
+    fn finish(self, text: &str) -> Result<String> {
+        if let Some(o) = self.open.last() {
+            let named = o
+                .name_attr
+                .as_ref()
+                .map(|n| format!(" name=\"{n}\""))
+                .unwrap_or_default();
+            return Err(self.malformed(o.line, format!("<{}{named}> is never closed", o.name)));
+        }
+        let mut out = String::with_capacity(text.len() + 16 * self.edits.len());
+        let mut at = 0;
+        for (range, with) in self.edits {
+            out.push_str(&text[at..range.start]);
+            out.push_str(&with);
+            at = range.end;
+        }
+        out.push_str(&text[at..]);
+        Ok(out)
     }
-    let mut out = String::with_capacity(text.len() + 16 * edits.len());
-    let mut at = 0;
-    for (range, with) in edits {
-        out.push_str(&text[at..range.start]);
-        out.push_str(&with);
-        at = range.end;
-    }
-    out.push_str(&text[at..]);
-    Ok(out)
 }
 
 /// Link names in `names` closest to `wanted` (edit distance), for "did you mean" hints.

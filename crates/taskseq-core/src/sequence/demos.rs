@@ -178,9 +178,22 @@ fn column_slots(
     joint_names: &[String],
     frames: &[String],
 ) -> Result<Vec<usize>> {
+    let frames: Vec<&String> = frames.iter().filter(|f| *f != BASE_FRAME).collect();
+    let slots = assign_slots(table, path, joint_names, &frames)?;
+    check_slots(&slots, table, path, joint_names, &frames)?;
+    Ok(slots.into_iter().map(|s| s.unwrap_or(usize::MAX)).collect())
+}
+
+/// Each column's slot (the fixed columns, then the joints, then 7 per frame other than `base`);
+/// an unknown or repeated column is an error naming it and its position.
+fn assign_slots(
+    table: &Table,
+    path: &Path,
+    joint_names: &[String],
+    frames: &[&String],
+) -> Result<Vec<Option<usize>>> {
     let d = joint_names.len();
     let nf = FIXED.len();
-    let frames: Vec<&String> = frames.iter().filter(|f| *f != BASE_FRAME).collect();
     let mut slots: Vec<Option<usize>> = vec![None; nf + d + 7 * frames.len()];
     let frame_slot = |name: &str| {
         frames.iter().enumerate().find_map(|(j, f)| {
@@ -230,8 +243,19 @@ fn column_slots(
         slots[slot] = Some(c);
         col_pos += name.len() + 1;
     }
-    // x, y, z are all present or all absent (joint-only demonstrations get them from FK); so are
-    // qx, qy, qz, qw (position-only demonstrations have none) and each frame's quaternion.
+    Ok(slots)
+}
+
+/// The slots no column filled must be optional: x, y, z all present or all absent (joint-only
+/// demonstrations get them from FK), the same for qx, qy, qz, qw and each frame's quaternion.
+fn check_slots(
+    slots: &[Option<usize>],
+    table: &Table,
+    path: &Path,
+    joint_names: &[String],
+    frames: &[&String],
+) -> Result<()> {
+    let (d, nf) = (joint_names.len(), FIXED.len());
     let xyz_absent = slots[1..4].iter().all(Option::is_none);
     let quat_absent = slots[4..8].iter().all(Option::is_none);
     let frame_quat_absent: Vec<bool> = (0..frames.len())
@@ -287,7 +311,7 @@ fn column_slots(
             "quaternion columns qx, qy, qz, qw need the position columns x, y, z too".into(),
         ));
     }
-    Ok(slots.into_iter().map(|s| s.unwrap_or(usize::MAX)).collect())
+    Ok(())
 }
 
 /// A unit quaternion from a row's `(qx, qy, qz, qw)` cells; an error names the file, line and

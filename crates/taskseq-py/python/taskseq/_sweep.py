@@ -355,6 +355,31 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     already running on local threads finish in the background unrecorded, and the variants
     finished before are in ``out`` for ``resume=True``.
     """
+    _check_arguments(threads_per_plan, chunk_size, retries, resume, out)
+    text, source, base_dir = _load(schedule)
+    # Every key and value checked against the schedule before the first plan.
+    vs = _taskseq.sweep_variants(_variant_spec(variants), text)
+    variants_dir = None
+    if out is not None:
+        _refuse_overwriting(os.fspath(out), text, source, base_dir)
+        # Refused when out already holds a sweep (unless resume); stale staging removed.
+        variants_dir = os.fspath(_taskseq.sweep_open(os.fspath(out), bool(resume)))
+    run = _Run(variants_dir)
+    work, bundle = run.pending(vs, text, source, base_dir, resume)
+    runner = _runner(executor, threads_per_plan, retries)
+    size = chunk_size or max(1, len(work) // (4 * runner.workers))
+    chunks = [[(w[0], w[4], source) for w in work[i:i + size]] for i in range(0, len(work), size)]
+    bar, run.callback = _progress(progress)
+    try:
+        if chunks:
+            runner.run(bundle, chunks, threads_per_plan, full_outputs, run.on_done)
+    finally:
+        if bar is not None:
+            bar.close()
+    return _table(run.records, out)
+
+
+def _check_arguments(threads_per_plan, chunk_size, retries, resume, out) -> None:
     if not isinstance(threads_per_plan, int) or threads_per_plan < 1:
         raise ValueError(f"threads_per_plan: must be an integer >= 1, got {threads_per_plan!r}")
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
@@ -363,7 +388,10 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
         raise ValueError(f"retries: must be an integer >= 0, got {retries!r}")
     if resume and out is None:
         raise ValueError("resume=True needs out=DIR (the folder of the sweep to continue)")
-    text, source, base_dir = _load(schedule)
+
+
+def _variant_spec(variants) -> str:
+    """The variants as the core reads them (JSON), numpy arrays as lists; NaN and infinity refused."""
     if isinstance(variants, np.ndarray):
         variants = variants.tolist()
     if not isinstance(variants, (dict, list, tuple)):
@@ -372,93 +400,95 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     if isinstance(variants, dict):
         # A numpy array is an axis like a list; a scalar is refused by the core, naming the axis.
         variants = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in variants.items()}
-    spec = _json.dumps(variants, "variants")
-    # Every key and value checked against the schedule before the first plan.
-    vs = _taskseq.sweep_variants(spec, text)
-    if out is not None:
-        _refuse_overwriting(os.fspath(out), text, source, base_dir)
+    return _json.dumps(variants, "variants")
 
-    variants_dir = None
-    if out is not None:
-        # Refused when out already holds a sweep (unless resume); stale staging removed.
-        variants_dir = os.fspath(_taskseq.sweep_open(os.fspath(out), bool(resume)))
 
-    records = {}
-    files: dict = {}
-    seen: set = set()
-    work = []
-    for index, vid, overrides_json in vs:
-        pairs = list(json.loads(overrides_json).items())
-        if resume:
-            done = _load_finished(variants_dir, vid, overrides_json)
-            if done is not None:
-                records[index] = dict(done, index=index, id=vid, overrides=pairs)
-                continue
-        try:
-            vtext = _prepare(text, source, base_dir, pairs, files, seen)
-        except (TaskseqError, ValueError) as exc:
-            rec = {"index": index, "id": vid, "overrides": pairs, "summary": None, "error": str(exc), "wall_s": 0.0}
-            records[index] = rec
-            if variants_dir is not None:
-                _write_variant(variants_dir, vid, overrides_json, rec)
-            continue
-        work.append((index, vid, overrides_json, pairs, vtext))
-    bundle = _Bundle(files)
-
+def _runner(executor, threads_per_plan: int, retries: int):
     if executor is None:
-        runner = _PoolRunner(cf.ThreadPoolExecutor(max(1, (os.cpu_count() or 1) // threads_per_plan)), own=True)
-    elif isinstance(executor, str):
-        runner = _RayRunner(executor, threads_per_plan, retries)
-    elif isinstance(executor, cf.Executor):
-        runner = _PoolRunner(executor, own=False)
-    else:
-        raise ValueError(f"executor: expected None, a concurrent.futures.Executor, 'ray' or a Ray address, got "
-                         f"{type(executor).__name__}")
-    size = chunk_size or max(1, len(work) // (4 * runner.workers))
-    by_index = {w[0]: w for w in work}
-    chunks = [[(w[0], w[4], source) for w in work[i:i + size]] for i in range(0, len(work), size)]
+        return _PoolRunner(cf.ThreadPoolExecutor(max(1, (os.cpu_count() or 1) // threads_per_plan)), own=True)
+    if isinstance(executor, str):
+        return _RayRunner(executor, threads_per_plan, retries)
+    if isinstance(executor, cf.Executor):
+        return _PoolRunner(executor, own=False)
+    raise ValueError(f"executor: expected None, a concurrent.futures.Executor, 'ray' or a Ray address, got "
+                     f"{type(executor).__name__}")
 
-    bar = None
+
+def _progress(progress):
+    """``(bar to close or None, callback or None)`` for ``sweep(progress=...)``."""
     if progress is True:
         from ._progress import _ProgressBar
 
         bar = _ProgressBar(desc="sweeping", unit="plan")
-        callback = bar
-    elif progress is None or progress is False:
-        callback = None
-    elif callable(progress):
-        callback = progress
-    else:
-        raise ValueError(f"progress: expected None, True or a callable, got {type(progress).__name__}")
-    best = [float("nan")]
-    count = [0]
+        return bar, bar
+    if progress is None or progress is False:
+        return None, None
+    if callable(progress):
+        return None, progress
+    raise ValueError(f"progress: expected None, True or a callable, got {type(progress).__name__}")
 
-    def on_done(results, failure):
+
+class _Run:
+    """One sweep's records as its variants finish, each written to ``variants/`` as it comes."""
+
+    def __init__(self, variants_dir):
+        self.variants_dir = variants_dir
+        self.records: dict = {}
+        self.by_index: dict = {}
+        self.best = float("nan")
+        self.count = 0
+        self.callback = None
+
+    def pending(self, vs, text: str, source, base_dir: str, resume: bool):
+        """The variants to plan, as ``(index, id, overrides_json, pairs, schedule_json)``, and the
+        bundle of the files they read; finished ones (``resume``) and ones whose schedule cannot
+        be built (an error row) are recorded at once."""
+        files: dict = {}
+        seen: set = set()
+        work = []
+        for index, vid, overrides_json in vs:
+            pairs = list(json.loads(overrides_json).items())
+            if resume:
+                done = _load_finished(self.variants_dir, vid, overrides_json)
+                if done is not None:
+                    self.records[index] = dict(done, index=index, id=vid, overrides=pairs)
+                    continue
+            try:
+                vtext = _prepare(text, source, base_dir, pairs, files, seen)
+            except (TaskseqError, ValueError) as exc:
+                rec = {"index": index, "id": vid, "overrides": pairs, "summary": None, "error": str(exc),
+                       "wall_s": 0.0}
+                self.records[index] = rec
+                if self.variants_dir is not None:
+                    _write_variant(self.variants_dir, vid, overrides_json, rec)
+                continue
+            work.append((index, vid, overrides_json, pairs, vtext))
+        self.by_index = {w[0]: w for w in work}
+        return work, _Bundle(files)
+
+    def on_done(self, results, failure) -> None:
+        """A finished chunk (or a chunk lost with its worker: ``failure = (items, message)``)."""
         if failure is not None:
             items, message = failure
             results = [{"index": i, "summary": None, "error": message, "wall_s": 0.0, "files": None, "lost": True}
                        for i, _, _ in items]
         for r in results:
-            _, vid, overrides_json, pairs, _ = by_index[r["index"]]
+            _, vid, overrides_json, pairs, _ = self.by_index[r["index"]]
             rec = {"index": r["index"], "id": vid, "overrides": pairs, "summary": r["summary"],
                    "error": r["error"], "wall_s": r["wall_s"], "files": r.get("files")}
-            records[r["index"]] = rec
-            if variants_dir is not None and not r.get("lost"):
-                _write_variant(variants_dir, vid, overrides_json, rec)
+            self.records[r["index"]] = rec
+            if self.variants_dir is not None and not r.get("lost"):
+                _write_variant(self.variants_dir, vid, overrides_json, rec)
             if r["summary"] is not None:
                 c = r["summary"]["cost_final"]
-                best[0] = c if not best[0] <= c else best[0]
-        count[0] += len(results)
-        if callback is not None:
-            callback({"done": count[0], "total": len(work), "cost": best[0]})
+                self.best = c if not self.best <= c else self.best
+        self.count += len(results)
+        if self.callback is not None:
+            self.callback({"done": self.count, "total": len(self.by_index), "cost": self.best})
 
-    try:
-        if chunks:
-            runner.run(bundle, chunks, threads_per_plan, full_outputs, on_done)
-    finally:
-        if bar is not None:
-            bar.close()
 
+def _table(records: dict, out):
+    """The result table in variant order (``results.json`` and ``results.csv`` in ``out``)."""
     ordered = [records[i] for i in sorted(records)]
     table_json, table_csv = _taskseq.sweep_tables(json.dumps(
         [{k: r[k] for k in ("index", "id", "overrides", "summary", "error", "wall_s")} for r in ordered]))
