@@ -203,6 +203,27 @@ fn bench_rollout(c: &mut Criterion) {
         });
     }
     // d = 7: the arm alone from the chest (torso locked at 0), demonstrations re-expressed by FK.
+    let dir = arm_demos();
+    let p7 = prepared(|c| {
+        c.robot.urdf = root().join("assets/icub/model.urdf");
+        c.robot.base = "chest".into();
+        c.tasks[0].demos = vec![dir.join("pick_and_place/*.csv").display().to_string()];
+        c.tasks[1].demos = vec![dir.join("cleaning/*.csv").display().to_string()];
+    });
+    let theta7: Vec<f64> = (0..p7.objective.n_params())
+        .map(|i| 0.05 * ((i as f64) * 0.7).sin())
+        .collect();
+    let mut ws7 = p7.objective.workspace();
+    g.bench_function("icub_n1500_k2_d7", |b| {
+        b.iter(|| p7.objective.evaluate(black_box(&theta7), &mut ws7))
+    });
+    g.finish();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The shipped iCub demonstrations re-expressed for the arm alone (chest -> r_hand, d = 7) by FK,
+/// in a temporary folder; returns it.
+fn arm_demos() -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("taskseq-bench-d7-{}", std::process::id()));
     let arm = Chain::from_urdf_file(
         root().join("assets/icub/model.urdf"),
@@ -236,21 +257,7 @@ fn bench_rollout(c: &mut Criterion) {
             std::fs::write(dir.join(format!("{task}/demo_{m}.csv")), text).unwrap();
         }
     }
-    let p7 = prepared(|c| {
-        c.robot.urdf = root().join("assets/icub/model.urdf");
-        c.robot.base = "chest".into();
-        c.tasks[0].demos = vec![dir.join("pick_and_place/*.csv").display().to_string()];
-        c.tasks[1].demos = vec![dir.join("cleaning/*.csv").display().to_string()];
-    });
-    let theta7: Vec<f64> = (0..p7.objective.n_params())
-        .map(|i| 0.05 * ((i as f64) * 0.7).sin())
-        .collect();
-    let mut ws7 = p7.objective.workspace();
-    g.bench_function("icub_n1500_k2_d7", |b| {
-        b.iter(|| p7.objective.evaluate(black_box(&theta7), &mut ws7))
-    });
-    g.finish();
-    let _ = std::fs::remove_dir_all(&dir);
+    dir
 }
 
 /// Pose tasks (M = 6) against the same demonstrations planned as position tasks (M = 3): the

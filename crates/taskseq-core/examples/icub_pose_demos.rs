@@ -166,16 +166,16 @@ fn write_csv(
     std::fs::write(path, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
 }
 
+// Characteristic postures (torso pitch, roll, yaw; shoulder pitch, roll, yaw; elbow; wrist prosup, pitch, yaw).
+const POUR_POSTURE: [f64; 10] = [0.05, 0.0, 0.05, -0.85, 0.35, 0.25, 1.0, 0.0, -0.1, -0.05];
+const WIPE_POSTURE: [f64; 10] = [0.38, 0.08, 0.12, -0.65, 0.95, 0.45, 1.25, -0.3, -0.5, 0.1];
+
 fn main() {
     let (dir, seed, chain) = common::icub_arm(11);
     let mut rng = StdRng::seed_from_u64(seed);
     let mut signs_rng = StdRng::seed_from_u64(seed ^ 0x5157);
     let n01 = Normal::new(0.0, 1.0).expect("valid normal");
     let mut g = move |sd: f64| sd * n01.sample(&mut rng);
-
-    // Characteristic postures (torso pitch, roll, yaw; shoulder pitch, roll, yaw; elbow; wrist prosup, pitch, yaw).
-    let pour_posture = [0.05, 0.0, 0.05, -0.85, 0.35, 0.25, 1.0, 0.0, -0.1, -0.05];
-    let wipe_posture = [0.38, 0.08, 0.12, -0.65, 0.95, 0.45, 1.25, -0.3, -0.5, 0.1];
 
     for task in ["pouring", "wiping"] {
         std::fs::create_dir_all(dir.join("demos").join(task)).expect("create the demos folder");
@@ -186,74 +186,99 @@ fn main() {
             3 => Signs::Flipping,
             _ => Signs::Canonical,
         };
-        // Pouring, 9 s: rest -> above the glass -> tilt about the base x axis -> hold -> back -> rest.
-        let times: Vec<f64> = (0..=(9.0 * RATE_HZ) as usize)
-            .map(|i| i as f64 / RATE_HZ)
-            .collect();
-        let rest = Vector3::new(-0.24, 0.14, 0.05);
-        let glass = Vector3::new(-0.29 + g(0.01), 0.12 + g(0.01), 0.13 + g(0.008));
-        let (t1, t2, t3, t4) = (2.5 + g(0.15), 3.8 + g(0.15), 5.0 + g(0.15), 6.3 + g(0.15));
-        let tilt = 1.2 * (1.0 + g(0.06));
-        let path_wp = [
-            (0.3, rest),
-            (t1, glass),
-            (t4, glass),
-            (7.8, rest + Vector3::new(0.0, 0.0, 0.03)),
-        ];
-        let angle_wp = [
-            (t1 - 0.3, nalgebra::Vector1::new(0.0)),
-            (t2, nalgebra::Vector1::new(tilt)),
-            (t3, nalgebra::Vector1::new(tilt)),
-            (t4, nalgebra::Vector1::new(0.0)),
-        ];
-        let posture: Vec<f64> = pour_posture.iter().map(|v| v + g(0.04)).collect();
-        let qs = follow(
-            &chain,
-            &times,
-            |t| min_jerk(&path_wp, t),
-            |t| so3::exp(&(Vector3::x() * min_jerk(&angle_wp, t)[0])),
-            &posture,
-        );
-        write_csv(
-            &chain,
-            &dir.join(format!("demos/pouring/demo_{m}.csv")),
-            &times,
-            &qs,
-            signs,
-            &mut signs_rng,
-        );
-
-        // Wiping, 6 s: back and forth along the table (y), the palm's orientation held.
-        let times: Vec<f64> = (0..=(6.0 * RATE_HZ) as usize)
-            .map(|i| i as f64 / RATE_HZ)
-            .collect();
-        let centre = Vector3::new(-0.27 + g(0.01), 0.22 + g(0.01), 0.05 + g(0.004));
-        let amp = 0.06 * (1.0 + g(0.1));
-        let freq = 0.6 * (1.0 + g(0.05));
-        let posture: Vec<f64> = wipe_posture.iter().map(|v| v + g(0.04)).collect();
-        let stroke = move |t: f64| {
-            let ramp = (t / 0.5).min(1.0);
-            centre + Vector3::new(0.0, ramp * amp * (2.0 * PI * freq * t).sin(), 0.0)
-        };
-        let qs = follow(
-            &chain,
-            &times,
-            stroke,
-            |_| UnitQuaternion::identity(),
-            &posture,
-        );
-        write_csv(
-            &chain,
-            &dir.join(format!("demos/wiping/demo_{m}.csv")),
-            &times,
-            &qs,
-            signs,
-            &mut signs_rng,
-        );
+        pour_demo(&chain, &dir, m, &mut g, (signs, &mut signs_rng));
+        wipe_demo(&chain, &dir, m, &mut g, (signs, &mut signs_rng));
     }
     println!(
         "wrote {} pose demonstrations per task into {}",
         N_DEMOS,
         dir.join("demos").display()
+    );
+}
+
+/// Demonstration m of pouring, 9 s: rest -> above the glass -> tilt about the base x axis ->
+/// hold -> back -> rest; `g(sd)` draws the variations (in this order).
+fn pour_demo(
+    chain: &Chain,
+    dir: &std::path::Path,
+    m: usize,
+    g: &mut impl FnMut(f64) -> f64,
+    (signs, signs_rng): (Signs, &mut StdRng),
+) {
+    let pour_posture = POUR_POSTURE;
+    // Pouring, 9 s: rest -> above the glass -> tilt about the base x axis -> hold -> back -> rest.
+    let times: Vec<f64> = (0..=(9.0 * RATE_HZ) as usize)
+        .map(|i| i as f64 / RATE_HZ)
+        .collect();
+    let rest = Vector3::new(-0.24, 0.14, 0.05);
+    let glass = Vector3::new(-0.29 + g(0.01), 0.12 + g(0.01), 0.13 + g(0.008));
+    let (t1, t2, t3, t4) = (2.5 + g(0.15), 3.8 + g(0.15), 5.0 + g(0.15), 6.3 + g(0.15));
+    let tilt = 1.2 * (1.0 + g(0.06));
+    let path_wp = [
+        (0.3, rest),
+        (t1, glass),
+        (t4, glass),
+        (7.8, rest + Vector3::new(0.0, 0.0, 0.03)),
+    ];
+    let angle_wp = [
+        (t1 - 0.3, nalgebra::Vector1::new(0.0)),
+        (t2, nalgebra::Vector1::new(tilt)),
+        (t3, nalgebra::Vector1::new(tilt)),
+        (t4, nalgebra::Vector1::new(0.0)),
+    ];
+    let posture: Vec<f64> = pour_posture.iter().map(|v| v + g(0.04)).collect();
+    let qs = follow(
+        chain,
+        &times,
+        |t| min_jerk(&path_wp, t),
+        |t| so3::exp(&(Vector3::x() * min_jerk(&angle_wp, t)[0])),
+        &posture,
+    );
+    write_csv(
+        chain,
+        &dir.join(format!("demos/pouring/demo_{m}.csv")),
+        &times,
+        &qs,
+        signs,
+        signs_rng,
+    );
+}
+
+/// Demonstration m of wiping, 6 s: back and forth along the table (y), the palm's orientation
+/// held; `g(sd)` draws the variations (in this order).
+fn wipe_demo(
+    chain: &Chain,
+    dir: &std::path::Path,
+    m: usize,
+    g: &mut impl FnMut(f64) -> f64,
+    (signs, signs_rng): (Signs, &mut StdRng),
+) {
+    let wipe_posture = WIPE_POSTURE;
+    // Wiping, 6 s: back and forth along the table (y), the palm's orientation held.
+    let times: Vec<f64> = (0..=(6.0 * RATE_HZ) as usize)
+        .map(|i| i as f64 / RATE_HZ)
+        .collect();
+    let centre = Vector3::new(-0.27 + g(0.01), 0.22 + g(0.01), 0.05 + g(0.004));
+    let amp = 0.06 * (1.0 + g(0.1));
+    let freq = 0.6 * (1.0 + g(0.05));
+    let posture: Vec<f64> = wipe_posture.iter().map(|v| v + g(0.04)).collect();
+    let stroke = move |t: f64| {
+        let ramp = (t / 0.5).min(1.0);
+        centre + Vector3::new(0.0, ramp * amp * (2.0 * PI * freq * t).sin(), 0.0)
+    };
+    let qs = follow(
+        chain,
+        &times,
+        stroke,
+        |_| UnitQuaternion::identity(),
+        &posture,
+    );
+    write_csv(
+        chain,
+        &dir.join(format!("demos/wiping/demo_{m}.csv")),
+        &times,
+        &qs,
+        signs,
+        signs_rng,
     );
 }

@@ -413,36 +413,58 @@ pub fn demonstration_from_table(
         }
         demo.q
             .extend(slots[FIXED.len()..FIXED.len() + d].iter().map(|&c| row[c]));
-        let mut j = 0;
-        for track in &mut demo.frames {
-            if track.name == BASE_FRAME {
-                track.poses.push(FramePose::identity());
-                continue;
-            }
-            let o = FIXED.len() + d + 7 * j;
-            let position = [row[slots[o]], row[slots[o + 1]], row[slots[o + 2]]];
-            let q = if slots[o + 3] == usize::MAX {
-                [0.0, 0.0, 0.0, 1.0]
-            } else {
-                let raw = [
-                    row[slots[o + 3]],
-                    row[slots[o + 4]],
-                    row[slots[o + 5]],
-                    row[slots[o + 6]],
-                ];
-                let what = format!(
-                    "frame '{}' quaternion ({0}.qx, {0}.qy, {0}.qz, {0}.qw) =",
-                    named[j]
-                );
-                row_quaternion(path, line, &what, raw)?
-            };
-            track
-                .poses
-                .push(FramePose::from_xyzw(position, q).expect("normalized above"));
-            j += 1;
-        }
+        push_frame_poses(
+            &mut demo.frames,
+            row,
+            &slots[FIXED.len() + d..],
+            &named,
+            path,
+            line,
+        )?;
     }
     Ok(demo)
+}
+
+/// Appends a row's pose of every frame to its track (`base` is the identity): position from the
+/// frame's `.x .y .z` slots, orientation from `.qx .qy .qz .qw` when given (errors name the file,
+/// line and frame). `slots` starts at the first frame's.
+fn push_frame_poses(
+    frames: &mut [FrameTrack],
+    row: &[f64],
+    slots: &[usize],
+    named: &[&String],
+    path: &Path,
+    line: usize,
+) -> Result<()> {
+    let mut j = 0;
+    for track in frames {
+        if track.name == BASE_FRAME {
+            track.poses.push(FramePose::identity());
+            continue;
+        }
+        let o = 7 * j;
+        let position = [row[slots[o]], row[slots[o + 1]], row[slots[o + 2]]];
+        let q = if slots[o + 3] == usize::MAX {
+            [0.0, 0.0, 0.0, 1.0]
+        } else {
+            let raw = [
+                row[slots[o + 3]],
+                row[slots[o + 4]],
+                row[slots[o + 5]],
+                row[slots[o + 6]],
+            ];
+            let what = format!(
+                "frame '{}' quaternion ({0}.qx, {0}.qy, {0}.qz, {0}.qw) =",
+                named[j]
+            );
+            row_quaternion(path, line, &what, raw)?
+        };
+        track
+            .poses
+            .push(FramePose::from_xyzw(position, q).expect("normalized above"));
+        j += 1;
+    }
+    Ok(())
 }
 
 /// Reads and parses one demonstration file.

@@ -323,6 +323,20 @@ fn write_step<W: Write + Seek>(
         },
     };
     log.write(ch.achieved, ns, &achieved)?;
+    write_references(log, ch, plan, n, ns)
+}
+
+/// Step n's references: the blend, each task's Cartesian (or pose) and joint Gaussians, and
+/// the activations.
+fn write_references<W: Write + Seek>(
+    log: &mut Log<W>,
+    ch: &Channels,
+    plan: &PlanResult,
+    n: usize,
+    ns: u64,
+) -> Result<()> {
+    let (d, base) = (plan.chain.dof(), plan.chain.base());
+    let names = plan.chain.joint_names().to_vec();
     let gaussian = |m: &Vector3<f64>,
                     c: &Matrix3<f64>,
                     pose: Option<(&UnitQuaternion<f64>, &Matrix6<f64>)>| {
