@@ -217,7 +217,7 @@ fn a_cancelled_plan_stops_with_the_cancelled_error() {
     ))
     .unwrap();
     // Cancelled before it starts.
-    let token = taskseq_core::plan::CancelToken::new();
+    let token = taskseq_core::cancel::CancelToken::new();
     token.cancel();
     let options = PlanOptions {
         threads: 2,
@@ -229,7 +229,7 @@ fn a_cancelled_plan_stops_with_the_cancelled_error() {
         Err(taskseq_core::Error::Cancelled)
     ));
     // Cancelled from another thread while 300000 updates are running.
-    let token = taskseq_core::plan::CancelToken::new();
+    let token = taskseq_core::cancel::CancelToken::new();
     let options = PlanOptions {
         threads: 2,
         cancel: token.clone(),

@@ -15,8 +15,10 @@
 
 use std::path::PathBuf;
 
-/// Errors raised by taskseq-core.
+/// Errors raised by taskseq-core. New kinds may be added, so a `match` outside the crate needs a
+/// wildcard arm.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A numeric argument is wrong: a shape mismatch, a non-finite value, an out-of-range setting.
     #[error("{what}: {message}")]
@@ -85,7 +87,7 @@ pub enum Error {
     #[error("{0}")]
     Runtime(String),
 
-    /// The computation was cancelled by its caller (a [`crate::plan::CancelToken`]; in Python,
+    /// The computation was cancelled by its caller (a [`crate::cancel::CancelToken`]; in Python,
     /// Ctrl-C), before it finished.
     #[error("cancelled")]
     Cancelled,

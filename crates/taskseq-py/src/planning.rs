@@ -295,7 +295,7 @@ fn plan(
         &base_dir,
     )
     .map_err(core_err)?;
-    let cancel = taskseq_core::plan::CancelToken::new();
+    let cancel = taskseq_core::cancel::CancelToken::new();
     let options = taskseq_core::plan::PlanOptions {
         threads: threads.unwrap_or(0),
         seed,

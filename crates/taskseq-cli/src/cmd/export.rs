@@ -5,8 +5,9 @@ use std::path::Path;
 
 use taskseq_core::Error;
 use taskseq_core::log::integrity;
-use taskseq_core::log::ros2::msgs::JointTrajectory;
-use taskseq_core::log::ros2::{decode, joint_trajectory_from};
+use taskseq_core::log::ros2::joint_trajectory_from;
+use taskseq_core::ros2::decode;
+use taskseq_core::ros2::msgs::JointTrajectory;
 
 use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::flags::ExportFormat;

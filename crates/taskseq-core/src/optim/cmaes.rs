@@ -1,5 +1,5 @@
-//! Black-box optimizers beyond the paper's PI²: CMA-ES and PI^BB with covariance adaptation
-//! ("pi2-cma"). Like [`crate::optim::pi2()`] they see parameter vectors and costs only, evaluate
+//! CMA-ES, and the settings and noise it shares with PI^BB with covariance adaptation
+//! ([`crate::optim::pi2_cma`]). Like [`crate::optim::pi2()`] they see parameter vectors and costs only, evaluate
 //! each generation's candidates as one batch on the rollout pool, draw the noise of (seed,
 //! repetition, generation, candidate) from its own stream ([`crate::optim::noise_stream`]) and so
 //! give bit-identical results for any thread count. Each history entry is the noise-free cost of
@@ -9,9 +9,8 @@
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::optim::Weighting;
 use crate::optim::run::{LoopSettings, Updater, run};
-use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream, pi2_weights};
+use crate::optim::{BatchEvaluator, OptimResult, Progress, noise_stream};
 
 /// Settings shared by the black-box methods.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,7 +32,7 @@ pub struct BlackBoxSettings {
 }
 
 impl BlackBoxSettings {
-    fn looped(&self) -> LoopSettings {
+    pub(super) fn looped(&self) -> LoopSettings {
         LoopSettings {
             repetitions: self.repetitions,
             generations: self.generations,
@@ -44,7 +43,13 @@ impl BlackBoxSettings {
 }
 
 /// Standard normal vector of one (seed, repetition, generation, candidate) stream.
-fn gaussian(seed: u64, rep: usize, generation: usize, k: usize, dim: usize) -> DVector<f64> {
+pub(super) fn gaussian(
+    seed: u64,
+    rep: usize,
+    generation: usize,
+    k: usize,
+    dim: usize,
+) -> DVector<f64> {
     let mut rng = noise_stream(seed ^ 0xC3A5_C85C_97CB_3127, rep, generation, k);
     DVector::from_fn(dim, |_, _| {
         let z: f64 = StandardNormal.sample(&mut rng);
@@ -245,101 +250,10 @@ pub fn cmaes(
     run(dim, &s.looped(), make, eval, progress)
 }
 
-/// The PI^BB-CMA distribution: mean and full covariance with its symmetric square root.
-struct Pi2Cma {
-    theta: DVector<f64>,
-    sigma: DMatrix<f64>,
-    chol: DMatrix<f64>,
-    v0: f64,
-    l: usize,
-    seed: u64,
-    eps: Vec<DVector<f64>>,
-    clipped: usize,
-}
-
-impl Updater for Pi2Cma {
-    fn population(&self) -> usize {
-        self.l
-    }
-
-    fn center(&self) -> &[f64] {
-        self.theta.as_slice()
-    }
-
-    fn candidates(&mut self, rep: usize, generation: usize) -> Vec<Vec<f64>> {
-        let dim = self.theta.len();
-        self.eps = (0..self.l)
-            .map(|k| &self.chol * gaussian(self.seed, rep, generation, k, dim))
-            .collect();
-        self.eps
-            .iter()
-            .map(|y| (&self.theta + y * 1.0).as_slice().to_vec())
-            .collect()
-    }
-
-    fn update(&mut self, costs: &[f64]) {
-        const ETA: f64 = 0.5;
-        let Some(w) = pi2_weights(costs, Weighting::PiBb, 1.0) else {
-            return;
-        };
-        let dim = self.theta.len();
-        let v0 = self.v0;
-        let mut cov = DMatrix::zeros(dim, dim);
-        for (k, e) in self.eps.iter().enumerate() {
-            if w[k] > 0.0 {
-                self.theta.axpy(w[k], e, 1.0);
-                cov.ger(w[k], e, e, 1.0);
-            }
-        }
-        self.sigma = &self.sigma * (1.0 - ETA) + cov * ETA;
-        let eig = SymmetricEigen::new((&self.sigma + self.sigma.transpose()) * 0.5);
-        self.clipped += eig
-            .eigenvalues
-            .iter()
-            .filter(|&&v| !(v >= 1e-3 * v0 && v <= 10.0 * v0))
-            .count();
-        let clipped = eig.eigenvalues.map(|v| v.clamp(1e-3 * v0, 10.0 * v0));
-        self.sigma =
-            &eig.eigenvectors * DMatrix::from_diagonal(&clipped) * eig.eigenvectors.transpose();
-        // A symmetric square root serves as the sampling factor (Sigma = R R').
-        self.chol = &eig.eigenvectors
-            * DMatrix::from_diagonal(&clipped.map(f64::sqrt))
-            * eig.eigenvectors.transpose();
-    }
-
-    fn clipped(&self) -> usize {
-        self.clipped
-    }
-}
-
-/// PI^BB with covariance adaptation, in the manner of dmpbbo's `UpdaterCovarAdaptation`:
-/// candidates `Theta_i + eps_l`, `eps_l ~ N(0, Sigma)`; weights `exp(-10 (J - min) / (max - min))`;
-/// `Theta_{i+1} = Theta_i + sum w_l eps_l`; `Sigma <- (1 - eta) Sigma + eta sum w_l eps_l eps_l'`
-/// with learning rate eta = 0.5, and every eigenvalue kept within [1e-3, 10] x the initial variance
-/// so that a few samples in many dimensions can neither collapse nor blow up the search.
-pub fn pi2_cma(
-    dim: usize,
-    s: &BlackBoxSettings,
-    eval: &dyn BatchEvaluator,
-    progress: &(dyn Fn(Progress) + Sync),
-) -> OptimResult {
-    let v0 = s.initial_variance;
-    let make = |_rep| Pi2Cma {
-        theta: DVector::zeros(dim),
-        sigma: DMatrix::<f64>::identity(dim, dim) * v0,
-        chol: DMatrix::<f64>::identity(dim, dim) * v0.sqrt(),
-        v0,
-        l: s.population.max(1),
-        seed: s.seed,
-        eps: Vec::new(),
-        clipped: 0,
-    };
-    run(dim, &s.looped(), make, eval, progress)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optim::pi2_cma::pi2_cma;
 
     fn settings(seed: u64) -> BlackBoxSettings {
         BlackBoxSettings {

@@ -29,11 +29,12 @@
 pub mod cmaes;
 pub mod lbfgs;
 pub mod pi2;
+pub mod pi2_cma;
 pub mod pool;
 pub mod run;
 pub mod weights;
 
-pub use pi2::{Pi2Result, Pi2Settings, pi2};
+pub use pi2::{Pi2Settings, pi2};
 pub use pool::{BatchEvaluator, ParallelJobs, RolloutPool, Sequential, thread_count};
 pub use weights::pi2_weights;
 

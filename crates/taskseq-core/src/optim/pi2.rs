@@ -92,9 +92,6 @@ impl Updater for Pi2 {
     }
 }
 
-/// The result of [`pi2`] (the common [`OptimResult`]).
-pub type Pi2Result = OptimResult;
-
 /// PI^2 reward-weighted averaging (docs/METHOD.md 3.7, Algorithm 1 corrected): in each update, L
 /// perturbations `Theta_i + eps_l` are evaluated (in one batch) and
 /// `Theta_{i+1} = Theta_i + sum_l w_l eps_l`. Repetitions restart from Theta_0 = 0.
@@ -103,7 +100,7 @@ pub fn pi2(
     s: &Pi2Settings,
     eval: &dyn BatchEvaluator,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Pi2Result {
+) -> OptimResult {
     let looped = LoopSettings {
         repetitions: s.repetitions,
         generations: s.updates,

@@ -50,7 +50,7 @@ pub mod sweep;
 
 use std::time::Instant;
 
-pub use crate::cancel::CancelToken;
+use crate::cancel::CancelToken;
 use crate::error::Result;
 use crate::optim::Progress;
 use crate::plan::schedule::PlanConfig;

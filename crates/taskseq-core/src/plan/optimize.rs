@@ -5,8 +5,9 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::error::{Error, Result};
 use crate::math::so3;
-use crate::optim::cmaes::{cmaes, pi2_cma};
+use crate::optim::cmaes::cmaes;
 use crate::optim::lbfgs::lbfgs;
+use crate::optim::pi2_cma::pi2_cma;
 use crate::optim::{OptimResult, Progress, RolloutPool, pi2};
 use crate::plan::schedule::{OptimizerMethod, PlanConfig};
 use crate::plan::{

@@ -101,7 +101,7 @@ impl Objective {
         }
         p.chain.fk_unchecked(&fw.q_prev, &mut fw.kin);
         if (fw.kin.position - p.mu_bar[n_steps - 1]).norm() > self.tolerance
-            || Dim::<M>::orientation_error(p, n_steps - 1, Dim::<M>::tip(&fw.kin).as_ref())
+            || p.orientation_error::<M>(n_steps - 1, Dim::<M>::tip(&fw.kin).as_ref())
                 .is_some_and(|a| a > self.orientation_tolerance)
             || !total.is_finite()
         {
@@ -169,7 +169,7 @@ where
             return None;
         }
         let tip = Dim::<M>::tip(&self.kin);
-        if Dim::<M>::orientation_error(p, n - 1, tip.as_ref())
+        if p.orientation_error::<M>(n - 1, tip.as_ref())
             .is_some_and(|a| a > obj.orientation_tolerance)
         {
             return None;
@@ -179,7 +179,7 @@ where
         if self.geo.eigen_path {
             return None;
         }
-        let r = Dim::<M>::residual(p, n, &self.kin, tip.as_ref());
+        let r = p.residual::<M>(n, &self.kin, tip.as_ref());
         // dr_w/dq = -J_r^-1(r_w) J_w for the closed-loop orientation error.
         let rot = (M == 6 && p.mode == IkMode::ClosedLoop)
             .then(|| so3::left_jacobian_inv(&Vector3::new(r[3], r[4], r[5])).transpose());

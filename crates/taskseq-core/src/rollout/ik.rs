@@ -20,8 +20,9 @@
 
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
 
+use crate::math::so3;
 use crate::robot::{Chain, Workspace};
-use crate::rollout::space::{Dim, TaskSpace, col};
+use crate::rollout::space::{Dim, RANK_RTOL, TaskSpace, col};
 use serde::{Deserialize, Serialize};
 
 /// `ik.mode`.
@@ -34,11 +35,6 @@ pub enum IkMode {
     /// The paper's `q_n = q_{n-1} + Jp (mu_n - mu_{n-1}) + P_N v dt`.
     OpenLoop,
 }
-
-/// Relative determinant threshold below which `J J'` is treated as near-singular.
-pub const NEAR_SINGULAR_DET: f64 = 1e-12;
-/// Eigenvalues of `J J'` below this fraction of the largest are dropped.
-pub const RANK_RTOL: f64 = 1e-9;
 
 /// Everything a rollout needs that does not depend on Theta.
 #[derive(Debug, Clone)]
@@ -157,6 +153,54 @@ pub struct RolloutSummary {
 }
 
 impl IkProblem {
+    /// The task-space correction `r_n` of step n in a task space of dimension M (closed loop:
+    /// reference at n minus the current tip, `tip` from [`TaskSpace::tip`]; open loop: reference
+    /// at n minus reference at n - 1); for M = 6 the rotation part is the log of the orientation
+    /// error at the tip.
+    #[inline(always)]
+    pub(crate) fn residual<const M: usize>(
+        &self,
+        n: usize,
+        kin: &Workspace,
+        tip: Option<&UnitQuaternion<f64>>,
+    ) -> SVector<f64, M> {
+        let mut r = SVector::<f64, M>::zeros();
+        let dp = match self.mode {
+            IkMode::ClosedLoop => self.mu_bar[n] - kin.position,
+            IkMode::OpenLoop => self.mu_bar[n] - self.mu_bar[n - 1],
+        };
+        r.fixed_rows_mut::<3>(0).copy_from(&dp);
+        if M == 6 {
+            let refs = self.orientation.as_deref().expect("a pose problem");
+            let dr = match self.mode {
+                IkMode::ClosedLoop => so3::log_at(tip.expect("the tip orientation"), &refs[n]),
+                IkMode::OpenLoop => so3::log_at(&refs[n - 1], &refs[n]),
+            };
+            for a in 0..3 {
+                r[3 + a] = dr[a];
+            }
+        }
+        r
+    }
+
+    /// The angle (rad) between the tip orientation and the orientation reference at n, for pose
+    /// tasks (M = 6); None for position tasks.
+    #[inline(always)]
+    pub(crate) fn orientation_error<const M: usize>(
+        &self,
+        n: usize,
+        tip: Option<&UnitQuaternion<f64>>,
+    ) -> Option<f64> {
+        if M != 6 {
+            return None;
+        }
+        let refs = self.orientation.as_deref().expect("a pose problem");
+        Some(so3::angle_between(
+            tip.expect("the tip orientation"),
+            &refs[n],
+        ))
+    }
+
     /// A rollout problem: `chain`, grid step `dt`, the blended Cartesian mean `mu_bar` per grid
     /// point (N >= 2), the basis functions `phi` (N x `n_basis`, row-major), the initial posture
     /// `q0` (d values), the IK `mode` and the pseudo-inverse `damping`. Checks every size and value.
@@ -343,7 +387,7 @@ impl IkProblem {
                 return aborted(track_max, angle_max);
             }
             let tip = Dim::<M>::tip(&ws.kin);
-            if let Some(angle) = Dim::<M>::orientation_error(self, n - 1, tip.as_ref()) {
+            if let Some(angle) = self.orientation_error::<M>(n - 1, tip.as_ref()) {
                 angle_max = angle_max.max(angle);
                 if !obs.orientation_tracking(n - 1, angle) {
                     return aborted(track_max, angle_max);
@@ -352,7 +396,7 @@ impl IkProblem {
             Dim::<M>::fill_jacobian(&ws.kin, &mut geo.j);
             decompose(geo, d, self.damping);
             // Task-space correction.
-            let r = Dim::<M>::residual(self, n, &ws.kin, tip.as_ref());
+            let r = self.residual::<M>(n, &ws.kin, tip.as_ref());
             null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
             if !ik_step(geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
                 return aborted(f64::INFINITY, angle_max);
@@ -366,7 +410,7 @@ impl IkProblem {
         track_max = track_max.max(err);
         let mut completed = obs.tracking(n_steps - 1, err);
         let tip = Dim::<M>::tip(&ws.kin);
-        if let Some(angle) = Dim::<M>::orientation_error(self, n_steps - 1, tip.as_ref()) {
+        if let Some(angle) = self.orientation_error::<M>(n_steps - 1, tip.as_ref()) {
             angle_max = angle_max.max(angle);
             completed &= obs.orientation_tracking(n_steps - 1, angle);
         }

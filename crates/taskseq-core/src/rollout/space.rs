@@ -6,11 +6,15 @@
 //! between the two spaces — the Jacobian rows, the task error, the small symmetric matrix algebra
 //! (closed-form 3 x 3 inverses versus 6 x 6 Cholesky factors) — is the [`TaskSpace`] of [`Dim<M>`].
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, UnitQuaternion};
 
 use crate::math::{inverse_sym3, so3};
 use crate::robot::Workspace;
-use crate::rollout::ik::{IkMode, IkProblem, NEAR_SINGULAR_DET, RANK_RTOL};
+
+/// Relative determinant threshold below which `J J'` is treated as near-singular.
+pub const NEAR_SINGULAR_DET: f64 = 1e-12;
+/// Eigenvalues of `J J'` below this fraction of the largest are dropped.
+pub const RANK_RTOL: f64 = 1e-9;
 
 /// Marker of the task-space dimension M (3: position, 6: pose).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,20 +37,8 @@ pub trait TaskSpace<const M: usize> {
     /// Copies the task Jacobian (M x d, column-major) out of the kinematics workspace.
     fn fill_jacobian(kin: &Workspace, j: &mut [f64]);
     /// The tip orientation of the last FK pass, for pose tasks; None for position tasks (computed
-    /// once per step and shared by [`TaskSpace::residual`] and [`TaskSpace::orientation_error`]).
+    /// once per step and shared by the IK problem's `residual` and `orientation_error`).
     fn tip(kin: &Workspace) -> Option<UnitQuaternion<f64>>;
-    /// The task-space correction `r_n` of step n (closed loop: reference at n minus the current
-    /// tip, `tip` from [`TaskSpace::tip`]; open loop: reference at n minus reference at n - 1).
-    fn residual(
-        p: &IkProblem,
-        n: usize,
-        kin: &Workspace,
-        tip: Option<&UnitQuaternion<f64>>,
-    ) -> SVector<f64, M>;
-    /// The angle (rad) between the tip orientation and the orientation reference at n, for pose
-    /// tasks; None for position tasks.
-    fn orientation_error(p: &IkProblem, n: usize, tip: Option<&UnitQuaternion<f64>>)
-    -> Option<f64>;
 }
 
 impl TaskSpace<3> for Dim<3> {
@@ -79,22 +71,6 @@ impl TaskSpace<3> for Dim<3> {
     fn tip(_: &Workspace) -> Option<UnitQuaternion<f64>> {
         None
     }
-    #[inline(always)]
-    fn residual(
-        p: &IkProblem,
-        n: usize,
-        kin: &Workspace,
-        _: Option<&UnitQuaternion<f64>>,
-    ) -> Vector3<f64> {
-        match p.mode {
-            IkMode::ClosedLoop => p.mu_bar[n] - kin.position,
-            IkMode::OpenLoop => p.mu_bar[n] - p.mu_bar[n - 1],
-        }
-    }
-    #[inline(always)]
-    fn orientation_error(_: &IkProblem, _: usize, _: Option<&UnitQuaternion<f64>>) -> Option<f64> {
-        None
-    }
 }
 
 impl TaskSpace<6> for Dim<6> {
@@ -124,38 +100,6 @@ impl TaskSpace<6> for Dim<6> {
     #[inline(always)]
     fn tip(kin: &Workspace) -> Option<UnitQuaternion<f64>> {
         Some(so3::from_rotation_matrix(&kin.rotation))
-    }
-    #[inline(always)]
-    fn residual(
-        p: &IkProblem,
-        n: usize,
-        kin: &Workspace,
-        tip: Option<&UnitQuaternion<f64>>,
-    ) -> SVector<f64, 6> {
-        let refs = p.orientation.as_deref().expect("a pose problem");
-        let (dp, dr) = match p.mode {
-            IkMode::ClosedLoop => (
-                p.mu_bar[n] - kin.position,
-                so3::log_at(tip.expect("the tip orientation"), &refs[n]),
-            ),
-            IkMode::OpenLoop => (
-                p.mu_bar[n] - p.mu_bar[n - 1],
-                so3::log_at(&refs[n - 1], &refs[n]),
-            ),
-        };
-        SVector::<f64, 6>::new(dp[0], dp[1], dp[2], dr[0], dr[1], dr[2])
-    }
-    #[inline(always)]
-    fn orientation_error(
-        p: &IkProblem,
-        n: usize,
-        tip: Option<&UnitQuaternion<f64>>,
-    ) -> Option<f64> {
-        let refs = p.orientation.as_deref().expect("a pose problem");
-        Some(so3::angle_between(
-            tip.expect("the tip orientation"),
-            &refs[n],
-        ))
     }
 }
 

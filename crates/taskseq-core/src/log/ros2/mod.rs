@@ -34,8 +34,6 @@
 //! `numpy.gradient`, over the grid times rounded to nanoseconds), `time_from_start = t_n - t_0`; its header stamp is 0, which a
 //! joint_trajectory_controller reads as "start now".
 
-pub use crate::ros2::{decode, encode, msgs};
-
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
@@ -46,7 +44,8 @@ use crate::error::Result;
 use crate::log::{Sink, mcap_err};
 use crate::plan::PlanResult;
 use crate::robot::Transform;
-use msgs::*;
+use crate::ros2::encode;
+use crate::ros2::msgs::*;
 
 /// Rotational variance (rad^2) logged for position tasks, whose orientation is unconstrained.
 pub const UNCONSTRAINED_ROTATION_VARIANCE: f64 = 1e6;
@@ -457,6 +456,7 @@ pub fn joint_trajectory_from(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ros2::decode;
 
     #[test]
     fn cdr_has_the_xcdr1_little_endian_header_and_aligns_after_it() {
