@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use super::gmm::GmmConfig;
+use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
 
 /// What EM did for the kept initialization.
@@ -41,28 +41,41 @@ impl EmReport {
     }
 }
 
-/// One model's EM iteration: the E-step and M-step on its own data and workspaces.
-pub(crate) trait EmSteps {
+/// What the loop reads of a model's settings (the models' `GmmConfig` implements it).
+pub(crate) trait LoopSettings {
+    /// Iterations per initialization.
+    fn max_iter(&self) -> usize;
+    /// Convergence threshold on the change of the lower bound.
+    fn tol(&self) -> f64;
+    /// Seed of the one generator the initializations draw from.
+    fn seed(&self) -> u64;
+    /// Raised by the caller to stop the fit.
+    fn cancel(&self) -> &CancelToken;
+}
+
+/// One model's EM iteration: the E-step and M-step on its own data and workspaces, with the
+/// model's settings `C`.
+pub(crate) trait EmSteps<C> {
     /// Responsibilities from the current parameters; returns the mean log-likelihood. May
-    /// return early once `config.cancel` is raised (the loop checks it right after).
-    fn e_step(&mut self, config: &GmmConfig) -> f64;
+    /// return early once the settings' cancel token is raised (the loop checks it right after).
+    fn e_step(&mut self, config: &C) -> f64;
     /// New parameters from the last E-step's responsibilities; `iter` (from 1) is for errors.
-    fn m_step(&mut self, config: &GmmConfig, iter: usize) -> Result<()>;
+    fn m_step(&mut self, config: &C, iter: usize) -> Result<()>;
 }
 
 /// Iterates `steps` from its current parameters as `config` says. `what` names the model in the
 /// non-finite error ("EM", "pose EM", ...).
-pub(crate) fn iterate(
-    steps: &mut impl EmSteps,
-    config: &GmmConfig,
+pub(crate) fn iterate<C: LoopSettings>(
+    steps: &mut impl EmSteps<C>,
+    config: &C,
     what: &str,
 ) -> Result<EmReport> {
     let mut report = EmReport::unfitted();
     let mut prev = f64::NEG_INFINITY;
-    for iter in 1..=config.max_iter {
-        config.cancel.check()?;
+    for iter in 1..=config.max_iter() {
+        config.cancel().check()?;
         let lower_bound = steps.e_step(config);
-        config.cancel.check()?;
+        config.cancel().check()?;
         if !lower_bound.is_finite() {
             return Err(Error::Data(format!(
                 "{what} produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
@@ -72,7 +85,7 @@ pub(crate) fn iterate(
         report.lower_bound_history.push(lower_bound);
         report.n_iter = iter;
         report.lower_bound = lower_bound;
-        if (lower_bound - prev).abs() < config.tol {
+        if (lower_bound - prev).abs() < config.tol() {
             report.converged = true;
             break;
         }
@@ -85,11 +98,11 @@ pub(crate) fn iterate(
 /// through `run`; keeps the run with the highest lower bound (the first on a tie).
 pub(crate) fn best_of<M>(
     n_init: usize,
-    config: &GmmConfig,
+    config: &impl LoopSettings,
     mut start: impl FnMut(&mut StdRng) -> Result<M>,
     mut run: impl FnMut(&mut M) -> Result<EmReport>,
 ) -> Result<(M, EmReport)> {
-    let mut rng = StdRng::seed_from_u64(config.seed);
+    let mut rng = StdRng::seed_from_u64(config.seed());
     let mut best: Option<(M, EmReport)> = None;
     for _ in 0..n_init.max(1) {
         let mut model = start(&mut rng)?;
@@ -107,6 +120,7 @@ pub(crate) fn best_of<M>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mixture::gmm::GmmConfig;
     use rand::RngExt;
 
     /// A model whose lower bound follows a given sequence (then repeats its last value).
@@ -116,7 +130,7 @@ mod tests {
         m_steps: usize,
     }
 
-    impl EmSteps for Scripted {
+    impl EmSteps<GmmConfig> for Scripted {
         fn e_step(&mut self, _config: &GmmConfig) -> f64 {
             let v = self.bounds[self.at.min(self.bounds.len() - 1)];
             self.at += 1;

@@ -120,6 +120,21 @@ impl Default for GmmConfig {
     }
 }
 
+impl em::LoopSettings for GmmConfig {
+    fn max_iter(&self) -> usize {
+        self.max_iter
+    }
+    fn tol(&self) -> f64 {
+        self.tol
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn cancel(&self) -> &CancelToken {
+        &self.cancel
+    }
+}
+
 /// A fitted (or given) full-covariance Gaussian mixture over D dimensions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Gmm {
@@ -619,7 +634,7 @@ impl<'a> GmmSteps<'a> {
     }
 }
 
-impl EmSteps for GmmSteps<'_> {
+impl EmSteps<GmmConfig> for GmmSteps<'_> {
     fn e_step(&mut self, _config: &GmmConfig) -> f64 {
         match &mut self.fused {
             Some((kernel, blocks)) => {

@@ -319,7 +319,7 @@ struct TpSteps<'a> {
     total: DMatrix<f64>,
 }
 
-impl EmSteps for TpSteps<'_> {
+impl EmSteps<GmmConfig> for TpSteps<'_> {
     fn e_step(&mut self, _config: &GmmConfig) -> f64 {
         TpGmm::e_step(
             self.frames,

@@ -654,7 +654,7 @@ struct PoseSteps<'a> {
     rot: Vec<[f64; 3]>,
 }
 
-impl EmSteps for PoseSteps<'_> {
+impl EmSteps<GmmConfig> for PoseSteps<'_> {
     fn e_step(&mut self, config: &GmmConfig) -> f64 {
         self.model
             .e_step(self.data, &mut self.resp, &mut self.rot, &config.cancel)

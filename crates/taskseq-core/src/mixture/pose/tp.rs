@@ -347,7 +347,7 @@ struct TpPoseSteps<'a> {
     rot: Vec<Vec<[f64; 3]>>,
 }
 
-impl EmSteps for TpPoseSteps<'_> {
+impl EmSteps<GmmConfig> for TpPoseSteps<'_> {
     fn e_step(&mut self, config: &GmmConfig) -> f64 {
         TpPoseGmm::e_step(
             self.frames,
