@@ -9,11 +9,11 @@ use crate::plan::schedule::{BasisConfig, IkConfig};
 use crate::plan::start::{blended_joint_mean, initial_posture};
 use crate::plan::{BlendedPose, TaskReference};
 use crate::robot::Chain;
+use crate::rollout::basis::basis_functions;
 use crate::rollout::cost::{CostTerms, JointReferences};
 use crate::rollout::ik::IkProblem;
 use crate::rollout::limits::{JointLimits, LimitPenalty};
 use crate::rollout::objective::Objective;
-use crate::sequence::basis::basis_functions;
 
 /// The cost terms, the initial posture, the IK problem and the limit term.
 #[allow(clippy::too_many_arguments)]

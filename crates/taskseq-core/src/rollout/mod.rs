@@ -1,4 +1,5 @@
-//! Rollouts of the null-space IK and what they cost: the IK itself ([`ik`]), the variational-KL
+//! Rollouts of the null-space IK and what they cost: the basis functions of its null-space
+//! velocity ([`basis`]), the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
 //! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
 //! spaces ([`space`]).
@@ -12,6 +13,7 @@
 //! assert!(limits.of(&[0.99]) > 0.0);
 //! ```
 
+pub mod basis;
 pub mod cost;
 pub mod gradient;
 pub mod ik;

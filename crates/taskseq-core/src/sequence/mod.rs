@@ -1,11 +1,9 @@
 //! Task sequencing inputs: demonstration files ([`demos`]) and activation schedules with the
-//! weighted Gaussian product and the joint mixture ([`blend`]), and the basis functions of the
-//! null-space velocity ([`basis`]); robot recordings ([`recording`]) and how one becomes
-//! demonstrations ([`cut`]).
+//! weighted Gaussian product and the joint mixture ([`blend`]); robot recordings
+//! ([`recording`]) and how one becomes demonstrations ([`cut`]).
 //!
 //! ```
 //! use nalgebra::{DMatrix, DVector};
-//! use taskseq_core::sequence::basis::basis_functions;
 //! use taskseq_core::sequence::blend::gaussian_product;
 //!
 //! // Two 1-D tasks at equal activation: means 0 and 2, variances 1 and 3 -> mean 0.5, variance 1.5.
@@ -13,13 +11,9 @@
 //! let covs = [DMatrix::from_element(1, 1, 1.0), DMatrix::from_element(1, 1, 3.0)];
 //! let (m, s) = gaussian_product(&means, &covs, &[0.5, 0.5])?;
 //! assert!((m[0] - 0.5).abs() < 1e-12 && (s[(0, 0)] - 1.5).abs() < 1e-12);
-//! // Basis functions sum to 1 at every time.
-//! let (phi, _h) = basis_functions(&[0.0, 0.5, 1.0], 4, None);
-//! assert!((phi[..4].iter().sum::<f64>() - 1.0).abs() < 1e-12);
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
-pub mod basis;
 pub mod blend;
 pub mod cut;
 pub mod demos;

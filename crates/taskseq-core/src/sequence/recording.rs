@@ -425,7 +425,7 @@ pub fn resample(t: &[f64], q: &[f64], d: usize, rate: f64) -> (Vec<f64>, Vec<f64
 /// The sample ranges of time windows `[t0, t1]` (seconds from the first sample), with a warning
 /// for each window that reaches past the recording and was clipped to it. A window holding fewer
 /// than 2 samples of the recording is an error naming it; the windows themselves are checked by
-/// [`CutOptions::check`].
+/// [`crate::sequence::cut::CutOptions::check`].
 pub fn segments_by_windows(
     t: &[f64],
     windows: &[(f64, f64)],

@@ -1,4 +1,13 @@
-//! The normalized Gaussian basis functions of the null-space velocity (docs/METHOD.md 3.3).
+//! The normalized Gaussian basis functions of the null-space velocity (docs/METHOD.md 3.3),
+//! next to the rollout that weights them by Theta.
+//!
+//! ```
+//! use taskseq_core::rollout::basis::basis_functions;
+//!
+//! // Basis functions sum to 1 at every time.
+//! let (phi, _h) = basis_functions(&[0.0, 0.5, 1.0], 4, None);
+//! assert!((phi[..4].iter().sum::<f64>() - 1.0).abs() < 1e-12);
+//! ```
 
 /// Normalized Gaussian basis functions Phi (N x O, row-major), docs/METHOD.md 3.3: centres equally
 /// spaced over `[t_0, t_{N-1}]`, width `h` (default `4 ln 2 / (c_2 - c_1)^2`), normalized with the
