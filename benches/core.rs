@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{DMatrix, DVector};
 
+use taskseq_core::demos::file::load_demonstration;
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use taskseq_core::optim::Weighting;
@@ -18,7 +19,6 @@ use taskseq_core::optim::{Pi2Settings, RolloutPool, pi2};
 use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::plan::{PlanOptions, Prepared, plan, prepare};
 use taskseq_core::robot::{Chain, ChainOptions};
-use taskseq_core::sequence::demos::load_demonstration;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -126,7 +126,7 @@ fn bench_blend(c: &mut Criterion) {
             for n in 0..1500 {
                 let w = (n as f64 / 1500.0).clamp(0.0, 1.0);
                 black_box(
-                    taskseq_core::sequence::blend::gaussian_product(
+                    taskseq_core::blend::product::gaussian_product(
                         &[a[n].0.clone(), b2[n].0.clone()],
                         &[a[n].1.clone(), b2[n].1.clone()],
                         &[w, 1.0 - w],

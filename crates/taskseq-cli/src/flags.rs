@@ -9,8 +9,8 @@
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use taskseq_core::demos::recording::TimeUnit;
 use taskseq_core::log::LogFormat;
-use taskseq_core::sequence::recording::TimeUnit;
 
 use crate::cmd;
 use crate::failure::{Failure, usage};

@@ -18,8 +18,9 @@
 //! | [`math`] | Gaussians with cached Cholesky factors and their KL, log-sum-exp, 3x3 solves, unit quaternions (`so3`), rigid frames (`frame`) |
 //! | `simd` (private) | eight-lane kernels for AVX-512, AVX2+FMA and a portable build, behind a capability token |
 //! | [`mixture`] | GMMs fitted by EM (scikit-learn semantics), task-parameterized GMMs (`gmm::tp`), GMR, the variational KL of a mixture, pose models on R × R³ × S³ (`pose`, in frames `pose::tp`) |
+//! | [`blend`] | the paper's blend: activation schedules, the activation-weighted Gaussian product in R³ and on R³ × S³, via-points' precision terms |
 //! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
-//! | [`sequence`] | demonstration files, recordings (ROS 2 bags, MCAP and joint logs) turned into demonstrations, activation schedules and blending |
+//! | [`demos`] | demonstration files, and recordings (ROS 2 bags, MCAP and joint logs) cut into demonstrations |
 //! | [`rollout`] | the null-space basis functions, null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary; sweeps and their folder (`sweep::store`) |
@@ -43,7 +44,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod atomic;
+pub mod blend;
 pub mod cancel;
+pub mod demos;
 pub mod error;
 pub mod log;
 pub mod math;
@@ -53,7 +56,7 @@ pub mod plan;
 pub mod robot;
 pub mod rollout;
 pub mod ros2;
-pub mod sequence;
+
 mod simd;
 
 pub use error::{Error, Result};

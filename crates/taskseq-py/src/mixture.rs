@@ -15,13 +15,13 @@ use crate::{
     MixtureArrays, Pair, ProductStep, TaskseqError, arr1, arr2, arr3, core_err, interruptible, mat,
     mats, numpy_text,
 };
+use taskseq_core::blend::product as blend;
 use taskseq_core::math::frame::FramePose;
 use taskseq_core::math::gaussian;
 use taskseq_core::mixture::gmm::tp::{TpData, TpGmm};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::Regressor;
 use taskseq_core::mixture::kl;
-use taskseq_core::sequence::blend;
 
 fn gmm_from(
     weights: PyReadonlyArray1<'_, f64>,

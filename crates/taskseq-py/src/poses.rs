@@ -15,7 +15,7 @@ use crate::{Pair, arr1, core_err, interruptible};
 use taskseq_core::math::frame::FramePose;
 use taskseq_core::math::so3;
 use taskseq_core::mixture::pose::tp::TpPoseGmm;
-use taskseq_core::mixture::pose::{self, Matrix7, PoseData, PoseGmm, PoseRegressor};
+use taskseq_core::mixture::pose::{Matrix7, PoseData, PoseGmm, PoseRegressor};
 
 fn pose_data(
     t: &PyReadonlyArray1<'_, f64>,
@@ -302,7 +302,7 @@ fn pose_product<'py>(
         .detach(|| {
             steps
                 .iter()
-                .map(|(ps, qs, cs, ws)| pose::pose_product(ps, qs, cs, ws))
+                .map(|(ps, qs, cs, ws)| taskseq_core::blend::pose::pose_product(ps, qs, cs, ws))
                 .collect::<Result<Vec<_>, _>>()
         })
         .map_err(core_err)?;

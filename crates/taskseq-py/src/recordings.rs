@@ -24,7 +24,7 @@ fn read_joint_states<'py>(
     i64,
 )> {
     let rec = py
-        .detach(|| taskseq_core::sequence::recording::read_joint_states(&path, topic))
+        .detach(|| taskseq_core::demos::recording::read_joint_states(&path, topic))
         .map_err(core_err)?;
     let d = rec.names.len();
     let q = Array2::from_shape_vec((rec.len(), d), rec.q).expect("n x d");
@@ -51,7 +51,7 @@ fn align_dtw<'py>(
             qv.shape()
         )));
     }
-    taskseq_core::sequence::cut::check_dtw_memory(
+    taskseq_core::demos::cut::check_dtw_memory(
         r.nrows(),
         qv.nrows(),
         taskseq_core::plan::available_memory(),
@@ -61,7 +61,7 @@ fn align_dtw<'py>(
     let d = r.ncols();
     let a: Vec<f64> = r.iter().copied().collect();
     let b: Vec<f64> = qv.iter().copied().collect();
-    let out = py.detach(|| taskseq_core::sequence::recording::align_dtw(&a, &b, d));
+    let out = py.detach(|| taskseq_core::demos::recording::align_dtw(&a, &b, d));
     Ok(Array2::from_shape_vec((r.nrows(), d), out)
         .expect("n x d")
         .into_pyarray(py))
@@ -89,7 +89,7 @@ fn demos_from_joints<'py>(
         Bound<'py, PyArray2<f64>>,
     )>,
 > {
-    use taskseq_core::sequence::cut as c;
+    use taskseq_core::demos::cut as c;
     let chain = &robot.chain;
     let d = chain.dof();
     let t = t.as_slice()?.to_vec();

@@ -3,15 +3,15 @@
 
 use std::path::{Path, PathBuf};
 
-use taskseq_core::math::so3;
-use taskseq_core::plan::schedule::PlanConfig;
-use taskseq_core::robot::{Chain, ChainOptions};
-use taskseq_core::sequence::cut::{CutNames, CutOptions, check_dtw_memory, cut};
-use taskseq_core::sequence::demos::Demonstration;
-use taskseq_core::sequence::recording::{
+use taskseq_core::demos::cut::{CutNames, CutOptions, check_dtw_memory, cut};
+use taskseq_core::demos::file::Demonstration;
+use taskseq_core::demos::recording::{
     JointRecording, TimeUnit, align_dtw, demonstration_from_joints, read_joint_csv,
     read_joint_states,
 };
+use taskseq_core::math::so3;
+use taskseq_core::plan::schedule::PlanConfig;
+use taskseq_core::robot::{Chain, ChainOptions};
 
 use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::guard::{Output, refuse_overwriting};

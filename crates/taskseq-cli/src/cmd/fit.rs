@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde_json::{Value, json};
 use taskseq_core::Error;
+use taskseq_core::demos::file::{expand_patterns, parse_table};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
-use taskseq_core::sequence::demos::{expand_patterns, parse_table};
 
 use crate::failure::{Failure, runtime};
 use crate::guard::{Output, refuse_overwriting};

@@ -272,7 +272,7 @@ mod tests {
             e.contains("covariances[0]") && e.contains("not symmetric"),
             "{e}"
         );
-        let e = msg(crate::sequence::blend::gaussian_product(
+        let e = msg(crate::blend::product::gaussian_product(
             &[m.clone(), m.clone()],
             &[good.clone(), bad.clone()],
             &[0.5, 0.5],

@@ -3,7 +3,8 @@
 //! components with pi_k > 0.
 //!
 //! The rollout cost in [`crate::rollout::cost`] uses the same formula with the Theta-independent LSE part
-//! precomputed; this module is the general, allocation-friendly reference form.
+//! precomputed; this module is the general, allocation-friendly reference form. The moments of a
+//! mixture ([`mixture_moments`]) are here too: the rollout cost caches them at every step.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -61,6 +62,29 @@ pub fn kl_variational(
     Ok(total)
 }
 
+/// Moments of the mixture `sum_k pi_k N(mu_k, S_k)` (docs/METHOD.md 3.2):
+/// `mu = sum pi_k mu_k`, `S = sum pi_k (S_k + (mu_k - mu)(mu_k - mu)')`.
+pub fn mixture_moments(
+    means: &[DVector<f64>],
+    covariances: &[DMatrix<f64>],
+    weights: &[f64],
+) -> (DVector<f64>, DMatrix<f64>) {
+    let d = means[0].len();
+    let mut mu = DVector::zeros(d);
+    for (m, &w) in means.iter().zip(weights) {
+        mu.axpy(w, m, 1.0);
+    }
+    let mut s = DMatrix::zeros(d, d);
+    for ((m, c), &w) in means.iter().zip(covariances).zip(weights) {
+        if w > 0.0 {
+            let dm = m - &mu;
+            s += c * w;
+            s.ger(w, &dm, &dm, 1.0);
+        }
+    }
+    (mu, s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -96,7 +120,7 @@ mod tests {
     #[test]
     fn difference_to_the_moment_matched_kl_does_not_depend_on_g() {
         let (w, mu, s) = ([0.3, 0.7], [v(-1.0), v(2.0)], [m(0.5), m(1.5)]);
-        let (mm, sm) = crate::sequence::blend::mixture_moments(&mu, &s, &w);
+        let (mm, sm) = mixture_moments(&mu, &s, &w);
         let gm = Gaussian::new(mm, sm).unwrap();
         let mut diffs = Vec::new();
         for (gmean, gvar) in [(0.0, 1.0), (3.0, 0.2), (-2.0, 7.0)] {
@@ -118,5 +142,11 @@ mod tests {
         )
         .unwrap();
         assert!((a - 0.5 * 2f64.ln()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn mixture_moments_of_two_components() {
+        let (mu, s) = mixture_moments(&[v(-1.0), v(1.0)], &[m(1.0), m(1.0)], &[0.5, 0.5]);
+        assert!(mu[0].abs() < 1e-15 && (s[(0, 0)] - 2.0).abs() < 1e-15);
     }
 }

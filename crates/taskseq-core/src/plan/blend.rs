@@ -6,16 +6,17 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
+use crate::blend::activation::{Keyframes, activations};
+use crate::blend::pose::{pose_product, pose_product_precisions, task_precisions, via_precision};
+use crate::blend::product::gaussian_product;
 use crate::error::{Error, Result};
 use crate::math::so3;
-use crate::mixture::pose::{pose_product, pose_product_precisions};
 use crate::plan::load::first_error;
 use crate::plan::reference::WithPositions;
 use crate::plan::schedule::{
     ActivationConfig, DEFAULT_VIA_ORIENTATION_STD, DEFAULT_VIA_WIDTH, IkConfig, Space, TaskConfig,
 };
 use crate::plan::{BlendedPose, Jump, TaskPose, TaskReference, Via};
-use crate::sequence::blend::{Keyframes, activations, gaussian_product};
 
 /// What stage 4 gives: the blended reference per grid point and its largest one-step jump.
 pub(super) struct Blend {
@@ -238,8 +239,7 @@ fn blend_pose(
 }
 
 /// The tasks' pose product with the active via-points added in precision form (docs/METHOD.md
-/// 8): a via-point's precision is `blockdiag(I / std², I / orientation_std²)`, or
-/// `blockdiag(I / std², 0)` when it gives no orientation.
+/// 8, [`via_precision`]).
 fn via_product(
     mut p: Vec<Vector3<f64>>,
     mut q: Vec<UnitQuaternion<f64>>,
@@ -248,37 +248,15 @@ fn via_product(
     vias: &[&Via],
     t: f64,
 ) -> Result<crate::mixture::pose::PoseGaussian> {
-    let mut precs = Vec::with_capacity(c.len() + vias.len());
-    for (k, (c, &wk)) in c.iter().zip(&w).enumerate() {
-        precs.push(if wk == 0.0 {
-            Matrix6::zeros()
-        } else {
-            c.cholesky()
-                .map(|ch| ch.inverse())
-                .ok_or_else(|| Error::NotPositiveDefinite {
-                    context: format!("pose covariance of task {k} in the blend"),
-                    hint: "increase the task's reg_covar or give demonstrations that vary".into(),
-                })?
-        });
-    }
+    let mut precs = task_precisions(c, &w)?;
     for via in vias {
-        let mut lam = Matrix6::zeros();
-        for a in 0..3 {
-            lam[(a, a)] = 1.0 / (via.std * via.std);
-        }
-        let orientation = match via.orientation {
-            Some(o) => {
-                for a in 3..6 {
-                    lam[(a, a)] = 1.0 / (via.orientation_std * via.orientation_std);
-                }
-                o
-            }
-            // No orientation: the rotation block stays 0, the mean's orientation is unused.
-            None => UnitQuaternion::identity(),
-        };
         p.push(via.position);
-        q.push(orientation);
-        precs.push(lam);
+        // No orientation: the rotation block stays 0, the mean's orientation is unused.
+        q.push(via.orientation.unwrap_or_else(UnitQuaternion::identity));
+        precs.push(via_precision(
+            via.std,
+            via.orientation.map(|_| via.orientation_std),
+        ));
         w.push(via.activation(t));
     }
     pose_product_precisions(&p, &q, &precs, &w)

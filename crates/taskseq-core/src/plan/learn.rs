@@ -6,6 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::cancel::CancelToken;
+use crate::demos::file::{BASE_FRAME, Demonstration};
 use crate::error::Result;
 use crate::math::frame::FramePose;
 use crate::mixture::gmm::tp::{TpData, TpGmm};
@@ -13,7 +14,6 @@ use crate::mixture::gmm::{Gmm, GmmConfig};
 use crate::mixture::pose::tp::TpPoseGmm;
 use crate::mixture::pose::{PoseData, PoseGmm};
 use crate::plan::schedule::TaskConfig;
-use crate::sequence::demos::{BASE_FRAME, Demonstration};
 
 /// The EM settings of a task.
 pub(super) fn gmm_config(task: &TaskConfig, cancel: &CancelToken) -> GmmConfig {

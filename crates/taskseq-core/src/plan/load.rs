@@ -7,15 +7,15 @@ use std::path::PathBuf;
 
 use rayon::prelude::*;
 
+use crate::demos::file::{
+    Demonstration, Table, demonstration_from_table, expand_patterns, parse_table,
+};
+use crate::demos::recording::{JointRecording, demonstration_from_joints, read_joint_states};
 use crate::error::{Error, Result};
 use crate::math::so3;
 use crate::plan::memory::{available_memory, check_memory};
 use crate::plan::schedule::{PlanConfig, Space, TaskConfig};
 use crate::robot::{Chain, ChainOptions};
-use crate::sequence::demos::{
-    Demonstration, Table, demonstration_from_table, expand_patterns, parse_table,
-};
-use crate::sequence::recording::{JointRecording, demonstration_from_joints, read_joint_states};
 
 /// What stage 1 gives: the robot, each task's files and demonstrations, the plan's space and the
 /// warnings (FK mismatches allowed by `robot.allow_fk_mismatch`), in task and file order.

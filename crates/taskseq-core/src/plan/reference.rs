@@ -5,6 +5,7 @@
 use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3};
 
 use crate::cancel::CancelToken;
+use crate::demos::file::Demonstration;
 use crate::error::Result;
 use crate::mixture::gmr::{DEFAULT_JITTER, Regressor};
 use crate::mixture::pose::{PoseGmm, PoseRegressor};
@@ -13,7 +14,6 @@ use crate::plan::learn::{
 };
 use crate::plan::schedule::{Space, TaskConfig};
 use crate::plan::{TaskPose, TaskReference};
-use crate::sequence::demos::Demonstration;
 
 /// Positions and the position blocks of the covariances per grid point, with the pose part `P`.
 pub(super) type WithPositions<P> = (Vec<Vector3<f64>>, Vec<Matrix3<f64>>, P);

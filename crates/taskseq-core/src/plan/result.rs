@@ -4,12 +4,12 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::demos::file::Demonstration;
 use crate::mixture::gmm::Gmm;
 use crate::mixture::gmm::tp::TpGmm;
 use crate::mixture::pose::PoseGmm;
 use crate::mixture::pose::tp::TpPoseGmm;
 use crate::robot::Chain;
-use crate::sequence::demos::Demonstration;
 
 /// A task's fitted models and its references on the grid.
 #[derive(Debug, Clone, Serialize, Deserialize)]

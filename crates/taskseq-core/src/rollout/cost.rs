@@ -144,7 +144,7 @@ where
             base += refs.weights[k] * (log_sum_exp(&terms) - 0.5 * gk.log_det());
         }
         let (mu_mix, s_mix) =
-            crate::sequence::blend::mixture_moments(&refs.means, &refs.covariances, &refs.weights);
+            crate::mixture::kl::mixture_moments(&refs.means, &refs.covariances, &refs.weights);
         Ok(StepTerms {
             ld_sbar: log_det_from_chol(&l),
             sbar_chol: SMatrix::from_fn(|i, j| l[(i, j)]),

@@ -1,5 +1,5 @@
 //! ROS 2 messages as Rust types and their CDR encoding: the data layer the ROS 2 plan log
-//! ([`crate::log::ros2`]) writes and the recording reader ([`crate::sequence::recording`]) reads.
+//! ([`crate::log::ros2`]) writes and the recording reader ([`crate::demos::recording`]) reads.
 //! It depends on nothing else in the crate.
 
 pub mod msgs;

@@ -47,7 +47,7 @@ use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_
 mod gmr;
 pub mod tp;
 
-pub use gmr::{BLEND_MAX_ITER, PoseGaussian, PoseRegressor, pose_product, pose_product_precisions};
+pub use gmr::{PoseGaussian, PoseRegressor};
 
 /// Responsibilities more than this many nats below a sample's total are flushed to 0 (as in
 /// [`crate::mixture::gmm`]): products with them would be subnormal, and they change nothing.
@@ -736,30 +736,6 @@ mod tests {
             PoseRegressor::new(&b).predict(0.37).unwrap(),
         );
         assert!((ra.orientation.coords - rb.orientation.coords).norm() < 1e-12);
-    }
-
-    #[test]
-    fn the_blend_of_one_task_is_that_task_and_of_two_equal_ones_the_midpoint() {
-        let c = Matrix6::identity() * 0.01;
-        let (p0, q0) = (
-            Vector3::new(0.1, 0.2, 0.3),
-            so3::exp(&Vector3::new(0.0, 0.0, 0.4)),
-        );
-        let (p1, q1) = (
-            Vector3::new(0.3, 0.2, 0.1),
-            so3::exp(&Vector3::new(0.0, 0.0, -0.4)),
-        );
-        let b = pose_product(&[p0, p1], &[q0, q1], &[c, c * 4.0], &[1.0, 0.0]).unwrap();
-        let (p, q, s, it) = (b.position, b.orientation, b.covariance, b.iterations);
-        assert_eq!(
-            (p, so3::to_xyzw(&q), it),
-            (p0, so3::to_xyzw(&so3::canonical(&q0)), 0)
-        );
-        assert_eq!(s, c);
-        let b = pose_product(&[p0, p1], &[q0, q1], &[c, c], &[0.5, 0.5]).unwrap();
-        let (p, q) = (b.position, b.orientation);
-        assert!((p - Vector3::new(0.2, 0.2, 0.2)).norm() < 1e-15);
-        assert!(so3::angle_between(&q, &UnitQuaternion::identity()) < 1e-12);
     }
 
     #[test]

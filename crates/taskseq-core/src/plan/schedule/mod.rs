@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::blend::activation::Interpolation;
+use crate::demos::file::BASE_FRAME;
 use crate::error::{Error, Result, num};
 use crate::math::so3;
 use crate::mixture::gmm::InitMethod;
@@ -20,8 +22,6 @@ use crate::optim::{Pi2Settings, Weighting};
 use crate::rollout::cost::Regularization;
 use crate::rollout::ik::IkMode;
 use crate::rollout::limits::JointLimits;
-use crate::sequence::blend::Interpolation;
-use crate::sequence::demos::BASE_FRAME;
 
 mod check;
 

@@ -23,11 +23,11 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use crate::demos::file::{Demonstration, parse_table};
 use crate::error::{Error, Result};
 use crate::robot::Chain;
 use crate::ros2::decode;
 use crate::ros2::msgs::JointState;
-use crate::sequence::demos::{Demonstration, parse_table};
 
 /// A recorded joint trajectory: sample times and positions of named joints.
 #[derive(Debug, Clone, PartialEq)]
@@ -425,7 +425,7 @@ pub fn resample(t: &[f64], q: &[f64], d: usize, rate: f64) -> (Vec<f64>, Vec<f64
 /// The sample ranges of time windows `[t0, t1]` (seconds from the first sample), with a warning
 /// for each window that reaches past the recording and was clipped to it. A window holding fewer
 /// than 2 samples of the recording is an error naming it; the windows themselves are checked by
-/// [`crate::sequence::cut::CutOptions::check`].
+/// [`crate::demos::cut::CutOptions::check`].
 pub fn segments_by_windows(
     t: &[f64],
     windows: &[(f64, f64)],

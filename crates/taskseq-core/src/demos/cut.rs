@@ -5,12 +5,12 @@
 
 use std::path::Path;
 
-use crate::error::{Error, Result, num};
-use crate::robot::Chain;
-use crate::sequence::demos::Demonstration;
-use crate::sequence::recording::{
+use crate::demos::file::Demonstration;
+use crate::demos::recording::{
     bad, demonstration_from_joints, resample, segments_at_rest, segments_by_windows, trim_rests,
 };
+use crate::error::{Error, Result, num};
+use crate::robot::Chain;
 
 /// The names under which a shell shows the settings of [`CutOptions`] in its errors (`--rate`
 /// on the command line, `rate` in Python).

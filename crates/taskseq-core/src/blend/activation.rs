@@ -1,14 +1,10 @@
-//! Task sequencing (docs/METHOD.md 3.1-3.2): activation schedules pi_k(t) from keyframes, the
-//! activation-weighted Gaussian product that blends Cartesian references, and the joint-space
-//! reference mixture with its moments.
-//!
-//! Nothing here knows about robots or optimizers; the planner ([`crate::plan`]) combines them.
+//! Activation schedules pi_k(t) (docs/METHOD.md 1, 3.1): per-task keyframes, interpolated and
+//! renormalized so the tasks' activations sum to 1 at every time.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result, check_finite, check_symmetric};
-use crate::math::gaussian::precision_product;
+use crate::error::{Error, Result};
 
 /// How activation values are interpolated between keyframes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -127,107 +123,9 @@ pub fn activations(
     Ok(out)
 }
 
-/// Activation-weighted Gaussian product in precision form (docs/METHOD.md 3.1):
-/// `Lambda = sum pi_k inv(S_k)`, `S = inv(Lambda)`, `mu = S sum pi_k inv(S_k) mu_k`, over tasks with
-/// pi_k > 0. When exactly one task is active its Gaussian is returned unchanged.
-pub fn gaussian_product(
-    means: &[DVector<f64>],
-    covariances: &[DMatrix<f64>],
-    weights: &[f64],
-) -> Result<(DVector<f64>, DMatrix<f64>)> {
-    let k = means.len();
-    if k == 0 || covariances.len() != k || weights.len() != k {
-        return Err(Error::invalid(
-            "gaussian_product",
-            format!(
-                "got {k} means, {} covariances and {} weights; all must be K >= 1",
-                covariances.len(),
-                weights.len()
-            ),
-        ));
-    }
-    let d = means[0].len();
-    check_finite("weights", weights)?;
-    if weights.iter().any(|&w| w < 0.0) {
-        return Err(Error::invalid("weights", "must be >= 0"));
-    }
-    let active: Vec<usize> = (0..k).filter(|&j| weights[j] > 0.0).collect();
-    if active.is_empty() {
-        return Err(Error::invalid(
-            "weights",
-            "every weight is 0; at least one task must be active",
-        ));
-    }
-    for j in 0..k {
-        if means[j].len() != d || covariances[j].shape() != (d, d) {
-            return Err(Error::invalid(
-                "gaussian_product",
-                format!("task {j}: expected mean ({d},) and covariance ({d}, {d})"),
-            ));
-        }
-        check_symmetric(&format!("covariances[{j}]"), &covariances[j])?;
-    }
-    if active.len() == 1 {
-        let j = active[0];
-        return Ok((means[j].clone(), covariances[j].clone()));
-    }
-    precision_product(
-        means,
-        covariances,
-        weights,
-        &|j| format!("covariance of task {j}"),
-        "blended precision",
-    )
-}
-
-/// Moments of the mixture `sum_k pi_k N(mu_k, S_k)` (docs/METHOD.md 3.2):
-/// `mu = sum pi_k mu_k`, `S = sum pi_k (S_k + (mu_k - mu)(mu_k - mu)')`.
-pub fn mixture_moments(
-    means: &[DVector<f64>],
-    covariances: &[DMatrix<f64>],
-    weights: &[f64],
-) -> (DVector<f64>, DMatrix<f64>) {
-    let d = means[0].len();
-    let mut mu = DVector::zeros(d);
-    for (m, &w) in means.iter().zip(weights) {
-        mu.axpy(w, m, 1.0);
-    }
-    let mut s = DMatrix::zeros(d, d);
-    for ((m, c), &w) in means.iter().zip(covariances).zip(weights) {
-        if w > 0.0 {
-            let dm = m - &mu;
-            s += c * w;
-            s.ger(w, &dm, &dm, 1.0);
-        }
-    }
-    (mu, s)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn v(x: f64) -> DVector<f64> {
-        DVector::from_element(1, x)
-    }
-    fn m(x: f64) -> DMatrix<f64> {
-        DMatrix::from_element(1, 1, x)
-    }
-
-    #[test]
-    fn product_of_equal_weights_matches_the_analytic_cases() {
-        let (mu, s) = gaussian_product(&[v(0.0), v(2.0)], &[m(1.0), m(1.0)], &[0.5, 0.5]).unwrap();
-        assert!((mu[0] - 1.0).abs() < 1e-10 && (s[(0, 0)] - 1.0).abs() < 1e-10);
-        let (mu, s) = gaussian_product(&[v(0.0), v(2.0)], &[m(1.0), m(3.0)], &[0.5, 0.5]).unwrap();
-        assert!((mu[0] - 0.5).abs() < 1e-10 && (s[(0, 0)] - 1.5).abs() < 1e-10);
-    }
-
-    #[test]
-    fn product_with_one_active_task_returns_it_exactly() {
-        let (mu, s) = gaussian_product(&[v(0.3), v(2.0)], &[m(0.7), m(1.0)], &[1.0, 0.0]).unwrap();
-        assert_eq!(mu[0], 0.3);
-        assert_eq!(s[(0, 0)], 0.7);
-    }
 
     #[test]
     fn activations_renormalize_and_reject_all_zero_points() {
@@ -275,11 +173,5 @@ mod tests {
         assert!(kf.value(e, Interpolation::Smoothstep).abs() < 1e-10);
         assert!((kf.value(0.5, Interpolation::Smoothstep) - 0.5).abs() < 1e-15);
         assert!((kf.value(0.25, Interpolation::Linear) - 0.25).abs() < 1e-15);
-    }
-
-    #[test]
-    fn mixture_moments_of_two_components() {
-        let (mu, s) = mixture_moments(&[v(-1.0), v(1.0)], &[m(1.0), m(1.0)], &[0.5, 0.5]);
-        assert!(mu[0].abs() < 1e-15 && (s[(0, 0)] - 2.0).abs() < 1e-15);
     }
 }
