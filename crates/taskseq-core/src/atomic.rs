@@ -163,15 +163,45 @@ pub fn remove_stale(dir: &Path) {
     }
 }
 
+/// A temporary folder for the crate's tests, unique per process and tag, removed when dropped
+/// (so a test run leaves nothing in the system's temporary folder).
+#[cfg(test)]
+pub(crate) struct TestDir(PathBuf);
+
+#[cfg(test)]
+impl TestDir {
+    /// `taskseq-<tag>-<pid>` in the temporary folder, emptied; created when `create` is set.
+    pub(crate) fn new(tag: &str, create: bool) -> Self {
+        let d = std::env::temp_dir().join(format!("taskseq-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        if create {
+            std::fs::create_dir_all(&d).unwrap();
+        }
+        TestDir(d)
+    }
+}
+
+#[cfg(test)]
+impl std::ops::Deref for TestDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+#[cfg(test)]
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn temp(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("taskseq-atomic-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    fn temp(tag: &str) -> TestDir {
+        TestDir::new(&format!("atomic-{tag}"), true)
     }
 
     fn names(dir: &Path) -> Vec<String> {

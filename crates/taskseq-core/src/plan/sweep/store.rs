@@ -150,10 +150,8 @@ mod tests {
     use super::*;
     use crate::plan::sweep::variants;
 
-    fn temp(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("taskseq-store-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
+    fn temp(tag: &str) -> crate::atomic::TestDir {
+        crate::atomic::TestDir::new(&format!("store-{tag}"), false)
     }
 
     #[test]
