@@ -151,7 +151,7 @@ fn bench_kinematics(c: &mut Criterion) {
 fn prepared(edit: impl FnOnce(&mut PlanConfig)) -> Prepared {
     let mut cfg = icub_schedule();
     edit(&mut cfg);
-    prepare(&cfg).expect("the benchmark schedule prepares")
+    prepare(&cfg.check().unwrap()).expect("the benchmark schedule prepares")
 }
 
 fn bench_rollout(c: &mut Criterion) {
@@ -272,7 +272,7 @@ fn bench_pose(c: &mut Criterion) {
     let mut g = c.benchmark_group("pose_vs_position");
     g.sample_size(20);
     for (name, cfg) in [("position", &position), ("pose", &pose)] {
-        let p = prepare(cfg).expect("the benchmark schedule prepares");
+        let p = prepare(&cfg.check().unwrap()).expect("the benchmark schedule prepares");
         let theta: Vec<f64> = (0..p.objective.n_params())
             .map(|i| 0.02 * ((i as f64) * 0.7).sin())
             .collect();
@@ -357,7 +357,7 @@ fn bench_experiment(c: &mut Criterion) {
     g.bench_function("icub_paper_5x20x5_threads2", |b| {
         b.iter(|| {
             plan(
-                &cfg,
+                &cfg.check().unwrap(),
                 &PlanOptions {
                     threads: 2,
                     seed: None,
@@ -375,7 +375,7 @@ fn bench_experiment(c: &mut Criterion) {
 fn bench_log(c: &mut Criterion) {
     let cfg = icub_schedule();
     let result = plan(
-        &cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads: 2,
             seed: None,

@@ -13,7 +13,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
     let schedule = common::two_task_problem(&dir, OPTIMIZER);
     let cfg = PlanConfig::from_file(&schedule).unwrap();
     let r1 = plan(
-        &cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads: 1,
             seed: None,
@@ -23,7 +23,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
     )
     .unwrap();
     let r2 = plan(
-        &cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads: 2,
             seed: None,
@@ -76,7 +76,7 @@ fn optimized_plan_beats_plain_ik_tracks_the_path_and_is_thread_count_independent
 
     // Another seed explores differently.
     let r3 = plan(
-        &cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads: 2,
             seed: Some(99),
@@ -126,7 +126,7 @@ fn one_task_without_null_space_ignores_theta() {
     std::fs::write(&schedule, text).unwrap();
     let cfg = PlanConfig::from_file(&schedule).unwrap();
     let r = plan(
-        &cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads: 2,
             seed: None,
@@ -158,7 +158,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
         std::fs::write(&schedule, text).unwrap();
         let cfg = PlanConfig::from_file(&schedule).unwrap();
         let a = plan(
-            &cfg,
+            &cfg.check().unwrap(),
             &PlanOptions {
                 threads: 1,
                 seed: None,
@@ -168,7 +168,7 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
         )
         .unwrap();
         let b = plan(
-            &cfg,
+            &cfg.check().unwrap(),
             &PlanOptions {
                 threads: 2,
                 seed: None,
@@ -232,7 +232,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
         )
         .unwrap();
         plan(
-            &PlanConfig::from_file(&schedule).unwrap(),
+            &PlanConfig::from_file(&schedule).unwrap().check().unwrap(),
             &PlanOptions {
                 threads: 2,
                 seed: None,
@@ -305,7 +305,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
 /// Re-plans `theta` on a model prepared afresh from `cfg` and asserts it costs `reported` to 1e-9
 /// (relative); `what` names it in the message.
 fn assert_theta_costs(cfg: &PlanConfig, theta: &[f64], reported: f64, what: &str) {
-    let prep = taskseq_core::plan::prepare(cfg).unwrap();
+    let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
     let mut ws = prep.objective.workspace();
     let cost = prep.objective.evaluate(theta, &mut ws).cost;
     assert!(
@@ -351,7 +351,7 @@ fn the_exact_gradient_matches_central_finite_differences() {
     ] {
         std::fs::write(&schedule, base.replace(r#""ik": {"tracking_tolerance": 0.01}"#, &format!(r#""ik": {{"tracking_tolerance": 0.05, "mode": "{mode}", "joint_limits": "{limits}", "limit_margin": 0.45}}"#))).unwrap();
         let cfg = PlanConfig::from_file(&schedule).unwrap();
-        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+        let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
         let obj = &prep.objective;
         obj.gradient_supported().unwrap();
         let n = obj.n_params();
@@ -382,7 +382,7 @@ fn the_exact_gradient_matches_finite_differences_on_the_icub_example() {
         .join("../../assets/icub/pick_and_clean.json");
     let mut cfg = PlanConfig::from_file(&path).unwrap();
     cfg.time.dt = 0.05;
-    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+    let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
     let obj = &prep.objective;
     let n = obj.n_params();
     let theta: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.9).cos()).collect();
@@ -415,7 +415,7 @@ fn lbfgs_on_a_rollout_with_a_singular_jjt_falls_back_to_cmaes_and_auto_chooses_i
             &format!(r#"{{"method": "{method}", "updates": 10, "rollouts": 6, "seed": 2}}"#),
         );
         let cfg = PlanConfig::from_file(&schedule).unwrap();
-        plan(&cfg, &PlanOptions::default(), &|_| {}).unwrap()
+        plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap()
     };
     let explicit = run("lbfgs");
     let s = explicit.summary();
@@ -464,7 +464,7 @@ fn multi_start_lbfgs_reports_every_start_and_is_thread_count_independent() {
     let cfg = PlanConfig::from_file(&schedule).unwrap();
     let run = |threads| {
         plan(
-            &cfg,
+            &cfg.check().unwrap(),
             &PlanOptions {
                 threads,
                 seed: None,
@@ -524,7 +524,7 @@ fn the_exact_pose_gradient_matches_finite_differences_on_the_pour_and_wipe_examp
         cfg.ik.mode = mode;
         cfg.ik.tracking_tolerance = 0.05;
         cfg.ik.orientation_tolerance = 0.5;
-        let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+        let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
         let obj = &prep.objective;
         assert_eq!(obj.problem().task_dim(), 6);
         obj.gradient_supported().unwrap();
@@ -555,7 +555,7 @@ fn a_constant_orientation_leaves_the_position_part_of_a_pose_plan_as_a_position_
     cfg.time.dt = 0.05;
     cfg.robot.allow_fk_mismatch = true;
     cfg.robot.urdf = icub.join("model.urdf");
-    let position = taskseq_core::plan::prepare(&cfg).unwrap();
+    let position = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
     for task in &mut cfg.tasks {
         let folder = dir.join(&task.name);
         std::fs::create_dir_all(&folder).unwrap();
@@ -576,7 +576,7 @@ fn a_constant_orientation_leaves_the_position_part_of_a_pose_plan_as_a_position_
         }
         task.demos = vec![folder.join("*.csv").display().to_string()];
     }
-    let pose = taskseq_core::plan::prepare(&cfg).unwrap();
+    let pose = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
     let (pose, position) = (&pose.reference, &position.reference);
     assert!(pose.pose.is_some() && position.pose.is_none());
     for n in 0..position.t.len() {

@@ -12,7 +12,7 @@ const OPTIMIZER: &str = r#"{"method": "pi2", "updates": 4, "rollouts": 5, "repet
 
 fn run(cfg: &PlanConfig, threads: usize, seed: Option<u64>) -> PlanResult {
     plan(
-        cfg,
+        &cfg.check().unwrap(),
         &PlanOptions {
             threads,
             seed,
@@ -111,7 +111,7 @@ fn a_demonstration_dimension_with_zero_variance_is_regularized() {
     assert!(r.optimized.q.iter().all(|v| v.is_finite()));
     assert!(r.plain_ik.cost.is_finite() && r.optimized.cost.is_finite());
     // The reported cost is the cost of the returned Theta, recomputed from a fresh model.
-    let prep = taskseq_core::plan::prepare(&cfg).unwrap();
+    let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
     let mut ws = prep.objective.workspace();
     let again = prep.objective.evaluate(&r.optimizer.theta, &mut ws).cost;
     assert!(
@@ -225,7 +225,7 @@ fn a_cancelled_plan_stops_with_the_cancelled_error() {
         ..Default::default()
     };
     assert!(matches!(
-        plan(&cfg, &options, &|_| {}),
+        plan(&cfg.check().unwrap(), &options, &|_| {}),
         Err(taskseq_core::Error::Cancelled)
     ));
     // Cancelled from another thread while 300000 updates are running.
@@ -238,7 +238,7 @@ fn a_cancelled_plan_stops_with_the_cancelled_error() {
     let updates = std::sync::atomic::AtomicUsize::new(0);
     let r = std::thread::scope(|s| {
         let h = s.spawn(|| {
-            plan(&cfg, &options, &|_| {
+            plan(&cfg.check().unwrap(), &options, &|_| {
                 updates.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             })
         });
@@ -279,7 +279,9 @@ fn the_first_failing_file_in_order_is_the_error_for_any_thread_count() {
             threads,
             ..Default::default()
         };
-        plan(&cfg, &options, &|_| {}).unwrap_err().to_string()
+        plan(&cfg.check().unwrap(), &options, &|_| {})
+            .unwrap_err()
+            .to_string()
     };
     for threads in [1, 2, 4] {
         let e = message(threads);

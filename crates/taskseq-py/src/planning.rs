@@ -294,6 +294,7 @@ fn plan(
         path.as_deref(),
         &base_dir,
     )
+    .and_then(|c| c.check())
     .map_err(core_err)?;
     let cancel = taskseq_core::cancel::CancelToken::new();
     let options = taskseq_core::plan::PlanOptions {

@@ -43,6 +43,7 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     let schedule = &args.schedule;
     let mut cfg = PlanConfig::from_file(schedule)?;
     cfg.robot.allow_fk_mismatch |= args.allow_fk_mismatch;
+    let cfg = cfg.check()?;
     let out = args.out.clone().unwrap_or_else(|| default_out(schedule));
     // The output folder is replaced whole: it may not hold the schedule or a file it reads.
     // (Inputs that cannot be listed are the plan's error to report, in its order.)

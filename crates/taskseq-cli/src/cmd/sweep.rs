@@ -113,7 +113,7 @@ fn run_variant(
         let schedule = sweep::apply_overrides(base, &v.overrides)?;
         let text = serde_json::to_string(&schedule)
             .map_err(|e| Error::config("schedule", format!("cannot encode: {e}")))?;
-        let cfg = PlanConfig::from_json(&text, Some(&args.schedule), base_dir)?;
+        let cfg = PlanConfig::from_json(&text, Some(&args.schedule), base_dir)?.check()?;
         let options = PlanOptions {
             threads: 1,
             ..Default::default()

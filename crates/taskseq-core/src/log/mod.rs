@@ -37,7 +37,7 @@
 //! ```no_run
 //! use taskseq_core::plan::{PlanOptions, plan, schedule::PlanConfig};
 //!
-//! let cfg = PlanConfig::from_file("assets/icub/pick_and_clean.json".as_ref())?;
+//! let cfg = PlanConfig::from_file("assets/icub/pick_and_clean.json".as_ref())?.check()?;
 //! let result = plan(&cfg, &PlanOptions::default(), &|_| {})?;
 //! let file = std::fs::File::create("plan.mcap").map_err(|e| taskseq_core::Error::Runtime(e.to_string()))?;
 //! taskseq_core::log::write_mcap(&result, std::io::BufWriter::new(file))?;

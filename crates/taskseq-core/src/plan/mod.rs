@@ -1,4 +1,4 @@
-//! Algorithm 1 end to end: [`PlanConfig`] -> [`PlanResult`].
+//! Algorithm 1 end to end: a [`PlanConfig`], checked into a [`CheckedPlan`], -> [`PlanResult`].
 //!
 //! 1. Load the URDF chain and each task's demonstrations; fit a Cartesian GMM on `[t, x]` and a
 //!    joint GMM on `[t, q]` per task (docs/METHOD.md 2.1).
@@ -25,8 +25,11 @@
 //! let minimal = r#"{"robot": {"urdf": "r.urdf", "base": "b", "tip": "t"},
 //!   "time": {"duration": 1.0, "dt": 0.01}, "tasks": [{"name": "a", "demos": ["a/*.csv"]}],
 //!   "activation": {"keyframes": {"a": [[0, 1]]}}}"#;
-//! let cfg = PlanConfig::from_json(minimal, None, std::path::Path::new("."))?;
+//! let mut cfg = PlanConfig::from_json(minimal, None, std::path::Path::new("."))?;
 //! assert_eq!(cfg.optimizer.method, OptimizerMethod::Auto);
+//! // The planner takes only a checked schedule; an edit is checked again.
+//! cfg.time.dt = 0.0;
+//! assert!(cfg.check().unwrap_err().to_string().contains("time.dt"));
 //! let bad = minimal.replace(r#""dt": 0.01"#, r#""dt": -1"#);
 //! let err = PlanConfig::from_json(&bad, None, std::path::Path::new(".")).unwrap_err();
 //! assert!(err.to_string().contains("time.dt"));
@@ -53,6 +56,8 @@ use std::time::Instant;
 use crate::cancel::CancelToken;
 use crate::error::Result;
 use crate::optim::Progress;
+use crate::plan::schedule::CheckedPlan;
+#[cfg(doc)]
 use crate::plan::schedule::PlanConfig;
 use crate::robot::Chain;
 use crate::rollout::objective::Objective;
@@ -83,7 +88,7 @@ pub struct PlanOptions {
 /// optimizer update (a generation of the sampling methods, an iteration of L-BFGS) from the
 /// planning thread; pass `&|_| {}` for silence.
 pub fn plan(
-    cfg: &PlanConfig,
+    cfg: &CheckedPlan,
     options: &PlanOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PlanResult> {
@@ -106,7 +111,7 @@ pub fn plan(
 #[derive(Debug, Clone)]
 pub struct Prepared {
     /// The schedule.
-    pub config: PlanConfig,
+    pub config: CheckedPlan,
     /// The chain.
     pub chain: Chain,
     /// URDF text.

@@ -86,7 +86,7 @@ pub fn optimize(
         via,
         timings,
         warnings,
-        schedule_json: serde_json::to_string(cfg).unwrap_or_default(),
+        schedule_json: serde_json::to_string(&**cfg).unwrap_or_default(),
         chain: prep.chain,
     })
 }

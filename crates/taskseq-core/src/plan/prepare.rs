@@ -14,18 +14,17 @@ use crate::plan::load::{first_error, load};
 use crate::plan::objective::build_objective;
 use crate::plan::reach;
 use crate::plan::reference::task_reference;
-use crate::plan::schedule::PlanConfig;
+use crate::plan::schedule::CheckedPlan;
 use crate::plan::{Prepared, Reference};
 
 /// Loads the inputs, fits the models, regresses, blends and precomputes the objective.
-pub fn prepare(cfg: &PlanConfig) -> Result<Prepared> {
+pub fn prepare(cfg: &CheckedPlan) -> Result<Prepared> {
     prepare_cancellable(cfg, &CancelToken::default())
 }
 
 /// [`prepare`] whose EM fits stop with [`crate::Error::Cancelled`] once `cancel` is raised.
-pub fn prepare_cancellable(cfg: &PlanConfig, cancel: &CancelToken) -> Result<Prepared> {
+pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Prepared> {
     let start = Instant::now();
-    cfg.validate()?;
     // 1. Robot and demonstrations.
     let loaded = load(cfg)?;
     let (chain, space, mut warnings) = (loaded.chain, loaded.space, loaded.warnings);

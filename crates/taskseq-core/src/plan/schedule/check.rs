@@ -16,6 +16,26 @@ fn check_quaternion(q: [f64; 4]) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// A schedule whose every value passed [`PlanConfig::check`]. It reads as the [`PlanConfig`] it
+/// wraps (`Deref`) and cannot be changed: to edit a field, take [`CheckedPlan::into_config`],
+/// change it, and check again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedPlan(PlanConfig);
+
+impl CheckedPlan {
+    /// The schedule, to edit and check again.
+    pub fn into_config(self) -> PlanConfig {
+        self.0
+    }
+}
+
+impl std::ops::Deref for CheckedPlan {
+    type Target = PlanConfig;
+    fn deref(&self) -> &PlanConfig {
+        &self.0
+    }
+}
+
 impl PlanConfig {
     fn err(&self, field: impl Into<String>, message: impl Into<String>) -> Error {
         Error::Config {
@@ -25,8 +45,16 @@ impl PlanConfig {
         }
     }
 
-    /// Checks every value that does not depend on files (those are checked when loaded).
-    pub fn validate(&self) -> Result<()> {
+    /// Checks every value that does not depend on files (those are checked when loaded) and
+    /// returns the schedule as a [`CheckedPlan`], the only form the planner takes (linfa's
+    /// `ParamGuard::check` -> valid parameters): a stage never checks the schedule again.
+    pub fn check(&self) -> Result<CheckedPlan> {
+        self.validate()?;
+        Ok(CheckedPlan(self.clone()))
+    }
+
+    /// The checks of [`PlanConfig::check`] without the copy.
+    pub(super) fn validate(&self) -> Result<()> {
         self.validate_time()?;
         self.validate_tasks()?;
         self.validate_activation()?;

@@ -25,6 +25,8 @@ use crate::rollout::limits::JointLimits;
 
 mod check;
 
+pub use check::CheckedPlan;
+
 /// A whole plan: robot, time grid, tasks, activations, IK and optimizer settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -481,7 +483,7 @@ impl PlanConfig {
         Ok(cfg)
     }
 
-    /// [`PlanConfig::from_json`] without [`PlanConfig::validate`]: the schema alone (field names
+    /// [`PlanConfig::from_json`] without the checks of [`PlanConfig::check`]: the schema alone (field names
     /// and types), which is what a sweep checks of every override before planning.
     pub(crate) fn deserialize_json(
         text: &str,
