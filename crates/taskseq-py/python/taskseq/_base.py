@@ -3,15 +3,20 @@ scikit-learn's base classes and exceptions when scikit-learn is installed (never
 
 from __future__ import annotations
 
+from typing import Any, TypeVar
+
 __all__ = ["_HAVE_SKLEARN", "_GaussianMixtureBases", "_Settings", "_sk_validate_data", "ConvergenceWarning", "NotFittedError"]
+
+
+_S = TypeVar("_S", bound="_Settings")
 
 
 class _Settings:
     """get_params / set_params over the constructor arguments named in ``_settings``."""
 
-    _settings: list = []
+    _settings: list[str] = []
 
-    def get_params(self, deep: bool = True) -> dict:
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
         """Constructor arguments, as scikit-learn estimators return them.
 
         Parameters
@@ -25,7 +30,7 @@ class _Settings:
         """
         return {n: getattr(self, n) for n in self._settings}
 
-    def set_params(self, **params):
+    def set_params(self: _S, **params: Any) -> _S:
         """Sets constructor arguments; unknown names raise ValueError.
 
         Parameters
@@ -51,14 +56,15 @@ try:  # scikit-learn is optional: with it, GaussianMixture is a scikit-learn est
     from sklearn.utils.validation import validate_data as _sk_validate_data
 
     _HAVE_SKLEARN = True
-    _GaussianMixtureBases: tuple = (_SkDensityMixin, _SkBaseEstimator)
+    _GaussianMixtureBases: tuple[type, ...] = (_SkDensityMixin, _SkBaseEstimator)
 except ImportError:  # pragma: no cover - exercised where scikit-learn is not installed
     _HAVE_SKLEARN = False
 
-    class NotFittedError(ValueError, AttributeError):
+    # The type checker reads scikit-learn's classes (the imports above); these stand in without it.
+    class NotFittedError(ValueError, AttributeError):  # type: ignore[no-redef]
         """Raised when a model is used before it is fitted (scikit-learn's class when installed)."""
 
-    class ConvergenceWarning(UserWarning):
+    class ConvergenceWarning(UserWarning):  # type: ignore[no-redef]
         """Warned when EM stops at max_iter (scikit-learn's class when installed)."""
 
     _GaussianMixtureBases = (_Settings,)

@@ -3,9 +3,10 @@ frame poses (docs/METHOD.md 8)."""
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _taskseq
 from ._base import NotFittedError
@@ -14,7 +15,8 @@ from ._pose import PoseMixture
 from ._validation import _array, _floats
 
 
-def _frame_arrays(frames, n: Optional[int], name: str):
+def _frame_arrays(frames: Any, n: Optional[int],
+                  name: str) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64]]:
     """Frame poses as (names, positions (J, m, 3), quaternions (J, m, 4)); m = n, or 1 for one pose."""
     if isinstance(frames, dict):
         names = [str(k) for k in frames]
@@ -82,11 +84,22 @@ class TaskParameterizedGMM(_EmSettings):
     >>> mean, cov = gm.regress(t_plan)
     """
 
+    weights_: NDArray[np.float64]
+    means_: NDArray[np.float64]
+    covariances_: NDArray[np.float64]
+    frame_names_: list[str]
+    space_: str
+    frames_: list[PoseMixture]
+    converged_: bool
+    n_iter_: int
+    lower_bound_: float
+    lower_bounds_: list[float]
 
     def __repr__(self) -> str:
         return f"TaskParameterizedGMM(n_components={self.n_components}, init_params={self.init_params!r})"
 
-    def fit(self, t, X, frames, quaternions=None) -> "TaskParameterizedGMM":
+    def fit(self, t: ArrayLike, X: ArrayLike, frames: Any,
+            quaternions: Optional[ArrayLike] = None) -> TaskParameterizedGMM:
         """Fits the model; returns self.
 
         Parameters
@@ -134,7 +147,7 @@ class TaskParameterizedGMM(_EmSettings):
         self.lower_bounds_ = list(out["lower_bounds"])
         return self
 
-    def reproduce(self, frames):
+    def reproduce(self, frames: Any) -> Union[GaussianMixture, PoseMixture]:
         """The mixture in the base frame for new frame poses.
 
         Parameters

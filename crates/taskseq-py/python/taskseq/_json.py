@@ -11,19 +11,20 @@ from __future__ import annotations
 import json
 import math
 import numbers
+from typing import Any, Union
 
 import numpy as np
 
 __all__ = ["to_json", "dumps"]
 
 
-def _where(path: str, step) -> str:
+def _where(path: str, step: Union[int, str]) -> str:
     if isinstance(step, int):
         return f"{path}[{step}]"
     return f"{path}.{step}" if path else str(step)
 
 
-def to_json(value, name: str, path: str = ""):
+def to_json(value: object, name: str, path: str = "") -> Any:
     """``value`` as plain JSON data (dicts, lists, str, int, float, bool, None).
 
     ``name`` is the argument (``schedule``, ``variants``); ``path`` the place inside it.
@@ -45,7 +46,7 @@ def to_json(value, name: str, path: str = ""):
             raise ValueError(f"{here} is {v}, not a finite number (JSON has no NaN or infinity)")
         return v
     if isinstance(value, dict):
-        out = {}
+        out: dict[str, Any] = {}
         for k, v in value.items():
             if not isinstance(k, str):
                 raise ValueError(f"{here}: the key {k!r} is not a string")
@@ -57,6 +58,6 @@ def to_json(value, name: str, path: str = ""):
                      "None, list, dict or numpy array)")
 
 
-def dumps(value, name: str) -> str:
+def dumps(value: object, name: str) -> str:
     """``json.dumps`` of :func:`to_json`."""
     return json.dumps(to_json(value, name), allow_nan=False)

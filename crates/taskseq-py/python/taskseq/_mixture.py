@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import numbers
 import warnings
+from typing import TYPE_CHECKING, Any, Optional, Protocol, Sequence, Union, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _taskseq
 from ._base import _HAVE_SKLEARN, ConvergenceWarning, NotFittedError, _GaussianMixtureBases, _Settings
@@ -15,8 +17,31 @@ from ._validation import _array, _floats, _seed
 if _HAVE_SKLEARN:
     from ._base import _sk_validate_data
 
+#: A Gaussian (or a batch of them) as GMR returns it: (mean, covariance).
+_MeanCov = tuple[NDArray[np.float64], NDArray[np.float64]]
+#: What GaussianMixture.regress keeps in ``__dict__["_gmr"]``: (key, weights_, means_, covariances_,
+#: compiled regressor, number of input dimensions).
+_GmrCache = tuple[tuple[Any, float], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                  _taskseq.GmrModel, int]
 
-class GaussianMixture(*_GaussianMixtureBases):
+
+class _EmModel(Protocol):
+    """What :meth:`GaussianMixture._check_settings` and :func:`_em` read: the EM settings of any of
+    the mixtures (GaussianMixture, PoseMixture, TaskParameterizedGMM)."""
+
+    covariance_type: str
+    n_components: int
+    tol: float
+    reg_covar: float
+    max_iter: int
+    n_init: int
+    init_params: str
+    random_state: Any
+
+
+# The bases are scikit-learn's when it is installed, else _Settings (chosen at import, _base.py);
+# a type checker cannot follow a starred base, so get_params / set_params are declared below.
+class GaussianMixture(*_GaussianMixtureBases):  # type: ignore[misc]
     """Full-covariance Gaussian mixture fitted by EM, with scikit-learn's interface.
 
     Given the same ``weights_init``, ``means_init`` and ``precisions_init``, :meth:`fit` reproduces
@@ -50,6 +75,32 @@ class GaussianMixture(*_GaussianMixtureBases):
         Iterations between the lines of ``verbose=2``.
     """
 
+    n_components: int
+    covariance_type: str
+    tol: float
+    reg_covar: float
+    max_iter: int
+    n_init: int
+    init_params: str
+    weights_init: Optional[ArrayLike]
+    means_init: Optional[ArrayLike]
+    precisions_init: Optional[ArrayLike]
+    random_state: Any
+    warm_start: bool
+    verbose: int
+    verbose_interval: int
+    weights_: NDArray[np.float64]
+    means_: NDArray[np.float64]
+    covariances_: NDArray[np.float64]
+    precisions_: NDArray[np.float64]
+    precisions_cholesky_: NDArray[np.float64]
+    converged_: bool
+    n_iter_: int
+    lower_bound_: float
+    lower_bounds_: list[float]
+    n_features_in_: int
+    feature_names_in_: NDArray[Any]
+
     def __init__(
         self,
         n_components: int = 1,
@@ -60,14 +111,14 @@ class GaussianMixture(*_GaussianMixtureBases):
         max_iter: int = 100,
         n_init: int = 1,
         init_params: str = "kmeans",
-        weights_init=None,
-        means_init=None,
-        precisions_init=None,
-        random_state=None,
+        weights_init: Optional[ArrayLike] = None,
+        means_init: Optional[ArrayLike] = None,
+        precisions_init: Optional[ArrayLike] = None,
+        random_state: Any = None,
         warm_start: bool = False,
         verbose: int = 0,
         verbose_interval: int = 10,
-    ):
+    ) -> None:
         self.n_components = n_components
         self.covariance_type = covariance_type
         self.tol = tol
@@ -83,15 +134,20 @@ class GaussianMixture(*_GaussianMixtureBases):
         self.verbose = verbose
         self.verbose_interval = verbose_interval
 
-    _settings = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
+    _settings: list[str] = ["n_components", "covariance_type", "tol", "reg_covar", "max_iter", "n_init", "init_params",
                  "weights_init", "means_init", "precisions_init", "random_state", "warm_start", "verbose",
                  "verbose_interval"]
+
+    if TYPE_CHECKING:  # inherited (scikit-learn's BaseEstimator, else _Settings); see the class statement
+        def get_params(self, deep: bool = True) -> dict[str, Any]: ...
+
+        def set_params(self, **params: Any) -> GaussianMixture: ...
 
     if not _HAVE_SKLEARN:  # scikit-learn's BaseEstimator gives the repr otherwise
         def __repr__(self) -> str:
             return f"GaussianMixture(n_components={self.n_components}, init_params={self.init_params!r})"
 
-    def _check_settings(self) -> None:
+    def _check_settings(self: _EmModel) -> None:
         if self.covariance_type != "full":
             raise ValueError(f"covariance_type: only 'full' is supported, got {self.covariance_type!r}")
         for name in ("n_components", "max_iter", "n_init"):
@@ -100,11 +156,12 @@ class GaussianMixture(*_GaussianMixtureBases):
                 raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
         for name in ("tol", "reg_covar"):
             v = getattr(self, name)
-            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not np.isfinite(v) or v < 0:
+            # numpy's stubs take float, not the numbers.Real ABC that v is narrowed to here.
+            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not np.isfinite(v) or v < 0:  # type: ignore[call-overload]
                 raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
 
     @classmethod
-    def from_params(cls, weights, means, covariances) -> "GaussianMixture":
+    def from_params(cls, weights: ArrayLike, means: ArrayLike, covariances: ArrayLike) -> GaussianMixture:
         """A fitted mixture from its parameters (validated by the core: positive definite covariances).
 
         Parameters
@@ -134,7 +191,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         gm.lower_bounds_ = []
         return gm
 
-    def _set_fitted(self, weights, means, covariances) -> None:
+    def _set_fitted(self, weights: ArrayLike, means: ArrayLike, covariances: ArrayLike) -> None:
         self.weights_ = np.asarray(weights, dtype=np.float64)
         self.means_ = np.asarray(means, dtype=np.float64)
         self.covariances_ = np.asarray(covariances, dtype=np.float64)
@@ -144,7 +201,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         self.precisions_ = np.einsum("hij,hkj->hik", self.precisions_cholesky_, self.precisions_cholesky_)
         self.n_features_in_ = self.means_.shape[1]
 
-    def _validate_X(self, X, reset: bool) -> np.ndarray:
+    def _validate_X(self, X: ArrayLike, reset: bool) -> NDArray[np.float64]:
         """X as a C-contiguous float64 (n_samples, n_features) array; with scikit-learn its own
         validation (and, when `reset`, ``n_features_in_`` / ``feature_names_in_``)."""
         if _HAVE_SKLEARN:
@@ -158,7 +215,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         d = self.n_features_in_
         return _array(X, "X", 2, (None, d), f"(n_samples, {d})")
 
-    def fit(self, X, y=None) -> "GaussianMixture":
+    def fit(self, X: ArrayLike, y: Any = None) -> GaussianMixture:
         """Fits the mixture to X (n_samples, n_features) by EM; returns self.
 
         Parameters
@@ -182,6 +239,9 @@ class GaussianMixture(*_GaussianMixtureBases):
         if n < h:
             raise ValueError(f"Expected n_samples >= n_components but got n_components = {h}, n_samples = {n}")
         warm = bool(self.warm_start) and hasattr(self, "means_") and self.means_.shape == (h, d)
+        w0: Optional[NDArray[np.float64]]
+        m0: Optional[NDArray[np.float64]]
+        p0: Optional[NDArray[np.float64]]
         if warm:
             w0, m0, p0, n_init = self.weights_, self.means_, self.precisions_, 1
         else:
@@ -211,7 +271,7 @@ class GaussianMixture(*_GaussianMixtureBases):
                 "max_iter, tol, or check for degenerate data.", ConvergenceWarning, stacklevel=2)
         return self
 
-    def fit_predict(self, X, y=None) -> np.ndarray:
+    def fit_predict(self, X: ArrayLike, y: Any = None) -> NDArray[np.int64]:
         """Fits the mixture, then returns the most probable component of each sample.
 
         Parameters
@@ -231,11 +291,11 @@ class GaussianMixture(*_GaussianMixtureBases):
                 f"This {type(self).__name__} instance is not fitted yet. Call 'fit' with appropriate arguments "
                 "before using this estimator (or build one with GaussianMixture.from_params).")
 
-    def _x(self, X) -> np.ndarray:
+    def _x(self, X: ArrayLike) -> NDArray[np.float64]:
         self._check_fitted()
         return self._validate_X(X, reset=False)
 
-    def score_samples(self, X) -> np.ndarray:
+    def score_samples(self, X: ArrayLike) -> NDArray[np.float64]:
         """Log-density of the mixture at each sample.
 
         Parameters
@@ -250,7 +310,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         X = self._x(X)
         return _taskseq.gmm_score_samples(self.weights_, self.means_, self.covariances_, X)
 
-    def score(self, X, y=None) -> float:
+    def score(self, X: ArrayLike, y: Any = None) -> float:
         """Mean log-likelihood of the samples.
 
         Parameters
@@ -265,7 +325,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         """
         return float(np.mean(self.score_samples(X)))
 
-    def predict_proba(self, X) -> np.ndarray:
+    def predict_proba(self, X: ArrayLike) -> NDArray[np.float64]:
         """Posterior probability of each component for each sample.
 
         Parameters
@@ -280,7 +340,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         X = self._x(X)
         return _taskseq.gmm_predict_proba(self.weights_, self.means_, self.covariances_, X)
 
-    def predict(self, X) -> np.ndarray:
+    def predict(self, X: ArrayLike) -> NDArray[np.int64]:
         """Most probable component of each sample.
 
         Parameters
@@ -291,13 +351,15 @@ class GaussianMixture(*_GaussianMixtureBases):
         -------
         ndarray of int, shape (n_samples,)
         """
-        return np.argmax(self.predict_proba(X), axis=1)
+        labels: NDArray[np.int64] = np.argmax(self.predict_proba(X), axis=1)
+        return labels
 
     def _n_parameters(self) -> int:
         h, d = self.means_.shape
-        return h * d * (d + 1) // 2 + h * d + h - 1
+        n: int = h * d * (d + 1) // 2 + h * d + h - 1
+        return n
 
-    def bic(self, X) -> float:
+    def bic(self, X: ArrayLike) -> float:
         """Bayesian information criterion on X (lower is better).
 
         Parameters
@@ -310,9 +372,10 @@ class GaussianMixture(*_GaussianMixtureBases):
             ``-2 n score(X) + p ln n`` with p the number of free parameters.
         """
         X = self._x(X)
-        return -2 * self.score(X) * X.shape[0] + self._n_parameters() * np.log(X.shape[0])
+        bic: float = -2 * self.score(X) * X.shape[0] + self._n_parameters() * np.log(X.shape[0])
+        return bic
 
-    def aic(self, X) -> float:
+    def aic(self, X: ArrayLike) -> float:
         """Akaike information criterion on X (lower is better).
 
         Parameters
@@ -325,9 +388,10 @@ class GaussianMixture(*_GaussianMixtureBases):
             ``-2 n score(X) + 2 p`` with p the number of free parameters.
         """
         X = self._x(X)
-        return -2 * self.score(X) * X.shape[0] + 2 * self._n_parameters()
+        aic: float = -2 * self.score(X) * X.shape[0] + 2 * self._n_parameters()
+        return aic
 
-    def sample(self, n_samples: int = 1):
+    def sample(self, n_samples: int = 1) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """Draws samples from the fitted mixture (taskseq's generator, seeded by ``random_state``).
 
         Parameters
@@ -347,7 +411,8 @@ class GaussianMixture(*_GaussianMixtureBases):
             raise ValueError(f"n_samples: must be an integer >= 1, got {n_samples!r}")
         return _taskseq.gmm_sample(self.weights_, self.means_, self.covariances_, int(n_samples), _seed(self.random_state))
 
-    def regress(self, X_in, in_dims=(0,), *, cov_jitter: float = 1e-8):
+    def regress(self, X_in: ArrayLike, in_dims: Union[int, Sequence[int]] = (0,), *,
+                cov_jitter: float = 1e-8) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Gaussian mixture regression: condition on the dimensions `in_dims` at each row of `X_in`.
 
         Parameters
@@ -374,7 +439,7 @@ class GaussianMixture(*_GaussianMixtureBases):
         # weights_, means_ or covariances_ are replaced (fit, warm start, assignment); fitted
         # arrays are read-only, so they cannot change under it in place.
         key = (in_dims if isinstance(in_dims, int) else tuple(in_dims), cov_jitter)
-        cache = self.__dict__.get("_gmr")
+        cache: Optional[_GmrCache] = self.__dict__.get("_gmr")
         if (cache is None or cache[0] != key or cache[1] is not self.__dict__.get("weights_")
                 or cache[2] is not self.__dict__.get("means_") or cache[3] is not self.__dict__.get("covariances_")):
             cache = self._gmr_model(key, in_dims, cov_jitter)
@@ -384,21 +449,23 @@ class GaussianMixture(*_GaussianMixtureBases):
         # Lists, other dtypes, non-contiguous or wrongly shaped input: convert and check here.
         n_in = cache[5]
         X = _floats(X_in, "X_in")
+        # The compiled regressor returns None only for input it does not read itself; a float and
+        # a C-contiguous float64 (T, n_in) array it always reads.
         if X.ndim == 0 and n_in == 1:
-            return cache[4].predict(float(X))
+            return cast(_MeanCov, cache[4].predict(float(X)))
         if X.ndim == 1 and n_in == 1:
             X = X[:, None]
         X = _array(X, "X_in", 2, (None, n_in), f"(T, {n_in})")
-        return cache[4].predict(X)
+        return cast(_MeanCov, cache[4].predict(X))
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, Any]:
         # The compiled regressor of regress() is a cache: rebuilt on demand, never pickled.
         parent = getattr(super(), "__getstate__", None)
         state = dict(parent() if parent is not None else self.__dict__)
         state.pop("_gmr", None)
         return state
 
-    def _gmr_model(self, key, in_dims, cov_jitter):
+    def _gmr_model(self, key: tuple[Any, float], in_dims: Any, cov_jitter: float) -> _GmrCache:
         """Builds and caches the compiled regressor of :meth:`regress`."""
         self._check_fitted()
         in_dims = [int(i) for i in (in_dims if isinstance(in_dims, (list, tuple, np.ndarray)) else (in_dims,))]
@@ -407,12 +474,12 @@ class GaussianMixture(*_GaussianMixtureBases):
         for name in ("weights_", "means_", "covariances_"):
             getattr(self, name).flags.writeable = False
         model = _taskseq.GmrModel(self.weights_, self.means_, self.covariances_, in_dims, float(cov_jitter))
-        cache = (key, self.weights_, self.means_, self.covariances_, model, len(in_dims))
+        cache: _GmrCache = (key, self.weights_, self.means_, self.covariances_, model, len(in_dims))
         self.__dict__["_gmr"] = cache
         return cache
 
 
-def _em(model, n_init=None) -> dict:
+def _em(model: _EmModel, n_init: Optional[int] = None) -> _taskseq._EmSettings:
     """The seven EM settings the core's fits take, from a model's attributes (checked first by
     :meth:`GaussianMixture._check_settings`); ``n_init`` overrides the model's (a warm start runs once)."""
     GaussianMixture._check_settings(model)
@@ -427,10 +494,17 @@ class _EmSettings(_Settings):
 
     _settings = ["n_components", "tol", "reg_covar", "max_iter", "n_init", "init_params", "random_state"]
     # GaussianMixture._check_settings reads covariance_type.
-    covariance_type = "full"
+    covariance_type: str = "full"
+    n_components: int
+    tol: float
+    reg_covar: float
+    max_iter: int
+    n_init: int
+    init_params: str
+    random_state: Any
 
     def __init__(self, n_components: int = 1, *, tol: float = 1e-3, reg_covar: float = 1e-6, max_iter: int = 100,
-                 n_init: int = 1, init_params: str = "kmeans", random_state=None):
+                 n_init: int = 1, init_params: str = "kmeans", random_state: Any = None) -> None:
         self.n_components = n_components
         self.tol = tol
         self.reg_covar = reg_covar
@@ -440,7 +514,8 @@ class _EmSettings(_Settings):
         self.random_state = random_state
 
 
-def gaussian_product(means, covariances, weights):
+def gaussian_product(means: ArrayLike, covariances: ArrayLike,
+                     weights: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Activation-weighted Gaussian product of K tasks at T steps (docs/METHOD.md 3.1, precision form).
 
     A step where exactly one task has a non-zero weight returns that task's Gaussian unchanged.
@@ -464,7 +539,7 @@ def gaussian_product(means, covariances, weights):
     return _taskseq.gaussian_product(means, covariances, weights)
 
 
-def kl_gaussian(m0, S0, m1, S1) -> float:
+def kl_gaussian(m0: ArrayLike, S0: ArrayLike, m1: ArrayLike, S1: ArrayLike) -> float:
     """KL divergence ``KL(N(m0, S0) || N(m1, S1))``.
 
     Parameters
@@ -482,7 +557,7 @@ def kl_gaussian(m0, S0, m1, S1) -> float:
     return _taskseq.kl_gaussian(m0, _array(S0, "S0", 2, (d, d)), _array(m1, "m1", 1, (d,)), _array(S1, "S1", 2, (d, d)))
 
 
-def kl_variational(weights, means, covariances, m, S) -> float:
+def kl_variational(weights: ArrayLike, means: ArrayLike, covariances: ArrayLike, m: ArrayLike, S: ArrayLike) -> float:
     """The variational KL of a mixture against a Gaussian (docs/METHOD.md 3.6).
 
     Parameters

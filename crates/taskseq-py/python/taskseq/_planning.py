@@ -5,12 +5,19 @@ from __future__ import annotations
 import json
 import numbers
 import os
-from typing import Optional
+from typing import Any, Callable, Literal, Optional, Union, overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _json, _taskseq
 from ._progress import _ProgressBar
 from ._taskseq import TaskseqError
 from ._validation import _array
+
+#: The arrays of every plan, and those of pose plans only (None for position plans).
+_ArrayName = Literal["t", "q", "x", "x_ref", "x_ref_cov", "q_ik", "activations", "cost_history", "theta"]
+_PoseArrayName = Literal["x_quat", "x_ref_quat", "x_ref_pose_cov"]
 
 
 class PlanResult:
@@ -26,47 +33,131 @@ class PlanResult:
     ``orientation_error_max`` (radians); these are None for position plans.
     """
 
-    def __init__(self, inner):
+    _inner: _taskseq.PlanResult
+    _arrays: dict[str, Optional[NDArray[np.float64]]]
+
+    def __init__(self, inner: _taskseq.PlanResult) -> None:
         self._inner = inner
         self._arrays = {}
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[PlanResult], tuple[_taskseq.PlanResult]]:
         # Pickle and deepcopy carry the compiled result (bit-exact, CBOR); the read-only array
         # cache is rebuilt on first access.
         return (PlanResult, (self._inner,))
 
-    def _array(self, name):
+    @overload
+    def _array(self, name: _ArrayName) -> NDArray[np.float64]: ...
+
+    @overload
+    def _array(self, name: _PoseArrayName) -> Optional[NDArray[np.float64]]: ...
+
+    def _array(self, name: str) -> Optional[NDArray[np.float64]]:
         # Built once from the core result and returned read-only: an access in a loop costs a
         # dict lookup, and a write raises instead of being silently lost on the next access.
         if name in self._arrays:
             return self._arrays[name]
-        a = getattr(self._inner, name)
+        a: Optional[NDArray[np.float64]] = getattr(self._inner, name)
         if a is not None:
             a.flags.writeable = False
         self._arrays[name] = a
         return a
 
-    t = property(lambda self: self._array("t"), doc="Grid times (N,), read-only.")
-    q = property(lambda self: self._array("q"), doc="Optimized joint trajectory q* (N, d), read-only.")
-    x = property(lambda self: self._array("x"), doc="Achieved positions FK(q*) (N, 3), read-only.")
-    x_ref = property(lambda self: self._array("x_ref"), doc="Blended Cartesian mean (N, 3), read-only.")
-    x_ref_cov = property(lambda self: self._array("x_ref_cov"), doc="Blended Cartesian covariance (N, 3, 3), read-only.")
-    q_ik = property(lambda self: self._array("q_ik"), doc="Plain IK trajectory, Theta = 0 (N, d), read-only.")
-    activations = property(lambda self: self._array("activations"), doc="Task activations (N, K); rows sum to 1; read-only.")
-    cost_history = property(lambda self: self._array("cost_history"), doc="Noise-free cost per repetition and update (R, U + 1); NaN after an early stop; read-only.")
-    theta = property(lambda self: self._array("theta"), doc="The best null-space parameters Theta (O, d), read-only.")
-    space = property(lambda self: self._inner.space, doc='"position" or "pose": what the hand tracks.')
-    x_quat = property(lambda self: self._array("x_quat"), doc="Pose plans: FK orientation of q* (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
-    x_ref_quat = property(lambda self: self._array("x_ref_quat"), doc="Pose plans: blended orientation (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans.")
-    x_ref_pose_cov = property(lambda self: self._array("x_ref_pose_cov"), doc="Pose plans: blended covariance on [position; rotation vector] (N, 6, 6), read-only; None for position plans.")
-    orientation_error_max = property(lambda self: self._inner.orientation_error_max, doc="Pose plans: max angle (rad) between FK(q*) and the orientation reference; None for position plans.")
-    cost_initial = property(lambda self: self._inner.cost_initial, doc="J_KL of Theta = 0 (plain IK).")
-    cost_final = property(lambda self: self._inner.cost_final, doc="J_KL of the returned plan.")
-    tracking_error_max = property(lambda self: self._inner.tracking_error_max, doc="max |FK(q*) - x_ref| in metres.")
-    joint_names = property(lambda self: self._inner.joint_names, doc="Active joint names, chain order.")
-    task_names = property(lambda self: self._inner.task_names, doc="Task names, schedule order.")
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Grid times (N,), read-only."""
+        return self._array("t")
 
-    def task_references(self) -> dict:
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """Optimized joint trajectory q* (N, d), read-only."""
+        return self._array("q")
+
+    @property
+    def x(self) -> NDArray[np.float64]:
+        """Achieved positions FK(q*) (N, 3), read-only."""
+        return self._array("x")
+
+    @property
+    def x_ref(self) -> NDArray[np.float64]:
+        """Blended Cartesian mean (N, 3), read-only."""
+        return self._array("x_ref")
+
+    @property
+    def x_ref_cov(self) -> NDArray[np.float64]:
+        """Blended Cartesian covariance (N, 3, 3), read-only."""
+        return self._array("x_ref_cov")
+
+    @property
+    def q_ik(self) -> NDArray[np.float64]:
+        """Plain IK trajectory, Theta = 0 (N, d), read-only."""
+        return self._array("q_ik")
+
+    @property
+    def activations(self) -> NDArray[np.float64]:
+        """Task activations (N, K); rows sum to 1; read-only."""
+        return self._array("activations")
+
+    @property
+    def cost_history(self) -> NDArray[np.float64]:
+        """Noise-free cost per repetition and update (R, U + 1); NaN after an early stop; read-only."""
+        return self._array("cost_history")
+
+    @property
+    def theta(self) -> NDArray[np.float64]:
+        """The best null-space parameters Theta (O, d), read-only."""
+        return self._array("theta")
+
+    @property
+    def space(self) -> str:
+        '''"position" or "pose": what the hand tracks.'''
+        return self._inner.space
+
+    @property
+    def x_quat(self) -> Optional[NDArray[np.float64]]:
+        """Pose plans: FK orientation of q* (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans."""
+        return self._array("x_quat")
+
+    @property
+    def x_ref_quat(self) -> Optional[NDArray[np.float64]]:
+        """Pose plans: blended orientation (N, 4), (qx, qy, qz, qw) with qw >= 0, read-only; None for position plans."""
+        return self._array("x_ref_quat")
+
+    @property
+    def x_ref_pose_cov(self) -> Optional[NDArray[np.float64]]:
+        """Pose plans: blended covariance on [position; rotation vector] (N, 6, 6), read-only; None for position plans."""
+        return self._array("x_ref_pose_cov")
+
+    @property
+    def orientation_error_max(self) -> Optional[float]:
+        """Pose plans: max angle (rad) between FK(q*) and the orientation reference; None for position plans."""
+        return self._inner.orientation_error_max
+
+    @property
+    def cost_initial(self) -> float:
+        """J_KL of Theta = 0 (plain IK)."""
+        return self._inner.cost_initial
+
+    @property
+    def cost_final(self) -> float:
+        """J_KL of the returned plan."""
+        return self._inner.cost_final
+
+    @property
+    def tracking_error_max(self) -> float:
+        """max |FK(q*) - x_ref| in metres."""
+        return self._inner.tracking_error_max
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Active joint names, chain order."""
+        return self._inner.joint_names
+
+    @property
+    def task_names(self) -> list[str]:
+        """Task names, schedule order."""
+        return self._inner.task_names
+
+    def task_references(self) -> dict[str, dict[str, NDArray[np.float64]]]:
         """Per-task GMR references on the plan's grid.
 
         Returns
@@ -78,7 +169,7 @@ class PlanResult:
         """
         return self._inner.task_references()
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """The same dict as the CLI's summary.json.
 
         Returns
@@ -87,9 +178,10 @@ class PlanResult:
             Costs, tracking errors (metres; radians for orientations), limit violations, the optimizer
             that ran and why, per-start reports, timings (seconds) and warnings.
         """
-        return json.loads(self._inner.summary_json())
+        summary: dict[str, Any] = json.loads(self._inner.summary_json())
+        return summary
 
-    def write_mcap(self, path, format: str = "ros2", start_time: float = 0.0) -> None:
+    def write_mcap(self, path: Union[str, os.PathLike[str]], format: str = "ros2", start_time: float = 0.0) -> None:
         """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically.
 
         Parameters
@@ -104,7 +196,7 @@ class PlanResult:
         """
         self._inner.write_mcap(os.fspath(path), format, float(start_time))
 
-    def write_csv(self, path) -> None:
+    def write_csv(self, path: Union[str, os.PathLike[str]]) -> None:
         """Writes the CLI's trajectory CSV, atomically.
 
         Parameters
@@ -119,14 +211,14 @@ class PlanResult:
         return repr(self._inner)
 
 
-def _pose_part(key: str, value, where: str):
+def _pose_part(key: str, value: ArrayLike, where: str) -> Any:
     """A ``position`` (3,) or ``orientation`` (4,) of a frame or via-point, as a list."""
     if key == "position":
         return _array(value, f"{where}['position']", 1, (3,)).tolist()
     return _array(value, f"{where}['orientation']", 1, (4,), "(4,) as (qx, qy, qz, qw)").tolist()
 
 
-def _pose(value, name: str) -> dict:
+def _pose(value: Any, name: str) -> dict[str, Any]:
     """A frame's pose of ``frames_at_plan``: a dict with ``position`` (3,) and optional
     ``orientation`` (4,), or a position alone."""
     if not isinstance(value, dict):
@@ -137,7 +229,7 @@ def _pose(value, name: str) -> dict:
     return {k: _pose_part(k, v, name) for k, v in value.items() if v is not None}
 
 
-def _via_points(value, name: str) -> list:
+def _via_points(value: object, name: str) -> list[dict[str, Any]]:
     """A task's ``via`` list: dicts with ``t``, ``position`` (3,), ``std`` and optional
     ``orientation`` (4,), ``orientation_std``, ``width``."""
     if isinstance(value, dict) or not isinstance(value, (list, tuple)):
@@ -153,10 +245,10 @@ def _via_points(value, name: str) -> list:
     return points
 
 
-def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
+def _task_overrides(cfg: dict[str, Any], frames_at_plan: Any, via: Any) -> dict[str, Any]:
     """The schedule dict with `frames_at_plan` and `via` ({task name: value}) put into its tasks;
     a value of the wrong shape is a ``ValueError`` naming the argument and the shape expected."""
-    tasks = cfg.get("tasks")
+    tasks: Any = cfg.get("tasks")
     names = [t.get("name") for t in tasks] if isinstance(tasks, list) else []
     for field, overrides in (("frames_at_plan", frames_at_plan), ("via", via)):
         if overrides is None:
@@ -181,8 +273,10 @@ def _task_overrides(cfg: dict, frames_at_plan, via) -> dict:
     return cfg
 
 
-def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None, frames_at_plan=None,
-         via=None, progress=None) -> PlanResult:
+def plan(schedule: Union[str, os.PathLike[str], dict[str, Any]], *, threads: Optional[int] = None,
+         seed: Optional[int] = None, frames_at_plan: Optional[dict[str, dict[str, Any]]] = None,
+         via: Optional[dict[str, list[dict[str, Any]]]] = None,
+         progress: Union[None, bool, Callable[[dict[str, Any]], Any]] = None) -> PlanResult:
     """Runs the whole method on a schedule and returns a :class:`PlanResult`.
 
     The GIL is released while planning, so plans can run in parallel threads.
@@ -221,6 +315,8 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
     KeyboardInterrupt
         On Ctrl-C, which stops the running plan within a fraction of a second.
     """
+    callback: Optional[Callable[[dict[str, Any]], Any]]
+    bar: Optional[_ProgressBar]
     if progress is None or progress is False:
         callback, bar = None, None
     elif progress is True:
@@ -237,7 +333,8 @@ def plan(schedule, *, threads: Optional[int] = None, seed: Optional[int] = None,
             bar.close()
 
 
-def _plan(schedule, threads, seed, frames_at_plan, via, callback) -> PlanResult:
+def _plan(schedule: Union[str, os.PathLike[str], dict[str, Any]], threads: Optional[int], seed: Optional[int],
+          frames_at_plan: Any, via: Any, callback: Optional[Callable[[dict[str, Any]], Any]]) -> PlanResult:
     """:func:`plan` without its progress-bar bookkeeping."""
     if threads is not None and (not isinstance(threads, numbers.Integral) or threads < 1):
         raise ValueError(f"threads: must be an integer >= 1 or None, got {threads!r}")

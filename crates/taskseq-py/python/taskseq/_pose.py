@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _taskseq
 from ._base import NotFittedError
@@ -30,18 +33,29 @@ class PoseMixture(_EmSettings):
     (True, (1, 6, 6))
     """
 
+    weights_: NDArray[np.float64]
+    means_t_: NDArray[np.float64]
+    means_p_: NDArray[np.float64]
+    means_q_: NDArray[np.float64]
+    covariances_: NDArray[np.float64]
+    converged_: bool
+    n_iter_: int
+    lower_bound_: float
+    lower_bounds_: list[float]
+    karcher_iter_max_: int
 
     def __repr__(self) -> str:
         return f"PoseMixture(n_components={self.n_components}, init_params={self.init_params!r})"
 
     @staticmethod
-    def _data(t, positions, quaternions):
+    def _data(t: ArrayLike, positions: ArrayLike,
+              quaternions: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         t = _array(t, "t", 1, shape_text="(n,)")
         n = t.shape[0]
         return (t, _array(positions, "positions", 2, (n, 3), f"({n}, 3)"),
                 _array(quaternions, "quaternions", 2, (n, 4), f"({n}, 4) as (qx, qy, qz, qw)"))
 
-    def fit(self, t, positions, quaternions) -> "PoseMixture":
+    def fit(self, t: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> PoseMixture:
         """Fits the mixture by EM on the manifold; returns self.
 
         Parameters
@@ -65,7 +79,7 @@ class PoseMixture(_EmSettings):
         self._set(out)
         return self
 
-    def _set(self, out) -> None:
+    def _set(self, out: dict[str, Any]) -> None:
         for name in ("weights", "means_t", "means_p", "means_q", "covariances"):
             setattr(self, name + "_", out[name])
         self.converged_ = bool(out.get("converged", False))
@@ -75,7 +89,8 @@ class PoseMixture(_EmSettings):
         self.karcher_iter_max_ = int(out.get("karcher_iter_max", 0))
 
     @classmethod
-    def from_params(cls, weights, means_t, means_p, means_q, covariances) -> "PoseMixture":
+    def from_params(cls, weights: ArrayLike, means_t: ArrayLike, means_p: ArrayLike, means_q: ArrayLike,
+                    covariances: ArrayLike) -> PoseMixture:
         """A mixture from its parameters (validated by the core).
 
         Parameters
@@ -102,12 +117,13 @@ class PoseMixture(_EmSettings):
         pm._set(dict(zip(("weights", "means_t", "means_p", "means_q", "covariances"), params)))
         return pm
 
-    def _params(self):
+    def _params(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                               NDArray[np.float64]]:
         if not hasattr(self, "means_q_"):
             raise NotFittedError("this PoseMixture is not fitted yet; call fit(t, positions, quaternions) or use from_params")
         return self.weights_, self.means_t_, self.means_p_, self.means_q_, self.covariances_
 
-    def score_samples(self, t, positions, quaternions) -> np.ndarray:
+    def score_samples(self, t: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> NDArray[np.float64]:
         """Log-density at each pose sample (on the tangent coordinates of docs/METHOD.md 7).
 
         Parameters
@@ -122,7 +138,7 @@ class PoseMixture(_EmSettings):
         """
         return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[0]
 
-    def score(self, t, positions, quaternions) -> float:
+    def score(self, t: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> float:
         """Mean log-likelihood of the pose samples.
 
         Parameters
@@ -137,7 +153,7 @@ class PoseMixture(_EmSettings):
         """
         return float(np.mean(self.score_samples(t, positions, quaternions)))
 
-    def predict_proba(self, t, positions, quaternions) -> np.ndarray:
+    def predict_proba(self, t: ArrayLike, positions: ArrayLike, quaternions: ArrayLike) -> NDArray[np.float64]:
         """Posterior probability of each component for each pose sample.
 
         Parameters
@@ -152,7 +168,7 @@ class PoseMixture(_EmSettings):
         """
         return _taskseq.pose_gmm_score(*self._params(), *self._data(t, positions, quaternions))[1]
 
-    def regress(self, t):
+    def regress(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Manifold GMR on time (docs/METHOD.md 7.3).
 
         Parameters
@@ -172,7 +188,9 @@ class PoseMixture(_EmSettings):
         return _taskseq.pose_gmr_predict(*self._params(), t)
 
 
-def pose_product(positions, quaternions, covariances, weights):
+def pose_product(positions: ArrayLike, quaternions: ArrayLike, covariances: ArrayLike,
+                 weights: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.int64]]:
     """Activation-weighted product of K pose Gaussians at T steps on R³ × S³ (docs/METHOD.md 7.4).
 
     Solved by Gauss-Newton in the tangent space of the current estimate to 1e-12; a step with one

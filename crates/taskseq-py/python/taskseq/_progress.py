@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class _ProgressBar:
     """``plan(progress=True)``: a tqdm bar when tqdm is installed, else a one-line bar on stderr;
     nothing when stderr is not a terminal."""
 
-    def __init__(self, desc: str = "optimizing", unit: str = "update"):
+    _desc: str
+    _unit: str
+    _bar: Any  # the tqdm bar, once the first update came
+    _tty: bool
+    _tqdm: Any  # tqdm's class, or None (only set on a terminal)
+
+    def __init__(self, desc: str = "optimizing", unit: str = "update") -> None:
         import sys
 
         self._desc, self._unit = desc, unit
@@ -20,7 +28,7 @@ class _ProgressBar:
             tqdm = None
         self._tqdm = tqdm
 
-    def __call__(self, p: dict) -> None:
+    def __call__(self, p: dict[str, Any]) -> None:
         if not self._tty:
             return
         import sys

@@ -4,14 +4,18 @@ cutting, alignment by dynamic time warping."""
 from __future__ import annotations
 
 import os
+from typing import Optional, Sequence, Union, cast
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _taskseq
+from ._robot import Robot
 from ._validation import _floats
 
 
-def read_joint_states(path, topic: str = "/joint_states"):
+def read_joint_states(path: Union[str, os.PathLike[str]],
+                      topic: str = "/joint_states") -> tuple[NDArray[np.float64], list[str], NDArray[np.float64], int]:
     """Reads a recorded joint trajectory.
 
     Parameters
@@ -36,8 +40,10 @@ def read_joint_states(path, topic: str = "/joint_states"):
     return _taskseq.read_joint_states(os.fspath(path), topic)
 
 
-def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_rest: bool = False,
-                      rest_speed: float = 0.05, rest_duration: float = 0.5):
+def demos_from_joints(robot: Robot, t: ArrayLike, Q: ArrayLike, *, rate: float = 100.0,
+                      segments: Optional[Sequence[tuple[float, float]]] = None, at_rest: bool = False,
+                      rest_speed: float = 0.05, rest_duration: float = 0.5,
+                      ) -> list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
     """Demonstrations from joint samples, as ``taskseq demos import`` makes them.
 
     Parameters
@@ -78,13 +84,14 @@ def demos_from_joints(robot, t, Q, *, rate: float = 100.0, segments=None, at_res
     """
     Q = np.ascontiguousarray(_floats(Q, "Q"))
     t = np.ascontiguousarray(_floats(t, "t"))
-    inner = robot._inner if hasattr(robot, "_inner") else robot
+    # A taskseq.Robot, or (undocumented) the compiled robot it wraps.
+    inner = cast("_taskseq.Robot", robot._inner if hasattr(robot, "_inner") else robot)
     return _taskseq.demos_from_joints(inner, t, Q, float(rate),
                                   None if segments is None else [(float(a), float(b)) for a, b in segments],
                                   bool(at_rest), float(rest_speed), float(rest_duration))
 
 
-def align_dtw(reference, Q) -> np.ndarray:
+def align_dtw(reference: ArrayLike, Q: ArrayLike) -> NDArray[np.float64]:
     """Aligns ``Q`` (m, d) to ``reference`` (n, d) by dynamic time warping.
 
     The optimal warping path uses the Euclidean distance between joint vectors; row ``i`` of the

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import os
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import _taskseq
 from ._validation import _array
 
 
-def _robot_from_state(text, base, tip, joints, locked):
+def _robot_from_state(text: str, base: str, tip: str, joints: Optional[list[str]],
+                      locked: Optional[dict[str, float]]) -> Robot:
     """Rebuilds a pickled :class:`Robot`."""
     return Robot.from_urdf_string(text, base, tip, joints=joints, locked=locked)
 
@@ -21,16 +26,19 @@ class Robot:
     active are locked at ``locked[name]``, else at 0 (or mid-limit where 0 is outside the limits).
     """
 
-    def __init__(self, inner):
+    _inner: _taskseq.Robot
+
+    def __init__(self, inner: _taskseq.Robot) -> None:
         self._inner = inner
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Callable[..., Robot], tuple[Any, ...]]:
         # Pickled as the URDF text and chain options it was built from (pickle, copy.deepcopy,
         # multiprocessing, joblib and Ray all go through this).
         return (_robot_from_state, self._inner._state())
 
     @classmethod
-    def from_urdf(cls, path, base: str, tip: str, joints=None, locked=None) -> "Robot":
+    def from_urdf(cls, path: Union[str, os.PathLike[str]], base: str, tip: str, joints: Optional[Sequence[str]] = None,
+                  locked: Optional[Mapping[str, float]] = None) -> Robot:
         """A chain from a URDF file.
 
         Parameters
@@ -51,7 +59,8 @@ class Robot:
                                             None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
 
     @classmethod
-    def from_urdf_string(cls, text: str, base: str, tip: str, joints=None, locked=None) -> "Robot":
+    def from_urdf_string(cls, text: str, base: str, tip: str, joints: Optional[Sequence[str]] = None,
+                         locked: Optional[Mapping[str, float]] = None) -> Robot:
         """A chain from URDF text (as :meth:`from_urdf`).
 
         Parameters
@@ -69,7 +78,7 @@ class Robot:
                                                    None if locked is None else {str(k): float(v) for k, v in dict(locked).items()}))
 
     @property
-    def joint_names(self) -> list:
+    def joint_names(self) -> list[str]:
         """Active joint names, base to tip."""
         return self._inner.joint_names
 
@@ -79,12 +88,12 @@ class Robot:
         return self._inner.dof
 
     @property
-    def lower(self) -> np.ndarray:
+    def lower(self) -> NDArray[np.float64]:
         """Lower joint limits (d,), -inf for continuous joints."""
         return self._inner.lower
 
     @property
-    def upper(self) -> np.ndarray:
+    def upper(self) -> NDArray[np.float64]:
         """Upper joint limits (d,), +inf for continuous joints."""
         return self._inner.upper
 
@@ -98,10 +107,10 @@ class Robot:
         """Tip link name."""
         return self._inner.tip
 
-    def _q(self, q) -> np.ndarray:
+    def _q(self, q: ArrayLike) -> NDArray[np.float64]:
         return _array(q, "q", 1, (self.dof,))
 
-    def _Q(self, Q) -> np.ndarray:
+    def _Q(self, Q: Any) -> NDArray[np.float64]:
         columns = getattr(Q, "columns", None)
         if columns is not None:
             # A DataFrame: its columns are matched to joint_names by name, in any order.
@@ -112,7 +121,7 @@ class Robot:
             Q = Q[self.joint_names].to_numpy(dtype=np.float64)
         return _array(Q, "Q", 2, (None, self.dof), f"(n, {self.dof})")
 
-    def fk(self, q):
+    def fk(self, q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Tip position and rotation in the base frame.
 
         The argument is checked in the compiled module (shape, finiteness): about a microsecond per
@@ -131,7 +140,7 @@ class Robot:
         """
         return self._inner.fk(q)
 
-    def jacobian(self, q, full: bool = False) -> np.ndarray:
+    def jacobian(self, q: ArrayLike, full: bool = False) -> NDArray[np.float64]:
         """The geometric Jacobian at the tip, in the base frame.
 
         Parameters
@@ -146,7 +155,7 @@ class Robot:
         """
         return self._inner.jacobian(q, full is True or bool(full))
 
-    def fk_batch(self, Q) -> np.ndarray:
+    def fk_batch(self, Q: ArrayLike) -> NDArray[np.float64]:
         """Tip positions for many configurations in one call.
 
         Parameters
@@ -160,7 +169,7 @@ class Robot:
         """
         return self._inner.fk_batch(self._Q(Q))
 
-    def jacobian_batch(self, Q, full: bool = False) -> np.ndarray:
+    def jacobian_batch(self, Q: ArrayLike, full: bool = False) -> NDArray[np.float64]:
         """Jacobians for many configurations in one call.
 
         Parameters
@@ -174,7 +183,7 @@ class Robot:
         """
         return self._inner.jacobian_batch(self._Q(Q), bool(full))
 
-    def fk_jacobian_batch(self, Q):
+    def fk_jacobian_batch(self, Q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Forward kinematics and Jacobians in one pass over the rows of Q.
 
         Parameters

@@ -22,14 +22,25 @@ import os
 import tempfile
 import threading
 import time
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional, Union, cast
 
 import numpy as np
 
 from . import _json, _taskseq
 from ._taskseq import TaskseqError
 
+if TYPE_CHECKING:
+    from ._progress import _ProgressBar
+
 __all__ = ["sweep"]
+
+#: A variant as a worker plans it: (index, schedule JSON, source path or None).
+_Item = tuple[int, str, Optional[str]]
+#: A variant to plan: (index, id, overrides JSON, override pairs, schedule JSON).
+_Work = tuple[int, str, str, list[tuple[str, Any]], str]
+#: A finished chunk's results, or None with ``(items, message)`` for a chunk lost with its worker.
+_OnDone = Callable[[Optional[list[dict[str, Any]]], Optional[tuple[list[_Item], str]]], None]
+_Progress = Union[None, bool, Callable[[dict[str, Any]], Any]]
 
 #: Columns that hold wall-clock times; compare tables without them.
 TIMING_COLUMNS = ("wall_s", "elapsed_s", "timings.load_s", "timings.model_s", "timings.optimize_s",
@@ -39,7 +50,10 @@ TIMING_COLUMNS = ("wall_s", "elapsed_s", "timings.load_s", "timings.model_s", "t
 class _Bundle:
     """The schedule's input files as data: ``files`` maps a relative path to its bytes."""
 
-    def __init__(self, files: dict):
+    files: dict[str, bytes]
+    digest: str
+
+    def __init__(self, files: dict[str, bytes]) -> None:
         self.files = files
         h = hashlib.sha256()
         for rel in sorted(files):
@@ -48,11 +62,11 @@ class _Bundle:
             h.update(hashlib.sha256(files[rel]).digest())
         self.digest = h.hexdigest()[:20]
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[_Bundle], tuple[dict[str, bytes]]]:
         return (_Bundle, (self.files,))
 
 
-_MATERIALIZED: dict = {}
+_MATERIALIZED: dict[str, str] = {}
 _MATERIALIZE_LOCK = threading.Lock()
 
 
@@ -86,14 +100,14 @@ def _materialize(bundle: _Bundle) -> str:
         return root
 
 
-def _run_chunk(bundle: _Bundle, items: list, threads: int, full_outputs: bool) -> list:
+def _run_chunk(bundle: _Bundle, items: list[_Item], threads: int, full_outputs: bool) -> list[dict[str, Any]]:
     """Plans each ``(index, schedule_json, source)`` of ``items`` on the bundle; one result dict
     per item. A failing plan is a result with its error; this never raises for a bad variant."""
     base = _materialize(bundle)
     out = []
     for index, text, source in items:
         start = time.perf_counter()
-        result = {"index": index, "summary": None, "error": None, "files": None}
+        result: dict[str, Any] = {"index": index, "summary": None, "error": None, "files": None}
         try:
             r = _taskseq.plan(text, source, base, threads, None, None)
             result["summary"] = json.loads(r.summary_json())
@@ -106,10 +120,10 @@ def _run_chunk(bundle: _Bundle, items: list, threads: int, full_outputs: bool) -
     return out
 
 
-def _plan_files(r) -> dict:
+def _plan_files(r: _taskseq.PlanResult) -> dict[str, bytes]:
     """plan.mcap and trajectory.csv of a plan, as bytes."""
     with tempfile.TemporaryDirectory(prefix="taskseq-sweep-out-") as d:
-        files = {}
+        files: dict[str, bytes] = {}
         for name, write in (("plan.mcap", r.write_mcap), ("trajectory.csv", r.write_csv)):
             write(os.path.join(d, name))
             with open(os.path.join(d, name), "rb") as f:
@@ -117,10 +131,10 @@ def _plan_files(r) -> dict:
         return files
 
 
-def _read_tree(path: str) -> dict:
+def _read_tree(path: str) -> dict[str, bytes]:
     """``{relative path: bytes}`` of a file, or of every file under a folder (a bag)."""
     if os.path.isdir(path):
-        out = {}
+        out: dict[str, bytes] = {}
         for root, _, names in os.walk(path):
             for n in sorted(names):
                 p = os.path.join(root, n)
@@ -148,7 +162,7 @@ def _relative_name(path: str, base_dir: str) -> str:
     return rel.replace(os.sep, "/")
 
 
-def _load(schedule):
+def _load(schedule: Union[str, os.PathLike[str], dict[str, Any]]) -> tuple[str, Optional[str], str]:
     """(schedule JSON text, source path or None, base folder) of a path or a dict."""
     if isinstance(schedule, dict):
         return _json.dumps(schedule, "schedule"), None, os.getcwd()
@@ -164,7 +178,8 @@ def _load(schedule):
     raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
 
 
-def _prepare(text: str, source, base_dir: str, pairs: list, files: dict, seen: set) -> str:
+def _prepare(text: str, source: Optional[str], base_dir: str, pairs: list[tuple[str, Any]], files: dict[str, bytes],
+             seen: set[str]) -> str:
     """The variant's schedule JSON with its input paths pointing into the bundle (adding the
     files not yet ``seen`` to ``files``), or raises the variant's error."""
     applied = _taskseq.sweep_apply(text, json.dumps(pairs))
@@ -185,14 +200,14 @@ def _prepare(text: str, source, base_dir: str, pairs: list, files: dict, seen: s
     return json.dumps(cfg)
 
 
-def _write_variant(variants_dir: str, vid: str, overrides_json: str, rec: dict) -> None:
+def _write_variant(variants_dir: str, vid: str, overrides_json: str, rec: dict[str, Any]) -> None:
     """``variants/<id>/`` written whole by the core's sweep store (the CLI's layout and code)."""
     summary = None if rec["summary"] is None else json.dumps(rec["summary"])
     _taskseq.sweep_write_variant(variants_dir, vid, overrides_json, (summary, rec["error"], float(rec["wall_s"])),
                                  list((rec.get("files") or {}).items()))
 
 
-def _load_finished(variants_dir: str, vid: str, overrides_json: str):
+def _load_finished(variants_dir: str, vid: str, overrides_json: str) -> Optional[dict[str, Any]]:
     """The record of a variant an earlier run finished, or None (read by the core's sweep store)."""
     done = _taskseq.sweep_load_finished(variants_dir, vid, overrides_json)
     if done is None:
@@ -201,7 +216,7 @@ def _load_finished(variants_dir: str, vid: str, overrides_json: str):
     return {"summary": None if summary is None else json.loads(summary), "error": error, "wall_s": wall_s}
 
 
-def _refuse_overwriting(out: str, text: str, source, base_dir: str) -> None:
+def _refuse_overwriting(out: str, text: str, source: Optional[str], base_dir: str) -> None:
     """Refuses an ``out`` whose tables or variant folders would replace the schedule or a file it
     reads (compared as real paths)."""
     inputs = [source] if source is not None else []
@@ -226,7 +241,11 @@ def _refuse_overwriting(out: str, text: str, source, base_dir: str) -> None:
 class _RayRunner:
     """Chunks as Ray tasks on an existing (or, for ``"ray"`` without one, a local) cluster."""
 
-    def __init__(self, address, threads: int, retries: int):
+    ray: Any  # the ray module
+    remote: Any  # _run_chunk as a Ray remote function
+    workers: int
+
+    def __init__(self, address: str, threads: int, retries: int) -> None:
         try:
             import ray
         except ImportError:
@@ -239,7 +258,8 @@ class _RayRunner:
                                                       retry_exceptions=False)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
 
-    def run(self, bundle, chunks, threads, full_outputs, on_done):
+    def run(self, bundle: _Bundle, chunks: list[list[_Item]], threads: int, full_outputs: bool,
+            on_done: _OnDone) -> None:
         ray = self.ray
         ref = ray.put(bundle)
         pending = {self.remote.remote(ref, items, threads, full_outputs): items for items in chunks}
@@ -261,11 +281,16 @@ class _RayRunner:
 class _PoolRunner:
     """Chunks on a ``concurrent.futures`` executor (ours for ``executor=None``)."""
 
-    def __init__(self, executor, own: bool):
+    executor: cf.Executor
+    own: bool
+    workers: int
+
+    def __init__(self, executor: cf.Executor, own: bool) -> None:
         self.executor, self.own = executor, own
         self.workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
 
-    def run(self, bundle, chunks, threads, full_outputs, on_done):
+    def run(self, bundle: _Bundle, chunks: list[list[_Item]], threads: int, full_outputs: bool,
+            on_done: _OnDone) -> None:
         futures = {self.executor.submit(_run_chunk, bundle, items, threads, full_outputs): items for items in chunks}
         try:
             for fut in cf.as_completed(futures):
@@ -286,8 +311,11 @@ class _PoolRunner:
             self.executor.shutdown(wait=True)
 
 
-def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=None, resume: bool = False,
-          chunk_size: Optional[int] = None, full_outputs: bool = False, retries: int = 3, progress=None):
+def sweep(schedule: Union[str, os.PathLike[str], dict[str, Any]],
+          variants: Union[list[dict[str, Any]], dict[str, Any]], *,
+          executor: Union[None, cf.Executor, str] = None, threads_per_plan: int = 1,
+          out: Optional[Union[str, os.PathLike[str]]] = None, resume: bool = False, chunk_size: Optional[int] = None,
+          full_outputs: bool = False, retries: int = 3, progress: _Progress = None) -> Any:
     """Plans ``schedule`` once per variant and returns the table of outcomes.
 
     Parameters
@@ -359,7 +387,7 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     text, source, base_dir = _load(schedule)
     # Every key and value checked against the schedule before the first plan.
     vs = _taskseq.sweep_variants(_variant_spec(variants), text)
-    variants_dir = None
+    variants_dir: Optional[str] = None
     if out is not None:
         _refuse_overwriting(os.fspath(out), text, source, base_dir)
         # Refused when out already holds a sweep (unless resume); stale staging removed.
@@ -379,7 +407,8 @@ def sweep(schedule, variants, *, executor=None, threads_per_plan: int = 1, out=N
     return _table(run.records, out)
 
 
-def _check_arguments(threads_per_plan, chunk_size, retries, resume, out) -> None:
+def _check_arguments(threads_per_plan: int, chunk_size: Optional[int], retries: int, resume: bool,
+                     out: Optional[Union[str, os.PathLike[str]]]) -> None:
     if not isinstance(threads_per_plan, int) or threads_per_plan < 1:
         raise ValueError(f"threads_per_plan: must be an integer >= 1, got {threads_per_plan!r}")
     if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
@@ -390,7 +419,7 @@ def _check_arguments(threads_per_plan, chunk_size, retries, resume, out) -> None
         raise ValueError("resume=True needs out=DIR (the folder of the sweep to continue)")
 
 
-def _variant_spec(variants) -> str:
+def _variant_spec(variants: Any) -> str:
     """The variants as the core reads them (JSON), numpy arrays as lists; NaN and infinity refused."""
     if isinstance(variants, np.ndarray):
         variants = variants.tolist()
@@ -403,7 +432,8 @@ def _variant_spec(variants) -> str:
     return _json.dumps(variants, "variants")
 
 
-def _runner(executor, threads_per_plan: int, retries: int):
+def _runner(executor: Union[None, cf.Executor, str], threads_per_plan: int,
+            retries: int) -> Union[_PoolRunner, _RayRunner]:
     if executor is None:
         return _PoolRunner(cf.ThreadPoolExecutor(max(1, (os.cpu_count() or 1) // threads_per_plan)), own=True)
     if isinstance(executor, str):
@@ -414,7 +444,7 @@ def _runner(executor, threads_per_plan: int, retries: int):
                      f"{type(executor).__name__}")
 
 
-def _progress(progress):
+def _progress(progress: _Progress) -> tuple[Optional[_ProgressBar], Optional[Callable[[dict[str, Any]], Any]]]:
     """``(bar to close or None, callback or None)`` for ``sweep(progress=...)``."""
     if progress is True:
         from ._progress import _ProgressBar
@@ -431,25 +461,32 @@ def _progress(progress):
 class _Run:
     """One sweep's records as its variants finish, each written to ``variants/`` as it comes."""
 
-    def __init__(self, variants_dir):
+    variants_dir: Optional[str]
+    best: float
+    count: int
+    callback: Optional[Callable[[dict[str, Any]], Any]]
+
+    def __init__(self, variants_dir: Optional[str]) -> None:
         self.variants_dir = variants_dir
-        self.records: dict = {}
-        self.by_index: dict = {}
+        self.records: dict[int, dict[str, Any]] = {}
+        self.by_index: dict[int, _Work] = {}
         self.best = float("nan")
         self.count = 0
         self.callback = None
 
-    def pending(self, vs, text: str, source, base_dir: str, resume: bool):
+    def pending(self, vs: list[tuple[int, str, str]], text: str, source: Optional[str], base_dir: str,
+                resume: bool) -> tuple[list[_Work], _Bundle]:
         """The variants to plan, as ``(index, id, overrides_json, pairs, schedule_json)``, and the
         bundle of the files they read; finished ones (``resume``) and ones whose schedule cannot
         be built (an error row) are recorded at once."""
-        files: dict = {}
-        seen: set = set()
-        work = []
+        files: dict[str, bytes] = {}
+        seen: set[str] = set()
+        work: list[_Work] = []
         for index, vid, overrides_json in vs:
             pairs = list(json.loads(overrides_json).items())
             if resume:
-                done = _load_finished(self.variants_dir, vid, overrides_json)
+                # resume needs out (_check_arguments), so variants_dir is set.
+                done = _load_finished(cast(str, self.variants_dir), vid, overrides_json)
                 if done is not None:
                     self.records[index] = dict(done, index=index, id=vid, overrides=pairs)
                     continue
@@ -466,7 +503,9 @@ class _Run:
         self.by_index = {w[0]: w for w in work}
         return work, _Bundle(files)
 
-    def on_done(self, results, failure) -> None:
+    # results: the chunk's result dicts, or None with a failure (Any: a type checker cannot tie the
+    # two arguments together; _OnDone is the precise type the runners call this with).
+    def on_done(self, results: Any, failure: Optional[tuple[list[_Item], str]]) -> None:
         """A finished chunk (or a chunk lost with its worker: ``failure = (items, message)``)."""
         if failure is not None:
             items, message = failure
@@ -487,7 +526,7 @@ class _Run:
             self.callback({"done": self.count, "total": len(self.by_index), "cost": self.best})
 
 
-def _table(records: dict, out):
+def _table(records: dict[int, dict[str, Any]], out: Optional[Union[str, os.PathLike[str]]]) -> Any:
     """The result table in variant order (``results.json`` and ``results.csv`` in ``out``)."""
     ordered = [records[i] for i in sorted(records)]
     table_json, table_csv = _taskseq.sweep_tables(json.dumps(

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import numbers
 import secrets
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 
-def _check_numbers(value, name: str) -> None:
+def _check_numbers(value: object, name: str) -> None:
     """Refuses what is not numbers: strings, bytes, dates and other objects (numpy alone would
     parse ``"0.1"``), and complex numbers (numpy would drop the imaginary part)."""
     if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
@@ -29,7 +30,7 @@ def _check_numbers(value, name: str) -> None:
         raise ValueError(f"{name}: cannot convert to a float64 array (expected numbers, got an array of {raw.dtype}, e.g. {example!r})")
 
 
-def _floats(value, name: str) -> np.ndarray:
+def _floats(value: object, name: str) -> NDArray[np.float64]:
     """``np.asarray(value, dtype=float64)`` of numbers only (:func:`_check_numbers`)."""
     _check_numbers(value, name)
     try:
@@ -38,7 +39,8 @@ def _floats(value, name: str) -> np.ndarray:
         raise ValueError(f"{name}: cannot convert to a float64 array ({exc})") from None
 
 
-def _array(value, name: str, ndim: int, shape: Optional[Sequence[Optional[int]]] = None, shape_text: str = "") -> np.ndarray:
+def _array(value: object, name: str, ndim: int, shape: Optional[Sequence[Optional[int]]] = None,
+           shape_text: str = "") -> NDArray[np.float64]:
     """Converts `value` (numbers only, :func:`_check_numbers`) to a C-contiguous float64 array and
     checks its rank, shape and finiteness."""
     _check_numbers(value, name)
@@ -59,7 +61,7 @@ def _array(value, name: str, ndim: int, shape: Optional[Sequence[Optional[int]]]
     return arr
 
 
-def _seed(random_state) -> int:
+def _seed(random_state: Any) -> int:
     """scikit-learn's random_state: None (fresh entropy), an int, or a numpy RandomState/Generator."""
     if random_state is None:
         return secrets.randbits(63)
