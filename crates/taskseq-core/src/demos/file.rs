@@ -360,7 +360,7 @@ pub fn parse_demonstration_with_frames(
 /// The demonstration in a table that [`parse_table`] read from `path`, its joint columns matched
 /// to `joint_names` and its frame columns to `frames` (see [`parse_demonstration_with_frames`]).
 /// Parsing needs no robot, so a planner can parse the files while it reads the URDF.
-pub fn demonstration_from_table(
+pub(crate) fn demonstration_from_table(
     table: &Table,
     path: &Path,
     joint_names: &[String],
@@ -474,7 +474,7 @@ pub fn load_demonstration(path: &Path, joint_names: &[String]) -> Result<Demonst
 
 /// Reads and parses one demonstration file with the poses of `frames`
 /// (see [`parse_demonstration_with_frames`]).
-pub fn load_demonstration_with_frames(
+pub(crate) fn load_demonstration_with_frames(
     path: &Path,
     joint_names: &[String],
     frames: &[String],

@@ -389,7 +389,7 @@ pub fn read_joint_csv(path: &Path, time_column: &str, unit: TimeUnit) -> Result<
 /// # Panics
 ///
 /// When `t` is empty, `rate <= 0` or `q.len() != t.len() * d`.
-pub fn resample(t: &[f64], q: &[f64], d: usize, rate: f64) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn resample(t: &[f64], q: &[f64], d: usize, rate: f64) -> (Vec<f64>, Vec<f64>) {
     assert!(!t.is_empty() && rate > 0.0 && q.len() == t.len() * d);
     let (t0, t1) = (t[0], t[t.len() - 1]);
     let n = ((t1 - t0) * rate + 1e-9).floor() as usize + 1;
@@ -426,7 +426,7 @@ pub fn resample(t: &[f64], q: &[f64], d: usize, rate: f64) -> (Vec<f64>, Vec<f64
 /// for each window that reaches past the recording and was clipped to it. A window holding fewer
 /// than 2 samples of the recording is an error naming it; the windows themselves are checked by
 /// [`crate::demos::cut::CutOptions::check`].
-pub fn segments_by_windows(
+pub(crate) fn segments_by_windows(
     t: &[f64],
     windows: &[(f64, f64)],
     source: &Path,

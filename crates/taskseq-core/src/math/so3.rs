@@ -183,7 +183,7 @@ pub fn karcher_mean(
 /// The first and second moments of tangent vectors that one Karcher step needs:
 /// `g = sum w v`, `S = sum w (v v' - |v|² I) / 12`, and the largest `|v|²`.
 #[derive(Debug, Clone, Copy)]
-pub struct KarcherSums {
+pub(crate) struct KarcherSums {
     g: Vector3<f64>,
     s: Matrix3<f64>,
     max_sq: f64,
@@ -223,7 +223,7 @@ impl Default for KarcherSums {
 /// gives `d = inv(W I + [g]x / 2 + S) g` (W = sum w). This is Newton's method on the fixed point of
 /// the classic iteration `d = g / W` (same mean, same 1e-12 stopping rule), and takes about half
 /// its steps. When some `|v| > 1 rad` the step falls back to `g / W`.
-pub fn karcher_mean_from(
+pub(crate) fn karcher_mean_from(
     qs: &[UnitQuaternion<f64>],
     weights: &[f64],
     start: UnitQuaternion<f64>,
@@ -234,7 +234,7 @@ pub fn karcher_mean_from(
 
 /// [`karcher_mean_from`] that returns early (with the iterate reached so far) once `stop()` is
 /// true; `stop` is asked before each pass over the samples. For cancellable EM fits.
-pub fn karcher_mean_until(
+pub(crate) fn karcher_mean_until(
     qs: &[UnitQuaternion<f64>],
     weights: &[f64],
     start: UnitQuaternion<f64>,

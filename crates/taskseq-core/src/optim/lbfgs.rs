@@ -34,14 +34,14 @@ pub struct LbfgsSettings {
 }
 
 /// A cost with its gradient: Theta -> (J, dJ/dTheta); J = +inf marks a failed point.
-pub type CostWithGradient<'a> = dyn Fn(&[f64]) -> (f64, Vec<f64>) + Sync + 'a;
+pub(crate) type CostWithGradient<'a> = dyn Fn(&[f64]) -> (f64, Vec<f64>) + Sync + 'a;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// The start point of descent `k`: 0 for k = 0, else `N(0, std² I)` from its own random stream.
-pub fn start_point(dim: usize, k: usize, std: f64, seed: u64) -> Vec<f64> {
+pub(crate) fn start_point(dim: usize, k: usize, std: f64, seed: u64) -> Vec<f64> {
     if k == 0 {
         return vec![0.0; dim];
     }

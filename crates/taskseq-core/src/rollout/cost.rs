@@ -6,7 +6,7 @@
 //! 0.5 (ld S_mix - sum_k pi_k ld Sigma_k^J)` exactly, so a step costs one Gaussian KL against the
 //! moment-matched joint mixture, whatever K is. Everything that does not depend on Theta — the LSE
 //! terms, `mu_mix`, `S_mix`, `inv(Sigma_bar)`, log-determinants — is precomputed once in
-//! [`CostTerms`].
+//! `CostTerms`.
 //!
 //! `Sigma^C_n = Jp Sigma_bar_n Jp' + sigma_n^2 P_N` is never formed: with the decomposition of
 //! `A = J J'` from the IK step, `inv(Sigma^C) = J' X J + P_N / sigma_n^2` with `X = W inv(Sigma_bar) W`,
@@ -39,11 +39,11 @@ pub enum Regularization {
 }
 
 /// Epsilon of the `jitter` regularization.
-pub const JITTER_EPS: f64 = 1e-6;
+pub(crate) const JITTER_EPS: f64 = 1e-6;
 
 /// Theta-independent parts of the cost, per grid point, for a task space of dimension M.
 #[derive(Debug, Clone)]
-pub struct CostTerms<const M: usize = 3> {
+pub(crate) struct CostTerms<const M: usize = 3> {
     pub(crate) d: usize,
     pub(crate) sigma2: f64,
     pub(crate) damping: f64,
@@ -225,7 +225,14 @@ where
     /// # Panics
     ///
     /// When `n` is outside the grid or `q`, `g` or `scratch` are shorter than the terms' dimension.
-    pub fn step_cost(&self, n: usize, q: &[f64], g: &StepGeometry<M>, scratch: &mut [f64]) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn step_cost(
+        &self,
+        n: usize,
+        q: &[f64],
+        g: &StepGeometry<M>,
+        scratch: &mut [f64],
+    ) -> f64 {
         self.step_cost_counted(n, q, g, scratch, &mut 0)
     }
 

@@ -65,7 +65,7 @@ impl Objective {
     /// non-finite value, or a step where J J' is singular).
     ///
     /// The forward pass runs the rollout's own step ([`crate::rollout::ik`]: the same J J' gate,
-    /// pseudo-inverse and update) and the cost's own D_n (the one null_iso formula [`crate::rollout::cost::CostTerms::step_cost`] uses), so the
+    /// pseudo-inverse and update) and the cost's own D_n (the one null_iso formula `CostTerms::step_cost` uses), so the
     /// value returned is the value [`Objective::evaluate`] computes, to the last bit.
     ///
     /// # Panics

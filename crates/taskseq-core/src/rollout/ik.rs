@@ -3,17 +3,17 @@
 //! An [`IkProblem`] holds everything that does not depend on Theta: the chain, the blended
 //! Cartesian means on the grid, the basis functions Phi and the initial posture. A rollout runs
 //! `q_n = q_{n-1} + Jp r_n + P_N v(t_n) dt` with `J = J(q_{n-1})`, `v = Theta' Phi(t_n)`, and after
-//! every step hands the step's geometry ([`StepGeometry`]: J, the decomposition of J J', the
-//! pseudo-inverses) to a [`StepObserver`], which is how the cost ([`crate::rollout::cost`]) and the
+//! every step hands the step's geometry (`StepGeometry`: J, the decomposition of J J', the
+//! pseudo-inverses) to a `StepObserver`, which is how the cost ([`crate::rollout::cost`]) and the
 //! trajectory recorder see it without a second FK pass. Rollouts never allocate: all scratch lives
-//! in an [`IkWorkspace`], one per thread.
+//! in an `IkWorkspace`, one per thread.
 //!
 //! The task space is the hand position (M = 3, the positional Jacobian) or, for pose tasks, the
 //! hand pose (M = 6, the geometric Jacobian `[Jp; Jw]` and the orientation error as a log map,
 //! docs/METHOD.md 7.5); the step is written once for both ([`crate::rollout::space`]).
 //!
 //! Rank handling: `A = J J'` (M x M) is inverted in closed form when it is far from singular
-//! ([`TaskSpace::full_rank`]); otherwise (near a singularity, or when joints do not move the tip) it
+//! (`TaskSpace::full_rank`); otherwise (near a singularity, or when joints do not move the tip) it
 //! is eigen-decomposed and directions with eigenvalue below `1e-9 * max eigenvalue` are dropped
 //! (SVD-equivalent pseudo-inverse), so `P_N = I - J' A^+ J` stays the exact projector onto the
 //! null space of J.
@@ -54,7 +54,7 @@ pub struct IkProblem {
 /// The geometry of one IK step in a task space of dimension M (3: position, 6: pose), shared with
 /// the observer. `J = J(q_{n-1})`.
 #[derive(Debug, Clone)]
-pub struct StepGeometry<const M: usize = 3> {
+pub(crate) struct StepGeometry<const M: usize = 3> {
     /// Task Jacobian, column-major M x d (`j[M*i + a]` = row a, column i).
     pub j: Vec<f64>,
     /// `A = J J'`.
@@ -110,7 +110,7 @@ where
 
 /// Per-thread scratch space of a rollout.
 #[derive(Debug, Clone)]
-pub struct IkWorkspace {
+pub(crate) struct IkWorkspace {
     /// Kinematics scratch.
     pub kin: Workspace,
     /// The step geometry handed to observers of position problems.
@@ -126,7 +126,7 @@ pub struct IkWorkspace {
 
 /// Receives each step of a rollout in a task space of dimension M. `step` returns false to abort
 /// the rollout early. [`IkProblem::rollout`] needs an observer of both spaces.
-pub trait StepObserver<const M: usize = 3> {
+pub(crate) trait StepObserver<const M: usize = 3> {
     /// Called after `q_n` (n >= 1) is computed from `q_{n-1}`; `geo` is the geometry at `q_{n-1}`.
     fn step(&mut self, n: usize, q: &[f64], geo: &StepGeometry<M>) -> bool;
     /// Called with every tracking error `|FK(q_n) - mu_bar_n|` (n = 0..N-1). Returns false to abort.
@@ -318,7 +318,7 @@ impl IkProblem {
     }
 
     /// A workspace sized for this problem.
-    pub fn workspace(&self) -> IkWorkspace {
+    pub(crate) fn workspace(&self) -> IkWorkspace {
         let d = self.dof();
         IkWorkspace {
             kin: self.chain.workspace(),
@@ -337,7 +337,7 @@ impl IkProblem {
     /// # Panics
     ///
     /// When `theta` is shorter than [`IkProblem::n_params`] or `ws` was made for another problem.
-    pub fn rollout<O: StepObserver<3> + StepObserver<6>>(
+    pub(crate) fn rollout<O: StepObserver<3> + StepObserver<6>>(
         &self,
         theta: &[f64],
         ws: &mut IkWorkspace,
@@ -584,7 +584,7 @@ where
 
 /// Records the whole trajectory (N x d, row-major) of a rollout.
 #[derive(Debug, Clone)]
-pub struct TrajectoryRecorder {
+pub(crate) struct TrajectoryRecorder {
     /// Joint positions per grid point, row-major.
     pub q: Vec<f64>,
     /// Tracking error per grid point.

@@ -49,7 +49,7 @@ where
 
 /// The cost terms of an objective, in its problem's task space.
 #[derive(Debug, Clone)]
-pub enum Terms {
+pub(crate) enum Terms {
     /// Position tasks (M = 3).
     Position(CostTerms<3>),
     /// Pose tasks (M = 6).
@@ -75,7 +75,7 @@ impl Terms {
 #[derive(Debug, Clone)]
 pub struct RolloutWorkspace {
     /// IK scratch.
-    pub ik: IkWorkspace,
+    pub(crate) ik: IkWorkspace,
     scratch: Vec<f64>,
 }
 
@@ -92,7 +92,7 @@ pub struct Objective {
 impl Objective {
     /// The objective of a position `problem` with the cost `terms` (same d and grid), a tracking
     /// `tolerance` in metres beyond which a rollout fails, and an optional joint-limit term.
-    pub fn new(
+    pub(crate) fn new(
         problem: IkProblem,
         terms: CostTerms,
         tolerance: f64,
@@ -110,7 +110,7 @@ impl Objective {
     /// The objective of a pose `problem` ([`IkProblem::with_orientation`]) with 6-D cost `terms`,
     /// a tracking `tolerance` in metres and an `orientation_tolerance` in radians beyond which a
     /// rollout fails, and an optional joint-limit term.
-    pub fn new_pose(
+    pub(crate) fn new_pose(
         problem: IkProblem,
         terms: CostTerms<6>,
         tolerance: f64,

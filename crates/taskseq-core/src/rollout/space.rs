@@ -4,7 +4,7 @@
 //!
 //! The IK step, the cost and the exact gradient are written once, generic over M; what differs
 //! between the two spaces — the Jacobian rows, the task error, the small symmetric matrix algebra
-//! (closed-form 3 x 3 inverses versus 6 x 6 Cholesky factors) — is the [`TaskSpace`] of [`Dim<M>`].
+//! (closed-form 3 x 3 inverses versus 6 x 6 Cholesky factors) — is the `TaskSpace` of `Dim<M>`.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, UnitQuaternion};
 
@@ -12,17 +12,17 @@ use crate::math::{inverse_sym3, so3};
 use crate::robot::Workspace;
 
 /// Relative determinant threshold below which `J J'` is treated as near-singular.
-pub const NEAR_SINGULAR_DET: f64 = 1e-12;
+pub(crate) const NEAR_SINGULAR_DET: f64 = 1e-12;
 /// Eigenvalues of `J J'` below this fraction of the largest are dropped.
-pub const RANK_RTOL: f64 = 1e-9;
+pub(crate) const RANK_RTOL: f64 = 1e-9;
 
 /// Marker of the task-space dimension M (3: position, 6: pose).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Dim<const M: usize>;
+pub(crate) struct Dim<const M: usize>;
 
 /// What the rollout needs to know about a task space of dimension M. Implemented for
 /// [`Dim<3>`] and [`Dim<6>`] only.
-pub trait TaskSpace<const M: usize> {
+pub(crate) trait TaskSpace<const M: usize> {
     /// `(ln det A, inv A)` of `A = J J'` when it is far enough from singular for the closed-form
     /// step, else None (the rank-dropping path runs). M = 3: `det A > 1e-12 tr(A)^3`; M = 6: the
     /// Cholesky factor exists and every pivot `L_ii^2` exceeds [`RANK_RTOL`] times the largest

@@ -85,7 +85,7 @@ pub struct Finished {
 
 /// `variant.json`: the id, the overrides, the error (null on success) and the wall time, keys in
 /// sorted order, pretty-printed.
-pub fn record_json(id: &str, overrides: &Value, error: Option<&str>, wall_s: f64) -> String {
+pub(crate) fn record_json(id: &str, overrides: &Value, error: Option<&str>, wall_s: f64) -> String {
     let record = json!({"id": id, "overrides": overrides, "error": error, "wall_s": wall_s});
     serde_json::to_string_pretty(&record).unwrap_or_default()
 }
