@@ -36,6 +36,22 @@ pub enum Error {
         context: String,
         /// What to try (e.g. raise reg_covar).
         hint: String,
+        /// The mixture component whose covariance it is, where one applies.
+        component: Option<usize>,
+        /// The Cholesky pivot (0-based row) that came out <= 0 or not finite, where known.
+        pivot: Option<usize>,
+    },
+
+    /// A numerical step failed at a known place: `kind` says which, `index` where (an EM
+    /// iteration, a grid step, a factor's row).
+    #[error("{message}")]
+    Numerical {
+        /// What failed.
+        kind: NumericalKind,
+        /// Where: the iteration, step or row [`NumericalKind`] names.
+        index: usize,
+        /// The whole message, `index` included.
+        message: String,
     },
 
     /// The data do not support the requested model (e.g. fewer samples than components).
@@ -103,7 +119,49 @@ pub enum Error {
     },
 }
 
+/// What failed in an [`Error::Numerical`], and what its `index` counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum NumericalKind {
+    /// EM's lower bound (the mean log-likelihood) came out non-finite; `index` is the iteration
+    /// (from 1). The data are degenerate for the model: bad input.
+    NonFiniteLowerBound,
+    /// A triangular solve met a zero diagonal of a Cholesky factor; `index` is its row.
+    SingularFactor,
+    /// A planned trajectory came out non-finite; `index` is the grid step. A bug, not bad input.
+    NonFiniteTrajectory,
+}
+
 impl Error {
+    /// A [`Error::NotPositiveDefinite`] with no component or pivot known.
+    pub fn not_positive_definite(context: impl Into<String>, hint: impl Into<String>) -> Self {
+        Error::NotPositiveDefinite {
+            context: context.into(),
+            hint: hint.into(),
+            component: None,
+            pivot: None,
+        }
+    }
+
+    /// This error with `component` recorded, when it is a [`Error::NotPositiveDefinite`] (other
+    /// errors are returned unchanged).
+    pub fn at_component(self, k: usize) -> Self {
+        match self {
+            Error::NotPositiveDefinite {
+                context,
+                hint,
+                pivot,
+                ..
+            } => Error::NotPositiveDefinite {
+                context,
+                hint,
+                component: Some(k),
+                pivot,
+            },
+            other => other,
+        }
+    }
+
     /// Shorthand for [`Error::InvalidInput`].
     pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
         Error::InvalidInput {
@@ -152,6 +210,10 @@ impl Error {
             self.root(),
             Error::InvalidInput { .. }
                 | Error::NotPositiveDefinite { .. }
+                | Error::Numerical {
+                    kind: NumericalKind::NonFiniteLowerBound,
+                    ..
+                }
                 | Error::Data(_)
                 | Error::Urdf { .. }
                 | Error::Parse { .. }
@@ -211,5 +273,58 @@ pub(crate) fn num(v: f64) -> String {
         format!("{v:e}")
     } else {
         format!("{v}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    #[test]
+    fn a_failed_component_and_pivot_are_typed_as_well_as_named() {
+        // Component 1's covariance [[1, 2], [2, 1]] has determinant -3: the second pivot fails.
+        let good = DMatrix::identity(2, 2);
+        let bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let e = crate::mixture::gmm::Gmm::from_params(
+            DVector::from_vec(vec![0.5, 0.5]),
+            DMatrix::zeros(2, 2),
+            vec![good, bad],
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                e.root(),
+                Error::NotPositiveDefinite {
+                    component: Some(1),
+                    pivot: Some(1),
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(
+            e.is_bad_input() && e.to_string().contains("covariances[1]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_zero_diagonal_names_its_row() {
+        let mut l = DMatrix::identity(3, 3);
+        l[(2, 2)] = 0.0;
+        let e = crate::math::gaussian::singular_factor(&l);
+        assert!(
+            matches!(
+                e,
+                Error::Numerical {
+                    kind: NumericalKind::SingularFactor,
+                    index: 2,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(!e.is_bad_input() && e.to_string().contains("row 2"), "{e}");
     }
 }

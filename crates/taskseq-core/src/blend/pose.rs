@@ -54,13 +54,9 @@ pub fn pose_product_precisions(
         .unwrap_or(0);
     let mut p = positions[heaviest];
     let mut q = orientations[heaviest];
-    let sbar = lam
-        .cholesky()
-        .map(|ch| ch.inverse())
-        .ok_or_else(|| Error::NotPositiveDefinite {
-            context: "blended pose precision".into(),
-            hint: "check the tasks' covariances".into(),
-        })?;
+    let sbar = lam.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
+        Error::not_positive_definite("blended pose precision", "check the tasks' covariances")
+    })?;
     let sbar = 0.5 * (sbar + sbar.transpose());
     let mut iterations = 0;
     while iterations < BLEND_MAX_ITER {
@@ -98,13 +94,12 @@ pub fn task_precisions(covariances: &[Matrix6<f64>], weights: &[f64]) -> Result<
             precs.push(Matrix6::zeros());
             continue;
         }
-        let p = c
-            .cholesky()
-            .map(|ch| ch.inverse())
-            .ok_or_else(|| Error::NotPositiveDefinite {
-                context: format!("pose covariance of task {k} in the blend"),
-                hint: "increase the task's reg_covar or give demonstrations that vary".into(),
-            })?;
+        let p = c.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
+            Error::not_positive_definite(
+                format!("pose covariance of task {k} in the blend"),
+                "increase the task's reg_covar or give demonstrations that vary",
+            )
+        })?;
         precs.push(p);
     }
     Ok(precs)

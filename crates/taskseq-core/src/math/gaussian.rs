@@ -95,7 +95,7 @@ impl Gaussian {
         let z = self
             .chol
             .solve_lower_triangular(&diff)
-            .ok_or_else(|| Error::Runtime("singular Cholesky factor".into()))?;
+            .ok_or_else(|| singular_factor(&self.chol))?;
         Ok(-0.5 * (self.dim() as f64 * LN_2PI + self.log_det + z.norm_squared()))
     }
 
@@ -171,6 +171,19 @@ pub(crate) fn precision_product(
     Ok((mu, (&sigma + sigma.transpose()) * 0.5))
 }
 
+/// The error of a triangular solve that met a zero diagonal of the Cholesky factor `l`: an
+/// [`Error::Numerical`] naming the first such row.
+pub(crate) fn singular_factor(l: &DMatrix<f64>) -> Error {
+    let row = (0..l.nrows().min(l.ncols()))
+        .find(|&i| l[(i, i)] == 0.0)
+        .unwrap_or(0);
+    Error::Numerical {
+        kind: crate::error::NumericalKind::SingularFactor,
+        index: row,
+        message: format!("singular Cholesky factor (row {row} of the diagonal is 0)"),
+    }
+}
+
 pub(crate) fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let mut l = DMatrix::zeros(n, n);
@@ -185,6 +198,8 @@ pub(crate) fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<
                 hint: format!(
                     "pivot {j} is {diag:e}; the data may be degenerate: add regularization (raise reg_covar) or check for duplicated or constant data"
                 ),
+                component: None,
+                pivot: Some(j),
             });
         }
         let ljj = diag.sqrt();

@@ -13,7 +13,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::cancel::CancelToken;
-use crate::error::{Error, Result};
+use crate::error::{Error, NumericalKind, Result};
 
 /// What EM did for the kept initialization.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,9 +77,13 @@ pub(crate) fn iterate<C: LoopSettings>(
         let lower_bound = steps.e_step(config);
         config.cancel().check()?;
         if !lower_bound.is_finite() {
-            return Err(Error::Data(format!(
-                "{what} produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
-            )));
+            return Err(Error::Numerical {
+                kind: NumericalKind::NonFiniteLowerBound,
+                index: iter,
+                message: format!(
+                    "{what} produced a non-finite log-likelihood at iteration {iter}; the data may be degenerate (raise reg_covar)"
+                ),
+            });
         }
         steps.m_step(config, iter)?;
         report.lower_bound_history.push(lower_bound);
@@ -182,13 +186,25 @@ mod tests {
 
     #[test]
     fn a_non_finite_bound_is_an_error_naming_the_model_and_iteration() {
-        let e = iterate(
+        let err = iterate(
             &mut scripted(&[-1.0, f64::NAN]),
             &GmmConfig::default(),
             "pose EM",
         )
-        .unwrap_err()
-        .to_string();
+        .unwrap_err();
+        assert!(err.is_bad_input());
+        assert!(
+            matches!(
+                err,
+                Error::Numerical {
+                    kind: NumericalKind::NonFiniteLowerBound,
+                    index: 2,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+        let e = err.to_string();
         assert!(
             e.contains("pose EM produced a non-finite log-likelihood at iteration 2"),
             "{e}"

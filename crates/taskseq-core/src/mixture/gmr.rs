@@ -194,7 +194,8 @@ impl Regressor {
             let s_ii = DMatrix::from_fn(di, di, |a, b| s[(in_dims[a], in_dims[b])]);
             let s_oi = DMatrix::from_fn(dout, di, |a, b| s[(out_dims[a], in_dims[b])]);
             let s_oo = DMatrix::from_fn(dout, dout, |a, b| s[(out_dims[a], out_dims[b])]);
-            let chol_in = cholesky_lower(&s_ii, &format!("GMR input block of component {h}"))?;
+            let chol_in = cholesky_lower(&s_ii, &format!("GMR input block of component {h}"))
+                .map_err(|e| e.at_component(h))?;
             // gain = S_oi inv(S_ii): solve S_ii X' = S_io
             let x = chol_in
                 .solve_lower_triangular(&s_oi.transpose())
@@ -207,7 +208,8 @@ impl Regressor {
             let mut cond_cov = &s_oo - &gain * s_oi.transpose();
             cond_cov = (&cond_cov + cond_cov.transpose()) * 0.5;
             // S positive definite <=> S_ii and its Schur complement are.
-            cholesky_lower(&cond_cov, &format!("covariances[{h}]"))?;
+            cholesky_lower(&cond_cov, &format!("covariances[{h}]"))
+                .map_err(|e| e.at_component(h))?;
             let log_norm_in = -0.5 * (di as f64 * LN_2PI + log_det_from_chol(&chol_in));
             components.push(Component {
                 log_weight: (weights[h] / w_sum).ln(),

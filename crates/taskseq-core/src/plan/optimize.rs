@@ -3,7 +3,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, NumericalKind, Result};
 use crate::math::so3;
 use crate::optim::cmaes::cmaes;
 use crate::optim::lbfgs::lbfgs;
@@ -160,8 +160,15 @@ fn finish(
     let best = objective
         .problem
         .rollout(&res.best_theta, &mut ws.ik, &mut rec);
-    if rec.q.iter().any(|v| !v.is_finite()) {
-        return Err(Error::Runtime("the optimized trajectory contains a non-finite value; this is a bug: please report it with the schedule".into()));
+    if let Some(i) = rec.q.iter().position(|v| !v.is_finite()) {
+        let step = i / chain.dof().max(1);
+        return Err(Error::Numerical {
+            kind: NumericalKind::NonFiniteTrajectory,
+            index: step,
+            message: format!(
+                "the optimized trajectory is not finite at grid step {step}; this is a bug: please report it with the schedule"
+            ),
+        });
     }
     let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
     let e1 = objective.evaluate(&res.best_theta, &mut ws);

@@ -118,12 +118,16 @@ where
                     Gaussian::new(refs.means[k].clone(), refs.covariances[k].clone())
                         .map(Some)
                         .map_err(|e| match e {
-                            Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
-                                context: format!(
-                                    "joint reference covariance of task {k} at grid step {n}"
-                                ),
-                                hint,
-                            },
+                            Error::NotPositiveDefinite { hint, pivot, .. } => {
+                                Error::NotPositiveDefinite {
+                                    context: format!(
+                                        "joint reference covariance of task {k} at grid step {n}"
+                                    ),
+                                    hint,
+                                    component: None,
+                                    pivot,
+                                }
+                            }
                             other => other,
                         })
                 } else {

@@ -109,8 +109,9 @@ pub(super) fn initialize(data: &Data, config: &GmmConfig, rng: &mut StdRng) -> R
             .collect();
     } else {
         for (k, c) in covs.iter().enumerate() {
-            let (p, ld) =
-                precision_cholesky(c, || format!("GMM component {k} of {h} (initialization)"))?;
+            let (p, ld) = precision_cholesky(c, k, || {
+                format!("GMM component {k} of {h} (initialization)")
+            })?;
             precisions_chol.push(p);
             log_det.push(ld);
         }

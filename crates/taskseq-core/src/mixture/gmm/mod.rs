@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cancel::CancelToken;
 use crate::error::{Error, Result, check_finite, check_symmetric};
-use crate::math::gaussian::{LN_2PI, cholesky_lower};
+use crate::math::gaussian::{LN_2PI, cholesky_lower, singular_factor};
 use crate::math::log_sum_exp;
 use crate::mixture::em::{self, EmReport, EmSteps};
 use kernel::{Blocks, EmKernel, Moments, packed_upper};
@@ -203,21 +203,25 @@ impl Data {
 }
 
 /// Upper-triangular precision Cholesky factor P = inv(L)' of a covariance, plus sum ln diag(P).
+/// `k` is the component, recorded in the error.
 fn precision_cholesky(
     cov: &DMatrix<f64>,
+    k: usize,
     context: impl FnOnce() -> String,
 ) -> Result<(DMatrix<f64>, f64)> {
     let l = cholesky_lower(cov, "").map_err(|e| match e {
-        Error::NotPositiveDefinite { hint, .. } => Error::NotPositiveDefinite {
+        Error::NotPositiveDefinite { hint, pivot, .. } => Error::NotPositiveDefinite {
             context: context(),
             hint: format!("{hint}; fitting with a larger reg_covar usually fixes this"),
+            component: Some(k),
+            pivot,
         },
         other => other,
     })?;
     let d = cov.nrows();
     let inv_l = l
         .solve_lower_triangular(&DMatrix::identity(d, d))
-        .ok_or_else(|| Error::Runtime("singular Cholesky factor".into()))?;
+        .ok_or_else(|| singular_factor(&l))?;
     let p = inv_l.transpose();
     let ld = (0..d).map(|i| p[(i, i)].ln()).sum();
     Ok((p, ld))
@@ -248,7 +252,7 @@ impl Gmm {
         let mut precisions_chol = Vec::with_capacity(h);
         let mut log_det_prec_chol = Vec::with_capacity(h);
         for (k, c) in covariances.iter().enumerate() {
-            let (p, ld) = precision_cholesky(c, || format!("covariances[{k}]"))?;
+            let (p, ld) = precision_cholesky(c, k, || format!("covariances[{k}]"))?;
             precisions_chol.push(p);
             log_det_prec_chol.push(ld);
         }
@@ -366,7 +370,7 @@ impl Gmm {
         self.weights = &nk / nk.sum();
         self.means = means;
         for (k, c) in covs.iter().enumerate() {
-            let (p, ld) = precision_cholesky(c, || {
+            let (p, ld) = precision_cholesky(c, k, || {
                 format!("GMM component {k} of {h} (EM iteration {iter})")
             })?;
             self.precisions_chol[k] = p;

@@ -66,7 +66,8 @@ impl Gmm {
         let mut lz = DVector::zeros(d);
         for k in 0..h {
             cancel.check()?;
-            let l = cholesky_lower(&self.covariances[k], &format!("component {k}"))?;
+            let l = cholesky_lower(&self.covariances[k], &format!("component {k}"))
+                .map_err(|e| e.at_component(k))?;
             for _ in 0..counts[k] {
                 if row % check_every == 0 {
                     cancel.check()?;

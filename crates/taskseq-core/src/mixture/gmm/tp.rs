@@ -369,7 +369,7 @@ fn initial_frame(
     let mut precisions_chol = Vec::with_capacity(h);
     let mut log_det_prec_chol = Vec::with_capacity(h);
     for (k, c) in covs.iter().enumerate() {
-        let (p, ld) = precision_cholesky(c, || {
+        let (p, ld) = precision_cholesky(c, k, || {
             format!("task-parameterized GMM component {k} of {h} (initialization)")
         })?;
         precisions_chol.push(p);

@@ -172,10 +172,10 @@ fn cholesky7(c: &Matrix7, what: impl FnOnce() -> String) -> Result<(Matrix7, f64
             let hld = (0..7).map(|i| l[(i, i)].ln()).sum();
             Ok((l, hld))
         }
-        None => Err(Error::NotPositiveDefinite {
-            context: what(),
-            hint: "increase reg_covar, use fewer components, or give demonstrations that vary in every dimension".into(),
-        }),
+        None => Err(Error::not_positive_definite(
+            what(),
+            "increase reg_covar, use fewer components, or give demonstrations that vary in every dimension",
+        )),
     }
 }
 

@@ -301,23 +301,18 @@ fn product7(
         .iter()
         .enumerate()
         .map(|(j, part)| {
-            part.3
-                .cholesky()
-                .map(|ch| ch.inverse())
-                .ok_or_else(|| Error::NotPositiveDefinite {
-                    context: format!("covariance in frame {j}"),
-                    hint: "increase reg_covar".into(),
-                })
+            part.3.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
+                Error::not_positive_definite(
+                    format!("covariance in frame {j}"),
+                    "increase reg_covar",
+                )
+            })
         })
         .collect::<Result<Vec<Matrix7>>>()?;
     let lam: Matrix7 = precs.iter().sum();
-    let sigma =
-        lam.cholesky()
-            .map(|ch| ch.inverse())
-            .ok_or_else(|| Error::NotPositiveDefinite {
-                context: "product of the frames' precisions".into(),
-                hint: "increase reg_covar".into(),
-            })?;
+    let sigma = lam.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
+        Error::not_positive_definite("product of the frames' precisions", "increase reg_covar")
+    })?;
     let sigma = 0.5 * (sigma + sigma.transpose());
     let (mut t, mut p, mut q) = (parts[0].0, parts[0].1, parts[0].2);
     for _ in 0..PRODUCT_MAX_ITER {
