@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde_json::{Value, json};
 use taskseq_core::Error;
-use taskseq_core::demos::file::{expand_patterns, parse_table};
+use taskseq_core::demos::file::{Columns, expand_patterns, parse_table};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 
 use crate::failure::{Failure, runtime};
@@ -34,7 +34,12 @@ pub struct FitArgs {
 pub fn run(args: &FitArgs) -> Result<(), Failure> {
     let init = InitMethod::parse(&args.init)?;
     let files = expand_patterns(&args.patterns, Path::new("."), "--demos")?;
-    let (columns, rows) = read_columns(&files, args.joint_space)?;
+    let space = if args.joint_space {
+        Columns::Joints
+    } else {
+        Columns::Position
+    };
+    let (columns, rows) = read_columns(&files, space)?;
     let x = DMatrix::from_fn(rows.len(), columns.len(), |i, j| rows[i][j]);
     let cfg = GmmConfig {
         n_components: args.components,
@@ -64,13 +69,14 @@ pub fn run(args: &FitArgs) -> Result<(), Failure> {
     }
 }
 
-/// The columns the model covers (t, then x, y, z or the joints) and every file's rows of them;
+/// The columns the model covers (t, then x, y, z or the joints: the core's
+/// [`Table::select`](taskseq_core::demos::file::Table::select)) and every file's rows of them;
 /// the files must agree on the columns.
 fn read_columns(
     files: &[PathBuf],
-    joint_space: bool,
+    columns: Columns,
 ) -> Result<(Vec<String>, Vec<Vec<f64>>), Failure> {
-    let mut columns: Option<Vec<String>> = None;
+    let mut names: Option<Vec<String>> = None;
     let mut rows: Vec<Vec<f64>> = Vec::new();
     for f in files {
         let text = std::fs::read_to_string(f).map_err(|source| Error::Io {
@@ -78,35 +84,9 @@ fn read_columns(
             source,
         })?;
         let table = parse_table(&text, f)?;
-        let wanted: Vec<String> = if !joint_space {
-            vec!["t".into(), "x".into(), "y".into(), "z".into()]
-        } else {
-            std::iter::once("t".to_owned())
-                .chain(
-                    table
-                        .names
-                        .iter()
-                        .filter(|n| !["t", "x", "y", "z"].contains(&n.as_str()))
-                        .cloned(),
-                )
-                .collect()
-        };
-        let idx: Vec<usize> = wanted
-            .iter()
-            .map(|w| {
-                table
-                    .names
-                    .iter()
-                    .position(|n| n == w)
-                    .ok_or_else(|| Error::Parse {
-                        path: f.clone(),
-                        position: Some((table.header_line, 1)),
-                        message: format!("missing column '{w}'"),
-                    })
-            })
-            .collect::<Result<_, _>>()?;
-        match &columns {
-            None => columns = Some(wanted.clone()),
+        let (wanted, selected) = table.select(f, columns)?;
+        match &names {
+            None => names = Some(wanted),
             Some(c) if *c != wanted => {
                 return Err(Error::Parse {
                     path: f.clone(),
@@ -121,14 +101,9 @@ fn read_columns(
             }
             _ => {}
         }
-        rows.extend(
-            table
-                .rows
-                .iter()
-                .map(|r| idx.iter().map(|&i| r[i]).collect::<Vec<f64>>()),
-        );
+        rows.extend(selected);
     }
-    Ok((columns.unwrap_or_default(), rows))
+    Ok((names.unwrap_or_default(), rows))
 }
 
 /// The fitted model as JSON, with the data's scores.

@@ -159,6 +159,48 @@ pub fn parse_table(text: &str, path: &Path) -> Result<Table> {
     Ok(table)
 }
 
+/// The columns a model fitted without a robot covers next to `t` ([`Table::select`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Columns {
+    /// `x, y, z`: the hand's position.
+    Position,
+    /// The joints: every column that is neither `t`, the hand's position or orientation
+    /// (`x, y, z, qx, qy, qz, qw`) nor a frame's (`<frame>.<axis>`), in the file's order.
+    Joints,
+}
+
+impl Table {
+    /// The names of `t` and the `columns`, and every row's values of them. A missing column is
+    /// an error naming `path` (the file the table came from), the header line and the column.
+    pub fn select(&self, path: &Path, columns: Columns) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+        let wanted: Vec<String> = match columns {
+            Columns::Position => FIXED[..4].iter().map(|s| (*s).to_owned()).collect(),
+            Columns::Joints => std::iter::once("t".to_owned())
+                .chain(
+                    self.names
+                        .iter()
+                        .filter(|n| !FIXED.contains(&n.as_str()) && !n.contains('.'))
+                        .cloned(),
+                )
+                .collect(),
+        };
+        let idx = wanted
+            .iter()
+            .map(|w| {
+                self.names.iter().position(|n| n == w).ok_or_else(|| {
+                    parse_err(path, self.header_line, 1, format!("missing column '{w}'"))
+                })
+            })
+            .collect::<Result<Vec<usize>>>()?;
+        let rows = self
+            .rows
+            .iter()
+            .map(|r| idx.iter().map(|&i| r[i]).collect())
+            .collect();
+        Ok((wanted, rows))
+    }
+}
+
 /// Slots of [`column_slots`]: t, x, y, z, qx, qy, qz, qw, then the joints, then per frame
 /// `<frame>.x, .y, .z, .qx, .qy, .qz, .qw`.
 const FIXED: [&str; 8] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw"];
@@ -681,5 +723,28 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("expected 6 cells"), "{e}");
+    }
+
+    #[test]
+    fn select_takes_the_joints_without_the_hand_orientation_or_frame_columns() {
+        let text = "t,x,y,z,qx,qy,qz,qw,shoulder,cup.x,cup.y,cup.z,elbow\n\
+                    0,1,2,3,0,0,0,1,0.5,9,9,9,0.25\n";
+        let p = Path::new("d.csv");
+        let table = parse_table(text, p).unwrap();
+        let (names, rows) = table.select(p, Columns::Joints).unwrap();
+        assert_eq!(names, ["t", "shoulder", "elbow"]);
+        assert_eq!(rows, [vec![0.0, 0.5, 0.25]]);
+        let (names, rows) = table.select(p, Columns::Position).unwrap();
+        assert_eq!(names, ["t", "x", "y", "z"]);
+        assert_eq!(rows, [vec![0.0, 1.0, 2.0, 3.0]]);
+        let joints_only = parse_table("t,shoulder\n0,1\n", p).unwrap();
+        let e = joints_only
+            .select(p, Columns::Position)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("d.csv:1:1") && e.contains("missing column 'x'"),
+            "{e}"
+        );
     }
 }
