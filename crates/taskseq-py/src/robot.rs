@@ -313,8 +313,46 @@ impl Robot {
     }
 }
 
+/// One IK step under a box on dq (docs/METHOD.md 9): the task rows `e` (r, d), the task motion
+/// `y` (r), the unconstrained step `c` (d) and the box `lo <= dq <= hi` (d each, containing 0).
+/// Returns `(dq, scale, saturated)`. For the tests against a QP solver.
+#[pyfunction]
+fn box_step<'py>(
+    py: Python<'py>,
+    e: PyReadonlyArray2<'py, f64>,
+    y: Vec<f64>,
+    c: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, usize)> {
+    let e = e.as_array();
+    let (r, d) = e.dim();
+    if y.len() != r || c.len() != d || lo.len() != d || hi.len() != d {
+        return Err(PyValueError::new_err(format!(
+            "box_step: e is ({r}, {d}); expected y ({r}), c, lo and hi ({d}); got {}, {}, {}, {}",
+            y.len(),
+            c.len(),
+            lo.len(),
+            hi.len()
+        )));
+    }
+    let bad = (0..d).find(|&i| !(lo[i] <= 0.0 && 0.0 <= hi[i]));
+    if let Some(i) = bad {
+        return Err(PyValueError::new_err(format!(
+            "box_step: the box must contain 0; joint {i} has [{}, {}]",
+            lo[i], hi[i]
+        )));
+    }
+    let rows: Vec<f64> = e.iter().copied().collect();
+    let mut dq = vec![0.0; d];
+    let step = taskseq_core::rollout::saturate::BoxSolver::new(d, r)
+        .solve(&rows, &y, &c, &lo, &hi, &mut dq);
+    Ok((arr1(&dq).into_pyarray(py), step.scale, step.saturated))
+}
+
 /// Adds this file's functions and classes to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Robot>()?;
+    m.add_function(wrap_pyfunction!(box_step, m)?)?;
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! velocity ([`basis`]), the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
 //! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
-//! spaces ([`space`]).
+//! spaces ([`space`]); and the step under a box of joint bounds ([`saturate`]).
 //!
 //! ```
 //! use taskseq_core::rollout::limits::LimitPenalty;
@@ -19,4 +19,5 @@ pub mod gradient;
 pub mod ik;
 pub mod limits;
 pub mod objective;
+pub mod saturate;
 pub mod space;

@@ -6,7 +6,7 @@ where the module converts and checks an argument itself it is ``ArrayLike`` or `
 
 import os
 from pathlib import Path
-from typing import Any, Callable, Optional, TypedDict, Union, final
+from typing import Any, Callable, Optional, Sequence, TypedDict, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -39,6 +39,7 @@ __all__ = [
     "demos_from_joints",
     "align_dtw",
     "Robot",
+    "box_step",
     "plan",
     "_plan_result_from_bytes",
     "PlanResult",
@@ -164,6 +165,8 @@ def pose_gmr_predict(weights: _F64, means_t: _F64, means_p: _F64, means_q: _F64,
 def pose_product(positions: _F64, quaternions: _F64, covariances: _F64,
                  weights: _F64) -> tuple[_F64, _F64, _F64, list[int]]: ...
 def gaussian_product(means: _F64, covariances: _F64, weights: _F64) -> tuple[_F64, _F64]: ...
+def box_step(e: _F64, y: Sequence[float], c: Sequence[float], lo: Sequence[float],
+             hi: Sequence[float]) -> tuple[_F64, float, int]: ...
 def kl_gaussian(m0: _F64, s0: _F64, m1: _F64, s1: _F64) -> float: ...
 def kl_variational(weights: _F64, means: _F64, covariances: _F64, m: _F64, s: _F64) -> float: ...
 def plan(schedule_json: str, path: Optional[_StrPath], base_dir: _StrPath, threads: Optional[int] = None,
