@@ -405,12 +405,51 @@ fn bench_log(c: &mut Criterion) {
     g.finish();
 }
 
+/// The IK step under a box (`rollout::saturate`, docs/METHOD.md 9) on the iCub's position task:
+/// a box that does not cut the step, one that saturates three joints, and one that scales the task.
+fn bench_saturate(c: &mut Criterion) {
+    let chain = icub_chain();
+    let mut ws = chain.workspace();
+    let q = [0.1, -0.05, 0.2, -0.8, 0.4, 0.3, 1.0, 0.1, -0.2, 0.05];
+    chain.fk_jacobian_unchecked(&q, &mut ws);
+    let d = chain.dof();
+    let e: Vec<f64> = (0..3)
+        .flat_map(|k| (0..d).map(move |i| (k, i)))
+        .map(|(k, i)| ws.jacobian[(k, i)])
+        .collect();
+    let step: Vec<f64> = (0..d).map(|i| 0.01 * ((i as f64) * 0.7).sin()).collect();
+    let y: Vec<f64> = (0..3)
+        .map(|k| (0..d).map(|i| e[k * d + i] * step[i]).sum())
+        .collect();
+    let wide = vec![1.0; d];
+    let mut cut = vec![1.0; d];
+    for i in [1, 3, 6] {
+        cut[i] = 0.5 * step[i].abs();
+    }
+    let tight: Vec<f64> = step.iter().map(|v| 0.3 * v.abs() + 1e-5).collect();
+    let mut solver = taskseq_core::rollout::saturate::BoxSolver::new(d, 3);
+    let mut dq = vec![0.0; d];
+    let mut g = c.benchmark_group("saturate");
+    for (name, hi) in [
+        ("inactive", &wide),
+        ("three_saturated", &cut),
+        ("scaled", &tight),
+    ] {
+        let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
+        g.bench_function(format!("icub10_position_{name}"), |b| {
+            b.iter(|| solver.solve(&e, &y, black_box(&step), &lo, hi, &mut dq))
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     bench_log,
     bench_em_gmr,
     bench_blend,
     bench_kinematics,
+    bench_saturate,
     bench_rollout,
     bench_pose,
     bench_pi2,
