@@ -29,9 +29,11 @@ def robots():
 
 
 def largest_scale(e, y, lo, hi):
-    """max s in [0, 1] with E dq = s y for some dq in the box, by HiGHS."""
+    """max s in [0, 1] with E dq = y0 + s (y - y0) for some dq in the box, by HiGHS; y0 is the
+    task motion of the box's point nearest to 0 (0 itself when the box contains it)."""
     r, d = e.shape
-    lp = linprog(np.r_[np.zeros(d), -1.0], A_eq=np.c_[e, -y], b_eq=np.zeros(r),
+    y0 = e @ np.clip(0.0, lo, hi)
+    lp = linprog(np.r_[np.zeros(d), -1.0], A_eq=np.c_[e, -(y - y0)], b_eq=y0,
                  bounds=list(zip(lo, hi)) + [(0.0, 1.0)], method="highs", options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
     assert lp.status == 0, lp.message
     return lp.x[-1]
@@ -50,6 +52,10 @@ def problems(rng, per_robot):
             lo, hi = -width * rng.uniform(0.5, 1.5, size=d), width
             flip = rng.random(size=d) < 0.5
             lo[flip], hi[flip] = -hi[flip], -lo[flip]
+            if k % 5 == 4:  # A box without 0: joints that cannot stop within the step.
+                moving = rng.random(size=d) < 0.3
+                offset = np.where(moving, rng.choice([-1.0, 1.0], size=d) * (hi - lo) * 1.2, 0.0)
+                lo, hi = lo + offset, hi + offset
             yield name, e, e @ c, c, lo, hi
 
 
@@ -78,12 +84,14 @@ def check(e, y, c, lo, hi, solvers, where):
     assert np.all(dq >= lo) and np.all(dq <= hi), where
     s_ref = largest_scale(e, y, lo, hi)
     assert abs(scale - s_ref) <= 1e-9, (where, scale, s_ref)
-    assert np.linalg.norm(e @ dq - scale * y) <= 1e-9, where
+    y0 = e @ np.clip(0.0, lo, hi)
+    target = y0 + scale * (y - y0)
+    assert np.linalg.norm(e @ dq - target) <= 1e-9, where
     # At a scale below 1 the feasible set is thin: an interior-point method is the robust peer.
-    ref = reference_step(e, scale * y, c, lo, hi, solvers if scale == 1.0 else ["clarabel"] + solvers)
+    ref = reference_step(e, target, c, lo, hi, solvers if scale == 1.0 else ["clarabel"] + solvers)
     if ref is None:
         return scale, saturated, False
-    assert np.linalg.norm(e @ ref - scale * y) <= 1e-9, where
+    assert np.linalg.norm(e @ ref - target) <= 1e-9, where
     ours, theirs = np.sum((dq - c) ** 2), np.sum((ref - c) ** 2)
     assert abs(ours - theirs) <= 1e-9 and abs(ours - theirs) <= 1e-12 + 1e-8 * theirs, (where, ours, theirs)
     assert np.max(np.abs(dq - ref)) <= 1e-6, (where, dq - ref)
@@ -114,5 +122,5 @@ def test_refusals_name_the_shapes_and_the_box():
     e = np.eye(2)
     with pytest.raises(ValueError, match=r"e is \(2, 2\)"):
         _taskseq.box_step(e, [0.0], [0.0, 0.0], [-1, -1], [1, 1])
-    with pytest.raises(ValueError, match=r"joint 1 has \[0.5, 1"):
-        _taskseq.box_step(e, [0.0, 0.0], [0.0, 0.0], [-1, 0.5], [1, 1])
+    with pytest.raises(ValueError, match=r"joint 1 has an empty box \[0.5, 0.25\]"):
+        _taskseq.box_step(e, [0.0, 0.0], [0.0, 0.0], [-1, 0.5], [1, 0.25])

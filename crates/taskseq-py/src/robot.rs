@@ -314,7 +314,7 @@ impl Robot {
 }
 
 /// One IK step under a box on dq (docs/METHOD.md 9): the task rows `e` (r, d), the task motion
-/// `y` (r), the unconstrained step `c` (d) and the box `lo <= dq <= hi` (d each, containing 0).
+/// `y` (r), the unconstrained step `c` (d) and the box `lo <= dq <= hi` (d each).
 /// Returns `(dq, scale, saturated)`. For the tests against a QP solver.
 #[pyfunction]
 fn box_step<'py>(
@@ -336,10 +336,10 @@ fn box_step<'py>(
             hi.len()
         )));
     }
-    let bad = (0..d).find(|&i| !(lo[i] <= 0.0 && 0.0 <= hi[i]));
+    let bad = (0..d).find(|&i| lo[i].partial_cmp(&hi[i]).is_none_or(|o| o.is_gt()));
     if let Some(i) = bad {
         return Err(PyValueError::new_err(format!(
-            "box_step: the box must contain 0; joint {i} has [{}, {}]",
+            "box_step: joint {i} has an empty box [{}, {}] (lo must be <= hi, both numbers)",
             lo[i], hi[i]
         )));
     }

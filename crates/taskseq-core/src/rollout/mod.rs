@@ -2,7 +2,8 @@
 //! velocity ([`basis`]), the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
 //! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
-//! spaces ([`space`]); and the step under a box of joint bounds ([`saturate`]).
+//! spaces ([`space`]); and the step under a box of joint bounds ([`saturate`]) built from the
+//! joints' position, velocity and acceleration limits ([`bounds`]).
 //!
 //! ```
 //! use taskseq_core::rollout::limits::LimitPenalty;
@@ -14,6 +15,7 @@
 //! ```
 
 pub mod basis;
+pub mod bounds;
 pub mod cost;
 pub mod gradient;
 pub mod ik;

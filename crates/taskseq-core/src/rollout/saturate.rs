@@ -58,6 +58,8 @@ pub struct BoxSolver {
     face_lo: Vec<f64>,
     face_hi: Vec<f64>,
     house: Vec<f64>,
+    /// The shifted problem of a box without 0: Δq_0, c, lo, hi (d each), then y (r_max).
+    shift: Vec<f64>,
 }
 
 /// The dual active-set method's verdict on one target.
@@ -86,17 +88,61 @@ impl BoxSolver {
             face_lo: vec![0.0; d],
             face_hi: vec![0.0; d],
             house: vec![0.0; r_max],
+            shift: vec![0.0; 4 * d + r_max],
         }
     }
 
     /// Solves the step of the module docs into `dq`. `e` holds the r task rows, row-major
     /// (`e[k * d + i]`), full row rank; `y` the task motion (r); `c` the unconstrained step; `lo`,
-    /// `hi` the box, with `lo_i <= 0 <= hi_i`.
+    /// `hi` the box (`lo <= hi`).
+    ///
+    /// A box that does not contain 0 (a joint that cannot stop within the step, or one that
+    /// returns into its range) is solved about its point nearest to 0, `Δq_0 = clamp(0, lo, hi)`:
+    /// the scale then runs from the task motion `E Δq_0` of that point (s = 0) to `y` (s = 1).
     ///
     /// # Panics
     ///
     /// When the lengths do not match the solver's `d` and `r <= r_max`.
     pub fn solve(
+        &mut self,
+        e: &[f64],
+        y: &[f64],
+        c: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        dq: &mut [f64],
+    ) -> BoxStep {
+        let (d, r) = (self.d, y.len());
+        assert!(lo.len() == d && hi.len() == d && e.len() == r * d && r <= self.r_max);
+        if (0..d).all(|i| lo[i] <= 0.0 && 0.0 <= hi[i]) {
+            return self.solve_centered(e, y, c, lo, hi, dq);
+        }
+        let mut shift = std::mem::take(&mut self.shift);
+        for i in 0..d {
+            let x0 = 0.0f64.clamp(lo[i], hi[i]);
+            shift[i] = x0;
+            shift[d + i] = c[i] - x0;
+            shift[2 * d + i] = lo[i] - x0;
+            shift[3 * d + i] = hi[i] - x0;
+        }
+        for k in 0..r {
+            shift[4 * d + k] = y[k] - dot(&e[k * d..(k + 1) * d], &shift[..d]);
+        }
+        let (x0, rest) = shift.split_at(d);
+        let (c0, rest) = rest.split_at(d);
+        let (lo0, rest) = rest.split_at(d);
+        let (hi0, y0) = rest.split_at(d);
+        let step = self.solve_centered(e, &y0[..r], c0, lo0, hi0, dq);
+        for i in 0..d {
+            dq[i] = (dq[i] + x0[i]).clamp(lo[i], hi[i]);
+        }
+        self.shift = shift;
+        let saturated = (0..d).filter(|&i| dq[i] == lo[i] || dq[i] == hi[i]).count();
+        BoxStep { saturated, ..step }
+    }
+
+    /// [`BoxSolver::solve`] for a box with `lo_i <= 0 <= hi_i`.
+    fn solve_centered(
         &mut self,
         e: &[f64],
         y: &[f64],

@@ -1,0 +1,174 @@
+//! Each step's box on Δq from the joints' position, velocity and acceleration limits
+//! (docs/METHOD.md 9.3), in the plan's discretization: with `Δq_n = q_n - q_{n-1}`, the velocity is
+//! `Δq / dt` and the acceleration `(Δq_n - Δq_{n-1}) / dt²`.
+//!
+//! Per joint, with `V = v_max dt` and `A = a_max dt²`:
+//! - velocity: `|Δq| <= V`;
+//! - acceleration: `|Δq - Δq_prev| <= A`;
+//! - position, with the braking distance the acceleration bound needs: after the step the joint
+//!   must still be able to stop before its limit, `q + Δq + Δq² / (2A) <= q_max` (and the mirror
+//!   for `q_min`), i.e. `Δq <= A (sqrt(1 + 2 (q_max - q) / A) - 1)`. `Δq² / (2A)` bounds the
+//!   distance of the discrete braking sequence `Δq - A, Δq - 2A, ...` from above, and braking by
+//!   `A` keeps the inequality true, so a joint that starts at rest inside its limits always has a
+//!   non-empty box.
+//!
+//! When the three do not intersect (a start outside the position limits, or moving too fast
+//! towards one), the joint gets the single value of its velocity and acceleration box closest to
+//! the position bound: it returns towards its range as fast as those limits allow.
+
+/// The limits of every joint, in the units of the plan (rad or m, per second).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointBounds {
+    /// Lower position limits.
+    pub lower: Vec<f64>,
+    /// Upper position limits.
+    pub upper: Vec<f64>,
+    /// Velocity limits (> 0; `f64::INFINITY` for none).
+    pub velocity: Vec<f64>,
+    /// Acceleration limits (> 0; `f64::INFINITY` for none).
+    pub acceleration: Vec<f64>,
+    /// The plan's time step.
+    pub dt: f64,
+}
+
+impl JointBounds {
+    /// Fills the box `lo <= Δq <= hi` of the step from `q` after the step `dq_prev` (0 at the
+    /// start: at rest). Returns how many joints had to be collapsed to a single value because
+    /// their limits did not intersect.
+    ///
+    /// # Panics
+    ///
+    /// When the slices are not all as long as the limits.
+    pub fn step_box(&self, q: &[f64], dq_prev: &[f64], lo: &mut [f64], hi: &mut [f64]) -> usize {
+        let d = self.lower.len();
+        assert!(q.len() == d && dq_prev.len() == d && lo.len() == d && hi.len() == d);
+        let mut collapsed = 0;
+        for i in 0..d {
+            let v = self.velocity[i] * self.dt;
+            let a = self.acceleration[i] * self.dt * self.dt;
+            let (kin_lo, kin_hi) = ((-v).max(dq_prev[i] - a), v.min(dq_prev[i] + a));
+            let pos_hi = reach(self.upper[i] - q[i], a);
+            let pos_lo = -reach(q[i] - self.lower[i], a);
+            let (l, h) = (kin_lo.max(pos_lo), kin_hi.min(pos_hi));
+            if l <= h {
+                lo[i] = l;
+                hi[i] = h;
+            } else {
+                // Closest to the position box within the velocity and acceleration box.
+                let x = if pos_hi < kin_lo { kin_lo } else { kin_hi };
+                lo[i] = x;
+                hi[i] = x;
+                collapsed += 1;
+            }
+        }
+        collapsed
+    }
+}
+
+/// The largest step towards a limit `budget` away that can still stop before it with braking
+/// `a` per step: `a (sqrt(1 + 2 budget / a) - 1)`, `budget` without an acceleration limit, and
+/// `-inf` when the joint is already past the limit.
+fn reach(budget: f64, a: f64) -> f64 {
+    if budget < 0.0 {
+        f64::NEG_INFINITY
+    } else if a.is_finite() {
+        // Written so that it does not cancel when budget << a.
+        let t = 2.0 * budget / a;
+        a * t / ((1.0 + t).sqrt() + 1.0)
+    } else {
+        budget
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rollout::saturate::BoxSolver;
+
+    fn bounds(d: usize) -> JointBounds {
+        JointBounds {
+            lower: vec![-1.0; d],
+            upper: vec![1.0; d],
+            velocity: vec![2.0; d],
+            acceleration: vec![10.0; d],
+            dt: 0.01,
+        }
+    }
+
+    #[test]
+    fn braking_distance_is_the_closed_form() {
+        // Budget 0.1 with A = 1e-3: Δq + Δq² / 2e-3 = 0.1.
+        let x = reach(0.1, 1e-3);
+        assert!((x + x * x / 2e-3 - 0.1).abs() < 1e-15);
+        assert_eq!(reach(0.1, f64::INFINITY), 0.1);
+        assert_eq!(reach(-0.1, 1e-3), f64::NEG_INFINITY);
+        assert!((reach(1e-20, 1e-3) - 1e-20).abs() < 1e-30);
+    }
+
+    /// A task that pulls every joint past its limit faster than allowed, for 4000 steps from
+    /// rest: the joints' positions, velocities and accelerations by the plan's formulas stay
+    /// within their limits.
+    #[test]
+    fn a_greedy_task_through_the_boxes_keeps_every_limit() {
+        let (d, b) = (4, bounds(4));
+        let mut solver = BoxSolver::new(d, 1);
+        let e = [1.0, 0.5, -0.3, 0.2];
+        let (mut q, mut dq_prev) = (vec![0.9, -0.9, 0.0, 0.5], vec![0.0; d]);
+        let (mut lo, mut hi, mut dq) = (vec![0.0; d], vec![0.0; d], vec![0.0; d]);
+        let mut trajectory = vec![q.clone()];
+        for n in 0..4000 {
+            let c: Vec<f64> = (0..d)
+                .map(|i| 0.05 * ((n as f64) * 0.01 + i as f64).sin())
+                .collect();
+            let y = [e.iter().zip(&c).map(|(a, b)| a * b).sum::<f64>()];
+            assert_eq!(b.step_box(&q, &dq_prev, &mut lo, &mut hi), 0, "step {n}");
+            solver.solve(&e, &y, &c, &lo, &hi, &mut dq);
+            for i in 0..d {
+                q[i] += dq[i];
+            }
+            dq_prev.copy_from_slice(&dq);
+            trajectory.push(q.clone());
+        }
+        let dt = b.dt;
+        for n in 0..trajectory.len() {
+            for i in 0..d {
+                let p = trajectory[n][i];
+                assert!((-1.0 - 1e-12..=1.0 + 1e-12).contains(&p), "q at {n}: {p}");
+                if n + 1 < trajectory.len() {
+                    let v = (trajectory[n + 1][i] - p) / dt;
+                    assert!(v.abs() <= 2.0 + 1e-9, "v at {n}: {v}");
+                }
+                if n >= 1 && n + 1 < trajectory.len() {
+                    let a = (trajectory[n + 1][i] - 2.0 * p + trajectory[n - 1][i]) / (dt * dt);
+                    assert!(a.abs() <= 10.0 + 1e-6, "a at {n}: {a}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_joint_outside_its_range_returns_at_the_allowed_rates() {
+        let b = bounds(1);
+        let (mut q, mut dq_prev) = (1.3, 0.0);
+        let (mut lo, mut hi) = ([0.0], [0.0]);
+        let mut steps = 0;
+        while q > 1.0 {
+            assert_eq!(b.step_box(&[q], &[dq_prev], &mut lo, &mut hi), 1);
+            let dq = lo[0];
+            assert!(dq <= 0.0 && dq.abs() <= 2.0 * b.dt + 1e-15);
+            assert!((dq - dq_prev).abs() <= 10.0 * b.dt * b.dt + 1e-15);
+            q += dq;
+            dq_prev = dq;
+            steps += 1;
+            assert!(steps < 1000);
+        }
+        // Back inside, it brakes without overshooting the lower limit.
+        for _ in 0..500 {
+            b.step_box(&[q], &[dq_prev], &mut lo, &mut hi);
+            let dq = hi[0].min(0.0).max(lo[0]);
+            q += dq;
+            dq_prev = dq;
+            assert!((-1.0..=1.0).contains(&q), "{q}");
+        }
+    }
+}
