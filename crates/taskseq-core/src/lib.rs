@@ -21,7 +21,7 @@
 //! | [`blend`] | the paper's blend: activation schedules, the activation-weighted Gaussian product in R³ and on R³ × S³, via-points' precision terms |
 //! | [`robot`] | URDF reading and checking, serial chains, FK and Jacobians |
 //! | [`demos`] | demonstration files, and recordings (ROS 2 bags, MCAP and joint logs) cut into demonstrations |
-//! | [`rollout`] | the null-space basis functions, null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient |
+//! | [`rollout`] | the null-space basis functions, null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient; the IK step under a box of position, velocity and acceleration bounds (`saturate`, `bounds`) |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary; sweeps and their folder (`sweep::store`) |
 //! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |
