@@ -45,13 +45,22 @@ def problems(rng, per_robot):
         lower, upper = np.maximum(robot.lower, -3.0), np.minimum(robot.upper, 3.0)
         for k in range(per_robot):
             q = rng.uniform(lower, upper)
-            e = robot.jacobian(q, full=True)[: 3 if k % 2 else 6]
+            # Position (3 rows) and pose (6) tasks, and now and then 1 or 2 rows.
+            rows = {0: 6, 1: 3, 2: 6, 3: 3, 4: 6, 5: 3, 6: 1, 7: 2}[k % 8]
+            e = robot.jacobian(q, full=True)[:rows].copy()
+            if k % 13 == 6 and rows < e.shape[1]:  # Two joints that move the task alike (E keeps full row rank).
+                e[:, 1] = e[:, 0]
             d = e.shape[1]
             c = rng.normal(scale=0.02, size=d)
             width = np.abs(c) * rng.uniform(0.2, 4.0, size=d) + 1e-4 * rng.random(size=d)
             lo, hi = -width * rng.uniform(0.5, 1.5, size=d), width
             flip = rng.random(size=d) < 0.5
             lo[flip], hi[flip] = -hi[flip], -lo[flip]
+            if k % 7 == 3:  # Joints at rest on a limit (the box's side is 0), one pinned at 0.
+                on_limit = rng.random(size=d) < 0.3
+                lo[on_limit & (c < 0)] = 0.0
+                hi[on_limit & (c > 0)] = 0.0
+                lo[d - 1] = hi[d - 1] = 0.0
             if k % 5 == 4:  # A box without 0: joints that cannot stop within the step.
                 moving = rng.random(size=d) < 0.3
                 offset = np.where(moving, rng.choice([-1.0, 1.0], size=d) * (hi - lo) * 1.2, 0.0)
@@ -106,7 +115,7 @@ def test_the_step_is_the_optimum_each_peer_finds(solver):
     saturated = sum(k > 0 for _, k, _ in outcomes)
     solved = sum(ok for _, _, ok in outcomes)
     # The battery exercises all three cases: inactive boxes, saturation at full scale, scaling.
-    assert len(outcomes) == 120 and 0 < scaled < saturated < 120 and solved >= 110, (scaled, saturated, solved)
+    assert len(outcomes) == 120 and 0 < scaled < saturated < 120 and solved >= 118, (scaled, saturated, solved)
 
 
 def test_a_thousand_steps_on_three_arms():
@@ -115,7 +124,7 @@ def test_a_thousand_steps_on_three_arms():
     scaled = sum(s < 1.0 for s, _, _ in outcomes)
     inactive = sum(k == 0 for _, k, _ in outcomes)
     solved = sum(ok for _, _, ok in outcomes)
-    assert len(outcomes) == 1020 and inactive > 50 and 100 < scaled < 900 and solved >= 1000, (inactive, scaled, solved)
+    assert len(outcomes) == 1020 and inactive > 50 and 100 < scaled < 900 and solved >= 1010, (inactive, scaled, solved)
 
 
 def test_refusals_name_the_shapes_and_the_box():

@@ -47,8 +47,7 @@ impl JointBounds {
             let v = self.velocity[i] * self.dt;
             let a = self.acceleration[i] * self.dt * self.dt;
             let (kin_lo, kin_hi) = ((-v).max(dq_prev[i] - a), v.min(dq_prev[i] + a));
-            let pos_hi = reach(self.upper[i] - q[i], a);
-            let pos_lo = -reach(q[i] - self.lower[i], a);
+            let (pos_lo, pos_hi) = position_box(q[i], self.lower[i], self.upper[i], a);
             let (l, h) = (kin_lo.max(pos_lo), kin_hi.min(pos_hi));
             if l <= h {
                 lo[i] = l;
@@ -65,13 +64,34 @@ impl JointBounds {
     }
 }
 
+/// The position part of the box of a joint at `q` with limits `[lower, upper]` and braking `a`
+/// per step. Inside, each side is the largest step that can still stop before that limit. Outside
+/// (above, say), the upper side is the step back to the limit, and the lower side still brakes for
+/// the other limit; when the two cross, the braking side wins, so a joint returning from outside
+/// never comes in too fast to stop before the far limit.
+fn position_box(q: f64, lower: f64, upper: f64, a: f64) -> (f64, f64) {
+    let stop_lo = -reach(q - lower, a);
+    let stop_hi = reach(upper - q, a);
+    if q > upper {
+        let back = upper - q;
+        (stop_lo, back.max(stop_lo))
+    } else if q < lower {
+        let back = lower - q;
+        (back.min(stop_hi), stop_hi)
+    } else {
+        (stop_lo, stop_hi)
+    }
+}
+
 /// The largest step towards a limit `budget` away that can still stop before it with braking
 /// `a` per step: `a (sqrt(1 + 2 budget / a) - 1)`, `budget` without an acceleration limit, and
 /// `-inf` when the joint is already past the limit.
 fn reach(budget: f64, a: f64) -> f64 {
     if budget < 0.0 {
         f64::NEG_INFINITY
-    } else if a.is_finite() {
+    } else if budget == f64::INFINITY {
+        budget
+    } else if a.is_finite() && a > 0.0 {
         // Written so that it does not cancel when budget << a.
         let t = 2.0 * budget / a;
         a * t / ((1.0 + t).sqrt() + 1.0)
@@ -146,6 +166,33 @@ mod tests {
         }
     }
 
+    /// A range narrower than the braking distance at full speed, the start 0.3 rad above it: the
+    /// joint returns at the allowed rates and stops inside without passing the far limit.
+    #[test]
+    fn a_joint_returning_into_a_narrow_range_does_not_overshoot_it() {
+        let b = JointBounds {
+            lower: vec![0.9],
+            upper: vec![1.0],
+            ..bounds(1)
+        };
+        let (mut q, mut dq_prev) = (1.3, 0.0);
+        let (mut lo, mut hi) = ([0.0], [0.0]);
+        let (v, a) = (2.0 * b.dt, 10.0 * b.dt * b.dt);
+        for n in 0..2000 {
+            b.step_box(&[q], &[dq_prev], &mut lo, &mut hi);
+            // As fast as the box allows towards the far limit: the worst case for overshoot.
+            let dq = lo[0];
+            assert!(
+                dq.abs() <= v + 1e-15 && (dq - dq_prev).abs() <= a + 1e-15,
+                "step {n}"
+            );
+            q += dq;
+            dq_prev = dq;
+            assert!(q >= 0.9 - 1e-12, "step {n}: q = {q}");
+        }
+        assert!(q <= 1.0 && dq_prev.abs() < 1e-9, "{q} {dq_prev}");
+    }
+
     #[test]
     fn a_joint_outside_its_range_returns_at_the_allowed_rates() {
         let b = bounds(1);
@@ -153,7 +200,9 @@ mod tests {
         let (mut lo, mut hi) = ([0.0], [0.0]);
         let mut steps = 0;
         while q > 1.0 {
-            assert_eq!(b.step_box(&[q], &[dq_prev], &mut lo, &mut hi), 1);
+            b.step_box(&[q], &[dq_prev], &mut lo, &mut hi);
+            // Never further out; the fastest way back is the box's lower end.
+            assert!(hi[0] <= 0.0 || steps == 0, "step {steps}: {hi:?}");
             let dq = lo[0];
             assert!(dq <= 0.0 && dq.abs() <= 2.0 * b.dt + 1e-15);
             assert!((dq - dq_prev).abs() <= 10.0 * b.dt * b.dt + 1e-15);

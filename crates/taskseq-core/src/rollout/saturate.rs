@@ -60,6 +60,8 @@ pub struct BoxSolver {
     house: Vec<f64>,
     /// The shifted problem of a box without 0: Δq_0, c, lo, hi (d each), then y (r_max).
     shift: Vec<f64>,
+    /// The task motion over its norm (r).
+    y_unit: Vec<f64>,
 }
 
 /// The dual active-set method's verdict on one target.
@@ -89,6 +91,7 @@ impl BoxSolver {
             face_hi: vec![0.0; d],
             house: vec![0.0; r_max],
             shift: vec![0.0; 4 * d + r_max],
+            y_unit: vec![0.0; r_max],
         }
     }
 
@@ -154,7 +157,11 @@ impl BoxSolver {
         let (d, r) = (self.d, y.len());
         assert!(r <= self.r_max && e.len() == r * d && c.len() == d && dq.len() == d);
         assert!(lo.len() == d && hi.len() == d);
-        if (0..d).all(|i| lo[i] <= c[i] && c[i] <= hi[i]) {
+        let own = (0..r).all(|k| {
+            let ec = dot(&e[k * d..(k + 1) * d], c);
+            (ec - y[k]).abs() <= 1e-12 * (ec.abs() + y[k].abs()) + f64::MIN_POSITIVE
+        });
+        if own && (0..d).all(|i| lo[i] <= c[i] && c[i] <= hi[i]) {
             dq.copy_from_slice(c);
             return BoxStep {
                 scale: 1.0,
@@ -293,8 +300,11 @@ impl BoxSolver {
         x: &mut [f64],
     ) -> Verdict {
         let d = self.d;
+        // From the finite bounds only: a continuous joint's infinite bounds would make every
+        // violation look like rounding.
+        let finite = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
         let scale = (0..d)
-            .map(|i| lo[i].abs().max(hi[i].abs()).max(c[i].abs()))
+            .map(|i| finite(lo[i]).max(finite(hi[i])).max(finite(c[i])))
             .fold(1e-300, f64::max);
         let tol = 1e-12 * scale;
         self.active.clear();
@@ -416,30 +426,8 @@ impl BoxSolver {
         let bound = if upper { -hi[joint] } else { lo[joint] };
         let mut u_new = 0.0;
         for _ in 0..=(d + 1) {
-            // coef = inv(N'N) N' n, z = n - N coef over the active normals N = [E', +-e_W].
-            for k in 0..r {
-                self.rhs[k] = sign * e[k * d + joint];
-            }
-            for (a, _) in self.active.iter().enumerate() {
-                self.rhs[r + a] = 0.0;
-            }
-            if !self.solve_gram(e, r, true) {
+            if !self.directions(e, r, joint, sign) {
                 return None;
-            }
-            self.z.iter_mut().for_each(|v| *v = 0.0);
-            self.z[joint] = sign;
-            for k in 0..r {
-                let ck = self.coef[k];
-                for i in 0..d {
-                    self.z[i] -= ck * e[k * d + i];
-                }
-            }
-            for (a, b) in self.active.iter().enumerate() {
-                let s = if b.upper { -1.0 } else { 1.0 };
-                self.z[b.joint] -= self.coef[r + a] * s;
-            }
-            for b in &self.active {
-                self.z[b.joint] = 0.0;
             }
             // |z|² = z'n: below 1e-12, n is in the span of the active normals (|n| = 1).
             let zn = sign * self.z[joint];
@@ -483,6 +471,38 @@ impl BoxSolver {
         None
     }
 
+    /// The primal and dual directions of adding the bound with normal `n = sign e_joint`:
+    /// `coef = inv(N'N) N' n` and `z = n - N coef` over the active normals `N = [E', +-e_W]`
+    /// (`z` is 0 on the active joints). False when `N'N` is singular.
+    fn directions(&mut self, e: &[f64], r: usize, joint: usize, sign: f64) -> bool {
+        let d = self.d;
+        for k in 0..r {
+            self.rhs[k] = sign * e[k * d + joint];
+        }
+        for a in 0..self.active.len() {
+            self.rhs[r + a] = 0.0;
+        }
+        if !self.solve_gram(e, r, true) {
+            return false;
+        }
+        self.z.iter_mut().for_each(|v| *v = 0.0);
+        self.z[joint] = sign;
+        for k in 0..r {
+            let ck = self.coef[k];
+            for i in 0..d {
+                self.z[i] -= ck * e[k * d + i];
+            }
+        }
+        for (a, b) in self.active.iter().enumerate() {
+            let s = if b.upper { -1.0 } else { 1.0 };
+            self.z[b.joint] -= self.coef[r + a] * s;
+        }
+        for b in &self.active {
+            self.z[b.joint] = 0.0;
+        }
+        true
+    }
+
     /// Solves `(N'N) coef = rhs` for the active normals `N = [E', +-e_W]` (with `with_bounds`, else
     /// `E E' coef = rhs` on the first r entries) by Cholesky; false when it is singular.
     fn solve_gram(&mut self, e: &[f64], r: usize, with_bounds: bool) -> bool {
@@ -516,20 +536,25 @@ impl BoxSolver {
     /// columns of `E` (module docs).
     fn largest_scale(&mut self, e: &[f64], y: &[f64], lo: &[f64], hi: &[f64]) -> f64 {
         let (d, r) = (self.d, y.len());
-        if r == 0 || y.iter().all(|v| *v == 0.0) {
+        self.u_best[..r].iter_mut().for_each(|v| *v = 0.0);
+        let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if r == 0 || !(norm > 0.0) {
             return 1.0;
         }
         let k = r - 1;
         if k > d {
             return 0.0;
         }
-        self.u_best[..r].iter_mut().for_each(|v| *v = 0.0);
+        // The vertices of u'y_unit = 1 (well scaled whatever |y|); h / |y| is then the scale.
+        for a in 0..r {
+            self.y_unit[a] = y[a] / norm;
+        }
         let mut best = f64::INFINITY;
         for (a, s) in self.subset[..k].iter_mut().enumerate() {
             *s = a;
         }
         loop {
-            if let Some(h) = self.vertex_support(e, y, lo, hi)
+            if let Some(h) = self.vertex_support(e, r, lo, hi)
                 && h < best
             {
                 best = h;
@@ -541,7 +566,7 @@ impl BoxSolver {
             let mut a = k;
             loop {
                 if a == 0 {
-                    return best.clamp(0.0, 1.0);
+                    return (best / norm).clamp(0.0, 1.0);
                 }
                 a -= 1;
                 if self.subset[a] < d - k + a {
@@ -555,10 +580,10 @@ impl BoxSolver {
         }
     }
 
-    /// `h(u)` at the vertex `u'e_i = 0` (i in the current subset), `u'y = 1`; None when those
+    /// `h(u)` at the vertex `u'e_i = 0` (i in the current subset), `u'y_unit = 1`; None when those
     /// equations are singular.
-    fn vertex_support(&mut self, e: &[f64], y: &[f64], lo: &[f64], hi: &[f64]) -> Option<f64> {
-        let (d, r) = (self.d, y.len());
+    fn vertex_support(&mut self, e: &[f64], r: usize, lo: &[f64], hi: &[f64]) -> Option<f64> {
+        let d = self.d;
         let w = r + 1;
         let sys = &mut self.system;
         for (row, &i) in self.subset[..r - 1].iter().enumerate() {
@@ -567,9 +592,11 @@ impl BoxSolver {
             }
             sys[row * w + r] = 0.0;
         }
-        sys[(r - 1) * w..(r - 1) * w + r].copy_from_slice(y);
+        sys[(r - 1) * w..(r - 1) * w + r].copy_from_slice(&self.y_unit[..r]);
         sys[(r - 1) * w + r] = 1.0;
-        let norm = sys[..r * w].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let norm = (0..r * w)
+            .filter(|j| j % w != r)
+            .fold(0.0f64, |m, j| m.max(sys[j].abs()));
         // Gaussian elimination with partial pivoting on the r x (r + 1) system.
         for col in 0..r {
             let piv = (col..r)
@@ -603,7 +630,12 @@ impl BoxSolver {
             for k in 0..r {
                 ug += sys[k * w + r] * e[k * d + i];
             }
-            h += (ug * hi[i]).max(ug * lo[i]);
+            // 0 * inf is 0 here: a joint the vertex does not move adds nothing.
+            if ug > 0.0 {
+                h += ug * hi[i];
+            } else if ug < 0.0 {
+                h += ug * lo[i];
+            }
         }
         Some(h)
     }
@@ -712,5 +744,80 @@ mod tests {
             (dq[0] - 0.2).abs() < 1e-11 && (dq[1] - 0.2).abs() < 1e-11,
             "{dq:?}"
         );
+    }
+
+    #[test]
+    fn infinite_bounds_and_a_task_that_is_not_the_steps_own() {
+        // A continuous joint (infinite bounds) beside a saturated one.
+        let mut s = BoxSolver::new(2, 1);
+        let mut dq = [0.0; 2];
+        let (inf, e) = (f64::INFINITY, [1.0, 1.0]);
+        let r = s.solve(
+            &e,
+            &[1.0],
+            &[1.0, 0.0],
+            &[-inf, -1.0],
+            &[0.25, inf],
+            &mut dq,
+        );
+        assert!(
+            (dq[0] - 0.25).abs() < 1e-15 && (dq[1] - 0.75).abs() < 1e-15,
+            "{dq:?}"
+        );
+        assert_eq!((r.scale, r.saturated), (1.0, 1));
+        // y is not E c: the step inside the box is not a solution.
+        let r = s.solve(&e, &[1.0], &[0.0, 0.0], &[-1.0; 2], &[1.0; 2], &mut dq);
+        assert!(
+            (dq[0] - 0.5).abs() < 1e-15 && (dq[1] - 0.5).abs() < 1e-15,
+            "{dq:?}"
+        );
+        assert_eq!(r.scale, 1.0);
+    }
+
+    #[test]
+    fn the_scale_does_not_depend_on_the_size_of_the_motion() {
+        // x0 + x1 = s y with x0 in [0, 1e-13], x1 = 0: s* = 0.5 for y = 2e-13.
+        let mut s = BoxSolver::new(2, 1);
+        let mut dq = [0.0; 2];
+        let r = s.solve(
+            &[1.0, 1.0],
+            &[2e-13],
+            &[1e-13, 1e-13],
+            &[0.0, 0.0],
+            &[1e-13, 0.0],
+            &mut dq,
+        );
+        assert!((r.scale - 0.5).abs() < 1e-12, "{r:?}");
+        assert!((dq[0] - 1e-13).abs() < 1e-25 && dq[1] == 0.0, "{dq:?}");
+    }
+
+    #[test]
+    fn a_pose_task_on_a_face_keeps_the_scaled_motion_exactly() {
+        // Three rows, four joints, every joint cut to 30 % of the step: the scaled branch with a
+        // two-row face (the Householder complement of u*).
+        let e = [
+            1.0, 0.2, -0.3, 0.5, //
+            0.1, 1.0, 0.4, -0.2, //
+            -0.2, 0.3, 1.0, 0.6,
+        ];
+        let c = [0.01, -0.02, 0.015, 0.03];
+        let y: Vec<f64> = (0..3)
+            .map(|k| (0..4).map(|i| e[k * 4 + i] * c[i]).sum())
+            .collect();
+        let hi: Vec<f64> = c.iter().map(|v: &f64| 0.3 * v.abs()).collect();
+        let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
+        let mut s = BoxSolver::new(4, 3);
+        let mut dq = [0.0; 4];
+        let r = s.solve(&e, &y, &c, &lo, &hi, &mut dq);
+        assert!(r.scale > 0.0 && r.scale < 1.0 && r.saturated >= 2, "{r:?}");
+        for k in 0..3 {
+            let ek: f64 = (0..4).map(|i| e[k * 4 + i] * dq[i]).sum();
+            assert!(
+                (ek - r.scale * y[k]).abs() < 1e-15,
+                "row {k}: {ek} vs {}",
+                r.scale * y[k]
+            );
+        }
+        assert!((0..4).all(|i| lo[i] <= dq[i] && dq[i] <= hi[i]));
     }
 }
