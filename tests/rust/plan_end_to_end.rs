@@ -590,3 +590,46 @@ fn a_constant_orientation_leaves_the_position_part_of_a_pose_plan_as_a_position_
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `ik.joint_limits = "hard"`: steps whose joints end on their velocity, acceleration or
+/// position bound (with and without the braking distance) keep the exact gradient, differentiated
+/// with the pinned joints fixed (docs/METHOD.md 9.5), and its forward pass is the rollout's.
+#[test]
+fn the_exact_gradient_holds_through_saturated_steps() {
+    use taskseq_core::plan::schedule::JointValues;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/icub/pick_and_clean.json");
+    // (label, velocity, acceleration, amplitude of Theta)
+    for (label, v, a, amp) in [
+        ("velocity", 1.2, None, 0.02),
+        ("acceleration", 3.0, Some(15.0), 0.02),
+        ("position", 1e3, None, 1.0),
+        ("position with braking", 1e3, Some(50.0), 1.0),
+    ] {
+        let mut cfg = PlanConfig::from_file(&path).unwrap();
+        cfg.time.dt = 0.05;
+        cfg.ik.joint_limits = taskseq_core::rollout::limits::JointLimits::Hard;
+        cfg.ik.tracking_tolerance = 0.05;
+        cfg.robot.velocity_limits = Some(JointValues::All(v));
+        cfg.robot.acceleration_limits = a.map(JointValues::All);
+        let prep = taskseq_core::plan::prepare(&cfg.check().unwrap()).unwrap();
+        let obj = &prep.objective;
+        let n = obj.n_params();
+        let theta: Vec<f64> = (0..n).map(|i| amp * ((i as f64) * 0.9).cos()).collect();
+        let mut ws = obj.workspace();
+        let ev = obj.evaluate(&theta, &mut ws);
+        assert!(
+            ev.rollout.saturated_steps > 0 && ev.rollout.task_scaled_steps == 0,
+            "{label}: {:?}",
+            ev.rollout
+        );
+        let (c, g) = obj.evaluate_with_gradient(&theta);
+        assert_eq!(
+            c.to_bits(),
+            ev.cost.to_bits(),
+            "{label}: cost {c} vs {}",
+            ev.cost
+        );
+        assert_central_differences(obj, &theta, &g, label);
+    }
+}

@@ -115,6 +115,18 @@ fn print_outcome(o: &Value, wall: Option<f64>) {
         u("failed_rollouts"),
         u("warnings")
     );
+    if o.get("velocity_limit_violations").is_some() {
+        out!(
+            "    velocity / acceleration violations: {} / {} (plain IK {} / {}); saturated steps: {}, task scaled in {} (smallest scale {:.3})",
+            u("velocity_limit_violations"),
+            u("acceleration_limit_violations"),
+            u("velocity_limit_violations_ik"),
+            u("acceleration_limit_violations_ik"),
+            u("saturated_steps"),
+            u("task_scaled_steps"),
+            f("task_scale_min")
+        );
+    }
     match wall {
         Some(w) => out!("    wall time: {w:.2} s (summary.json)"),
         None => out!("    wall time: not in the log (see the plan's summary.json)"),

@@ -14,8 +14,9 @@ use crate::demos::recording::{JointRecording, demonstration_from_joints, read_jo
 use crate::error::{Error, Result};
 use crate::math::so3;
 use crate::plan::memory::{available_memory, check_memory};
-use crate::plan::schedule::{PlanConfig, Space, TaskConfig};
+use crate::plan::schedule::{JointValues, PlanConfig, Space, TaskConfig};
 use crate::robot::{Chain, ChainOptions};
+use crate::rollout::bounds::JointBounds;
 
 /// What stage 1 gives: the robot, each task's files and demonstrations, the plan's space and the
 /// warnings (FK mismatches allowed by `robot.allow_fk_mismatch`), in task and file order.
@@ -388,6 +389,55 @@ pub fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
         ));
     }
     Ok((urdf_text, chain))
+}
+
+/// The joints' limits for `ik.joint_limits = "hard"`: the chain's position limits,
+/// `robot.velocity_limits` over the URDF's velocity limits, and `robot.acceleration_limits`
+/// (none by default). Errors name `robot.velocity_limits.<joint>` (or the acceleration field)
+/// when the joint is not an active joint of the chain.
+pub(super) fn joint_bounds(cfg: &PlanConfig, chain: &Chain) -> Result<JointBounds> {
+    let names = chain.joint_names();
+    let resolve = |field: &str, values: &Option<JointValues>, default: &[f64]| {
+        let mut out = default.to_vec();
+        match values {
+            None => {}
+            Some(JointValues::All(v)) => out.iter_mut().for_each(|x| *x = *v),
+            Some(JointValues::Each(map)) => {
+                for (name, &v) in map {
+                    let Some(i) = names.iter().position(|n| n == name) else {
+                        return Err(Error::Config {
+                            path: cfg.source.clone(),
+                            field: format!("{field}.{name}"),
+                            message: format!(
+                                "not an active joint of the chain {} -> {}; the active joints are: {}",
+                                chain.base(),
+                                chain.tip(),
+                                names.join(", ")
+                            ),
+                        });
+                    };
+                    out[i] = v;
+                }
+            }
+        }
+        Ok(out)
+    };
+    let d = chain.dof();
+    Ok(JointBounds {
+        lower: chain.lower().to_vec(),
+        upper: chain.upper().to_vec(),
+        velocity: resolve(
+            "robot.velocity_limits",
+            &cfg.robot.velocity_limits,
+            chain.velocity_limits(),
+        )?,
+        acceleration: resolve(
+            "robot.acceleration_limits",
+            &cfg.robot.acceleration_limits,
+            &vec![f64::INFINITY; d],
+        )?,
+        dt: cfg.time.dt,
+    })
 }
 
 /// The values in order, or the first error in order (not whichever thread failed first).

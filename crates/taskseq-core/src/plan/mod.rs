@@ -60,6 +60,7 @@ use crate::plan::schedule::CheckedPlan;
 #[cfg(doc)]
 use crate::plan::schedule::PlanConfig;
 use crate::robot::Chain;
+use crate::rollout::bounds::JointBounds;
 use crate::rollout::objective::Objective;
 
 pub use load::{FK_MISMATCH_M, FK_MISMATCH_RAD, input_files, load_robot};
@@ -122,6 +123,9 @@ pub struct Prepared {
     pub vias: Vec<Via>,
     /// The objective the optimizers minimize.
     pub objective: Objective,
+    /// Every joint's position, velocity and acceleration limits: what `ik.joint_limits = "hard"`
+    /// holds and what the plan's limit violations are counted against.
+    pub bounds: JointBounds,
     /// Warnings so far.
     pub warnings: Vec<String>,
     pub(crate) start: Instant,

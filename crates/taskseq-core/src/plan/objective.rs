@@ -10,6 +10,7 @@ use crate::plan::start::{blended_joint_mean, initial_posture};
 use crate::plan::{BlendedPose, TaskReference};
 use crate::robot::Chain;
 use crate::rollout::basis::basis_functions;
+use crate::rollout::bounds::JointBounds;
 use crate::rollout::cost::{CostTerms, JointReferences};
 use crate::rollout::ik::IkProblem;
 use crate::rollout::limits::{JointLimits, LimitPenalty};
@@ -29,6 +30,7 @@ pub(super) fn build_objective(
     x_ref: &[Vector3<f64>],
     x_ref_cov: &[Matrix3<f64>],
     pose: Option<&BlendedPose>,
+    bounds: JointBounds,
     warnings: &mut Vec<String>,
 ) -> Result<Objective> {
     let (k, d) = (tasks.len(), chain.dof());
@@ -43,6 +45,9 @@ pub(super) fn build_objective(
     let blended = blended_joint_mean(tasks, pi, d);
     let q0 = initial_posture(ik, source, chain, blended, &x_ref[0], pose, warnings)?;
     let (phi, _h) = basis_functions(times, basis.count, basis.width);
+    if ik.joint_limits == JointLimits::Hard {
+        warn_outside(chain, &q0, warnings);
+    }
     let problem = IkProblem::new(
         chain.clone(),
         dt,
@@ -53,16 +58,20 @@ pub(super) fn build_objective(
         ik.mode,
         ik.damping,
     )?;
+    let problem = if ik.joint_limits == JointLimits::Hard {
+        problem.with_bounds(bounds)?
+    } else {
+        problem
+    };
 
-    let limits = match ik.joint_limits {
-        JointLimits::Avoid => Some(LimitPenalty::new(
+    let limits = ik.joint_limits.penalized().then(|| {
+        LimitPenalty::new(
             chain.lower(),
             chain.upper(),
             ik.limit_margin,
             ik.limit_weight,
-        )),
-        JointLimits::Ignore => None,
-    };
+        )
+    });
     match pose {
         None => {
             let terms =
@@ -86,6 +95,20 @@ pub(super) fn build_objective(
                 ik.orientation_tolerance,
                 limits,
             )
+        }
+    }
+}
+
+/// `ik.joint_limits = "hard"` with a start outside a joint's position limits: not an error, the
+/// joint returns at the allowed rates (docs/METHOD.md 9.3); each such joint gets a warning.
+fn warn_outside(chain: &Chain, q0: &[f64], warnings: &mut Vec<String>) {
+    for (i, name) in chain.joint_names().iter().enumerate() {
+        let (lo, hi) = (chain.lower()[i], chain.upper()[i]);
+        if !(lo..=hi).contains(&q0[i]) {
+            warnings.push(format!(
+                "the start posture has joint '{name}' at {:.6}, outside its limits [{lo:.6}, {hi:.6}]; with ik.joint_limits = \"hard\" it returns inside at the allowed velocity and acceleration",
+                q0[i]
+            ));
         }
     }
 }

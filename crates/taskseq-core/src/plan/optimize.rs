@@ -14,6 +14,7 @@ use crate::plan::{
     CancelToken, LimitViolations, OptimizerReport, PlanOptions, PlanResult, Prepared, StartReport,
     Timings, Trajectory, Via, ViaReport,
 };
+use crate::rollout::bounds::JointBounds;
 use crate::rollout::ik::{RolloutSummary, TrajectoryRecorder};
 use crate::rollout::objective::{Evaluation, Objective};
 
@@ -51,7 +52,14 @@ pub fn optimize(
 
     // 5. The plan of the best Theta, next to plain IK's.
     let pose = prep.reference.pose.is_some();
-    let (optimized, plain_ik) = finish(objective, &prep.chain, &res, (rec_ik, &ik_summary), pose)?;
+    let (optimized, plain_ik) = finish(
+        objective,
+        &prep.chain,
+        &prep.bounds,
+        &res,
+        (rec_ik, &ik_summary),
+        pose,
+    )?;
     let timings = Timings::from_marks(
         prep.t_load,
         prep.t_model,
@@ -151,6 +159,7 @@ fn search(
 fn finish(
     objective: &Objective,
     chain: &crate::robot::Chain,
+    bounds: &JointBounds,
     res: &OptimResult,
     ik: (TrajectoryRecorder, &RolloutSummary),
     pose: bool,
@@ -172,14 +181,15 @@ fn finish(
     }
     let e0 = objective.evaluate(&vec![0.0; objective.problem.n_params()], &mut ws);
     let e1 = objective.evaluate(&res.best_theta, &mut ws);
-    let optimized = trajectory(chain, rec, &best, &e1, res.best_cost, pose);
-    let plain = trajectory(chain, ik.0, ik.1, &e0, res.history_initial(), pose);
+    let optimized = trajectory(chain, bounds, rec, &best, &e1, res.best_cost, pose);
+    let plain = trajectory(chain, bounds, ik.0, ik.1, &e0, res.history_initial(), pose);
     Ok((optimized, plain))
 }
 
 /// A rolled-out trajectory with what the plan reports of it.
 fn trajectory(
     chain: &crate::robot::Chain,
+    bounds: &JointBounds,
     rec: TrajectoryRecorder,
     summary: &RolloutSummary,
     evaluation: &Evaluation,
@@ -191,6 +201,17 @@ fn trajectory(
         x: hand_path(chain, &rec.q),
         orientation: pose.then(|| hand_orientations(chain, &rec.q)),
         limits: LimitViolations::of(&rec.q, d, chain.lower(), chain.upper()),
+        velocity_limits: LimitViolations::of_rates(&rec.q, d, &bounds.velocity, bounds.dt, 1),
+        acceleration_limits: LimitViolations::of_rates(
+            &rec.q,
+            d,
+            &bounds.acceleration,
+            bounds.dt,
+            2,
+        ),
+        saturated_steps: summary.saturated_steps,
+        task_scaled_steps: summary.task_scaled_steps,
+        task_scale_min: summary.task_scale_min,
         tracking_error_max: summary.tracking_error_max,
         orientation_error_max: pose.then_some(summary.orientation_error_max),
         cost,

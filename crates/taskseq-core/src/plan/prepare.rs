@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use crate::cancel::CancelToken;
 use crate::error::Result;
 use crate::plan::blend::{blend_references, task_activations, via_points};
-use crate::plan::load::{first_error, load};
+use crate::plan::load::{first_error, joint_bounds, load};
 use crate::plan::objective::build_objective;
 use crate::plan::reach;
 use crate::plan::reference::task_reference;
@@ -28,6 +28,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
     // 1. Robot and demonstrations.
     let loaded = load(cfg)?;
     let (chain, space, mut warnings) = (loaded.chain, loaded.space, loaded.warnings);
+    let bounds = joint_bounds(cfg, &chain)?;
     let d = chain.dof();
     let t_load = start.elapsed().as_secs_f64();
 
@@ -63,6 +64,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
         &blend.x_ref,
         &blend.x_ref_cov,
         blend.pose.as_ref(),
+        bounds.clone(),
         &mut warnings,
     )?;
     let t_model = start.elapsed().as_secs_f64();
@@ -82,6 +84,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
         },
         vias,
         objective,
+        bounds,
         warnings,
         start,
         t_load,

@@ -162,6 +162,40 @@ impl LimitViolations {
         }
         v
     }
+
+    /// Velocity (`order` 1: `(q_{n+1} - q_n) / dt`) or acceleration (`order` 2:
+    /// `(q_{n+1} - 2 q_n + q_{n-1}) / dt²`) violations of a trajectory against `limits` (one per
+    /// joint, +inf for none), by the plan's finite differences: a (grid point, joint) pair counts
+    /// when it exceeds its limit by more than [`RATE_TOLERANCE`]; `worst_excess` is the largest
+    /// excess, however small.
+    pub(crate) fn of_rates(q: &[f64], d: usize, limits: &[f64], dt: f64, order: usize) -> Self {
+        let mut v = LimitViolations::default();
+        let rows: Vec<&[f64]> = q.chunks(d).collect();
+        for n in order..rows.len() {
+            for j in 0..d {
+                let rate = if order == 1 {
+                    (rows[n][j] - rows[n - 1][j]) / dt
+                } else {
+                    (rows[n][j] - 2.0 * rows[n - 1][j] + rows[n - 2][j]) / (dt * dt)
+                };
+                let ex = rate.abs() - limits[j];
+                if ex > 0.0 {
+                    v.worst_excess = v.worst_excess.max(ex);
+                    v.count += usize::from(ex > RATE_TOLERANCE);
+                }
+            }
+        }
+        v
+    }
+}
+
+/// How far a velocity or acceleration may exceed its limit by rounding and still count as
+/// within it (rad/s or rad/s², and m/s or m/s² for prismatic joints): the contract of
+/// `ik.joint_limits = "hard"`.
+pub const RATE_TOLERANCE: f64 = 1e-9;
+
+fn one() -> f64 {
+    1.0
 }
 
 /// Wall time of each phase, in seconds.
@@ -234,6 +268,23 @@ pub struct Trajectory {
     pub limit_penalty: f64,
     /// Joint-limit violations.
     pub limits: LimitViolations,
+    /// Velocity-limit violations by the plan's finite differences (`robot.velocity_limits`, or
+    /// the URDF's).
+    #[serde(default)]
+    pub velocity_limits: LimitViolations,
+    /// Acceleration-limit violations by the plan's finite differences
+    /// (`robot.acceleration_limits`; none without).
+    #[serde(default)]
+    pub acceleration_limits: LimitViolations,
+    /// `ik.joint_limits = "hard"`: steps that ended with a joint on a bound of its box.
+    #[serde(default)]
+    pub saturated_steps: usize,
+    /// `ik.joint_limits = "hard"`: steps whose task motion the box scaled down.
+    #[serde(default)]
+    pub task_scaled_steps: usize,
+    /// The smallest task scale (1 when no step was scaled).
+    #[serde(default = "one")]
+    pub task_scale_min: f64,
     /// Steps whose J J' was near-singular, so the IK dropped its rank (eigen path).
     pub near_singular_steps: usize,
     /// Steps whose null-space quadratic cost term was negative by rounding and clamped to 0.

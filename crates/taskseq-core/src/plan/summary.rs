@@ -47,6 +47,37 @@ pub struct Summary {
     pub joint_limit_violations_ik: usize,
     /// Same worst excess for plain IK.
     pub joint_limit_worst_excess_ik: f64,
+    /// (grid point, joint) pairs of q* whose velocity `(q_{n+1} - q_n) / dt` exceeds its limit
+    /// (`robot.velocity_limits`, or the URDF's) by more than 1e-9.
+    pub velocity_limit_violations: usize,
+    /// Largest excess of a velocity of q* beyond its limit, however small (rad/s or m/s).
+    pub velocity_limit_worst_excess: f64,
+    /// Same count for plain IK.
+    pub velocity_limit_violations_ik: usize,
+    /// Same worst excess for plain IK.
+    pub velocity_limit_worst_excess_ik: f64,
+    /// (grid point, joint) pairs of q* whose acceleration `(q_{n+1} - 2 q_n + q_{n-1}) / dt²`
+    /// exceeds its limit (`robot.acceleration_limits`; none by default) by more than 1e-9.
+    pub acceleration_limit_violations: usize,
+    /// Largest excess of an acceleration of q* beyond its limit (rad/s² or m/s²).
+    pub acceleration_limit_worst_excess: f64,
+    /// Same count for plain IK.
+    pub acceleration_limit_violations_ik: usize,
+    /// Same worst excess for plain IK.
+    pub acceleration_limit_worst_excess_ik: f64,
+    /// `ik.joint_limits = "hard"`: steps of q* that ended with a joint on a bound of its box
+    /// (0 otherwise).
+    pub saturated_steps: usize,
+    /// Same for plain IK.
+    pub saturated_steps_ik: usize,
+    /// `ik.joint_limits = "hard"`: steps of q* whose task motion the box scaled down.
+    pub task_scaled_steps: usize,
+    /// Same for plain IK.
+    pub task_scaled_steps_ik: usize,
+    /// The smallest task scale of q* (1 when no step was scaled).
+    pub task_scale_min: f64,
+    /// Same for plain IK.
+    pub task_scale_min_ik: f64,
     /// Degrees of freedom d.
     pub dof: usize,
     /// Active joint names, chain order.
@@ -132,6 +163,20 @@ impl PlanResult {
             joint_limit_worst_excess: opt.limits.worst_excess,
             joint_limit_violations_ik: ik.limits.count,
             joint_limit_worst_excess_ik: ik.limits.worst_excess,
+            velocity_limit_violations: opt.velocity_limits.count,
+            velocity_limit_worst_excess: opt.velocity_limits.worst_excess,
+            velocity_limit_violations_ik: ik.velocity_limits.count,
+            velocity_limit_worst_excess_ik: ik.velocity_limits.worst_excess,
+            acceleration_limit_violations: opt.acceleration_limits.count,
+            acceleration_limit_worst_excess: opt.acceleration_limits.worst_excess,
+            acceleration_limit_violations_ik: ik.acceleration_limits.count,
+            acceleration_limit_worst_excess_ik: ik.acceleration_limits.worst_excess,
+            saturated_steps: opt.saturated_steps,
+            saturated_steps_ik: ik.saturated_steps,
+            task_scaled_steps: opt.task_scaled_steps,
+            task_scaled_steps_ik: ik.task_scaled_steps,
+            task_scale_min: opt.task_scale_min,
+            task_scale_min_ik: ik.task_scale_min,
             dof: self.dof(),
             joint_names: self.chain.joint_names().to_vec(),
             tasks: self

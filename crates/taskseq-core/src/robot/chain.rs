@@ -115,6 +115,8 @@ pub struct Chain {
     names: Vec<String>,
     lower: Vec<f64>,
     upper: Vec<f64>,
+    /// URDF `<limit velocity>` of the active joints where positive and finite, else +inf.
+    velocity: Vec<f64>,
     path: Vec<ChainJointInfo>,
     /// Every joint of the URDF tree, parents before children, and the root link.
     tree: Vec<ChainJointInfo>,
@@ -406,6 +408,7 @@ impl Chain {
         let mut names = Vec::new();
         let mut lower = Vec::new();
         let mut upper = Vec::new();
+        let mut velocity = Vec::new();
         let mut infos = Vec::new();
         // Accumulated constant transform since the last active joint's aligned frame.
         let mut acc = Transform::identity();
@@ -434,6 +437,12 @@ impl Chain {
                     names.push(j.name.clone());
                     lower.push(lo);
                     upper.push(hi);
+                    let v = j.limit.velocity;
+                    velocity.push(if v > 0.0 && v.is_finite() {
+                        v
+                    } else {
+                        f64::INFINITY
+                    });
                     // The next constant transform starts in the aligned frame: undo the alignment.
                     acc = Transform {
                         r: align.transpose(),
@@ -468,6 +477,7 @@ impl Chain {
             names,
             lower,
             upper,
+            velocity,
             path: infos,
             tree: Vec::new(),
             root: String::new(),
@@ -494,6 +504,12 @@ impl Chain {
     /// Upper limits of the active joints (+inf for continuous joints).
     pub fn upper(&self) -> &[f64] {
         &self.upper
+    }
+    /// Velocity limits of the active joints from the URDF's `<limit velocity>` (rad/s or m/s):
+    /// +inf where the file gives none, 0 (the value a missing attribute is read as) or a value
+    /// that is not finite.
+    pub fn velocity_limits(&self) -> &[f64] {
+        &self.velocity
     }
     /// Base link name.
     pub fn base(&self) -> &str {

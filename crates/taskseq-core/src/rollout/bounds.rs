@@ -44,24 +44,72 @@ impl JointBounds {
         assert!(q.len() == d && dq_prev.len() == d && lo.len() == d && hi.len() == d);
         let mut collapsed = 0;
         for i in 0..d {
-            let v = self.velocity[i] * self.dt;
-            let a = self.acceleration[i] * self.dt * self.dt;
-            let (kin_lo, kin_hi) = ((-v).max(dq_prev[i] - a), v.min(dq_prev[i] + a));
-            let (pos_lo, pos_hi) = position_box(q[i], self.lower[i], self.upper[i], a);
-            let (l, h) = (kin_lo.max(pos_lo), kin_hi.min(pos_hi));
-            if l <= h {
-                lo[i] = l;
-                hi[i] = h;
-            } else {
-                // Closest to the position box within the velocity and acceleration box.
-                let x = if pos_hi < kin_lo { kin_lo } else { kin_hi };
-                lo[i] = x;
-                hi[i] = x;
-                collapsed += 1;
-            }
+            let b = self.joint_box(i, q[i], dq_prev[i]);
+            lo[i] = b.lo.value;
+            hi[i] = b.hi.value;
+            collapsed += usize::from(b.collapsed);
         }
         collapsed
     }
+
+    /// The box of joint `i` at `q` after the step `dq_prev`, each side with how it moves with
+    /// `q` and `dq_prev` (for the gradient through a saturated step).
+    pub(crate) fn joint_box(&self, i: usize, q: f64, dq_prev: f64) -> JointBox {
+        let v = self.velocity[i] * self.dt;
+        let a = self.acceleration[i] * self.dt * self.dt;
+        let fixed = |value| Side {
+            value,
+            dq: 0.0,
+            ddq: 0.0,
+        };
+        let accel = |value| Side {
+            value,
+            dq: 0.0,
+            ddq: 1.0,
+        };
+        let larger = |x: Side, y: Side| if y.value > x.value { y } else { x };
+        let smaller = |x: Side, y: Side| if y.value < x.value { y } else { x };
+        let kin_lo = larger(fixed(-v), accel(dq_prev - a));
+        let kin_hi = smaller(fixed(v), accel(dq_prev + a));
+        let (pos_lo, pos_hi) = position_box(q, self.lower[i], self.upper[i], a);
+        let (l, h) = (larger(kin_lo, pos_lo), smaller(kin_hi, pos_hi));
+        if l.value <= h.value {
+            JointBox {
+                lo: l,
+                hi: h,
+                collapsed: false,
+            }
+        } else {
+            // Closest to the position box within the velocity and acceleration box.
+            let x = if pos_hi.value < kin_lo.value {
+                kin_lo
+            } else {
+                kin_hi
+            };
+            JointBox {
+                lo: x,
+                hi: x,
+                collapsed: true,
+            }
+        }
+    }
+}
+
+/// One side of a joint's box: its value and its slopes `d value / d q` and `d value / d Δq_prev`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Side {
+    pub value: f64,
+    pub dq: f64,
+    pub ddq: f64,
+}
+
+/// A joint's box for one step, see [`JointBounds::joint_box`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct JointBox {
+    pub lo: Side,
+    pub hi: Side,
+    /// The limits did not intersect and the box is the single value `lo == hi`.
+    pub collapsed: bool,
 }
 
 /// The position part of the box of a joint at `q` with limits `[lower, upper]` and braking `a`
@@ -69,15 +117,44 @@ impl JointBounds {
 /// (above, say), the upper side is the step back to the limit, and the lower side still brakes for
 /// the other limit; when the two cross, the braking side wins, so a joint returning from outside
 /// never comes in too fast to stop before the far limit.
-fn position_box(q: f64, lower: f64, upper: f64, a: f64) -> (f64, f64) {
-    let stop_lo = -reach(q - lower, a);
-    let stop_hi = reach(upper - q, a);
+fn position_box(q: f64, lower: f64, upper: f64, a: f64) -> (Side, Side) {
+    let (reach_lo, slope_lo) = reach(q - lower, a);
+    let (reach_hi, slope_hi) = reach(upper - q, a);
+    let stop_lo = Side {
+        value: -reach_lo,
+        dq: -slope_lo,
+        ddq: 0.0,
+    };
+    let stop_hi = Side {
+        value: reach_hi,
+        dq: -slope_hi,
+        ddq: 0.0,
+    };
+    let back = |value| Side {
+        value,
+        dq: -1.0,
+        ddq: 0.0,
+    };
     if q > upper {
-        let back = upper - q;
-        (stop_lo, back.max(stop_lo))
+        let back = back(upper - q);
+        (
+            stop_lo,
+            if back.value > stop_lo.value {
+                back
+            } else {
+                stop_lo
+            },
+        )
     } else if q < lower {
-        let back = lower - q;
-        (back.min(stop_hi), stop_hi)
+        let back = back(lower - q);
+        (
+            if back.value < stop_hi.value {
+                back
+            } else {
+                stop_hi
+            },
+            stop_hi,
+        )
     } else {
         (stop_lo, stop_hi)
     }
@@ -85,18 +162,19 @@ fn position_box(q: f64, lower: f64, upper: f64, a: f64) -> (f64, f64) {
 
 /// The largest step towards a limit `budget` away that can still stop before it with braking
 /// `a` per step: `a (sqrt(1 + 2 budget / a) - 1)`, `budget` without an acceleration limit, and
-/// `-inf` when the joint is already past the limit.
-fn reach(budget: f64, a: f64) -> f64 {
+/// `-inf` when the joint is already past the limit; with its derivative in `budget`.
+fn reach(budget: f64, a: f64) -> (f64, f64) {
     if budget < 0.0 {
-        f64::NEG_INFINITY
+        (f64::NEG_INFINITY, 0.0)
     } else if budget == f64::INFINITY {
-        budget
+        (budget, 0.0)
     } else if a.is_finite() && a > 0.0 {
         // Written so that it does not cancel when budget << a.
         let t = 2.0 * budget / a;
-        a * t / ((1.0 + t).sqrt() + 1.0)
+        let root = (1.0 + t).sqrt();
+        (a * t / (root + 1.0), 1.0 / root)
     } else {
-        budget
+        (budget, 1.0)
     }
 }
 
@@ -118,11 +196,14 @@ mod tests {
     #[test]
     fn braking_distance_is_the_closed_form() {
         // Budget 0.1 with A = 1e-3: Δq + Δq² / 2e-3 = 0.1.
-        let x = reach(0.1, 1e-3);
+        let (x, slope) = reach(0.1, 1e-3);
         assert!((x + x * x / 2e-3 - 0.1).abs() < 1e-15);
-        assert_eq!(reach(0.1, f64::INFINITY), 0.1);
-        assert_eq!(reach(-0.1, 1e-3), f64::NEG_INFINITY);
-        assert!((reach(1e-20, 1e-3) - 1e-20).abs() < 1e-30);
+        let h = 1e-7;
+        let fd = (reach(0.1 + h, 1e-3).0 - reach(0.1 - h, 1e-3).0) / (2.0 * h);
+        assert!((slope - fd).abs() < 1e-7, "{slope} {fd}");
+        assert_eq!(reach(0.1, f64::INFINITY), (0.1, 1.0));
+        assert_eq!(reach(-0.1, 1e-3).0, f64::NEG_INFINITY);
+        assert!((reach(1e-20, 1e-3).0 - 1e-20).abs() < 1e-30);
     }
 
     /// A task that pulls every joint past its limit faster than allowed, for 4000 steps from
@@ -218,6 +299,47 @@ mod tests {
             q += dq;
             dq_prev = dq;
             assert!((-1.0..=1.0).contains(&q), "{q}");
+        }
+    }
+
+    /// Each side's slopes are the central differences of its value in `q` and `Δq_prev`, at
+    /// points inside, near and outside the range, where the binding limit does not switch.
+    #[test]
+    fn the_sides_move_with_their_slopes() {
+        let b = bounds(1);
+        let h = 1e-9;
+        for &(q, dq_prev) in &[
+            (0.0, 0.0),
+            (0.95, 0.01),
+            (0.999, 0.019),
+            (-0.98, -0.005),
+            (1.3, -0.01),
+            (-1.2, 0.0),
+        ] {
+            let at = b.joint_box(0, q, dq_prev);
+            let (plus_q, minus_q) = (
+                b.joint_box(0, q + h, dq_prev),
+                b.joint_box(0, q - h, dq_prev),
+            );
+            let (plus_v, minus_v) = (
+                b.joint_box(0, q, dq_prev + h),
+                b.joint_box(0, q, dq_prev - h),
+            );
+            for (side, pq, mq, pv, mv) in [
+                (at.lo, plus_q.lo, minus_q.lo, plus_v.lo, minus_v.lo),
+                (at.hi, plus_q.hi, minus_q.hi, plus_v.hi, minus_v.hi),
+            ] {
+                let fd_q = (pq.value - mq.value) / (2.0 * h);
+                let fd_v = (pv.value - mv.value) / (2.0 * h);
+                assert!(
+                    (side.dq - fd_q).abs() < 1e-5,
+                    "q {q} dq_prev {dq_prev}: {side:?} vs {fd_q}"
+                );
+                assert!(
+                    (side.ddq - fd_v).abs() < 1e-5,
+                    "q {q} dq_prev {dq_prev}: {side:?} vs {fd_v}"
+                );
+            }
         }
     }
 }

@@ -25,8 +25,11 @@ use crate::error::{Error, Result};
 
 use crate::math::so3;
 use crate::robot::JointKind;
+use crate::rollout::bounds::JointBounds;
 use crate::rollout::cost::{CostTerms, Regularization};
-use crate::rollout::ik::{IkMode, IkProblem, StepGeometry, decompose, ik_step, null_velocity};
+use crate::rollout::ik::{
+    HardStep, IkMode, IkProblem, StepGeometry, decompose, hold_box, ik_step, null_velocity,
+};
 use crate::rollout::objective::{Objective, Terms};
 use crate::rollout::space::{Dim, TaskSpace, col};
 
@@ -107,7 +110,7 @@ impl Objective {
         {
             return failed();
         }
-        let grad = backward::<M>(p, &fw.f_all, &fw.g_cur, &fw.g_prev, &fw.j_all, &fw.b_all);
+        let grad = backward::<M>(p, &fw);
         (total + penalty, grad)
     }
 }
@@ -131,6 +134,173 @@ struct Forward<const M: usize> {
     g_prev: Vec<f64>,
     j_all: Vec<f64>,
     b_all: Vec<SMatrix<f64, M, M>>,
+    /// Hard limits: the step's scratch, `Δq_{n-1}` before the step, the saturated step's terms,
+    /// and per step the index of its `(K, s_a)` in `k_all`/`sa_all` when it was saturated.
+    hard: HardStep,
+    dq_before: Vec<f64>,
+    pin: Pinned<M>,
+    saturated: Vec<Option<usize>>,
+    k_all: Vec<f64>,
+    sa_all: Vec<f64>,
+}
+
+/// A saturated step with the task kept whole (docs/METHOD.md 9.5): the pinned joints P at the
+/// sides `b_P` of their box, the free ones F, and
+/// `Δq = c - K (c - b)` with `K = (I - W J' B_F J) D_P`, `W = diag(F)`, `D_P = diag(P)`,
+/// `B_F = inv(J W J')`.
+struct Pinned<const M: usize> {
+    pinned: Vec<bool>,
+    /// K (d x d, column-major; the columns of free joints are 0).
+    k: Vec<f64>,
+    /// `d b / d q_{n-1}` of each pinned joint's side (through q and through `Δq_{n-1}`), and
+    /// `d b / d Δq_{n-1}` alone (the step before's share).
+    s_total: Vec<f64>,
+    s_acc: Vec<f64>,
+    /// `e = D_P (c - b)`, `h = W J' z` with `z = B_F J e`.
+    e: Vec<f64>,
+    h: Vec<f64>,
+    z: SVector<f64, M>,
+    bf: SMatrix<f64, M, M>,
+    /// Scratch: `dJ' z` and a column of F.
+    g: Vec<f64>,
+    x: Vec<f64>,
+}
+
+impl<const M: usize> Pinned<M>
+where
+    Dim<M>: TaskSpace<M>,
+{
+    fn new(d: usize) -> Self {
+        Pinned {
+            pinned: vec![false; d],
+            k: vec![0.0; d * d],
+            s_total: vec![0.0; d],
+            s_acc: vec![0.0; d],
+            e: vec![0.0; d],
+            h: vec![0.0; d],
+            z: SVector::zeros(),
+            bf: SMatrix::zeros(),
+            g: vec![0.0; d],
+            x: vec![0.0; d],
+        }
+    }
+
+    /// The terms of a saturated step from the unconstrained step `c`, the constrained one `dq`,
+    /// its box (from `q_prev` after `dq_before`) and J. False when the free joints' `J W J'` is
+    /// singular (the gradient is then not available).
+    #[allow(clippy::too_many_arguments)]
+    fn prepare(
+        &mut self,
+        b: &JointBounds,
+        q_prev: &[f64],
+        dq_before: &[f64],
+        c: &[f64],
+        dq: &[f64],
+        j: &[f64],
+    ) -> bool {
+        let d = c.len();
+        let mut a = SMatrix::<f64, M, M>::zeros();
+        let mut je = SVector::<f64, M>::zeros();
+        for i in 0..d {
+            let side = b.joint_box(i, q_prev[i], dq_before[i]);
+            let at = if dq[i] == side.lo.value {
+                Some(side.lo)
+            } else if dq[i] == side.hi.value {
+                Some(side.hi)
+            } else {
+                None
+            };
+            self.pinned[i] = at.is_some();
+            let ci = col::<M>(j, i);
+            match at {
+                Some(s) => {
+                    self.s_total[i] = s.dq + s.ddq;
+                    self.s_acc[i] = s.ddq;
+                    self.e[i] = c[i] - dq[i];
+                    je += ci * self.e[i];
+                }
+                None => {
+                    self.s_total[i] = 0.0;
+                    self.s_acc[i] = 0.0;
+                    self.e[i] = 0.0;
+                    a += ci * ci.transpose();
+                }
+            }
+        }
+        let Some((_, bf)) = Dim::<M>::full_rank(&a) else {
+            return false;
+        };
+        self.bf = bf;
+        self.z = bf * je;
+        for i in 0..d {
+            self.h[i] = if self.pinned[i] {
+                0.0
+            } else {
+                col::<M>(j, i).dot(&self.z)
+            };
+        }
+        for p in 0..d {
+            let kp = &mut self.k[p * d..(p + 1) * d];
+            if !self.pinned[p] {
+                kp.iter_mut().for_each(|x| *x = 0.0);
+                continue;
+            }
+            let bjp = bf * col::<M>(j, p);
+            for i in 0..d {
+                kp[i] = if i == p {
+                    1.0
+                } else if self.pinned[i] {
+                    0.0
+                } else {
+                    -col::<M>(j, i).dot(&bjp)
+                };
+            }
+        }
+        true
+    }
+}
+
+impl<const M: usize> Pinned<M> {
+    /// Column k of the saturated step's `F_n = dq_n / dq_{n-1}` from the unconstrained step's
+    /// (`fk`, overwritten) and `dJ / dq_k` (`dj`, M x d):
+    /// `F e_k = e_k + T (F_c e_k - e_k) + K e_k s_k - (dK / dq_k) e` with `T = I - K`.
+    fn correct_column(&mut self, k: usize, j: &[f64], dj: &[f64], fk: &mut [f64]) {
+        let d = fk.len();
+        // x = F_c e_k - e_k, then T x = x - K x.
+        for i in 0..d {
+            self.x[i] = fk[i] - if i == k { 1.0 } else { 0.0 };
+        }
+        let mut t1 = SVector::<f64, M>::zeros();
+        let mut t2 = SVector::<f64, M>::zeros();
+        for i in 0..d {
+            let dc = col::<M>(dj, i);
+            self.g[i] = dc.dot(&self.z);
+            t2 += dc * (self.e[i] - self.h[i]);
+            if !self.pinned[i] {
+                t1 += col::<M>(j, i) * self.g[i];
+            }
+        }
+        let u = self.bf * (t2 - t1);
+        for i in 0..d {
+            fk[i] = if i == k { 1.0 } else { 0.0 } + self.x[i];
+        }
+        for p in 0..d {
+            if !self.pinned[p] {
+                continue;
+            }
+            let kp = &self.k[p * d..(p + 1) * d];
+            let w = self.s_total[p] * f64::from(u8::from(p == k)) - self.x[p];
+            for i in 0..d {
+                fk[i] += kp[i] * w;
+            }
+        }
+        for i in 0..d {
+            if !self.pinned[i] {
+                // - (dK/dq_k) e = W ((I - J' B_F J W) dJ' z + J' B_F dJ (e - h))
+                fk[i] += self.g[i] + col::<M>(j, i).dot(&u);
+            }
+        }
+    }
 }
 
 impl<const M: usize> Forward<M>
@@ -153,6 +323,12 @@ where
             g_prev: vec![0.0; (n_steps - 1) * d],
             j_all: vec![0.0; (n_steps - 1) * M * d],
             b_all: vec![SMatrix::zeros(); n_steps - 1],
+            hard: HardStep::new(d),
+            dq_before: vec![0.0; d],
+            pin: Pinned::new(d),
+            saturated: vec![None; n_steps - 1],
+            k_all: Vec::new(),
+            sa_all: Vec::new(),
         }
     }
 
@@ -186,6 +362,26 @@ where
         null_velocity(&p.phi[n * nb..(n + 1) * nb], theta, &mut self.v);
         if !ik_step(&self.geo, &r, &self.v, p.dt, &self.q_prev, &mut self.q) {
             return None;
+        }
+        let mut pinned = false;
+        if let Some(b) = &p.bounds {
+            self.dq_before.copy_from_slice(&self.hard.dq_prev);
+            if let Some(step) = hold_box(b, &self.geo, &mut self.hard, &self.q_prev, &mut self.q) {
+                // A scaled task has no gradient here; a saturated step is differentiated with its
+                // pinned joints fixed (docs/METHOD.md 9.5).
+                let (c, dq) = (&self.hard.c, &self.hard.dq);
+                if step.scale < 1.0
+                    || !self
+                        .pin
+                        .prepare(b, &self.q_prev, &self.dq_before, c, dq, &self.geo.j)
+                {
+                    return None;
+                }
+                pinned = true;
+                self.saturated[n - 1] = Some(self.sa_all.len() / d);
+                self.k_all.extend_from_slice(&self.pin.k);
+                self.sa_all.extend_from_slice(&self.pin.s_acc);
+            }
         }
         let sc = t.null_iso_step(n, &self.q, &self.geo, &mut self.js);
         for (i, c) in self.js_cols.chunks_exact_mut(M).enumerate() {
@@ -228,6 +424,7 @@ where
             rot,
             fcol: &mut self.f_all[(n - 1) * d * d..n * d * d],
             gp: &mut self.g_prev[(n - 1) * d..n * d],
+            pin: pinned.then_some(&mut self.pin),
         };
         for k in 0..d {
             st.through_jacobian(k, &mut self.dj);
@@ -267,6 +464,8 @@ struct Step<'a, const M: usize> {
     fcol: &'a mut [f64],
     /// dD_n / dq_{n-1}, written entry by entry.
     gp: &'a mut [f64],
+    /// A saturated step's terms, which correct each column of F_n.
+    pin: Option<&'a mut Pinned<M>>,
 }
 
 impl<const M: usize> Step<'_, M> {
@@ -342,23 +541,25 @@ impl<const M: usize> Step<'_, M> {
             fk[i] = if i == k { 1.0 } else { 0.0 } + dc.dot(&u) + c.dot(&du)
                 - st.dt * (dc.dot(&w) + c.dot(&dw));
         }
+        if let Some(pin) = st.pin.as_deref_mut() {
+            pin.correct_column(k, jm, dj, fk);
+        }
     }
 }
 
-/// The backward pass: `a_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1}` from the last step
-/// down, and `dJ/dTheta[o, :] += dt Phi_{n,o} P_N a_n`.
-fn backward<const M: usize>(
-    p: &IkProblem,
-    f_all: &[f64],
-    g_cur: &[f64],
-    g_prev: &[f64],
-    j_all: &[f64],
-    b_all: &[SMatrix<f64, M, M>],
-) -> Vec<f64> {
+/// The backward pass: `a_n = dD_n/dq_n + dD_{n+1}/dq_n + F_{n+1}' a_{n+1} + G_{n+2}' a_{n+2}`
+/// from the last step down, and `dJ/dTheta[o, :] += dt Phi_{n,o} P_N T_n' a_n`. For a saturated
+/// step `T_n = I - K_n` and `G_n = dq_n / dq_{n-2} = -K_n diag(s_a)` (a pinned joint whose side is
+/// its acceleration bound moves with `Δq_{n-1}`); elsewhere `T_n = I` and `G_n = 0`.
+fn backward<const M: usize>(p: &IkProblem, fw: &Forward<M>) -> Vec<f64> {
     let (d, nb, n_steps) = (p.dof(), p.n_basis, p.n_steps());
+    let (f_all, g_cur, g_prev, j_all, b_all) =
+        (&fw.f_all, &fw.g_cur, &fw.g_prev, &fw.j_all, &fw.b_all);
     let mut grad = vec![0.0; nb * d];
+    let mut a_next2 = vec![0.0; d]; // a_{n+2}
     let mut a_next = vec![0.0; d]; // a_{n+1}
     let mut a = vec![0.0; d];
+    let mut ta = vec![0.0; d];
     for n in (1..n_steps).rev() {
         let idx = n - 1;
         a.copy_from_slice(&g_cur[idx * d..(idx + 1) * d]);
@@ -371,17 +572,42 @@ fn backward<const M: usize>(
                 a[i] += gp_next[i] + fcol.iter().zip(&a_next).map(|(f, x)| f * x).sum::<f64>();
             }
         }
-        // P_N a = a - J' B J a, with J, B of step n.
+        if n + 2 < n_steps
+            && let Some(s) = fw.saturated[n + 1]
+        {
+            // G_{n+2}' a_{n+2} = -diag(s_a) K' a_{n+2}
+            let (k, sa) = (
+                &fw.k_all[s * d * d..(s + 1) * d * d],
+                &fw.sa_all[s * d..(s + 1) * d],
+            );
+            for i in 0..d {
+                if sa[i] != 0.0 {
+                    let kcol = &k[i * d..(i + 1) * d];
+                    a[i] -= sa[i] * kcol.iter().zip(&a_next2).map(|(x, y)| x * y).sum::<f64>();
+                }
+            }
+        }
+        // T_n' a
+        ta.copy_from_slice(&a);
+        if let Some(s) = fw.saturated[idx] {
+            let k = &fw.k_all[s * d * d..(s + 1) * d * d];
+            for i in 0..d {
+                let kcol = &k[i * d..(i + 1) * d];
+                ta[i] -= kcol.iter().zip(&a).map(|(x, y)| x * y).sum::<f64>();
+            }
+        }
+        // P_N T' a = T' a - J' B J T' a, with J, B of step n.
         let jm = &j_all[idx * M * d..(idx + 1) * M * d];
-        let ja: SVector<f64, M> = (0..d).map(|i| col::<M>(jm, i) * a[i]).sum();
+        let ja: SVector<f64, M> = (0..d).map(|i| col::<M>(jm, i) * ta[i]).sum();
         let bja = b_all[idx] * ja;
         let phi = &p.phi[n * nb..(n + 1) * nb];
         for i in 0..d {
-            let pa = a[i] - col::<M>(jm, i).dot(&bja);
+            let pa = ta[i] - col::<M>(jm, i).dot(&bja);
             for (o, &ph) in phi.iter().enumerate() {
                 grad[o * d + i] += p.dt * ph * pa;
             }
         }
+        std::mem::swap(&mut a_next2, &mut a_next);
         std::mem::swap(&mut a_next, &mut a);
     }
     grad

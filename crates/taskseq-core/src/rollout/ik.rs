@@ -22,6 +22,8 @@ use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
 
 use crate::math::so3;
 use crate::robot::{Chain, Workspace};
+use crate::rollout::bounds::JointBounds;
+use crate::rollout::saturate::{BoxSolver, BoxStep};
 use crate::rollout::space::{Dim, RANK_RTOL, TaskSpace, col};
 use serde::{Deserialize, Serialize};
 
@@ -49,6 +51,8 @@ pub struct IkProblem {
     pub(crate) q0: Vec<f64>,
     pub(crate) mode: IkMode,
     pub(crate) damping: f64,
+    /// `ik.joint_limits = "hard"`: every step is solved under the box these limits allow.
+    pub(crate) bounds: Option<JointBounds>,
 }
 
 /// The geometry of one IK step in a task space of dimension M (3: position, 6: pose), shared with
@@ -122,6 +126,41 @@ pub(crate) struct IkWorkspace {
     /// q_n.
     pub q: Vec<f64>,
     v: Vec<f64>,
+    /// The hard-limit step's scratch (problems with bounds).
+    pub hard: HardStep,
+}
+
+/// Scratch of the box-constrained step (docs/METHOD.md 9) of one rollout.
+#[derive(Debug, Clone)]
+pub(crate) struct HardStep {
+    pub solver: BoxSolver,
+    /// The box of the step.
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+    /// `Δq_{n-1}` (0 at the start: at rest).
+    pub dq_prev: Vec<f64>,
+    /// The unconstrained step `c`, then the constrained one.
+    pub c: Vec<f64>,
+    pub dq: Vec<f64>,
+    /// The task rows E (r x d, row-major) and the task motion `y = E c`.
+    pub e: Vec<f64>,
+    pub y: [f64; 6],
+}
+
+impl HardStep {
+    /// Scratch for d joints.
+    pub(crate) fn new(d: usize) -> Self {
+        HardStep {
+            solver: BoxSolver::new(d, 6),
+            lo: vec![0.0; d],
+            hi: vec![0.0; d],
+            dq_prev: vec![0.0; d],
+            c: vec![0.0; d],
+            dq: vec![0.0; d],
+            e: vec![0.0; 6 * d],
+            y: [0.0; 6],
+        }
+    }
 }
 
 /// Receives each step of a rollout in a task space of dimension M. `step` returns false to abort
@@ -150,6 +189,38 @@ pub struct RolloutSummary {
     pub orientation_error_max: f64,
     /// False when the observer aborted or q became non-finite.
     pub completed: bool,
+    /// `ik.joint_limits = "hard"`: steps that ended with a joint on a bound of its box.
+    pub saturated_steps: usize,
+    /// `ik.joint_limits = "hard"`: steps whose task motion had to be scaled down.
+    pub task_scaled_steps: usize,
+    /// The smallest task scale of the rollout (1 when no step was scaled).
+    pub task_scale_min: f64,
+}
+
+/// What the hard limits did over a rollout.
+#[derive(Debug, Clone, Copy)]
+struct HardTally {
+    saturated: usize,
+    scaled: usize,
+    scale_min: f64,
+}
+
+impl HardTally {
+    fn add(&mut self, step: BoxStep) {
+        self.saturated += usize::from(step.saturated > 0);
+        self.scaled += usize::from(step.scale < 1.0);
+        self.scale_min = self.scale_min.min(step.scale);
+    }
+    fn summary(&self, tracking: f64, orientation: f64, completed: bool) -> RolloutSummary {
+        RolloutSummary {
+            tracking_error_max: tracking,
+            orientation_error_max: orientation,
+            completed,
+            saturated_steps: self.saturated,
+            task_scaled_steps: self.scaled,
+            task_scale_min: self.scale_min,
+        }
+    }
 }
 
 impl IkProblem {
@@ -260,7 +331,63 @@ impl IkProblem {
             q0,
             mode,
             damping,
+            bounds: None,
         })
+    }
+
+    /// Solves every step under the box of `bounds` (`ik.joint_limits = "hard"`,
+    /// docs/METHOD.md 9): one value per joint in each of its vectors, velocity and acceleration
+    /// limits > 0 (`+inf` for none), `lower <= upper`.
+    pub fn with_bounds(mut self, bounds: JointBounds) -> crate::error::Result<IkProblem> {
+        use crate::error::Error;
+        let d = self.dof();
+        let lengths = [
+            bounds.lower.len(),
+            bounds.upper.len(),
+            bounds.velocity.len(),
+            bounds.acceleration.len(),
+        ];
+        if lengths.iter().any(|&l| l != d) {
+            return Err(Error::invalid(
+                "bounds",
+                format!(
+                    "expected {d} values in each of lower, upper, velocity, acceleration, got {lengths:?}"
+                ),
+            ));
+        }
+        for (field, values) in [
+            ("velocity", &bounds.velocity),
+            ("acceleration", &bounds.acceleration),
+        ] {
+            if let Some(v) = values.iter().find(|v| !(**v > 0.0)) {
+                return Err(Error::invalid(
+                    field,
+                    format!("limits must be > 0, got {v}"),
+                ));
+            }
+        }
+        if let Some(i) = (0..d).find(|&i| !(bounds.lower[i] <= bounds.upper[i])) {
+            return Err(Error::invalid(
+                "bounds",
+                format!(
+                    "joint {i}: lower limit {} above upper limit {}",
+                    bounds.lower[i], bounds.upper[i]
+                ),
+            ));
+        }
+        if bounds.dt != self.dt {
+            return Err(Error::invalid(
+                "bounds.dt",
+                format!("must be the problem's dt {}, got {}", self.dt, bounds.dt),
+            ));
+        }
+        self.bounds = Some(bounds);
+        Ok(self)
+    }
+
+    /// The hard limits of every step, when the problem has them.
+    pub fn bounds(&self) -> Option<&JointBounds> {
+        self.bounds.as_ref()
     }
 
     /// Makes this a pose problem (M = 6): the hand also tracks `orientation`, one unit quaternion
@@ -327,6 +454,7 @@ impl IkProblem {
             q_prev: vec![0.0; d],
             q: vec![0.0; d],
             v: vec![0.0; d],
+            hard: HardStep::new(d),
         }
     }
 
@@ -371,26 +499,29 @@ impl IkProblem {
         let n_steps = self.n_steps();
         let geo = <Dim<M> as Geometry<M>>::of(&mut ws.geo, &mut ws.pose_geo);
         ws.q.copy_from_slice(&self.q0);
+        ws.hard.dq_prev.iter_mut().for_each(|x| *x = 0.0);
         let mut track_max: f64 = 0.0;
         let mut angle_max: f64 = 0.0;
-        let aborted = |track_max, angle_max| RolloutSummary {
-            tracking_error_max: track_max,
-            orientation_error_max: angle_max,
-            completed: false,
+        let mut tally = HardTally {
+            saturated: 0,
+            scaled: 0,
+            scale_min: 1.0,
         };
+        let aborted =
+            |track_max, angle_max, tally: &HardTally| tally.summary(track_max, angle_max, false);
         for n in 1..n_steps {
             std::mem::swap(&mut ws.q_prev, &mut ws.q);
             self.chain.fk_jacobian_unchecked(&ws.q_prev, &mut ws.kin);
             let err_prev = (ws.kin.position - self.mu_bar[n - 1]).norm();
             track_max = track_max.max(err_prev);
             if !obs.tracking(n - 1, err_prev) {
-                return aborted(track_max, angle_max);
+                return aborted(track_max, angle_max, &tally);
             }
             let tip = Dim::<M>::tip(&ws.kin);
             if let Some(angle) = self.orientation_error::<M>(n - 1, tip.as_ref()) {
                 angle_max = angle_max.max(angle);
                 if !obs.orientation_tracking(n - 1, angle) {
-                    return aborted(track_max, angle_max);
+                    return aborted(track_max, angle_max, &tally);
                 }
             }
             Dim::<M>::fill_jacobian(&ws.kin, &mut geo.j);
@@ -399,10 +530,15 @@ impl IkProblem {
             let r = self.residual::<M>(n, &ws.kin, tip.as_ref());
             null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
             if !ik_step(geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
-                return aborted(f64::INFINITY, angle_max);
+                return aborted(f64::INFINITY, angle_max, &tally);
+            }
+            if let Some(b) = &self.bounds
+                && let Some(step) = hold_box(b, geo, &mut ws.hard, &ws.q_prev, &mut ws.q)
+            {
+                tally.add(step);
             }
             if !obs.step(n, &ws.q, geo) {
-                return aborted(track_max, angle_max);
+                return aborted(track_max, angle_max, &tally);
             }
         }
         self.chain.fk_unchecked(&ws.q, &mut ws.kin);
@@ -414,11 +550,73 @@ impl IkProblem {
             angle_max = angle_max.max(angle);
             completed &= obs.orientation_tracking(n_steps - 1, angle);
         }
-        RolloutSummary {
-            tracking_error_max: track_max,
-            orientation_error_max: angle_max,
-            completed,
+        tally.summary(track_max, angle_max, completed)
+    }
+}
+
+/// `ik.joint_limits = "hard"` after the unconstrained step `q` from `q_prev`: the box of the step
+/// from `b`; when the step leaves it, the step solved under the box with the task rows of `geo`
+/// (docs/METHOD.md 9), written into `q`. Keeps `Δq` for the next step's box. None when the
+/// unconstrained step was inside the box (and `q` is unchanged).
+#[inline]
+pub(crate) fn hold_box<const M: usize>(
+    b: &JointBounds,
+    geo: &StepGeometry<M>,
+    h: &mut HardStep,
+    q_prev: &[f64],
+    q: &mut [f64],
+) -> Option<BoxStep> {
+    let d = q.len();
+    b.step_box(q_prev, &h.dq_prev, &mut h.lo, &mut h.hi);
+    let mut inside = true;
+    for i in 0..d {
+        let c = q[i] - q_prev[i];
+        h.c[i] = c;
+        let range = b.lower[i]..=b.upper[i];
+        inside &=
+            h.lo[i] <= c && c <= h.hi[i] && (range.contains(&q[i]) || !range.contains(&q_prev[i]));
+    }
+    if inside {
+        h.dq_prev.copy_from_slice(&h.c);
+        return None;
+    }
+    let r = task_rows(geo, d, &mut h.e);
+    for k in 0..r {
+        h.y[k] = (0..d).map(|i| h.e[k * d + i] * h.c[i]).sum();
+    }
+    let step = h
+        .solver
+        .solve(&h.e[..r * d], &h.y[..r], &h.c, &h.lo, &h.hi, &mut h.dq);
+    for i in 0..d {
+        let mut qi = q_prev[i] + h.dq[i];
+        if (b.lower[i]..=b.upper[i]).contains(&q_prev[i]) {
+            // The box keeps q inside; this only removes the last bit of rounding.
+            qi = qi.clamp(b.lower[i], b.upper[i]);
         }
+        q[i] = qi;
+        h.dq_prev[i] = qi - q_prev[i];
+    }
+    Some(step)
+}
+
+/// The task rows of a step, row-major into `e`: J when J J' has full rank, else the rank kept
+/// (`U_r' J`, the eigenvectors of J J' it keeps), so they are independent. Returns their count.
+fn task_rows<const M: usize>(geo: &StepGeometry<M>, d: usize, e: &mut [f64]) -> usize {
+    if geo.rank == M && !geo.eigen_path {
+        for i in 0..d {
+            for a in 0..M {
+                e[a * d + i] = geo.j[M * i + a];
+            }
+        }
+        M
+    } else {
+        for k in 0..geo.rank {
+            let u = geo.eig_vectors.column(k);
+            for i in 0..d {
+                e[k * d + i] = (0..M).map(|a| u[a] * geo.j[M * i + a]).sum();
+            }
+        }
+        geo.rank
     }
 }
 

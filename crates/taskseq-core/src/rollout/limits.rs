@@ -15,6 +15,17 @@ pub enum JointLimits {
     /// reported apart from J_KL (`kl_final`, `limit_penalty_final`).
     #[default]
     Avoid,
+    /// The `avoid` term, and every IK step solved under the box its joints' position, velocity
+    /// and acceleration limits allow (docs/METHOD.md 9): the returned trajectory is within every
+    /// limit by the plan's finite differences, the task scaled down where the box cannot hold it.
+    Hard,
+}
+
+impl JointLimits {
+    /// Whether the objective adds the limit-avoidance term.
+    pub fn penalized(self) -> bool {
+        matches!(self, JointLimits::Avoid | JointLimits::Hard)
+    }
 }
 
 /// The joint-limit avoidance term of `ik.joint_limits = "avoid"` (see [`JointLimits`]):

@@ -435,7 +435,9 @@ impl PlanConfig {
         Ok(())
     }
 
-    /// The joint-limit term (`ik.limit_margin`, `ik.limit_weight`) and `optimizer.patience`.
+    /// The joint-limit term (`ik.limit_margin`, `ik.limit_weight`), the velocity and acceleration
+    /// limits' values (their joint names are checked against the chain when it is loaded) and
+    /// `optimizer.patience`.
     fn validate_limits_and_patience(&self) -> Result<()> {
         let (ik, o) = (&self.ik, &self.optimizer);
         if !(ik.limit_margin > 0.0 && ik.limit_margin < 0.5) {
@@ -449,6 +451,26 @@ impl PlanConfig {
                 "ik.limit_weight",
                 format!("must be finite and >= 0, got {}", ik.limit_weight),
             ));
+        }
+        for (field, values) in [
+            ("robot.velocity_limits", &self.robot.velocity_limits),
+            ("robot.acceleration_limits", &self.robot.acceleration_limits),
+        ] {
+            let bad = |v: f64| !(v > 0.0) || !v.is_finite();
+            match values {
+                Some(JointValues::All(v)) if bad(*v) => {
+                    return Err(self.err(field, format!("must be finite and > 0, got {v}")));
+                }
+                Some(JointValues::Each(map)) => {
+                    if let Some((name, v)) = map.iter().find(|(_, v)| bad(**v)) {
+                        return Err(self.err(
+                            format!("{field}.{name}"),
+                            format!("must be finite and > 0, got {v}"),
+                        ));
+                    }
+                }
+                _ => {}
+            }
         }
         if o.patience == Some(0) {
             return Err(self.err(

@@ -73,6 +73,26 @@ pub struct RobotConfig {
     /// error (default `false`) or, when `true`, a warning (`--allow-fk-mismatch`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_fk_mismatch: bool,
+    /// Joint velocity limits (rad/s, or m/s for prismatic joints) that `ik.joint_limits = "hard"`
+    /// holds: one number for every active joint, or `{joint: value}` for some (default `null`:
+    /// the URDF's `<limit velocity>` where it is positive and finite). Values are > 0 and finite.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_limits: Option<JointValues>,
+    /// Joint acceleration limits (rad/s², or m/s²) that `ik.joint_limits = "hard"` holds, given
+    /// like `velocity_limits` (default `null`: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub acceleration_limits: Option<JointValues>,
+}
+
+/// A value for every active joint, or values by joint name (`robot.velocity_limits`,
+/// `robot.acceleration_limits`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum JointValues {
+    /// The same value for every active joint.
+    All(f64),
+    /// Values for the joints named; the others keep their default.
+    Each(BTreeMap<String, f64>),
 }
 
 fn default_topic() -> String {
