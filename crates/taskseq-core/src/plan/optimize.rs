@@ -37,7 +37,7 @@ pub fn optimize(
     let (choice, res, threads) = search(
         cfg,
         objective,
-        &rec_ik,
+        (&rec_ik, &ik_summary),
         times,
         (options.threads, seed, &options.cancel),
         progress,
@@ -129,7 +129,7 @@ struct MethodChoice {
 fn search(
     cfg: &PlanConfig,
     objective: &Objective,
-    rec_ik: &TrajectoryRecorder,
+    rec_ik: (&TrajectoryRecorder, &RolloutSummary),
     times: &[f64],
     (threads, seed, cancel): (usize, u64, &CancelToken),
     progress: &(dyn Fn(Progress) + Sync),
@@ -231,7 +231,7 @@ fn trajectory(
 fn choose_method(
     cfg: &PlanConfig,
     objective: &Objective,
-    plain_ik: &TrajectoryRecorder,
+    (plain_ik, plain_summary): (&TrajectoryRecorder, &RolloutSummary),
     times: &[f64],
 ) -> Result<MethodChoice> {
     let requested = cfg.optimizer.method;
@@ -267,11 +267,20 @@ fn choose_method(
             warning: None,
         });
     }
-    if let Some(&n) = plain_ik.near_singular_at.first() {
-        let where_ = format!(
+    let obstacle = if let Some(&n) = plain_ik.near_singular_at.first() {
+        Some(format!(
             "the plain-IK rollout passes a near-singular J J' at t = {:.2} s ({} steps with a dropped rank), where the exact gradient is not defined",
             times[n], plain_ik.near_singular_steps
-        );
+        ))
+    } else if plain_summary.task_scaled_steps > 0 {
+        Some(format!(
+            "the plain-IK rollout scales its task down in {} steps (to {:.3}) to hold the joint limits (ik.joint_limits = \"hard\"), where the exact gradient is not defined",
+            plain_summary.task_scaled_steps, plain_summary.task_scale_min
+        ))
+    } else {
+        None
+    };
+    if let Some(where_) = obstacle {
         return Ok(if requested == OptimizerMethod::Lbfgs {
             MethodChoice {
                 method: fallback,
