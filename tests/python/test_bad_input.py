@@ -52,6 +52,9 @@ CASES = [
     ("urdf unknown tip", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(tip="tol")), "did you mean tool"),
     ("type error deep in a schedule", lambda f, s: edit_schedule(s, lambda c: c["tasks"][1].update(gmm={"components": "5"})), 'tasks[1].gmm.components: invalid type: string "5", expected a non-negative integer'),
     ("unknown field deep in a schedule", lambda f, s: edit_schedule(s, lambda c: c["tasks"][0]["gmm"].update(component=3)), "tasks[0].gmm.component: unknown field `component`"),
+    ("negative velocity limit", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(velocity_limits=-2.0)), "robot.velocity_limits: must be finite and > 0, got -2"),
+    ("zero acceleration limit", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(acceleration_limits={"elbow": 0.0})), "robot.acceleration_limits.elbow: must be finite and > 0, got 0"),
+    ("limit of a joint not in the chain", lambda f, s: edit_schedule(s, lambda c: c["robot"].update(velocity_limits={"elbw": 1.0})), "robot.velocity_limits.elbw: not an active joint"),
     ("missing demonstration files", lambda f, s: edit_schedule(s, lambda c: c["tasks"][0].update(demos=["nowhere/*.csv"])), "matches no file"),
 ]
 
@@ -77,6 +80,20 @@ def test_writing_into_an_unwritable_place_raises_oserror_and_leaves_nothing(prob
     with pytest.raises(OSError):
         r.write_csv(folder / "file" / "t.csv")
     assert not any(".tmp-" in p.name for p in folder.iterdir())
+
+
+def test_non_finite_limits_are_refused_naming_the_field(problem):
+    folder, schedule = problem
+    cfg = json.loads(schedule.read_text())
+    before = sorted(p.name for p in folder.iterdir())
+    for field, value, needle in [("velocity_limits", {"elbow": float("nan")}, "robot.velocity_limits.elbow is nan"),
+                                 ("acceleration_limits", float("inf"), "robot.acceleration_limits is inf")]:
+        bad = json.loads(json.dumps(cfg))
+        bad["robot"][field] = value
+        bad["robot"]["urdf"] = str(folder / "arm5.urdf")
+        with pytest.raises(ValueError, match=needle):
+            taskseq.plan(bad, threads=1)
+    assert sorted(p.name for p in folder.iterdir()) == before
 
 
 def test_nan_never_reaches_the_core():

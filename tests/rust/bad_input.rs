@@ -1,4 +1,4 @@
-//! The bad-input suite: 35 malformed inputs fed to the `taskseq` CLI (schedule, demonstration
+//! The bad-input suite: 38 malformed inputs fed to the `taskseq` CLI (schedule, demonstration
 //! CSV, URDF, output folder). Each must exit with the documented code, print one clear message
 //! naming the offending file, field or value, never panic, and leave no output behind. The
 //! full-disk case is a failing writer in crates/taskseq-core/src/log.rs's tests and the staging
@@ -103,6 +103,33 @@ fn cases() -> Vec<Case> {
             ),
             code: 65,
             needles: &["robot.joints", "'elbw'", "shoulder"],
+        },
+        Case {
+            name: "negative velocity limit",
+            how: Schedule(
+                r#""tip": "tool"}"#,
+                r#""tip": "tool", "velocity_limits": -1.5}"#,
+            ),
+            code: 65,
+            needles: &["robot.velocity_limits", "got -1.5"],
+        },
+        Case {
+            name: "zero acceleration limit of one joint",
+            how: Schedule(
+                r#""tip": "tool"}"#,
+                r#""tip": "tool", "acceleration_limits": {"elbow": 0}}"#,
+            ),
+            code: 65,
+            needles: &["robot.acceleration_limits.elbow", "got 0"],
+        },
+        Case {
+            name: "velocity limit of a joint not in the chain",
+            how: Schedule(
+                r#""tip": "tool"}"#,
+                r#""tip": "tool", "velocity_limits": {"elbw": 2.0}}"#,
+            ),
+            code: 65,
+            needles: &["robot.velocity_limits.elbw", "not an active joint", "elbow"],
         },
         Case {
             name: "zero rollouts",
