@@ -164,6 +164,32 @@ fn bench_rollout(c: &mut Criterion) {
     g.bench_function("icub_n1500_k2", |b| {
         b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
     });
+    // The default (hard limits, box never active here) against the penalty alone, and the box
+    // active: velocity limits of 1 rad/s saturate some steps (the tolerance keeps them all).
+    for (name, edit) in [
+        ("icub_n1500_k2_avoid", 0),
+        ("icub_n1500_k2_hard_saturated", 1),
+    ] {
+        let p = prepared(|c| {
+            if edit == 0 {
+                c.ik.joint_limits = taskseq_core::rollout::limits::JointLimits::Avoid;
+            } else {
+                c.robot.velocity_limits = Some(taskseq_core::plan::schedule::JointValues::All(1.0));
+                c.ik.tracking_tolerance = 1.0;
+            }
+        });
+        let mut ws = p.objective.workspace();
+        let ev = p.objective.evaluate(&theta, &mut ws);
+        eprintln!(
+            "{name}: {} saturated steps, {} scaled (of {})",
+            ev.rollout.saturated_steps,
+            ev.rollout.task_scaled_steps,
+            p.objective.problem().n_steps() - 1
+        );
+        g.bench_function(name, |b| {
+            b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+        });
+    }
     for n in [500usize, 1000, 2000, 4000] {
         let p = prepared(|c| c.time.dt = 15.0 / (n - 1) as f64);
         let mut ws = p.objective.workspace();

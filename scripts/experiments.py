@@ -216,7 +216,7 @@ def main():
         run("Sigma_eps = 1e-4 I, paper weighting", lambda o: o.update(noise_variance=1e-4)),
         run("Sigma_eps = 1e-3 I, pi-bb weighting", lambda o: o.update(noise_variance=1e-3, weighting="pi-bb")),
         run("lbfgs, exact gradient, 1 start, 100 evaluations, joint limits avoided", lambda o: o.update(method="lbfgs", noise_variance=1e-4, max_evaluations=100, repetitions=1), limits="avoid"),
-        run("default (`pick_and_clean.json`): auto chose lbfgs, 5 starts x 100 evaluations, joint limits avoided", lambda o: None, base=DEFAULT),
+        run("default (`pick_and_clean.json`): auto chose lbfgs, 5 starts x 100 evaluations, hard joint limits", lambda o: None, base=DEFAULT),
     ]
     print("| setting | J(Theta=0) | final J per repetition (mean ± std) | returned J | ratio | tracking [mm] | RMS q* to active task [rad] | RMS plain IK [rad] | limit violations q* / IK | wall [s] |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")

@@ -184,6 +184,8 @@ def test_tf_and_tf_static_form_one_tree_whose_composition_is_fk(tmp_path):
                   {"name": "b", "demos": [str(tmp_path / "b" / "*.csv")], "gmm": {"components": 3}}],
         "activation": {"keyframes": {"a": [[0, 1], [0.8, 1], [1.2, 0], [2, 0]], "b": [[0, 0], [0.8, 0], [1.2, 1], [2, 1]]}},
         "optimizer": {"method": "pi2", "updates": 2, "rollouts": 4, "repetitions": 1, "noise_variance": 0.001},
+        # The switch from a to b is faster than BRANCHED's 1 rad/s; this test is about /tf.
+        "ik": {"joint_limits": "avoid"},
     }
     r = taskseq.plan(schedule, threads=1, seed=0)
     r.write_mcap(tmp_path / "plan.mcap")

@@ -295,7 +295,7 @@ fn cases() -> Vec<Case> {
             name: "urdf revolute joint without limit",
             how: Urdf(|u| {
                 u.replace(
-                    r#"<limit lower="-2.6" upper="2.6" effort="10" velocity="2"/>"#,
+                    r#"<limit lower="-2.6" upper="2.6" effort="10" velocity="10"/>"#,
                     "",
                 )
             }),
@@ -337,10 +337,10 @@ fn cases() -> Vec<Case> {
             name: "urdf mimic joint on the chain",
             how: Urdf(|u| {
                 u.replace(r#"<axis xyz="0 1 0"/>
-    <limit lower="-2.0" upper="2.0" effort="10" velocity="2"/>
+    <limit lower="-2.0" upper="2.0" effort="10" velocity="10"/>
   </joint>
   <joint name="tool_fixed""#, r#"<axis xyz="0 1 0"/>
-    <limit lower="-2.0" upper="2.0" effort="10" velocity="2"/><mimic joint="shoulder" multiplier="1"/>
+    <limit lower="-2.0" upper="2.0" effort="10" velocity="10"/><mimic joint="shoulder" multiplier="1"/>
   </joint>
   <joint name="tool_fixed""#)
             }),

@@ -215,7 +215,8 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
 }
 
 #[test]
-fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
+fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses_and_hard_limits_hold_it()
+ {
     let dir = common::temp_dir("limits");
     let schedule = common::two_task_problem(&dir, OPTIMIZER);
     let opt = r#"{"method": "cmaes", "updates": 40, "rollouts": 8, "repetitions": 1, "noise_variance": 0.01, "seed": 1}"#;
@@ -273,7 +274,7 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
     let l0 = start + text[start..].find("<limit").unwrap();
     let l1 = l0 + text[l0..].find("/>").unwrap() + 2;
     let text = format!(
-        r#"{}<limit lower="{lower}" upper="{upper}" effort="10" velocity="2"/>{}"#,
+        r#"{}<limit lower="{lower}" upper="{upper}" effort="10" velocity="10"/>{}"#,
         &text[..l0],
         &text[l1..]
     );
@@ -299,6 +300,20 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses() {
         avoid.optimized.limit_penalty < avoid.plain_ik.limit_penalty,
         "the limit term should fall"
     );
+    // The box holds what the penalty cannot: no violation in either plan, the task kept.
+    let hard = run("hard");
+    for (t, which) in [(&hard.optimized, "q*"), (&hard.plain_ik, "plain IK")] {
+        assert_eq!(t.limits.count, 0, "hard {which}: {:?}", t.limits);
+        assert!(
+            t.saturated_steps > 0 || which == "q*",
+            "hard {which}: the box never acted"
+        );
+        assert!(
+            t.tracking_error_max < 0.01,
+            "hard {which}: {}",
+            t.tracking_error_max
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

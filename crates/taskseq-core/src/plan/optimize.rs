@@ -329,9 +329,18 @@ fn plain_ik(
             .iter()
             .enumerate()
             .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
+        // Under hard limits the usual cause is a reference faster than the limits allow.
+        let scaled = if ik_summary.task_scaled_steps > 0 {
+            format!(
+                "; the joint limits (ik.joint_limits = \"hard\") scaled the task down in {} steps (to {:.3}): the reference moves faster than robot.velocity_limits / acceleration_limits (or the URDF's velocity limits) allow, or into a position limit; lengthen time.duration, raise those limits, or set ik.joint_limits = \"avoid\" to plan without them",
+                ik_summary.task_scaled_steps, ik_summary.task_scale_min
+            )
+        } else {
+            String::new()
+        };
         if e_worst > cfg.ik.tracking_tolerance || rec_ik.orientation_tracking.is_empty() {
             return Err(Error::Runtime(format!(
-                "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+                "plain IK (Theta = 0) cannot follow the blended Cartesian path: tracking error {:.4} m at t = {:.2} s exceeds ik.tracking_tolerance = {} m; check that the demonstrations are reachable by this chain, use closed-loop IK, or raise the tolerance{scaled}",
                 e_worst, times[n_worst], cfg.ik.tracking_tolerance
             )));
         }
@@ -341,7 +350,7 @@ fn plain_ik(
             .enumerate()
             .fold((0, 0.0), |a, (n, &e)| if e > a.1 { (n, e) } else { a });
         return Err(Error::Runtime(format!(
-            "plain IK (Theta = 0) cannot follow the blended pose: the hand orientation is {:.2} degrees from its reference at t = {:.2} s, more than ik.orientation_tolerance = {} rad ({:.2} degrees); check that the demonstrated orientations are reachable by this chain, use closed-loop IK, or raise the tolerance",
+            "plain IK (Theta = 0) cannot follow the blended pose: the hand orientation is {:.2} degrees from its reference at t = {:.2} s, more than ik.orientation_tolerance = {} rad ({:.2} degrees); check that the demonstrated orientations are reachable by this chain, use closed-loop IK, or raise the tolerance{scaled}",
             a_worst.to_degrees(),
             times[n_worst],
             cfg.ik.orientation_tolerance,

@@ -8,16 +8,18 @@ use serde::{Deserialize, Serialize};
 pub enum JointLimits {
     /// The paper: limits are only reported.
     Ignore,
-    /// Default: the optimized objective adds, for every joint inside the margin
+    /// The optimized objective adds, for every joint inside the margin
     /// `m_j = limit_margin * (hi_j - lo_j)` of a limit, `limit_weight * (u^2 + (100 max(0, u - 1))^2)`
     /// with `u = (q_nj - (hi_j - m_j)) / m_j` (the same below `lo_j + m_j`): quadratic in the
     /// margin, a steep wall past the limit; joints without finite limits add nothing. The term is
-    /// reported apart from J_KL (`kl_final`, `limit_penalty_final`).
-    #[default]
+    /// reported apart from J_KL (`kl_final`, `limit_penalty_final`). Limits can still be
+    /// crossed, and velocities and accelerations are not bounded.
     Avoid,
-    /// The `avoid` term, and every IK step solved under the box its joints' position, velocity
+    /// Default: the `avoid` term, which keeps the optimizer away from the limits where the
+    /// objective is smooth, and every IK step solved under the box its joints' position, velocity
     /// and acceleration limits allow (docs/METHOD.md 9): the returned trajectory is within every
     /// limit by the plan's finite differences, the task scaled down where the box cannot hold it.
+    #[default]
     Hard,
 }
 

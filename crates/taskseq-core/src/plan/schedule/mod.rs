@@ -308,7 +308,8 @@ pub struct IkConfig {
     /// Pose plans: warn when the blended orientation turns more than this many radians in one
     /// step (default 0.1, about 5.7 degrees).
     pub orientation_jump_warning: f64,
-    /// `avoid` (default) or `ignore` (the paper).
+    /// `hard` (default: position, velocity and acceleration limits held in every IK step, with
+    /// the `avoid` term), `avoid` (the term alone) or `ignore` (the paper).
     pub joint_limits: JointLimits,
     /// Margin of the limit-avoidance term, as a fraction of each joint's range (default 0.05).
     pub limit_margin: f64,
@@ -328,7 +329,7 @@ impl Default for IkConfig {
             regularization: Regularization::NullIso,
             blend_jump_warning: 0.02,
             orientation_jump_warning: 0.1,
-            joint_limits: JointLimits::Avoid,
+            joint_limits: JointLimits::Hard,
             limit_margin: 0.05,
             limit_weight: 1000.0,
         }
