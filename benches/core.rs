@@ -164,17 +164,24 @@ fn bench_rollout(c: &mut Criterion) {
     g.bench_function("icub_n1500_k2", |b| {
         b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
     });
-    // The default (hard limits, box never active here) against the penalty alone, and the box
-    // active: velocity limits of 1 rad/s saturate some steps (the tolerance keeps them all).
+    // The same rollout (the paper schedule, limits ignored) with the limit penalty alone, with
+    // hard limits whose box is never active here (the URDF's velocity limits), and with velocity
+    // limits of 0.3 rad/s that saturate some steps (the tolerance keeps them all).
     for (name, edit) in [
         ("icub_n1500_k2_avoid", 0),
-        ("icub_n1500_k2_hard_saturated", 1),
+        ("icub_n1500_k2_hard", 1),
+        ("icub_n1500_k2_hard_saturated", 2),
     ] {
         let p = prepared(|c| {
-            if edit == 0 {
-                c.ik.joint_limits = taskseq_core::rollout::limits::JointLimits::Avoid;
+            use taskseq_core::rollout::limits::JointLimits;
+            c.ik.joint_limits = if edit == 0 {
+                JointLimits::Avoid
             } else {
-                c.robot.velocity_limits = Some(taskseq_core::plan::schedule::JointValues::All(1.0));
+                JointLimits::Hard
+            };
+            if edit == 2 {
+                c.robot.velocity_limits =
+                    Some(taskseq_core::plan::schedule::JointValues::All(0.3));
                 c.ik.tracking_tolerance = 1.0;
             }
         });
