@@ -180,8 +180,7 @@ fn bench_rollout(c: &mut Criterion) {
                 JointLimits::Hard
             };
             if edit == 2 {
-                c.robot.velocity_limits =
-                    Some(taskseq_core::plan::schedule::JointValues::All(0.3));
+                c.robot.velocity_limits = Some(taskseq_core::plan::schedule::JointValues::All(0.3));
                 c.ik.tracking_tolerance = 1.0;
             }
         });

@@ -648,3 +648,44 @@ fn the_exact_gradient_holds_through_saturated_steps() {
         assert_central_differences(obj, &theta, &g, label);
     }
 }
+
+/// The shipped examples had no violation with `avoid`: there the default `hard` plan keeps every
+/// limit (velocity and acceleration too) at a cost within 1.05x of the `avoid` one.
+#[test]
+fn hard_limits_cost_at_most_five_percent_more_than_avoid_on_the_shipped_examples() {
+    use taskseq_core::rollout::limits::JointLimits;
+    let icub = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/icub");
+    for name in [
+        "pick_and_clean.json",
+        "pour_and_wipe.json",
+        "reach_and_place.json",
+    ] {
+        let run = |limits| {
+            let mut cfg = PlanConfig::from_file(&icub.join(name)).unwrap();
+            cfg.time.dt = 0.05;
+            cfg.optimizer.repetitions = 1;
+            cfg.ik.joint_limits = limits;
+            plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap()
+        };
+        let (avoid, hard) = (run(JointLimits::Avoid), run(JointLimits::Hard));
+        assert_eq!(
+            avoid.optimized.limits.count, 0,
+            "{name}: avoid crosses a limit"
+        );
+        for t in [&hard.optimized, &hard.plain_ik] {
+            assert_eq!(t.limits.count, 0, "{name}");
+            assert_eq!(
+                t.velocity_limits.count, 0,
+                "{name}: {:?}",
+                t.velocity_limits
+            );
+            assert_eq!(t.acceleration_limits.count, 0, "{name}");
+        }
+        assert!(
+            hard.optimized.cost <= 1.05 * avoid.optimized.cost,
+            "{name}: hard {} vs avoid {}",
+            hard.optimized.cost,
+            avoid.optimized.cost
+        );
+    }
+}
