@@ -468,9 +468,19 @@ fn bench_saturate(c: &mut Criterion) {
         ("scaled", &tight),
     ] {
         let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
+        // Cold: every solve from scratch; warm: the previous solve's active set tried first (a
+        // rollout's consecutive steps), here the same problem again.
         g.bench_function(format!("icub10_position_{name}"), |b| {
-            b.iter(|| solver.solve(&e, &y, black_box(&step), &lo, hi, &mut dq))
+            b.iter(|| {
+                solver.forget();
+                solver.solve(&e, &y, black_box(&step), &lo, hi, &mut dq)
+            })
         });
+        if name == "three_saturated" {
+            g.bench_function(format!("icub10_position_{name}_warm"), |b| {
+                b.iter(|| solver.solve(&e, &y, black_box(&step), &lo, hi, &mut dq))
+            });
+        }
     }
     g.finish();
 }

@@ -500,6 +500,8 @@ impl IkProblem {
         let geo = <Dim<M> as Geometry<M>>::of(&mut ws.geo, &mut ws.pose_geo);
         ws.q.copy_from_slice(&self.q0);
         ws.hard.dq_prev.iter_mut().for_each(|x| *x = 0.0);
+        // Each rollout starts cold, so that it does not depend on the one before.
+        ws.hard.solver.forget();
         let mut track_max: f64 = 0.0;
         let mut angle_max: f64 = 0.0;
         let mut tally = HardTally {

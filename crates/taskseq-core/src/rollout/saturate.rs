@@ -62,6 +62,11 @@ pub struct BoxSolver {
     shift: Vec<f64>,
     /// The task motion over its norm (r).
     y_unit: Vec<f64>,
+    /// The active set of the last solve that kept the task whole, tried first by the next one
+    /// (warm start); empty after [`BoxSolver::forget`] or a scaled solve.
+    warm: Vec<Bound>,
+    /// Solves the warm start answered (for the tests).
+    warm_hits: usize,
 }
 
 /// The dual active-set method's verdict on one target.
@@ -92,10 +97,22 @@ impl BoxSolver {
             house: vec![0.0; r_max],
             shift: vec![0.0; 4 * d + r_max],
             y_unit: vec![0.0; r_max],
+            warm: Vec::with_capacity(d),
+            warm_hits: 0,
         }
     }
 
-    /// Solves the step of the module docs into `dq`. `e` holds the r task rows, row-major
+    /// Forgets the last solve's active set, so that the next solve starts cold: call it before a
+    /// new sequence of steps (a rollout), which then does not depend on what ran before.
+    pub fn forget(&mut self) {
+        self.warm.clear();
+    }
+
+    /// Solves the step of the module docs into `dq`. It first tries the active set of the
+    /// previous solve that kept the task whole (consecutive steps of a rollout mostly saturate
+    /// the same joints): when that set satisfies every optimality condition here, it is the
+    /// solution (the QP is strictly convex), found with one small factorization; otherwise the
+    /// solve starts cold. `e` holds the r task rows, row-major
     /// (`e[k * d + i]`), full row rank; `y` the task motion (r); `c` the unconstrained step; `lo`,
     /// `hi` the box (`lo <= hi`).
     ///
@@ -170,6 +187,10 @@ impl BoxSolver {
         }
         let mut scale = 1.0;
         self.target[..r].copy_from_slice(y);
+        if self.warm_start(e, r, c, lo, hi, dq) {
+            self.warm_hits += 1;
+            return self.clamped(dq, lo, hi, 1.0);
+        }
         if let Verdict::Infeasible = self.dual_active_set(e, r, c, lo, hi, dq) {
             let s_star = self.largest_scale(e, y, lo, hi);
             if s_star < 1.0 && self.on_face(e, y, c, lo, hi, s_star, dq) {
@@ -178,12 +199,71 @@ impl BoxSolver {
                 scale = self.inside(e, y, c, lo, hi, s_star, dq);
             }
         }
+        self.warm.clear();
+        if scale == 1.0 {
+            self.warm.extend_from_slice(&self.active);
+        }
+        self.clamped(dq, lo, hi, scale)
+    }
+
+    /// Clamps `dq` into the box (the last bit of rounding) and counts the joints on a bound.
+    fn clamped(&self, dq: &mut [f64], lo: &[f64], hi: &[f64], scale: f64) -> BoxStep {
         let mut saturated = 0;
-        for i in 0..d {
+        for i in 0..self.d {
             dq[i] = dq[i].clamp(lo[i], hi[i]);
             saturated += usize::from(dq[i] == lo[i] || dq[i] == hi[i]);
         }
         BoxStep { scale, saturated }
+    }
+
+    /// The warm start: the previous active set, if any, as the active set of this problem
+    /// (`target` already set). True, with `x` the solution, when it is optimal: every free joint
+    /// within its box and every held bound's multiplier of the right sign,
+    /// `mu_p = c_p - x_p + e_p' coef` (>= 0 at an upper bound, <= 0 at a lower one), where
+    /// `x_F = c_F + E_F' coef` (docs/METHOD.md 9.2).
+    fn warm_start(
+        &mut self,
+        e: &[f64],
+        r: usize,
+        c: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        x: &mut [f64],
+    ) -> bool {
+        if self.warm.is_empty() {
+            return false;
+        }
+        let d = self.d;
+        self.active.clear();
+        for k in 0..self.warm.len() {
+            let b = self.warm[k];
+            let bound = if b.upper { hi[b.joint] } else { lo[b.joint] };
+            if bound.is_finite() {
+                self.active.push(b);
+            }
+        }
+        if self.active.is_empty() || !self.exact_point(e, r, c, lo, hi, x) {
+            return false;
+        }
+        let finite = |v: f64| if v.is_finite() { v.abs() } else { 0.0 };
+        let scale = (0..d)
+            .map(|i| finite(lo[i]).max(finite(hi[i])).max(finite(c[i])))
+            .fold(1e-300, f64::max);
+        let tol = 1e-12 * scale;
+        for i in 0..d {
+            if self.z[i] == 1.0 && (x[i] < lo[i] - tol || x[i] > hi[i] + tol) {
+                return false;
+            }
+        }
+        for b in &self.active {
+            let p = b.joint;
+            let ep: f64 = (0..r).map(|k| e[k * d + p] * self.coef[k]).sum();
+            let mu = c[p] - x[p] + ep;
+            if (b.upper && mu < -tol) || (!b.upper && mu > tol) {
+                return false;
+            }
+        }
+        true
     }
 
     /// The step at the largest scale `s_star` on the face of the box its dual vertex `u*`
@@ -688,6 +768,49 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A rollout-like sequence (a slowly turning step c against a fixed box): the warm-started
+    /// solver answers most steps from the previous active set, and every answer equals a cold
+    /// solve's to 1e-12; after `forget` the next solve is cold.
+    #[test]
+    fn the_warm_start_gives_the_cold_solution() {
+        let d = 6;
+        let e: Vec<f64> = (0..2 * d)
+            .map(|k| ((k as f64) * 0.77).sin() + 0.2)
+            .collect();
+        let hi: Vec<f64> = (0..d).map(|i| 0.02 + 0.01 * i as f64).collect();
+        let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
+        let mut warm = BoxSolver::new(d, 2);
+        let (mut dq, mut cold_dq) = (vec![0.0; d], vec![0.0; d]);
+        let mut saturated_steps = 0;
+        for n in 0..400 {
+            let t = n as f64 * 0.01;
+            let c: Vec<f64> = (0..d).map(|i| 0.05 * (t + 0.9 * i as f64).sin()).collect();
+            let y: Vec<f64> = (0..2).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
+            let a = warm.solve(&e, &y, &c, &lo, &hi, &mut dq);
+            let b = BoxSolver::new(d, 2).solve(&e, &y, &c, &lo, &hi, &mut cold_dq);
+            assert_eq!(a.scale, b.scale, "step {n}");
+            saturated_steps += usize::from(b.saturated > 0 && b.scale == 1.0);
+            for i in 0..d {
+                assert!(
+                    (dq[i] - cold_dq[i]).abs() <= 1e-12,
+                    "step {n}: {dq:?} vs {cold_dq:?}"
+                );
+            }
+        }
+        assert!(saturated_steps > 100, "{saturated_steps}");
+        assert!(
+            warm.warm_hits * 2 > saturated_steps,
+            "{} of {saturated_steps}",
+            warm.warm_hits
+        );
+        warm.forget();
+        let hits = warm.warm_hits;
+        let c = vec![0.05; d];
+        let y: Vec<f64> = (0..2).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
+        warm.solve(&e, &y, &c, &lo, &hi, &mut dq);
+        assert_eq!(warm.warm_hits, hits);
+    }
 
     #[test]
     fn an_inactive_box_returns_the_unconstrained_step_itself() {
