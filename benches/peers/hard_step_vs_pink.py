@@ -25,7 +25,10 @@ the box cuts c on about 1 - p of the joints; with p = 0.9 the task is mostly sti
 Times are per step (one Python call each): `box_step` on the prepared arrays against
 `pink.solve_ik(configuration, tasks, dt, solver="daqp")` on a prepared Configuration (its FK and
 Jacobians already computed, as in a control loop), and against the QP alone (qpsolvers -> DAQP on
-pink's built problem). Accuracy against the same y and box: the task residual |J dq - y|, the part
+pink's built problem); and "solver in Rust": the same problems through `box_steps`, which runs
+them all, 200 times, in one call (every solve cold), i.e. the step as a taskseq rollout or executor
+runs it, without a Python call per step, against pink's per-step call as a pink user makes it.
+Accuracy against the same y and box: the task residual |J dq - y|, the part
 of J dq off the line of y (the "bend"), the largest box excess max(lo - dq, dq - hi, 0), and
 |dq - c|.
 
@@ -188,6 +191,15 @@ def run_set(arm, problems, quantile):
         for p in problems:
             _taskseq.box_step(p["e"], p["y"], p["c"], p["lo"], p["hi"])
 
+    # The same solves without one Python call per step: the problems stacked, every solve cold.
+    stacked = [np.array([p[k] for p in problems]) for k in ("e", "y", "c", "lo", "hi")]
+    repeat = 200
+    batch_dq, _, _ = _taskseq.box_steps(*stacked, 1)
+    assert all(np.array_equal(a, b) for a, b in zip(batch_dq, [dq for dq, _, _ in ours_out]))
+
+    def ours_batch():
+        _taskseq.box_steps(*stacked, repeat)
+
     def peer():
         for conf, tasks, _ in cases:
             pink.solve_ik(conf, tasks, DT, solver="daqp", limits=limits)
@@ -199,6 +211,7 @@ def run_set(arm, problems, quantile):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         t_ours = median_time(ours) / len(problems)
+        t_batch = median_time(ours_batch) / (len(problems) * repeat)
         t_pink = median_time(peer) / len(problems)
         t_qp = median_time(peer_qp) / len(problems)
 
@@ -210,6 +223,8 @@ def run_set(arm, problems, quantile):
           f"{np.mean(saturated > 0):.0%} saturated, {np.mean(scale < 1):.0%} with s* < 1 (median s* {np.median(scale):.3f})")
     report("  per step: box_step vs pink.solve_ik", t_ours, t_pink, "pink")
     report("  per step: box_step vs its QP alone (DAQP)", t_ours, t_qp, "daqp ")
+    report("  per step, solver in Rust: vs pink.solve_ik", t_batch, t_pink, "pink")
+    report("  per step, solver in Rust: vs DAQP's QP", t_batch, t_qp, "daqp ")
     a_ours = accuracy(problems, [dq for dq, _, _ in ours_out])
     a_pink = accuracy(problems, pink_dq)
     print(f"  {'':<15} {'|J dq - y| median':>18} {'max':>9} {'bend max':>9} {'box excess max':>15} {'|dq - c| median':>16}")

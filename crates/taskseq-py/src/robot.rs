@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 
 use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -350,9 +350,91 @@ fn box_step<'py>(
     Ok((arr1(&dq).into_pyarray(py), step.scale, step.saturated))
 }
 
+/// [`box_step`] on n problems in one call, `repeat` times each, every solve cold (as a step
+/// whose previous one saturated other joints): `e` (n, r, d), `y` (n, r), `c`, `lo`, `hi`
+/// (n, d). Returns `(dq (n, d), scale (n), saturated (n))` of the last pass. For the peer
+/// benchmark, which times the call to see the solver's cost without one Python call per step.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn box_steps<'py>(
+    py: Python<'py>,
+    e: PyReadonlyArray3<'py, f64>,
+    y: PyReadonlyArray2<'py, f64>,
+    c: PyReadonlyArray2<'py, f64>,
+    lo: PyReadonlyArray2<'py, f64>,
+    hi: PyReadonlyArray2<'py, f64>,
+    repeat: usize,
+) -> PyResult<(
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<usize>>,
+)> {
+    let (e, y, c, lo, hi) = (
+        e.as_array(),
+        y.as_array(),
+        c.as_array(),
+        lo.as_array(),
+        hi.as_array(),
+    );
+    let (n, r, d) = e.dim();
+    if y.dim() != (n, r) || c.dim() != (n, d) || lo.dim() != (n, d) || hi.dim() != (n, d) {
+        return Err(PyValueError::new_err(format!(
+            "box_steps: e is ({n}, {r}, {d}); expected y ({n}, {r}) and c, lo, hi ({n}, {d})"
+        )));
+    }
+    if let Some((k, i)) = (0..n)
+        .flat_map(|k| (0..d).map(move |i| (k, i)))
+        .find(|&(k, i)| {
+            lo[(k, i)]
+                .partial_cmp(&hi[(k, i)])
+                .is_none_or(|o| o.is_gt())
+        })
+    {
+        return Err(PyValueError::new_err(format!(
+            "box_steps: problem {k}, joint {i} has an empty box [{}, {}]",
+            lo[(k, i)],
+            hi[(k, i)]
+        )));
+    }
+    let flat = |a: numpy::ndarray::ArrayView2<f64>| -> Vec<f64> { a.iter().copied().collect() };
+    let (rows, ys, cs, los, his) = (
+        e.iter().copied().collect::<Vec<f64>>(),
+        flat(y),
+        flat(c),
+        flat(lo),
+        flat(hi),
+    );
+    let mut dq = vec![0.0; n * d];
+    let (mut scale, mut saturated) = (vec![1.0; n], vec![0usize; n]);
+    let mut solver = taskseq_core::rollout::saturate::BoxSolver::new(d, r);
+    for _ in 0..repeat.max(1) {
+        for k in 0..n {
+            solver.forget();
+            let step = solver.solve(
+                &rows[k * r * d..(k + 1) * r * d],
+                &ys[k * r..(k + 1) * r],
+                &cs[k * d..(k + 1) * d],
+                &los[k * d..(k + 1) * d],
+                &his[k * d..(k + 1) * d],
+                &mut dq[k * d..(k + 1) * d],
+            );
+            scale[k] = step.scale;
+            saturated[k] = step.saturated;
+        }
+    }
+    let dq =
+        Array2::from_shape_vec((n, d), dq).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok((
+        dq.into_pyarray(py),
+        arr1(&scale).into_pyarray(py),
+        saturated.into_pyarray(py),
+    ))
+}
+
 /// Adds this file's functions and classes to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Robot>()?;
     m.add_function(wrap_pyfunction!(box_step, m)?)?;
+    m.add_function(wrap_pyfunction!(box_steps, m)?)?;
     Ok(())
 }

@@ -663,6 +663,9 @@ impl BoxSolver {
     /// `h(u)` at the vertex `u'e_i = 0` (i in the current subset), `u'y_unit = 1`; None when those
     /// equations are singular.
     fn vertex_support(&mut self, e: &[f64], r: usize, lo: &[f64], hi: &[f64]) -> Option<f64> {
+        if r == 3 {
+            return self.vertex_support_3(e, lo, hi);
+        }
         let d = self.d;
         let w = r + 1;
         let sys = &mut self.system;
@@ -715,6 +718,47 @@ impl BoxSolver {
                 h += ug * hi[i];
             } else if ug < 0.0 {
                 h += ug * lo[i];
+            }
+        }
+        Some(h)
+    }
+
+    /// [`BoxSolver::vertex_support`] for three task rows (a position task): the vertex is
+    /// `u = (e_i x e_j) / ((e_i x e_j)' y_unit)`, the solution of the same 3 x 3 system in closed
+    /// form, refused like it when the system is singular (`|det| <= 1e-12 norm³`, norm the
+    /// largest entry of the system); `u` goes where the general path leaves it.
+    fn vertex_support_3(&mut self, e: &[f64], lo: &[f64], hi: &[f64]) -> Option<f64> {
+        let d = self.d;
+        let (i, j) = (self.subset[0], self.subset[1]);
+        let a = [e[i], e[d + i], e[2 * d + i]];
+        let b = [e[j], e[d + j], e[2 * d + j]];
+        let u = [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ];
+        let yu = &self.y_unit;
+        let det = u[0] * yu[0] + u[1] * yu[1] + u[2] * yu[2];
+        let norm = a
+            .iter()
+            .chain(&b)
+            .chain(&yu[..3])
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        if !(det.abs() > 1e-12 * norm * norm * norm) {
+            return None;
+        }
+        let u = [u[0] / det, u[1] / det, u[2] / det];
+        for (k, &uk) in u.iter().enumerate() {
+            self.system[k * 4 + 3] = uk;
+        }
+        let mut h = 0.0;
+        for l in 0..d {
+            let ug = u[0] * e[l] + u[1] * e[d + l] + u[2] * e[2 * d + l];
+            // 0 * inf is 0 here: a joint the vertex does not move adds nothing.
+            if ug > 0.0 {
+                h += ug * hi[l];
+            } else if ug < 0.0 {
+                h += ug * lo[l];
             }
         }
         Some(h)

@@ -40,6 +40,7 @@ __all__ = [
     "align_dtw",
     "Robot",
     "box_step",
+    "box_steps",
     "plan",
     "_plan_result_from_bytes",
     "PlanResult",
@@ -167,6 +168,8 @@ def pose_product(positions: _F64, quaternions: _F64, covariances: _F64,
 def gaussian_product(means: _F64, covariances: _F64, weights: _F64) -> tuple[_F64, _F64]: ...
 def box_step(e: _F64, y: Sequence[float], c: Sequence[float], lo: Sequence[float],
              hi: Sequence[float]) -> tuple[_F64, float, int]: ...
+def box_steps(e: _F64, y: _F64, c: _F64, lo: _F64, hi: _F64,
+              repeat: int) -> tuple[_F64, _F64, NDArray[np.uint64]]: ...
 def kl_gaussian(m0: _F64, s0: _F64, m1: _F64, s1: _F64) -> float: ...
 def kl_variational(weights: _F64, means: _F64, covariances: _F64, m: _F64, s: _F64) -> float: ...
 def plan(schedule_json: str, path: Optional[_StrPath], base_dir: _StrPath, threads: Optional[int] = None,
