@@ -67,6 +67,8 @@ pub struct BoxSolver {
     warm: Vec<Bound>,
     /// Solves the warm start answered (for the tests).
     warm_hits: usize,
+    /// Whether the last solve scaled its task.
+    was_scaled: bool,
 }
 
 /// The dual active-set method's verdict on one target.
@@ -99,6 +101,7 @@ impl BoxSolver {
             y_unit: vec![0.0; r_max],
             warm: Vec::with_capacity(d),
             warm_hits: 0,
+            was_scaled: false,
         }
     }
 
@@ -106,13 +109,15 @@ impl BoxSolver {
     /// new sequence of steps (a rollout), which then does not depend on what ran before.
     pub fn forget(&mut self) {
         self.warm.clear();
+        self.was_scaled = false;
     }
 
     /// Solves the step of the module docs into `dq`. It first tries the active set of the
     /// previous solve that kept the task whole (consecutive steps of a rollout mostly saturate
     /// the same joints): when that set satisfies every optimality condition here, it is the
     /// solution (the QP is strictly convex), found with one small factorization; otherwise the
-    /// solve starts cold. `e` holds the r task rows, row-major
+    /// solve starts cold. After a solve that scaled its task, the largest scale is computed first,
+    /// which spares the QP at s = 1 when that scale proves it infeasible. `e` holds the r task rows, row-major
     /// (`e[k * d + i]`), full row rank; `y` the task motion (r); `c` the unconstrained step; `lo`,
     /// `hi` the box (`lo <= hi`).
     ///
@@ -191,14 +196,28 @@ impl BoxSolver {
             self.warm_hits += 1;
             return self.clamped(dq, lo, hi, 1.0);
         }
-        if let Verdict::Infeasible = self.dual_active_set(e, r, c, lo, hi, dq) {
-            let s_star = self.largest_scale(e, y, lo, hi);
+        // After a scaled step the next one is likely scaled too: the largest scale first, and the
+        // QP at s = 1 only when that scale does not already prove it infeasible.
+        let known = if self.was_scaled {
+            let s = self.largest_scale(e, y, lo, hi);
+            (s < 1.0 - 1e-9).then_some(s)
+        } else {
+            None
+        };
+        if known.is_some()
+            || matches!(
+                self.dual_active_set(e, r, c, lo, hi, dq),
+                Verdict::Infeasible
+            )
+        {
+            let s_star = known.unwrap_or_else(|| self.largest_scale(e, y, lo, hi));
             if s_star < 1.0 && self.on_face(e, y, c, lo, hi, s_star, dq) {
                 scale = s_star;
             } else {
                 scale = self.inside(e, y, c, lo, hi, s_star, dq);
             }
         }
+        self.was_scaled = scale < 1.0;
         self.warm.clear();
         if scale == 1.0 {
             self.warm.extend_from_slice(&self.active);
@@ -813,28 +832,34 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
-    /// A rollout-like sequence (a slowly turning step c against a fixed box): the warm-started
-    /// solver answers most steps from the previous active set, and every answer equals a cold
-    /// solve's to 1e-12; after `forget` the next solve is cold.
+    /// A rollout-like sequence (a slowly turning step c against a box that tightens and widens
+    /// again): the solver that remembers answers most saturated steps from the previous active
+    /// set and starts scaled steps from the largest scale, and every answer equals a fresh
+    /// solver's to 1e-12; after `forget` the next solve is cold.
     #[test]
     fn the_warm_start_gives_the_cold_solution() {
         let d = 6;
-        let e: Vec<f64> = (0..2 * d)
+        let e: Vec<f64> = (0..3 * d)
             .map(|k| ((k as f64) * 0.77).sin() + 0.2)
             .collect();
-        let hi: Vec<f64> = (0..d).map(|i| 0.02 + 0.01 * i as f64).collect();
-        let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
-        let mut warm = BoxSolver::new(d, 2);
+        let mut warm = BoxSolver::new(d, 3);
         let (mut dq, mut cold_dq) = (vec![0.0; d], vec![0.0; d]);
-        let mut saturated_steps = 0;
-        for n in 0..400 {
+        let (mut saturated_steps, mut scaled_steps) = (0, 0);
+        for n in 0..600 {
             let t = n as f64 * 0.01;
+            let width = 2.0 + 1.9 * (t * 1.1).cos();
+            let hi: Vec<f64> = (0..d).map(|i| width * (0.02 + 0.01 * i as f64)).collect();
+            let lo: Vec<f64> = hi.iter().map(|v| -v).collect();
             let c: Vec<f64> = (0..d).map(|i| 0.05 * (t + 0.9 * i as f64).sin()).collect();
-            let y: Vec<f64> = (0..2).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
+            let y: Vec<f64> = (0..3).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
             let a = warm.solve(&e, &y, &c, &lo, &hi, &mut dq);
-            let b = BoxSolver::new(d, 2).solve(&e, &y, &c, &lo, &hi, &mut cold_dq);
-            assert_eq!(a.scale, b.scale, "step {n}");
+            let b = BoxSolver::new(d, 3).solve(&e, &y, &c, &lo, &hi, &mut cold_dq);
+            assert!(
+                (a.scale - b.scale).abs() <= 1e-12,
+                "step {n}: {a:?} vs {b:?}"
+            );
             saturated_steps += usize::from(b.saturated > 0 && b.scale == 1.0);
+            scaled_steps += usize::from(b.scale < 1.0);
             for i in 0..d {
                 assert!(
                     (dq[i] - cold_dq[i]).abs() <= 1e-12,
@@ -842,7 +867,10 @@ mod tests {
                 );
             }
         }
-        assert!(saturated_steps > 100, "{saturated_steps}");
+        assert!(
+            saturated_steps > 100 && scaled_steps > 100,
+            "{saturated_steps} {scaled_steps}"
+        );
         assert!(
             warm.warm_hits * 2 > saturated_steps,
             "{} of {saturated_steps}",
@@ -850,8 +878,9 @@ mod tests {
         );
         warm.forget();
         let hits = warm.warm_hits;
+        let (lo, hi) = (vec![-1.0; d], vec![0.01; d]);
         let c = vec![0.05; d];
-        let y: Vec<f64> = (0..2).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
+        let y: Vec<f64> = (0..3).map(|k| dot(&e[k * d..(k + 1) * d], &c)).collect();
         warm.solve(&e, &y, &c, &lo, &hi, &mut dq);
         assert_eq!(warm.warm_hits, hits);
     }
