@@ -182,6 +182,10 @@ impl LimitViolations {
                 if ex > 0.0 {
                     v.worst_excess = v.worst_excess.max(ex);
                     v.count += usize::from(ex > RATE_TOLERANCE);
+                } else if !rate.is_finite() {
+                    // A non-finite rate is a violation of any limit.
+                    v.worst_excess = f64::INFINITY;
+                    v.count += 1;
                 }
             }
         }

@@ -159,7 +159,15 @@ impl BoxSolver {
         let (hi0, y0) = rest.split_at(d);
         let step = self.solve_centered(e, &y0[..r], c0, lo0, hi0, dq);
         for i in 0..d {
-            dq[i] = (dq[i] + x0[i]).clamp(lo[i], hi[i]);
+            // A joint on a bound of the shifted box is on that bound of the box, exactly (adding
+            // x0 back can miss it by an ulp, and callers identify the active set by equality).
+            dq[i] = if dq[i] == hi0[i] {
+                hi[i]
+            } else if dq[i] == lo0[i] {
+                lo[i]
+            } else {
+                (dq[i] + x0[i]).clamp(lo[i], hi[i])
+            };
         }
         self.shift = shift;
         let saturated = (0..d).filter(|&i| dq[i] == lo[i] || dq[i] == hi[i]).count();
@@ -200,7 +208,8 @@ impl BoxSolver {
         // QP at s = 1 only when that scale does not already prove it infeasible.
         let known = if self.was_scaled {
             let s = self.largest_scale(e, y, lo, hi);
-            (s < 1.0 - 1e-9).then_some(s)
+            // Well below 1: the QP's own tolerance could accept a scale within ~1e-9 of 1.
+            (s < 1.0 - 1e-6).then_some(s)
         } else {
             None
         };
@@ -728,6 +737,11 @@ impl BoxSolver {
         }
         let mut h = 0.0;
         for i in 0..d {
+            // The vertex's own columns have u'e_i = 0 by construction; their rounding residue
+            // times an infinite bound must not discard the vertex.
+            if self.subset[..r - 1].contains(&i) {
+                continue;
+            }
             let mut ug = 0.0;
             for k in 0..r {
                 ug += sys[k * w + r] * e[k * d + i];
@@ -772,6 +786,10 @@ impl BoxSolver {
         }
         let mut h = 0.0;
         for l in 0..d {
+            if l == i || l == j {
+                // u'e = 0 by construction (see vertex_support).
+                continue;
+            }
             let ug = u[0] * e[l] + u[1] * e[d + l] + u[2] * e[2 * d + l];
             // 0 * inf is 0 here: a joint the vertex does not move adds nothing.
             if ug > 0.0 {
@@ -831,6 +849,45 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Review bug: in a box without 0 a joint on its bound came back an ulp inside it (the
+    /// shift there and back), so it was not counted, and the gradient took it for free.
+    #[test]
+    fn a_joint_on_a_bound_of_a_box_without_0_is_exactly_on_it() {
+        let (lo, hi) = (1.4152282543720388e-4, 0.002114868563222434);
+        assert_ne!((hi - lo) + lo, hi, "the case the shift gets wrong");
+        let mut s = BoxSolver::new(2, 1);
+        let mut dq = [0.0; 2];
+        let r = s.solve(
+            &[1.0, 1.0],
+            &[0.01],
+            &[0.01, 0.0],
+            &[lo, -1.0],
+            &[hi, 1.0],
+            &mut dq,
+        );
+        assert_eq!(dq[0], hi);
+        assert_eq!((r.scale, r.saturated), (1.0, 1));
+        assert!((dq[0] + dq[1] - 0.01).abs() < 1e-15);
+    }
+
+    /// Review bug: a vertex's own columns have u'e_i = 0 only up to rounding, and that residue
+    /// times an infinite bound discarded every vertex, so the task was dropped (scale 0) instead
+    /// of scaled to 1/3.
+    #[test]
+    fn infinite_bounds_do_not_hide_the_largest_scale() {
+        let e: Vec<f64> = (0..9).map(|k| ((k as f64) * 0.77).sin() + 0.2).collect();
+        let inf = f64::INFINITY;
+        let (lo, hi) = ([-inf, -0.01, -0.01], [inf, 0.01, 0.01]);
+        let c = [0.001, 0.03, 0.02];
+        let y: Vec<f64> = (0..3).map(|k| dot(&e[k * 3..(k + 1) * 3], &c)).collect();
+        let mut dq = [0.0; 3];
+        let r = BoxSolver::new(3, 3).solve(&e, &y, &c, &lo, &hi, &mut dq);
+        assert!((r.scale - 1.0 / 3.0).abs() < 1e-12, "{r:?}");
+        for i in 0..3 {
+            assert!((dq[i] - c[i] / 3.0).abs() < 1e-12, "{dq:?}");
+        }
+    }
 
     /// A rollout-like sequence (a slowly turning step c against a box that tightens and widens
     /// again): the solver that remembers answers most saturated steps from the previous active
