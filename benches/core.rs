@@ -154,16 +154,12 @@ fn prepared(edit: impl FnOnce(&mut PlanConfig)) -> Prepared {
     prepare(&cfg.check().unwrap()).expect("the benchmark schedule prepares")
 }
 
-fn bench_rollout(c: &mut Criterion) {
-    let p = prepared(|_| {});
-    let theta: Vec<f64> = (0..p.objective.n_params())
+/// The iCub rollout under each `ik.joint_limits` (`rollout/icub_n1500_k2_*`).
+fn bench_rollout_limits(c: &mut Criterion) {
+    let theta: Vec<f64> = (0..prepared(|_| {}).objective.n_params())
         .map(|i| 0.05 * ((i as f64) * 0.7).sin())
         .collect();
-    let mut ws = p.objective.workspace();
     let mut g = c.benchmark_group("rollout");
-    g.bench_function("icub_n1500_k2", |b| {
-        b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
-    });
     // The same rollout (the paper schedule, limits ignored) with the limit penalty alone, with
     // hard limits whose box is never active here (the URDF's velocity limits), and with velocity
     // limits of 0.3 rad/s that saturate some steps (the tolerance keeps them all).
@@ -196,6 +192,19 @@ fn bench_rollout(c: &mut Criterion) {
             b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
         });
     }
+    g.finish();
+}
+
+fn bench_rollout(c: &mut Criterion) {
+    let p = prepared(|_| {});
+    let theta: Vec<f64> = (0..p.objective.n_params())
+        .map(|i| 0.05 * ((i as f64) * 0.7).sin())
+        .collect();
+    let mut ws = p.objective.workspace();
+    let mut g = c.benchmark_group("rollout");
+    g.bench_function("icub_n1500_k2", |b| {
+        b.iter(|| p.objective.evaluate(black_box(&theta), &mut ws))
+    });
     for n in [500usize, 1000, 2000, 4000] {
         let p = prepared(|c| c.time.dt = 15.0 / (n - 1) as f64);
         let mut ws = p.objective.workspace();
@@ -493,6 +502,7 @@ criterion_group!(
     bench_kinematics,
     bench_saturate,
     bench_rollout,
+    bench_rollout_limits,
     bench_pose,
     bench_pi2,
     bench_experiment

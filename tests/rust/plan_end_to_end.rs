@@ -214,38 +214,15 @@ fn every_method_honours_the_budget_and_is_thread_count_independent() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses_and_hard_limits_hold_it()
- {
-    let dir = common::temp_dir("limits");
-    let schedule = common::two_task_problem(&dir, OPTIMIZER);
-    let opt = r#"{"method": "cmaes", "updates": 40, "rollouts": 8, "repetitions": 1, "noise_variance": 0.01, "seed": 1}"#;
-    let base = std::fs::read_to_string(&schedule)
-        .unwrap()
-        .replace(OPTIMIZER, opt);
-    let run = |mode: &str| {
-        std::fs::write(
-            &schedule,
-            base.replace(
-                r#""ik": {"tracking_tolerance": 0.01}"#,
-                &format!(r#""ik": {{"tracking_tolerance": 0.01, "joint_limits": "{mode}"}}"#),
-            ),
-        )
-        .unwrap();
-        plan(
-            &PlanConfig::from_file(&schedule).unwrap().check().unwrap(),
-            &PlanOptions {
-                threads: 2,
-                seed: None,
-                ..Default::default()
-            },
-            &|_| {},
-        )
-        .unwrap()
-    };
+/// In `dir`'s arm5.urdf, puts a limit across the last quarter of the excursion of the joint the
+/// plain IK of `free` moves most (the base yaw aside: the task fixes it), away from q_0; returns
+/// its name.
+fn tighten_the_joint_plain_ik_moves_most(
+    dir: &std::path::Path,
+    free: &taskseq_core::plan::PlanResult,
+) -> String {
     // Find the joint plain IK moves most (the base yaw aside: the task fixes it) and put a limit
     // across the last quarter of its excursion, away from q_0.
-    let free = run("ignore");
     let d = free.dof();
     let (mut best, mut lo_hi) = (1, (0.0, 0.0));
     for j in 1..d {
@@ -279,6 +256,40 @@ fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses_and
         &text[l1..]
     );
     std::fs::write(&urdf, text).unwrap();
+    name
+}
+
+#[test]
+fn limit_avoidance_keeps_the_plan_inside_a_tight_limit_that_plain_ik_crosses_and_hard_limits_hold_it()
+ {
+    let dir = common::temp_dir("limits");
+    let schedule = common::two_task_problem(&dir, OPTIMIZER);
+    let opt = r#"{"method": "cmaes", "updates": 40, "rollouts": 8, "repetitions": 1, "noise_variance": 0.01, "seed": 1}"#;
+    let base = std::fs::read_to_string(&schedule)
+        .unwrap()
+        .replace(OPTIMIZER, opt);
+    let run = |mode: &str| {
+        std::fs::write(
+            &schedule,
+            base.replace(
+                r#""ik": {"tracking_tolerance": 0.01}"#,
+                &format!(r#""ik": {{"tracking_tolerance": 0.01, "joint_limits": "{mode}"}}"#),
+            ),
+        )
+        .unwrap();
+        plan(
+            &PlanConfig::from_file(&schedule).unwrap().check().unwrap(),
+            &PlanOptions {
+                threads: 2,
+                seed: None,
+                ..Default::default()
+            },
+            &|_| {},
+        )
+        .unwrap()
+    };
+    let free = run("ignore");
+    let name = tighten_the_joint_plain_ik_moves_most(&dir, &free);
     let ignore = run("ignore");
     let avoid = run("avoid");
     assert!(

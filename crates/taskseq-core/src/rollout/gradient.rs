@@ -27,9 +27,8 @@ use crate::math::so3;
 use crate::robot::JointKind;
 use crate::rollout::bounds::JointBounds;
 use crate::rollout::cost::{CostTerms, Regularization};
-use crate::rollout::ik::{
-    HardStep, IkMode, IkProblem, StepGeometry, decompose, hold_box, ik_step, null_velocity,
-};
+use crate::rollout::hard::{HardStep, hold_box};
+use crate::rollout::ik::{IkMode, IkProblem, StepGeometry, decompose, ik_step, null_velocity};
 use crate::rollout::objective::{Objective, Terms};
 use crate::rollout::space::{Dim, TaskSpace, col};
 
@@ -332,6 +331,34 @@ where
         }
     }
 
+    /// Hard limits after the unconstrained step n: the rollout's box step, and for a saturated
+    /// one the terms of its derivative, stored for the backward pass. Some(whether it saturated);
+    /// None when the step has no gradient (a scaled task, or free joints that cannot hold it).
+    fn hold_box(&mut self, p: &IkProblem, n: usize) -> Option<bool> {
+        let Some(b) = &p.bounds else {
+            return Some(false);
+        };
+        let d = p.dof();
+        self.dq_before.copy_from_slice(&self.hard.dq_prev);
+        let Some(step) = hold_box(b, &self.geo, &mut self.hard, &self.q_prev, &mut self.q) else {
+            return Some(false);
+        };
+        // A scaled task has no gradient here; a saturated step is differentiated with its pinned
+        // joints fixed (docs/METHOD.md 9.5).
+        let (c, dq) = (&self.hard.c, &self.hard.dq);
+        if step.scale < 1.0
+            || !self
+                .pin
+                .prepare(b, &self.q_prev, &self.dq_before, c, dq, &self.geo.j)
+        {
+            return None;
+        }
+        self.saturated[n - 1] = Some(self.sa_all.len() / d);
+        self.k_all.extend_from_slice(&self.pin.k);
+        self.sa_all.extend_from_slice(&self.pin.s_acc);
+        Some(true)
+    }
+
     /// Step n: q_n from q_{n-1}, D_n, and the derivatives the backward pass needs. None when the
     /// tracking (or orientation) error exceeds its tolerance, J J' is near-singular or q_n is not
     /// finite.
@@ -363,26 +390,7 @@ where
         if !ik_step(&self.geo, &r, &self.v, p.dt, &self.q_prev, &mut self.q) {
             return None;
         }
-        let mut pinned = false;
-        if let Some(b) = &p.bounds {
-            self.dq_before.copy_from_slice(&self.hard.dq_prev);
-            if let Some(step) = hold_box(b, &self.geo, &mut self.hard, &self.q_prev, &mut self.q) {
-                // A scaled task has no gradient here; a saturated step is differentiated with its
-                // pinned joints fixed (docs/METHOD.md 9.5).
-                let (c, dq) = (&self.hard.c, &self.hard.dq);
-                if step.scale < 1.0
-                    || !self
-                        .pin
-                        .prepare(b, &self.q_prev, &self.dq_before, c, dq, &self.geo.j)
-                {
-                    return None;
-                }
-                pinned = true;
-                self.saturated[n - 1] = Some(self.sa_all.len() / d);
-                self.k_all.extend_from_slice(&self.pin.k);
-                self.sa_all.extend_from_slice(&self.pin.s_acc);
-            }
-        }
+        let pinned = self.hold_box(p, n)?;
         let sc = t.null_iso_step(n, &self.q, &self.geo, &mut self.js);
         for (i, c) in self.js_cols.chunks_exact_mut(M).enumerate() {
             for (a, v) in c.iter_mut().enumerate() {

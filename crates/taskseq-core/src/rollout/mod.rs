@@ -3,7 +3,8 @@
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
 //! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
 //! spaces ([`space`]); and the step under a box of joint bounds ([`saturate`]) built from the
-//! joints' position, velocity and acceleration limits ([`bounds`]).
+//! joints' position, velocity and acceleration limits ([`bounds`]), which `ik.joint_limits = "hard"`
+//! applies in every rollout step (`hard`).
 //!
 //! ```
 //! use taskseq_core::rollout::limits::LimitPenalty;
@@ -18,6 +19,7 @@ pub mod basis;
 pub mod bounds;
 pub mod cost;
 pub mod gradient;
+pub(crate) mod hard;
 pub mod ik;
 pub mod limits;
 pub mod objective;
