@@ -494,8 +494,38 @@ fn bench_saturate(c: &mut Criterion) {
     g.finish();
 }
 
+/// `resample`: a 15 s, 7-joint plan at 100 Hz to 1 kHz at the Panda's limits, approach (0.3 rad
+/// away) and stop included, at full speed (stretches where the path needs them) and at 0.25.
+fn bench_resample(c: &mut Criterion) {
+    use taskseq_core::motion::{MotionLimits, Resample, Speed, resample};
+    let names = ["j1", "j2", "j3", "j4", "j5", "j6", "j7"];
+    let mut limits = MotionLimits::uniform(&names, (-2.8, 2.8), 2.175, 15.0, 7500.0);
+    limits.acceleration = vec![15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
+    limits.jerk = vec![7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0];
+    let t: Vec<f64> = (0..=1500).map(|n| n as f64 * 0.01).collect();
+    let q: Vec<f64> = t
+        .iter()
+        .flat_map(|&t| {
+            (0..7).map(move |j| 0.6 * (t * (0.4 + 0.15 * j as f64)).sin() * (1.0 - (-t).exp()))
+        })
+        .collect();
+    let mut g = c.benchmark_group("resample");
+    for speed in [1.0, 0.25] {
+        let spec = Resample {
+            rate: 1000.0,
+            speed: Speed::Factor(speed),
+            start: Some(vec![0.3; 7]),
+        };
+        g.bench_function(format!("panda7_15s_1khz_speed{speed}"), |b| {
+            b.iter(|| resample(&t, &q, &limits, black_box(&spec)).expect("within the limits"))
+        });
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    bench_resample,
     bench_log,
     bench_em_gmr,
     bench_blend,

@@ -23,6 +23,7 @@
 //! | [`demos`] | demonstration files, and recordings (ROS 2 bags, MCAP and joint logs) cut into demonstrations |
 //! | [`rollout`] | the null-space basis functions, null-space IK rollouts in the position (M = 3) or pose (M = 6) task space, the per-step cost, the joint-limit term, the objective and its exact gradient; the IK step under a box of position, velocity and acceleration bounds (`saturate`, `bounds`) |
 //! | [`optim`] | optimizers over parameter vectors that know no robot: one loop with PI² / PI^BB-CMA / CMA-ES updaters, multi-start L-BFGS, the rollout pool |
+//! | [`motion`] | what a controller accepts: a sampled plan at the controller's rate under velocity, acceleration and jerk limits (C² spline, a time law slowed locally, Ruckig approach and stop) |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary; sweeps and their folder (`sweep::store`) |
 //! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |
 //!
@@ -51,6 +52,7 @@ pub mod error;
 pub mod log;
 pub mod math;
 pub mod mixture;
+pub mod motion;
 pub mod optim;
 pub mod plan;
 pub mod robot;

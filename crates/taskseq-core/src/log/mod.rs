@@ -51,6 +51,7 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
+use crate::motion::MotionLimits;
 use crate::plan::PlanResult;
 
 pub mod integrity;
@@ -250,8 +251,78 @@ fn outcome_json(plan: &PlanResult) -> String {
         "failed_rollouts": s.failed_rollouts,
         "evaluations_total": s.evaluations_total,
         "warnings": s.warnings.len(),
+        "limits": limits_json(&plan.limits),
     })
     .to_string()
+}
+
+/// The joints' limits in the outcome (`limits`: `lower`, `upper`, `velocity`, `acceleration`,
+/// `jerk`, one value per joint, `null` for none), what `taskseq export --rate` holds.
+fn limits_json(l: &MotionLimits) -> Value {
+    let list =
+        |v: &[f64]| -> Vec<Option<f64>> { v.iter().map(|x| x.is_finite().then_some(*x)).collect() };
+    json!({
+        "lower": list(&l.lower),
+        "upper": list(&l.upper),
+        "velocity": list(&l.velocity),
+        "acceleration": list(&l.acceleration),
+        "jerk": list(&l.jerk),
+    })
+}
+
+/// The joints' limits a plan log's outcome records ([`limits_json`]), for resampling a saved
+/// plan. An error says what is missing: a log of an older taskseq, or one whose closing metadata
+/// was lost.
+pub fn read_limits(bytes: &[u8]) -> std::result::Result<MotionLimits, String> {
+    let summary = mcap::Summary::read(bytes)
+        .map_err(|e| format!("not a readable MCAP file ({e})"))?
+        .ok_or("the log has no summary section, so no outcome with the joint limits")?;
+    let mut outcome: Option<Value> = None;
+    for idx in summary
+        .metadata_indexes
+        .iter()
+        .filter(|i| i.name == "taskseq")
+    {
+        let m = mcap::read::metadata(bytes, idx)
+            .map_err(|e| format!("reading metadata 'taskseq': {e}"))?;
+        outcome = m
+            .metadata
+            .get("outcome")
+            .and_then(|v| serde_json::from_str(v).ok());
+    }
+    let o = outcome.ok_or("the log has no taskseq outcome (is it a taskseq plan log?)")?;
+    let limits = o.get("limits").ok_or(
+        "the log's outcome records no joint limits (it was written by an older taskseq): plan again to resample it",
+    )?;
+    let names: Vec<String> = o["joints"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|n| n.as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default();
+    let field = |key: &str, none: f64| -> std::result::Result<Vec<f64>, String> {
+        let values = limits[key]
+            .as_array()
+            .ok_or(format!("outcome limits.{key} is not a list"))?;
+        if values.len() != names.len() {
+            return Err(format!(
+                "outcome limits.{key} has {} values for {} joints",
+                values.len(),
+                names.len()
+            ));
+        }
+        Ok(values.iter().map(|v| v.as_f64().unwrap_or(none)).collect())
+    };
+    Ok(MotionLimits {
+        lower: field("lower", f64::NEG_INFINITY)?,
+        upper: field("upper", f64::INFINITY)?,
+        velocity: field("velocity", f64::INFINITY)?,
+        acceleration: field("acceleration", f64::INFINITY)?,
+        jerk: field("jerk", f64::INFINITY)?,
+        names,
+    })
 }
 
 /// The `name` attribute of the URDF's `<robot>` element ("" when there is none).

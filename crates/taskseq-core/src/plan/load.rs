@@ -396,48 +396,73 @@ pub fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
 /// (none by default). Errors name `robot.velocity_limits.<joint>` (or the acceleration field)
 /// when the joint is not an active joint of the chain.
 pub(super) fn joint_bounds(cfg: &PlanConfig, chain: &Chain) -> Result<JointBounds> {
-    let names = chain.joint_names();
-    let resolve = |field: &str, values: &Option<JointValues>, default: &[f64]| {
-        let mut out = default.to_vec();
-        match values {
-            None => {}
-            Some(JointValues::All(v)) => out.iter_mut().for_each(|x| *x = *v),
-            Some(JointValues::Each(map)) => {
-                for (name, &v) in map {
-                    let Some(i) = names.iter().position(|n| n == name) else {
-                        return Err(Error::Config {
-                            path: cfg.source.clone(),
-                            field: format!("{field}.{name}"),
-                            message: format!(
-                                "not an active joint of the chain {} -> {}; the active joints are: {}",
-                                chain.base(),
-                                chain.tip(),
-                                names.join(", ")
-                            ),
-                        });
-                    };
-                    out[i] = v;
-                }
-            }
-        }
-        Ok(out)
-    };
     let d = chain.dof();
     Ok(JointBounds {
         lower: chain.lower().to_vec(),
         upper: chain.upper().to_vec(),
-        velocity: resolve(
+        velocity: per_joint(
+            cfg,
+            chain,
             "robot.velocity_limits",
             &cfg.robot.velocity_limits,
             chain.velocity_limits(),
         )?,
-        acceleration: resolve(
+        acceleration: per_joint(
+            cfg,
+            chain,
             "robot.acceleration_limits",
             &cfg.robot.acceleration_limits,
             &vec![f64::INFINITY; d],
         )?,
         dt: cfg.time.dt,
     })
+}
+
+/// `robot.jerk_limits` per active joint (`f64::INFINITY` for none).
+pub(super) fn jerk_limits(cfg: &PlanConfig, chain: &Chain) -> Result<Vec<f64>> {
+    let none = vec![f64::INFINITY; chain.dof()];
+    per_joint(
+        cfg,
+        chain,
+        "robot.jerk_limits",
+        &cfg.robot.jerk_limits,
+        &none,
+    )
+}
+
+/// `values` over `default`, one per active joint; an unknown joint name is an error naming
+/// `field.<joint>`.
+fn per_joint(
+    cfg: &PlanConfig,
+    chain: &Chain,
+    field: &str,
+    values: &Option<JointValues>,
+    default: &[f64],
+) -> Result<Vec<f64>> {
+    let names = chain.joint_names();
+    let mut out = default.to_vec();
+    match values {
+        None => {}
+        Some(JointValues::All(v)) => out.iter_mut().for_each(|x| *x = *v),
+        Some(JointValues::Each(map)) => {
+            for (name, &v) in map {
+                let Some(i) = names.iter().position(|n| n == name) else {
+                    return Err(Error::Config {
+                        path: cfg.source.clone(),
+                        field: format!("{field}.{name}"),
+                        message: format!(
+                            "not an active joint of the chain {} -> {}; the active joints are: {}",
+                            chain.base(),
+                            chain.tip(),
+                            names.join(", ")
+                        ),
+                    });
+                };
+                out[i] = v;
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// The values in order, or the first error in order (not whichever thread failed first).

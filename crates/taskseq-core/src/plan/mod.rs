@@ -126,6 +126,9 @@ pub struct Prepared {
     /// Every joint's position, velocity and acceleration limits: what `ik.joint_limits = "hard"`
     /// holds and what the plan's limit violations are counted against.
     pub bounds: JointBounds,
+    /// `robot.jerk_limits` per joint (`f64::INFINITY` for none): what the controller-rate output
+    /// holds beside `bounds`.
+    pub jerk_limits: Vec<f64>,
     /// Warnings so far.
     pub warnings: Vec<String>,
     pub(crate) start: Instant,

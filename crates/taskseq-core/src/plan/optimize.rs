@@ -5,6 +5,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::error::{Error, NumericalKind, Result};
 use crate::math::so3;
+use crate::motion::MotionLimits;
 use crate::optim::cmaes::cmaes;
 use crate::optim::lbfgs::lbfgs;
 use crate::optim::pi2_cma::pi2_cma;
@@ -95,6 +96,14 @@ pub fn optimize(
         timings,
         warnings,
         schedule_json: serde_json::to_string(&**cfg).unwrap_or_default(),
+        limits: MotionLimits {
+            names: prep.chain.joint_names().to_vec(),
+            lower: prep.bounds.lower.clone(),
+            upper: prep.bounds.upper.clone(),
+            velocity: prep.bounds.velocity.clone(),
+            acceleration: prep.bounds.acceleration.clone(),
+            jerk: prep.jerk_limits.clone(),
+        },
         chain: prep.chain,
     })
 }

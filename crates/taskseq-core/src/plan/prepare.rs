@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use crate::cancel::CancelToken;
 use crate::error::Result;
 use crate::plan::blend::{blend_references, task_activations, via_points};
-use crate::plan::load::{first_error, joint_bounds, load};
+use crate::plan::load::{first_error, jerk_limits, joint_bounds, load};
 use crate::plan::objective::build_objective;
 use crate::plan::reach;
 use crate::plan::reference::task_reference;
@@ -29,6 +29,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
     let loaded = load(cfg)?;
     let (chain, space, mut warnings) = (loaded.chain, loaded.space, loaded.warnings);
     let bounds = joint_bounds(cfg, &chain)?;
+    let jerk_limits = jerk_limits(cfg, &chain)?;
     let d = chain.dof();
     let t_load = start.elapsed().as_secs_f64();
 
@@ -85,6 +86,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
         vias,
         objective,
         bounds,
+        jerk_limits,
         warnings,
         start,
         t_load,

@@ -5,10 +5,12 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::demos::file::Demonstration;
+use crate::error::Result;
 use crate::mixture::gmm::Gmm;
 use crate::mixture::gmm::tp::TpGmm;
 use crate::mixture::pose::PoseGmm;
 use crate::mixture::pose::tp::TpPoseGmm;
+use crate::motion::{MotionLimits, Resample, Resampled};
 use crate::robot::Chain;
 
 /// A task's fitted models and its references on the grid.
@@ -355,9 +357,31 @@ pub struct PlanResult {
     pub warnings: Vec<String>,
     /// The schedule as given (JSON), for logs.
     pub schedule_json: String,
+    /// The joints' position, velocity, acceleration and jerk limits (from the URDF and
+    /// `robot.*_limits`): what [`PlanResult::resample`] holds. Empty in results saved before
+    /// they were kept.
+    #[serde(default)]
+    pub limits: MotionLimits,
 }
 
 impl PlanResult {
+    /// The optimized plan at a controller's rate, from `spec.start` (at rest) to rest at the
+    /// plan's end, within [`PlanResult::limits`] (see [`crate::motion`]).
+    ///
+    /// # Errors
+    ///
+    /// As [`crate::motion::resample`]: among them a joint without a velocity or acceleration
+    /// limit (`robot.acceleration_limits.<joint>`).
+    pub fn resample(&self, spec: &Resample) -> Result<Resampled> {
+        if self.limits.dof() != self.dof() {
+            return Err(crate::Error::InvalidInput {
+                what: "plan".into(),
+                message: "this result carries no joint limits (it was saved by an older taskseq); plan again to resample it".into(),
+            });
+        }
+        crate::motion::resample(&self.reference.t, &self.optimized.q, &self.limits, spec)
+    }
+
     /// Degrees of freedom.
     pub fn dof(&self) -> usize {
         self.chain.dof()

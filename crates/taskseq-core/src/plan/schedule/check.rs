@@ -455,6 +455,7 @@ impl PlanConfig {
         for (field, values) in [
             ("robot.velocity_limits", &self.robot.velocity_limits),
             ("robot.acceleration_limits", &self.robot.acceleration_limits),
+            ("robot.jerk_limits", &self.robot.jerk_limits),
         ] {
             let bad = |v: f64| !(v > 0.0) || !v.is_finite();
             match values {

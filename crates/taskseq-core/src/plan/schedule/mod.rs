@@ -82,10 +82,15 @@ pub struct RobotConfig {
     /// like `velocity_limits` (default `null`: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub acceleration_limits: Option<JointValues>,
+    /// Joint jerk limits (rad/s³, or m/s³), given like `velocity_limits` (default `null`: none).
+    /// The plan's grid does not hold them; its controller-rate output (`taskseq plan --rate`,
+    /// `taskseq export --rate`, `PlanResult::resample`) does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jerk_limits: Option<JointValues>,
 }
 
 /// A value for every active joint, or values by joint name (`robot.velocity_limits`,
-/// `robot.acceleration_limits`).
+/// `robot.acceleration_limits`, `robot.jerk_limits`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum JointValues {
