@@ -93,11 +93,19 @@ taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log
 trajectory_msgs/msg/JointTrajectory message that `ros2 topic pub` accepts (.yaml or .json: joint_names, points with \
 positions, velocities by finite differences and time_from_start) or as a CSV (t, then the joints). The format follows \
 OUT's extension unless --format says otherwise. Nothing is re-planned.\n\n\
+With --rate (or --speed, --start-joints) the plan becomes what a controller accepts: one trajectory at HZ that \
+approaches the plan's first state from --start-joints at rest (time-optimal, jerk-limited), runs the plan at --speed \
+(a C2 spline between its samples, slowed down locally where it would break a limit, with a warning saying where) and \
+stops at rest at its last position, within the joints' position, velocity, acceleration and jerk limits \
+(robot.velocity_limits, robot.acceleration_limits, robot.jerk_limits of the schedule, recorded in the log). The CSV \
+then has t, the joints, <joint>_vel and <joint>_acc columns; the YAML/JSON points carry positions, velocities and \
+accelerations.\n\n\
 The log is checked first (its framing and every CRC it carries): a truncated or corrupted log is refused with what is \
 damaged and which messages are intact, unless --salvage exports the intact part. OUT may not be PLAN.\n\n\
 Examples:\n  taskseq export taskseq-out/pick_and_clean/plan.mcap --out plan.yaml\n  \
 ros2 topic pub --once /arm_controller/joint_trajectory trajectory_msgs/msg/JointTrajectory \"$(cat plan.yaml)\"\n  \
-taskseq export plan.mcap --out plan.csv"
+taskseq export plan.mcap --out plan.csv\n  \
+taskseq export plan.mcap --out traj.csv --rate 1000 --speed 0.25 --start-joints start.json"
     )]
     Export {
         /// The plan log (plan.mcap).
@@ -113,6 +121,19 @@ taskseq export plan.mcap --out plan.csv"
         /// damage) instead of refusing it; a warning says what was lost.
         #[arg(long)]
         salvage: bool,
+        /// Resample at HZ, the controller's rate (e.g. 1000 for a Franka), with an approach
+        /// from --start-joints and a stop at rest, within the joints' velocity, acceleration
+        /// and jerk limits [default with --speed or --start-joints: the plan's own rate].
+        #[arg(long, value_name = "HZ")]
+        rate: Option<f64>,
+        /// Run the plan at S times its speed, 0 < S <= 1 (0.1-0.25 for a first run): time runs
+        /// 1/S times slower [default: 1].
+        #[arg(long, value_name = "S")]
+        speed: Option<String>,
+        /// Where the arm is now, at rest: a JSON object {"joint": position, ...} naming every
+        /// joint, inline or in a file [default: the plan's first posture].
+        #[arg(long, value_name = "JSON")]
+        start_joints: Option<String>,
     },
     /// Plan one schedule for every variant of a grid, on local cores, into one results table.
     #[command(
@@ -401,7 +422,16 @@ impl Command {
                 out,
                 format,
                 salvage,
-            } => cmd::export::run(&file, &out, format, salvage),
+                rate,
+                speed,
+                start_joints,
+            } => cmd::export::run(
+                &file,
+                &out,
+                format,
+                salvage,
+                cmd::export::Controller::from_flags(rate, speed, start_joints)?,
+            ),
             Command::Sweep {
                 schedule,
                 grid,

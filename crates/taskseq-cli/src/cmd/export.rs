@@ -3,11 +3,14 @@
 
 use std::path::Path;
 
+use std::collections::BTreeMap;
 use taskseq_core::Error;
 use taskseq_core::log::integrity;
 use taskseq_core::log::ros2::joint_trajectory_from;
 use taskseq_core::ros2::decode;
-use taskseq_core::ros2::msgs::JointTrajectory;
+
+use taskseq_core::motion::{MotionLimits, Resample, Speed, resample};
+use taskseq_core::ros2::msgs::{JointTrajectory, JointTrajectoryPoint, Time};
 
 use crate::failure::{Failure, bad_data, runtime, usage};
 use crate::flags::ExportFormat;
@@ -20,6 +23,7 @@ pub fn run(
     out: &Path,
     format: Option<ExportFormat>,
     salvage: bool,
+    controller: Option<Controller>,
 ) -> Result<(), Failure> {
     let bad = |m: String| bad_data(file, m);
     let format = match format {
@@ -72,6 +76,20 @@ pub fn run(
             report.describe()
         );
     }
+    let traj = match controller {
+        None => traj,
+        Some(c) => {
+            let limits = taskseq_core::log::read_limits(&bytes).map_err(|m| {
+                bad(format!(
+                    "{m}; --rate needs the joint limits the plan was made with"
+                ))
+            })?;
+            resampled(&traj, &limits, c).map_err(|m| match m {
+                Refusal::Flag(m) => usage(m),
+                Refusal::Plan(m) => bad(m),
+            })?
+        }
+    };
     let text = match format {
         ExportFormat::Yaml => yaml(&traj),
         ExportFormat::Json => {
@@ -193,21 +211,207 @@ fn yaml(t: &JointTrajectory) -> String {
     out
 }
 
-/// `t,<joints>`, t in seconds from the first point.
+/// `t,<joints>`, t in seconds from the first point; when the points carry accelerations (a
+/// resampled plan) also `<joint>_vel` and `<joint>_acc`.
 fn csv(t: &JointTrajectory) -> String {
+    let rates = t
+        .points
+        .first()
+        .is_some_and(|p| !p.accelerations.is_empty());
     let mut out = String::from("t");
-    for n in &t.joint_names {
-        out.push(',');
-        out.push_str(n);
+    for suffix in ["", "_vel", "_acc"].iter().take(if rates { 3 } else { 1 }) {
+        for n in &t.joint_names {
+            out.push(',');
+            out.push_str(n);
+            out.push_str(suffix);
+        }
     }
     out.push('\n');
     for p in &t.points {
         out.push_str(&(p.time_from_start.nanos() as f64 * 1e-9).to_string());
-        for v in &p.positions {
-            out.push(',');
-            out.push_str(&v.to_string());
+        let columns = [&p.positions, &p.velocities, &p.accelerations];
+        for values in columns.iter().take(if rates { 3 } else { 1 }) {
+            for v in values.iter() {
+                out.push(',');
+                out.push_str(&v.to_string());
+            }
         }
         out.push('\n');
     }
     out
+}
+
+/// `--rate`, `--speed`, `--start-joints`: the plan at a controller's rate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    rate: Option<f64>,
+    speed: f64,
+    start: Option<BTreeMap<String, f64>>,
+}
+
+impl Controller {
+    /// The flags checked (a finite rate > 0, a speed in (0, 1], a JSON object of numbers);
+    /// `None` when none is given: today's export.
+    pub fn from_flags(
+        rate: Option<f64>,
+        speed: Option<String>,
+        start_joints: Option<String>,
+    ) -> Result<Option<Controller>, Failure> {
+        if rate.is_none() && speed.is_none() && start_joints.is_none() {
+            return Ok(None);
+        }
+        if let Some(r) = rate
+            && (r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !r.is_finite())
+        {
+            return Err(usage(format!(
+                "--rate {r}: must be a finite number of Hz > 0"
+            )));
+        }
+        let speed = match speed {
+            None => 1.0,
+            Some(text) => match text.trim().parse::<f64>() {
+                Ok(s) if s > 0.0 && s <= 1.0 => s,
+                _ => {
+                    return Err(usage(format!(
+                        "--speed {text}: must be a number in (0, 1] (0.25 runs the plan 4 times slower)"
+                    )));
+                }
+            },
+        };
+        let start = start_joints.map(|j| start_positions(&j)).transpose()?;
+        Ok(Some(Controller { rate, speed, start }))
+    }
+}
+
+/// `--start-joints`: inline JSON when it starts with `{`, else a file holding it.
+fn start_positions(arg: &str) -> Result<BTreeMap<String, f64>, Failure> {
+    let text = if arg.trim_start().starts_with('{') {
+        arg.to_owned()
+    } else {
+        std::fs::read_to_string(arg).map_err(|e| {
+            usage(format!(
+                "--start-joints {arg}: neither a JSON object nor a readable file ({e})"
+            ))
+        })?
+    };
+    let value: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| usage(format!("--start-joints {arg}: not JSON ({e})")))?;
+    let object = value.as_object().ok_or_else(|| {
+        usage(format!(
+            "--start-joints {arg}: expected an object {{\"joint\": position, ...}}"
+        ))
+    })?;
+    object
+        .iter()
+        .map(|(name, v)| match v.as_f64() {
+            Some(p) if p.is_finite() => Ok((name.clone(), p)),
+            _ => Err(usage(format!(
+                "--start-joints: joint {name}: expected a finite number, got {v}"
+            ))),
+        })
+        .collect()
+}
+
+/// Why a resampling was refused: a flag (usage) or the plan itself (bad data).
+enum Refusal {
+    Flag(String),
+    Plan(String),
+}
+
+/// The plan `traj` at the controller's rate, as a JointTrajectory with velocities and
+/// accelerations.
+fn resampled(
+    traj: &JointTrajectory,
+    limits: &MotionLimits,
+    c: Controller,
+) -> Result<JointTrajectory, Refusal> {
+    let names = &traj.joint_names;
+    if *names != limits.names {
+        return Err(Refusal::Plan(format!(
+            "/joint_trajectory names the joints {} but the outcome's limits are for {}",
+            names.join(", "),
+            limits.names.join(", ")
+        )));
+    }
+    let times: Vec<f64> = traj
+        .points
+        .iter()
+        .map(|p| p.time_from_start.nanos() as f64 * 1e-9)
+        .collect();
+    let q: Vec<f64> = traj
+        .points
+        .iter()
+        .flat_map(|p| p.positions.iter().copied())
+        .collect();
+    let start = match c.start {
+        None => None,
+        Some(map) => {
+            if let Some(unknown) = map.keys().find(|k| !names.contains(k)) {
+                return Err(Refusal::Flag(format!(
+                    "--start-joints: unknown joint {unknown}; the plan's joints are: {}",
+                    names.join(", ")
+                )));
+            }
+            let mut out = Vec::with_capacity(names.len());
+            for n in names {
+                let p = map.get(n).ok_or_else(|| {
+                    Refusal::Flag(format!(
+                        "--start-joints: no position for joint {n} (every joint needs one: {})",
+                        names.join(", ")
+                    ))
+                })?;
+                out.push(*p);
+            }
+            Some(out)
+        }
+    };
+    let plan_rate = match times.as_slice() {
+        [a, b, ..] if b > a => 1.0 / (b - a),
+        _ => 100.0,
+    };
+    let spec = Resample {
+        rate: c.rate.unwrap_or(plan_rate),
+        speed: Speed::Factor(c.speed),
+        start,
+    };
+    let out = resample(&times, &q, limits, &spec).map_err(|e| match &e {
+        Error::InvalidInput { what, message } if what.starts_with("start.") => {
+            Refusal::Flag(format!(
+                "--start-joints: joint {}: {message}",
+                &what["start.".len()..]
+            ))
+        }
+        Error::InvalidInput { what, message } if what == "rate" => {
+            Refusal::Flag(format!("--rate {}: {message}", spec.rate))
+        }
+        _ => Refusal::Plan(e.to_string()),
+    })?;
+    for s in &out.stretches {
+        tracing::warn!(
+            "the plan runs at {:.0} % of --speed from {:.3} s to {:.3} s of the output (plan time {:.3}-{:.3} s) to keep joint {}'s {} limit",
+            100.0 * s.factor,
+            s.start,
+            s.end,
+            s.plan_start,
+            s.plan_end,
+            names[s.joint],
+            s.bound.name()
+        );
+    }
+    let d = out.dof;
+    let row = |v: &[f64], k: usize| v[k * d..(k + 1) * d].to_vec();
+    let points = (0..out.len())
+        .map(|k| JointTrajectoryPoint {
+            positions: row(&out.q, k),
+            velocities: row(&out.qd, k),
+            accelerations: row(&out.qdd, k),
+            effort: Vec::new(),
+            time_from_start: Time::from_nanos((out.t[k] * 1e9).round() as u64),
+        })
+        .collect();
+    Ok(JointTrajectory {
+        header: traj.header.clone(),
+        joint_names: names.clone(),
+        points,
+    })
 }
