@@ -214,6 +214,67 @@ impl PlanResult {
         }
         Ok(out)
     }
+    /// The plan at a controller's rate (see `taskseq.PlanResult.resample`): `(t, q, qd, qdd,
+    /// report JSON)`. Bad `rate`, `speed` or `start` raise ValueError, the rest TaskseqError.
+    #[pyo3(signature = (rate, speed, start))]
+    #[allow(clippy::type_complexity)]
+    fn resample<'py>(
+        &self,
+        py: Python<'py>,
+        rate: f64,
+        speed: f64,
+        start: Option<Vec<f64>>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        String,
+    )> {
+        use taskseq_core::motion::{Resample, Speed};
+        let spec = Resample {
+            rate,
+            speed: Speed::Factor(speed),
+            start,
+        };
+        let out = py
+            .detach(|| self.inner.resample(&spec))
+            .map_err(|e| match &e {
+                taskseq_core::Error::InvalidInput { what, .. }
+                    if what == "rate" || what == "speed" || what.starts_with("start") =>
+                {
+                    PyValueError::new_err(e.to_string())
+                }
+                _ => core_err(e),
+            })?;
+        let names = self.inner.chain.joint_names();
+        let stretches: Vec<serde_json::Value> = out
+            .stretches
+            .iter()
+            .map(|s| {
+                serde_json::json!({
+                    "start": s.start, "end": s.end, "plan_start": s.plan_start,
+                    "plan_end": s.plan_end, "factor": s.factor, "limit": s.bound.name(),
+                    "joint": names[s.joint],
+                })
+            })
+            .collect();
+        let report = serde_json::json!({
+            "rate": rate, "speed": speed, "dt": out.dt,
+            "plan_start": out.plan_start, "plan_end": out.plan_end,
+            "plan_duration_nominal": out.plan_duration_nominal,
+            "approach_duration": out.approach_duration(), "stop_duration": out.stop_duration(),
+            "stretch_duration": out.stretch_duration(), "stretches": stretches,
+        });
+        let (n, d) = (out.len(), out.dof);
+        Ok((
+            arr1(&out.t).into_pyarray(py),
+            rows_of(&out.q, n, d).into_pyarray(py),
+            rows_of(&out.qd, n, d).into_pyarray(py),
+            rows_of(&out.qdd, n, d).into_pyarray(py),
+            report.to_string(),
+        ))
+    }
     /// The summary as JSON text (the CLI's summary.json).
     fn summary_json(&self) -> PyResult<String> {
         serde_json::to_string(&self.inner.summary())

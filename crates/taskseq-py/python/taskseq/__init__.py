@@ -12,7 +12,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   it for new frame poses (docs/METHOD.md 8);
 - :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
 - :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
-  :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV.
+  :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV, and
+  :meth:`PlanResult.resample` turns it into a :class:`Resampled` trajectory at a controller's rate.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -25,6 +26,7 @@ from . import _taskseq
 from ._base import _HAVE_SKLEARN, ConvergenceWarning, NotFittedError  # noqa: F401  (_HAVE_SKLEARN: tests)
 from ._frames import TaskParameterizedGMM
 from ._mixture import GaussianMixture, gaussian_product, kl_gaussian, kl_variational
+from ._motion import Resampled
 from ._planning import PlanResult, plan
 from ._pose import PoseMixture, pose_product
 from ._recordings import align_dtw, demos_from_joints, read_joint_states
@@ -38,6 +40,7 @@ __version__ = _taskseq.__version__
 __all__ = [
     "GaussianMixture",
     "PlanResult",
+    "Resampled",
     "PoseMixture",
     "TaskParameterizedGMM",
     "pose_product",

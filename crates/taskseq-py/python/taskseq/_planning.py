@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import numbers
 import os
-from typing import Any, Callable, Literal, Optional, Union, overload
+from typing import Any, Callable, Literal, Mapping, Optional, Union, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import _json, _taskseq
+from . import _json, _motion, _taskseq
+from ._motion import Resampled
 from ._progress import _ProgressBar
 from ._taskseq import TaskseqError
 from ._validation import _array
@@ -180,6 +181,42 @@ class PlanResult:
         """
         summary: dict[str, Any] = json.loads(self._inner.summary_json())
         return summary
+
+    def resample(self, rate: float = 1000.0, speed: float = 1.0,
+                 start: Union[None, Mapping[str, float], ArrayLike] = None) -> Resampled:
+        """The plan at a controller's rate, within the joints' velocity, acceleration and jerk limits.
+
+        One trajectory in three parts (docs/METHOD.md 10): an approach from ``start`` (at rest) to
+        the plan's first state, time-optimal under the limits (Ruckig); the plan at ``speed``,
+        joined by a C² cubic spline and slowed down locally where it would break a limit (see
+        ``stretches``); a stop to rest at the plan's last position.
+
+        Parameters
+        ----------
+        rate : float
+            Output rate in Hz (> 0): 1000 for a Franka, 125-500 for UR arms and the iCub.
+        speed : float
+            In (0, 1]: time runs ``1 / speed`` times slower (velocities scale by ``speed``,
+            accelerations by its square, jerks by its cube). 0.1-0.25 for a first run.
+        start : dict or array-like, optional
+            Where the arm is, at rest: ``{joint: position}`` for every joint, or (d,) in
+            ``joint_names`` order. Default: the plan's first posture.
+
+        Returns
+        -------
+        Resampled
+            Unpacks as ``t, q, qd, qdd``; its attributes report the parts and the stretches.
+
+        Raises
+        ------
+        ValueError
+            A bad ``rate``, ``speed`` or ``start`` (a missing or unknown joint, a position outside
+            its limits).
+        TaskseqError
+            A joint without a velocity or acceleration limit (``robot.acceleration_limits``), or
+            a plan outside its position limits.
+        """
+        return _motion.resample(self._inner, self.joint_names, rate, speed, start)
 
     def write_mcap(self, path: Union[str, os.PathLike[str]], format: str = "ros2", start_time: float = 0.0) -> None:
         """Writes the CLI's MCAP log (plan.mcap) to `path`, atomically.

@@ -1,0 +1,373 @@
+"""The plan at a controller's rate (`PlanResult.resample`, `taskseq export --rate`, docs/METHOD.md
+10) on Panda plans, checked by peers: a port of libfranka's `limitRate` (what a Franka accepts at
+1 kHz), scipy's natural `CubicSpline` (the plan between its samples), Pinocchio (the hand's path)
+and the output's own finite differences."""
+
+import json
+import subprocess
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.interpolate import CubicSpline
+
+import taskseq
+from conftest import panda_urdf, taskseq_bin
+from test_hard_limits import write_problem
+
+# libfranka's joint limits for the Panda, as its rate limiter applies them: the published
+# velocity, acceleration and jerk limits less kLimitEps = 1e-3 (rate_limiting.h).
+LIMIT_EPS = 1e-3
+V = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]) - LIMIT_EPS
+A = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]) - LIMIT_EPS
+J = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]) - LIMIT_EPS
+LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+NAMES = [f"panda_joint{i}" for i in range(1, 8)]
+DT = 1e-3
+
+
+def limit_rate(max_v, max_a, max_j, commanded, last_q, last_v, last_a):
+    """libfranka's `limitRate` for joint positions (rate_limiting.cpp), ported: the commanded
+    velocity by a backward difference, its jerk limited, then its acceleration limited to what
+    can still brake before the velocity limit."""
+    v_cmd = (commanded - last_q) / DT
+    jerk = ((v_cmd - last_v) / DT - last_a) / DT
+    a = last_a + np.clip(jerk, -max_j, max_j) * DT
+    safe_max = np.minimum((max_j / max_a) * (max_v - last_v), max_a)
+    safe_min = np.maximum((max_j / max_a) * (-max_v - last_v), -max_a)
+    v = last_v + np.clip(a, safe_min, safe_max) * DT
+    return last_q + v * DT
+
+
+def franka_stream(q):
+    """The positions a Franka would execute for the commanded stream `q` (K, 7): libfranka's
+    limiter applied sample by sample, its state the last limited command (at rest before)."""
+    out = np.empty_like(q)
+    last_q, last_v, last_a = q[0].copy(), np.zeros(7), np.zeros(7)
+    for k in range(len(q)):
+        limited = limit_rate(V, A, J, q[k], last_q, last_v, last_a)
+        v = (limited - last_q) / DT
+        last_a = (v - last_v) / DT
+        last_q, last_v = limited, v
+        out[k] = limited
+    return out
+
+
+def panda_schedule(folder, fast):
+    """A Panda plan under libfranka's limits: a gentle 5 s reach, or (fast) one whose reference
+    asks for more acceleration than the limits allow, so the hard-limited plan saturates."""
+    span = UPPER - LOWER
+    direction = np.cos(np.arange(7) * 1.3)
+
+    def path(t):
+        if fast:
+            s = np.sin(2 * np.pi * t / 1.2)
+        else:
+            s = np.sin(np.pi * t / 5.0) ** 2
+        return READY[None, :] + (0.12 if fast else 0.08) * span[None, :] * s[:, None] * direction[None, :]
+
+    robot = {
+        "velocity_limits": dict(zip(NAMES, V.tolist())),
+        "acceleration_limits": dict(zip(NAMES, A.tolist())),
+        "jerk_limits": dict(zip(NAMES, J.tolist())),
+        "allow_fk_mismatch": True,
+    }
+    return write_problem(folder, "reach", panda_urdf(), "panda_link0", "panda_link8", path,
+                         3.0 if fast else 5.0, robot_extra=robot)
+
+
+@pytest.fixture(scope="module")
+def plans(tmp_path_factory):
+    out = {}
+    for fast in (False, True):
+        folder = tmp_path_factory.mktemp("fast" if fast else "gentle")
+        out[fast] = (taskseq.plan(panda_schedule(folder, fast)), folder)
+    return out
+
+
+def backward_rates(q):
+    """Velocity, acceleration and jerk by backward differences, the arm at rest before."""
+    padded = np.vstack([q[:1], q[:1], q[:1], q])
+    v = np.diff(padded, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    j = np.diff(a, axis=0) / DT
+    return v[2:], a[1:], j
+
+
+def assert_within_limits(q):
+    v, a, j = backward_rates(q)
+    assert np.all(q >= LOWER) and np.all(q <= UPPER)
+    tol = 1e-9
+    assert np.all(np.abs(v) <= V * (1 + tol)), np.max(np.abs(v) / V)
+    assert np.all(np.abs(a) <= A * (1 + tol)), np.max(np.abs(a) / A)
+    assert np.all(np.abs(j) <= J * (1 + tol) + 1e-4), np.max(np.abs(j) / J)
+
+
+@pytest.mark.parametrize("fast", [False, True])
+@pytest.mark.parametrize("speed", [1.0, 0.25])
+def test_a_franka_accepts_the_1khz_output_unchanged(plans, fast, speed):
+    plan, _ = plans[fast]
+    t, q, qd, qdd = plan.resample(rate=1000.0, speed=speed, start=READY + 0.3 * np.cos(np.arange(7)))
+    assert t[1] - t[0] == pytest.approx(DT, abs=1e-15)
+    executed = franka_stream(q)
+    assert np.max(np.abs(executed - q)) <= 1e-9
+    assert_within_limits(q)
+
+
+def test_the_differences_of_the_positions_are_the_velocities_and_accelerations(plans):
+    plan, _ = plans[True]
+    out = plan.resample(rate=1000.0)
+    padded = np.vstack([out.q[:1], out.q, out.q[-1:]])
+    qd = (padded[2:] - padded[:-2]) / (2 * DT)
+    qdd = (padded[2:] - 2 * padded[1:-1] + padded[:-2]) / DT**2
+    assert np.all(np.abs(qd - out.qd) <= 1e-6 * V)
+    assert np.all(np.abs(qdd - out.qdd) <= 1e-6 * A)
+    # The output starts at rest at the start and ends at rest at the plan's last posture.
+    for k in (0, -1):
+        assert np.all(out.qd[k] == 0) and np.all(out.qdd[k] == 0)
+    assert np.array_equal(out.q[0], plan.q[0])
+    assert np.max(np.abs(out.q[-1] - plan.q[-1])) <= 1e-12
+
+
+@pytest.mark.parametrize("speed", [1.0, 0.25])
+def test_between_the_samples_the_plan_is_scipys_natural_cubic_spline(plans, speed):
+    plan, _ = plans[False]
+    start = READY - 0.2
+    out = plan.resample(rate=1000.0, speed=speed, start=start)
+    assert out.stretches == []
+    spline = CubicSpline(plan.t, plan.q, bc_type="natural")
+    inside = (out.t >= out.plan_start) & (out.t <= out.plan_end)
+    phase = (out.t[inside] - out.plan_start) * speed
+    assert np.max(np.abs(out.q[inside] - spline(phase))) <= 1e-12
+    # The approach starts at rest at `start` and meets the plan's state: position, velocity and
+    # acceleration (the spline's, times the speed) agree on both sides of the join.
+    assert np.array_equal(out.q[0], start) and np.array_equal(out.q[1], start)
+    k = int(round(out.plan_start / DT))
+    assert np.max(np.abs(out.q[k] - plan.q[0])) <= 1e-12
+    # Central differences straddle the join, where the jerk may jump by up to 2 J: they agree
+    # with the spline's velocity to J dt^2 / 3 and its acceleration to J dt / 3.
+    for order, tol in ((1, J * DT**2 / 3), (2, J * DT / 3)):
+        fd = out.qd[k] if order == 1 else out.qdd[k]
+        exact = spline(0.0, order) * speed**order
+        assert np.all(np.abs(fd - exact) <= tol), (order, fd, exact)
+    # Durations: the plan's at the speed asked, plus the approach and the stop.
+    duration = plan.t[-1] - plan.t[0]
+    assert out.plan_end - out.plan_start == pytest.approx(duration / speed, abs=1e-9)
+    assert out.plan_duration_nominal == pytest.approx(duration / speed, abs=1e-12)
+    assert out.t[-1] == pytest.approx(out.approach_duration + DT + duration / speed + out.stop_duration, abs=1e-9)
+
+
+def hand(q):
+    model = pin.buildModelFromUrdf(str(panda_urdf()))
+    data = model.createData()
+    frame = model.getFrameId("panda_link8")
+    out = np.empty((len(q), 3))
+    for n, row in enumerate(q):
+        full = np.zeros(model.nq)
+        full[:7] = row
+        pin.framesForwardKinematics(model, data, full)
+        out[n] = data.oMf[frame].translation
+    return out
+
+
+@pytest.mark.parametrize("speed", [1.0, 0.25])
+def test_the_hand_follows_the_plans_path_at_the_same_phase(plans, speed):
+    plan, _ = plans[False]
+    out = plan.resample(rate=1000.0, speed=speed)
+    inside = (out.t >= out.plan_start) & (out.t <= out.plan_end)
+    phase = (out.t[inside] - out.plan_start) * speed
+    # The plan's hand path (FK of its samples) interpolated at the same phase.
+    plan_hand = hand(plan.q)
+    expected = np.column_stack([np.interp(phase, plan.t, plan_hand[:, i]) for i in range(3)])
+    assert np.max(np.linalg.norm(hand(out.q[inside][::5]) - expected[::5], axis=1)) <= 1e-4
+
+
+def test_a_plan_too_fast_for_the_limits_is_stretched_not_broken(plans):
+    plan, _ = plans[True]
+    out = plan.resample(rate=1000.0)
+    assert out.stretches, "the fast plan saturates its acceleration: its spline needs stretches"
+    for s in out.stretches:
+        assert 0 < s["factor"] < 1 and s["limit"] in ("velocity", "acceleration", "jerk")
+        assert s["joint"] in NAMES and out.plan_start <= s["start"] < s["end"] <= out.plan_end + 1e-9
+    duration = plan.t[-1] - plan.t[0]
+    assert out.stretch_duration > 0
+    assert out.plan_end - out.plan_start == pytest.approx(duration + out.stretch_duration, abs=1e-9)
+    assert_within_limits(out.q)
+    # The path is kept: every hand position of the output lies on the plan's hand path.
+    plan_hand = hand(plan.q)
+    dense = hand(CubicSpline(plan.t, plan.q, bc_type="natural")(np.linspace(0, duration, 30001)))
+    inside = (out.t >= out.plan_start) & (out.t <= out.plan_end)
+    got = hand(out.q[inside][::7])
+    nearest = np.min(np.linalg.norm(got[:, None, :] - dense[None, ::3, :], axis=2), axis=1)
+    assert np.max(nearest) <= 1e-4
+    # (the dense spline passes through the plan's samples)
+    assert np.max(np.linalg.norm(plan_hand - dense[::100], axis=1)) <= 1e-9
+
+
+@pytest.mark.parametrize("offset", [0.05, 0.5, 1.5])
+def test_starts_away_from_the_plan_keep_every_limit(plans, offset):
+    plan, _ = plans[False]
+    signs = np.where(np.arange(7) % 2 == 0, 1.0, -1.0)
+    start = plan.q[0] + offset * signs
+    # A joint that would leave its range goes the other way.
+    start = np.where((start > UPPER) | (start < LOWER), plan.q[0] - offset * signs, start)
+    assert np.all((start >= LOWER) & (start <= UPPER))
+    out = plan.resample(rate=1000.0, start=dict(zip(NAMES, start)))
+    assert np.array_equal(out.q[0], start)
+    assert_within_limits(out.q)
+    assert np.max(np.abs(franka_stream(out.q) - out.q)) <= 1e-9
+    assert out.approach_duration > 0
+
+
+def test_a_start_outside_the_limits_is_an_error_naming_the_joint(plans):
+    plan, _ = plans[False]
+    start = dict(zip(NAMES, plan.q[0]))
+    start["panda_joint4"] = 0.2
+    with pytest.raises(ValueError, match=r"start\.panda_joint4: 0\.2 is outside the joint's limits \[-3\.0718, -0\.0698\]"):
+        plan.resample(start=start)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"rate": 0}, r"rate: must be a finite number > 0, got 0"),
+    ({"rate": -5.0}, r"rate: must be a finite number > 0, got -5\.0"),
+    ({"rate": float("nan")}, r"rate: must be a finite number > 0, got nan"),
+    ({"rate": float("inf")}, r"rate: must be a finite number > 0, got inf"),
+    ({"rate": True}, r"rate: expected a number, got bool"),
+    ({"rate": "1000"}, r"rate: expected a number, got str"),
+    ({"speed": 0.0}, r"speed: must be in \(0, 1\], got 0\.0"),
+    ({"speed": 1.5}, r"speed: must be in \(0, 1\], got 1\.5"),
+    ({"speed": float("nan")}, r"speed: must be in \(0, 1\], got nan"),
+    ({"start": {"panda_joint1": 0.0}}, r"start: no position for joint 'panda_joint2'"),
+    ({"start": {**{n: 0.0 for n in NAMES}, "elbow": 1.0}}, r"start: unknown joint 'elbow'"),
+    ({"start": [0.0] * 6}, r"start: expected an array of shape \(7\), got shape \(6,\)"),
+    ({"start": {**{n: -0.5 for n in NAMES}, "panda_joint3": float("nan")}}, r"start\['panda_joint3'\]: value nan"),
+])
+def test_bad_arguments_are_value_errors_naming_them(plans, kwargs, message):
+    plan, _ = plans[False]
+    with pytest.raises(ValueError, match=message):
+        plan.resample(**kwargs)
+
+
+def test_a_plan_without_acceleration_limits_cannot_be_resampled(tmp_path):
+    schedule = json.loads(panda_schedule(tmp_path, False).read_text())
+    del schedule["robot"]["acceleration_limits"]
+    (tmp_path / "schedule.json").write_text(json.dumps(schedule))
+    plan = taskseq.plan(tmp_path / "schedule.json")
+    with pytest.raises(taskseq.TaskseqError, match=r"robot\.acceleration_limits\.panda_joint1: a controller-rate trajectory needs a finite limit > 0"):
+        plan.resample()
+
+
+@pytest.mark.parametrize("value, field", [(0.0, "robot.jerk_limits"), ({"panda_joint2": -1.0}, "robot.jerk_limits.panda_joint2")])
+def test_a_jerk_limit_of_zero_or_less_is_refused_at_load(tmp_path, value, field):
+    schedule = json.loads(panda_schedule(tmp_path, False).read_text())
+    schedule["robot"]["jerk_limits"] = value
+    (tmp_path / "schedule.json").write_text(json.dumps(schedule))
+    with pytest.raises(ValueError, match=field.replace(".", r"\.") + r": must be finite and > 0"):
+        taskseq.plan(tmp_path / "schedule.json")
+
+
+def test_export_at_the_controller_rate_matches_the_python_resampling(plans, tmp_path):
+    plan, folder = plans[True]
+    mcap = tmp_path / "plan.mcap"
+    plan.write_mcap(mcap)
+    start = READY + 0.1
+    (tmp_path / "start.json").write_text(json.dumps(dict(zip(NAMES, start.tolist()))))
+    out = tmp_path / "traj.csv"
+    run = subprocess.run([str(taskseq_bin()), "export", str(mcap), "--out", str(out), "--rate", "1000", "--speed", "0.5",
+                          "--start-joints", str(tmp_path / "start.json")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == ["t"] + NAMES + [f"{n}_vel" for n in NAMES] + [f"{n}_acc" for n in NAMES]
+    table = np.loadtxt(out, delimiter=",", skiprows=1)
+    ref = plan.resample(rate=1000.0, speed=0.5, start=start)
+    assert table.shape == (len(ref.t), 22)
+    assert np.max(np.abs(table[:, 1:8] - ref.q)) <= 1e-9
+    assert np.max(np.abs(table[:, 8:15] - ref.qd)) <= 1e-5
+    assert np.max(np.abs(table[:, 0] - ref.t)) <= 1e-9
+    if ref.stretches:
+        assert "to keep joint" in run.stderr
+    # YAML: a JointTrajectory whose points carry velocities and accelerations.
+    yaml_out = tmp_path / "traj.json"
+    subprocess.run([str(taskseq_bin()), "export", str(mcap), "--out", str(yaml_out), "--rate", "500"], check=True)
+    msg = json.loads(yaml_out.read_text())
+    assert len(msg["points"][0]["accelerations"]) == 7
+    assert msg["points"][1]["time_from_start"] == {"sec": 0, "nanosec": 2_000_000}
+    # Without the new flags the export is today's: the plan's samples, no rate columns.
+    plain = tmp_path / "plain.csv"
+    subprocess.run([str(taskseq_bin()), "export", str(mcap), "--out", str(plain)], check=True)
+    assert plain.read_text().splitlines()[0] == ",".join(["t"] + NAMES)
+    assert len(plain.read_text().splitlines()) == len(plan.t) + 1
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--rate", "0"], "--rate 0: must be a finite number of Hz > 0"),
+    (["--rate", "NaN"], "--rate NaN: must be a finite number of Hz > 0"),
+    (["--rate", "inf"], "--rate inf: must be a finite number of Hz > 0"),
+    (["--speed", "0"], "--speed 0: must be a number in (0, 1]"),
+    (["--speed", "1.5"], "--speed 1.5: must be a number in (0, 1]"),
+    (["--speed", "fast"], "--speed fast: must be a number in (0, 1]"),
+    (["--start-joints", '{"panda_joint1": 0.0}'], "--start-joints: no position for joint panda_joint2"),
+    (["--start-joints", '{"elbow": 0.0}'], "--start-joints: unknown joint elbow"),
+    (["--start-joints", '{"panda_joint1": "a"}'], "--start-joints: joint panda_joint1: expected a finite number"),
+    (["--start-joints", "missing.json"], "--start-joints missing.json: neither a JSON object nor a readable file"),
+    (["--start-joints", json.dumps({**{n: -0.5 for n in NAMES}, "panda_joint6": 4.0})],
+     "--start-joints: joint panda_joint6: 4 is outside the joint's limits [-0.0175, 3.7525]"),
+])
+def test_bad_export_flags_name_the_flag_and_write_nothing(plans, tmp_path, flags, message):
+    plan, _ = plans[False]
+    mcap = tmp_path / "plan.mcap"
+    plan.write_mcap(mcap)
+    out = tmp_path / "traj.csv"
+    run = subprocess.run([str(taskseq_bin()), "export", str(mcap), "--out", str(out), *flags], capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 2, run.stderr  # usage, as clap
+    assert message in run.stderr, run.stderr
+    assert not out.exists()
+
+
+def ruckig_duration(current, target_v, target, target_a=None):
+    """The time-optimal, synchronized duration (whole periods) of the official Ruckig from rest
+    at `current` to (`target`, `target_v`, `target_a`) under libfranka's limits, the velocity
+    less A²/J (docs/METHOD.md 10)."""
+    from ruckig import DurationDiscretization, InputParameter, Ruckig, Trajectory
+
+    otg, inp, traj = Ruckig(7, DT), InputParameter(7), Trajectory(7)
+    inp.current_position = list(current)
+    inp.target_position = list(target)
+    inp.target_velocity = list(target_v)
+    inp.target_acceleration = list(target_a if target_a is not None else np.zeros(7))
+    inp.max_velocity = list(V - A**2 / J)
+    inp.max_acceleration = list(A)
+    inp.max_jerk = list(J)
+    inp.duration_discretization = DurationDiscretization.Discrete
+    otg.calculate(inp, traj)
+    return traj.duration
+
+
+@pytest.mark.parametrize("offset", [0.05, 0.5, 1.5])
+@pytest.mark.parametrize("speed", [1.0, 0.25])
+def test_the_approach_and_the_stop_take_as_long_as_ruckig_says(plans, offset, speed):
+    plan, _ = plans[False]
+    start = np.clip(plan.q[0] + offset * np.where(np.arange(7) % 2 == 0, 1.0, -1.0), LOWER, UPPER)
+    out = plan.resample(rate=1000.0, speed=speed, start=start)
+    assert out.stretches == []
+    spline = CubicSpline(plan.t, plan.q, bc_type="natural")
+    approach = ruckig_duration(start, spline(0.0, 1) * speed, plan.q[0])
+    assert out.approach_duration == pytest.approx(approach, abs=1e-9)
+    end = plan.t[-1]
+    stop = ruckig_duration(plan.q[-1], np.zeros(7), plan.q[-1])
+    # The stop starts moving: Ruckig from the plan's last state (velocity Q' s) to rest there.
+    from ruckig import DurationDiscretization, InputParameter, Ruckig, Trajectory
+
+    otg, inp, traj = Ruckig(7, DT), InputParameter(7), Trajectory(7)
+    inp.current_position, inp.current_velocity = list(plan.q[-1]), list(spline(end, 1) * speed)
+    inp.current_acceleration = list(spline(end, 2) * speed**2)
+    inp.target_position = list(plan.q[-1])
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = list(V - A**2 / J), list(A), list(J)
+    inp.duration_discretization = DurationDiscretization.Discrete
+    otg.calculate(inp, traj)
+    assert stop == 0.0
+    # The output's stop: from plan_end (on the grid here: the plan lasts a whole number of
+    # periods at these speeds) to the last sample, less the period at rest after it.
+    assert out.stop_duration - DT == pytest.approx(traj.duration, abs=1e-9)
