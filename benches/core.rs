@@ -495,7 +495,8 @@ fn bench_saturate(c: &mut Criterion) {
 }
 
 /// `resample`: a 15 s, 7-joint plan at 100 Hz to 1 kHz at the Panda's limits, approach (0.3 rad
-/// away) and stop included, at full speed (stretches where the path needs them) and at 0.25.
+/// away) and stop included, at full speed (stretches where the path needs them), at 0.25 and
+/// the fastest retime (`Speed::Max`).
 fn bench_resample(c: &mut Criterion) {
     use taskseq_core::motion::{MotionLimits, Resample, Speed, resample};
     let names = ["j1", "j2", "j3", "j4", "j5", "j6", "j7"];
@@ -510,13 +511,17 @@ fn bench_resample(c: &mut Criterion) {
         })
         .collect();
     let mut g = c.benchmark_group("resample");
-    for speed in [1.0, 0.25] {
+    for (name, speed) in [
+        ("speed1", Speed::Factor(1.0)),
+        ("speed0.25", Speed::Factor(0.25)),
+        ("max", Speed::Max),
+    ] {
         let spec = Resample {
             rate: 1000.0,
-            speed: Speed::Factor(speed),
+            speed,
             start: Some(vec![0.3; 7]),
         };
-        g.bench_function(format!("panda7_15s_1khz_speed{speed}"), |b| {
+        g.bench_function(format!("panda7_15s_1khz_{name}"), |b| {
             b.iter(|| resample(&t, &q, &limits, black_box(&spec)).expect("within the limits"))
         });
     }

@@ -236,9 +236,10 @@ def test_a_start_outside_the_limits_is_an_error_naming_the_joint(plans):
     ({"rate": float("inf")}, r"rate: must be a finite number > 0, got inf"),
     ({"rate": True}, r"rate: expected a number, got bool"),
     ({"rate": "1000"}, r"rate: expected a number, got str"),
-    ({"speed": 0.0}, r"speed: must be in \(0, 1\], got 0\.0"),
-    ({"speed": 1.5}, r"speed: must be in \(0, 1\], got 1\.5"),
-    ({"speed": float("nan")}, r"speed: must be in \(0, 1\], got nan"),
+    ({"speed": 0.0}, r"speed: must be in \(0, 1\] or \"max\", got 0\.0"),
+    ({"speed": 1.5}, r"speed: must be in \(0, 1\] or \"max\", got 1\.5"),
+    ({"speed": float("nan")}, r"speed: must be in \(0, 1\] or \"max\", got nan"),
+    ({"speed": "fastest"}, r"speed: expected a number or \"max\", got str"),
     ({"start": {"panda_joint1": 0.0}}, r"start: no position for joint 'panda_joint2'"),
     ({"start": {**{n: 0.0 for n in NAMES}, "elbow": 1.0}}, r"start: unknown joint 'elbow'"),
     ({"start": [0.0] * 6}, r"start: expected an array of shape \(7\), got shape \(6,\)"),
@@ -371,3 +372,40 @@ def test_the_approach_and_the_stop_take_as_long_as_ruckig_says(plans, offset, sp
     # The output's stop: from plan_end (on the grid here: the plan lasts a whole number of
     # periods at these speeds) to the last sample, less the period at rest after it.
     assert out.stop_duration - DT == pytest.approx(traj.duration, abs=1e-9)
+
+
+def toppra_duration(plan):
+    """TOPP-RA's time-optimal duration along the plan's path (scipy's natural spline through its
+    samples, the knots as grid), rest to rest, under libfranka's velocity and acceleration
+    limits (TOPP-RA knows no jerk)."""
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    ta.setup_logging("WARNING")
+    path = ta.SplineInterpolator(plan.t, plan.q, bc_type="natural")
+    velocity = constraint.JointVelocityConstraint(np.vstack([-V, V]).T)
+    acceleration = constraint.JointAccelerationConstraint(np.vstack([-A, A]).T)
+    instance = algo.TOPPRA([velocity, acceleration], path, gridpoints=plan.t, parametrizer="ParametrizeConstAccel")
+    return instance.compute_trajectory(0.0, 0.0).duration
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_speed_max_is_within_5_percent_of_toppra_and_a_franka_accepts_it(plans, fast):
+    plan, _ = plans[fast]
+    out = plan.resample(rate=1000.0, speed="max", start=READY)
+    ours = out.plan_end - out.plan_start
+    peer = toppra_duration(plan)
+    assert ours <= 1.05 * peer, (ours, peer)
+    # Jerk-limited, so it cannot beat the jerk-free optimum by more than the discretization.
+    assert ours >= 0.98 * peer, (ours, peer)
+    assert out.plan_duration_nominal == pytest.approx(ours, abs=1e-9)
+    assert out.stretches == [] and out.stretch_duration == pytest.approx(0.0, abs=1e-9)
+    assert_within_limits(out.q)
+    assert np.max(np.abs(franka_stream(out.q) - out.q)) <= 1e-9
+    # A path retime: rest at both ends of the plan, the hand on the plan's path.
+    k0, k1 = int(round(out.plan_start / DT)), int(round(out.plan_end / DT))
+    assert np.max(np.abs(out.q[k0] - plan.q[0])) <= 1e-12 and np.max(np.abs(out.q[k1] - plan.q[-1])) <= 1e-12
+    dense = hand(CubicSpline(plan.t, plan.q, bc_type="natural")(np.linspace(0, plan.t[-1], 10001)))
+    got = hand(out.q[k0:k1:11])
+    assert np.max(np.min(np.linalg.norm(got[:, None, :] - dense[None, :, :], axis=2), axis=1)) <= 2e-4

@@ -127,7 +127,8 @@ taskseq export plan.mcap --out traj.csv --rate 1000 --speed 0.25 --start-joints 
         #[arg(long, value_name = "HZ")]
         rate: Option<f64>,
         /// Run the plan at S times its speed, 0 < S <= 1 (0.1-0.25 for a first run): time runs
-        /// 1/S times slower [default: 1].
+        /// 1/S times slower; max: the fastest time law along the plan's path the limits allow,
+        /// from rest to rest [default: 1].
         #[arg(long, value_name = "S")]
         speed: Option<String>,
         /// Where the arm is now, at rest: a JSON object {"joint": position, ...} naming every

@@ -215,14 +215,15 @@ impl PlanResult {
         Ok(out)
     }
     /// The plan at a controller's rate (see `taskseq.PlanResult.resample`): `(t, q, qd, qdd,
-    /// report JSON)`. Bad `rate`, `speed` or `start` raise ValueError, the rest TaskseqError.
+    /// report JSON)`; `speed = None` is the fastest retime (`"max"`). Bad `rate`, `speed` or
+    /// `start` raise ValueError, the rest TaskseqError.
     #[pyo3(signature = (rate, speed, start))]
     #[allow(clippy::type_complexity)]
     fn resample<'py>(
         &self,
         py: Python<'py>,
         rate: f64,
-        speed: f64,
+        speed: Option<f64>,
         start: Option<Vec<f64>>,
     ) -> PyResult<(
         Bound<'py, PyArray1<f64>>,
@@ -234,7 +235,7 @@ impl PlanResult {
         use taskseq_core::motion::{Resample, Speed};
         let spec = Resample {
             rate,
-            speed: Speed::Factor(speed),
+            speed: speed.map_or(Speed::Max, Speed::Factor),
             start,
         };
         let out = py
@@ -260,7 +261,7 @@ impl PlanResult {
             })
             .collect();
         let report = serde_json::json!({
-            "rate": rate, "speed": speed, "dt": out.dt,
+            "rate": rate, "speed": speed.map_or(serde_json::json!("max"), serde_json::Value::from), "dt": out.dt,
             "plan_start": out.plan_start, "plan_end": out.plan_end,
             "plan_duration_nominal": out.plan_duration_nominal,
             "approach_duration": out.approach_duration(), "stop_duration": out.stop_duration(),

@@ -245,7 +245,7 @@ fn csv(t: &JointTrajectory) -> String {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Controller {
     rate: Option<f64>,
-    speed: f64,
+    speed: Speed,
     start: Option<BTreeMap<String, f64>>,
 }
 
@@ -267,13 +267,14 @@ impl Controller {
                 "--rate {r}: must be a finite number of Hz > 0"
             )));
         }
-        let speed = match speed {
-            None => 1.0,
-            Some(text) => match text.trim().parse::<f64>() {
-                Ok(s) if s > 0.0 && s <= 1.0 => s,
+        let speed = match speed.as_deref().map(str::trim) {
+            None => Speed::Factor(1.0),
+            Some("max") => Speed::Max,
+            Some(text) => match text.parse::<f64>() {
+                Ok(s) if s > 0.0 && s <= 1.0 => Speed::Factor(s),
                 _ => {
                     return Err(usage(format!(
-                        "--speed {text}: must be a number in (0, 1] (0.25 runs the plan 4 times slower)"
+                        "--speed {text}: must be a number in (0, 1] (0.25 runs the plan 4 times slower) or max"
                     )));
                 }
             },
@@ -371,7 +372,7 @@ fn resampled(
     };
     let spec = Resample {
         rate: c.rate.unwrap_or(plan_rate),
-        speed: Speed::Factor(c.speed),
+        speed: c.speed,
         start,
     };
     let out = resample(&times, &q, limits, &spec).map_err(|e| match &e {

@@ -32,6 +32,7 @@
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
+mod retime;
 mod segment;
 mod spline;
 mod timelaw;
@@ -181,6 +182,9 @@ pub enum Speed {
     /// Time runs `1 / s` times slower (`0 < s <= 1`): velocities scale by `s`, accelerations by
     /// `s²`, jerks by `s³`.
     Factor(f64),
+    /// The fastest time law along the plan's path that the limits allow, from rest to rest: a
+    /// path retime (TOPP-RA, averaged for the jerk limit), not a uniform factor.
+    Max,
 }
 
 /// What [`resample`] makes.
@@ -251,7 +255,8 @@ pub struct Resampled {
     pub plan_start: f64,
     /// When the plan ends and the stop begins (s).
     pub plan_end: f64,
-    /// The plan's duration divided by the speed: `plan_end - plan_start` without stretches.
+    /// The plan's duration divided by the speed: `plan_end - plan_start` without stretches
+    /// (with `Speed::Max`, the retimed duration).
     pub plan_duration_nominal: f64,
     /// Where the plan was slowed down to keep a limit.
     pub stretches: Vec<Stretch>,
@@ -303,23 +308,126 @@ pub fn resample(
 ) -> Result<Resampled> {
     let d = limits.dof();
     limits.check()?;
-    let Speed::Factor(speed) = spec.speed;
-    check_spec(spec, speed, limits)?;
+    check_spec(spec, limits)?;
     check_plan(times, q, limits)?;
     let dt = 1.0 / spec.rate;
-    let spline = Spline::natural(times, q, d);
-    let dips = timelaw::dips(&spline, limits, speed);
-    let law = TimeLaw::new(speed, spline.end(), &dips);
     let t0 = times[0];
-    let first = plan_state(&spline, &law, 0.0);
-    let last = plan_state(&spline, &law, law.duration());
+    let knots: Vec<f64> = times.iter().map(|t| t - t0).collect();
+    let spline = Spline::natural(&knots, q, d);
+    match spec.speed {
+        Speed::Factor(speed) => {
+            let dips = timelaw::dips(&spline, limits, speed);
+            let law = TimeLaw::new(speed, spline.end(), &dips);
+            let timing = Timing::Law(law);
+            let mut out = assemble(&spline, &timing, limits, spec, dt, t0)?;
+            let Timing::Law(law) = &timing else {
+                unreachable!("built as a law above")
+            };
+            out.plan_duration_nominal = spline.end() / speed;
+            out.stretches = dips
+                .iter()
+                .map(|dip| Stretch {
+                    start: out.plan_start + law.time_at(dip.lo),
+                    end: out.plan_start + law.time_at(dip.hi),
+                    plan_start: t0 + dip.lo,
+                    plan_end: t0 + dip.hi,
+                    factor: dip.factor,
+                    bound: dip.bound,
+                    joint: dip.joint,
+                })
+                .collect();
+            Ok(out)
+        }
+        Speed::Max => {
+            // The averaging moves the law off the limits it was computed for: tighter margins
+            // until the samples hold them.
+            let mut refusal = None;
+            for margins in RETIME_MARGINS {
+                let timing = Timing::Samples(retime::fastest(&spline, limits, dt, margins));
+                match assemble(&spline, &timing, limits, spec, dt, t0) {
+                    Ok(out) => return Ok(out),
+                    Err(e) => refusal = Some(e),
+                }
+            }
+            Err(refusal.expect("RETIME_MARGINS is not empty"))
+        }
+    }
+}
+
+/// The shares `Speed::Max` tries, in order, until the samples hold every limit: of the velocity
+/// and acceleration limits, and of each jerk limit for the path's own jerk (and again for the
+/// averaging window's term; the rest is left to the cross term).
+const RETIME_MARGINS: [(f64, f64); 8] = [
+    (0.98, 0.4),
+    (0.96, 0.35),
+    (0.93, 0.3),
+    (0.9, 0.25),
+    (0.85, 0.2),
+    (0.8, 0.15),
+    (0.7, 0.1),
+    (0.5, 0.05),
+];
+
+/// How the plan part runs: a time law (a speed, with its dips), or path times per output sample
+/// (`Speed::Max`, at rest at both ends).
+enum Timing {
+    Law(TimeLaw),
+    Samples(Vec<f64>),
+}
+
+impl Timing {
+    /// Output seconds from the plan's first sample to its last.
+    fn duration(&self, dt: f64) -> f64 {
+        match self {
+            Timing::Law(law) => law.duration(),
+            Timing::Samples(s) => (s.len() - 1) as f64 * dt,
+        }
+    }
+
+    /// The path time `tau` output seconds into the plan; `hint` speeds up calls in order.
+    fn sigma(&self, tau: f64, dt: f64, hint: &mut usize) -> f64 {
+        match self {
+            Timing::Law(law) => law.at(tau, hint).sigma,
+            Timing::Samples(s) => s[((tau / dt).round() as usize).min(s.len() - 1)],
+        }
+    }
+
+    /// The plan's state `tau` output seconds in (its start or its end).
+    fn state(&self, spline: &Spline, tau: f64) -> State {
+        match self {
+            Timing::Law(law) => plan_state(spline, law, tau),
+            Timing::Samples(s) => {
+                let sigma = if tau > 0.0 { s[s.len() - 1] } else { s[0] };
+                let i = spline.locate(sigma, 0);
+                let p: Vec<f64> = (0..spline.dof())
+                    .map(|j| spline.at(i, j, sigma).q)
+                    .collect();
+                State::rest(&p)
+            }
+        }
+    }
+}
+
+/// Approach, plan and stop sampled every `dt`, checked against the limits.
+fn assemble(
+    spline: &Spline,
+    timing: &Timing,
+    limits: &MotionLimits,
+    spec: &Resample,
+    dt: f64,
+    t0: f64,
+) -> Result<Resampled> {
+    let d = limits.dof();
+    let duration = timing.duration(dt);
+    let first = timing.state(spline, 0.0);
+    let last = timing.state(spline, duration);
     let start = State::rest(spec.start.as_deref().unwrap_or(&first.p));
     let mut approach = Segment::between(&start, &first, limits, dt, "approach")?;
     let mut stop = Segment::between(&last, &State::rest(&last.p), limits, dt, "stop")?;
     // One period at rest before the approach and after the stop, so that the differences at
     // both ends are exactly 0.
     let plan_start = (approach.steps + 1) as f64 * dt;
-    let plan_end = plan_start + law.duration();
+    let plan_end = plan_start + duration;
     let total = plan_end + stop.steps as f64 * dt;
     let n = (total / dt - 1e-9).ceil() as usize + 2;
     if n.saturating_mul(d) > MAX_SAMPLES {
@@ -332,36 +440,28 @@ pub fn resample(
         });
     }
     let mut out = vec![0.0; n * d];
-    let (mut piece, mut interval) = (0, 0);
+    let (mut hint, mut interval) = (0, 0);
     for k in 0..n {
         let row = &mut out[k * d..(k + 1) * d];
         let tau = k as f64 * dt;
         if k <= approach.steps + 1 {
             approach.positions_at(tau - dt, row);
-        } else if tau <= plan_end {
-            let phase = law.at(tau - plan_start, &mut piece);
-            interval = spline.locate(phase.sigma, interval);
+        } else if tau <= plan_end + 1e-9 * dt {
+            let sigma = timing.sigma(tau - plan_start, dt, &mut hint);
+            interval = spline.locate(sigma, interval);
             for (j, r) in row.iter_mut().enumerate() {
-                *r = spline.at(interval, j, phase.sigma).q;
+                *r = spline.at(interval, j, sigma).q;
             }
         } else {
             stop.positions_at(tau - plan_end, row);
         }
     }
     let (qd, qdd) = central_differences(&out, d, dt);
-    check_output(&out, d, dt, limits, plan_start, &law, t0)?;
-    let stretches = dips
-        .iter()
-        .map(|dip| Stretch {
-            start: plan_start + law.time_at(dip.lo),
-            end: plan_start + law.time_at(dip.hi),
-            plan_start: t0 + dip.lo,
-            plan_end: t0 + dip.hi,
-            factor: dip.factor,
-            bound: dip.bound,
-            joint: dip.joint,
-        })
-        .collect();
+    let plan_time = |tau: f64| {
+        (tau >= plan_start && tau - plan_start <= duration)
+            .then(|| t0 + timing.sigma(tau - plan_start, dt, &mut 0))
+    };
+    check_output(&out, d, dt, limits, &plan_time)?;
     Ok(Resampled {
         dof: d,
         dt,
@@ -371,12 +471,12 @@ pub fn resample(
         qdd,
         plan_start,
         plan_end,
-        plan_duration_nominal: spline.end() / speed,
-        stretches,
+        plan_duration_nominal: duration,
+        stretches: Vec::new(),
     })
 }
 
-fn check_spec(spec: &Resample, speed: f64, limits: &MotionLimits) -> Result<()> {
+fn check_spec(spec: &Resample, limits: &MotionLimits) -> Result<()> {
     let invalid = |what: String, message: String| Err(Error::InvalidInput { what, message });
     if !(spec.rate > 0.0) || !spec.rate.is_finite() {
         return invalid(
@@ -384,8 +484,13 @@ fn check_spec(spec: &Resample, speed: f64, limits: &MotionLimits) -> Result<()> 
             format!("must be a finite number of Hz > 0, got {}", spec.rate),
         );
     }
-    if !(speed > 0.0 && speed <= 1.0) {
-        return invalid("speed".into(), format!("must be in (0, 1], got {speed}"));
+    if let Speed::Factor(speed) = spec.speed
+        && !(speed > 0.0 && speed <= 1.0)
+    {
+        return invalid(
+            "speed".into(),
+            format!("must be in (0, 1] or max, got {speed}"),
+        );
     }
     if let Some(start) = &spec.start {
         if start.len() != limits.dof() {
@@ -485,9 +590,7 @@ fn check_output(
     d: usize,
     dt: f64,
     limits: &MotionLimits,
-    plan_start: f64,
-    law: &TimeLaw,
-    t0: f64,
+    plan_time: &dyn Fn(f64) -> Option<f64>,
 ) -> Result<()> {
     let n = q.len() / d;
     let rate = 1.0 / dt;
@@ -535,12 +638,9 @@ fn check_output(
                 (["velocity", "acceleration", "jerk"][o], rates[o] - b[o].0)
             };
             let tau = k as f64 * dt;
-            let plan_time = if tau >= plan_start && tau - plan_start <= law.duration() {
-                let sigma = law.at(tau - plan_start, &mut 0).sigma;
-                format!(" (plan time {:.4} s)", t0 + sigma)
-            } else {
-                String::new()
-            };
+            let plan_time = plan_time(tau)
+                .map(|t| format!(" (plan time {t:.4} s)"))
+                .unwrap_or_default();
             return Err(Error::InvalidInput {
                 what: "plan".into(),
                 message: format!(

@@ -196,7 +196,7 @@ fn bad_input_is_an_error_naming_what_and_the_value() {
     assert!(err(with(&|s| s.rate = f64::INFINITY), &lim).contains("got inf"));
     assert!(
         err(with(&|s| s.speed = Speed::Factor(0.0)), &lim)
-            .starts_with("speed: must be in (0, 1], got 0")
+            .starts_with("speed: must be in (0, 1] or max, got 0")
     );
     assert!(err(with(&|s| s.speed = Speed::Factor(1.5)), &lim).contains("got 1.5"));
     assert!(
@@ -230,4 +230,37 @@ fn bad_input_is_an_error_naming_what_and_the_value() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("sample 5 at 0.04 s follows 0.04 s"), "{e}");
+}
+
+#[test]
+fn speed_max_retimes_the_path_from_rest_to_rest_within_the_limits() {
+    let (t, q) = sine(0.3, 1.5, 3.0);
+    let lim = limits(4.0, 20.0, 200.0);
+    let spec = Resample {
+        speed: Speed::Max,
+        ..Resample::default()
+    };
+    let out = resample(&t, &q, &lim, &spec).unwrap();
+    assert!(out.stretches.is_empty());
+    let k = (out.plan_start / out.dt).round() as usize;
+    // At rest at the plan's first and last posture.
+    assert_eq!(&out.q[k * 2..k * 2 + 2], &q[..2]);
+    // (at rest: the motion that starts there is jerk-limited, J dt² per period at most)
+    let at_rest = lim.jerk[0] * out.dt * out.dt;
+    assert!(
+        out.qd[k * 2..k * 2 + 2].iter().all(|v| v.abs() <= at_rest),
+        "{:?}",
+        &out.qd[k * 2..k * 2 + 2]
+    );
+    let full = resample(&t, &q, &lim, &Resample::default()).unwrap();
+    eprintln!(
+        "max {} s, speed 1 {} s",
+        out.plan_end - out.plan_start,
+        full.plan_end - full.plan_start
+    );
+    // A generous limit: the fastest law is faster than the plan's own.
+    let loose = limits(40.0, 400.0, 40000.0);
+    let fast = resample(&t, &q, &loose, &spec).unwrap();
+    eprintln!("loose: {} s", fast.plan_end - fast.plan_start);
+    assert!(fast.plan_end - fast.plan_start < 3.0);
 }

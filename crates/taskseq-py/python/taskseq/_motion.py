@@ -57,11 +57,12 @@ class Resampled(tuple):  # type: ignore[type-arg]
 def _positive(value: object, name: str, upper: Optional[float] = None) -> float:
     """A real number (not a bool) that is finite and > 0 (and <= `upper`)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+        extra = ' or "max"' if upper is not None else ""
+        raise ValueError(f"{name}: expected a number{extra}, got {type(value).__name__} {value!r}")
     v = float(value)
     if not (v > 0.0 and np.isfinite(v)) or (upper is not None and v > upper):
-        bounds = f"(0, {upper:g}]" if upper is not None else "a finite number > 0"
-        raise ValueError(f"{name}: must be {'in ' if upper is not None else ''}{bounds}, got {value!r}")
+        bounds = f'in (0, {upper:g}] or "max"' if upper is not None else "a finite number > 0"
+        raise ValueError(f"{name}: must be {bounds}, got {value!r}")
     return v
 
 
@@ -85,7 +86,7 @@ def resample(inner: Any, names: Sequence[str], rate: object, speed: object,
              start: Union[None, Mapping[str, float], ArrayLike]) -> Resampled:
     """Checks the arguments of :meth:`PlanResult.resample` and runs it on the compiled result."""
     r = _positive(rate, "rate")
-    s = _positive(speed, "speed", 1.0)
+    s = None if isinstance(speed, str) and speed == "max" else _positive(speed, "speed", 1.0)
     t, q, qd, qdd, report = inner.resample(r, s, _start(start, names))
     for a in (t, q, qd, qdd):
         a.flags.writeable = False

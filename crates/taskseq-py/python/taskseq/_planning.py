@@ -182,7 +182,7 @@ class PlanResult:
         summary: dict[str, Any] = json.loads(self._inner.summary_json())
         return summary
 
-    def resample(self, rate: float = 1000.0, speed: float = 1.0,
+    def resample(self, rate: float = 1000.0, speed: Union[float, Literal["max"]] = 1.0,
                  start: Union[None, Mapping[str, float], ArrayLike] = None) -> Resampled:
         """The plan at a controller's rate, within the joints' velocity, acceleration and jerk limits.
 
@@ -195,9 +195,11 @@ class PlanResult:
         ----------
         rate : float
             Output rate in Hz (> 0): 1000 for a Franka, 125-500 for UR arms and the iCub.
-        speed : float
+        speed : float or "max"
             In (0, 1]: time runs ``1 / speed`` times slower (velocities scale by ``speed``,
             accelerations by its square, jerks by its cube). 0.1-0.25 for a first run.
+            ``"max"``: the fastest time law along the plan's path that the limits allow, from
+            rest at its first posture to rest at its last (a path retime, not a uniform factor).
         start : dict or array-like, optional
             Where the arm is, at rest: ``{joint: position}`` for every joint, or (d,) in
             ``joint_names`` order. Default: the plan's first posture.
