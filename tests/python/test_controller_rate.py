@@ -307,6 +307,8 @@ def test_export_at_the_controller_rate_matches_the_python_resampling(plans, tmp_
     (["--rate", "NaN"], "--rate NaN: must be a finite number of Hz > 0"),
     (["--rate", "inf"], "--rate inf: must be a finite number of Hz > 0"),
     (["--speed", "0"], "--speed 0: must be a number in (0, 1]"),
+    (["--speed", "-0.5"], "--speed -0.5: must be a number in (0, 1]"),
+    (["--rate", "-1000"], "--rate -1000: must be a finite number of Hz > 0"),
     (["--speed", "1.5"], "--speed 1.5: must be a number in (0, 1]"),
     (["--speed", "fast"], "--speed fast: must be a number in (0, 1]"),
     (["--start-joints", '{"panda_joint1": 0.0}'], "--start-joints: no position for joint panda_joint2"),
@@ -409,3 +411,55 @@ def test_speed_max_is_within_5_percent_of_toppra_and_a_franka_accepts_it(plans, 
     dense = hand(CubicSpline(plan.t, plan.q, bc_type="natural")(np.linspace(0, plan.t[-1], 10001)))
     got = hand(out.q[k0:k1:11])
     assert np.max(np.min(np.linalg.norm(got[:, None, :] - dense[None, :, :], axis=2), axis=1)) <= 2e-4
+
+
+def test_plan_rate_writes_the_controller_csv_and_a_joint_trajectory_consistent_with_it(plans, tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    plan, folder = plans[False]
+    out = tmp_path / "out"
+    run = subprocess.run([str(taskseq_bin()), "-q", "plan", "--schedule", str(folder / "schedule.json"), "--out", str(out),
+                          "--rate", "1000"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert (out / "trajectory.csv").exists()
+    table = np.loadtxt(out / "trajectory_1000hz.csv", delimiter=",", skiprows=1)
+    header = (out / "trajectory_1000hz.csv").read_text().splitlines()[0].split(",")
+    assert header == ["t"] + NAMES + [f"{n}_vel" for n in NAMES] + [f"{n}_acc" for n in NAMES]
+    # The same plan (the CLI's is bit-identical to the Python one) at 1 kHz from its first posture.
+    ref = plan.resample(rate=1000.0)
+    assert table.shape == (len(ref.t), 22)
+    assert np.max(np.abs(table[:, 1:8] - ref.q)) <= 1e-12
+    with AnyReader([out / "plan.mcap"]) as reader:
+        conn = next(c for c in reader.connections if c.topic == "/joint_trajectory")
+        traj = reader.deserialize(next(reader.messages(connections=[conn]))[2], conn.msgtype)
+    v = np.array([p.velocities for p in traj.points])
+    a = np.array([p.accelerations for p in traj.points])
+    spline = CubicSpline(plan.t, plan.q, bc_type="natural")
+    assert np.max(np.abs(v - spline(plan.t, 1))) <= 1e-9
+    assert np.max(np.abs(a - spline(plan.t, 2))) <= 1e-6
+    # Consistent with the 1 kHz output: at the plan's sample times it passes through the same
+    # positions, and its differences give the same velocities and accelerations (to the central
+    # differences' error, J dt^2 / 3 and J dt / 3).
+    k = np.round((ref.plan_start + plan.t) / DT).astype(int)
+    assert np.max(np.abs(ref.q[k] - np.array([p.positions for p in traj.points]))) <= 1e-12
+    assert np.all(np.abs(ref.qd[k[1:-1]] - v[1:-1]) <= J * DT**2 / 3)
+    assert np.all(np.abs(ref.qdd[k[1:-1]] - a[1:-1]) <= J * DT / 3)
+
+
+@pytest.mark.parametrize("flags, schedule_edit, message", [
+    (["--rate", "0"], None, "--rate 0: must be a finite number of Hz > 0"),
+    (["--rate", "-1"], None, "--rate -1: must be a finite number of Hz > 0"),
+    (["--rate", "1000"], "no_acceleration", "--rate needs the joints' acceleration limits"),
+])
+def test_plan_rate_refuses_bad_input_before_planning(tmp_path, flags, schedule_edit, message):
+    schedule = panda_schedule(tmp_path, False)
+    if schedule_edit:
+        cfg = json.loads(schedule.read_text())
+        del cfg["robot"]["acceleration_limits"]
+        schedule.write_text(json.dumps(cfg))
+    out = tmp_path / "out"
+    run = subprocess.run([str(taskseq_bin()), "-q", "plan", "--schedule", str(schedule), "--out", str(out), *flags],
+                         capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert message in run.stderr
+    assert not out.exists()

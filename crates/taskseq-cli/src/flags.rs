@@ -86,6 +86,12 @@ taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log
         /// several plans do not overlap.
         #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
         start_time: f64,
+        /// Also write trajectory_<HZ>hz.csv: the plan at HZ, a controller's rate, within the
+        /// joints' velocity, acceleration and jerk limits, from rest at its first posture to
+        /// rest at its last (as `taskseq export --rate HZ`); /joint_trajectory then carries the
+        /// velocities and accelerations of the same spline. Needs robot.acceleration_limits.
+        #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+        rate: Option<f64>,
     },
     /// Export a saved plan (plan.mcap) as a trajectory_msgs/JointTrajectory (YAML or JSON) or a CSV.
     #[command(
@@ -124,12 +130,12 @@ taskseq export plan.mcap --out traj.csv --rate 1000 --speed 0.25 --start-joints 
         /// Resample at HZ, the controller's rate (e.g. 1000 for a Franka), with an approach
         /// from --start-joints and a stop at rest, within the joints' velocity, acceleration
         /// and jerk limits [default with --speed or --start-joints: the plan's own rate].
-        #[arg(long, value_name = "HZ")]
+        #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
         rate: Option<f64>,
         /// Run the plan at S times its speed, 0 < S <= 1 (0.1-0.25 for a first run): time runs
         /// 1/S times slower; max: the fastest time law along the plan's path the limits allow,
         /// from rest to rest [default: 1].
-        #[arg(long, value_name = "S")]
+        #[arg(long, value_name = "S", allow_hyphen_values = true)]
         speed: Option<String>,
         /// Where the arm is now, at rest: a JSON object {"joint": position, ...} naming every
         /// joint, inline or in a file [default: the plan's first posture].
@@ -405,6 +411,7 @@ impl Command {
                 log_format,
                 start_time,
                 allow_fk_mismatch,
+                rate,
             } => cmd::plan::run(&cmd::plan::PlanArgs {
                 schedule,
                 out,
@@ -415,6 +422,7 @@ impl Command {
                 log: LogChoice {
                     format: log_format.into(),
                     start_time,
+                    rate,
                 },
                 allow_fk_mismatch,
             }),
@@ -451,6 +459,7 @@ impl Command {
                 log: LogChoice {
                     format: LogFormat::Ros2,
                     start_time: 0.0,
+                    rate: None,
                 },
             }),
             Command::Demos {

@@ -9,7 +9,7 @@ use taskseq_core::log::integrity;
 use taskseq_core::log::ros2::joint_trajectory_from;
 use taskseq_core::ros2::decode;
 
-use taskseq_core::motion::{MotionLimits, Resample, Speed, resample};
+use taskseq_core::motion::{MotionLimits, Resample, Resampled, Speed, resample};
 use taskseq_core::ros2::msgs::{JointTrajectory, JointTrajectoryPoint, Time};
 
 use crate::failure::{Failure, bad_data, runtime, usage};
@@ -213,7 +213,7 @@ fn yaml(t: &JointTrajectory) -> String {
 
 /// `t,<joints>`, t in seconds from the first point; when the points carry accelerations (a
 /// resampled plan) also `<joint>_vel` and `<joint>_acc`.
-fn csv(t: &JointTrajectory) -> String {
+pub(crate) fn csv(t: &JointTrajectory) -> String {
     let rates = t
         .points
         .first()
@@ -387,6 +387,12 @@ fn resampled(
         }
         _ => Refusal::Plan(e.to_string()),
     })?;
+    warn_stretches(names, &out);
+    Ok(controller_trajectory(names, traj.header.clone(), &out))
+}
+
+/// A warning per stretch of `out`: where the plan runs slower than asked, and why.
+pub(crate) fn warn_stretches(names: &[String], out: &Resampled) {
     for s in &out.stretches {
         tracing::warn!(
             "the plan runs at {:.0} % of --speed from {:.3} s to {:.3} s of the output (plan time {:.3}-{:.3} s) to keep joint {}'s {} limit",
@@ -399,6 +405,14 @@ fn resampled(
             s.bound.name()
         );
     }
+}
+
+/// `out` as a JointTrajectory: positions, velocities, accelerations, `time_from_start`.
+pub(crate) fn controller_trajectory(
+    names: &[String],
+    header: taskseq_core::ros2::msgs::Header,
+    out: &Resampled,
+) -> JointTrajectory {
     let d = out.dof;
     let row = |v: &[f64], k: usize| v[k * d..(k + 1) * d].to_vec();
     let points = (0..out.len())
@@ -410,9 +424,9 @@ fn resampled(
             time_from_start: Time::from_nanos((out.t[k] * 1e9).round() as u64),
         })
         .collect();
-    Ok(JointTrajectory {
-        header: traj.header.clone(),
-        joint_names: names.clone(),
+    JointTrajectory {
+        header,
+        joint_names: names.to_vec(),
         points,
-    })
+    }
 }

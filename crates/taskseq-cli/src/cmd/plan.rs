@@ -40,10 +40,23 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
             args.log.start_time
         )));
     }
+    if let Some(r) = args.log.rate
+        && (r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !r.is_finite())
+    {
+        return Err(usage(format!(
+            "--rate {r}: must be a finite number of Hz > 0"
+        )));
+    }
     let schedule = &args.schedule;
     let mut cfg = PlanConfig::from_file(schedule)?;
     cfg.robot.allow_fk_mismatch |= args.allow_fk_mismatch;
     let cfg = cfg.check()?;
+    if args.log.rate.is_some() && cfg.robot.acceleration_limits.is_none() {
+        return Err(usage(format!(
+            "--rate needs the joints' acceleration limits: {} sets no robot.acceleration_limits",
+            schedule.display()
+        )));
+    }
     let out = args.out.clone().unwrap_or_else(|| default_out(schedule));
     // The output folder is replaced whole: it may not hold the schedule or a file it reads.
     // (Inputs that cannot be listed are the plan's error to report, in its order.)

@@ -100,6 +100,29 @@ pub fn write_log<W: Write + Seek>(
     format: LogFormat,
     start_time: f64,
 ) -> Result<W> {
+    write_log_with(plan, w, format, start_time, TrajectoryRates::Differences)
+}
+
+/// The velocities and accelerations `/joint_trajectory` carries (ROS 2 logs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrajectoryRates {
+    /// Velocities by finite differences, no accelerations (the default).
+    #[default]
+    Differences,
+    /// The velocities and accelerations of the natural cubic spline through the plan's samples
+    /// (docs/METHOD.md 10.1): what the controller-rate output (`taskseq plan --rate`) passes
+    /// through at the plan's sample times, at speed 1 and outside its stretches.
+    Spline,
+}
+
+/// [`write_log`] with the `/joint_trajectory` velocities and accelerations of `rates`.
+pub fn write_log_with<W: Write + Seek>(
+    plan: &PlanResult,
+    w: W,
+    format: LogFormat,
+    start_time: f64,
+    rates: TrajectoryRates,
+) -> Result<W> {
     if !(0.0..=2e9).contains(&start_time) {
         return Err(Error::invalid(
             "start_time",
@@ -108,7 +131,7 @@ pub fn write_log<W: Write + Seek>(
     }
     let start_ns = (start_time * 1e9).round() as u64;
     match format {
-        LogFormat::Ros2 => ros2::write_ros2_mcap(plan, w, start_ns),
+        LogFormat::Ros2 => ros2::write_ros2_mcap_with(plan, w, start_ns, rates),
         LogFormat::FoxgloveJson => write_json_mcap(plan, w, start_ns),
     }
 }

@@ -476,6 +476,34 @@ fn assemble(
     })
 }
 
+/// The velocities and accelerations, per sample, of the natural cubic spline through `q` (one
+/// row of `d` values per time) at `times` (strictly increasing, at least two): the path
+/// [`resample`] follows, at its samples (docs/METHOD.md 10.1).
+pub fn path_rates(times: &[f64], q: &[f64], d: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+    let unbounded = MotionLimits {
+        names: (0..d).map(|j| format!("joint {j}")).collect(),
+        lower: vec![f64::NEG_INFINITY; d],
+        upper: vec![f64::INFINITY; d],
+        velocity: vec![f64::INFINITY; d],
+        acceleration: vec![f64::INFINITY; d],
+        jerk: vec![f64::INFINITY; d],
+    };
+    check_plan(times, q, &unbounded)?;
+    let t0 = times[0];
+    let knots: Vec<f64> = times.iter().map(|t| t - t0).collect();
+    let spline = Spline::natural(&knots, q, d);
+    let (mut v, mut a) = (Vec::with_capacity(q.len()), Vec::with_capacity(q.len()));
+    for (n, &t) in knots.iter().enumerate() {
+        let i = n.min(spline.intervals() - 1);
+        for j in 0..d {
+            let at = spline.at(i, j, t);
+            v.push(at.d1);
+            a.push(at.d2);
+        }
+    }
+    Ok((v, a))
+}
+
 fn check_spec(spec: &Resample, limits: &MotionLimits) -> Result<()> {
     let invalid = |what: String, message: String| Err(Error::InvalidInput { what, message });
     if !(spec.rate > 0.0) || !spec.rate.is_finite() {

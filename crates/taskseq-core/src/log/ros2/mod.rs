@@ -33,6 +33,9 @@
 //! differences (second-order central inside, first-order one-sided at both ends, as
 //! `numpy.gradient`, over the grid times rounded to nanoseconds), `time_from_start = t_n - t_0`; its header stamp is 0, which a
 //! joint_trajectory_controller reads as "start now".
+//! With [`crate::log::TrajectoryRates::Spline`] (`taskseq plan --rate`) the velocities and
+//! accelerations are instead those of the natural cubic spline through the plan's samples, the
+//! path the controller-rate output follows (docs/METHOD.md 10.1).
 
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -41,7 +44,7 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::error::Result;
-use crate::log::{Sink, mcap_err};
+use crate::log::{Sink, TrajectoryRates, mcap_err};
 use crate::plan::PlanResult;
 use crate::robot::Transform;
 use crate::ros2::encode;
@@ -187,8 +190,18 @@ struct Channels {
 
 /// Writes the ROS 2 MCAP log of `plan` to `w`, every time shifted by `start_ns` nanoseconds.
 pub fn write_ros2_mcap<W: Write + Seek>(plan: &PlanResult, w: W, start_ns: u64) -> Result<W> {
+    write_ros2_mcap_with(plan, w, start_ns, TrajectoryRates::Differences)
+}
+
+/// [`write_ros2_mcap`] with the `/joint_trajectory` velocities and accelerations of `rates`.
+pub fn write_ros2_mcap_with<W: Write + Seek>(
+    plan: &PlanResult,
+    w: W,
+    start_ns: u64,
+    rates: TrajectoryRates,
+) -> Result<W> {
     let mut log = Log::open(w)?;
-    let ch = open_channels(&mut log, plan, start_ns)?;
+    let ch = open_channels(&mut log, plan, start_ns, rates)?;
     let movable: Vec<usize> = (0..plan.chain.tree().len())
         .filter(|&i| plan.chain.tree()[i].kind.is_some())
         .collect();
@@ -221,6 +234,7 @@ fn open_channels<W: Write + Seek>(
     log: &mut Log<W>,
     plan: &PlanResult,
     ns: u64,
+    rates: TrajectoryRates,
 ) -> Result<Channels> {
     let c = log.channel("/robot_description", &STRING, true)?;
     let urdf = StringMsg {
@@ -238,7 +252,16 @@ fn open_channels<W: Write + Seek>(
     };
     log.write(c, ns, &fixed)?;
     let c = log.channel("/joint_trajectory", &JOINT_TRAJECTORY, false)?;
-    log.write(c, ns, &joint_trajectory(plan))?;
+    let mut trajectory = joint_trajectory(plan);
+    if rates == TrajectoryRates::Spline {
+        let (v, a) = crate::motion::path_rates(&plan.reference.t, &plan.optimized.q, plan.dof())?;
+        let d = plan.dof();
+        for (n, p) in trajectory.points.iter_mut().enumerate() {
+            p.velocities = v[n * d..(n + 1) * d].to_vec();
+            p.accelerations = a[n * d..(n + 1) * d].to_vec();
+        }
+    }
+    log.write(c, ns, &trajectory)?;
     let mut topic = |name: &str, def: &'static Definition| log.channel(name, def, false);
     let tf = topic("/tf", &TF_MESSAGE)?;
     let js = topic("/joint_states", &JOINT_STATE)?;
