@@ -123,6 +123,24 @@ fn cases() -> Vec<Case> {
             needles: &["robot.acceleration_limits.elbow", "got 0"],
         },
         Case {
+            name: "negative jerk limit of one joint",
+            how: Schedule(
+                r#""tip": "tool"}"#,
+                r#""tip": "tool", "jerk_limits": {"elbow": -100}}"#,
+            ),
+            code: 65,
+            needles: &["robot.jerk_limits.elbow", "got -100"],
+        },
+        Case {
+            name: "jerk limit of a joint not in the chain",
+            how: Schedule(
+                r#""tip": "tool"}"#,
+                r#""tip": "tool", "jerk_limits": {"elbw": 500.0}}"#,
+            ),
+            code: 65,
+            needles: &["robot.jerk_limits.elbw", "not an active joint", "elbow"],
+        },
+        Case {
             name: "velocity limit of a joint not in the chain",
             how: Schedule(
                 r#""tip": "tool"}"#,

@@ -264,3 +264,25 @@ fn speed_max_retimes_the_path_from_rest_to_rest_within_the_limits() {
     eprintln!("loose: {} s", fast.plan_end - fast.plan_start);
     assert!(fast.plan_end - fast.plan_start < 3.0);
 }
+
+#[test]
+fn the_sample_check_refuses_what_breaks_a_limit_and_says_where() {
+    let lim = limits(2.0, 10.0, 500.0);
+    let dt = 1e-3;
+    // At rest, then a step of 1e-6 rad: a jerk of 1e-6 / dt³ = 1000 > 500 at sample 3.
+    let mut q = vec![0.0; 2 * 10];
+    for k in 3..10 {
+        q[k * 2 + 1] = 1e-6;
+    }
+    let plan_time = |tau: f64| (tau >= 0.002).then_some(tau + 7.0);
+    let e = check_output(&q, 2, dt, &lim, &plan_time).unwrap_err().to_string();
+    assert!(e.contains("joint b's jerk limit by 5.000e2 at t = 0.0030 s (plan time 7.0030 s)"), "{e}");
+    // A fifth of the step is within every limit (its jerk is 200, then -400, then 200).
+    for k in 3..10 {
+        q[k * 2 + 1] = 0.2e-6;
+    }
+    check_output(&q, 2, dt, &lim, &plan_time).unwrap();
+    q[19] = 2.5;
+    let e = check_output(&q, 2, dt, &lim, &plan_time).unwrap_err().to_string();
+    assert!(e.contains("joint b's position limit by 5.000e-1"), "{e}");
+}
