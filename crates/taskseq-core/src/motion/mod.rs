@@ -49,8 +49,16 @@ use crate::error::{Error, Result};
 /// differences at 1 kHz, not a slack).
 pub const LIMIT_TOLERANCE: f64 = 1e-9;
 
-/// The most output samples [`resample`] writes (a rate or duration beyond is an error).
+/// The most output values (samples times joints) [`resample`] writes; a rate and duration
+/// beyond is an error.
 pub const MAX_SAMPLES: usize = 10_000_000;
+
+/// The highest output rate (Hz): above it the rounding of the positions' third differences
+/// (`64 ε |q| rate³`) is no longer small against a robot's jerk limits.
+pub const MAX_RATE: f64 = 20_000.0;
+
+/// The smallest gap between the plan's sample times (s).
+const MIN_SAMPLE_GAP: f64 = 1e-9;
 
 /// What a controller holds each joint to, in the plan's units (rad or m, per second).
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -110,6 +118,12 @@ impl MotionLimits {
     /// (`robot.velocity_limits`, ...).
     pub fn check(&self) -> Result<()> {
         let d = self.dof();
+        if d == 0 {
+            return Err(Error::InvalidInput {
+                what: "limits".into(),
+                message: "no joints".into(),
+            });
+        }
         for v in [
             &self.lower,
             &self.upper,
@@ -164,11 +178,10 @@ impl MotionLimits {
                 ));
             }
             if !(self.lower[j] <= self.upper[j]) {
-                return Err(bad(
-                    "limits",
-                    j,
-                    format!("lower {} above upper {}", self.lower[j], self.upper[j]),
-                ));
+                return Err(Error::InvalidInput {
+                    what: format!("position limits of joint {}", self.names[j]),
+                    message: format!("lower {} above upper {}", self.lower[j], self.upper[j]),
+                });
             }
         }
         Ok(())
@@ -319,7 +332,7 @@ pub fn resample(
             let dips = timelaw::dips(&spline, limits, speed);
             let law = TimeLaw::new(speed, spline.end(), &dips);
             let timing = Timing::Law(law);
-            let mut out = assemble(&spline, &timing, limits, spec, dt, t0)?;
+            let mut out = assemble(&spline, &timing, limits, spec, dt, t0)??;
             let Timing::Law(law) = &timing else {
                 unreachable!("built as a law above")
             };
@@ -341,15 +354,21 @@ pub fn resample(
         Speed::Max => {
             // The averaging moves the law off the limits it was computed for: tighter margins
             // until the samples hold them.
-            let mut refusal = None;
+            if times.len() < 3 {
+                return Err(Error::InvalidInput {
+                    what: "speed".into(),
+                    message: "max needs a plan of at least 3 samples (from rest to rest over one interval the path cannot move)".into(),
+                });
+            }
+            let mut excess = None;
             for margins in RETIME_MARGINS {
-                let timing = Timing::Samples(retime::fastest(&spline, limits, dt, margins));
-                match assemble(&spline, &timing, limits, spec, dt, t0) {
+                let timing = Timing::Samples(retime::fastest(&spline, limits, dt, margins)?);
+                match assemble(&spline, &timing, limits, spec, dt, t0)? {
                     Ok(out) => return Ok(out),
-                    Err(e) => refusal = Some(e),
+                    Err(e) => excess = Some(e),
                 }
             }
-            Err(refusal.expect("RETIME_MARGINS is not empty"))
+            Err(excess.expect("RETIME_MARGINS is not empty"))
         }
     }
 }
@@ -408,7 +427,23 @@ impl Timing {
     }
 }
 
-/// Approach, plan and stop sampled every `dt`, checked against the limits.
+/// Samples over `total` seconds at `dt` (two more: at rest before and after), or an error when
+/// they would be more than [`MAX_SAMPLES`] values of `d` joints.
+pub(crate) fn sample_count(total: f64, dt: f64, d: usize, rate: f64) -> Result<usize> {
+    let n = (total / dt - 1e-9).ceil() + 2.0;
+    if !(n * d as f64 <= MAX_SAMPLES as f64) {
+        return Err(Error::InvalidInput {
+            what: "rate".into(),
+            message: format!(
+                "{rate} Hz over {total:.3} s would be {n:.0} samples of {d} joints, more than {MAX_SAMPLES} values: lower the rate, or raise the speed"
+            ),
+        });
+    }
+    Ok(n as usize)
+}
+
+/// Approach, plan and stop sampled every `dt`, checked against the limits: the inner error is
+/// a limit the samples break (which tighter margins may cure), the outer one anything else.
 fn assemble(
     spline: &Spline,
     timing: &Timing,
@@ -416,7 +451,7 @@ fn assemble(
     spec: &Resample,
     dt: f64,
     t0: f64,
-) -> Result<Resampled> {
+) -> Result<Result<Resampled>> {
     let d = limits.dof();
     let duration = timing.duration(dt);
     let first = timing.state(spline, 0.0);
@@ -429,16 +464,7 @@ fn assemble(
     let plan_start = (approach.steps + 1) as f64 * dt;
     let plan_end = plan_start + duration;
     let total = plan_end + stop.steps as f64 * dt;
-    let n = (total / dt - 1e-9).ceil() as usize + 2;
-    if n.saturating_mul(d) > MAX_SAMPLES {
-        return Err(Error::InvalidInput {
-            what: "rate".into(),
-            message: format!(
-                "{} Hz over {total:.3} s is {n} samples of {d} joints, more than {MAX_SAMPLES} values",
-                spec.rate
-            ),
-        });
-    }
+    let n = sample_count(total, dt, d, spec.rate)?;
     let mut out = vec![0.0; n * d];
     let (mut hint, mut interval) = (0, 0);
     for k in 0..n {
@@ -461,8 +487,10 @@ fn assemble(
         (tau >= plan_start && tau - plan_start <= duration)
             .then(|| t0 + timing.sigma(tau - plan_start, dt, &mut 0))
     };
-    check_output(&out, d, dt, limits, &plan_time)?;
-    Ok(Resampled {
+    if let Err(e) = check_output(&out, d, dt, limits, &plan_time) {
+        return Ok(Err(e));
+    }
+    Ok(Ok(Resampled {
         dof: d,
         dt,
         t: (0..n).map(|k| k as f64 * dt).collect(),
@@ -473,7 +501,7 @@ fn assemble(
         plan_end,
         plan_duration_nominal: duration,
         stretches: Vec::new(),
-    })
+    }))
 }
 
 /// The velocities and accelerations, per sample, of the natural cubic spline through `q` (one
@@ -510,6 +538,15 @@ fn check_spec(spec: &Resample, limits: &MotionLimits) -> Result<()> {
         return invalid(
             "rate".into(),
             format!("must be a finite number of Hz > 0, got {}", spec.rate),
+        );
+    }
+    if spec.rate > MAX_RATE {
+        return invalid(
+            "rate".into(),
+            format!(
+                "{} Hz is above {MAX_RATE} Hz, where rounding the positions' third differences starts to weigh against jerk limits",
+                spec.rate
+            ),
         );
     }
     if let Speed::Factor(speed) = spec.speed
@@ -558,12 +595,20 @@ fn check_plan(times: &[f64], q: &[f64], limits: &MotionLimits) -> Result<()> {
             q.len()
         ));
     }
+    if let Some(n) = times.iter().position(|t| !t.is_finite()) {
+        return invalid(format!(
+            "time of sample {n} is {}, not a finite number",
+            times[n]
+        ));
+    }
+    // Strictly increasing, and at least a nanosecond apart from the first (the spline's knots
+    // are the times less the first one).
     if let Some(w) = times
         .windows(2)
-        .position(|w| !(w[1] > w[0]) || !w[1].is_finite())
+        .position(|w| !((w[1] - times[0]) - (w[0] - times[0]) >= MIN_SAMPLE_GAP))
     {
         return invalid(format!(
-            "times must increase strictly: sample {} at {} s follows {} s",
+            "times must increase by at least 1 ns: sample {} at {} s follows {} s",
             w + 1,
             times[w + 1],
             times[w]
@@ -645,9 +690,11 @@ fn check_output(
     for (j, s) in state.iter_mut().enumerate() {
         s.0 = q[j];
     }
-    for k in 0..n {
+    // The two samples after the last one hold it (the arm at rest): the jerk of the stop's
+    // end shows there.
+    for k in 0..n + 2 {
         for j in 0..d {
-            let p = q[k * d + j];
+            let p = q[k.min(n - 1) * d + j];
             let (p_prev, v_prev, a_prev) = state[j];
             let v = (p - p_prev) * rate;
             let a = (v - v_prev) * rate;

@@ -7,8 +7,9 @@
 //! bounded by the largest jump over `T_w`, which the window is sized for; the limits are scaled
 //! by `eta < 1` to leave room for what the averaging moves, and the caller checks the samples.
 
-use super::MotionLimits;
 use super::spline::Spline;
+use super::{MotionLimits, sample_count};
+use crate::error::{Error, Result};
 
 /// Path times `σ_k` at the output samples `k dt`, at rest at both ends (`σ = 0` for the first
 /// samples, the path's end for the last), under `eta` times the velocity and acceleration limits,
@@ -19,7 +20,7 @@ pub(crate) fn fastest(
     limits: &MotionLimits,
     dt: f64,
     (eta, jerk_share): (f64, f64),
-) -> Vec<f64> {
+) -> Result<Vec<f64>> {
     let n = spline.intervals() + 1;
     let d = limits.dof();
     // Per knot: Q' and Q'' per joint, the velocity bound on x from the adjacent intervals'
@@ -103,78 +104,120 @@ pub(crate) fn fastest(
         x[i + 1] = (x[i] + 2.0 * h(i) * u[i]).clamp(0.0, hi[i + 1]);
         u[i] = (x[i + 1] - x[i]) / (2.0 * h(i));
     }
-    let raw = sample(spline, &x, &u, dt);
-    smooth(
-        &raw,
-        window(spline, limits, &d1, &u, dt, jerk_share),
-        spline.end(),
-    )
+    // The law's duration, before anything is allocated for its samples.
+    let spans: Vec<f64> = (0..n - 1)
+        .map(|i| {
+            let (s0, s1) = (x[i].sqrt(), x[i + 1].sqrt());
+            if s0 + s1 > 0.0 {
+                2.0 * h(i) / (s0 + s1)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let duration: f64 = spans.iter().sum();
+    if !duration.is_finite() {
+        return Err(Error::InvalidInput {
+            what: "plan".into(),
+            message: "the fastest law along this path does not move (a part of it cannot be left from rest and rejoined to rest under the limits)".into(),
+        });
+    }
+    sample_count(duration, dt, d, 1.0 / dt)?;
+    let (raw, accel) = sample(spline, &x, &u, &spans, dt);
+    let w = window(spline, limits, &raw, &accel, dt, jerk_share);
+    sample_count(duration + w as f64 * dt, dt, d, 1.0 / dt)?;
+    Ok(smooth(&raw, w, spline.end()))
 }
 
-/// `σ` at `k dt` of the piecewise-quadratic law `x`, `u` (knot times from the rates).
-fn sample(spline: &Spline, x: &[f64], u: &[f64], dt: f64) -> Vec<f64> {
-    let n = x.len();
+/// `σ` at `k dt` of the piecewise-quadratic law `x`, `u` (interval `i` lasting `spans[i]`), and
+/// the path acceleration `u` in force at each sample.
+fn sample(spline: &Spline, x: &[f64], u: &[f64], spans: &[f64], dt: f64) -> (Vec<f64>, Vec<f64>) {
     let mut out = vec![0.0];
+    let mut accel = vec![u.first().copied().unwrap_or(0.0)];
     let (mut tau0, mut next) = (0.0, dt);
-    for i in 0..n - 1 {
-        let (s0, s1) = (x[i].sqrt(), x[i + 1].sqrt());
-        let width = spline.knot(i + 1) - spline.knot(i);
-        let span = if s0 + s1 > 0.0 {
-            2.0 * width / (s0 + s1)
-        } else {
-            f64::INFINITY
-        };
+    for (i, &span) in spans.iter().enumerate() {
+        let s0 = x[i].sqrt();
         while next <= tau0 + span {
             let t = next - tau0;
             out.push((spline.knot(i) + s0 * t + 0.5 * u[i] * t * t).min(spline.knot(i + 1)));
+            accel.push(u[i]);
             next = out.len() as f64 * dt;
         }
         tau0 += span;
     }
     out.push(spline.end());
-    out
+    accel.push(0.0);
+    (out, accel)
 }
 
-/// Samples in the averaging window: long enough that `Q' σ'''` (the largest jump of `u` spread
-/// over the window) uses at most its share of each jerk limit.
+/// Samples in the averaging window (odd): after averaging over `T_w`, `σ''' = (u(τ) - u(τ - T_w)) / T_w`,
+/// so `T_w` is grown until `|Q'(σ)| |u(τ) - u(τ - T_w)| <= jerk_share J` at every sample, the
+/// path at rest (`u = 0`) before and after.
 fn window(
     spline: &Spline,
     limits: &MotionLimits,
-    d1: &[f64],
-    u: &[f64],
+    raw: &[f64],
+    accel: &[f64],
     dt: f64,
     jerk_share: f64,
 ) -> usize {
     let d = limits.dof();
-    let mut t_w: f64 = 4.0 * dt;
-    for i in 1..u.len() {
-        let jump = (u[i] - u[i - 1]).abs();
-        for j in 0..d {
-            let q1 = spline.interval_max(i, j)[0].max(d1[i * d + j].abs());
-            if limits.jerk[j].is_finite() {
-                t_w = t_w.max(q1 * jump / (jerk_share * limits.jerk[j]));
-            }
-        }
+    if limits.jerk.iter().all(|j| !j.is_finite()) {
+        return 1;
     }
-    (t_w / dt).ceil() as usize | 1
-}
-
-/// The moving average of `raw` over `w` samples (odd), the path at rest before its start and
-/// after its end: `w - 1` samples longer.
-fn smooth(raw: &[f64], w: usize, end: f64) -> Vec<f64> {
-    let n = raw.len() + w - 1;
-    let at = |k: isize| -> f64 {
+    // Per sample, max over joints of |Q'| / (share J).
+    let mut interval = 0;
+    let weight: Vec<f64> = raw
+        .iter()
+        .map(|&sigma| {
+            interval = spline.locate(sigma, interval);
+            (0..d)
+                .map(|j| spline.at(interval, j, sigma).d1.abs() / (jerk_share * limits.jerk[j]))
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    let u_at = |k: isize| -> f64 {
         if k < 0 {
             0.0
         } else {
-            raw.get(k as usize).copied().unwrap_or(end)
+            accel.get(k as usize).copied().unwrap_or(0.0)
         }
     };
-    (0..n)
-        .map(|k| {
-            let first = k as isize - (w as isize - 1);
-            let sum: f64 = (first..=k as isize).map(at).sum();
-            (sum / w as f64).min(end)
-        })
-        .collect()
+    let mut w: usize = 5;
+    for _ in 0..64 {
+        let need = (0..raw.len() + w)
+            .map(|k| {
+                let k = k as isize;
+                let change = (u_at(k) - u_at(k - w as isize)).abs();
+                let at = (k.max(0) as usize).min(raw.len() - 1);
+                let before = (k - w as isize).max(0) as usize;
+                change * weight[at].max(weight[before.min(raw.len() - 1)])
+            })
+            .fold(0.0, f64::max);
+        if need <= w as f64 * dt {
+            break;
+        }
+        w = ((need / dt).ceil() as usize).max(w + 2) | 1;
+    }
+    w
+}
+
+/// The moving average of `raw` over `w` samples (odd), the path at rest before its start and
+/// after its end: `w - 1` samples longer. Running sums: O(samples).
+fn smooth(raw: &[f64], w: usize, end: f64) -> Vec<f64> {
+    let n = raw.len() + w - 1;
+    let at = |k: usize| -> f64 { raw.get(k).copied().unwrap_or(end) };
+    let mut out = Vec::with_capacity(n);
+    let mut sum = 0.0;
+    for k in 0..n {
+        sum += at(k);
+        if k >= w {
+            sum -= at(k - w);
+        }
+        out.push((sum / w as f64).min(end));
+    }
+    // The running sum drifts by rounding: the last sample, whose window holds only the end, is
+    // the path's end exactly.
+    out[n - 1] = end;
+    out
 }

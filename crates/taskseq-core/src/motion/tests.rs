@@ -275,14 +275,143 @@ fn the_sample_check_refuses_what_breaks_a_limit_and_says_where() {
         q[k * 2 + 1] = 1e-6;
     }
     let plan_time = |tau: f64| (tau >= 0.002).then_some(tau + 7.0);
-    let e = check_output(&q, 2, dt, &lim, &plan_time).unwrap_err().to_string();
-    assert!(e.contains("joint b's jerk limit by 5.000e2 at t = 0.0030 s (plan time 7.0030 s)"), "{e}");
+    let e = check_output(&q, 2, dt, &lim, &plan_time)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("joint b's jerk limit by 5.000e2 at t = 0.0030 s (plan time 7.0030 s)"),
+        "{e}"
+    );
     // A fifth of the step is within every limit (its jerk is 200, then -400, then 200).
     for k in 3..10 {
         q[k * 2 + 1] = 0.2e-6;
     }
     check_output(&q, 2, dt, &lim, &plan_time).unwrap();
     q[19] = 2.5;
-    let e = check_output(&q, 2, dt, &lim, &plan_time).unwrap_err().to_string();
+    let e = check_output(&q, 2, dt, &lim, &plan_time)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("joint b's position limit by 5.000e-1"), "{e}");
+}
+
+#[test]
+fn edge_cases_are_answers_or_errors_never_hangs_or_panics() {
+    let lim = limits(2.0, 10.0, 500.0);
+    let max = Resample {
+        speed: Speed::Max,
+        ..Resample::default()
+    };
+    // Two samples: a line. Speed max cannot go rest to rest over one interval; a speed can.
+    let (t2, q2) = (vec![0.0, 1.0], vec![0.0, 0.0, 0.5, 0.1]);
+    let e = resample(&t2, &q2, &lim, &max).unwrap_err().to_string();
+    assert!(
+        e.starts_with("speed: max needs a plan of at least 3 samples"),
+        "{e}"
+    );
+    let line = resample(&t2, &q2, &lim, &Resample::default()).unwrap();
+    assert!((line.q[line.len() * 2 - 2] - 0.5).abs() < 1e-12);
+    // Times that do not start at 0, and are not uniform: the same path shifted.
+    let (t, q) = sine(0.05, 0.5, 2.0);
+    let shifted: Vec<f64> = t.iter().map(|t| t + 100.0).collect();
+    let a = resample(&t, &q, &lim, &Resample::default()).unwrap();
+    let b = resample(&shifted, &q, &lim, &Resample::default()).unwrap();
+    assert_eq!(a.len(), b.len());
+    assert!(a.q.iter().zip(&b.q).all(|(x, y)| (x - y).abs() < 1e-9));
+    let uneven: Vec<f64> = t.iter().map(|t| t + 0.003 * (7.0 * t).sin()).collect();
+    resample(&uneven, &q, &lim, &Resample::default()).unwrap();
+    resample(&uneven, &q, &lim, &max).unwrap();
+    // No jerk limit, with max; a rate below the plan's.
+    let free = MotionLimits::uniform(&["a", "b"], (-2.0, 2.0), 2.0, 10.0, f64::INFINITY);
+    resample(&t, &q, &free, &max).unwrap();
+    let slow = resample(
+        &t,
+        &q,
+        &lim,
+        &Resample {
+            rate: 10.0,
+            ..Resample::default()
+        },
+    )
+    .unwrap();
+    assert!((slow.t[1] - 0.1).abs() < 1e-15);
+    // Extremes are errors naming what to change.
+    let e = resample(
+        &t,
+        &q,
+        &lim,
+        &Resample {
+            speed: Speed::Factor(1e-17),
+            ..Resample::default()
+        },
+    );
+    assert!(
+        e.unwrap_err()
+            .to_string()
+            .contains("lower the rate, or raise the speed")
+    );
+    let e = resample(
+        &t,
+        &q,
+        &lim,
+        &Resample {
+            rate: 1e20,
+            ..Resample::default()
+        },
+    );
+    assert!(e.unwrap_err().to_string().contains("is above 20000 Hz"));
+    let e = resample(
+        &t,
+        &q,
+        &lim,
+        &Resample {
+            rate: 20000.0,
+            ..max.clone()
+        },
+    );
+    assert!(e.is_ok() || e.unwrap_err().to_string().contains("more than"));
+    let none = MotionLimits::uniform(&[], (-1.0, 1.0), 1.0, 1.0, 1.0);
+    assert!(
+        resample(&t, &[], &none, &Resample::default())
+            .unwrap_err()
+            .to_string()
+            .contains("no joints")
+    );
+    let mut bad_t = t.clone();
+    bad_t[0] = f64::NEG_INFINITY;
+    let e = resample(&bad_t, &q, &lim, &Resample::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("time of sample 0 is -inf"), "{e}");
+    let mut close = t.clone();
+    close[1] = 1e-12;
+    let e = resample(&close, &q, &lim, &Resample::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("increase by at least 1 ns: sample 1"), "{e}");
+}
+
+#[test]
+fn a_dip_inside_a_moving_path_keeps_the_limits_through_its_ramps() {
+    // Joint a moves at 1.5 rad/s with a sharp bump at t = 1.5 s: one dip in the middle, ramps
+    // on both sides where Q' is large, so the ramps' Q' σ'' and Q' σ''' terms matter.
+    let t = grid(3.0, 0.01);
+    let q: Vec<f64> = t
+        .iter()
+        .flat_map(|&t| {
+            [
+                1.5 * t - 2.0 + 0.03 * (-((t - 1.5) / 0.08f64).powi(2)).exp(),
+                0.1 * t,
+            ]
+        })
+        .collect();
+    let lim = MotionLimits::uniform(&["a", "b"], (-3.0, 3.0), 2.5, 4.0, 200.0);
+    let out = resample(&t, &q, &lim, &Resample::default()).unwrap();
+    assert_eq!(out.stretches.len(), 1, "{:?}", out.stretches);
+    let s = out.stretches[0];
+    assert!(
+        s.plan_start > 1.0 && s.plan_end < 2.0 && s.factor < 0.9,
+        "{s:?}"
+    );
+    let worst = continuous_maxima(&t, &q, &lim, 1.0);
+    assert!(worst.iter().all(|&w| w <= 1.0 + 1e-9), "{worst:?}");
 }

@@ -161,7 +161,7 @@ pub(crate) fn dips(spline: &Spline, limits: &MotionLimits, s: f64) -> Vec<Dip> {
                 let prev_end =
                     spline.knot(prev.1) + ramp_length(s, prev_dip.factor, prev_dip.w_out);
                 if prev_end >= spline.knot(a2) - ramp_length(s, dip.factor, dip.w_in) {
-                    prev.1 = b2;
+                    prev.1 = prev.1.max(b2);
                     changed = true;
                     continue;
                 }
