@@ -26,25 +26,7 @@ pub fn run(
     controller: Option<Controller>,
 ) -> Result<(), Failure> {
     let bad = |m: String| bad_data(file, m);
-    let format = match format {
-        Some(f) => f,
-        None => match out
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref()
-        {
-            Some("yaml" | "yml") => ExportFormat::Yaml,
-            Some("json") => ExportFormat::Json,
-            Some("csv") => ExportFormat::Csv,
-            _ => {
-                return Err(usage(format!(
-                    "--out {}: cannot tell the format from the extension; use .yaml, .json or .csv, or pass --format",
-                    out.display()
-                )));
-            }
-        },
-    };
+    let format = format_of(out, format)?;
     refuse_overwriting("--out", Output::File(out), &[file.to_owned()])?;
     let bytes = std::fs::read(file).map_err(|source| Error::Io {
         path: file.to_owned(),
@@ -100,6 +82,27 @@ pub fn run(
         ExportFormat::Csv => csv(&traj),
     };
     Ok(taskseq_core::atomic::write_file(out, text.as_bytes())?)
+}
+
+/// `--format`, or the format `out`'s extension names.
+fn format_of(out: &Path, format: Option<ExportFormat>) -> Result<ExportFormat, Failure> {
+    if let Some(f) = format {
+        return Ok(f);
+    }
+    match out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("yaml" | "yml") => Ok(ExportFormat::Yaml),
+        Some("json") => Ok(ExportFormat::Json),
+        Some("csv") => Ok(ExportFormat::Csv),
+        _ => Err(usage(format!(
+            "--out {}: cannot tell the format from the extension; use .yaml, .json or .csv, or pass --format",
+            out.display()
+        ))),
+    }
 }
 
 /// The plan of a log: `/joint_trajectory` of a ROS 2 log, or `/joint_states` of a Foxglove-JSON

@@ -23,6 +23,49 @@ pub(crate) fn fastest(
 ) -> Result<Vec<f64>> {
     let n = spline.intervals() + 1;
     let d = limits.dof();
+    let h = |i: usize| spline.knot(i + 1) - spline.knot(i);
+    let (x, u) = topp(
+        spline,
+        limits,
+        &knot_bounds(spline, limits, eta, jerk_share),
+        eta,
+    );
+    // The law's duration, before anything is allocated for its samples.
+    let spans: Vec<f64> = (0..n - 1)
+        .map(|i| {
+            let (s0, s1) = (x[i].sqrt(), x[i + 1].sqrt());
+            if s0 + s1 > 0.0 {
+                2.0 * h(i) / (s0 + s1)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let duration: f64 = spans.iter().sum();
+    if !duration.is_finite() {
+        return Err(Error::InvalidInput {
+            what: "plan".into(),
+            message: "the fastest law along this path does not move (a part of it cannot be left from rest and rejoined to rest under the limits)".into(),
+        });
+    }
+    sample_count(duration, dt, d, 1.0 / dt)?;
+    let (raw, accel) = sample(spline, &x, &u, &spans, dt);
+    let w = window(spline, limits, &raw, &accel, dt, jerk_share);
+    sample_count(duration + w as f64 * dt, dt, d, 1.0 / dt)?;
+    Ok(smooth(&raw, w, spline.end()))
+}
+
+/// Per knot: `Q'` and `Q''` per joint (knot-major), and the bound on `x = σ'²` from the
+/// velocity limits and the path's own jerk over the adjacent intervals.
+struct KnotBounds {
+    d1: Vec<f64>,
+    d2: Vec<f64>,
+    x_max: Vec<f64>,
+}
+
+fn knot_bounds(spline: &Spline, limits: &MotionLimits, eta: f64, jerk_share: f64) -> KnotBounds {
+    let n = spline.intervals() + 1;
+    let d = limits.dof();
     // Per knot: Q' and Q'' per joint, the velocity bound on x from the adjacent intervals'
     // largest |Q'|.
     let mut d1 = vec![0.0; n * d];
@@ -53,6 +96,15 @@ pub(crate) fn fastest(
             x_max[i] = x_max[i].min(1e12);
         }
     }
+    KnotBounds { d1, d2, x_max }
+}
+
+/// TOPP-RA's passes on the knots: `x` per knot and `u` per interval, from rest to rest, the
+/// accelerations within `eta` of their limits.
+fn topp(spline: &Spline, limits: &MotionLimits, k: &KnotBounds, eta: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = spline.intervals() + 1;
+    let d = limits.dof();
+    let (d1, d2, x_max) = (&k.d1, &k.d2, &k.x_max);
     let acc: Vec<f64> = limits.acceleration.iter().map(|a| eta * a).collect();
     let h = |i: usize| spline.knot(i + 1) - spline.knot(i);
     // The interval [lo, hi] of u on knot interval i from x = x at its start: the acceleration
@@ -104,29 +156,7 @@ pub(crate) fn fastest(
         x[i + 1] = (x[i] + 2.0 * h(i) * u[i]).clamp(0.0, hi[i + 1]);
         u[i] = (x[i + 1] - x[i]) / (2.0 * h(i));
     }
-    // The law's duration, before anything is allocated for its samples.
-    let spans: Vec<f64> = (0..n - 1)
-        .map(|i| {
-            let (s0, s1) = (x[i].sqrt(), x[i + 1].sqrt());
-            if s0 + s1 > 0.0 {
-                2.0 * h(i) / (s0 + s1)
-            } else {
-                f64::INFINITY
-            }
-        })
-        .collect();
-    let duration: f64 = spans.iter().sum();
-    if !duration.is_finite() {
-        return Err(Error::InvalidInput {
-            what: "plan".into(),
-            message: "the fastest law along this path does not move (a part of it cannot be left from rest and rejoined to rest under the limits)".into(),
-        });
-    }
-    sample_count(duration, dt, d, 1.0 / dt)?;
-    let (raw, accel) = sample(spline, &x, &u, &spans, dt);
-    let w = window(spline, limits, &raw, &accel, dt, jerk_share);
-    sample_count(duration + w as f64 * dt, dt, d, 1.0 / dt)?;
-    Ok(smooth(&raw, w, spline.end()))
+    (x, u)
 }
 
 /// `σ` at `k dt` of the piecewise-quadratic law `x`, `u` (interval `i` lasting `spans[i]`), and

@@ -334,7 +334,16 @@ fn edge_cases_are_answers_or_errors_never_hangs_or_panics() {
     )
     .unwrap();
     assert!((slow.t[1] - 0.1).abs() < 1e-15);
-    // Extremes are errors naming what to change.
+}
+
+#[test]
+fn extreme_and_malformed_input_is_an_error_naming_what_to_change() {
+    let lim = limits(2.0, 10.0, 500.0);
+    let max = Resample {
+        speed: Speed::Max,
+        ..Resample::default()
+    };
+    let (t, q) = sine(0.05, 0.5, 2.0);
     let e = resample(
         &t,
         &q,
