@@ -79,7 +79,7 @@ def _start(start: Union[None, Mapping[str, float], ArrayLike], names: Sequence[s
         if missing:
             raise ValueError(f"start: no position for joint {missing[0]!r} (every joint needs one: {', '.join(names)})")
         return [float(_array([start[n]], f"start[{n!r}]", 1)[0]) for n in names]
-    return _array(start, "start", 1, (len(names),)).tolist()
+    return [float(v) for v in _array(start, "start", 1, (len(names),))]
 
 
 def resample(inner: Any, names: Sequence[str], rate: object, speed: object,
