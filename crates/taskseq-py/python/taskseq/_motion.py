@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import numbers
-from typing import Any, Mapping, Optional, Sequence, Union
+from typing import Any, Iterator, Mapping, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -12,10 +12,10 @@ from numpy.typing import ArrayLike, NDArray
 from ._validation import _array
 
 
-class Resampled(tuple):  # type: ignore[type-arg]
+class Resampled:
     """``(t, q, qd, qdd)`` at the controller's rate, with what the resampling did.
 
-    Unpacks as four arrays: ``t`` (K,) seconds from the start, ``q``, ``qd``, ``qdd`` (K, d)
+    Unpacks (and indexes) as four arrays: ``t`` (K,) seconds from the start, ``q``, ``qd``, ``qdd`` (K, d)
     positions, velocities and accelerations (central differences of ``q``, the arm at rest before
     the first and after the last sample). The attributes say where the parts are:
     ``plan_start`` and ``plan_end`` (seconds: the approach ends and the stop begins there),
@@ -38,15 +38,22 @@ class Resampled(tuple):  # type: ignore[type-arg]
     stretch_duration: float
     stretches: list[dict[str, Any]]
 
-    def __new__(cls, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
-                qdd: NDArray[np.float64], report: Mapping[str, Any]) -> "Resampled":
-        self = super().__new__(cls, (t, q, qd, qdd))
+    def __init__(self, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
+                 qdd: NDArray[np.float64], report: Mapping[str, Any]) -> None:
         self.t, self.q, self.qd, self.qdd = t, q, qd, qdd
         for key in ("plan_start", "plan_end", "approach_duration", "stop_duration",
                     "plan_duration_nominal", "stretch_duration"):
             setattr(self, key, float(report[key]))
         self.stretches = list(report["stretches"])
-        return self
+
+    def __iter__(self) -> Iterator[NDArray[np.float64]]:
+        return iter((self.t, self.q, self.qd, self.qdd))
+
+    def __len__(self) -> int:
+        return 4
+
+    def __getitem__(self, i: int) -> NDArray[np.float64]:
+        return (self.t, self.q, self.qd, self.qdd)[i]
 
     def __repr__(self) -> str:
         return (f"Resampled({len(self.t)} samples of {self.q.shape[1]} joints over {self.t[-1]:.3f} s: "
