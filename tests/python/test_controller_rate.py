@@ -309,6 +309,7 @@ def test_export_at_the_controller_rate_matches_the_python_resampling(plans, tmp_
     (["--speed", "0"], "--speed 0: must be a number in (0, 1]"),
     (["--speed", "-0.5"], "--speed -0.5: must be a number in (0, 1]"),
     (["--rate", "-1000"], "--rate -1000: must be a finite number of Hz > 0"),
+    (["--rate", "50000"], "--rate 50000: above 20000 Hz"),
     (["--speed", "1.5"], "--speed 1.5: must be a number in (0, 1]"),
     (["--speed", "fast"], "--speed fast: must be a number in (0, 1]"),
     (["--start-joints", '{"panda_joint1": 0.0}'], "--start-joints: no position for joint panda_joint2"),
@@ -329,17 +330,19 @@ def test_bad_export_flags_name_the_flag_and_write_nothing(plans, tmp_path, flags
     assert not out.exists()
 
 
-def ruckig_duration(current, target_v, target, target_a=None):
-    """The time-optimal, synchronized duration (whole periods) of the official Ruckig from rest
-    at `current` to (`target`, `target_v`, `target_a`) under libfranka's limits, the velocity
-    less A²/J (docs/METHOD.md 10)."""
+def ruckig_duration(current, target, current_v=None, current_a=None, target_v=None):
+    """The time-optimal, synchronized duration (whole periods) of the official Ruckig from
+    (`current`, `current_v`, `current_a`) to (`target`, `target_v`, 0) under libfranka's limits,
+    the velocity less A²/J (docs/METHOD.md 10); omitted velocities and accelerations are 0."""
     from ruckig import DurationDiscretization, InputParameter, Ruckig, Trajectory
 
+    zero = np.zeros(7)
     otg, inp, traj = Ruckig(7, DT), InputParameter(7), Trajectory(7)
     inp.current_position = list(current)
+    inp.current_velocity = list(zero if current_v is None else current_v)
+    inp.current_acceleration = list(zero if current_a is None else current_a)
     inp.target_position = list(target)
-    inp.target_velocity = list(target_v)
-    inp.target_acceleration = list(target_a if target_a is not None else np.zeros(7))
+    inp.target_velocity = list(zero if target_v is None else target_v)
     inp.max_velocity = list(V - A**2 / J)
     inp.max_acceleration = list(A)
     inp.max_jerk = list(J)
@@ -356,24 +359,16 @@ def test_the_approach_and_the_stop_take_as_long_as_ruckig_says(plans, offset, sp
     out = plan.resample(rate=1000.0, speed=speed, start=start)
     assert out.stretches == []
     spline = CubicSpline(plan.t, plan.q, bc_type="natural")
-    approach = ruckig_duration(start, spline(0.0, 1) * speed, plan.q[0])
+    approach = ruckig_duration(start, plan.q[0], target_v=spline(0.0, 1) * speed)
     assert out.approach_duration == pytest.approx(approach, abs=1e-9)
+    # The stop: Ruckig from the plan's last state (velocity Q' s, acceleration Q'' s²) to rest there.
     end = plan.t[-1]
-    stop = ruckig_duration(plan.q[-1], np.zeros(7), plan.q[-1])
-    # The stop starts moving: Ruckig from the plan's last state (velocity Q' s) to rest there.
-    from ruckig import DurationDiscretization, InputParameter, Ruckig, Trajectory
-
-    otg, inp, traj = Ruckig(7, DT), InputParameter(7), Trajectory(7)
-    inp.current_position, inp.current_velocity = list(plan.q[-1]), list(spline(end, 1) * speed)
-    inp.current_acceleration = list(spline(end, 2) * speed**2)
-    inp.target_position = list(plan.q[-1])
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = list(V - A**2 / J), list(A), list(J)
-    inp.duration_discretization = DurationDiscretization.Discrete
-    otg.calculate(inp, traj)
-    assert stop == 0.0
+    stop = ruckig_duration(plan.q[-1], plan.q[-1], current_v=spline(end, 1) * speed,
+                           current_a=spline(end, 2) * speed**2)
+    assert stop > 0
     # The output's stop: from plan_end (on the grid here: the plan lasts a whole number of
     # periods at these speeds) to the last sample, less the period at rest after it.
-    assert out.stop_duration - DT == pytest.approx(traj.duration, abs=1e-9)
+    assert out.stop_duration - DT == pytest.approx(stop, abs=1e-9)
 
 
 def toppra_duration(plan):

@@ -263,12 +263,8 @@ impl Controller {
         if rate.is_none() && speed.is_none() && start_joints.is_none() {
             return Ok(None);
         }
-        if let Some(r) = rate
-            && (r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !r.is_finite())
-        {
-            return Err(usage(format!(
-                "--rate {r}: must be a finite number of Hz > 0"
-            )));
+        if let Some(r) = rate {
+            check_rate(r)?;
         }
         let speed = match speed.as_deref().map(str::trim) {
             None => Speed::Factor(1.0),
@@ -285,6 +281,23 @@ impl Controller {
         let start = start_joints.map(|j| start_positions(&j)).transpose()?;
         Ok(Some(Controller { rate, speed, start }))
     }
+}
+
+/// `--rate` (of `export` and `plan`): a finite number of Hz > 0, at most
+/// [`taskseq_core::motion::MAX_RATE`], checked before any work.
+pub(crate) fn check_rate(r: f64) -> Result<(), Failure> {
+    if r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !r.is_finite() {
+        return Err(usage(format!(
+            "--rate {r}: must be a finite number of Hz > 0"
+        )));
+    }
+    let max = taskseq_core::motion::MAX_RATE;
+    if r > max {
+        return Err(usage(format!(
+            "--rate {r}: above {max} Hz, rounding the positions' third differences starts to weigh against jerk limits"
+        )));
+    }
+    Ok(())
 }
 
 /// `--start-joints`: inline JSON when it starts with `{`, else a file holding it.

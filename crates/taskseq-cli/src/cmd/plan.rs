@@ -40,12 +40,8 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
             args.log.start_time
         )));
     }
-    if let Some(r) = args.log.rate
-        && (r.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) || !r.is_finite())
-    {
-        return Err(usage(format!(
-            "--rate {r}: must be a finite number of Hz > 0"
-        )));
+    if let Some(r) = args.log.rate {
+        crate::cmd::export::check_rate(r)?;
     }
     let schedule = &args.schedule;
     let mut cfg = PlanConfig::from_file(schedule)?;
