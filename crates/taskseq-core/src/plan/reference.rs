@@ -33,10 +33,7 @@ pub(super) fn task_reference(
         .iter()
         .map(|demo| *demo.t.last().expect("non-empty demonstration"))
         .fold(0.0, f64::max);
-    let local_t: Vec<f64> = times
-        .iter()
-        .map(|&t| (t - task.start).clamp(0.0, duration))
-        .collect();
+    let local_t = local_times(times, task.start, duration);
     let local = DMatrix::from_column_slice(n_steps, 1, &local_t);
     let mut task_parameterized = None;
     let (cart, joint, x_mean, x_cov, pose) = match space {
@@ -55,15 +52,7 @@ pub(super) fn task_reference(
             let (tp, cart) = cart?;
             task_parameterized = tp;
             let joint = joint?;
-            let rc = Regressor::new(&cart, &[0], DEFAULT_JITTER)?.predict(&local)?;
-            let x_mean = (0..n_steps)
-                .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
-                .collect();
-            let x_cov = rc
-                .covariances
-                .iter()
-                .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
-                .collect();
+            let (x_mean, x_cov, ()) = regress_cartesian(&cart, &local)?;
             (cart, joint, x_mean, x_cov, None)
         }
         Space::Pose => {
@@ -95,6 +84,31 @@ pub(super) fn task_reference(
         pose,
         task_parameterized,
     })
+}
+
+/// A position task's Cartesian GMR at the local times `local` (one column): means and covariances.
+pub(super) fn regress_cartesian(
+    cart: &crate::mixture::gmm::Gmm,
+    local: &DMatrix<f64>,
+) -> Result<WithPositions<()>> {
+    let rc = Regressor::new(cart, &[0], DEFAULT_JITTER)?.predict(local)?;
+    let x_mean = (0..local.nrows())
+        .map(|n| Vector3::new(rc.mean[(n, 0)], rc.mean[(n, 1)], rc.mean[(n, 2)]))
+        .collect();
+    let x_cov = rc
+        .covariances
+        .iter()
+        .map(|c| Matrix3::from_fn(|i, j| c[(i, j)]))
+        .collect();
+    Ok((x_mean, x_cov, ()))
+}
+
+/// A task's local clock over the grid: `tau_k(t) = clamp(t - s_k, 0, T_k)`.
+pub(super) fn local_times(times: &[f64], start: f64, duration: f64) -> Vec<f64> {
+    times
+        .iter()
+        .map(|&t| (t - start).clamp(0.0, duration))
+        .collect()
 }
 
 /// A pose task's regression at the local times `local` (docs/METHOD.md 7.3): mean positions, the

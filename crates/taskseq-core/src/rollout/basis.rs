@@ -17,28 +17,55 @@
 ///
 /// When `times` is empty (a schedule's grid never is).
 pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<f64>, f64) {
-    let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
-    let centres: Vec<f64> = if count == 1 {
-        vec![0.5 * (t0 + t1)]
-    } else {
-        (0..count)
-            .map(|i| t0 + (t1 - t0) * i as f64 / (count - 1) as f64)
-            .collect()
-    };
-    let h = width.unwrap_or_else(|| {
-        if count >= 2 && centres[1] > centres[0] {
-            4.0 * std::f64::consts::LN_2 / (centres[1] - centres[0]).powi(2)
-        } else {
-            1.0
-        }
-    });
+    let basis = Basis::new(times, count, width);
     let mut phi = vec![0.0; times.len() * count];
     for (n, &t) in times.iter().enumerate() {
-        let row = &mut phi[n * count..(n + 1) * count];
+        basis.row(t, &mut phi[n * count..(n + 1) * count]);
+    }
+    (phi, basis.width)
+}
+
+/// The basis functions as functions of time: their centres and width (what
+/// [`basis_functions`] evaluates on a grid, and the executor between grid points).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Basis {
+    /// Centres, equally spaced over the grid.
+    pub centres: Vec<f64>,
+    /// Width `h` of `exp(-h (t - c)²)`.
+    pub width: f64,
+}
+
+impl Basis {
+    /// The basis of [`basis_functions`] over `times`.
+    ///
+    /// # Panics
+    ///
+    /// When `times` is empty.
+    pub fn new(times: &[f64], count: usize, width: Option<f64>) -> Basis {
+        let (t0, t1) = (times[0], *times.last().expect("non-empty grid"));
+        let centres: Vec<f64> = if count == 1 {
+            vec![0.5 * (t0 + t1)]
+        } else {
+            (0..count)
+                .map(|i| t0 + (t1 - t0) * i as f64 / (count - 1) as f64)
+                .collect()
+        };
+        let width = width.unwrap_or_else(|| {
+            if count >= 2 && centres[1] > centres[0] {
+                4.0 * std::f64::consts::LN_2 / (centres[1] - centres[0]).powi(2)
+            } else {
+                1.0
+            }
+        });
+        Basis { centres, width }
+    }
+
+    /// `Phi(t)` into `row` (one value per centre, summing to 1; allocation-free).
+    pub fn row(&self, t: f64, row: &mut [f64]) {
         let mut max = f64::NEG_INFINITY;
-        for (i, c) in centres.iter().enumerate() {
-            row[i] = -h * (t - c) * (t - c);
-            max = max.max(row[i]);
+        for (r, c) in row.iter_mut().zip(&self.centres) {
+            *r = -self.width * (t - c) * (t - c);
+            max = max.max(*r);
         }
         let mut sum = 0.0;
         for v in row.iter_mut() {
@@ -49,7 +76,6 @@ pub fn basis_functions(times: &[f64], count: usize, width: Option<f64>) -> (Vec<
             *v /= sum;
         }
     }
-    (phi, h)
 }
 
 #[cfg(test)]

@@ -440,6 +440,13 @@ impl PlanConfig {
     /// `optimizer.patience`.
     fn validate_limits_and_patience(&self) -> Result<()> {
         let (ik, o) = (&self.ik, &self.optimizer);
+        let blend = self.executor.frame_blend_time;
+        if !(blend > 0.0 && blend <= 10.0) {
+            return Err(self.err(
+                "executor.frame_blend_time",
+                format!("must be in (0, 10] seconds, got {blend}"),
+            ));
+        }
         if !(ik.limit_margin > 0.0 && ik.limit_margin < 0.5) {
             return Err(self.err(
                 "ik.limit_margin",

@@ -45,12 +45,44 @@ pub struct PlanConfig {
     /// Optimizer settings.
     #[serde(default)]
     pub optimizer: OptimizerConfig,
+    /// How the executor runs the plan on a robot (`taskseq.Executor`). Left out of the saved
+    /// schedule when it is the default, so plans without it keep their bytes.
+    #[serde(default, skip_serializing_if = "ExecutorConfig::is_default")]
+    pub executor: ExecutorConfig,
     /// Folder that relative paths resolve against; not part of the file (set by the loader).
     #[serde(skip)]
     pub base_dir: PathBuf,
     /// The schedule file, when loaded from one; used in error messages.
     #[serde(skip)]
     pub source: Option<PathBuf>,
+}
+
+/// `executor`: running the plan against a live state (docs/METHOD.md 11).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExecutorConfig {
+    /// Seconds over which a task's reference moves to its frame's new pose when the object
+    /// moves (`set_frame`; default 0.2, in (0, 10]).
+    #[serde(default = "default_frame_blend_time")]
+    pub frame_blend_time: f64,
+}
+
+fn default_frame_blend_time() -> f64 {
+    0.2
+}
+
+impl ExecutorConfig {
+    fn is_default(&self) -> bool {
+        *self == ExecutorConfig::default()
+    }
+}
+
+impl Default for ExecutorConfig {
+    fn default() -> Self {
+        ExecutorConfig {
+            frame_blend_time: default_frame_blend_time(),
+        }
+    }
 }
 
 /// `robot`: which URDF chain to plan for.
