@@ -26,6 +26,7 @@
 //! | [`motion`] | what a controller accepts: a sampled plan at the controller's rate under velocity, acceleration and jerk limits (C² spline, a time law slowed locally, Ruckig approach and stop) |
 //! | [`plan`] | the schedule file format and Algorithm 1 end to end: prepare, optimize, the result and its summary; sweeps and their folder (`sweep::store`) |
 //! | [`log`] | the MCAP log of a plan (ROS 2 or Foxglove-JSON) and its CSV |
+//! | [`execute`] | running a plan against a live state: the [`execute::Executor`] (start, step at the control rate, set_speed, set_frame for moving objects) |
 //!
 //! EM and GMR run vectorized kernels compiled for AVX-512, AVX2+FMA and a portable build, the best
 //! the CPU has chosen at run time; the environment variable [`SIMD_ENV`] (`TASKSEQ_SIMD`) caps it.
@@ -49,6 +50,7 @@ pub mod blend;
 pub mod cancel;
 pub mod demos;
 pub mod error;
+pub mod execute;
 pub mod log;
 pub mod math;
 pub mod mixture;

@@ -33,8 +33,8 @@
 //! ```
 
 mod retime;
-mod segment;
-mod spline;
+pub(crate) mod segment;
+pub(crate) mod spline;
 mod timelaw;
 
 pub use timelaw::Bound;

@@ -31,6 +31,8 @@ impl State {
 pub(crate) struct Segment {
     trajectory: Trajectory<0>,
     positions: DataArrayOrVec<f64, 0>,
+    velocities: DataArrayOrVec<f64, 0>,
+    accelerations: DataArrayOrVec<f64, 0>,
     /// Whole output periods.
     pub(crate) steps: usize,
 }
@@ -84,6 +86,8 @@ impl Segment {
         Ok(Segment {
             trajectory,
             positions: DataArrayOrVec::new(Some(d), 0.0),
+            velocities: DataArrayOrVec::new(Some(d), 0.0),
+            accelerations: DataArrayOrVec::new(Some(d), 0.0),
             steps,
         })
     }
@@ -101,6 +105,25 @@ impl Segment {
         );
         for (o, p) in out.iter_mut().zip(self.positions.iter()) {
             *o = *p;
+        }
+    }
+
+    /// Position, velocity and acceleration `time` seconds into the segment (clamped to its end),
+    /// without allocating.
+    pub(crate) fn state_at(&mut self, time: f64, p: &mut [f64], v: &mut [f64], a: &mut [f64]) {
+        let time = time.clamp(0.0, self.trajectory.get_duration());
+        self.trajectory.at_time(
+            time,
+            &mut Some(&mut self.positions),
+            &mut Some(&mut self.velocities),
+            &mut Some(&mut self.accelerations),
+            &mut None,
+            &mut None,
+        );
+        for j in 0..p.len() {
+            p[j] = self.positions[j];
+            v[j] = self.velocities[j];
+            a[j] = self.accelerations[j];
         }
     }
 

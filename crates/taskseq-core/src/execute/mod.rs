@@ -1,0 +1,775 @@
+//! Running a plan against a live state, one control period at a time (docs/METHOD.md 11).
+//!
+//! An [`Executor`] is built from a [`PlanResult`] and a control rate. [`Executor::start`] takes
+//! the measured posture and joins the plan's first state by a time-optimal jerk-limited
+//! approach (Ruckig, as [`crate::motion`]'s); every [`Executor::step`] then takes the measured
+//! posture and returns the next command `(q, qd, qdd)`:
+//!
+//! 1. the phase `s` (plan time) advances by `σ h`, `σ` the speed ([`Executor::set_speed`],
+//!    changed at a bounded rate);
+//! 2. the null-space IK step of the plan at the measured posture `q̂`: the joint velocity
+//!    `u = J⁺ (Δx_ref / h + k_x e) + P_N (σ Θ' Φ(s) + k_q (q*(s) - q̂))` toward the blended
+//!    reference (positions, and orientations for pose plans) with the optimized null-space
+//!    motion Θ, `e` the hand's error at `q̂` and `q*` the plan's posture;
+//! 3. a per-joint filter tracks `u` with one constant jerk per period, clamped to the jerks
+//!    after which the joint can still brake inside its position, velocity, acceleration and
+//!    jerk limits: the commands are continuous in velocity and acceleration and every limit
+//!    holds at every instant, so on the samples too.
+//!
+//! After the plan's end the feedback fades and the commands come to rest; then
+//! [`Executor::done`]. When an object moves, [`Executor::set_frame`] hands the new frame pose
+//! to a background thread that reproduces the task's reference for it and blends the plan
+//! again; the result is swapped in at a step boundary and blended in over
+//! `executor.frame_blend_time`. `step` never waits for it, takes no lock the background work
+//! holds for long (a `try_lock` on the hand-over slot) and allocates nothing after `start`.
+//!
+//! ```no_run
+//! # fn robot_posture() -> Vec<f64> { vec![0.0; 7] }
+//! # fn send(_: &[f64]) {}
+//! use taskseq_core::execute::Executor;
+//! # let result: taskseq_core::plan::PlanResult = unimplemented!();
+//! let mut exec = Executor::new(&result, 1000.0)?;
+//! exec.start(&robot_posture())?;
+//! while !exec.done() {
+//!     let command = exec.step(&robot_posture())?;
+//!     send(command.q);
+//! }
+//! # Ok::<(), taskseq_core::Error>(())
+//! ```
+
+mod filter;
+mod track;
+mod worker;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
+
+use crate::error::{Error, Result};
+use crate::math::so3;
+use crate::motion::segment::{Segment, State};
+use crate::motion::spline::Spline;
+use crate::motion::{MAX_RATE, MotionLimits};
+use crate::plan::{PlanResult, Reframer};
+use crate::robot::{Chain, Workspace};
+use crate::rollout::basis::Basis;
+use crate::rollout::ik::{StepGeometry, decompose, ik_step, null_velocity};
+use crate::rollout::space::{Dim, TaskSpace};
+use filter::{AxisLimits, AxisState, Clamp, admissible_jerk};
+use track::{Pose, Track, smoothstep, toward};
+use worker::{Shared, Worker};
+
+/// Gain of the hand's error feedback `k_x` (1/s).
+pub const TASK_GAIN: f64 = 20.0;
+/// Gain of the pull toward the plan's posture in the null space `k_q` (1/s).
+pub const POSTURE_GAIN: f64 = 10.0;
+/// Time constant of the velocity tracker (s): its two discrete poles sit at `exp(-h / τ)`.
+pub const TRACKER_TIME: f64 = 0.003;
+/// Time constant of the low-pass on the tracked velocity's derivative (s).
+pub const FEEDFORWARD_TIME: f64 = 0.002;
+/// Seconds a unit change of speed takes.
+pub const SPEED_RAMP: f64 = 0.5;
+/// Seconds over which the feedback fades after the plan's end.
+pub const SETTLE_TIME: f64 = 0.3;
+/// The largest speed factor [`Executor::set_speed`] takes.
+pub const MAX_SPEED: f64 = 10.0;
+
+/// One command: the joints' position, velocity and acceleration for the next period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command<'a> {
+    /// Positions (rad or m).
+    pub q: &'a [f64],
+    /// Velocities.
+    pub qd: &'a [f64],
+    /// Accelerations.
+    pub qdd: &'a [f64],
+}
+
+/// Where the executor is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Stage {
+    /// Built, not started.
+    Idle,
+    /// Joining the plan's first state from the posture given to `start`.
+    Approach,
+    /// Following the plan.
+    Track,
+    /// Past the plan's end, coming to rest.
+    Settle,
+    /// At rest after the plan; `step` is refused.
+    Done,
+}
+
+/// What the executor counted.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Stats {
+    /// Steps run.
+    pub steps: u64,
+    /// Steps that took longer than a control period.
+    pub overruns: u64,
+    /// The longest step (s).
+    pub max_step_s: f64,
+    /// (step, joint) pairs whose tracker's jerk the limits changed.
+    pub limited: u64,
+    /// New references swapped in (frame changes that reached the commands).
+    pub swaps: u64,
+}
+
+#[derive(Debug)]
+enum Mode {
+    Idle,
+    Approach { segment: Box<Segment>, k: usize },
+    Track,
+    Settle { k: usize },
+    Done,
+}
+
+/// Runs a plan against a live state; see the [module docs](self).
+#[derive(Debug)]
+pub struct Executor {
+    chain: Chain,
+    d: usize,
+    pose: bool,
+    h: f64,
+    damping: f64,
+    limits: MotionLimits,
+    axes: Vec<AxisLimits>,
+    basis: Basis,
+    theta: Vec<f64>,
+    posture: Spline,
+    s_end: f64,
+    frame_blend_time: f64,
+    gain_v: f64,
+    gain_a: f64,
+    gain_approach: (f64, f64, f64),
+    lowpass: f64,
+    mode: Mode,
+    s: f64,
+    sigma: f64,
+    sigma_target: f64,
+    time: f64,
+    state: Vec<AxisState>,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    qdd: Vec<f64>,
+    u: Vec<f64>,
+    u_prev: Vec<f64>,
+    udot: Vec<f64>,
+    target: [Vec<f64>; 3],
+    kin: Workspace,
+    geo3: StepGeometry<3>,
+    geo6: StepGeometry<6>,
+    phi: Vec<f64>,
+    vnull: Vec<f64>,
+    qstar: Vec<f64>,
+    hints: [usize; 3],
+    track: Box<Track>,
+    incoming: Option<(Box<Track>, f64)>,
+    retiring: Option<Box<Track>>,
+    shared: Arc<Shared>,
+    worker: Worker,
+    stats: Stats,
+}
+
+impl Executor {
+    /// An executor of `result`'s optimized plan at `rate` Hz.
+    ///
+    /// # Errors
+    ///
+    /// A rate not in (0, 20 kHz]; a plan without velocity or acceleration limits (they are
+    /// required, `robot.acceleration_limits.<joint>`); a result saved without its limits.
+    pub fn new(result: &PlanResult, rate: f64) -> Result<Executor> {
+        if !(rate > 0.0 && rate <= MAX_RATE) {
+            return Err(Error::invalid(
+                "rate",
+                format!("must be in (0, {MAX_RATE}] Hz, got {rate}"),
+            ));
+        }
+        let d = result.dof();
+        let limits = result.limits.clone();
+        if limits.dof() != d {
+            return Err(Error::invalid(
+                "plan",
+                "this result carries no joint limits (it was saved by an older taskseq); plan again to execute it",
+            ));
+        }
+        limits.check()?;
+        let h = 1.0 / rate;
+        let axes = axis_limits(&limits, h);
+        let reframer = Reframer::new(result)?;
+        let config = reframer.config();
+        let times = &result.reference.t;
+        let basis = Basis::new(
+            times,
+            result.optimizer.n_basis,
+            config.optimizer.basis.width,
+        );
+        let orientation = result.reference.pose.as_ref().map(|p| &p.orientation[..]);
+        let track = Box::new(Track::new(times, &result.reference.x, orientation));
+        let (gain_v, gain_a) = tracker_gains(h);
+        let zeros = vec![0.0; d];
+        Ok(Executor {
+            d,
+            pose: orientation.is_some(),
+            h,
+            damping: config.ik.damping,
+            frame_blend_time: config.executor.frame_blend_time,
+            axes,
+            phi: vec![0.0; basis.centres.len()],
+            basis,
+            theta: result.optimizer.theta.clone(),
+            posture: Spline::natural(times, &result.optimized.q, d),
+            s_end: *times.last().expect("a grid"),
+            gain_v,
+            gain_a,
+            gain_approach: approach_gains(h),
+            lowpass: 1.0 - (-h / FEEDFORWARD_TIME).exp(),
+            mode: Mode::Idle,
+            s: 0.0,
+            sigma: 1.0,
+            sigma_target: 1.0,
+            time: 0.0,
+            state: vec![AxisState::default(); d],
+            q: zeros.clone(),
+            qd: zeros.clone(),
+            qdd: zeros.clone(),
+            u: zeros.clone(),
+            u_prev: zeros.clone(),
+            udot: zeros.clone(),
+            target: [zeros.clone(), zeros.clone(), zeros.clone()],
+            kin: result.chain.workspace(),
+            geo3: StepGeometry::new(d),
+            geo6: StepGeometry::new(d),
+            vnull: zeros.clone(),
+            qstar: zeros,
+            hints: [0; 3],
+            track,
+            incoming: None,
+            retiring: None,
+            shared: Arc::new(Shared::default()),
+            worker: Worker::new(reframer, times.to_vec()),
+            chain: result.chain.clone(),
+            limits,
+            stats: Stats::default(),
+        })
+    }
+
+    /// Joins the plan from the measured posture `q` (at rest): the time-optimal jerk-limited
+    /// approach to the plan's first state. Restarts a started executor.
+    ///
+    /// # Errors
+    ///
+    /// A posture of the wrong length, not finite, or outside the position limits; no approach
+    /// within the limits. The executor is unchanged then.
+    pub fn start(&mut self, q: &[f64]) -> Result<()> {
+        self.check_posture(q, "start")?;
+        for (j, lim) in self.axes.iter().enumerate() {
+            if !(AxisState {
+                p: q[j],
+                v: 0.0,
+                a: 0.0,
+            })
+            .is_safe(lim)
+            {
+                return Err(Error::invalid(
+                    "start",
+                    format!(
+                        "joint '{}' at {} is outside (or on) its position limits [{}, {}]",
+                        self.limits.names[j], q[j], self.limits.lower[j], self.limits.upper[j]
+                    ),
+                ));
+            }
+        }
+        let first = self.plan_state(0.0, 1.0);
+        let segment = Segment::between(&State::rest(q), &first, &self.limits, self.h, "start")?;
+        for j in 0..self.d {
+            self.state[j] = AxisState {
+                p: q[j],
+                v: 0.0,
+                a: 0.0,
+            };
+        }
+        self.s = 0.0;
+        self.time = 0.0;
+        self.sigma = self.sigma_target;
+        self.hints = [0; 3];
+        self.stats = Stats::default();
+        self.mode = Mode::Approach {
+            segment: Box::new(segment),
+            k: 0,
+        };
+        if matches!(&self.mode, Mode::Approach { segment, .. } if segment.steps == 0) {
+            self.enter_track();
+        }
+        self.publish();
+        Ok(())
+    }
+
+    /// One control period: from the measured posture `q`, the command for the next period.
+    ///
+    /// # Errors
+    ///
+    /// Before `start`, after [`Executor::done`], or a posture of the wrong length or not
+    /// finite; the executor is unchanged and usable then.
+    pub fn step(&mut self, q: &[f64]) -> Result<Command<'_>> {
+        let clock = Instant::now();
+        match self.mode {
+            Mode::Idle => {
+                return Err(Error::invalid(
+                    "step",
+                    "the executor has not started: call start(q) first",
+                ));
+            }
+            Mode::Done => {
+                return Err(Error::invalid(
+                    "step",
+                    "the plan is done: the arm is at rest at its end (start again to rerun it)",
+                ));
+            }
+            _ => {}
+        }
+        self.check_posture(q, "q")?;
+        self.swap_references();
+        match &mut self.mode {
+            Mode::Approach { segment, k } => {
+                let (t0, t1) = (*k as f64 * self.h, (*k + 1) as f64 * self.h);
+                // The next state's acceleration into `udot` (scratch here), the current one's
+                // state into `target`.
+                segment.state_at(t1, &mut self.u, &mut self.u_prev, &mut self.udot);
+                let [p, v, a] = &mut self.target;
+                segment.state_at(t0, p, v, a);
+                *k += 1;
+                let finished = *k >= segment.steps;
+                self.follow_approach();
+                if finished {
+                    self.enter_track();
+                }
+            }
+            Mode::Track => {
+                self.sigma += (self.sigma_target - self.sigma)
+                    .clamp(-self.h / SPEED_RAMP, self.h / SPEED_RAMP);
+                let s_next = (self.s + self.sigma * self.h).min(self.s_end);
+                self.ik_velocity(q, s_next, 1.0, 1.0);
+                self.track_velocity();
+                self.s = s_next;
+                if s_next >= self.s_end {
+                    self.mode = Mode::Settle { k: 0 };
+                }
+            }
+            Mode::Settle { k } => {
+                let fade = 1.0 - smoothstep(*k as f64 * self.h / SETTLE_TIME);
+                *k += 1;
+                let at_rest_soon = fade == 0.0;
+                self.ik_velocity(q, self.s_end, 0.0, fade);
+                self.track_velocity();
+                let rest = self.state.iter().zip(&self.axes).all(|(s, l)| {
+                    s.v.abs() <= 1e-9 * l.velocity && s.a.abs() <= 1e-9 * l.acceleration
+                });
+                if at_rest_soon && rest {
+                    for s in &mut self.state {
+                        (s.v, s.a) = (0.0, 0.0);
+                    }
+                    self.mode = Mode::Done;
+                }
+            }
+            Mode::Idle | Mode::Done => unreachable!("refused above"),
+        }
+        self.time += self.h;
+        self.publish();
+        let took = clock.elapsed().as_secs_f64();
+        self.stats.steps += 1;
+        self.stats.max_step_s = self.stats.max_step_s.max(took);
+        self.stats.overruns += u64::from(took > self.h);
+        Ok(Command {
+            q: &self.q,
+            qd: &self.qd,
+            qdd: &self.qdd,
+        })
+    }
+
+    /// Moves frame `frame` of task `task` to `position` (base frame, m) and `orientation`
+    /// (`[x, y, z, w]`; None keeps the frame's orientation). The task's reference is
+    /// reproduced and the plan blended again on a background thread; the result reaches the
+    /// commands at a later step, blended in over `executor.frame_blend_time`.
+    ///
+    /// # Errors
+    ///
+    /// An unknown task or frame, a task without frames, the base frame, a position not finite,
+    /// a quaternion whose norm is off 1; the executor is unchanged then.
+    pub fn set_frame(
+        &mut self,
+        task: &str,
+        frame: &str,
+        position: [f64; 3],
+        orientation: Option<[f64; 4]>,
+    ) -> Result<()> {
+        let (k, f) = self.worker.frame_index(task, frame)?;
+        if let Some(i) = position.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "position",
+                format!(
+                    "frame '{frame}': coordinate {i} is {}, not a finite number",
+                    position[i]
+                ),
+            ));
+        }
+        let orientation = match orientation {
+            Some(o) => Some(so3::from_xyzw(o).map_err(|e| e.context(format!("frame '{frame}'")))?),
+            None => None,
+        };
+        self.worker
+            .send(&self.shared, k, f, Vector3::from(position), orientation)
+    }
+
+    /// Sets the speed factor (1 = the plan's timing, 0 = hold the phase; at most
+    /// [`MAX_SPEED`]); the speed moves to it at [`SPEED_RAMP`] seconds per unit.
+    ///
+    /// # Errors
+    ///
+    /// A factor not in [0, `MAX_SPEED`]; the speed is unchanged then.
+    pub fn set_speed(&mut self, speed: f64) -> Result<()> {
+        if !(0.0..=MAX_SPEED).contains(&speed) {
+            return Err(Error::invalid(
+                "speed",
+                format!("must be in [0, {MAX_SPEED}], got {speed}"),
+            ));
+        }
+        self.sigma_target = speed;
+        Ok(())
+    }
+
+    /// The plan time the executor is at (s, from 0 to the plan's duration).
+    pub fn phase(&self) -> f64 {
+        self.s
+    }
+
+    /// The plan's duration (s).
+    pub fn duration(&self) -> f64 {
+        self.s_end
+    }
+
+    /// Whether the plan has been run and the arm brought to rest.
+    pub fn done(&self) -> bool {
+        matches!(self.mode, Mode::Done)
+    }
+
+    /// Where the executor is.
+    pub fn stage(&self) -> Stage {
+        match self.mode {
+            Mode::Idle => Stage::Idle,
+            Mode::Approach { .. } => Stage::Approach,
+            Mode::Track => Stage::Track,
+            Mode::Settle { .. } => Stage::Settle,
+            Mode::Done => Stage::Done,
+        }
+    }
+
+    /// The last command (the state `start` set before any step).
+    pub fn command(&self) -> Command<'_> {
+        Command {
+            q: &self.q,
+            qd: &self.qd,
+            qdd: &self.qdd,
+        }
+    }
+
+    /// Whether a frame change is still on its way to the commands (being computed, waiting or
+    /// being blended in).
+    pub fn frame_change_pending(&self) -> bool {
+        self.shared.pending() || self.incoming.is_some()
+    }
+
+    /// Whether the background thread is still computing a frame change (a simulation running
+    /// faster than real time waits for it to see what a 1 kHz loop would).
+    pub fn frame_change_computing(&self) -> bool {
+        self.shared.computing()
+    }
+
+    /// The error of the last frame change the background thread could not compute, once.
+    pub fn take_frame_error(&self) -> Option<String> {
+        self.shared.take_failure()
+    }
+
+    /// What the executor counted since `start`.
+    pub fn stats(&self) -> Stats {
+        self.stats
+    }
+
+    /// The control period (s).
+    pub fn period(&self) -> f64 {
+        self.h
+    }
+
+    /// The limits every command holds.
+    pub fn limits(&self) -> &MotionLimits {
+        &self.limits
+    }
+
+    /// The chain.
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+
+    fn check_posture(&self, q: &[f64], what: &str) -> Result<()> {
+        if q.len() != self.d {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "expected {} joint values ({}), got {}",
+                    self.d,
+                    self.limits.names.join(", "),
+                    q.len()
+                ),
+            ));
+        }
+        if let Some(j) = q.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "joint '{}' is {}, not a finite number",
+                    self.limits.names[j], q[j]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The plan's state at phase `s` at speed `sigma` (allocates; `start` only).
+    fn plan_state(&self, s: f64, sigma: f64) -> State {
+        let i = self.posture.locate(s, 0);
+        let at = |j| self.posture.at(i, j, s);
+        State {
+            p: (0..self.d).map(|j| at(j).q).collect(),
+            v: (0..self.d).map(|j| sigma * at(j).d1).collect(),
+            a: (0..self.d).map(|j| sigma * sigma * at(j).d2).collect(),
+        }
+    }
+
+    /// The approach's tracker: the Ruckig state in `target`, its next acceleration in `udot`.
+    fn follow_approach(&mut self) {
+        let (kp, kv, ka) = self.gain_approach;
+        for j in 0..self.d {
+            let s = self.state[j];
+            let [p, v, a] = &self.target;
+            let want = (self.udot[j] - a[j]) / self.h
+                + kp * (p[j] - s.p)
+                + kv * (v[j] - s.v)
+                + ka * (a[j] - s.a);
+            self.apply(j, want);
+        }
+    }
+
+    fn enter_track(&mut self) {
+        self.mode = Mode::Track;
+        for j in 0..self.d {
+            self.u_prev[j] = self.state[j].v;
+            self.udot[j] = self.state[j].a;
+        }
+    }
+
+    /// Joint j's filter: the admissible jerk closest to `want`, one period on.
+    fn apply(&mut self, j: usize, want: f64) {
+        let (jerk, clamp) = admissible_jerk(self.state[j], want, self.h, &self.axes[j]);
+        self.stats.limited += u64::from(clamp == Clamp::Limited);
+        self.state[j] = self.state[j].advance(jerk, self.h);
+    }
+
+    /// The tracker of `u`: discrete poles at `exp(-h / TRACKER_TIME)` on velocity and
+    /// acceleration, with the low-passed derivative of `u` as the acceleration to follow.
+    fn track_velocity(&mut self) {
+        for j in 0..self.d {
+            let rate = (self.u[j] - self.u_prev[j]) / self.h;
+            self.udot[j] += self.lowpass * (rate - self.udot[j]);
+            self.u_prev[j] = self.u[j];
+            let s = self.state[j];
+            let want = self.gain_v * (self.u[j] - s.v) + self.gain_a * (self.udot[j] - s.a);
+            self.apply(j, want);
+        }
+    }
+
+    /// The IK velocity `u` at the measured `q` toward the reference at `s_next`, with the
+    /// feed-forward terms scaled by `feed` and the feedback gains by `gain`.
+    fn ik_velocity(&mut self, q: &[f64], s_next: f64, feed: f64, gain: f64) {
+        if self.pose {
+            self.ik_velocity_in::<6>(q, s_next, feed, gain);
+        } else {
+            self.ik_velocity_in::<3>(q, s_next, feed, gain);
+        }
+    }
+
+    fn ik_velocity_in<const M: usize>(&mut self, q: &[f64], s_next: f64, feed: f64, gain: f64)
+    where
+        Dim<M>: TaskSpace<M> + crate::rollout::ik::Geometry<M>,
+    {
+        let (h, tb) = (self.h, self.frame_blend_time);
+        let refs = References {
+            track: &self.track,
+            incoming: self.incoming.as_ref().map(|(t, t0)| (&**t, *t0)),
+            blend_time: tb,
+        };
+        let now = refs.at(self.s, self.time, &mut self.hints);
+        let next = refs.at(s_next, self.time + h, &mut self.hints);
+        self.chain.fk_jacobian_unchecked(q, &mut self.kin);
+        let geo = <Dim<M> as crate::rollout::ik::Geometry<M>>::of(&mut self.geo3, &mut self.geo6);
+        Dim::<M>::fill_jacobian(&self.kin, &mut geo.j);
+        decompose(geo, self.d, self.damping);
+        let mut r = SVector::<f64, M>::zeros();
+        let dx = (next.x - now.x) * (feed / h) + (now.x - self.kin.position) * (gain * TASK_GAIN);
+        r.fixed_rows_mut::<3>(0).copy_from(&dx);
+        if M == 6 {
+            let tip = Dim::<M>::tip(&self.kin).expect("a pose plan's tip orientation");
+            let dr = so3::log_at(&now.r, &next.r) * (feed / h)
+                + so3::log_at(&tip, &now.r) * (gain * TASK_GAIN);
+            for a in 0..3 {
+                r[3 + a] = dr[a];
+            }
+        }
+        self.basis.row(s_next, &mut self.phi);
+        null_velocity(&self.phi, &self.theta, &mut self.vnull);
+        let i = self.posture.locate(s_next, self.hints[2]);
+        self.hints[2] = i;
+        for j in 0..self.d {
+            self.qstar[j] = self.posture.at(i, j, s_next).q;
+            self.vnull[j] =
+                feed * self.sigma * self.vnull[j] + gain * POSTURE_GAIN * (self.qstar[j] - q[j]);
+        }
+        self.target[0].iter_mut().for_each(|x| *x = 0.0);
+        ik_step(geo, &r, &self.vnull, 1.0, &self.target[0], &mut self.u);
+    }
+
+    /// Finishes a blend that is complete, hands an old reference to the background thread to
+    /// free, and starts blending in a new one that is ready. Never waits.
+    fn swap_references(&mut self) {
+        if let Some((_, t0)) = &self.incoming
+            && self.time >= t0 + self.frame_blend_time
+        {
+            let (new, _) = self.incoming.take().expect("checked");
+            self.retiring = Some(std::mem::replace(&mut self.track, new));
+            self.hints[0] = self.hints[1];
+        }
+        if let Some(old) = self.retiring.take() {
+            self.retiring = self.shared.retire(old);
+        }
+        if self.incoming.is_none()
+            && self.retiring.is_none()
+            && let Some(new) = self.shared.try_take()
+        {
+            self.hints[1] = self.hints[0];
+            self.incoming = Some((new, self.time));
+            self.stats.swaps += 1;
+        }
+    }
+
+    fn publish(&mut self) {
+        for (j, s) in self.state.iter().enumerate() {
+            self.q[j] = s.p;
+            self.qd[j] = s.v;
+            self.qdd[j] = s.a;
+        }
+    }
+}
+
+/// The reference in use and the one being blended in (with its start time).
+struct References<'a> {
+    track: &'a Track,
+    incoming: Option<(&'a Track, f64)>,
+    blend_time: f64,
+}
+
+impl References<'_> {
+    fn at(&self, s: f64, t: f64, hints: &mut [usize; 3]) -> Pose {
+        let old = self.track.at(s, &mut hints[0]);
+        match self.incoming {
+            Some((new, t0)) => {
+                let new = new.at(s, &mut hints[1]);
+                toward(&old, &new, smoothstep((t - t0) / self.blend_time))
+            }
+            None => old,
+        }
+    }
+}
+
+/// Each joint's limits as the filter holds them at period `h`.
+fn axis_limits(limits: &MotionLimits, h: f64) -> Vec<AxisLimits> {
+    (0..limits.dof())
+        .map(|j| {
+            AxisLimits::new(
+                limits.lower[j],
+                limits.upper[j],
+                limits.velocity[j],
+                limits.acceleration[j],
+                limits.jerk[j],
+                h,
+            )
+            .shrunk()
+        })
+        .collect()
+}
+
+/// Gains `(k_v, k_a)` of `j = k_v (u - v) + k_a (u̇ - a)` placing both poles of the discrete
+/// (v, a) loop at `r = exp(-h / TRACKER_TIME)` (docs/METHOD.md 11.3).
+fn tracker_gains(h: f64) -> (f64, f64) {
+    let a = Matrix2::new(1.0, h, 0.0, 1.0);
+    let b = Vector2::new(h * h / 2.0, h);
+    let k = place(a, b, TRACKER_TIME, h);
+    (k[0], k[1])
+}
+
+/// Gains `(k_p, k_v, k_a)` of the approach's tracker of the Ruckig state, the three poles of
+/// the discrete (p, v, a) loop at `r = exp(-h / TRACKER_TIME)` (docs/METHOD.md 11.3).
+fn approach_gains(h: f64) -> (f64, f64, f64) {
+    let a = Matrix3::new(1.0, h, h * h / 2.0, 0.0, 1.0, h, 0.0, 0.0, 1.0);
+    let b = Vector3::new(h * h * h / 6.0, h * h / 2.0, h);
+    let k = place(a, b, TRACKER_TIME, h);
+    (k[0], k[1], k[2])
+}
+
+/// The state feedback `K` putting every eigenvalue of `A - B K` at `exp(-h / tau)`: the
+/// characteristic polynomial's coefficients are affine in `K` for one input, so `N + 1`
+/// evaluations give the linear system for `K`.
+fn place<const N: usize>(
+    a: SMatrix<f64, N, N>,
+    b: SVector<f64, N>,
+    tau: f64,
+    h: f64,
+) -> SVector<f64, N> {
+    let r = (-h / tau).exp();
+    // Coefficients of z^{N-1} .. z^0 of det(z I - M) from the eigen-free Faddeev-LeVerrier
+    // recursion.
+    let coefficients = |m: SMatrix<f64, N, N>| -> SVector<f64, N> {
+        let mut c = SVector::<f64, N>::zeros();
+        let mut mk = SMatrix::<f64, N, N>::identity();
+        let mut ck = 1.0;
+        for k in 1..=N {
+            let am = m * mk;
+            ck = -am.trace() / k as f64;
+            c[k - 1] = ck;
+            mk = am + SMatrix::<f64, N, N>::identity() * ck;
+        }
+        let _ = ck;
+        c
+    };
+    // (z - r)^N.
+    let mut target = SVector::<f64, N>::zeros();
+    let mut binom = 1.0;
+    for k in 1..=N {
+        binom = binom * (N + 1 - k) as f64 / k as f64;
+        target[k - 1] = binom * (-r).powi(k as i32);
+    }
+    let c0 = coefficients(a);
+    let mut l = SMatrix::<f64, N, N>::zeros();
+    for i in 0..N {
+        let mut e = SVector::<f64, N>::zeros();
+        e[i] = 1.0;
+        let ci = coefficients(a - b * e.transpose());
+        l.set_column(i, &(ci - c0));
+    }
+    let rhs = target - c0;
+    let k = nalgebra::DMatrix::from_column_slice(N, N, l.as_slice())
+        .lu()
+        .solve(&nalgebra::DVector::from_column_slice(rhs.as_slice()))
+        .expect("a controllable chain of integrators");
+    SVector::<f64, N>::from_fn(|i, _| k[i])
+}
