@@ -19,6 +19,7 @@ use pyo3::prelude::*;
 
 use taskseq_core::Error;
 
+mod execute;
 mod mixture;
 mod planning;
 mod poses;
@@ -133,6 +134,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     recordings::register(m)?;
     robot::register(m)?;
     planning::register(m)?;
+    execute::register(m)?;
     sweep::register(m)?;
     Ok(())
 }

@@ -11,8 +11,8 @@ use crate::{TaskseqError, arr1, arr2, core_err, interruptible};
 
 /// The result of `taskseq.plan` (see `taskseq.PlanResult`).
 #[pyclass(frozen, module = "taskseq._taskseq")]
-struct PlanResult {
-    inner: taskseq_core::plan::PlanResult,
+pub(crate) struct PlanResult {
+    pub(crate) inner: taskseq_core::plan::PlanResult,
 }
 
 /// Quaternions as (N, 4) rows (qx, qy, qz, qw).

@@ -13,7 +13,9 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
 - :class:`Robot` is a URDF chain with forward kinematics and Jacobians, single and batched;
 - :func:`plan` runs the whole method on a schedule (the CLI's schema) and returns a
   :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV, and
-  :meth:`PlanResult.resample` turns it into a :class:`Resampled` trajectory at a controller's rate.
+  :meth:`PlanResult.resample` turns it into a :class:`Resampled` trajectory at a controller's rate;
+- :class:`Executor` runs a plan on a robot, one control period at a time, from the measured
+  posture, following objects that move.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 from . import _taskseq
 from ._base import _HAVE_SKLEARN, ConvergenceWarning, NotFittedError  # noqa: F401  (_HAVE_SKLEARN: tests)
+from ._execute import Executor
 from ._frames import TaskParameterizedGMM
 from ._mixture import GaussianMixture, gaussian_product, kl_gaussian, kl_variational
 from ._motion import Resampled
@@ -41,6 +44,7 @@ __all__ = [
     "GaussianMixture",
     "PlanResult",
     "Resampled",
+    "Executor",
     "PoseMixture",
     "TaskParameterizedGMM",
     "pose_product",
