@@ -158,3 +158,55 @@ def test_bad_calls_raise_and_leave_the_executor_usable(result):
         exe.step(last)
     exe.start(last)
     assert exe.stage in ("approach", "track")
+
+
+def test_the_simulation_example_writes_a_log_rerun_and_mcap_ros2_read(tmp_path):
+    import pathlib
+    import subprocess
+    import sys
+    import sysconfig
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from test_ros2_log import rerun_bin
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    run = subprocess.run([sys.executable, str(root / "examples" / "execute_sim.py"), "--out", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "'swaps': 1" in run.stdout and "'overruns'" in run.stdout
+    assert (tmp_path / "hand_paths.png").stat().st_size > 10_000
+    with open(tmp_path / "executed.mcap", "rb") as f:
+        states = [(m.log_time, list(msg.position)) for _, _, m, msg in
+                  make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/joint_states"])]
+    times = np.array([t for t, _ in states]) * 1e-9
+    q = np.array([p for _, p in states])
+    assert len(states) > 8000 and np.allclose(np.diff(times), 1e-3, atol=1e-9)
+    # The commands of a 1 kHz run: every limit held, as the executor promises.
+    dt = 1e-3
+    v = np.diff(q, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    assert np.abs(v).max() <= 2.0 * (1 + 1e-9) and np.abs(a).max() <= 10.0 * (1 + 1e-9)
+    share = pathlib.Path(sysconfig.get_paths()["data"]) / "share"
+    env = {"ROS_PACKAGE_PATH": str(share), "PATH": "/usr/bin:/bin"}
+    conv = subprocess.run([rerun_bin(), "mcap", "convert", str(tmp_path / "executed.mcap"), "-o", str(tmp_path / "executed.rrd")],
+                          capture_output=True, text=True, env=env)
+    assert conv.returncode == 0, conv.stderr
+    out = subprocess.run([rerun_bin(), "rrd", "print", str(tmp_path / "executed.rrd")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "/tf" in out.stdout and "/joint_states/position" in out.stdout
+
+
+def test_an_executed_log_refuses_bad_arrays_and_writes_nothing(result, tmp_path):
+    path = tmp_path / "executed.mcap"
+    d = len(result.joint_names)
+    with pytest.raises(ValueError, match="shapes"):
+        result.write_executed_mcap(path, [0.0, 0.001], np.zeros((3, d)))
+    with pytest.raises(ValueError, match="increasing"):
+        result.write_executed_mcap(path, [0.0, 0.0], np.zeros((2, d)))
+    q = np.zeros((2, d))
+    q[1, 0] = np.inf
+    with pytest.raises(ValueError, match=result.joint_names[0]):
+        result.write_executed_mcap(path, [0.0, 0.001], q)
+    assert not path.exists() and not list(tmp_path.iterdir())

@@ -313,6 +313,41 @@ impl PlanResult {
             .into_inner();
         crate::sweep::write_atomic_bytes(&path, &bytes)
     }
+    /// Writes an executed trajectory as a ROS 2 MCAP (see `taskseq.PlanResult.write_executed_mcap`),
+    /// atomically.
+    fn write_executed_mcap(
+        &self,
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        t: numpy::PyReadonlyArray1<'_, f64>,
+        q: numpy::PyReadonlyArray2<'_, f64>,
+        start_time: f64,
+    ) -> PyResult<()> {
+        if !(start_time >= 0.0 && start_time.is_finite()) {
+            return Err(PyValueError::new_err(format!(
+                "start_time: must be finite and >= 0, got {start_time}"
+            )));
+        }
+        let t: Vec<f64> = t.as_array().iter().copied().collect();
+        let q: Vec<f64> = q.as_array().iter().copied().collect();
+        let ns = (start_time * 1e9).round() as u64;
+        let bytes = py
+            .detach(|| {
+                taskseq_core::log::ros2::write_executed_mcap(
+                    &self.inner,
+                    &t,
+                    &q,
+                    ns,
+                    std::io::Cursor::new(Vec::new()),
+                )
+            })
+            .map_err(|e| match e {
+                taskseq_core::Error::InvalidInput { .. } => PyValueError::new_err(e.to_string()),
+                other => core_err(other),
+            })?
+            .into_inner();
+        crate::sweep::write_atomic_bytes(&path, &bytes)
+    }
     /// Writes the trajectory CSV (the CLI's trajectory.csv) to `path`, atomically.
     fn write_csv(&self, path: std::path::PathBuf) -> PyResult<()> {
         let text = taskseq_core::log::trajectory_csv(&self.inner);

@@ -235,6 +235,36 @@ class PlanResult:
         """
         self._inner.write_mcap(os.fspath(path), format, float(start_time))
 
+    def write_executed_mcap(self, path: Union[str, os.PathLike[str]], t: ArrayLike, q: ArrayLike,
+                            start_time: float = 0.0) -> None:
+        """Writes what ran on the robot (e.g. an :class:`Executor`'s commands) as a ROS 2 MCAP, atomically.
+
+        The log opens in Rerun (``rerun plan.mcap``), Foxglove and rosbags like the plan's own:
+        ``/robot_description`` and ``/tf_static`` once, then per sample ``/tf`` (the robot at the
+        executed joints), ``/joint_states`` and ``/cartesian/achieved`` (the hand by FK).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        t : array-like, shape (K,)
+            Sample times in seconds, increasing and >= 0.
+        q : array-like, shape (K, d)
+            Executed joint positions, in ``joint_names`` order.
+        start_time : float
+            Seconds added to every time (>= 0).
+
+        Raises
+        ------
+        ValueError
+            Shapes that do not match, times not increasing, values not finite.
+        """
+        tt = np.asarray(t, dtype=np.float64)
+        qq = np.asarray(q, dtype=np.float64)
+        if tt.ndim != 1 or qq.ndim != 2 or qq.shape != (len(tt), len(self.joint_names)):
+            raise ValueError(f"t, q: expected shapes (K,) and (K, {len(self.joint_names)}), got {tt.shape} and {qq.shape}")
+        self._inner.write_executed_mcap(os.fspath(path), tt, qq, float(start_time))
+
     def write_csv(self, path: Union[str, os.PathLike[str]]) -> None:
         """Writes the CLI's trajectory CSV, atomically.
 

@@ -236,21 +236,7 @@ fn open_channels<W: Write + Seek>(
     ns: u64,
     rates: TrajectoryRates,
 ) -> Result<Channels> {
-    let c = log.channel("/robot_description", &STRING, true)?;
-    let urdf = StringMsg {
-        data: plan.urdf_text.clone(),
-    };
-    log.write(c, ns, &urdf)?;
-    let c = log.channel("/tf_static", &TF_MESSAGE, true)?;
-    let tree = plan.chain.tree();
-    let at_zero = plan.chain.tree_transforms(&vec![0.0; plan.chain.dof()]);
-    let fixed = TfMessage {
-        transforms: (0..tree.len())
-            .filter(|&i| tree[i].kind.is_none())
-            .map(|i| transform_stamped(ns, &tree[i].parent, &tree[i].child, &at_zero[i]))
-            .collect(),
-    };
-    log.write(c, ns, &fixed)?;
+    write_robot(log, plan, ns)?;
     let c = log.channel("/joint_trajectory", &JOINT_TRAJECTORY, false)?;
     let mut trajectory = joint_trajectory(plan);
     if rates == TrajectoryRates::Spline {
@@ -291,6 +277,118 @@ fn open_channels<W: Write + Seek>(
         ref_q,
         activation,
     })
+}
+
+/// The latched robot: `/robot_description` (the URDF) and `/tf_static` (its fixed joints).
+fn write_robot<W: Write + Seek>(log: &mut Log<W>, plan: &PlanResult, ns: u64) -> Result<()> {
+    let c = log.channel("/robot_description", &STRING, true)?;
+    let urdf = StringMsg {
+        data: plan.urdf_text.clone(),
+    };
+    log.write(c, ns, &urdf)?;
+    let c = log.channel("/tf_static", &TF_MESSAGE, true)?;
+    let tree = plan.chain.tree();
+    let at_zero = plan.chain.tree_transforms(&vec![0.0; plan.chain.dof()]);
+    let fixed = TfMessage {
+        transforms: (0..tree.len())
+            .filter(|&i| tree[i].kind.is_none())
+            .map(|i| transform_stamped(ns, &tree[i].parent, &tree[i].child, &at_zero[i]))
+            .collect(),
+    };
+    log.write(c, ns, &fixed)
+}
+
+/// Writes what ran on the robot as a ROS 2 MCAP that Rerun, Foxglove and rosbags open:
+/// `/robot_description` and `/tf_static` as in the plan's log, then per sample of `t` (seconds,
+/// increasing) `/tf` (the tree at the executed joints), `/joint_states` (the executed positions
+/// `q`, `t.len()` rows of the plan's joints in chain order) and `/cartesian/achieved` (their
+/// FK), every time shifted by `start_ns`. The plan's metadata record closes it.
+///
+/// # Errors
+///
+/// Sizes that do not match, times not finite and increasing, positions not finite.
+pub fn write_executed_mcap<W: Write + Seek>(
+    plan: &PlanResult,
+    t: &[f64],
+    q: &[f64],
+    start_ns: u64,
+    w: W,
+) -> Result<W> {
+    let d = plan.dof();
+    if t.is_empty() || q.len() != t.len() * d {
+        return Err(crate::Error::invalid(
+            "q",
+            format!(
+                "expected {} x {d} positions for {} times, got {} values",
+                t.len(),
+                t.len(),
+                q.len()
+            ),
+        ));
+    }
+    if let Some(k) =
+        (0..t.len()).find(|&k| !t[k].is_finite() || t[k] < 0.0 || (k > 0 && t[k] <= t[k - 1]))
+    {
+        return Err(crate::Error::invalid(
+            "t",
+            format!(
+                "times must be finite, >= 0 and increasing; t[{k}] = {}",
+                t[k]
+            ),
+        ));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(crate::Error::invalid(
+            "q",
+            format!(
+                "row {}, joint '{}' is {}",
+                i / d,
+                plan.chain.joint_names()[i % d],
+                q[i]
+            ),
+        ));
+    }
+    let mut log = Log::open(w)?;
+    write_robot(&mut log, plan, start_ns)?;
+    let tf = log.channel("/tf", &TF_MESSAGE, false)?;
+    let js = log.channel("/joint_states", &JOINT_STATE, false)?;
+    let achieved = log.channel("/cartesian/achieved", &POSE_STAMPED, false)?;
+    let chain = &plan.chain;
+    let tree = chain.tree();
+    let movable: Vec<usize> = (0..tree.len())
+        .filter(|&i| tree[i].kind.is_some())
+        .collect();
+    let mut kin = chain.workspace();
+    for (k, time) in t.iter().enumerate() {
+        let ns = (time * 1e9).round() as u64 + start_ns;
+        let row = &q[k * d..(k + 1) * d];
+        let trs = chain.tree_transforms(row);
+        let msg = TfMessage {
+            transforms: movable
+                .iter()
+                .map(|&i| transform_stamped(ns, &tree[i].parent, &tree[i].child, &trs[i]))
+                .collect(),
+        };
+        log.write(tf, ns, &msg)?;
+        let state = JointState {
+            header: header(ns, ""),
+            name: chain.joint_names().to_vec(),
+            position: row.to_vec(),
+            velocity: Vec::new(),
+            effort: Vec::new(),
+        };
+        log.write(js, ns, &state)?;
+        chain.fk_unchecked(row, &mut kin);
+        let pose = PoseStamped {
+            header: header(ns, chain.base()),
+            pose: Pose {
+                position: xyz(&kin.position),
+                orientation: quaternion(&kin.rotation),
+            },
+        };
+        log.write(achieved, ns, &pose)?;
+    }
+    log.sink.finish(plan)
 }
 
 fn transform_stamped(ns: u64, parent: &str, child: &str, tr: &Transform) -> TransformStamped {
