@@ -15,7 +15,7 @@ use taskseq_core::plan::{PlanOptions, PlanResult, Reframer, plan};
 
 const RATE: f64 = 1000.0;
 
-/// Counts the allocations of the threads that ask it to (the control loop of the allocation
+/// Counts the allocations and frees of the threads that ask it to (the control loop of the allocation
 /// test), passing everything to the system allocator.
 struct Counting;
 
@@ -33,6 +33,9 @@ unsafe impl std::alloc::GlobalAlloc for Counting {
         unsafe { std::alloc::System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        if COUNT_HERE.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
         unsafe { std::alloc::System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, size: usize) -> *mut u8 {
@@ -306,6 +309,14 @@ fn bad_calls_are_refused_and_the_executor_stays_usable() {
             .contains(&format!("expected {d}"))
     );
     exec.start(&q0).unwrap();
+    for _ in 0..100 {
+        exec.step(&q0).unwrap();
+    }
+    let before = (
+        exec.command().q.to_vec(),
+        exec.command().qd.to_vec(),
+        exec.phase(),
+    );
     let mut nan = q0.clone();
     nan[2] = f64::NAN;
     let e = exec.step(&nan).unwrap_err().to_string();
@@ -338,7 +349,15 @@ fn bad_calls_are_refused_and_the_executor_stays_usable() {
     );
     assert!(exec.set_frame(TASK, "base", [0.0; 3], None).is_err());
     assert!(exec.set_speed(-1.0).is_err() && exec.set_speed(f64::NAN).is_err());
+    assert!(exec.start(&q0).unwrap_err().to_string().contains("running"));
     assert!(!exec.frame_change_pending());
+    // Nothing refused changed the executor.
+    let after = (
+        exec.command().q.to_vec(),
+        exec.command().qd.to_vec(),
+        exec.phase(),
+    );
+    assert_eq!(before, after);
     // Still usable: the run completes, and a step after the end is refused.
     let mut last = q0.clone();
     while !exec.done() {
@@ -405,4 +424,140 @@ fn the_frame_blend_time_is_checked_in_the_schedule() {
     json["executor"] = serde_json::json!({ "frame_blend_time": 0.5 });
     let cfg = PlanConfig::from_json(&json.to_string(), None, &dir).unwrap();
     assert_eq!(cfg.executor.frame_blend_time, 0.5);
+}
+
+/// Runs `exec` from the plan's first posture with measured = commanded, calling `each` before
+/// every step; returns the commands.
+fn run_plain(
+    exec: &mut Executor,
+    q0: &[f64],
+    mut each: impl FnMut(&mut Executor),
+) -> Vec<Vec<f64>> {
+    exec.start(q0).unwrap();
+    let mut q = vec![q0.to_vec()];
+    while !exec.done() {
+        each(exec);
+        let c = exec.step(q.last().unwrap()).unwrap();
+        q.push(c.q.to_vec());
+        assert!(q.len() < 400_000, "the executor did not finish");
+    }
+    q
+}
+
+#[test]
+fn at_100_hz_and_without_a_jerk_limit_every_limit_holds() {
+    let r = result();
+    let mut exec = Executor::new(r, 100.0).unwrap();
+    let q = run_plain(&mut exec, r.q_row(0), |_| {});
+    assert_limits(&q, &exec);
+    let (dir, mut json) = schedule();
+    json["robot"]["velocity_limits"] = 2.0.into();
+    json["robot"]["acceleration_limits"] = 10.0.into();
+    json["optimizer"]["max_evaluations"] = 10.into();
+    let cfg = PlanConfig::from_json(&json.to_string(), None, &dir).unwrap();
+    let free = plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap();
+    assert!(free.limits.jerk.iter().all(|j| j.is_infinite()));
+    for rate in [1000.0, 250.0] {
+        let mut exec = Executor::new(&free, rate).unwrap();
+        let q = run_plain(&mut exec, free.q_row(0), |_| {});
+        assert_limits(&q, &exec);
+    }
+}
+
+#[test]
+fn the_speed_changes_smoothly_and_zero_holds_the_phase() {
+    let r = result();
+    let mut exec = Executor::new(r, RATE).unwrap();
+    exec.set_speed(0.5).unwrap();
+    let (mut k, mut held, mut tracked) = (0usize, Vec::new(), None);
+    let q = run_plain(&mut exec, r.q_row(0), |e| {
+        k += 1;
+        if tracked.is_none() && e.stage() == Stage::Track {
+            tracked = Some((k, e.phase()));
+        }
+        if k == 2500 {
+            // Half speed since the approach: the phase went half as fast as the clock.
+            let (k0, s0) = tracked.unwrap();
+            let rate = (e.phase() - s0) / ((k - k0) as f64 * 1e-3);
+            assert!((rate - 0.5).abs() < 1e-9, "phase rate {rate}");
+        }
+        match k {
+            3000 => e.set_speed(0.0).unwrap(),
+            // 0.5 s of ramp down, then holding: the phase stands still.
+            4000..=4500 => held.push(e.phase()),
+            4501 => e.set_speed(1.0).unwrap(),
+            _ => {}
+        }
+    });
+    assert_limits(&q, &exec);
+    assert!(
+        held.len() == 501 && held.windows(2).all(|w| w[0] == w[1]),
+        "the phase moved at speed 0"
+    );
+    assert!(exec.done());
+}
+
+#[test]
+fn a_pose_plan_is_executed_with_its_orientation() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/icub");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("pour_and_wipe.json")).unwrap())
+            .unwrap();
+    // Limits the plan never meets, so that it is the plain null-space IK the executor
+    // reproduces (the shipped blend turns the hand fast around t = 9 s).
+    json["robot"]["velocity_limits"] = 10.0.into();
+    json["robot"]["acceleration_limits"] = 400.0.into();
+    json["robot"]["jerk_limits"] = 40000.0.into();
+    json["optimizer"] = serde_json::json!({"method": "lbfgs", "max_evaluations": 10, "seed": 0});
+    let cfg = PlanConfig::from_json(&json.to_string(), None, &dir).unwrap();
+    let r = plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap();
+    assert!(r.reference.pose.is_some());
+    assert_eq!(r.optimized.task_scaled_steps, 0);
+    let mut exec = Executor::new(&r, RATE).unwrap();
+    let mut phases = Vec::new();
+    let mut stages = Vec::new();
+    let q = run_plain(&mut exec, r.q_row(0), |e| {
+        stages.push(e.stage());
+        phases.push(e.phase());
+    });
+    assert_limits(&q, &exec);
+    let chain = exec.chain();
+    let mut ws = chain.workspace();
+    let (mut angle, mut dist, mut to_ref) = (0.0f64, 0.0f64, 0.0f64);
+    for k in 1..q.len() {
+        if stages[k - 1] != Stage::Track || k >= phases.len() {
+            continue;
+        }
+        let (n, w) = between(&r, phases[k]);
+        let plan_q: Vec<f64> = (0..r.dof())
+            .map(|j| (1.0 - w) * r.q_row(n)[j] + w * r.q_row(n + 1)[j])
+            .collect();
+        chain.fk(&plan_q, &mut ws).unwrap();
+        let (p_plan, r_plan) = (
+            ws.position,
+            nalgebra::Rotation3::from_matrix_unchecked(ws.rotation),
+        );
+        chain.fk(&q[k], &mut ws).unwrap();
+        let r_exec = nalgebra::Rotation3::from_matrix_unchecked(ws.rotation);
+        angle = angle.max(r_plan.angle_to(&r_exec));
+        let o = &r.reference.pose.as_ref().unwrap().orientation;
+        let reference = o[n].slerp(&o[n + 1], w).to_rotation_matrix();
+        to_ref = to_ref.max(reference.angle_to(&r_exec));
+        dist = dist.max((ws.position - p_plan).norm());
+    }
+    let own = r.optimized.orientation_error_max.unwrap();
+    println!("executed orientation within {to_ref:.4} rad of the reference");
+    println!(
+        "pose plan: hand within {:.3} mm and {:.4} rad of the plan (the plan within {:.3} mm and {own:.4} rad of its reference)",
+        dist * 1e3,
+        angle,
+        r.optimized.tracking_error_max * 1e3,
+    );
+    // The executor lags its reference by about a millisecond of motion (the velocity tracker's
+    // 3 ms poles and the 2 ms low-pass of its feed-forward): at the blend's fastest turn
+    // (t = 9 s) that is 0.9 mm and 4.8 mrad, everywhere else far less.
+    assert!(
+        dist <= 1e-3 && angle <= 6e-3 && to_ref <= 6e-3,
+        "{dist} m, {angle} rad"
+    );
 }

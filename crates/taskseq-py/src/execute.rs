@@ -161,6 +161,8 @@ impl Executor {
         d.set_item("max_step_s", s.max_step_s)?;
         d.set_item("limited", s.limited)?;
         d.set_item("swaps", s.swaps)?;
+        d.set_item("step_p50_s", s.step_time_quantile(0.5))?;
+        d.set_item("step_p99_s", s.step_time_quantile(0.99))?;
         Ok(d)
     }
 }

@@ -8,8 +8,9 @@
 //! hold for every τ, not only at the samples, so the samples' backward differences (means of
 //! the continuous quantities over one, two and three periods) hold them too.
 //!
-//! A jerk is *admissible* when, over the period and after it under the hardest braking
-//! (`-J` until the deceleration that stops exactly, at most `A`, then `+J` to rest), the
+//! A jerk is *admissible* when, over the period and after it under the hardest braking at half
+//! the jerk limit (`-J/2` until the deceleration that stops exactly, at most `A`, then `+J/2`
+//! to rest), the
 //! position stays in `[lower, upper]`, the velocity in `[-V, V]` and the acceleration in
 //! `[-A, A]`. Every limit above the state grows with `j` and every one below shrinks, so the
 //! admissible jerks form an interval `[j_lo, j_hi]`; the filter clamps the tracker's jerk into it
@@ -28,6 +29,8 @@ pub(crate) struct AxisLimits {
     /// How far before a position limit the braking that defines a safe state stops (see
     /// [`AxisLimits::new`]).
     pub(crate) room: f64,
+    /// The control period h.
+    pub(crate) period: f64,
 }
 
 /// Bisection steps on a jerk bound: the interval `2 J` shrinks below `2 J 2^-48` (for J = 1e4,
@@ -55,6 +58,8 @@ impl AxisLimits {
         jerk: f64,
         h: f64,
     ) -> Self {
+        // Above 4 A / h the acceleration could cross its range in half a period: no jerk limit
+        // binds then, and the filter uses that much at most.
         let jerk = jerk.min(4.0 * acceleration / h);
         let braking = velocity / acceleration + 2.0 * acceleration / jerk;
         AxisLimits {
@@ -64,12 +69,19 @@ impl AxisLimits {
             acceleration,
             jerk,
             room: 2.0 * 2.0 * jerk * h * h / 8.0 * braking,
+            period: h,
         }
     }
 
     /// The limits shrunk by [`MARGIN`] (positions by the margin of their range).
     pub(crate) fn shrunk(self) -> AxisLimits {
-        let room = (self.upper - self.lower) * MARGIN;
+        // A joint without position limits (a continuous joint) keeps its infinite ones.
+        let range = self.upper - self.lower;
+        let room = if range.is_finite() {
+            range * MARGIN
+        } else {
+            0.0
+        };
         AxisLimits {
             lower: self.lower + room,
             upper: self.upper - room,
@@ -77,6 +89,7 @@ impl AxisLimits {
             acceleration: self.acceleration * (1.0 - MARGIN),
             jerk: self.jerk * (1.0 - MARGIN),
             room: self.room,
+            period: self.period,
         }
     }
 
@@ -161,7 +174,13 @@ fn upper_safe(s: AxisState, lim: &AxisLimits) -> bool {
     if s.a > lim.acceleration || s.v > lim.velocity || s.p > lim.upper {
         return false;
     }
-    if s.a > 0.0 && s.v + s.a * s.a / (2.0 * lim.jerk * BRAKE_JERK_SHARE) > lim.velocity {
+    // The velocity peak of braking at J_b, plus the half period `a h / 2` that one constant
+    // jerk per period needs to release the last of the acceleration (`j = -a / h` stays
+    // admissible on the envelope, so the joint rides it without chattering).
+    if s.a > 0.0
+        && s.v + s.a * s.a / (2.0 * lim.jerk * BRAKE_JERK_SHARE) + s.a * lim.period / 2.0
+            > lim.velocity
+    {
         return false;
     }
     s.p + rise(s.v, s.a, lim) + lim.room <= lim.upper
@@ -181,40 +200,39 @@ fn upper_admissible(s: AxisState, j: f64, h: f64, lim: &AxisLimits) -> bool {
             return false;
         }
     }
-    if s.v > 0.0 && end.v < 0.0 {
-        // The first root of v(τ) = v + a τ + j τ²/2 in (0, h).
-        let tau = first_root(s.v, s.a, j / 2.0, h);
-        let p = s.p + tau * (s.v + tau * (s.a / 2.0 + tau * j / 6.0));
-        if p > lim.upper {
+    // The position's extrema inside the period: every root of v(τ) = v + a τ + j τ²/2 in
+    // (0, h).
+    let p_at = |tau: f64| s.p + tau * (s.v + tau * (s.a / 2.0 + tau * j / 6.0));
+    for tau in velocity_roots(s.v, s.a, j) {
+        if tau > 0.0 && tau < h && p_at(tau) > lim.upper {
             return false;
         }
     }
     true
 }
 
-/// The smallest root in (0, h] of `c0 + c1 τ + c2 τ²` with `c0 > 0` and a sign change on it.
-fn first_root(c0: f64, c1: f64, c2: f64, h: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0, h);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if c0 + mid * (c1 + mid * c2) > 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
+/// The real roots of `v + a τ + j τ²/2` (NaN for none).
+fn velocity_roots(v: f64, a: f64, j: f64) -> [f64; 2] {
+    if j == 0.0 {
+        return [if a != 0.0 { -v / a } else { f64::NAN }, f64::NAN];
     }
-    hi
+    let disc = a * a - 2.0 * j * v;
+    if disc < 0.0 {
+        return [f64::NAN; 2];
+    }
+    let r = disc.sqrt();
+    [(-a - r) / j, (-a + r) / j]
 }
 
-/// The largest admissible jerk for the upper limits in `[-J, J]` (`-J` when none is).
-fn upper_bound(s: AxisState, h: f64, lim: &AxisLimits) -> f64 {
+/// The largest admissible jerk for the upper limits in `[-J, J]`, None when none is.
+fn upper_bound(s: AxisState, h: f64, lim: &AxisLimits) -> Option<f64> {
     let jm = lim.jerk;
     if upper_admissible(s, jm, h, lim) {
-        return jm;
+        return Some(jm);
     }
     let (mut lo, mut hi) = (-jm, jm);
     if !upper_admissible(s, lo, h, lim) {
-        return lo;
+        return None;
     }
     for _ in 0..BISECTION_STEPS {
         let mid = 0.5 * (lo + hi);
@@ -224,8 +242,36 @@ fn upper_bound(s: AxisState, h: f64, lim: &AxisLimits) -> f64 {
             hi = mid;
         }
     }
-    lo
+    Some(lo)
 }
+
+/// The velocities a tracker should ask for at position `p`: toward either limit at most the
+/// speed from which braking at a quarter of `A` stops [`ENVELOPE_ROOM`] short of where the
+/// safe set ends, and near that point at most the distance over [`ENVELOPE_TIME`] (a first-order
+/// approach instead of the square root's infinite slope); and `V`. Asked for inside it, the
+/// filter's bound on the jerk rarely binds near a position limit, so a joint pushed against one
+/// comes to rest instead of riding the bound.
+pub(crate) fn velocity_envelope(p: f64, lim: &AxisLimits) -> (f64, f64) {
+    let a = lim.acceleration / 4.0;
+    let speed = |d: f64| {
+        let d = (d - lim.room * ENVELOPE_ROOM).max(0.0);
+        (2.0 * a * d)
+            .sqrt()
+            .min(d / ENVELOPE_TIME)
+            .min(lim.velocity)
+    };
+    (
+        -speed(p - lim.lower - lim.room),
+        speed(lim.upper - lim.room - p),
+    )
+}
+
+/// How far before the safe set's end, in units of [`AxisLimits::room`], the velocity envelope
+/// stops a joint.
+const ENVELOPE_ROOM: f64 = 1.0;
+
+/// The time constant of the velocity envelope's last approach to its stop (s).
+const ENVELOPE_TIME: f64 = 0.02;
 
 /// What one period of the filter did to a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -236,9 +282,11 @@ pub(crate) enum Clamp {
     Limited,
 }
 
-/// The jerk to apply from `s`: `wanted` clamped into the admissible interval (and `[-J, J]`).
+/// The jerk to apply from `s`: `wanted` clamped into the admissible interval (and `[-J, J]`;
+/// a wanted jerk that is not finite counts as 0).
 pub(crate) fn admissible_jerk(s: AxisState, wanted: f64, h: f64, lim: &AxisLimits) -> (f64, Clamp) {
     let jm = lim.jerk;
+    let wanted = if wanted.is_finite() { wanted } else { 0.0 };
     let j = wanted.clamp(-jm, jm);
     let mirror = lim.mirrored();
     let up = upper_admissible(s, j, h, lim);
@@ -250,22 +298,20 @@ pub(crate) fn admissible_jerk(s: AxisState, wanted: f64, h: f64, lim: &AxisLimit
         return (j, Clamp::Limited);
     }
     let hi = upper_bound(s, h, lim);
-    let lo = -upper_bound(s.mirrored(), h, &mirror);
-    let j = if lo <= hi {
-        j.clamp(lo, hi)
-    } else {
-        // No jerk keeps both sides safe (a state the tests never reach): hold the acceleration
-        // inside its limits and brake the side in danger.
-        let (box_lo, box_hi) = (
-            ((-lim.acceleration - s.a) / h).max(-jm),
-            ((lim.acceleration - s.a) / h).min(jm),
-        );
-        // The side that has no admissible jerk is the one in danger.
-        if !upper_admissible(s, box_lo, h, lim) {
-            box_lo
-        } else {
-            box_hi
-        }
+    let lo = upper_bound(s.mirrored(), h, &mirror).map(|b| -b);
+    // The jerks that keep the acceleration inside its limits over the period.
+    let (box_lo, box_hi) = (
+        ((-lim.acceleration - s.a) / h).max(-jm),
+        ((lim.acceleration - s.a) / h).min(jm),
+    );
+    let j = match (lo, hi) {
+        (Some(lo), Some(hi)) if lo <= hi => j.clamp(lo, hi),
+        // Both sides admit jerks, but the intervals miss each other by rounding: the middle.
+        (Some(lo), Some(hi)) => (0.5 * (lo + hi)).clamp(box_lo, box_hi),
+        // Only the upper side is in danger: brake it as hard as the lower side allows.
+        (Some(lo), None) => lo.clamp(box_lo, box_hi),
+        (None, Some(hi)) => hi.clamp(box_lo, box_hi),
+        (None, None) => 0.5 * (box_lo + box_hi),
     };
     (j, Clamp::Limited)
 }
@@ -280,8 +326,14 @@ mod tests {
 
     /// Runs the filter from `s` with the tracker asking for `wanted(k, state)`, checking every
     /// sample's backward differences against the (unshrunk) limits.
-    fn run(lim: AxisLimits, s0: AxisState, steps: usize, wanted: impl Fn(usize, AxisState) -> f64) {
-        let h = 1e-3;
+    fn run(
+        lim: AxisLimits,
+        s0: AxisState,
+        steps: usize,
+        wanted: impl Fn(usize, AxisState) -> f64,
+    ) -> Vec<AxisState> {
+        let h = lim.period;
+        let mut states = Vec::with_capacity(steps);
         let inner = lim.shrunk();
         let mut s = s0;
         let mut p = vec![s.p - 2.0 * h * s.v, s.p - h * s.v, s.p];
@@ -291,6 +343,7 @@ mod tests {
             let hard = AxisLimits { room: 0.0, ..lim };
             assert!(s.is_safe(&hard), "step {k}: {s:?}");
             p.push(s.p);
+            states.push(s);
         }
         let tol = 1e-9;
         for k in 3..p.len() {
@@ -313,6 +366,7 @@ mod tests {
                 }
             }
         }
+        states
     }
 
     #[test]
@@ -384,11 +438,12 @@ mod tests {
     #[test]
     fn random_trackers_never_break_a_limit() {
         use rand::{RngExt, SeedableRng};
-        let limits = [
-            panda(),
-            AxisLimits::new(-0.5, 0.4, 1.0, 5.0, 200.0, 1e-3),
-            AxisLimits::new(-1.0, 1.0, 3.0, 40.0, f64::INFINITY, 1e-3),
-        ];
+        let mut limits = Vec::new();
+        for h in [1e-3, 1e-2, 2e-2] {
+            limits.push(AxisLimits::new(-2.8973, 2.8973, 2.175, 15.0, 7500.0, h));
+            limits.push(AxisLimits::new(-0.5, 0.4, 1.0, 5.0, 200.0, h));
+            limits.push(AxisLimits::new(-1.0, 1.0, 3.0, 40.0, f64::INFINITY, h));
+        }
         for (n, lim) in limits.into_iter().enumerate() {
             for seed in 0..40u64 {
                 let mut rng = rand::rngs::StdRng::seed_from_u64(seed + 100 * n as u64);
@@ -396,10 +451,76 @@ mod tests {
                     .map(|_| rng.random_range(-3.0..3.0) * lim.jerk)
                     .collect();
                 let hold = rng.random_range(1..60);
-                run(lim, AxisState::default(), 3000, move |k, _| {
+                run(lim, AxisState::default(), 1500, move |k, _| {
                     wants[(k / hold) % wants.len()]
                 });
             }
         }
+    }
+
+    #[test]
+    fn a_tracker_held_at_a_limit_comes_to_rest_there_without_chattering() {
+        // A velocity tracker asking for 1 % over the velocity limit, then one pushing past the
+        // upper position limit inside the velocity envelope (as the executor's does): both
+        // settle, the acceleration dying out instead of cycling.
+        for h in [1e-3, 1e-2] {
+            let lim = AxisLimits::new(-2.8973, 2.8973, 2.175, 15.0, 7500.0, h);
+            let (kv, ka) = (0.2 / (h * h), 0.9 / h);
+            let states = run(
+                lim,
+                AxisState {
+                    p: -2.8,
+                    ..Default::default()
+                },
+                (2.0 / h) as usize,
+                |_, s| kv * (1.01 * 2.175 - s.v) - ka * s.a,
+            );
+            let tail = &states[states.len() * 3 / 4..];
+            let (cruise_a, cruise_v) = tail
+                .iter()
+                .fold((0.0f64, 0.0f64), |m, s| (m.0.max(s.a.abs()), m.1.max(s.v)));
+            // Cruising or already braking for the far limit: no cycling either way.
+            assert!(
+                cruise_a < 1e-6 * 15.0 || cruise_v < 2.175 * 0.999,
+                "h {h}: |a| up to {cruise_a}"
+            );
+            let inner = lim.shrunk();
+            let states = run(
+                lim,
+                AxisState {
+                    p: 2.5,
+                    ..Default::default()
+                },
+                (3.0 / h) as usize,
+                |_, s| {
+                    let (lo, hi) = velocity_envelope(s.p, &inner);
+                    kv * (0.3f64.clamp(lo, hi) - s.v) - ka * s.a
+                },
+            );
+            let last = states.last().unwrap();
+            let tail_a = states[states.len() * 3 / 4..]
+                .iter()
+                .map(|s| s.a.abs())
+                .fold(0.0, f64::max);
+            assert!(
+                last.v.abs() < 1e-6 && tail_a < 1e-3,
+                "h {h}: at the limit {last:?}, |a| up to {tail_a}"
+            );
+            // It stops where the envelope ends: two rooms before the limit (0.6 mrad at 1 kHz).
+            let short = 2.8973 - last.p;
+            assert!(
+                short < 2.2 * lim.room,
+                "h {h}: stopped {short} short (room {})",
+                lim.room
+            );
+        }
+    }
+
+    #[test]
+    fn a_joint_without_position_limits_moves() {
+        let lim = AxisLimits::new(f64::NEG_INFINITY, f64::INFINITY, 2.0, 10.0, 500.0, 1e-3);
+        assert!(AxisState::default().is_safe(&lim.shrunk()));
+        let states = run(lim, AxisState::default(), 3000, |_, _| 1e9);
+        assert!(states.last().unwrap().p > 3.0);
     }
 }

@@ -8,9 +8,9 @@
 //! 1. the phase `s` (plan time) advances by `σ h`, `σ` the speed ([`Executor::set_speed`],
 //!    changed at a bounded rate);
 //! 2. the null-space IK step of the plan at the measured posture `q̂`: the joint velocity
-//!    `u = J⁺ (Δx_ref / h + k_x e) + P_N (σ Θ' Φ(s) + k_q (q*(s) - q̂))` toward the blended
+//!    `u = J⁺ (Δx_ref / h + k_x e) + P_N (σ Θ' Φ(s') + k_q (q*(s') - q̂))` toward the blended
 //!    reference (positions, and orientations for pose plans) with the optimized null-space
-//!    motion Θ, `e` the hand's error at `q̂` and `q*` the plan's posture;
+//!    motion Θ, `e` the hand's error at `q̂`, `q*` the plan's posture and `s' = s + σ h`;
 //! 3. a per-joint filter tracks `u` with one constant jerk per period, clamped to the jerks
 //!    after which the joint can still brake inside its position, velocity, acceleration and
 //!    jerk limits: the commands are continuous in velocity and acceleration and every limit
@@ -56,7 +56,7 @@ use crate::robot::{Chain, Workspace};
 use crate::rollout::basis::Basis;
 use crate::rollout::ik::{StepGeometry, decompose, ik_step, null_velocity};
 use crate::rollout::space::{Dim, TaskSpace};
-use filter::{AxisLimits, AxisState, Clamp, admissible_jerk};
+use filter::{AxisLimits, AxisState, Clamp, admissible_jerk, velocity_envelope};
 use track::{Pose, Track, smoothstep, toward};
 use worker::{Shared, Worker};
 
@@ -72,6 +72,8 @@ pub const FEEDFORWARD_TIME: f64 = 0.002;
 pub const SPEED_RAMP: f64 = 0.5;
 /// Seconds over which the feedback fades after the plan's end.
 pub const SETTLE_TIME: f64 = 0.3;
+/// The lowest control rate (Hz).
+pub const MIN_RATE: f64 = 1.0;
 /// The largest speed factor [`Executor::set_speed`] takes.
 pub const MAX_SPEED: f64 = 10.0;
 
@@ -102,8 +104,11 @@ pub enum Stage {
     Done,
 }
 
+/// Buckets of the step-time histogram: 1 µs wide, the last one open-ended.
+const TIME_BUCKETS: usize = 2048;
+
 /// What the executor counted.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Clone, PartialEq)]
 pub struct Stats {
     /// Steps run.
     pub steps: u64,
@@ -115,12 +120,69 @@ pub struct Stats {
     pub limited: u64,
     /// New references swapped in (frame changes that reached the commands).
     pub swaps: u64,
+    /// Step times in 1 µs buckets (the last holds everything above 2047 µs).
+    histogram: [u32; TIME_BUCKETS],
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Stats {
+            steps: 0,
+            overruns: 0,
+            max_step_s: 0.0,
+            limited: 0,
+            swaps: 0,
+            histogram: [0; TIME_BUCKETS],
+        }
+    }
+}
+
+impl std::fmt::Debug for Stats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Stats")
+            .field("steps", &self.steps)
+            .field("overruns", &self.overruns)
+            .field("max_step_s", &self.max_step_s)
+            .field("step_p50_s", &self.step_time_quantile(0.5))
+            .field("step_p99_s", &self.step_time_quantile(0.99))
+            .field("limited", &self.limited)
+            .field("swaps", &self.swaps)
+            .finish()
+    }
+}
+
+impl Stats {
+    /// The step time (s) below which a share `p` in [0, 1] of the steps ran, to the
+    /// microsecond (the upper edge of its bucket); 0 before any step.
+    pub fn step_time_quantile(&self, p: f64) -> f64 {
+        let total: u64 = self.histogram.iter().map(|&c| u64::from(c)).sum();
+        if total == 0 {
+            return 0.0;
+        }
+        let rank = (p.clamp(0.0, 1.0) * total as f64).ceil().max(1.0) as u64;
+        let mut seen = 0u64;
+        for (b, &c) in self.histogram.iter().enumerate() {
+            seen += u64::from(c);
+            if seen >= rank {
+                return (b + 1) as f64 / 1e6;
+            }
+        }
+        self.max_step_s
+    }
+
+    fn record(&mut self, took: f64, period: f64) {
+        self.steps += 1;
+        self.max_step_s = self.max_step_s.max(took);
+        self.overruns += u64::from(took > period);
+        let b = ((took * 1e6) as usize).min(TIME_BUCKETS - 1);
+        self.histogram[b] = self.histogram[b].saturating_add(1);
+    }
 }
 
 #[derive(Debug)]
 enum Mode {
     Idle,
-    Approach { segment: Box<Segment>, k: usize },
+    Approach { k: usize },
     Track,
     Settle { k: usize },
     Done,
@@ -146,6 +208,7 @@ pub struct Executor {
     gain_approach: (f64, f64, f64),
     lowpass: f64,
     mode: Mode,
+    approach: Option<Box<Segment>>,
     s: f64,
     sigma: f64,
     sigma_target: f64,
@@ -178,13 +241,13 @@ impl Executor {
     ///
     /// # Errors
     ///
-    /// A rate not in (0, 20 kHz]; a plan without velocity or acceleration limits (they are
+    /// A rate not in [1 Hz, 20 kHz]; a plan without velocity or acceleration limits (they are
     /// required, `robot.acceleration_limits.<joint>`); a result saved without its limits.
     pub fn new(result: &PlanResult, rate: f64) -> Result<Executor> {
-        if !(rate > 0.0 && rate <= MAX_RATE) {
+        if !(MIN_RATE..=MAX_RATE).contains(&rate) {
             return Err(Error::invalid(
                 "rate",
-                format!("must be in (0, {MAX_RATE}] Hz, got {rate}"),
+                format!("must be in [{MIN_RATE}, {MAX_RATE}] Hz, got {rate}"),
             ));
         }
         let d = result.dof();
@@ -209,6 +272,7 @@ impl Executor {
         let orientation = result.reference.pose.as_ref().map(|p| &p.orientation[..]);
         let track = Box::new(Track::new(times, &result.reference.x, orientation));
         let (gain_v, gain_a) = tracker_gains(h);
+        let shared = Arc::new(Shared::default());
         let zeros = vec![0.0; d];
         Ok(Executor {
             d,
@@ -227,6 +291,7 @@ impl Executor {
             gain_approach: approach_gains(h),
             lowpass: 1.0 - (-h / FEEDFORWARD_TIME).exp(),
             mode: Mode::Idle,
+            approach: None,
             s: 0.0,
             sigma: 1.0,
             sigma_target: 1.0,
@@ -248,8 +313,8 @@ impl Executor {
             track,
             incoming: None,
             retiring: None,
-            shared: Arc::new(Shared::default()),
-            worker: Worker::new(reframer, times.to_vec()),
+            worker: Worker::new(reframer, times.to_vec(), &shared)?,
+            shared,
             chain: result.chain.clone(),
             limits,
             stats: Stats::default(),
@@ -257,33 +322,47 @@ impl Executor {
     }
 
     /// Joins the plan from the measured posture `q` (at rest): the time-optimal jerk-limited
-    /// approach to the plan's first state. Restarts a started executor.
+    /// approach to the plan's first state at the current speed. Restarts an executor that is
+    /// done (or has not started); a frame change blending in is completed first.
     ///
     /// # Errors
     ///
-    /// A posture of the wrong length, not finite, or outside the position limits; no approach
+    /// While the plan is running (the command is moving); a posture of the wrong length, not
+    /// finite, or outside the position limits less the filter's braking margin; no approach
     /// within the limits. The executor is unchanged then.
     pub fn start(&mut self, q: &[f64]) -> Result<()> {
+        if !matches!(self.mode, Mode::Idle | Mode::Done) {
+            return Err(Error::invalid(
+                "start",
+                "the plan is running: step it to the end (done) before starting again",
+            ));
+        }
         self.check_posture(q, "start")?;
         for (j, lim) in self.axes.iter().enumerate() {
-            if !(AxisState {
+            let rest = AxisState {
                 p: q[j],
                 v: 0.0,
                 a: 0.0,
-            })
-            .is_safe(lim)
-            {
+            };
+            if !rest.is_safe(lim) {
                 return Err(Error::invalid(
                     "start",
                     format!(
-                        "joint '{}' at {} is outside (or on) its position limits [{}, {}]",
-                        self.limits.names[j], q[j], self.limits.lower[j], self.limits.upper[j]
+                        "joint '{}' at {} is outside its position limits [{}, {}] less the {:.3e} the executor keeps for braking at this rate",
+                        self.limits.names[j],
+                        q[j],
+                        self.limits.lower[j],
+                        self.limits.upper[j],
+                        lim.room
                     ),
                 ));
             }
         }
-        let first = self.plan_state(0.0, 1.0);
+        let first = self.plan_state(0.0, self.sigma_target);
         let segment = Segment::between(&State::rest(q), &first, &self.limits, self.h, "start")?;
+        if let Some((new, _)) = self.incoming.take() {
+            self.retiring = Some(std::mem::replace(&mut self.track, new));
+        }
         for j in 0..self.d {
             self.state[j] = AxisState {
                 p: q[j],
@@ -296,11 +375,11 @@ impl Executor {
         self.sigma = self.sigma_target;
         self.hints = [0; 3];
         self.stats = Stats::default();
-        self.mode = Mode::Approach {
-            segment: Box::new(segment),
-            k: 0,
-        };
-        if matches!(&self.mode, Mode::Approach { segment, .. } if segment.steps == 0) {
+        // The segment stays until the next start, so that no step frees it.
+        let steps = segment.steps;
+        self.approach = Some(Box::new(segment));
+        self.mode = Mode::Approach { k: 0 };
+        if steps == 0 {
             self.enter_track();
         }
         self.publish();
@@ -333,7 +412,8 @@ impl Executor {
         self.check_posture(q, "q")?;
         self.swap_references();
         match &mut self.mode {
-            Mode::Approach { segment, k } => {
+            Mode::Approach { k } => {
+                let segment = self.approach.as_mut().expect("set by start");
                 let (t0, t1) = (*k as f64 * self.h, (*k + 1) as f64 * self.h);
                 // The next state's acceleration into `udot` (scratch here), the current one's
                 // state into `target`.
@@ -378,10 +458,7 @@ impl Executor {
         }
         self.time += self.h;
         self.publish();
-        let took = clock.elapsed().as_secs_f64();
-        self.stats.steps += 1;
-        self.stats.max_step_s = self.stats.max_step_s.max(took);
-        self.stats.overruns += u64::from(took > self.h);
+        self.stats.record(clock.elapsed().as_secs_f64(), self.h);
         Ok(Command {
             q: &self.q,
             qd: &self.qd,
@@ -493,8 +570,8 @@ impl Executor {
     }
 
     /// What the executor counted since `start`.
-    pub fn stats(&self) -> Stats {
-        self.stats
+    pub fn stats(&self) -> &Stats {
+        &self.stats
     }
 
     /// The control period (s).
@@ -584,7 +661,9 @@ impl Executor {
             self.udot[j] += self.lowpass * (rate - self.udot[j]);
             self.u_prev[j] = self.u[j];
             let s = self.state[j];
-            let want = self.gain_v * (self.u[j] - s.v) + self.gain_a * (self.udot[j] - s.a);
+            let (lo, hi) = velocity_envelope(s.p, &self.axes[j]);
+            let u = self.u[j].clamp(lo, hi);
+            let want = self.gain_v * (u - s.v) + self.gain_a * (self.udot[j] - s.a);
             self.apply(j, want);
         }
     }
@@ -772,4 +851,46 @@ fn place<const N: usize>(
         .solve(&nalgebra::DVector::from_column_slice(rhs.as_slice()))
         .expect("a controllable chain of integrators");
     SVector::<f64, N>::from_fn(|i, _| k[i])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tracker_gains_put_every_pole_at_exp_minus_h_over_tau() {
+        for h in [1e-3, 2e-3, 8e-3] {
+            let r = (-h / TRACKER_TIME).exp();
+            let (kv, ka) = tracker_gains(h);
+            let a2 = Matrix2::new(1.0, h, 0.0, 1.0)
+                - Vector2::new(h * h / 2.0, h) * nalgebra::RowVector2::new(kv, ka);
+            // A repeated pole: trace 2r, determinant r².
+            assert!((a2.trace() - 2.0 * r).abs() < 1e-9 && (a2.determinant() - r * r).abs() < 1e-9);
+            let (kp, kv, ka) = approach_gains(h);
+            let b = Vector3::new(h * h * h / 6.0, h * h / 2.0, h);
+            let a3 = Matrix3::new(1.0, h, h * h / 2.0, 0.0, 1.0, h, 0.0, 0.0, 1.0)
+                - b * nalgebra::RowVector3::new(kp, kv, ka);
+            // det(zI - M) = z³ - tr z² + m2 z - det with m2 the principal 2 x 2 minors' sum,
+            // against (z - r)³.
+            let m2 = (a3.trace().powi(2) - (a3 * a3).trace()) / 2.0;
+            let got = [a3.trace(), m2, a3.determinant()];
+            let want = [3.0 * r, 3.0 * r * r, r * r * r];
+            for (g, w) in got.iter().zip(want) {
+                assert!((g - w).abs() < 1e-8, "h {h}: {got:?} vs {want:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn step_time_quantiles_come_from_the_histogram() {
+        let mut s = Stats::default();
+        assert_eq!(s.step_time_quantile(0.5), 0.0);
+        for k in 0..100 {
+            s.record(if k < 98 { 4.2e-6 } else { 0.5 }, 1e-3);
+        }
+        assert_eq!(s.step_time_quantile(0.5), 5e-6);
+        assert_eq!(s.step_time_quantile(0.98), 5e-6);
+        assert_eq!(s.step_time_quantile(0.99), TIME_BUCKETS as f64 / 1e6);
+        assert_eq!((s.steps, s.overruns), (100, 2));
+    }
 }

@@ -45,7 +45,13 @@ impl Shared {
 
     pub(crate) fn pending(&self) -> bool {
         self.pending.load(Ordering::Acquire) > 0
-            || self.slot.lock().map(|g| g.is_some()).unwrap_or(false)
+            || self.slot.try_lock().map(|g| g.is_some()).unwrap_or(true)
+    }
+
+    fn fail(&self, message: String) {
+        if let Ok(mut g) = self.failure.lock() {
+            *g = Some(message);
+        }
     }
 
     pub(crate) fn computing(&self) -> bool {
@@ -65,21 +71,71 @@ struct Request {
     orientation: Option<UnitQuaternion<f64>>,
 }
 
-/// The background thread, started at the first frame change.
+/// The background thread (started with the executor, idle until a frame change).
 #[derive(Debug)]
 pub(crate) struct Worker {
     lookup: Reframer,
-    times: Vec<f64>,
     thread: Option<(Sender<Request>, JoinHandle<()>)>,
 }
 
+/// Counts a batch of requests as done when dropped, even if computing it panicked.
+struct Done<'a>(&'a Shared, usize);
+
+impl Drop for Done<'_> {
+    fn drop(&mut self) {
+        self.0.pending.fetch_sub(self.1, Ordering::AcqRel);
+    }
+}
+
 impl Worker {
-    pub(crate) fn new(lookup: Reframer, times: Vec<f64>) -> Worker {
-        Worker {
-            lookup,
-            times,
-            thread: None,
-        }
+    /// Starts the thread with its own copy of `reframer`.
+    pub(crate) fn new(reframer: Reframer, times: Vec<f64>, shared: &Arc<Shared>) -> Result<Worker> {
+        let (tx, rx) = channel::<Request>();
+        let mut own = reframer.clone();
+        let shared = Arc::clone(shared);
+        let handle = std::thread::Builder::new()
+            .name("taskseq-reframe".into())
+            .spawn(move || {
+                while let Ok(first) = rx.recv() {
+                    // Every change queued meanwhile is computed together: a camera streaming
+                    // poses faster than a blend takes builds up no delay.
+                    let mut batch = vec![first];
+                    batch.extend(rx.try_iter());
+                    let _done = Done(&shared, batch.len());
+                    let moves: Vec<_> = batch
+                        .iter()
+                        .map(|r| {
+                            let orientation = r
+                                .orientation
+                                .unwrap_or(own.pose(r.task, r.frame).orientation);
+                            (r.task, r.frame, FramePose::new(r.position, orientation))
+                        })
+                        .collect();
+                    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        own.move_frames(&moves)
+                    }));
+                    match outcome {
+                        Ok(Ok(r)) => {
+                            let track =
+                                Box::new(Track::new(&times, &r.x, r.orientation.as_deref()));
+                            let old = shared.slot.lock().map(|mut g| g.replace(track));
+                            drop(old);
+                        }
+                        Ok(Err(e)) => shared.fail(e.to_string()),
+                        Err(_) => shared.fail("the frame change could not be computed".into()),
+                    }
+                    drop(shared.retired.lock().map(|mut g| g.take()));
+                }
+            })
+            .map_err(|e| {
+                Error::Runtime(format!(
+                    "cannot start the executor's background thread: {e}"
+                ))
+            })?;
+        Ok(Worker {
+            lookup: reframer,
+            thread: Some((tx, handle)),
+        })
     }
 
     pub(crate) fn frame_index(&self, task: &str, frame: &str) -> Result<(usize, usize)> {
@@ -94,44 +150,7 @@ impl Worker {
         position: Vector3<f64>,
         orientation: Option<UnitQuaternion<f64>>,
     ) -> Result<()> {
-        if self.thread.is_none() {
-            let (tx, rx) = channel::<Request>();
-            let mut reframer = self.lookup.clone();
-            let times = self.times.clone();
-            let shared = Arc::clone(shared);
-            let handle = std::thread::Builder::new()
-                .name("taskseq-reframe".into())
-                .spawn(move || {
-                    while let Ok(req) = rx.recv() {
-                        let orientation = req
-                            .orientation
-                            .unwrap_or(reframer.pose(req.task, req.frame).orientation);
-                        let pose = FramePose::new(req.position, orientation);
-                        match reframer.move_frame(req.task, req.frame, pose) {
-                            Ok(r) => {
-                                let track =
-                                    Box::new(Track::new(&times, &r.x, r.orientation.as_deref()));
-                                let old = shared.slot.lock().map(|mut g| g.replace(track));
-                                drop(old);
-                            }
-                            Err(e) => {
-                                if let Ok(mut g) = shared.failure.lock() {
-                                    *g = Some(e.to_string());
-                                }
-                            }
-                        }
-                        drop(shared.retired.lock().map(|mut g| g.take()));
-                        shared.pending.fetch_sub(1, Ordering::AcqRel);
-                    }
-                })
-                .map_err(|e| {
-                    Error::Runtime(format!(
-                        "cannot start the executor's background thread: {e}"
-                    ))
-                })?;
-            self.thread = Some((tx, handle));
-        }
-        let (tx, _) = self.thread.as_ref().expect("started above");
+        let (tx, _) = self.thread.as_ref().expect("running until dropped");
         shared.pending.fetch_add(1, Ordering::AcqRel);
         tx.send(Request {
             task,

@@ -125,15 +125,64 @@ impl Reframer {
     /// Moves frame `frame` of task `task` (indices from [`Reframer::frame_index`]) to `pose`
     /// and returns the reference blended again.
     pub fn move_frame(&mut self, task: usize, frame: usize, pose: FramePose) -> Result<Reframed> {
-        self.poses[task][frame] = pose;
-        let t = &mut self.tasks[task];
+        self.move_frames(&[(task, frame, pose)])
+    }
+
+    /// Several frame moves at once (in order; a later move of the same frame wins), each moved
+    /// task reproduced once and the plan blended once. On an error nothing is kept.
+    pub fn move_frames(&mut self, moves: &[(usize, usize, FramePose)]) -> Result<Reframed> {
+        let mut poses = self.poses.clone();
+        let mut moved = Vec::new();
+        for (task, frame, pose) in moves {
+            poses[*task][*frame] = *pose;
+            if !moved.contains(task) {
+                moved.push(*task);
+            }
+        }
+        let mut tasks = self.tasks.clone();
+        for &k in &moved {
+            self.reproduce(&mut tasks[k], &poses[k])?;
+        }
+        let mut warnings = Vec::new();
+        let blend = blend_references(
+            &self.config.ik,
+            &tasks,
+            &self.vias,
+            &self.activations,
+            &self.times,
+            self.space,
+            &mut warnings,
+        )?;
+        let out = Reframed {
+            x: blend.x_ref,
+            orientation: blend.pose.map(|p| p.orientation),
+        };
+        let finite = out.x.iter().all(|x| x.iter().all(|v| v.is_finite()))
+            && out
+                .orientation
+                .iter()
+                .flatten()
+                .all(|q| q.coords.iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err(Error::InvalidInput {
+                what: "frame".into(),
+                message: "the reference for the frames' new poses is not finite".into(),
+            });
+        }
+        (self.poses, self.tasks) = (poses, tasks);
+        Ok(out)
+    }
+
+    /// Task `t`'s references for its frames at `poses`: its task-parameterized model
+    /// reproduced and regressed on its clock.
+    fn reproduce(&self, t: &mut TaskReference, poses: &[FramePose]) -> Result<()> {
         let local = local_times(&self.times, t.start, t.duration);
         let name = t.name.clone();
         let moved = |e: Error| e.context(format!("task '{name}' for its frames' new poses"));
         match self.space {
             Space::Position => {
                 let tp = t.task_parameterized.as_ref().expect("a task with frames");
-                let cart = tp.reproduce(&self.poses[task]).map_err(moved)?;
+                let cart = tp.reproduce(poses).map_err(moved)?;
                 let (x, c, ()) =
                     regress_cartesian(&cart, &DMatrix::from_column_slice(local.len(), 1, &local))
                         .map_err(moved)?;
@@ -142,25 +191,12 @@ impl Reframer {
             Space::Pose => {
                 let p = t.pose.as_ref().expect("a pose task");
                 let tp = p.task_parameterized.as_ref().expect("a task with frames");
-                let gmm = tp.reproduce(&self.poses[task]).map_err(moved)?;
-                let (x, c, mut pose) = regress_pose(&name, gmm, &local)?;
+                let gmm = tp.reproduce(poses).map_err(moved)?;
+                let (x, c, mut pose) = regress_pose(&name, gmm, &local).map_err(moved)?;
                 pose.task_parameterized = p.task_parameterized.clone();
                 (t.x_mean, t.x_cov, t.pose) = (x, c, Some(pose));
             }
         }
-        let mut warnings = Vec::new();
-        let blend = blend_references(
-            &self.config.ik,
-            &self.tasks,
-            &self.vias,
-            &self.activations,
-            &self.times,
-            self.space,
-            &mut warnings,
-        )?;
-        Ok(Reframed {
-            x: blend.x_ref,
-            orientation: blend.pose.map(|p| p.orientation),
-        })
+        Ok(())
     }
 }

@@ -30,7 +30,7 @@ class Executor:
         A plan with velocity and acceleration limits (``robot.velocity_limits`` or the URDF's,
         ``robot.acceleration_limits``; ``robot.jerk_limits`` optional).
     rate : float
-        Control rate in Hz, in (0, 20000].
+        Control rate in Hz, in [1, 20000].
 
     Raises
     ------
@@ -53,7 +53,7 @@ class Executor:
         self._inner = _taskseq.Executor(result._inner, float(rate))
 
     def start(self, q: ArrayLike) -> None:
-        """Joins the plan from the measured posture (at rest); restarts a started executor.
+        """Joins the plan from the measured posture (at rest); restarts an executor that is done.
 
         Parameters
         ----------
@@ -67,7 +67,8 @@ class Executor:
         Raises
         ------
         ValueError
-            A posture of the wrong length, not finite, or outside the position limits.
+            While the plan runs (before :attr:`done`); a posture of the wrong length, not
+            finite, or outside the position limits less the executor's braking margin.
         """
         self._inner.start(np.asarray(q, dtype=np.float64))
 
@@ -210,9 +211,10 @@ class Executor:
         Returns
         -------
         dict
-            ``steps``, ``overruns`` (steps longer than a period), ``max_step_s``, ``limited``
-            ((step, joint) pairs the limits changed) and ``swaps`` (frame changes that reached
-            the commands).
+            ``steps``, ``overruns`` (steps longer than a period), ``max_step_s``,
+            ``step_p50_s`` and ``step_p99_s`` (the core's step time quantiles, to the
+            microsecond), ``limited`` ((step, joint) pairs the limits changed) and ``swaps``
+            (frame changes that reached the commands).
         """
         return self._inner.stats()
 
