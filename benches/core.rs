@@ -528,8 +528,39 @@ fn bench_resample(c: &mut Criterion) {
     g.finish();
 }
 
+/// `execute`: one control period of the executor at 1 kHz on the shipped iCub reach-and-place
+/// plan (10 joints, a task in object and target frames), measured = commanded; the executor
+/// restarts at the plan's end (an approach and a settle every 8.4 s of steps).
+fn bench_execute(c: &mut Criterion) {
+    use taskseq_core::execute::Executor;
+    let path = root().join("assets/icub/reach_and_place.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    json["robot"]["velocity_limits"] = 2.0.into();
+    json["robot"]["acceleration_limits"] = 10.0.into();
+    json["robot"]["jerk_limits"] = 2000.0.into();
+    json["optimizer"]["max_evaluations"] = 30.into();
+    let cfg = PlanConfig::from_json(&json.to_string(), None, &root().join("assets/icub")).unwrap();
+    let result = plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap();
+    let mut exec = Executor::new(&result, 1000.0).unwrap();
+    let mut q = result.q_row(0).to_vec();
+    exec.start(&q).unwrap();
+    let mut g = c.benchmark_group("execute");
+    g.bench_function("step_icub10_1khz", |b| {
+        b.iter(|| {
+            if exec.done() {
+                exec.start(&q).unwrap();
+            }
+            let c = exec.step(black_box(&q)).unwrap();
+            q.copy_from_slice(c.q);
+        })
+    });
+    g.finish();
+}
+
 criterion_group!(
     benches,
+    bench_execute,
     bench_resample,
     bench_log,
     bench_em_gmr,
