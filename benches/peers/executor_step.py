@@ -71,12 +71,13 @@ def run_executor(result: taskseq.PlanResult, stop: threading.Event):
     exe = taskseq.Executor(result, rate=RATE)
     q = result.q[0].copy()
     exe.start(q)
-    times, core_p99, core_p50, overruns = [], [], [], 0
+    times, core_p99, core_p50, core_max, overruns = [], [], [], [], 0
     for _ in range(int(SIMULATED * RATE)):
         if exe.done:
             s = exe.stats()
             core_p50.append(s["step_p50_s"])
             core_p99.append(s["step_p99_s"])
+            core_max.append(s["max_step_s"])
             overruns += s["overruns"]
             exe.start(q)
         t0 = time.perf_counter_ns()
@@ -85,7 +86,8 @@ def run_executor(result: taskseq.PlanResult, stop: threading.Event):
     stop.set()
     s = exe.stats()
     overruns += s["overruns"]
-    return np.array(times) * 1e-9, max(core_p50), max(core_p99), overruns
+    core_max.append(s["max_step_s"])
+    return np.array(times) * 1e-9, max(core_p50), max(core_p99), max(core_max), overruns
 
 
 def glued_step(result: taskseq.PlanResult):
@@ -126,12 +128,12 @@ def main() -> None:
 
         background = threading.Thread(target=replan)
         background.start()
-        times, p50_core, p99_core, overruns = run_executor(result, stop)
+        times, p50_core, p99_core, max_core, overruns = run_executor(result, stop)
         background.join()
     p50, p99, worst = np.percentile(times, 50), np.percentile(times, 99), times.max()
     print(f"Executor.step, Panda d = 7 at 1 kHz, {SIMULATED:.0f} s simulated with {len(plans)} background plans:")
     print(f"  Python call p50 {p50 * 1e6:6.1f} us   p99 {p99 * 1e6:6.1f} us   max {worst * 1e6:7.1f} us")
-    print(f"  core step   p50 {p50_core * 1e6:6.1f} us   p99 {p99_core * 1e6:6.1f} us   (worst run)   overruns of 1 ms: {overruns}")
+    print(f"  core step   p50 {p50_core * 1e6:6.1f} us   p99 {p99_core * 1e6:6.1f} us   (worst run)   max {max_core * 1e6:7.1f} us   overruns of 1 ms: {overruns}")
     ours = float(np.median(times))
     peer = median_time(glued_step(result))
     print(f"{'one control period (median)':<44} taskseq {ours * 1e3:10.4f} ms   pink solve_ik + ruckig update {peer * 1e3:10.4f} ms   ratio {peer / ours:8.2f}x")
