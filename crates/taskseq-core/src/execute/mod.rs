@@ -38,13 +38,15 @@
 //! ```
 
 mod filter;
+mod gains;
+mod stats;
 mod track;
 mod worker;
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{SVector, Vector3};
 
 use crate::error::{Error, Result};
 use crate::math::so3;
@@ -57,6 +59,8 @@ use crate::rollout::basis::Basis;
 use crate::rollout::ik::{StepGeometry, decompose, ik_step, null_velocity};
 use crate::rollout::space::{Dim, TaskSpace};
 use filter::{AxisLimits, AxisState, Clamp, admissible_jerk, velocity_envelope};
+use gains::{approach_gains, tracker_gains};
+pub use stats::Stats;
 use track::{Pose, Track, smoothstep, toward};
 use worker::{Shared, Worker};
 
@@ -102,81 +106,6 @@ pub enum Stage {
     Settle,
     /// At rest after the plan; `step` is refused.
     Done,
-}
-
-/// Buckets of the step-time histogram: 1 µs wide, the last one open-ended.
-const TIME_BUCKETS: usize = 2048;
-
-/// What the executor counted.
-#[derive(Clone, PartialEq)]
-pub struct Stats {
-    /// Steps run.
-    pub steps: u64,
-    /// Steps that took longer than a control period.
-    pub overruns: u64,
-    /// The longest step (s).
-    pub max_step_s: f64,
-    /// (step, joint) pairs whose tracker's jerk the limits changed.
-    pub limited: u64,
-    /// New references swapped in (frame changes that reached the commands).
-    pub swaps: u64,
-    /// Step times in 1 µs buckets (the last holds everything above 2047 µs).
-    histogram: [u32; TIME_BUCKETS],
-}
-
-impl Default for Stats {
-    fn default() -> Self {
-        Stats {
-            steps: 0,
-            overruns: 0,
-            max_step_s: 0.0,
-            limited: 0,
-            swaps: 0,
-            histogram: [0; TIME_BUCKETS],
-        }
-    }
-}
-
-impl std::fmt::Debug for Stats {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Stats")
-            .field("steps", &self.steps)
-            .field("overruns", &self.overruns)
-            .field("max_step_s", &self.max_step_s)
-            .field("step_p50_s", &self.step_time_quantile(0.5))
-            .field("step_p99_s", &self.step_time_quantile(0.99))
-            .field("limited", &self.limited)
-            .field("swaps", &self.swaps)
-            .finish()
-    }
-}
-
-impl Stats {
-    /// The step time (s) below which a share `p` in [0, 1] of the steps ran, to the
-    /// microsecond (the upper edge of its bucket); 0 before any step.
-    pub fn step_time_quantile(&self, p: f64) -> f64 {
-        let total: u64 = self.histogram.iter().map(|&c| u64::from(c)).sum();
-        if total == 0 {
-            return 0.0;
-        }
-        let rank = (p.clamp(0.0, 1.0) * total as f64).ceil().max(1.0) as u64;
-        let mut seen = 0u64;
-        for (b, &c) in self.histogram.iter().enumerate() {
-            seen += u64::from(c);
-            if seen >= rank {
-                return (b + 1) as f64 / 1e6;
-            }
-        }
-        self.max_step_s
-    }
-
-    fn record(&mut self, took: f64, period: f64) {
-        self.steps += 1;
-        self.max_step_s = self.max_step_s.max(took);
-        self.overruns += u64::from(took > period);
-        let b = ((took * 1e6) as usize).min(TIME_BUCKETS - 1);
-        self.histogram[b] = self.histogram[b].saturating_add(1);
-    }
 }
 
 #[derive(Debug)]
@@ -785,112 +714,4 @@ fn axis_limits(limits: &MotionLimits, h: f64) -> Vec<AxisLimits> {
             .shrunk()
         })
         .collect()
-}
-
-/// Gains `(k_v, k_a)` of `j = k_v (u - v) + k_a (u̇ - a)` placing both poles of the discrete
-/// (v, a) loop at `r = exp(-h / TRACKER_TIME)` (docs/METHOD.md 11.3).
-fn tracker_gains(h: f64) -> (f64, f64) {
-    let a = Matrix2::new(1.0, h, 0.0, 1.0);
-    let b = Vector2::new(h * h / 2.0, h);
-    let k = place(a, b, TRACKER_TIME, h);
-    (k[0], k[1])
-}
-
-/// Gains `(k_p, k_v, k_a)` of the approach's tracker of the Ruckig state, the three poles of
-/// the discrete (p, v, a) loop at `r = exp(-h / TRACKER_TIME)` (docs/METHOD.md 11.3).
-fn approach_gains(h: f64) -> (f64, f64, f64) {
-    let a = Matrix3::new(1.0, h, h * h / 2.0, 0.0, 1.0, h, 0.0, 0.0, 1.0);
-    let b = Vector3::new(h * h * h / 6.0, h * h / 2.0, h);
-    let k = place(a, b, TRACKER_TIME, h);
-    (k[0], k[1], k[2])
-}
-
-/// The state feedback `K` putting every eigenvalue of `A - B K` at `exp(-h / tau)`: the
-/// characteristic polynomial's coefficients are affine in `K` for one input, so `N + 1`
-/// evaluations give the linear system for `K`.
-fn place<const N: usize>(
-    a: SMatrix<f64, N, N>,
-    b: SVector<f64, N>,
-    tau: f64,
-    h: f64,
-) -> SVector<f64, N> {
-    let r = (-h / tau).exp();
-    // Coefficients of z^{N-1} .. z^0 of det(z I - M) from the eigen-free Faddeev-LeVerrier
-    // recursion.
-    let coefficients = |m: SMatrix<f64, N, N>| -> SVector<f64, N> {
-        let mut c = SVector::<f64, N>::zeros();
-        let mut mk = SMatrix::<f64, N, N>::identity();
-        let mut ck = 1.0;
-        for k in 1..=N {
-            let am = m * mk;
-            ck = -am.trace() / k as f64;
-            c[k - 1] = ck;
-            mk = am + SMatrix::<f64, N, N>::identity() * ck;
-        }
-        let _ = ck;
-        c
-    };
-    // (z - r)^N.
-    let mut target = SVector::<f64, N>::zeros();
-    let mut binom = 1.0;
-    for k in 1..=N {
-        binom = binom * (N + 1 - k) as f64 / k as f64;
-        target[k - 1] = binom * (-r).powi(k as i32);
-    }
-    let c0 = coefficients(a);
-    let mut l = SMatrix::<f64, N, N>::zeros();
-    for i in 0..N {
-        let mut e = SVector::<f64, N>::zeros();
-        e[i] = 1.0;
-        let ci = coefficients(a - b * e.transpose());
-        l.set_column(i, &(ci - c0));
-    }
-    let rhs = target - c0;
-    let k = nalgebra::DMatrix::from_column_slice(N, N, l.as_slice())
-        .lu()
-        .solve(&nalgebra::DVector::from_column_slice(rhs.as_slice()))
-        .expect("a controllable chain of integrators");
-    SVector::<f64, N>::from_fn(|i, _| k[i])
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_tracker_gains_put_every_pole_at_exp_minus_h_over_tau() {
-        for h in [1e-3, 2e-3, 8e-3] {
-            let r = (-h / TRACKER_TIME).exp();
-            let (kv, ka) = tracker_gains(h);
-            let a2 = Matrix2::new(1.0, h, 0.0, 1.0)
-                - Vector2::new(h * h / 2.0, h) * nalgebra::RowVector2::new(kv, ka);
-            // A repeated pole: trace 2r, determinant r².
-            assert!((a2.trace() - 2.0 * r).abs() < 1e-9 && (a2.determinant() - r * r).abs() < 1e-9);
-            let (kp, kv, ka) = approach_gains(h);
-            let b = Vector3::new(h * h * h / 6.0, h * h / 2.0, h);
-            let a3 = Matrix3::new(1.0, h, h * h / 2.0, 0.0, 1.0, h, 0.0, 0.0, 1.0)
-                - b * nalgebra::RowVector3::new(kp, kv, ka);
-            // det(zI - M) = z³ - tr z² + m2 z - det with m2 the principal 2 x 2 minors' sum,
-            // against (z - r)³.
-            let m2 = (a3.trace().powi(2) - (a3 * a3).trace()) / 2.0;
-            let got = [a3.trace(), m2, a3.determinant()];
-            let want = [3.0 * r, 3.0 * r * r, r * r * r];
-            for (g, w) in got.iter().zip(want) {
-                assert!((g - w).abs() < 1e-8, "h {h}: {got:?} vs {want:?}");
-            }
-        }
-    }
-
-    #[test]
-    fn step_time_quantiles_come_from_the_histogram() {
-        let mut s = Stats::default();
-        assert_eq!(s.step_time_quantile(0.5), 0.0);
-        for k in 0..100 {
-            s.record(if k < 98 { 4.2e-6 } else { 0.5 }, 1e-3);
-        }
-        assert_eq!(s.step_time_quantile(0.5), 5e-6);
-        assert_eq!(s.step_time_quantile(0.98), 5e-6);
-        assert_eq!(s.step_time_quantile(0.99), TIME_BUCKETS as f64 / 1e6);
-        assert_eq!((s.steps, s.overruns), (100, 2));
-    }
 }

@@ -314,40 +314,8 @@ pub fn write_executed_mcap<W: Write + Seek>(
     start_ns: u64,
     w: W,
 ) -> Result<W> {
+    check_executed(plan, t, q)?;
     let d = plan.dof();
-    if t.is_empty() || q.len() != t.len() * d {
-        return Err(crate::Error::invalid(
-            "q",
-            format!(
-                "expected {} x {d} positions for {} times, got {} values",
-                t.len(),
-                t.len(),
-                q.len()
-            ),
-        ));
-    }
-    if let Some(k) =
-        (0..t.len()).find(|&k| !t[k].is_finite() || t[k] < 0.0 || (k > 0 && t[k] <= t[k - 1]))
-    {
-        return Err(crate::Error::invalid(
-            "t",
-            format!(
-                "times must be finite, >= 0 and increasing; t[{k}] = {}",
-                t[k]
-            ),
-        ));
-    }
-    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-        return Err(crate::Error::invalid(
-            "q",
-            format!(
-                "row {}, joint '{}' is {}",
-                i / d,
-                plan.chain.joint_names()[i % d],
-                q[i]
-            ),
-        ));
-    }
     let mut log = Log::open(w)?;
     write_robot(&mut log, plan, start_ns)?;
     let tf = log.channel("/tf", &TF_MESSAGE, false)?;
@@ -389,6 +357,45 @@ pub fn write_executed_mcap<W: Write + Seek>(
         log.write(achieved, ns, &pose)?;
     }
     log.sink.finish(plan)
+}
+
+/// The executed arrays' sizes and values (see [`write_executed_mcap`]).
+fn check_executed(plan: &PlanResult, t: &[f64], q: &[f64]) -> Result<()> {
+    let d = plan.dof();
+    if t.is_empty() || q.len() != t.len() * d {
+        return Err(crate::Error::invalid(
+            "q",
+            format!(
+                "expected {} x {d} positions for {} times, got {} values",
+                t.len(),
+                t.len(),
+                q.len()
+            ),
+        ));
+    }
+    if let Some(k) =
+        (0..t.len()).find(|&k| !t[k].is_finite() || t[k] < 0.0 || (k > 0 && t[k] <= t[k - 1]))
+    {
+        return Err(crate::Error::invalid(
+            "t",
+            format!(
+                "times must be finite, >= 0 and increasing; t[{k}] = {}",
+                t[k]
+            ),
+        ));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(crate::Error::invalid(
+            "q",
+            format!(
+                "row {}, joint '{}' is {}",
+                i / d,
+                plan.chain.joint_names()[i % d],
+                q[i]
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn transform_stamped(ns: u64, parent: &str, child: &str, tr: &Transform) -> TransformStamped {
