@@ -79,7 +79,8 @@ def test_unperturbed_it_reproduces_the_plan_by_pinocchio(result):
     assert exe.stats()["steps"] == len(q) - 1
 
 
-def test_the_hand_reaches_an_object_moved_halfway_through_the_reach(result):
+@pytest.mark.parametrize("replan", [False, True])
+def test_the_hand_reaches_an_object_moved_halfway_through_the_reach(result, replan):
     # The grasp of a whole plan made for the moved object (prepare's path, not the executor's).
     moved_plan = taskseq.plan(limited_schedule(), threads=2,
                               frames_at_plan={TASK: {"object": {"position": MOVED.tolist()}}})
@@ -92,7 +93,7 @@ def test_the_hand_reaches_an_object_moved_halfway_through_the_reach(result):
 
     def each(e):
         if not sent and e.stage == "track" and e.phase >= 0.5 * t_grasp:
-            e.set_frame(TASK, "object", MOVED)
+            e.set_frame(TASK, "object", MOVED, replan=replan)
             sent.append(e.phase)
             while e.frame_change_computing:  # faster than real time: wait as 1 kHz would
                 threading.Event().wait(2e-4)
@@ -103,6 +104,12 @@ def test_the_hand_reaches_an_object_moved_halfway_through_the_reach(result):
     miss = np.linalg.norm(tip(q[k]).translation - grasp)
     print(f"moved object: grasp missed by {miss * 1e3:.2f} mm; {exe.stats()}")
     assert exe.stats()["swaps"] == 1 and miss <= 0.01
+    if replan:
+        before, after = exe.last_replan
+        print(f"re-planned: the rest of the plan's cost {before:.1f} -> {after:.1f}")
+        assert after < before
+    else:
+        assert exe.last_replan is None
 
 
 def test_it_joins_from_far_off_under_encoder_noise_and_a_period_of_delay(result):

@@ -204,6 +204,18 @@ fn grasp_index(r: &PlanResult) -> usize {
 
 #[test]
 fn the_hand_follows_an_object_that_moves_halfway_through_the_reach() {
+    moved_object(false);
+}
+
+#[test]
+fn the_same_with_theta_re_planned_in_the_background() {
+    moved_object(true);
+}
+
+/// The object moves 5 cm halfway through the reach (with `replan`, Theta is optimized again
+/// over the rest of the plan as well): the hand reaches the new grasp within 1 cm, every limit
+/// held.
+fn moved_object(replan: bool) {
     let r = result();
     let n = grasp_index(r);
     let t_grasp = r.reference.t[n];
@@ -225,7 +237,7 @@ fn the_hand_follows_an_object_that_moves_halfway_through_the_reach() {
     let run = run(&mut exec, r.q_row(0), 0, 0.0, |_, e| {
         if !sent && e.stage() == Stage::Track && e.phase() >= 0.5 * t_grasp {
             let clock = std::time::Instant::now();
-            e.set_frame(TASK, "object", moved, None).unwrap();
+            e.set_frame(TASK, "object", moved, None, replan).unwrap();
             sent = true;
             // The simulation runs faster than real time: give the background thread the wall
             // time a 1 kHz loop would.
@@ -239,12 +251,22 @@ fn the_hand_follows_an_object_that_moves_halfway_through_the_reach() {
         "the new reference was ready {:.1} ms after set_frame",
         latency * 1e3
     );
+    assert!(exec.take_frame_error().is_none());
+    // Waiting for the background thread as the test does, the re-planned reference replaces
+    // the reblended one before the executor takes it: one swap either way.
     assert!(sent && exec.stats().swaps == 1, "{:?}", exec.stats());
+    if replan {
+        let (before, after) = exec.last_replan().expect("a re-planning finished");
+        println!("re-planned: cost of the rest of the plan {before:.4} -> {after:.4}");
+        assert!(after <= before && after.is_finite());
+    } else {
+        assert!(exec.last_replan().is_none());
+    }
     assert_limits(&run.q, &exec);
     let k = run.phase.iter().position(|&s| s >= t_grasp).unwrap();
     let miss = (hand(&exec, &run.q[k]) - expected).norm();
     println!(
-        "moved object: grasp missed by {:.2} mm, stats {:?}",
+        "moved object (replan {replan}): grasp missed by {:.2} mm, stats {:?}",
         miss * 1e3,
         exec.stats()
     );
@@ -326,7 +348,7 @@ fn bad_calls_are_refused_and_the_executor_stays_usable() {
     );
     assert!(exec.step(&q0[..1]).is_err());
     let e = exec
-        .set_frame(TASK, "cup", [0.0; 3], None)
+        .set_frame(TASK, "cup", [0.0; 3], None, false)
         .unwrap_err()
         .to_string();
     assert!(
@@ -334,20 +356,20 @@ fn bad_calls_are_refused_and_the_executor_stays_usable() {
         "{e}"
     );
     let e = exec
-        .set_frame("pour", "object", [0.0; 3], None)
+        .set_frame("pour", "object", [0.0; 3], None, false)
         .unwrap_err()
         .to_string();
     assert!(e.contains("'pour'"), "{e}");
     let e = exec
-        .set_frame(TASK, "object", [0.0; 3], Some([0.0, 0.0, 0.0, 2.0]))
+        .set_frame(TASK, "object", [0.0; 3], Some([0.0, 0.0, 0.0, 2.0]), false)
         .unwrap_err()
         .to_string();
     assert!(e.contains("object") && e.contains("norm"), "{e}");
     assert!(
-        exec.set_frame(TASK, "object", [f64::INFINITY, 0.0, 0.0], None)
+        exec.set_frame(TASK, "object", [f64::INFINITY, 0.0, 0.0], None, false)
             .is_err()
     );
-    assert!(exec.set_frame(TASK, "base", [0.0; 3], None).is_err());
+    assert!(exec.set_frame(TASK, "base", [0.0; 3], None, false).is_err());
     assert!(exec.set_speed(-1.0).is_err() && exec.set_speed(f64::NAN).is_err());
     assert!(exec.start(&q0).unwrap_err().to_string().contains("running"));
     assert!(!exec.frame_change_pending());
@@ -385,7 +407,7 @@ fn a_step_allocates_nothing_after_start_even_across_a_frame_change() {
     let before = ALLOCATIONS.load(std::sync::atomic::Ordering::Relaxed);
     while !exec.done() {
         if steps == 3000 {
-            exec.set_frame(TASK, "object", [-0.265, 0.145, 0.05], None)
+            exec.set_frame(TASK, "object", [-0.265, 0.145, 0.05], None, false)
                 .unwrap();
             while exec.frame_change_computing() {
                 std::thread::sleep(std::time::Duration::from_micros(200));

@@ -79,17 +79,22 @@ impl Executor {
         self.inner.command().q.to_vec().into_pyarray(py)
     }
 
-    #[pyo3(signature = (task, frame, position, orientation))]
+    #[pyo3(signature = (task, frame, position, orientation, replan))]
     fn set_frame(
         &mut self,
         task: &str,
         frame: &str,
         position: [f64; 3],
         orientation: Option<[f64; 4]>,
+        replan: bool,
     ) -> PyResult<()> {
         self.inner
-            .set_frame(task, frame, position, orientation)
+            .set_frame(task, frame, position, orientation, replan)
             .map_err(refused)
+    }
+
+    fn last_replan(&self) -> Option<(f64, f64)> {
+        self.inner.last_replan()
     }
 
     fn set_speed(&mut self, speed: f64) -> PyResult<()> {

@@ -51,7 +51,6 @@ use nalgebra::{SVector, Vector3};
 use crate::error::{Error, Result};
 use crate::math::so3;
 use crate::motion::segment::{Segment, State};
-use crate::motion::spline::Spline;
 use crate::motion::{MAX_RATE, MotionLimits};
 use crate::plan::{PlanResult, Reframer};
 use crate::robot::{Chain, Workspace};
@@ -128,8 +127,6 @@ pub struct Executor {
     limits: MotionLimits,
     axes: Vec<AxisLimits>,
     basis: Basis,
-    theta: Vec<f64>,
-    posture: Spline,
     s_end: f64,
     frame_blend_time: f64,
     gain_v: f64,
@@ -155,8 +152,9 @@ pub struct Executor {
     geo6: StepGeometry<6>,
     phi: Vec<f64>,
     vnull: Vec<f64>,
+    vnull_new: Vec<f64>,
     qstar: Vec<f64>,
-    hints: [usize; 3],
+    hints: [usize; 4],
     track: Box<Track>,
     incoming: Option<(Box<Track>, f64)>,
     retiring: Option<Box<Track>>,
@@ -199,7 +197,14 @@ impl Executor {
             config.optimizer.basis.width,
         );
         let orientation = result.reference.pose.as_ref().map(|p| &p.orientation[..]);
-        let track = Box::new(Track::new(times, &result.reference.x, orientation));
+        let track = Box::new(Track::new(
+            times,
+            &result.reference.x,
+            orientation,
+            result.optimizer.theta.clone(),
+            &result.optimized.q,
+            d,
+        ));
         let (gain_v, gain_a) = tracker_gains(h);
         let shared = Arc::new(Shared::default());
         let zeros = vec![0.0; d];
@@ -212,8 +217,6 @@ impl Executor {
             axes,
             phi: vec![0.0; basis.centres.len()],
             basis,
-            theta: result.optimizer.theta.clone(),
-            posture: Spline::natural(times, &result.optimized.q, d),
             s_end: *times.last().expect("a grid"),
             gain_v,
             gain_a,
@@ -237,12 +240,13 @@ impl Executor {
             geo3: StepGeometry::new(d),
             geo6: StepGeometry::new(d),
             vnull: zeros.clone(),
+            vnull_new: zeros.clone(),
             qstar: zeros,
-            hints: [0; 3],
+            hints: [0; 4],
             track,
             incoming: None,
             retiring: None,
-            worker: Worker::new(reframer, times.to_vec(), &shared)?,
+            worker: Worker::new(reframer, result, &shared)?,
             shared,
             chain: result.chain.clone(),
             limits,
@@ -302,7 +306,7 @@ impl Executor {
         self.s = 0.0;
         self.time = 0.0;
         self.sigma = self.sigma_target;
-        self.hints = [0; 3];
+        self.hints = [0; 4];
         self.stats = Stats::default();
         // The segment stays until the next start, so that no step frees it.
         let steps = segment.steps;
@@ -398,7 +402,9 @@ impl Executor {
     /// Moves frame `frame` of task `task` to `position` (base frame, m) and `orientation`
     /// (`[x, y, z, w]`; None keeps the frame's orientation). The task's reference is
     /// reproduced and the plan blended again on a background thread; the result reaches the
-    /// commands at a later step, blended in over `executor.frame_blend_time`.
+    /// commands at a later step, blended in over `executor.frame_blend_time`. With `replan`,
+    /// the thread then also optimizes Theta again over the rest of the plan (a warm-started
+    /// L-BFGS, docs/METHOD.md 11.5) and blends that in when it is done; `step` never waits.
     ///
     /// # Errors
     ///
@@ -410,6 +416,7 @@ impl Executor {
         frame: &str,
         position: [f64; 3],
         orientation: Option<[f64; 4]>,
+        replan: bool,
     ) -> Result<()> {
         let (k, f) = self.worker.frame_index(task, frame)?;
         if let Some(i) = position.iter().position(|v| !v.is_finite()) {
@@ -425,8 +432,16 @@ impl Executor {
             Some(o) => Some(so3::from_xyzw(o).map_err(|e| e.context(format!("frame '{frame}'")))?),
             None => None,
         };
-        self.worker
-            .send(&self.shared, k, f, Vector3::from(position), orientation)
+        self.worker.send(
+            &self.shared,
+            worker::Request {
+                task: k,
+                frame: f,
+                position: Vector3::from(position),
+                orientation,
+                replan_from: replan.then_some(self.s),
+            },
+        )
     }
 
     /// Sets the speed factor (1 = the plan's timing, 0 = hold the phase; at most
@@ -493,6 +508,12 @@ impl Executor {
         self.shared.computing()
     }
 
+    /// The last re-planning's cost over the rest of the plan, from the Theta it started at and
+    /// after (`set_frame` with `replan`); None before one finished.
+    pub fn last_replan(&self) -> Option<(f64, f64)> {
+        self.shared.last_replan()
+    }
+
     /// The error of the last frame change the background thread could not compute, once.
     pub fn take_frame_error(&self) -> Option<String> {
         self.shared.take_failure()
@@ -544,8 +565,9 @@ impl Executor {
 
     /// The plan's state at phase `s` at speed `sigma` (allocates; `start` only).
     fn plan_state(&self, s: f64, sigma: f64) -> State {
-        let i = self.posture.locate(s, 0);
-        let at = |j| self.posture.at(i, j, s);
+        let posture = &self.track.posture;
+        let i = posture.locate(s, 0);
+        let at = |j| posture.at(i, j, s);
         State {
             p: (0..self.d).map(|j| at(j).q).collect(),
             v: (0..self.d).map(|j| sigma * at(j).d1).collect(),
@@ -635,11 +657,25 @@ impl Executor {
             }
         }
         self.basis.row(s_next, &mut self.phi);
-        null_velocity(&self.phi, &self.theta, &mut self.vnull);
-        let i = self.posture.locate(s_next, self.hints[2]);
+        // Theta and the posture of the reference in use, and of the one blended in.
+        let w = refs.weight(self.time + h);
+        null_velocity(&self.phi, &self.track.theta, &mut self.vnull);
+        let posture = &self.track.posture;
+        let i = posture.locate(s_next, self.hints[2]);
         self.hints[2] = i;
         for j in 0..self.d {
-            self.qstar[j] = self.posture.at(i, j, s_next).q;
+            self.qstar[j] = posture.at(i, j, s_next).q;
+        }
+        if let Some((new, _)) = &self.incoming {
+            null_velocity(&self.phi, &new.theta, &mut self.vnull_new);
+            let i = new.posture.locate(s_next, self.hints[3]);
+            self.hints[3] = i;
+            for j in 0..self.d {
+                self.vnull[j] += w * (self.vnull_new[j] - self.vnull[j]);
+                self.qstar[j] += w * (new.posture.at(i, j, s_next).q - self.qstar[j]);
+            }
+        }
+        for j in 0..self.d {
             self.vnull[j] =
                 feed * self.sigma * self.vnull[j] + gain * POSTURE_GAIN * (self.qstar[j] - q[j]);
         }
@@ -656,6 +692,7 @@ impl Executor {
             let (new, _) = self.incoming.take().expect("checked");
             self.retiring = Some(std::mem::replace(&mut self.track, new));
             self.hints[0] = self.hints[1];
+            self.hints[2] = self.hints[3];
         }
         if let Some(old) = self.retiring.take() {
             self.retiring = self.shared.retire(old);
@@ -665,6 +702,7 @@ impl Executor {
             && let Some(new) = self.shared.try_take()
         {
             self.hints[1] = self.hints[0];
+            self.hints[3] = self.hints[2];
             self.incoming = Some((new, self.time));
             self.stats.swaps += 1;
         }
@@ -687,15 +725,21 @@ struct References<'a> {
 }
 
 impl References<'_> {
-    fn at(&self, s: f64, t: f64, hints: &mut [usize; 3]) -> Pose {
+    fn at(&self, s: f64, t: f64, hints: &mut [usize; 4]) -> Pose {
         let old = self.track.at(s, &mut hints[0]);
         match self.incoming {
-            Some((new, t0)) => {
+            Some((new, _)) => {
                 let new = new.at(s, &mut hints[1]);
-                toward(&old, &new, smoothstep((t - t0) / self.blend_time))
+                toward(&old, &new, self.weight(t))
             }
             None => old,
         }
+    }
+
+    /// The share of the reference blended in at time `t` (0 without one).
+    fn weight(&self, t: f64) -> f64 {
+        self.incoming
+            .map_or(0.0, |(_, t0)| smoothstep((t - t0) / self.blend_time))
     }
 }
 

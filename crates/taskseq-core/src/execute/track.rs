@@ -8,11 +8,16 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use crate::math::so3;
 use crate::motion::spline::Spline;
 
-/// A blended Cartesian reference as functions of the plan's time.
+/// A blended Cartesian reference as functions of the plan's time, with the null-space motion
+/// that goes with it: Theta and the planned posture.
 #[derive(Debug, Clone)]
 pub(crate) struct Track {
     x: Spline,
     quat: Option<Spline>,
+    /// Theta (O x d row-major).
+    pub(crate) theta: Vec<f64>,
+    /// The planned posture q*(s).
+    pub(crate) posture: Spline,
 }
 
 /// A reference's value at one time: position and, for pose plans, orientation.
@@ -24,11 +29,14 @@ pub(crate) struct Pose {
 
 impl Track {
     /// Through the grid `times` (at least two points) at positions `x` and, for pose plans,
-    /// orientations.
+    /// orientations; with `theta` and the posture `q` (one row of `d` per grid point).
     pub(crate) fn new(
         times: &[f64],
         x: &[Vector3<f64>],
         orientation: Option<&[UnitQuaternion<f64>]>,
+        theta: Vec<f64>,
+        q: &[f64],
+        d: usize,
     ) -> Track {
         let xs: Vec<f64> = x.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
         let quat = orientation.map(|o| {
@@ -47,6 +55,8 @@ impl Track {
         Track {
             x: Spline::natural(times, &xs, 3),
             quat,
+            theta,
+            posture: Spline::natural(times, q, d),
         }
     }
 

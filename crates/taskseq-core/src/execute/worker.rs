@@ -24,6 +24,9 @@ pub(crate) struct Shared {
     failure: Mutex<Option<String>>,
     /// Frame changes sent and not yet computed.
     pending: AtomicUsize,
+    /// The last re-planning's costs over the rest of the plan: from the Theta it started at,
+    /// and after.
+    replanned: Mutex<Option<(f64, f64)>>,
 }
 
 impl Shared {
@@ -58,17 +61,94 @@ impl Shared {
         self.pending.load(Ordering::Acquire) > 0
     }
 
+    pub(crate) fn last_replan(&self) -> Option<(f64, f64)> {
+        *self.replanned.lock().ok()?
+    }
+
     pub(crate) fn take_failure(&self) -> Option<String> {
         self.failure.lock().ok()?.take()
     }
 }
 
 /// One frame change.
-struct Request {
-    task: usize,
-    frame: usize,
-    position: Vector3<f64>,
-    orientation: Option<UnitQuaternion<f64>>,
+pub(crate) struct Request {
+    pub(crate) task: usize,
+    pub(crate) frame: usize,
+    pub(crate) position: Vector3<f64>,
+    pub(crate) orientation: Option<UnitQuaternion<f64>>,
+    /// Re-plan Theta over the rest of the plan too, from this phase (s).
+    pub(crate) replan_from: Option<f64>,
+}
+
+/// Cost-and-gradient evaluations a re-planning may spend (docs/METHOD.md 11.5).
+pub const REPLAN_EVALUATIONS: usize = 20;
+
+/// How far ahead of the phase at the request a re-planning starts (s of plan time): past what
+/// the re-planning and the blend take, so that the arm is still on the old plan there.
+pub const REPLAN_LEAD: f64 = 0.3;
+
+/// What the thread keeps: its reframer and the null-space motion of the reference it published
+/// last.
+struct State {
+    reframer: Reframer,
+    times: Vec<f64>,
+    d: usize,
+    theta: Vec<f64>,
+    posture: Vec<f64>,
+}
+
+impl State {
+    /// Computes a batch of frame changes and publishes the new reference; then, if one of them
+    /// asked for it, re-plans and publishes again.
+    fn serve(&mut self, batch: &[Request], shared: &Shared) {
+        let moves: Vec<_> = batch
+            .iter()
+            .map(|r| {
+                let orientation = r
+                    .orientation
+                    .unwrap_or(self.reframer.pose(r.task, r.frame).orientation);
+                (r.task, r.frame, FramePose::new(r.position, orientation))
+            })
+            .collect();
+        let r = match self.reframer.move_frames(&moves) {
+            Ok(r) => r,
+            Err(e) => return shared.fail(e.to_string()),
+        };
+        self.publish(&r, shared);
+        let Some(phase) = batch.iter().filter_map(|r| r.replan_from).reduce(f64::max) else {
+            return;
+        };
+        let dt = self.times[1] - self.times[0];
+        let n0 = (((phase + REPLAN_LEAD) / dt).ceil() as usize).min(self.times.len() - 2);
+        let q0 = self.posture[n0 * self.d..(n0 + 1) * self.d].to_vec();
+        match self
+            .reframer
+            .replan(n0, q0, &self.theta, REPLAN_EVALUATIONS)
+        {
+            Ok(p) => {
+                if let Ok(mut g) = shared.replanned.lock() {
+                    *g = Some((p.cost_initial, p.cost));
+                }
+                self.theta = p.theta;
+                self.posture[n0 * self.d..].copy_from_slice(&p.q);
+                self.publish(&r, shared);
+            }
+            Err(e) => shared.fail(format!("re-planning: {e}")),
+        }
+    }
+
+    fn publish(&self, r: &crate::plan::Reframed, shared: &Shared) {
+        let track = Box::new(Track::new(
+            &self.times,
+            &r.x,
+            r.orientation.as_deref(),
+            self.theta.clone(),
+            &self.posture,
+            self.d,
+        ));
+        let old = shared.slot.lock().map(|mut g| g.replace(track));
+        drop(old);
+    }
 }
 
 /// The background thread (started with the executor, idle until a frame change).
@@ -88,10 +168,20 @@ impl Drop for Done<'_> {
 }
 
 impl Worker {
-    /// Starts the thread with its own copy of `reframer`.
-    pub(crate) fn new(reframer: Reframer, times: Vec<f64>, shared: &Arc<Shared>) -> Result<Worker> {
+    /// Starts the thread with its own copy of `reframer` and of `result`'s null-space motion.
+    pub(crate) fn new(
+        reframer: Reframer,
+        result: &crate::plan::PlanResult,
+        shared: &Arc<Shared>,
+    ) -> Result<Worker> {
         let (tx, rx) = channel::<Request>();
-        let mut own = reframer.clone();
+        let mut state = State {
+            reframer: reframer.clone(),
+            times: result.reference.t.clone(),
+            d: result.dof(),
+            theta: result.optimizer.theta.clone(),
+            posture: result.optimized.q.clone(),
+        };
         let shared = Arc::clone(shared);
         let handle = std::thread::Builder::new()
             .name("taskseq-reframe".into())
@@ -102,27 +192,11 @@ impl Worker {
                     let mut batch = vec![first];
                     batch.extend(rx.try_iter());
                     let _done = Done(&shared, batch.len());
-                    let moves: Vec<_> = batch
-                        .iter()
-                        .map(|r| {
-                            let orientation = r
-                                .orientation
-                                .unwrap_or(own.pose(r.task, r.frame).orientation);
-                            (r.task, r.frame, FramePose::new(r.position, orientation))
-                        })
-                        .collect();
-                    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        own.move_frames(&moves)
+                    let served = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        state.serve(&batch, &shared)
                     }));
-                    match outcome {
-                        Ok(Ok(r)) => {
-                            let track =
-                                Box::new(Track::new(&times, &r.x, r.orientation.as_deref()));
-                            let old = shared.slot.lock().map(|mut g| g.replace(track));
-                            drop(old);
-                        }
-                        Ok(Err(e)) => shared.fail(e.to_string()),
-                        Err(_) => shared.fail("the frame change could not be computed".into()),
+                    if served.is_err() {
+                        shared.fail("the frame change could not be computed".into());
                     }
                     drop(shared.retired.lock().map(|mut g| g.take()));
                 }
@@ -142,23 +216,10 @@ impl Worker {
         self.lookup.frame_index(task, frame)
     }
 
-    pub(crate) fn send(
-        &mut self,
-        shared: &Arc<Shared>,
-        task: usize,
-        frame: usize,
-        position: Vector3<f64>,
-        orientation: Option<UnitQuaternion<f64>>,
-    ) -> Result<()> {
+    pub(crate) fn send(&mut self, shared: &Arc<Shared>, request: Request) -> Result<()> {
         let (tx, _) = self.thread.as_ref().expect("running until dropped");
         shared.pending.fetch_add(1, Ordering::AcqRel);
-        tx.send(Request {
-            task,
-            frame,
-            position,
-            orientation,
-        })
-        .map_err(|_| {
+        tx.send(request).map_err(|_| {
             shared.pending.fetch_sub(1, Ordering::AcqRel);
             Error::Runtime("the executor's background thread has stopped".into())
         })

@@ -93,6 +93,12 @@ pub fn lbfgs(
     res
 }
 
+/// One descent from a given point (a warm start: the executor's re-planning from the current
+/// Theta, docs/METHOD.md 11.5), `s.starts` and the start-point settings unused.
+pub(crate) fn lbfgs_from(x0: Vec<f64>, s: &LbfgsSettings, f: &CostWithGradient<'_>) -> OptimResult {
+    descent(x0, s, f, &|_, _| {})
+}
+
 /// One descent from `x0`; `report(new evaluations, cost)` after every accepted iteration.
 fn descent(
     x0: Vec<f64>,

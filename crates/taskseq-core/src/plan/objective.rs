@@ -33,14 +33,7 @@ pub(super) fn build_objective(
     bounds: JointBounds,
     warnings: &mut Vec<String>,
 ) -> Result<Objective> {
-    let (k, d) = (tasks.len(), chain.dof());
-    let joint_refs = |n| JointReferences {
-        weights: (0..k).map(|j| pi[(n, j)]).collect(),
-        means: tasks.iter().map(|t| t.q_mean[n].clone()).collect(),
-        covariances: tasks.iter().map(|t| t.q_cov[n].clone()).collect(),
-    };
-    let reg = ik.regularization;
-
+    let d = chain.dof();
     // Initial posture.
     let blended = blended_joint_mean(tasks, pi, d);
     let q0 = initial_posture(ik, source, chain, blended, &x_ref[0], pose, warnings)?;
@@ -48,12 +41,55 @@ pub(super) fn build_objective(
     if ik.joint_limits == JointLimits::Hard {
         warn_outside(chain, &q0, warnings);
     }
+    let refs = Refs {
+        tasks,
+        pi,
+        x_ref,
+        x_ref_cov,
+        pose,
+    };
+    objective_on(ik, dt, chain, &refs, bounds, 0, q0, phi, basis.count)
+}
+
+/// What an objective tracks: the tasks' joint references with their activations and the
+/// blended Cartesian (or pose) reference, all on the plan's whole grid.
+pub(super) struct Refs<'a> {
+    pub(super) tasks: &'a [TaskReference],
+    pub(super) pi: &'a DMatrix<f64>,
+    pub(super) x_ref: &'a [Vector3<f64>],
+    pub(super) x_ref_cov: &'a [Matrix3<f64>],
+    pub(super) pose: Option<&'a BlendedPose>,
+}
+
+/// The objective over the grid points from `n0` on, starting at `q0`, with `phi` the basis
+/// functions' rows of those grid points (`count` per row): the whole plan for `n0 = 0`, the
+/// rest of it for the executor's re-planning (docs/METHOD.md 11.5).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn objective_on(
+    ik: &IkConfig,
+    dt: f64,
+    chain: &Chain,
+    refs: &Refs<'_>,
+    bounds: JointBounds,
+    n0: usize,
+    q0: Vec<f64>,
+    phi: Vec<f64>,
+    count: usize,
+) -> Result<Objective> {
+    let (k, d) = (refs.tasks.len(), chain.dof());
+    let (tasks, pi) = (refs.tasks, refs.pi);
+    let joint_refs = |n: usize| JointReferences {
+        weights: (0..k).map(|j| pi[(n0 + n, j)]).collect(),
+        means: tasks.iter().map(|t| t.q_mean[n0 + n].clone()).collect(),
+        covariances: tasks.iter().map(|t| t.q_cov[n0 + n].clone()).collect(),
+    };
+    let reg = ik.regularization;
     let problem = IkProblem::new(
         chain.clone(),
         dt,
-        x_ref.to_vec(),
+        refs.x_ref[n0..].to_vec(),
         phi,
-        basis.count,
+        count,
         q0,
         ik.mode,
         ik.damping,
@@ -72,22 +108,28 @@ pub(super) fn build_objective(
             ik.limit_weight,
         )
     });
-    match pose {
+    match refs.pose {
         None => {
-            let terms =
-                CostTerms::new(x_ref_cov, joint_refs, d, ik.null_variance, ik.damping, reg)?;
-            Objective::new(problem, terms, ik.tracking_tolerance, limits)
-        }
-        Some(p) => {
-            let terms = CostTerms::<6>::new(
-                &p.covariance,
+            let terms = CostTerms::new(
+                &refs.x_ref_cov[n0..],
                 joint_refs,
                 d,
                 ik.null_variance,
                 ik.damping,
                 reg,
             )?;
-            let problem = problem.with_orientation(p.orientation.clone())?;
+            Objective::new(problem, terms, ik.tracking_tolerance, limits)
+        }
+        Some(p) => {
+            let terms = CostTerms::<6>::new(
+                &p.covariance[n0..],
+                joint_refs,
+                d,
+                ik.null_variance,
+                ik.damping,
+                reg,
+            )?;
+            let problem = problem.with_orientation(p.orientation[n0..].to_vec())?;
             Objective::new_pose(
                 problem,
                 terms,

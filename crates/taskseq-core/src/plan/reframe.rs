@@ -3,16 +3,22 @@
 //! on its clock (2.2, 7.3), and every task blended again (3.1, 7.4, 8.5). The activations, the
 //! other tasks' references, the via-points and the joint side of the plan are unchanged.
 
-use nalgebra::{DMatrix, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3};
 
 use crate::demos::file::BASE_FRAME;
 use crate::error::{Error, Result};
 use crate::math::frame::FramePose;
+use crate::optim::lbfgs::lbfgs_from;
 use crate::plan::blend::{blend_references, via_points};
 use crate::plan::learn::plan_frame_poses;
+use crate::plan::objective::{Refs, objective_on};
 use crate::plan::reference::{local_times, regress_cartesian, regress_pose};
 use crate::plan::schedule::{PlanConfig, Space};
-use crate::plan::{PlanResult, TaskReference, Via};
+use crate::plan::{BlendedPose, PlanResult, TaskReference, Via};
+use crate::robot::Chain;
+use crate::rollout::basis::basis_functions;
+use crate::rollout::bounds::JointBounds;
+use crate::rollout::ik::TrajectoryRecorder;
 
 /// The blended Cartesian reference on the plan's grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,6 +39,30 @@ pub struct Reframer {
     times: Vec<f64>,
     space: Space,
     poses: Vec<Vec<FramePose>>,
+    /// The reference blended last (the plan's until a frame moves).
+    x: Vec<Vector3<f64>>,
+    x_cov: Vec<Matrix3<f64>>,
+    pose: Option<BlendedPose>,
+    chain: Chain,
+    bounds: JointBounds,
+    /// The basis functions on the whole grid and their count.
+    phi: Vec<f64>,
+    n_basis: usize,
+}
+
+/// The rest of a plan optimized again (docs/METHOD.md 11.5).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replanned {
+    /// The first grid point optimized again.
+    pub n0: usize,
+    /// The new Theta (O x d row-major).
+    pub theta: Vec<f64>,
+    /// Its joint trajectory on the grid points from `n0` on (row-major).
+    pub q: Vec<f64>,
+    /// Its cost over those grid points, and the starting Theta's.
+    pub cost: f64,
+    /// The cost of the Theta it started from.
+    pub cost_initial: f64,
 }
 
 impl Reframer {
@@ -60,8 +90,25 @@ impl Reframer {
             .iter()
             .map(plan_frame_poses)
             .collect::<Result<Vec<_>>>()?;
+        let l = &result.limits;
+        let bounds = JointBounds {
+            lower: l.lower.clone(),
+            upper: l.upper.clone(),
+            velocity: l.velocity.clone(),
+            acceleration: l.acceleration.clone(),
+            dt: config.time.dt,
+        };
+        let n_basis = result.optimizer.n_basis;
+        let (phi, _) = basis_functions(&result.reference.t, n_basis, config.optimizer.basis.width);
         Ok(Reframer {
             vias: via_points(&config.tasks, space)?,
+            x: result.reference.x.clone(),
+            x_cov: result.reference.x_cov.clone(),
+            pose: result.reference.pose.clone(),
+            chain: result.chain.clone(),
+            bounds,
+            phi,
+            n_basis,
             config,
             tasks,
             activations: result.reference.activations.clone(),
@@ -155,7 +202,7 @@ impl Reframer {
         )?;
         let out = Reframed {
             x: blend.x_ref,
-            orientation: blend.pose.map(|p| p.orientation),
+            orientation: blend.pose.as_ref().map(|p| p.orientation.clone()),
         };
         let finite = out.x.iter().all(|x| x.iter().all(|v| v.is_finite()))
             && out
@@ -170,7 +217,118 @@ impl Reframer {
             });
         }
         (self.poses, self.tasks) = (poses, tasks);
+        (self.x, self.x_cov, self.pose) = (out.x.clone(), blend.x_ref_cov, blend.pose);
         Ok(out)
+    }
+
+    /// The plan from grid point `n0` on, optimized again for the reference blended last: L-BFGS
+    /// on the exact gradient from `theta` (warm), `max_evaluations` cost-and-gradient
+    /// evaluations, the rollout starting at `q0`.
+    ///
+    /// # Errors
+    ///
+    /// `n0` not below the grid's last point, a chain without the exact gradient, a rollout
+    /// that is not finite.
+    pub fn replan(
+        &self,
+        n0: usize,
+        q0: Vec<f64>,
+        theta: &[f64],
+        max_evaluations: usize,
+    ) -> Result<Replanned> {
+        let n = self.times.len();
+        if n0 + 2 > n {
+            return Err(Error::invalid(
+                "replan",
+                format!(
+                    "the plan ends at grid point {}: nothing left to optimize from {n0}",
+                    n - 1
+                ),
+            ));
+        }
+        let q0 = self.onto_reference(n0, q0);
+        let refs = Refs {
+            tasks: &self.tasks,
+            pi: &self.activations,
+            x_ref: &self.x,
+            x_ref_cov: &self.x_cov,
+            pose: self.pose.as_ref(),
+        };
+        let count = self.n_basis;
+        let objective = objective_on(
+            &self.config.ik,
+            self.config.time.dt,
+            &self.chain,
+            &refs,
+            self.bounds.clone(),
+            n0,
+            q0,
+            self.phi[n0 * count..].to_vec(),
+            count,
+        )?;
+        objective.gradient_supported()?;
+        let mut settings = self
+            .config
+            .optimizer
+            .lbfgs_settings(0, objective.n_params());
+        settings.max_evaluations = max_evaluations.max(1);
+        let res = lbfgs_from(theta.to_vec(), &settings, &|th: &[f64]| {
+            objective.evaluate_with_gradient(th)
+        });
+        let mut ws = objective.workspace();
+        let mut rec = TrajectoryRecorder::new(&objective.problem);
+        objective
+            .problem
+            .rollout(&res.best_theta, &mut ws.ik, &mut rec);
+        if rec.q.len() != (n - n0) * self.chain.dof() || rec.q.iter().any(|v| !v.is_finite()) {
+            return Err(Error::InvalidInput {
+                what: "replan".into(),
+                message: "the re-planned trajectory is not finite".into(),
+            });
+        }
+        let cost_initial = res.history_initial();
+        Ok(Replanned {
+            n0,
+            theta: res.best_theta,
+            q: rec.q,
+            cost: res.best_cost,
+            cost_initial,
+        })
+    }
+
+    /// `q` moved onto the reference at grid point `n` by damped least-squares IK steps (the
+    /// old plan's posture there tracks the old reference; a rollout must start on the new one).
+    fn onto_reference(&self, n: usize, mut q: Vec<f64>) -> Vec<f64> {
+        let mut ws = self.chain.workspace();
+        let orientation = self.pose.as_ref().map(|p| p.orientation[n]);
+        for _ in 0..50 {
+            self.chain.fk_jacobian_unchecked(&q, &mut ws);
+            let mut r = (self.x[n] - ws.position).as_slice().to_vec();
+            let mut rows = ws.jacobian.clone_owned().resize_vertically(3, 0.0);
+            if let Some(target) = &orientation {
+                let tip = crate::math::so3::from_rotation_matrix(&ws.rotation);
+                r.extend_from_slice(crate::math::so3::log_at(&tip, target).as_slice());
+                rows = rows.resize_vertically(6, 0.0);
+                rows.view_mut((3, 0), (3, q.len())).copy_from(&ws.angular);
+            }
+            let e = nalgebra::DVector::from_vec(r);
+            if e.norm() < 1e-9 {
+                break;
+            }
+            let a = &rows * rows.transpose() + DMatrix::identity(e.len(), e.len()) * 1e-6;
+            let Some(step) = a.cholesky().map(|c| rows.transpose() * c.solve(&e)) else {
+                break;
+            };
+            for (qi, di) in q.iter_mut().zip(step.iter()) {
+                *qi += di;
+            }
+        }
+        q
+    }
+
+    /// The plan's grid times.
+    pub fn times(&self) -> &[f64] {
+        &self.times
     }
 
     /// Task `t`'s references for its frames at `poses`: its task-parameterized model

@@ -110,7 +110,7 @@ class Executor:
         return self._inner.acceleration
 
     def set_frame(self, task: str, frame: str, position: ArrayLike,
-                  orientation: Optional[ArrayLike] = None) -> None:
+                  orientation: Optional[ArrayLike] = None, replan: bool = False) -> None:
         """Moves an object: frame ``frame`` of task ``task`` to a new pose in the base frame.
 
         Parameters
@@ -123,6 +123,10 @@ class Executor:
             The frame's new origin, metres.
         orientation : array-like, shape (4,), optional
             Its new orientation ``(qx, qy, qz, qw)`` (unit norm); None keeps the current one.
+        replan : bool
+            Also optimize the null-space motion again over the rest of the plan (a warm-started
+            L-BFGS of Theta on the background thread, blended in when it finishes;
+            :attr:`last_replan` reports its cost).
 
         Returns
         -------
@@ -143,7 +147,13 @@ class Executor:
             if qo.shape != (4,):
                 raise ValueError(f"orientation: expected 4 values (qx, qy, qz, qw), got shape {np.shape(orientation)}")
             o = [float(v) for v in qo]
-        self._inner.set_frame(task, frame, [float(v) for v in p], o)
+        self._inner.set_frame(task, frame, [float(v) for v in p], o, bool(replan))
+
+    @property
+    def last_replan(self) -> Optional[tuple[float, float]]:
+        """The last re-planning's cost over the rest of the plan, before and after (None before
+        one finished)."""
+        return self._inner.last_replan()
 
     def set_speed(self, speed: float) -> None:
         """Sets the speed factor; the executor moves to it at 0.5 s per unit.
