@@ -293,7 +293,7 @@ fn limits_json(l: &MotionLimits) -> Value {
     })
 }
 
-/// The joints' limits a plan log's outcome records ([`limits_json`]), for resampling a saved
+/// The joints' limits a plan log's outcome records (its `limits` key), for resampling a saved
 /// plan. An error says what is missing: a log of an older taskseq, or one whose closing metadata
 /// was lost.
 pub fn read_limits(bytes: &[u8]) -> std::result::Result<MotionLimits, String> {
