@@ -583,3 +583,25 @@ fn a_pose_plan_is_executed_with_its_orientation() {
         "{dist} m, {angle} rad"
     );
 }
+
+#[test]
+fn a_replan_the_plan_cannot_have_is_refused_at_once() {
+    // ik.damping > 0: no exact gradient, so no L-BFGS re-planning; the frame change alone works.
+    let (dir, mut json) = schedule();
+    json["robot"]["velocity_limits"] = 2.0.into();
+    json["robot"]["acceleration_limits"] = 10.0.into();
+    json["ik"] = serde_json::json!({"damping": 0.01});
+    json["optimizer"] = serde_json::json!({"method": "cmaes", "max_evaluations": 8, "seed": 0});
+    let cfg = PlanConfig::from_json(&json.to_string(), None, &dir).unwrap();
+    let r = plan(&cfg.check().unwrap(), &PlanOptions::default(), &|_| {}).unwrap();
+    let mut exec = Executor::new(&r, RATE).unwrap();
+    exec.start(r.q_row(0)).unwrap();
+    let e = exec
+        .set_frame(TASK, "object", [-0.265, 0.145, 0.05], None, true)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("re-planned") && e.contains("ik.damping"), "{e}");
+    assert!(!exec.frame_change_pending());
+    exec.set_frame(TASK, "object", [-0.265, 0.145, 0.05], None, false)
+        .unwrap();
+}

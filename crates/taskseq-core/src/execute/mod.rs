@@ -160,6 +160,7 @@ pub struct Executor {
     retiring: Option<Box<Track>>,
     shared: Arc<Shared>,
     worker: Worker,
+    replan_unsupported: Option<String>,
     stats: Stats,
 }
 
@@ -189,7 +190,9 @@ impl Executor {
         let h = 1.0 / rate;
         let axes = axis_limits(&limits, h);
         let reframer = Reframer::new(result)?;
+        let replan_unsupported = reframer.replan_supported().err().map(|e| e.to_string());
         let config = reframer.config();
+        let frame_blend_time = config.executor.frame_blend_time;
         let times = &result.reference.t;
         let basis = Basis::new(
             times,
@@ -213,7 +216,7 @@ impl Executor {
             pose: orientation.is_some(),
             h,
             damping: config.ik.damping,
-            frame_blend_time: config.executor.frame_blend_time,
+            frame_blend_time,
             axes,
             phi: vec![0.0; basis.centres.len()],
             basis,
@@ -246,8 +249,9 @@ impl Executor {
             track,
             incoming: None,
             retiring: None,
-            worker: Worker::new(reframer, result, &shared)?,
+            worker: Worker::new(reframer.clone(), result, frame_blend_time, &shared)?,
             shared,
+            replan_unsupported,
             chain: result.chain.clone(),
             limits,
             stats: Stats::default(),
@@ -390,6 +394,7 @@ impl Executor {
             Mode::Idle | Mode::Done => unreachable!("refused above"),
         }
         self.time += self.h;
+        self.shared.set_progress(self.s, self.sigma);
         self.publish();
         self.stats.record(clock.elapsed().as_secs_f64(), self.h);
         Ok(Command {
@@ -432,6 +437,12 @@ impl Executor {
             Some(o) => Some(so3::from_xyzw(o).map_err(|e| e.context(format!("frame '{frame}'")))?),
             None => None,
         };
+        if replan && let Some(why) = &self.replan_unsupported {
+            return Err(Error::invalid(
+                "replan",
+                format!("this plan cannot be re-planned: {why}"),
+            ));
+        }
         self.worker.send(
             &self.shared,
             worker::Request {
@@ -439,7 +450,7 @@ impl Executor {
                 frame: f,
                 position: Vector3::from(position),
                 orientation,
-                replan_from: replan.then_some(self.s),
+                replan,
             },
         )
     }

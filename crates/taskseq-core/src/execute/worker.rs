@@ -1,8 +1,8 @@
 //! The executor's background thread (docs/METHOD.md 11.4): frame changes in, blended
 //! references out, through a slot the control thread only ever `try_lock`s.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc::{Sender, channel};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{RecvTimeoutError, Sender, channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -25,8 +25,30 @@ pub(crate) struct Shared {
     /// Frame changes sent and not yet computed.
     pending: AtomicUsize,
     /// The last re-planning's costs over the rest of the plan: from the Theta it started at,
-    /// and after.
+    /// and after (None after a failed one).
     replanned: Mutex<Option<(f64, f64)>>,
+    /// The executor's phase and speed (f64 bits), stored by every step.
+    phase: AtomicU64,
+    speed: AtomicU64,
+}
+
+impl Shared {
+    /// Stores the phase and speed for the background thread (two atomic stores).
+    pub(crate) fn set_progress(&self, phase: f64, speed: f64) {
+        self.phase.store(phase.to_bits(), Ordering::Relaxed);
+        self.speed.store(speed.to_bits(), Ordering::Relaxed);
+    }
+
+    fn progress(&self) -> (f64, f64) {
+        (
+            f64::from_bits(self.phase.load(Ordering::Relaxed)),
+            f64::from_bits(self.speed.load(Ordering::Relaxed)),
+        )
+    }
+
+    fn free_retired(&self) {
+        drop(self.retired.lock().map(|mut g| g.take()));
+    }
 }
 
 impl Shared {
@@ -62,7 +84,7 @@ impl Shared {
     }
 
     pub(crate) fn last_replan(&self) -> Option<(f64, f64)> {
-        *self.replanned.lock().ok()?
+        *self.replanned.try_lock().ok()?
     }
 
     pub(crate) fn take_failure(&self) -> Option<String> {
@@ -76,16 +98,16 @@ pub(crate) struct Request {
     pub(crate) frame: usize,
     pub(crate) position: Vector3<f64>,
     pub(crate) orientation: Option<UnitQuaternion<f64>>,
-    /// Re-plan Theta over the rest of the plan too, from this phase (s).
-    pub(crate) replan_from: Option<f64>,
+    /// Re-plan Theta over the rest of the plan too.
+    pub(crate) replan: bool,
 }
 
 /// Cost-and-gradient evaluations a re-planning may spend (docs/METHOD.md 11.5).
 pub const REPLAN_EVALUATIONS: usize = 20;
 
-/// How far ahead of the phase at the request a re-planning starts (s of plan time): past what
-/// the re-planning and the blend take, so that the arm is still on the old plan there.
-pub const REPLAN_LEAD: f64 = 0.3;
+/// The wall time a re-planning is given (s): with the two blends (the reframed reference's and
+/// the re-planned one's), how far ahead of the phase it starts, at the current speed.
+pub const REPLAN_TIME: f64 = 0.1;
 
 /// What the thread keeps: its reframer and the null-space motion of the reference it published
 /// last.
@@ -95,6 +117,9 @@ struct State {
     d: usize,
     theta: Vec<f64>,
     posture: Vec<f64>,
+    blend_time: f64,
+    /// A re-planning asked for by a batch that newer changes superseded: done with the next.
+    replan_carried: bool,
 }
 
 impl State {
@@ -115,26 +140,62 @@ impl State {
             Err(e) => return shared.fail(e.to_string()),
         };
         self.publish(&r, shared);
-        let Some(phase) = batch.iter().filter_map(|r| r.replan_from).reduce(f64::max) else {
+        let wanted = self.replan_carried || batch.iter().any(|r| r.replan);
+        if !wanted {
             return;
-        };
-        let dt = self.times[1] - self.times[0];
-        let n0 = (((phase + REPLAN_LEAD) / dt).ceil() as usize).min(self.times.len() - 2);
-        let q0 = self.posture[n0 * self.d..(n0 + 1) * self.d].to_vec();
-        match self
-            .reframer
-            .replan(n0, q0, &self.theta, REPLAN_EVALUATIONS)
-        {
-            Ok(p) => {
-                if let Ok(mut g) = shared.replanned.lock() {
-                    *g = Some((p.cost_initial, p.cost));
-                }
-                self.theta = p.theta;
-                self.posture[n0 * self.d..].copy_from_slice(&p.q);
-                self.publish(&r, shared);
-            }
-            Err(e) => shared.fail(format!("re-planning: {e}")),
         }
+        // Newer changes are queued: this reference is already stale, re-plan for theirs.
+        if shared.pending.load(Ordering::Acquire) > batch.len() {
+            self.replan_carried = true;
+            return;
+        }
+        self.replan_carried = false;
+        if let Err(e) = self.replan(&r, shared) {
+            if let Ok(mut g) = shared.replanned.lock() {
+                *g = None;
+            }
+            shared.fail(format!("re-planning: {e}"));
+        }
+    }
+
+    /// Theta and the posture again from ahead of the executor's phase, published with `r`.
+    fn replan(&mut self, r: &crate::plan::Reframed, shared: &Shared) -> Result<()> {
+        let (phase, speed) = shared.progress();
+        let dt = self.times[1] - self.times[0];
+        let lead = speed.max(0.0) * (REPLAN_TIME + 2.0 * self.blend_time);
+        let n0 = ((phase + lead) / dt).ceil() as usize;
+        if n0 + 2 > self.times.len() {
+            return Err(Error::invalid(
+                "replan",
+                format!(
+                    "too close to the plan's end (phase {phase:.3} s): nothing left to re-plan"
+                ),
+            ));
+        }
+        let d = self.d;
+        let q0 = self.posture[n0 * d..(n0 + 1) * d].to_vec();
+        let dq0: Vec<f64> = if n0 > 0 {
+            (0..d)
+                .map(|j| q0[j] - self.posture[(n0 - 1) * d + j])
+                .collect()
+        } else {
+            vec![0.0; d]
+        };
+        let p = self
+            .reframer
+            .replan(n0, q0, dq0, &self.theta, REPLAN_EVALUATIONS)?;
+        if shared.pending.load(Ordering::Acquire) > 1 {
+            // Superseded while it ran: the next batch re-plans for the newer reference.
+            self.replan_carried = true;
+            return Ok(());
+        }
+        if let Ok(mut g) = shared.replanned.lock() {
+            *g = Some((p.cost_initial, p.cost));
+        }
+        self.theta = p.theta;
+        self.posture[n0 * d..].copy_from_slice(&p.q);
+        self.publish(r, shared);
+        Ok(())
     }
 
     fn publish(&self, r: &crate::plan::Reframed, shared: &Shared) {
@@ -148,6 +209,7 @@ impl State {
         ));
         let old = shared.slot.lock().map(|mut g| g.replace(track));
         drop(old);
+        shared.free_retired();
     }
 }
 
@@ -172,6 +234,7 @@ impl Worker {
     pub(crate) fn new(
         reframer: Reframer,
         result: &crate::plan::PlanResult,
+        blend_time: f64,
         shared: &Arc<Shared>,
     ) -> Result<Worker> {
         let (tx, rx) = channel::<Request>();
@@ -181,24 +244,39 @@ impl Worker {
             d: result.dof(),
             theta: result.optimizer.theta.clone(),
             posture: result.optimized.q.clone(),
+            blend_time,
+            replan_carried: false,
         };
         let shared = Arc::clone(shared);
         let handle = std::thread::Builder::new()
             .name("taskseq-reframe".into())
             .spawn(move || {
-                while let Ok(first) = rx.recv() {
+                // One thread: the control loop keeps the other core.
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().ok();
+                loop {
+                    let first = match rx.recv_timeout(std::time::Duration::from_millis(20)) {
+                        Ok(first) => first,
+                        // Idle: free what the control thread handed back meanwhile.
+                        Err(RecvTimeoutError::Timeout) => {
+                            shared.free_retired();
+                            continue;
+                        }
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    };
                     // Every change queued meanwhile is computed together: a camera streaming
                     // poses faster than a blend takes builds up no delay.
                     let mut batch = vec![first];
                     batch.extend(rx.try_iter());
                     let _done = Done(&shared, batch.len());
-                    let served = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        state.serve(&batch, &shared)
-                    }));
+                    shared.free_retired();
+                    let served =
+                        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| match &pool {
+                            Some(p) => p.install(|| state.serve(&batch, &shared)),
+                            None => state.serve(&batch, &shared),
+                        }));
                     if served.is_err() {
                         shared.fail("the frame change could not be computed".into());
                     }
-                    drop(shared.retired.lock().map(|mut g| g.take()));
                 }
             })
             .map_err(|e| {

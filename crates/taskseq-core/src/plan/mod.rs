@@ -68,7 +68,7 @@ pub use load::{FK_MISMATCH_M, FK_MISMATCH_RAD, input_files, load_robot};
 pub use memory::{available_memory, memory_estimate};
 pub use optimize::optimize;
 pub use prepare::{prepare, prepare_cancellable};
-pub use reframe::{Reframed, Reframer};
+pub use reframe::{Reframed, Reframer, Replanned};
 pub use result::{
     BlendedPose, Jump, LimitViolations, OptimizerReport, PlanResult, Reference, StartReport,
     TaskPose, TaskReference, Timings, Trajectory, Via, ViaReport,

@@ -48,7 +48,19 @@ pub(super) fn build_objective(
         x_ref_cov,
         pose,
     };
-    objective_on(ik, dt, chain, &refs, bounds, 0, q0, phi, basis.count)
+    let start = Start {
+        n0: 0,
+        q0,
+        dq0: vec![0.0; d],
+    };
+    objective_on(ik, dt, chain, &refs, bounds, start, phi, basis.count)
+}
+
+/// Where an objective's rollouts start: grid point `n0`, posture `q0`, the step before it `dq0`.
+pub(super) struct Start {
+    pub(super) n0: usize,
+    pub(super) q0: Vec<f64>,
+    pub(super) dq0: Vec<f64>,
 }
 
 /// What an objective tracks: the tasks' joint references with their activations and the
@@ -61,8 +73,8 @@ pub(super) struct Refs<'a> {
     pub(super) pose: Option<&'a BlendedPose>,
 }
 
-/// The objective over the grid points from `n0` on, starting at `q0`, with `phi` the basis
-/// functions' rows of those grid points (`count` per row): the whole plan for `n0 = 0`, the
+/// The objective over the grid points from `start.n0` on, starting at `start.q0` after the
+/// step `start.dq0`, with `phi` the basis functions' rows of those grid points (`count` per row): the whole plan for `n0 = 0`, the
 /// rest of it for the executor's re-planning (docs/METHOD.md 11.5).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn objective_on(
@@ -71,12 +83,12 @@ pub(super) fn objective_on(
     chain: &Chain,
     refs: &Refs<'_>,
     bounds: JointBounds,
-    n0: usize,
-    q0: Vec<f64>,
+    start: Start,
     phi: Vec<f64>,
     count: usize,
 ) -> Result<Objective> {
     let (k, d) = (refs.tasks.len(), chain.dof());
+    let Start { n0, q0, dq0 } = start;
     let (tasks, pi) = (refs.tasks, refs.pi);
     let joint_refs = |n: usize| JointReferences {
         weights: (0..k).map(|j| pi[(n0 + n, j)]).collect(),
@@ -93,7 +105,8 @@ pub(super) fn objective_on(
         q0,
         ik.mode,
         ik.damping,
-    )?;
+    )?
+    .with_initial_step(dq0)?;
     let problem = if ik.joint_limits == JointLimits::Hard {
         problem.with_bounds(bounds)?
     } else {

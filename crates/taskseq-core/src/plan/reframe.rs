@@ -11,7 +11,7 @@ use crate::math::frame::FramePose;
 use crate::optim::lbfgs::lbfgs_from;
 use crate::plan::blend::{blend_references, via_points};
 use crate::plan::learn::plan_frame_poses;
-use crate::plan::objective::{Refs, objective_on};
+use crate::plan::objective::{Refs, Start, objective_on};
 use crate::plan::reference::{local_times, regress_cartesian, regress_pose};
 use crate::plan::schedule::{PlanConfig, Space};
 use crate::plan::{BlendedPose, PlanResult, TaskReference, Via};
@@ -59,7 +59,7 @@ pub struct Replanned {
     pub theta: Vec<f64>,
     /// Its joint trajectory on the grid points from `n0` on (row-major).
     pub q: Vec<f64>,
-    /// Its cost over those grid points, and the starting Theta's.
+    /// Its cost over those grid points.
     pub cost: f64,
     /// The cost of the Theta it started from.
     pub cost_initial: f64,
@@ -222,21 +222,24 @@ impl Reframer {
     }
 
     /// The plan from grid point `n0` on, optimized again for the reference blended last: L-BFGS
-    /// on the exact gradient from `theta` (warm), `max_evaluations` cost-and-gradient
-    /// evaluations, the rollout starting at `q0`.
+    /// on the exact gradient from `theta` (warm, a tenth of the cold first step),
+    /// `max_evaluations` cost-and-gradient evaluations, the rollout starting at `q0` (moved onto
+    /// the new reference first) after the step `dq0` (the plan moving there).
     ///
     /// # Errors
     ///
-    /// `n0` not below the grid's last point, a chain without the exact gradient, a rollout
-    /// that is not finite.
+    /// `n0` not below the grid's second-to-last point; `q0`, `dq0` or `theta` of the wrong
+    /// length or not finite; a posture that cannot be moved onto the reference; a chain
+    /// without the exact gradient; no finite cost.
     pub fn replan(
         &self,
         n0: usize,
         q0: Vec<f64>,
+        dq0: Vec<f64>,
         theta: &[f64],
         max_evaluations: usize,
     ) -> Result<Replanned> {
-        let n = self.times.len();
+        let (n, d, count) = (self.times.len(), self.chain.dof(), self.n_basis);
         if n0 + 2 > n {
             return Err(Error::invalid(
                 "replan",
@@ -246,41 +249,40 @@ impl Reframer {
                 ),
             ));
         }
-        let q0 = self.onto_reference(n0, q0);
-        let refs = Refs {
-            tasks: &self.tasks,
-            pi: &self.activations,
-            x_ref: &self.x,
-            x_ref_cov: &self.x_cov,
-            pose: self.pose.as_ref(),
-        };
-        let count = self.n_basis;
-        let objective = objective_on(
-            &self.config.ik,
-            self.config.time.dt,
-            &self.chain,
-            &refs,
-            self.bounds.clone(),
-            n0,
-            q0,
-            self.phi[n0 * count..].to_vec(),
-            count,
-        )?;
+        let finite = |v: &[f64], len: usize| v.len() == len && v.iter().all(|x| x.is_finite());
+        if !finite(&q0, d) || !finite(&dq0, d) || !finite(theta, count * d) {
+            return Err(Error::invalid(
+                "replan",
+                format!(
+                    "expected {d} finite values in q0 and dq0 and {} in theta",
+                    count * d
+                ),
+            ));
+        }
+        let q0 = self.onto_reference(n0, q0)?;
+        let objective = self.tail(Start { n0, q0, dq0 })?;
         objective.gradient_supported()?;
         let mut settings = self
             .config
             .optimizer
             .lbfgs_settings(0, objective.n_params());
         settings.max_evaluations = max_evaluations.max(1);
+        settings.initial_step *= 0.1;
         let res = lbfgs_from(theta.to_vec(), &settings, &|th: &[f64]| {
             objective.evaluate_with_gradient(th)
         });
+        if !res.best_cost.is_finite() {
+            return Err(Error::InvalidInput {
+                what: "replan".into(),
+                message: "no Theta tracks the new reference from this posture within ik.tracking_tolerance".into(),
+            });
+        }
         let mut ws = objective.workspace();
         let mut rec = TrajectoryRecorder::new(&objective.problem);
         objective
             .problem
             .rollout(&res.best_theta, &mut ws.ik, &mut rec);
-        if rec.q.len() != (n - n0) * self.chain.dof() || rec.q.iter().any(|v| !v.is_finite()) {
+        if rec.q.len() != (n - n0) * d || rec.q.iter().any(|v| !v.is_finite()) {
             return Err(Error::InvalidInput {
                 what: "replan".into(),
                 message: "the re-planned trajectory is not finite".into(),
@@ -296,12 +298,56 @@ impl Reframer {
         })
     }
 
-    /// `q` moved onto the reference at grid point `n` by damped least-squares IK steps (the
-    /// old plan's posture there tracks the old reference; a rollout must start on the new one).
-    fn onto_reference(&self, n: usize, mut q: Vec<f64>) -> Vec<f64> {
+    /// The references an objective tracks: the ones blended last.
+    fn refs(&self) -> Refs<'_> {
+        Refs {
+            tasks: &self.tasks,
+            pi: &self.activations,
+            x_ref: &self.x,
+            x_ref_cov: &self.x_cov,
+            pose: self.pose.as_ref(),
+        }
+    }
+
+    /// Whether [`Reframer::replan`] can run on this plan (the exact gradient exists for it); the
+    /// error says why not.
+    pub fn replan_supported(&self) -> Result<()> {
+        // The objective of the last interval: cheap, and of the same kind as any tail's.
+        let d = self.chain.dof();
+        self.tail(Start {
+            n0: self.times.len() - 2,
+            q0: vec![0.0; d],
+            dq0: vec![0.0; d],
+        })?
+        .gradient_supported()
+    }
+
+    /// The objective from `start.n0` to the plan's end on the references blended last.
+    fn tail(&self, start: Start) -> Result<crate::rollout::objective::Objective> {
+        let count = self.n_basis;
+        let phi = self.phi[start.n0 * count..].to_vec();
+        let o = &self.config;
+        objective_on(
+            &o.ik,
+            o.time.dt,
+            &self.chain,
+            &self.refs(),
+            self.bounds.clone(),
+            start,
+            phi,
+            count,
+        )
+    }
+
+    /// `q` moved onto the reference at grid point `n` by damped least-squares IK steps of at
+    /// most 0.1 rad, kept inside the position limits (the old plan's posture there tracks the old
+    /// reference; a rollout must start on the new one).
+    fn onto_reference(&self, n: usize, mut q: Vec<f64>) -> Result<Vec<f64>> {
         let mut ws = self.chain.workspace();
         let orientation = self.pose.as_ref().map(|p| p.orientation[n]);
-        for _ in 0..50 {
+        let (lower, upper) = (self.chain.lower(), self.chain.upper());
+        let mut err = f64::INFINITY;
+        for _ in 0..100 {
             self.chain.fk_jacobian_unchecked(&q, &mut ws);
             let mut r = (self.x[n] - ws.position).as_slice().to_vec();
             let mut rows = ws.jacobian.clone_owned().resize_vertically(3, 0.0);
@@ -312,18 +358,32 @@ impl Reframer {
                 rows.view_mut((3, 0), (3, q.len())).copy_from(&ws.angular);
             }
             let e = nalgebra::DVector::from_vec(r);
-            if e.norm() < 1e-9 {
+            err = e.norm();
+            if !err.is_finite() || err < 1e-9 {
                 break;
             }
-            let a = &rows * rows.transpose() + DMatrix::identity(e.len(), e.len()) * 1e-6;
-            let Some(step) = a.cholesky().map(|c| rows.transpose() * c.solve(&e)) else {
+            let a = &rows * rows.transpose() + DMatrix::identity(e.len(), e.len()) * 1e-4;
+            let Some(mut step) = a.cholesky().map(|c| rows.transpose() * c.solve(&e)) else {
                 break;
             };
-            for (qi, di) in q.iter_mut().zip(step.iter()) {
-                *qi += di;
+            let size = step.norm();
+            if size > 0.1 {
+                step *= 0.1 / size;
+            }
+            for (i, qi) in q.iter_mut().enumerate() {
+                *qi = (*qi + step[i]).clamp(lower[i], upper[i]);
             }
         }
-        q
+        if !(err <= self.config.ik.tracking_tolerance) {
+            return Err(Error::InvalidInput {
+                what: "replan".into(),
+                message: format!(
+                    "the posture could not be moved onto the new reference at t = {} s (missing it by {err:.4})",
+                    self.times[n]
+                ),
+            });
+        }
+        Ok(q)
     }
 
     /// The plan's grid times.

@@ -322,7 +322,7 @@ where
             g_prev: vec![0.0; (n_steps - 1) * d],
             j_all: vec![0.0; (n_steps - 1) * M * d],
             b_all: vec![SMatrix::zeros(); n_steps - 1],
-            hard: HardStep::new(d),
+            hard: HardStep::starting(d, &p.dq0),
             dq_before: vec![0.0; d],
             pin: Pinned::new(d),
             saturated: vec![None; n_steps - 1],

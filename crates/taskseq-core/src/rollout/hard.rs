@@ -24,6 +24,13 @@ pub(crate) struct HardStep {
 }
 
 impl HardStep {
+    /// Scratch for d joints whose last step was `dq_prev`.
+    pub(crate) fn starting(d: usize, dq_prev: &[f64]) -> HardStep {
+        let mut h = HardStep::new(d);
+        h.dq_prev.copy_from_slice(dq_prev);
+        h
+    }
+
     /// Scratch for d joints.
     pub(crate) fn new(d: usize) -> Self {
         HardStep {

@@ -53,6 +53,8 @@ pub struct IkProblem {
     pub(crate) damping: f64,
     /// `ik.joint_limits = "hard"`: every step is solved under the box these limits allow.
     pub(crate) bounds: Option<JointBounds>,
+    /// The step before `q0` (zeros: the rollout starts at rest), for the first step's box.
+    pub(crate) dq0: Vec<f64>,
 }
 
 /// The geometry of one IK step in a task space of dimension M (3: position, 6: pose), shared with
@@ -262,6 +264,7 @@ impl IkProblem {
                 format!("must be finite and >= 0, got {damping}"),
             ));
         }
+        let d0 = q0.len();
         Ok(IkProblem {
             chain,
             dt,
@@ -273,7 +276,22 @@ impl IkProblem {
             mode,
             damping,
             bounds: None,
+            dq0: vec![0.0; d0],
         })
+    }
+
+    /// Starts the rollout moving: `dq0` is the step before `q0` (one value per joint, finite),
+    /// which the first step's acceleration bound under hard limits is relative to (a rollout
+    /// from a point of a moving plan, docs/METHOD.md 11.5).
+    pub fn with_initial_step(mut self, dq0: Vec<f64>) -> crate::error::Result<IkProblem> {
+        if dq0.len() != self.dof() || dq0.iter().any(|v| !v.is_finite()) {
+            return Err(crate::error::Error::invalid(
+                "dq0",
+                format!("expected {} finite joint values, got {:?}", self.dof(), dq0),
+            ));
+        }
+        self.dq0 = dq0;
+        Ok(self)
     }
 
     /// Solves every step under the box of `bounds` (`ik.joint_limits = "hard"`,
@@ -440,7 +458,7 @@ impl IkProblem {
         let n_steps = self.n_steps();
         let geo = <Dim<M> as Geometry<M>>::of(&mut ws.geo, &mut ws.pose_geo);
         ws.q.copy_from_slice(&self.q0);
-        ws.hard.dq_prev.iter_mut().for_each(|x| *x = 0.0);
+        ws.hard.dq_prev.copy_from_slice(&self.dq0);
         // Each rollout starts cold, so that it does not depend on the one before.
         ws.hard.solver.forget();
         let mut track_max: f64 = 0.0;
