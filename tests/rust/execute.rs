@@ -605,3 +605,39 @@ fn a_replan_the_plan_cannot_have_is_refused_at_once() {
     exec.set_frame(TASK, "object", [-0.265, 0.145, 0.05], None, false)
         .unwrap();
 }
+
+#[test]
+fn a_replan_of_the_unchanged_plan_continues_it_moving() {
+    // Re-planning from a grid point of the plan itself, with its own Theta and one evaluation
+    // (no descent step), must roll the plan on from there: moving, not from rest (the hard
+    // limits' acceleration bound is relative to the step before).
+    let r = result();
+    let reframer = Reframer::new(r).unwrap();
+    let (d, n0) = (r.dof(), 300);
+    let q0 = r.q_row(n0).to_vec();
+    let dq0: Vec<f64> = (0..d).map(|j| q0[j] - r.q_row(n0 - 1)[j]).collect();
+    let speed = dq0.iter().fold(0.0f64, |m, v| m.max(v.abs())) / 0.01;
+    assert!(
+        speed > 0.1,
+        "the plan moves at grid point {n0} ({speed} rad/s)"
+    );
+    let gap = |dq0: Vec<f64>| {
+        let p = reframer
+            .replan(n0, q0.clone(), dq0, &r.optimizer.theta, 1)
+            .unwrap();
+        assert_eq!(p.theta, r.optimizer.theta);
+        (0..30)
+            .flat_map(|k| (0..d).map(move |j| (k, j)))
+            .map(|(k, j)| (p.q[k * d + j] - r.q_row(n0 + k)[j]).abs())
+            .fold(0.0f64, f64::max)
+    };
+    let moving = gap(dq0);
+    let at_rest = gap(vec![0.0; d]);
+    println!(
+        "re-planned from grid point {n0}: {moving:.2e} rad from the plan moving, {at_rest:.2e} from rest"
+    );
+    assert!(
+        moving < 1e-3 && at_rest > 3.0 * moving,
+        "{moving} vs {at_rest}"
+    );
+}
