@@ -637,7 +637,7 @@ fn a_replan_of_the_unchanged_plan_continues_it_moving() {
         "re-planned from grid point {n0}: {moving:.2e} rad from the plan moving, {at_rest:.2e} from rest"
     );
     assert!(
-        moving < 1e-3 && at_rest > 3.0 * moving,
+        moving < 1e-5 && at_rest > 30.0 * moving,
         "{moving} vs {at_rest}"
     );
 }
