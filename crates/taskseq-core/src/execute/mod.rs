@@ -179,13 +179,7 @@ impl Executor {
             ));
         }
         let d = result.dof();
-        let limits = result.limits.clone();
-        if limits.dof() != d {
-            return Err(Error::invalid(
-                "plan",
-                "this result carries no joint limits (it was saved by an older taskseq); plan again to execute it",
-            ));
-        }
+        let limits = result.kept_limits("execute")?.clone();
         limits.check()?;
         let h = 1.0 / rate;
         let axes = axis_limits(&limits, h);

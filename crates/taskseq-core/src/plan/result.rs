@@ -373,13 +373,22 @@ impl PlanResult {
     /// As [`crate::motion::resample`]: among them a joint without a velocity or acceleration
     /// limit (`robot.acceleration_limits.<joint>`).
     pub fn resample(&self, spec: &Resample) -> Result<Resampled> {
+        let limits = self.kept_limits("resample")?;
+        crate::motion::resample(&self.reference.t, &self.optimized.q, limits, spec)
+    }
+
+    /// [`PlanResult::limits`], or an error when the result was saved without them (`what`
+    /// names what needed them: "resample", "execute").
+    pub(crate) fn kept_limits(&self, what: &str) -> Result<&MotionLimits> {
         if self.limits.dof() != self.dof() {
             return Err(crate::Error::InvalidInput {
                 what: "plan".into(),
-                message: "this result carries no joint limits (it was saved by an older taskseq); plan again to resample it".into(),
+                message: format!(
+                    "this result carries no joint limits (it was saved by an older taskseq); plan again to {what} it"
+                ),
             });
         }
-        crate::motion::resample(&self.reference.t, &self.optimized.q, &self.limits, spec)
+        Ok(&self.limits)
     }
 
     /// Degrees of freedom.
