@@ -26,6 +26,7 @@
 //! assert!(r.best_cost < 1e-12 && r.history.len() == 2);
 //! ```
 
+pub mod asktell;
 pub mod cmaes;
 pub mod lbfgs;
 pub mod pi2;

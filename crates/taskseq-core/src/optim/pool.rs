@@ -16,6 +16,13 @@ pub trait BatchEvaluator: Sync {
     fn stopped(&self) -> bool {
         false
     }
+
+    /// True when the batches must come one at a time in a fixed order (an ask/tell driver hands
+    /// them to the caller one by one): the optimizers then run their repetitions one after
+    /// another instead of side by side, with the same result. Default: false.
+    fn in_order(&self) -> bool {
+        false
+    }
 }
 
 impl<F: Fn(&[Vec<f64>]) -> Vec<f64> + Sync> BatchEvaluator for F {

@@ -51,7 +51,9 @@ pub struct LoopSettings {
 /// The repetitions are independent (each from Theta = 0, its noise from its own streams), so they
 /// run side by side on the current rayon pool, each submitting its batches to `eval`; their
 /// results are merged in repetition order exactly as one repetition after the other would have
-/// recorded them, so the outcome does not depend on the pool or the scheduling.
+/// recorded them, so the outcome does not depend on the pool or the scheduling. An evaluator
+/// that wants its batches [in order](BatchEvaluator::in_order) gets the repetitions one after
+/// the other.
 pub fn run<U: Updater + Send>(
     dim: usize,
     s: &LoopSettings,
@@ -64,11 +66,16 @@ pub fn run<U: Updater + Send>(
     let j0 = eval.evaluate(std::slice::from_ref(&theta0))[0];
     let total = s.repetitions * s.generations;
     let done = AtomicUsize::new(0);
-    let reps: Vec<OptimResult> = (0..s.repetitions)
-        .into_par_iter()
-        .with_max_len(1)
-        .map(|rep| repetition(rep, make(rep), dim, j0, s, eval, (&done, total), progress))
-        .collect();
+    let one = |rep| repetition(rep, make(rep), dim, j0, s, eval, (&done, total), progress);
+    let reps: Vec<OptimResult> = if eval.in_order() {
+        (0..s.repetitions).map(one).collect()
+    } else {
+        (0..s.repetitions)
+            .into_par_iter()
+            .with_max_len(1)
+            .map(one)
+            .collect()
+    };
     let mut res = OptimResult::start(dim, j0);
     for (rep, r) in reps.into_iter().enumerate() {
         res.merge(r, rep);
