@@ -14,7 +14,8 @@
 //! demonstrations, with `memory.rs`'s check), `learn.rs` (EM), `reference.rs` (GMR on the
 //! grid), `blend.rs` (activations, via-points, the weighted product), `start.rs` (q_0),
 //! `objective.rs`; `prepare.rs` runs them in order, `optimize.rs` runs the optimizer and builds
-//! the [`PlanResult`] (`result.rs`).
+//! the [`PlanResult`] (`result.rs`). `asktell.rs` runs the same optimizer by ask/tell, its costs
+//! told from outside (a robot), and `reframe.rs` reproduces a plan for moved frames.
 //!
 //! The planner does no I/O beyond reading its inputs; logging and figures live in the shells.
 //!
@@ -36,6 +37,7 @@
 //! # Ok::<(), taskseq_core::Error>(())
 //! ```
 
+mod asktell;
 mod blend;
 mod learn;
 mod load;
@@ -64,6 +66,7 @@ use crate::robot::Chain;
 use crate::rollout::bounds::JointBounds;
 use crate::rollout::objective::Objective;
 
+pub use asktell::{AskTell, AskTellState, STATE_FORMAT, STATE_VERSION};
 pub use load::{FK_MISMATCH_M, FK_MISMATCH_RAD, input_files, load_robot};
 pub use memory::{available_memory, memory_estimate};
 pub use optimize::optimize;

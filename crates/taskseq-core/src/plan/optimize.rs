@@ -27,8 +27,7 @@ pub fn optimize(
 ) -> Result<PlanResult> {
     let mut prep = prep;
     let mut warnings = std::mem::take(&mut prep.warnings);
-    let (cfg, objective, times, start) =
-        (&prep.config, &prep.objective, &prep.reference.t, prep.start);
+    let (cfg, objective, times) = (&prep.config, &prep.objective, &prep.reference.t);
 
     // 3. Plain IK must track, or nothing can.
     let (rec_ik, ik_summary) = plain_ik(cfg, objective, times)?;
@@ -44,6 +43,46 @@ pub fn optimize(
         progress,
         &mut warnings,
     )?;
+    let searched = Searched {
+        choice,
+        res,
+        threads,
+        seed,
+        plain: (rec_ik, ik_summary),
+    };
+    assemble(prep, searched, warnings)
+}
+
+/// What the optimization found, with what [`assemble`] reports of it.
+pub(super) struct Searched {
+    /// The method that ran and why.
+    pub choice: MethodChoice,
+    /// Its result.
+    pub res: OptimResult,
+    /// Threads that evaluated the rollouts.
+    pub threads: usize,
+    /// The seed of its noise.
+    pub seed: u64,
+    /// Plain IK's rollout (Theta = 0) and its summary.
+    pub plain: (TrajectoryRecorder, RolloutSummary),
+}
+
+/// Builds the [`PlanResult`] of a finished optimization: the plan of the best Theta next to
+/// plain IK's, the via-point reports, the optimizer's report, the timings.
+pub(super) fn assemble(
+    prep: Prepared,
+    searched: Searched,
+    warnings: Vec<String>,
+) -> Result<PlanResult> {
+    let Searched {
+        choice,
+        res,
+        threads,
+        seed,
+        plain: (rec_ik, ik_summary),
+    } = searched;
+    let (cfg, objective, times, start) =
+        (&prep.config, &prep.objective, &prep.reference.t, prep.start);
     let t_opt = start.elapsed().as_secs_f64();
     let starts = if choice.method == OptimizerMethod::Lbfgs {
         start_reports(&res)
@@ -124,13 +163,14 @@ fn start_reports(res: &crate::optim::OptimResult) -> Vec<StartReport> {
 }
 
 /// The optimizer a plan runs, resolved from `optimizer.method` (docs/METHOD.md 6.4).
-struct MethodChoice {
+#[derive(Debug, Clone)]
+pub(super) struct MethodChoice {
     /// Never [`OptimizerMethod::Auto`].
-    method: OptimizerMethod,
+    pub method: OptimizerMethod,
     /// Why this method (`summary.json`'s `optimizer_reason`).
-    reason: String,
+    pub reason: String,
     /// Set when an explicitly requested method could not run and another ran instead.
-    warning: Option<String>,
+    pub warning: Option<String>,
 }
 
 /// Chooses the method, runs it, and checks and comments on its result (warnings go to `warnings`).
@@ -320,7 +360,7 @@ fn choose_method(
 }
 
 /// Rolls plain IK (Theta = 0) out; an error says when and by how much it fails to track.
-fn plain_ik(
+pub(super) fn plain_ik(
     cfg: &PlanConfig,
     objective: &Objective,
     times: &[f64],
@@ -420,7 +460,11 @@ fn run_method(
 }
 
 /// Warnings about how the optimization went: paper-mode PI² rising, failed rollouts.
-fn optimizer_warnings(cfg: &PlanConfig, method: OptimizerMethod, res: &OptimResult) -> Vec<String> {
+pub(super) fn optimizer_warnings(
+    cfg: &PlanConfig,
+    method: OptimizerMethod,
+    res: &OptimResult,
+) -> Vec<String> {
     let o = &cfg.optimizer;
     let mut warnings = Vec::new();
     let rose = res

@@ -461,8 +461,6 @@ impl IkProblem {
         ws.hard.dq_prev.copy_from_slice(&self.dq0);
         // Each rollout starts cold, so that it does not depend on the one before.
         ws.hard.solver.forget();
-        let mut track_max: f64 = 0.0;
-        let mut angle_max: f64 = 0.0;
         let mut tally = HardTally {
             saturated: 0,
             scaled: 0,
@@ -470,28 +468,19 @@ impl IkProblem {
         };
         let aborted =
             |track_max, angle_max, tally: &HardTally| tally.summary(track_max, angle_max, false);
+        let mut maxima = (0.0, 0.0);
         for n in 1..n_steps {
             std::mem::swap(&mut ws.q_prev, &mut ws.q);
-            self.chain.fk_jacobian_unchecked(&ws.q_prev, &mut ws.kin);
-            let err_prev = (ws.kin.position - self.mu_bar[n - 1]).norm();
-            track_max = track_max.max(err_prev);
-            if !obs.tracking(n - 1, err_prev) {
-                return aborted(track_max, angle_max, &tally);
-            }
-            let tip = Dim::<M>::tip(&ws.kin);
-            if let Some(angle) = self.orientation_error::<M>(n - 1, tip.as_ref()) {
-                angle_max = angle_max.max(angle);
-                if !obs.orientation_tracking(n - 1, angle) {
-                    return aborted(track_max, angle_max, &tally);
-                }
-            }
-            Dim::<M>::fill_jacobian(&ws.kin, &mut geo.j);
-            decompose(geo, d, self.damping);
+            let Some(tip) =
+                self.step_geometry::<M, O>(n, &ws.q_prev, &mut ws.kin, geo, obs, &mut maxima)
+            else {
+                return aborted(maxima.0, maxima.1, &tally);
+            };
             // Task-space correction.
             let r = self.residual::<M>(n, &ws.kin, tip.as_ref());
             null_velocity(&self.phi[n * nb..(n + 1) * nb], theta, &mut ws.v);
             if !ik_step(geo, &r, &ws.v, self.dt, &ws.q_prev, &mut ws.q) {
-                return aborted(f64::INFINITY, angle_max, &tally);
+                return aborted(f64::INFINITY, maxima.1, &tally);
             }
             if let Some(b) = &self.bounds
                 && let Some(step) = hold_box(b, geo, &mut ws.hard, &ws.q_prev, &mut ws.q)
@@ -499,19 +488,117 @@ impl IkProblem {
                 tally.add(step);
             }
             if !obs.step(n, &ws.q, geo) {
-                return aborted(track_max, angle_max, &tally);
+                return aborted(maxima.0, maxima.1, &tally);
             }
         }
-        self.chain.fk_unchecked(&ws.q, &mut ws.kin);
-        let err = (ws.kin.position - self.mu_bar[n_steps - 1]).norm();
-        track_max = track_max.max(err);
-        let mut completed = obs.tracking(n_steps - 1, err);
-        let tip = Dim::<M>::tip(&ws.kin);
-        if let Some(angle) = self.orientation_error::<M>(n_steps - 1, tip.as_ref()) {
-            angle_max = angle_max.max(angle);
-            completed &= obs.orientation_tracking(n_steps - 1, angle);
+        let completed = self.last_tracking::<M, O>(&ws.q, &mut ws.kin, obs, &mut maxima);
+        tally.summary(maxima.0, maxima.1, completed)
+    }
+
+    /// Feeds a given trajectory `q` (N x d, row-major, q_0 first) to `obs` exactly as a rollout
+    /// producing it would have: at each step n the geometry of J(q_{n-1}) and the tracking and
+    /// orientation errors of q_{n-1}, then q_n (the objective of a measured trajectory,
+    /// docs/METHOD.md 11.7). The summary's hard-limit counters are 0 (nothing was held).
+    ///
+    /// # Panics
+    ///
+    /// When `q` is not N x d or M is not [`IkProblem::task_dim`].
+    pub(crate) fn replay_in<const M: usize, O: StepObserver<M>>(
+        &self,
+        q: &[f64],
+        ws: &mut IkWorkspace,
+        obs: &mut O,
+    ) -> RolloutSummary
+    where
+        Dim<M>: TaskSpace<M> + Geometry<M>,
+    {
+        assert_eq!(M, self.task_dim(), "a replay in the problem's task space");
+        let d = self.dof();
+        assert_eq!(
+            q.len(),
+            self.n_steps() * d,
+            "a trajectory on the problem's grid"
+        );
+        let geo = <Dim<M> as Geometry<M>>::of(&mut ws.geo, &mut ws.pose_geo);
+        let tally = HardTally {
+            saturated: 0,
+            scaled: 0,
+            scale_min: 1.0,
+        };
+        let mut maxima = (0.0, 0.0);
+        for (n, pair) in q.windows(2 * d).step_by(d).enumerate() {
+            let (q_prev, q_n) = pair.split_at(d);
+            if self
+                .step_geometry::<M, O>(n + 1, q_prev, &mut ws.kin, geo, obs, &mut maxima)
+                .is_none()
+                || !obs.step(n + 1, q_n, geo)
+            {
+                return tally.summary(maxima.0, maxima.1, false);
+            }
         }
-        tally.summary(track_max, angle_max, completed)
+        let last = &q[q.len() - d..];
+        let completed = self.last_tracking::<M, O>(last, &mut ws.kin, obs, &mut maxima);
+        tally.summary(maxima.0, maxima.1, completed)
+    }
+
+    /// The start of step n from `q_prev` = q_{n-1}: FK and Jacobian, the tracking (and for pose
+    /// problems orientation) error of q_{n-1} reported to `obs` and folded into `maxima`, and J
+    /// J' decomposed into `geo`. Returns the tip orientation (pose problems), or None when `obs`
+    /// stops the rollout.
+    #[inline(always)]
+    fn step_geometry<const M: usize, O: StepObserver<M>>(
+        &self,
+        n: usize,
+        q_prev: &[f64],
+        kin: &mut Workspace,
+        geo: &mut StepGeometry<M>,
+        obs: &mut O,
+        maxima: &mut (f64, f64),
+    ) -> Option<Option<UnitQuaternion<f64>>>
+    where
+        Dim<M>: TaskSpace<M>,
+    {
+        self.chain.fk_jacobian_unchecked(q_prev, kin);
+        let err_prev = (kin.position - self.mu_bar[n - 1]).norm();
+        maxima.0 = maxima.0.max(err_prev);
+        if !obs.tracking(n - 1, err_prev) {
+            return None;
+        }
+        let tip = Dim::<M>::tip(kin);
+        if let Some(angle) = self.orientation_error::<M>(n - 1, tip.as_ref()) {
+            maxima.1 = maxima.1.max(angle);
+            if !obs.orientation_tracking(n - 1, angle) {
+                return None;
+            }
+        }
+        Dim::<M>::fill_jacobian(kin, &mut geo.j);
+        decompose(geo, self.dof(), self.damping);
+        Some(tip)
+    }
+
+    /// The tracking (and orientation) check of the last posture `q` = q_{N-1}, reported to `obs`
+    /// and folded into `maxima`; false when `obs` rejects it.
+    fn last_tracking<const M: usize, O: StepObserver<M>>(
+        &self,
+        q: &[f64],
+        kin: &mut Workspace,
+        obs: &mut O,
+        maxima: &mut (f64, f64),
+    ) -> bool
+    where
+        Dim<M>: TaskSpace<M>,
+    {
+        let last = self.n_steps() - 1;
+        self.chain.fk_unchecked(q, kin);
+        let err = (kin.position - self.mu_bar[last]).norm();
+        maxima.0 = maxima.0.max(err);
+        let mut completed = obs.tracking(last, err);
+        let tip = Dim::<M>::tip(kin);
+        if let Some(angle) = self.orientation_error::<M>(last, tip.as_ref()) {
+            maxima.1 = maxima.1.max(angle);
+            completed &= obs.orientation_tracking(last, angle);
+        }
+        completed
     }
 }
 

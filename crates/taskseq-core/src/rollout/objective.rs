@@ -211,16 +211,40 @@ impl Objective {
     /// When `theta` is shorter than the problem's parameter count or `ws` is another objective's workspace.
     pub fn evaluate(&self, theta: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
         match &self.terms {
-            Terms::Position(t) => self.evaluate_in(t, theta, ws),
-            Terms::Pose(t) => self.evaluate_in(t, theta, ws),
+            Terms::Position(t) => {
+                self.observed(t, ws, |p, ws, acc| p.rollout_in::<3, _>(theta, ws, acc))
+            }
+            Terms::Pose(t) => {
+                self.observed(t, ws, |p, ws, acc| p.rollout_in::<6, _>(theta, ws, acc))
+            }
         }
     }
 
-    fn evaluate_in<const M: usize>(
+    /// The objective of a given trajectory `q` (N x d, row-major, on the problem's grid; q_0
+    /// first): J_KL with each D_n taken at q_n under the geometry of J(q_{n-1}), plus the limit
+    /// term, or +inf when a posture leaves the tracking (or orientation) tolerance or a value is
+    /// not finite. For the trajectory of a rollout of Theta it is [`Objective::evaluate`]'s cost
+    /// of Theta, bit for bit (the same operations in the same order; docs/METHOD.md 11.7).
+    ///
+    /// # Panics
+    ///
+    /// When `q` is not N x d or `ws` is another objective's workspace.
+    pub fn evaluate_path(&self, q: &[f64], ws: &mut RolloutWorkspace) -> Evaluation {
+        match &self.terms {
+            Terms::Position(t) => {
+                self.observed(t, ws, |p, ws, acc| p.replay_in::<3, _>(q, ws, acc))
+            }
+            Terms::Pose(t) => self.observed(t, ws, |p, ws, acc| p.replay_in::<6, _>(q, ws, acc)),
+        }
+    }
+
+    /// Runs `feed` (a rollout or a replay of the problem) with the cost observer.
+    #[inline(always)]
+    fn observed<const M: usize>(
         &self,
         terms: &CostTerms<M>,
-        theta: &[f64],
         ws: &mut RolloutWorkspace,
+        feed: impl FnOnce(&IkProblem, &mut IkWorkspace, &mut KlAccumulator<'_, M>) -> RolloutSummary,
     ) -> Evaluation
     where
         Dim<M>: TaskSpace<M> + Geometry<M>,
@@ -235,7 +259,15 @@ impl Objective {
             penalty: 0.0,
             clamped: 0,
         };
-        let summary = self.problem.rollout_in::<M, _>(theta, &mut ws.ik, &mut acc);
+        let summary = feed(&self.problem, &mut ws.ik, &mut acc);
+        Self::evaluation(summary, &acc)
+    }
+
+    /// The evaluation of a finished rollout or replay.
+    fn evaluation<const M: usize>(
+        summary: RolloutSummary,
+        acc: &KlAccumulator<'_, M>,
+    ) -> Evaluation {
         let cost = if summary.completed && acc.total.is_finite() {
             acc.total + acc.penalty
         } else {
