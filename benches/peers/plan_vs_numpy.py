@@ -75,31 +75,44 @@ class NumpyPlanner:
         diff = m1 - m0
         return 0.5 * (np.trace(s1_inv @ s0) + diff @ s1_inv @ diff + ld1 - np.linalg.slogdet(s0)[1] - d)
 
+    def geometry(self, q):
+        """The hand position, J' (J J')^-1 and the null-space projector at posture q."""
+        qf = np.zeros(self.model.nq)
+        qf[self.qidx] = q
+        pin.forwardKinematics(self.model, self.data, qf)
+        pin.updateFramePlacement(self.model, self.data, self.fid)
+        J = pin.computeFrameJacobian(self.model, self.data, qf, self.fid, pin.LOCAL_WORLD_ALIGNED)[:3, self.vidx]
+        jp = J.T @ np.linalg.inv(J @ J.T)
+        return self.data.oMf[self.fid].translation.copy(), jp, np.eye(len(q)) - jp @ J
+
+    def step_cost(self, n, q, jp, pn):
+        """D_n: the per-task variational KL terms of posture q_n under the geometry of q_{n-1}."""
+        sc = jp @ self.s_bar[n] @ jp.T + self.s2 * pn
+        sc_inv = np.linalg.inv(sc)
+        ld = np.linalg.slogdet(sc)[1]
+        active = [k for k in range(self.pi.shape[1]) if self.pi[n, k] > 0]
+        total = 0.0
+        for k in active:
+            lse = [np.log(self.pi[n, kk]) - self.kl(self.qm[k, n], self.qc[k, n], self.qm[kk, n], np.linalg.inv(self.qc[kk, n]), np.linalg.slogdet(self.qc[kk, n])[1]) for kk in active]
+            m = max(lse)
+            total += self.pi[n, k] * (m + np.log(np.sum(np.exp(np.array(lse) - m))) + self.kl(self.qm[k, n], self.qc[k, n], q, sc_inv, ld))
+        return total
+
     def cost(self, theta):
         d = len(self.q0)
         theta = theta.reshape(self.n_basis, d)
         q = self.q0.copy()
-        qf = np.zeros(self.model.nq)
         total = 0.0
         for n in range(1, len(self.t)):
-            qf[self.qidx] = q
-            pin.forwardKinematics(self.model, self.data, qf)
-            pin.updateFramePlacement(self.model, self.data, self.fid)
-            J = pin.computeFrameJacobian(self.model, self.data, qf, self.fid, pin.LOCAL_WORLD_ALIGNED)[:3, self.vidx]
-            p = self.data.oMf[self.fid].translation
-            jp = J.T @ np.linalg.inv(J @ J.T)
-            pn = np.eye(d) - jp @ J
+            p, jp, pn = self.geometry(q)
             v = theta.T @ self.phi[n]
             q = q + jp @ (self.mu_bar[n] - p) + pn @ v * self.dt
-            sc = jp @ self.s_bar[n] @ jp.T + self.s2 * pn
-            sc_inv = np.linalg.inv(sc)
-            ld = np.linalg.slogdet(sc)[1]
-            active = [k for k in range(self.pi.shape[1]) if self.pi[n, k] > 0]
-            for k in active:
-                lse = [np.log(self.pi[n, kk]) - self.kl(self.qm[k, n], self.qc[k, n], self.qm[kk, n], np.linalg.inv(self.qc[kk, n]), np.linalg.slogdet(self.qc[kk, n])[1]) for kk in active]
-                m = max(lse)
-                total += self.pi[n, k] * (m + np.log(np.sum(np.exp(np.array(lse) - m))) + self.kl(self.qm[k, n], self.qc[k, n], q, sc_inv, ld))
+            total += self.step_cost(n, q, jp, pn)
         return total
+
+    def path_cost(self, q):
+        """J_KL of a given joint trajectory (N, d) on the grid: each q_n under the geometry of q_{n-1}."""
+        return sum(self.step_cost(n, q[n], *self.geometry(q[n - 1])[1:]) for n in range(1, len(self.t)))
 
     def pi2(self, reps, updates, rollouts, var, lam, seed=0):
         rng = np.random.default_rng(seed)

@@ -19,6 +19,7 @@ use pyo3::prelude::*;
 
 use taskseq_core::Error;
 
+mod asktell;
 mod execute;
 mod mixture;
 mod planning;
@@ -135,6 +136,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     robot::register(m)?;
     planning::register(m)?;
     execute::register(m)?;
+    asktell::register(m)?;
     sweep::register(m)?;
     Ok(())
 }

@@ -15,7 +15,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   :class:`PlanResult` with numpy arrays, the CLI's summary, MCAP log and trajectory CSV, and
   :meth:`PlanResult.resample` turns it into a :class:`Resampled` trajectory at a controller's rate;
 - :class:`Executor` runs a plan on a robot, one control period at a time, from the measured
-  posture, following objects that move.
+  posture, following objects that move;
+- :class:`AskTell` runs the plan's optimizer one batch at a time on costs measured on the robot.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -25,6 +26,7 @@ with a ``ValueError`` naming the argument. Errors from the core raise :class:`Ta
 from __future__ import annotations
 
 from . import _taskseq
+from ._asktell import AskTell
 from ._base import _HAVE_SKLEARN, ConvergenceWarning, NotFittedError  # noqa: F401  (_HAVE_SKLEARN: tests)
 from ._execute import Executor
 from ._frames import TaskParameterizedGMM
@@ -45,6 +47,7 @@ __all__ = [
     "PlanResult",
     "Resampled",
     "Executor",
+    "AskTell",
     "PoseMixture",
     "TaskParameterizedGMM",
     "pose_product",
