@@ -183,6 +183,64 @@ taskseq sweep --schedule assets/icub/pick_and_clean_paper.json --grid grid.json 
         #[arg(long)]
         full_outputs: bool,
     },
+    /// Write the next batch of trajectories a robot should run to optimize a plan (ask/tell, with `taskseq tell`).
+    #[command(
+        long_about = "Optimizes a plan on the robot, one batch at a time, through files (dmpbbo's step-by-step workflow). \
+The first call starts the optimization from --schedule in the state folder DIR; every call writes the batch to run \
+into DIR/batch/: batch.json (its number, the Thetas and their files) and one rollout_<i>.csv per Theta (t, then the \
+joints, in the plan's time: from the plan's first posture, moving as the plan moves; bring the arm there at rest \
+first). Run each on the robot, score them (or log them), then `taskseq tell`. The optimizer is the plan's sampling \
+method (cmaes, pi2-cma or pi2; auto runs cmaes, lbfgs is refused: no robot measures the gradient), so told the costs \
+that `taskseq plan` computes it gives that plan bit for bit. DIR/state.json (the schedule, seed and every cost told) \
+is written atomically after each tell, so a crashed run goes on with the next `ask`. When the optimizer has finished, \
+DIR/plan/ holds the plan as `taskseq plan` writes it.\n\n\
+Examples:\n  taskseq ask --state runs/rp --schedule assets/icub/reach_and_place.json --method cmaes\n  \
+taskseq ask --state runs/rp --rate 1000   (the batch's trajectories at 1 kHz)"
+    )]
+    Ask {
+        /// State folder (created by the first call).
+        #[arg(long, value_name = "DIR")]
+        state: PathBuf,
+        /// Schedule file of a new optimization (only when DIR holds none).
+        #[arg(long, value_name = "FILE")]
+        schedule: Option<PathBuf>,
+        /// Override optimizer.method of a new optimization.
+        #[arg(long, value_enum)]
+        method: Option<AskMethod>,
+        /// Override optimizer.seed of a new optimization.
+        #[arg(long, value_name = "N")]
+        seed: Option<u64>,
+        /// Write the trajectories at HZ (a natural cubic spline through the plan's grid) instead
+        /// of on the plan's grid.
+        #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+        rate: Option<f64>,
+    },
+    /// Hand the costs of the batch `taskseq ask` wrote back to the optimizer.
+    #[command(
+        long_about = "Tells the optimizer in DIR the costs of the batch in DIR/batch/, and saves its state. COSTS is a \
+JSON file: a list with one cost per rollout in order (null for a run that failed), or {\"batch\": K, \"costs\": [...]} \
+whose K must be the batch asked (so that a batch is never told twice, e.g. after a crash). With --measured, the costs \
+are computed from the measured trajectories instead: one CSV per rollout, named as in DIR/batch/ (rollout_000.csv, \
+...), with a t column in the plan's time and a column per joint; each is interpolated onto the plan's grid and scored \
+by the plan's objective (a posture off the tracking tolerance scores as a failed run). After the last batch the plan \
+is written to DIR/plan/.\n\n\
+Examples:\n  taskseq tell --state runs/rp costs.json\n  taskseq tell --state runs/rp --measured runs/rp/measured"
+    )]
+    Tell {
+        /// State folder.
+        #[arg(long, value_name = "DIR")]
+        state: PathBuf,
+        /// The batch's costs (JSON).
+        #[arg(
+            value_name = "COSTS",
+            required_unless_present = "measured",
+            conflicts_with = "measured"
+        )]
+        costs: Option<PathBuf>,
+        /// Folder of measured trajectories (rollout_<i>.csv).
+        #[arg(long, value_name = "DIR")]
+        measured: Option<PathBuf>,
+    },
     /// Turn robot recordings (ROS 2 bags, MCAP logs, joint CSVs) into demonstration CSVs.
     Demos {
         #[command(subcommand)]
@@ -369,6 +427,31 @@ pub(crate) enum TimeUnitArg {
     Ns,
 }
 
+/// `ask --method`: the sampling methods (L-BFGS needs a gradient no robot measures).
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum AskMethod {
+    /// CMA-ES (what auto runs under ask/tell).
+    Auto,
+    /// CMA-ES.
+    Cmaes,
+    /// PI^BB with covariance adaptation.
+    Pi2Cma,
+    /// PI², the paper's.
+    Pi2,
+}
+
+impl AskMethod {
+    fn method(self) -> taskseq_core::plan::schedule::OptimizerMethod {
+        use taskseq_core::plan::schedule::OptimizerMethod as M;
+        match self {
+            AskMethod::Auto => M::Auto,
+            AskMethod::Cmaes => M::Cmaes,
+            AskMethod::Pi2Cma => M::Pi2Cma,
+            AskMethod::Pi2 => M::Pi2,
+        }
+    }
+}
+
 /// `plan --log-format`.
 #[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum LogFormatArg {
@@ -461,6 +544,28 @@ impl Command {
                     start_time: 0.0,
                     rate: None,
                 },
+            }),
+            Command::Ask {
+                state,
+                schedule,
+                method,
+                seed,
+                rate,
+            } => cmd::asktell::ask(&cmd::asktell::AskArgs {
+                state,
+                schedule,
+                method: method.map(AskMethod::method),
+                seed,
+                rate,
+            }),
+            Command::Tell {
+                state,
+                costs,
+                measured,
+            } => cmd::asktell::tell(&cmd::asktell::TellArgs {
+                state,
+                costs,
+                measured,
             }),
             Command::Demos {
                 command: DemosCommand::Import(import),

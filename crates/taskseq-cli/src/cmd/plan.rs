@@ -90,18 +90,24 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     for w in &result.warnings {
         tracing::warn!("{w}");
     }
-    let summary = serde_json::to_value(result.summary())
-        .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
-    let text = serde_json::to_string_pretty(&summary)
-        .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
+    let text = summary_text(&result)?;
     staging.file("summary.json", text.as_bytes())?;
     write_plan(&staging, &result, args.log)?;
     staging.commit()?;
     report(&result, &out);
     if args.json {
+        let summary: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| runtime(format!("encoding the summary: {e}")))?;
         print_json(&summary)?;
     }
     Ok(())
+}
+
+/// summary.json's text (pretty-printed).
+pub fn summary_text(result: &PlanResult) -> Result<String, Failure> {
+    serde_json::to_value(result.summary())
+        .and_then(|v| serde_json::to_string_pretty(&v))
+        .map_err(|e| runtime(format!("encoding the summary: {e}")))
 }
 
 /// `taskseq-out/<schedule file stem>`.
