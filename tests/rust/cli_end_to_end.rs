@@ -523,3 +523,77 @@ fn log_formats_start_time_and_export() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("ros2 topic pub"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `ask` and `tell` refuse what does not fit with the documented exit codes, each naming the
+/// file or flag, and a refused `tell` leaves the state and the batch as they were.
+#[test]
+fn ask_and_tell_refuse_bad_calls_and_keep_the_state() {
+    let (dir, schedule) = problem("cli-asktell");
+    let state = dir.join("state");
+    let (s, st) = (schedule.to_str().unwrap(), state.to_str().unwrap());
+    let o = taskseq(&["ask", "--state", st]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("holds no optimization"),
+        "{}",
+        stderr(&o)
+    );
+    let o = taskseq(&["ask", "--state", st, "--schedule", s, "--method", "lbfgs"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = taskseq(&["ask", "--state", st, "--schedule", s]);
+    no_panic(&o);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let saved = std::fs::read(state.join("state.json")).unwrap();
+    let batch = std::fs::read_to_string(state.join("batch/batch.json")).unwrap();
+    assert!(batch.contains("\"batch\": 0"), "{batch}");
+    let o = taskseq(&["ask", "--state", st, "--schedule", s]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("already holds an optimization"),
+        "{}",
+        stderr(&o)
+    );
+    let costs = dir.join("costs.json");
+    for (text, says) in [
+        ("[1, 2]", "2 costs for a batch of 1"),
+        (
+            "{\"batch\": 3, \"costs\": [1]}",
+            "the costs are of batch 3, but batch 0 is asked",
+        ),
+        ("[\"low\"]", "cost 0: expected a number or null"),
+        ("[1,", "line 1"),
+    ] {
+        std::fs::write(&costs, text).unwrap();
+        let o = taskseq(&["tell", "--state", st, costs.to_str().unwrap()]);
+        no_panic(&o);
+        assert_eq!(o.status.code(), Some(65), "{text}: {}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{text}: {}", stderr(&o));
+        assert!(stderr(&o).contains("costs.json"), "{}", stderr(&o));
+    }
+    let o = taskseq(&[
+        "tell",
+        "--state",
+        st,
+        dir.join("none.json").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
+    let o = taskseq(&["tell", "--state", st, "--measured", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
+    assert!(stderr(&o).contains("rollout_000.csv"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(state.join("state.json")).unwrap(), saved);
+    assert!(state.join("batch/rollout_000.csv").exists());
+    // The batch's own files, told as measured: state saved, the batch gone until the next ask.
+    let o = taskseq(&[
+        "tell",
+        "--state",
+        st,
+        "--measured",
+        state.join("batch").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!state.join("batch").exists());
+    assert_ne!(std::fs::read(state.join("state.json")).unwrap(), saved);
+    let o = taskseq(&["tell", "--help"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("never told twice"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
