@@ -168,3 +168,18 @@ def test_bad_calls_raise_and_leave_it_usable(tmp_path):
     run = subprocess.run([str(taskseq_bin()), "tell", "--state", str(tmp_path / "none"), str(tmp_path / "junk.json")],
                          capture_output=True, text=True)
     assert run.returncode == 2 and "holds no optimization" in run.stderr
+
+
+def test_threads_score_one_batch_side_by_side():
+    """Several threads calling trajectory and cost on one AskTell (the lock is never held while
+    waiting for the GIL): they finish, with the costs of a loop."""
+    import concurrent.futures
+
+    opt = taskseq.AskTell(schedule())
+    opt.tell([opt.cost(*opt.trajectory(opt.ask()[0]))])
+    batch = opt.ask()
+    pool = concurrent.futures.ThreadPoolExecutor(4)
+    futures = [pool.submit(lambda th: opt.cost(*opt.trajectory(th)), th) for th in batch]
+    costs = [f.result(timeout=60) for f in futures]
+    pool.shutdown()
+    assert costs == [opt.cost(*opt.trajectory(th)) for th in batch]

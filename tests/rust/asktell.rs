@@ -100,9 +100,18 @@ fn a_state_saved_after_update_3_goes_on_to_the_same_result() {
     );
     // A saved state whose plan changed since is refused, naming it.
     let mut changed = state.clone();
-    changed.fingerprint[0] ^= 1;
+    changed.fingerprint[0] = (f64::from_bits(changed.fingerprint[0]) * 1.001).to_bits();
     let e = AskTell::load(&changed).unwrap_err().to_string();
     assert!(e.contains("changed since the state was saved"), "{e}");
+    // A build whose optimizer asks other Thetas after the saved costs is refused.
+    let mut other = state.clone();
+    other.asked ^= 2;
+    let e = AskTell::load(&other).unwrap_err().to_string();
+    assert!(e.contains("asks other Thetas"), "{e}");
+    // A fingerprint off by rounding (another CPU's vector unit) is the same plan.
+    let mut rounded = state.clone();
+    rounded.fingerprint[1] += 1;
+    assert_eq!(AskTell::load(&rounded).unwrap().batches_told(), 4);
     let e = AskTellState::from_json("{\"format\": 1}", "dir/state.json")
         .unwrap_err()
         .to_string();

@@ -546,6 +546,13 @@ fn ask_and_tell_refuse_bad_calls_and_keep_the_state() {
     let saved = std::fs::read(state.join("state.json")).unwrap();
     let batch = std::fs::read_to_string(state.join("batch/batch.json")).unwrap();
     assert!(batch.contains("\"batch\": 0"), "{batch}");
+    let doc: serde_json::Value = serde_json::from_str(&batch).unwrap();
+    let rollout = &doc["rollouts"][0];
+    assert!(
+        rollout["model_cost"].as_f64().unwrap().is_finite(),
+        "{rollout}"
+    );
+    assert_eq!(rollout["limit_violations"]["position"], 0, "{rollout}");
     let o = taskseq(&["ask", "--state", st, "--schedule", s]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -592,7 +599,18 @@ fn ask_and_tell_refuse_bad_calls_and_keep_the_state() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!state.join("batch").exists());
-    assert_ne!(std::fs::read(state.join("state.json")).unwrap(), saved);
+    let told = std::fs::read(state.join("state.json")).unwrap();
+    assert_ne!(told, saved);
+    // Told again (a retry): refused, nothing changes.
+    std::fs::write(&costs, "[1]").unwrap();
+    let o = taskseq(&["tell", "--state", st, costs.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("holds no batch to tell"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(state.join("state.json")).unwrap(), told);
     let o = taskseq(&["tell", "--help"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("never told twice"));
     let _ = std::fs::remove_dir_all(&dir);

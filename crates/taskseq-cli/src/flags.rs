@@ -189,7 +189,9 @@ taskseq sweep --schedule assets/icub/pick_and_clean_paper.json --grid grid.json 
 The first call starts the optimization from --schedule in the state folder DIR; every call writes the batch to run \
 into DIR/batch/: batch.json (its number, the Thetas and their files) and one rollout_<i>.csv per Theta (t, then the \
 joints, in the plan's time: from the plan's first posture, moving as the plan moves; bring the arm there at rest \
-first). Run each on the robot, score them (or log them), then `taskseq tell`. The optimizer is the plan's sampling \
+first). batch.json also gives each rollout's cost by the model (null where its rollout leaves the tracking \
+tolerance: do not run it) and its limit violations on the grid. Run each on the robot, score them (or log them), \
+then `taskseq tell`. The optimizer is the plan's sampling \
 method (cmaes, pi2-cma or pi2; auto runs cmaes, lbfgs is refused: no robot measures the gradient), so told the costs \
 that `taskseq plan` computes it gives that plan bit for bit. DIR/state.json (the schedule, seed and every cost told) \
 is written atomically after each tell, so a crashed run goes on with the next `ask`. When the optimizer has finished, \
@@ -217,9 +219,10 @@ taskseq ask --state runs/rp --rate 1000   (the batch's trajectories at 1 kHz)"
     },
     /// Hand the costs of the batch `taskseq ask` wrote back to the optimizer.
     #[command(
-        long_about = "Tells the optimizer in DIR the costs of the batch in DIR/batch/, and saves its state. COSTS is a \
-JSON file: a list with one cost per rollout in order (null for a run that failed), or {\"batch\": K, \"costs\": [...]} \
-whose K must be the batch asked (so that a batch is never told twice, e.g. after a crash). With --measured, the costs \
+        long_about = "Tells the optimizer in DIR the costs of the batch in DIR/batch/, saves its state and removes \
+DIR/batch/. DIR/batch/batch.json must be the batch asked, so that a batch is never told twice (a retried tell, a \
+stale folder after a crash: run `taskseq ask` again). COSTS is a JSON file: a list with one cost per rollout in order \
+(null for a run that failed), or {\"batch\": K, \"costs\": [...]} whose K is checked too. With --measured, the costs \
 are computed from the measured trajectories instead: one CSV per rollout, named as in DIR/batch/ (rollout_000.csv, \
 ...), with a t column in the plan's time and a column per joint; each is interpolated onto the plan's grid and scored \
 by the plan's objective (a posture off the tracking tolerance scores as a failed run). After the last batch the plan \

@@ -120,12 +120,17 @@ impl AskTell {
         rate: Option<f64>,
     ) -> PyResult<Timed<'py>> {
         let theta: Vec<f64> = theta.as_array().iter().copied().collect();
-        let a = self.get();
-        let d = a.joint_names().len();
-        let (t, q) = py
-            .detach(|| match rate {
-                None => a.trajectory(&theta),
-                Some(r) => a.trajectory_at(&theta, r),
+        // The lock is taken and released without the GIL (holding it across `detach` would
+        // deadlock with a thread that holds the GIL and waits for the lock).
+        let (d, (t, q)) = py
+            .detach(|| {
+                let a = self.get();
+                let d = a.joint_names().len();
+                match rate {
+                    None => a.trajectory(&theta),
+                    Some(r) => a.trajectory_at(&theta, r),
+                }
+                .map(|tq| (d, tq))
             })
             .map_err(refused)?;
         let n = t.len();
@@ -140,18 +145,22 @@ impl AskTell {
         t: PyReadonlyArray1<'_, f64>,
         q: PyReadonlyArray2<'_, f64>,
     ) -> PyResult<f64> {
-        let a = self.get();
-        let d = a.joint_names().len();
         let q = q.as_array();
-        if q.ncols() != d {
-            return Err(PyValueError::new_err(format!(
-                "q: {} columns, but the chain has {d} joints",
-                q.ncols()
-            )));
-        }
+        let cols = q.ncols();
         let t: Vec<f64> = t.as_array().iter().copied().collect();
         let q: Vec<f64> = q.iter().copied().collect();
-        py.detach(|| a.cost(&t, &q)).map_err(refused)
+        py.detach(|| {
+            let a = self.get();
+            let d = a.joint_names().len();
+            if cols != d {
+                return Err(taskseq_core::Error::invalid(
+                    "q",
+                    format!("{cols} columns, but the chain has {d} joints"),
+                ));
+            }
+            a.cost(&t, &q)
+        })
+        .map_err(refused)
     }
 
     /// `(theta, cost)` of the best so far, or None before the first tell.

@@ -4,8 +4,10 @@
 //! The state folder DIR holds:
 //! - `state.json`: the schedule, the seed and every cost told (written atomically after each
 //!   `tell`: a crash loses at most the batch being run);
-//! - `batch/`: written by `ask`, the batch to run: `batch.json` (its number, the Thetas and
-//!   their files) and one `rollout_<i>.csv` per Theta (`t` then the joints, in the plan's time);
+//! - `batch/`: written by `ask` (and replaced whole), the batch to run: `batch.json` (its
+//!   number, and per Theta its file, the model's cost of it, `null` where the rollout leaves the
+//!   tracking tolerance, and its limit violations on the grid) and one `rollout_<i>.csv` per
+//!   Theta (`t` then the joints, in the plan's time); `tell` removes it;
 //! - `plan/`: once the optimizer finished, the plan's folder as `taskseq plan` writes it.
 
 use std::path::{Path, PathBuf};
@@ -45,6 +47,12 @@ pub struct TellArgs {
 /// Writes the batch to run into `DIR/batch/` (starting the optimization from `--schedule` when
 /// DIR holds none); once the optimizer finished, says so and writes `DIR/plan/` if missing.
 pub fn ask(args: &AskArgs) -> Result<(), Failure> {
+    if let Some(r) = args.rate {
+        crate::cmd::export::check_rate(r)?;
+        if r < 1.0 {
+            return Err(usage(format!("--rate {r}: must be at least 1 Hz")));
+        }
+    }
     let state_file = args.state.join("state.json");
     let a = if state_file.exists() {
         if args.schedule.is_some() || args.method.is_some() || args.seed.is_some() {
@@ -61,6 +69,14 @@ pub fn ask(args: &AskArgs) -> Result<(), Failure> {
                 args.state.display()
             )));
         };
+        for leftover in ["batch", "plan"] {
+            if args.state.join(leftover).exists() {
+                return Err(usage(format!(
+                    "{} has a {leftover}/ folder but no state.json (another optimization's?): choose an empty --state",
+                    args.state.display()
+                )));
+            }
+        }
         let cfg = PlanConfig::from_file(schedule)?.check()?;
         std::fs::create_dir_all(&args.state)
             .map_err(|e| runtime(format!("cannot create {}: {e}", args.state.display())))?;
@@ -95,15 +111,17 @@ pub fn tell(args: &TellArgs) -> Result<(), Failure> {
     }
     let mut a = load(&state_file)?;
     if a.done() {
+        finished(&a, &args.state)?;
         return Err(usage(format!(
             "the optimization in {} is finished: there is no batch to tell (its plan is in {})",
             args.state.display(),
             args.state.join("plan").display()
         )));
     }
+    let rollouts = asked_batch(&a, &args.state)?;
     let costs = match (&args.costs, &args.measured) {
         (Some(file), None) => read_costs(file, a.batches_told())?,
-        (None, Some(dir)) => measured_costs(&a, dir)?,
+        (None, Some(dir)) => measured_costs(&a, dir, &rollouts)?,
         _ => return Err(usage("give either COSTS.json or --measured DIR")),
     };
     a.tell(&costs).map_err(|e| match &args.costs {
@@ -153,14 +171,32 @@ fn write_batch(a: &AskTell, dir: &Path, rate: Option<f64>) -> Result<(), Failure
     let names = a.joint_names();
     let mut rollouts = Vec::with_capacity(batch.len());
     for (i, theta) in batch.iter().enumerate() {
+        let grid = match a.trajectory(theta) {
+            Ok(g) => g,
+            Err(e) => {
+                tracing::warn!("rollout {i} is not written ({e}); tell null (+inf) as its cost");
+                rollouts.push(json!({"file": null, "error": e.to_string(), "theta": theta}));
+                continue;
+            }
+        };
         let (t, q) = match rate {
-            None => a.trajectory(theta),
-            Some(r) => a.trajectory_at(theta, r),
-        }
-        .map_err(|e| runtime(format!("rollout {i}: {e}")))?;
+            None => grid.clone(),
+            Some(r) => a.trajectory_at(theta, r)?,
+        };
         let file = rollout_file(i);
         staging.file(&file, trajectory_csv(names, &t, &q).as_bytes())?;
-        rollouts.push(json!({"file": file, "theta": theta}));
+        let model = a.cost(&grid.0, &grid.1)?;
+        let [position, velocity, acceleration] = a.limit_violations(&grid.1);
+        rollouts.push(json!({
+            "file": file,
+            "model_cost": model.is_finite().then_some(model),
+            "limit_violations": {
+                "position": position.count,
+                "velocity": velocity.count,
+                "acceleration": acceleration.count,
+            },
+            "theta": theta,
+        }));
     }
     let (repetition, update) = a.progress().map_or((Value::Null, Value::Null), |p| {
         (p.repetition.into(), p.update.into())
@@ -186,6 +222,36 @@ fn write_batch(a: &AskTell, dir: &Path, rate: Option<f64>) -> Result<(), Failure
         dir.display()
     );
     Ok(())
+}
+
+/// The rollouts of `DIR/batch/batch.json`, which must be the batch asked: a tell without it
+/// (no `ask` since the last tell) or with another batch's (a stale folder) is refused, so that
+/// a batch is never told twice.
+fn asked_batch(a: &AskTell, dir: &Path) -> Result<Vec<Value>, Failure> {
+    let marker = dir.join("batch").join("batch.json");
+    let asked = a.batches_told();
+    let Ok(text) = std::fs::read_to_string(&marker) else {
+        return Err(usage(format!(
+            "{} holds no batch to tell (batch {asked} is asked): run `taskseq ask --state {}` first, then run its trajectories",
+            dir.display(),
+            dir.display()
+        )));
+    };
+    let doc: Value = serde_json::from_str(&text)
+        .map_err(|e| bad_data(&marker, format!("line {}: {e}", e.line())))?;
+    let number = doc.get("batch").and_then(Value::as_u64);
+    if number != Some(asked as u64) {
+        return Err(usage(format!(
+            "{} is batch {}, but batch {asked} is asked (it was told already): run `taskseq ask --state {}` for the batch asked",
+            marker.display(),
+            number.map_or("?".into(), |n| n.to_string()),
+            dir.display()
+        )));
+    }
+    match doc.get("rollouts") {
+        Some(Value::Array(r)) => Ok(r.clone()),
+        _ => Err(bad_data(&marker, "no \"rollouts\" list")),
+    }
 }
 
 /// The name of rollout `i`'s CSV.
@@ -267,36 +333,24 @@ fn read_costs(file: &Path, asked: usize) -> Result<Vec<f64>, Failure> {
 }
 
 /// The costs of the measured trajectories in `dir`: one CSV per rollout of the batch, named as
-/// `ask` named them, with a `t` column (the plan's time) and a column per joint.
-fn measured_costs(a: &AskTell, dir: &Path) -> Result<Vec<f64>, Failure> {
-    let batch = a.ask().expect("a running optimization asks");
+/// `ask` named them, with a `t` column (the plan's time) and a column per joint. A rollout
+/// `ask` could not write (`"file": null`) costs +inf.
+fn measured_costs(a: &AskTell, dir: &Path, rollouts: &[Value]) -> Result<Vec<f64>, Failure> {
     let names = a.joint_names();
-    // A copy of the batch's folder says which batch its files are of.
-    let marker = dir.join("batch.json");
-    if let Ok(text) = std::fs::read_to_string(&marker) {
-        let number = serde_json::from_str::<Value>(&text)
-            .ok()
-            .and_then(|v| v.get("batch").and_then(Value::as_u64));
-        if number != Some(a.batches_told() as u64) {
-            return Err(bad_data(
-                &marker,
-                format!(
-                    "the trajectories are of batch {}, but batch {} is asked: run `taskseq ask` for it",
-                    number.map_or("?".into(), |n| n.to_string()),
-                    a.batches_told()
-                ),
-            ));
-        }
-    }
-    (0..batch.len())
-        .map(|i| {
-            let path = dir.join(rollout_file(i));
+    rollouts
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let Some(file) = r.get("file").and_then(Value::as_str) else {
+                return Ok(f64::INFINITY);
+            };
+            let path = dir.join(file);
             let text = std::fs::read_to_string(&path).map_err(|e| Failure {
                 code: crate::failure::EXIT_NOINPUT,
                 message: format!(
                     "cannot read {} (the measured trajectory of rollout {i} of {}): {e}",
                     path.display(),
-                    batch.len()
+                    rollouts.len()
                 ),
             })?;
             let table = taskseq_core::demos::file::parse_table(&text, &path)?;

@@ -38,7 +38,10 @@ pub struct AskTellState {
     pub format: String,
     /// [`STATE_VERSION`].
     pub version: u32,
-    /// The checked schedule as JSON (its paths resolved), with the method asked for.
+    /// The taskseq version that saved it (for messages).
+    pub taskseq: String,
+    /// The checked schedule as JSON (its relative paths relative to `base_dir`), with the
+    /// method asked for.
     pub schedule: String,
     /// The schedule file it came from, for messages (None for a schedule given as a value).
     pub source: Option<std::path::PathBuf>,
@@ -52,10 +55,35 @@ pub struct AskTellState {
     pub n_params: usize,
     /// The objective's costs of two fixed Thetas (Theta = 0 and a small fixed probe) as IEEE bit
     /// patterns: loading checks that the demonstrations, URDF and schedule still give the same
-    /// objective.
+    /// objective (to [`FINGERPRINT_TOLERANCE`], so that a state moves between machines whose
+    /// vector units round differently).
     pub fingerprint: [u64; 2],
     /// The costs told so far, batch by batch; `null` is `+inf` (a failed evaluation).
     pub told: Vec<Vec<Option<f64>>>,
+    /// A digest of the batch asked after them (its Thetas' bits; 0 when finished): loading
+    /// checks that the optimizer asks the same batch again, which a changed optimizer would not.
+    pub asked: u64,
+}
+
+/// The relative difference of the fingerprint costs up to which a saved plan is the same.
+pub const FINGERPRINT_TOLERANCE: f64 = 1e-9;
+
+/// A digest of a batch's bits (FNV-1a over every value), 0 for none.
+fn digest(batch: Option<&[Vec<f64>]>) -> u64 {
+    let Some(batch) = batch else { return 0 };
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in batch.iter().flatten() {
+        for b in v.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h | 1
+}
+
+/// Whether two fingerprint costs are the same plan's.
+fn same_cost(a: u64, b: u64) -> bool {
+    let (a, b) = (f64::from_bits(a), f64::from_bits(b));
+    a == b || (a - b).abs() <= FINGERPRINT_TOLERANCE * a.abs().max(b.abs())
 }
 
 impl AskTellState {
@@ -94,7 +122,6 @@ impl AskTellState {
 }
 
 /// A plan's optimization driven by ask/tell (see the module docs).
-#[derive(Debug)]
 pub struct AskTell {
     prep: Prepared,
     plain: (TrajectoryRecorder, RolloutSummary),
@@ -103,6 +130,17 @@ pub struct AskTell {
     driver: Driver,
     told: Vec<Vec<f64>>,
     fingerprint: [u64; 2],
+}
+
+impl std::fmt::Debug for AskTell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AskTell")
+            .field("method", &self.choice.method.name())
+            .field("seed", &self.seed)
+            .field("n_params", &self.n_params())
+            .field("driver", &self.driver)
+            .finish()
+    }
 }
 
 impl AskTell {
@@ -143,17 +181,39 @@ impl AskTell {
         let source = state.source.as_deref();
         let cfg = PlanConfig::from_json(&state.schedule, source, &state.base_dir)?.check()?;
         let prep = prepare(&cfg)?;
-        let a = AskTell::started(prep, state.seed, &state.costs())?;
-        let name = source.map_or("the state".to_owned(), |p| p.display().to_string());
-        if a.fingerprint != state.fingerprint || a.n_params() != state.n_params {
+        let name = source.map_or("its schedule".to_owned(), |p| p.display().to_string());
+        let a = AskTell::started(prep, state.seed, &state.costs()).map_err(|e| {
+            Error::invalid(
+                "state",
+                format!(
+                    "the costs saved by taskseq {} do not replay on {name} with this build ({}): {e}",
+                    state.taskseq,
+                    env!("CARGO_PKG_VERSION")
+                ),
+            )
+        })?;
+        let same = a.n_params() == state.n_params
+            && (0..2).all(|k| same_cost(a.fingerprint[k], state.fingerprint[k]));
+        if !same {
+            let costs = |f: [u64; 2]| format!("{}, {}", f64::from_bits(f[0]), f64::from_bits(f[1]));
             return Err(Error::invalid(
                 "state",
                 format!(
-                    "the plan of {name} changed since the state was saved (J(Theta = 0) was {}, now {}; {} parameters, now {}): its demonstrations, URDF or schedule differ; start a new optimization",
-                    f64::from_bits(state.fingerprint[0]),
-                    f64::from_bits(a.fingerprint[0]),
+                    "the plan of {name} changed since the state was saved (its costs at Theta = 0 and at the probe were {}, now {}; {} parameters, now {}): its demonstrations, URDF or schedule differ; start a new optimization",
+                    costs(state.fingerprint),
+                    costs(a.fingerprint),
                     state.n_params,
                     a.n_params()
+                ),
+            ));
+        }
+        if digest(a.ask()) != state.asked {
+            return Err(Error::invalid(
+                "state",
+                format!(
+                    "the optimizer of this build (taskseq {}) asks other Thetas after the saved costs than the one that saved them (taskseq {}): finish the optimization with that version, or start a new one",
+                    env!("CARGO_PKG_VERSION"),
+                    state.taskseq
                 ),
             ));
         }
@@ -265,6 +325,7 @@ impl AskTell {
         AskTellState {
             format: STATE_FORMAT.into(),
             version: STATE_VERSION,
+            taskseq: env!("CARGO_PKG_VERSION").into(),
             schedule: serde_json::to_string(&*self.prep.config).unwrap_or_default(),
             source: self.prep.config.source.clone(),
             base_dir: std::path::absolute(&self.prep.config.base_dir)
@@ -278,6 +339,7 @@ impl AskTell {
                 .iter()
                 .map(|b| b.iter().map(|&c| c.is_finite().then_some(c)).collect())
                 .collect(),
+            asked: digest(self.ask()),
         }
     }
 
@@ -319,6 +381,22 @@ impl AskTell {
             });
         }
         Ok((self.times().to_vec(), rec.q))
+    }
+
+    /// The limit violations of a trajectory on the plan's grid (N x d, row-major), as a plan
+    /// counts its own: position, velocity and acceleration, by finite differences.
+    ///
+    /// # Panics
+    ///
+    /// When `q` is not N x d.
+    pub fn limit_violations(&self, q: &[f64]) -> [crate::plan::LimitViolations; 3] {
+        let (d, b) = (self.prep.chain.dof(), &self.prep.bounds);
+        assert_eq!(q.len(), self.times().len() * d, "a trajectory on the grid");
+        [
+            crate::plan::LimitViolations::of(q, d, &b.lower, &b.upper),
+            crate::plan::LimitViolations::of_rates(q, d, &b.velocity, b.dt, 1),
+            crate::plan::LimitViolations::of_rates(q, d, &b.acceleration, b.dt, 2),
+        ]
     }
 
     /// [`AskTell::trajectory`] at a controller's `rate` (Hz, in [1, 20000]): the natural cubic
@@ -366,7 +444,9 @@ impl AskTell {
     /// grid): the rows are interpolated linearly onto the grid and scored as the objective scores
     /// a rollout (docs/METHOD.md 11.7), `+inf` when a posture leaves the tracking tolerance. On
     /// the grid's own times the rows are taken as they are, so the trajectory of
-    /// [`AskTell::trajectory`] gets exactly the objective's cost of its Theta.
+    /// [`AskTell::trajectory`] gets exactly the objective's cost of its Theta (that of
+    /// [`AskTell::trajectory_at`] to rounding, its samples at the grid times computed by the
+    /// spline).
     ///
     /// # Errors
     ///

@@ -25,7 +25,8 @@ class AskTell:
     hand the costs back (:meth:`tell`). When the optimizer has finished, :meth:`result` is the
     :class:`PlanResult` that :func:`plan` would have returned for those costs. Told the
     in-process costs ``cost(*trajectory(theta))``, it *is* :func:`plan` with the same method,
-    seed and budget, bit for bit. The optimizer's whole state is the costs told so far:
+    seed and budget, bit for bit (``"auto"`` runs CMA-ES here, where :func:`plan` may pick L-BFGS:
+    compare with ``optimizer.method = "cmaes"``). The optimizer's whole state is the costs told so far:
     :meth:`save` writes it and :meth:`load` goes on from it (after a crash, in another process).
     The ``taskseq ask`` / ``taskseq tell`` commands run the same loop through files.
 
@@ -143,6 +144,8 @@ class AskTell:
         ------
         ValueError
             A Theta of the wrong length or not finite, a bad rate.
+        TaskseqError
+            A rollout whose postures stop being finite: do not run it, tell ``inf`` as its cost.
         """
         t = _array(theta, "theta", 1, (self.n_params,))
         return self._inner.trajectory(t, None if rate is None else float(rate))
@@ -165,8 +168,8 @@ class AskTell:
         Returns
         -------
         float
-            The cost to :meth:`tell`; for the trajectory of a Theta it is the plan's cost of
-            that Theta exactly.
+            The cost to :meth:`tell`; for ``trajectory(theta)`` it is the plan's cost of that
+            Theta exactly (for ``trajectory(theta, rate)`` to rounding).
 
         Raises
         ------
