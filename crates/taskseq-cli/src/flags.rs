@@ -199,24 +199,7 @@ DIR/plan/ holds the plan as `taskseq plan` writes it.\n\n\
 Examples:\n  taskseq ask --state runs/rp --schedule assets/icub/reach_and_place.json --method cmaes\n  \
 taskseq ask --state runs/rp --rate 1000   (the batch's trajectories at 1 kHz)"
     )]
-    Ask {
-        /// State folder (created by the first call).
-        #[arg(long, value_name = "DIR")]
-        state: PathBuf,
-        /// Schedule file of a new optimization (only when DIR holds none).
-        #[arg(long, value_name = "FILE")]
-        schedule: Option<PathBuf>,
-        /// Override optimizer.method of a new optimization.
-        #[arg(long, value_enum)]
-        method: Option<AskMethod>,
-        /// Override optimizer.seed of a new optimization.
-        #[arg(long, value_name = "N")]
-        seed: Option<u64>,
-        /// Write the trajectories at HZ (a natural cubic spline through the plan's grid) instead
-        /// of on the plan's grid.
-        #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
-        rate: Option<f64>,
-    },
+    Ask(AskFlags),
     /// Hand the costs of the batch `taskseq ask` wrote back to the optimizer.
     #[command(
         long_about = "Tells the optimizer in DIR the costs of the batch in DIR/batch/, saves its state and removes \
@@ -229,21 +212,7 @@ by the plan's objective (a posture off the tracking tolerance scores as a failed
 is written to DIR/plan/.\n\n\
 Examples:\n  taskseq tell --state runs/rp costs.json\n  taskseq tell --state runs/rp --measured runs/rp/measured"
     )]
-    Tell {
-        /// State folder.
-        #[arg(long, value_name = "DIR")]
-        state: PathBuf,
-        /// The batch's costs (JSON).
-        #[arg(
-            value_name = "COSTS",
-            required_unless_present = "measured",
-            conflicts_with = "measured"
-        )]
-        costs: Option<PathBuf>,
-        /// Folder of measured trajectories (rollout_<i>.csv).
-        #[arg(long, value_name = "DIR")]
-        measured: Option<PathBuf>,
-    },
+    Tell(TellFlags),
     /// Turn robot recordings (ROS 2 bags, MCAP logs, joint CSVs) into demonstration CSVs.
     Demos {
         #[command(subcommand)]
@@ -430,6 +399,67 @@ pub(crate) enum TimeUnitArg {
     Ns,
 }
 
+/// `ask`'s flags.
+#[derive(clap::Args)]
+pub(crate) struct AskFlags {
+    /// State folder (created by the first call).
+    #[arg(long, value_name = "DIR")]
+    state: PathBuf,
+    /// Schedule file of a new optimization (only when DIR holds none).
+    #[arg(long, value_name = "FILE")]
+    schedule: Option<PathBuf>,
+    /// Override optimizer.method of a new optimization.
+    #[arg(long, value_enum)]
+    method: Option<AskMethod>,
+    /// Override optimizer.seed of a new optimization.
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// Write the trajectories at HZ (a natural cubic spline through the plan's grid) instead
+    /// of on the plan's grid.
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    rate: Option<f64>,
+}
+
+impl AskFlags {
+    fn run(self) -> Result<(), Failure> {
+        cmd::asktell::ask(&cmd::asktell::AskArgs {
+            state: self.state,
+            schedule: self.schedule,
+            method: self.method.map(AskMethod::method),
+            seed: self.seed,
+            rate: self.rate,
+        })
+    }
+}
+
+/// `tell`'s flags.
+#[derive(clap::Args)]
+pub(crate) struct TellFlags {
+    /// State folder.
+    #[arg(long, value_name = "DIR")]
+    state: PathBuf,
+    /// The batch's costs (JSON).
+    #[arg(
+        value_name = "COSTS",
+        required_unless_present = "measured",
+        conflicts_with = "measured"
+    )]
+    costs: Option<PathBuf>,
+    /// Folder of measured trajectories (rollout_<i>.csv).
+    #[arg(long, value_name = "DIR")]
+    measured: Option<PathBuf>,
+}
+
+impl TellFlags {
+    fn run(self) -> Result<(), Failure> {
+        cmd::asktell::tell(&cmd::asktell::TellArgs {
+            state: self.state,
+            costs: self.costs,
+            measured: self.measured,
+        })
+    }
+}
+
 /// `ask --method`: the sampling methods (L-BFGS needs a gradient no robot measures).
 #[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum AskMethod {
@@ -548,28 +578,8 @@ impl Command {
                     rate: None,
                 },
             }),
-            Command::Ask {
-                state,
-                schedule,
-                method,
-                seed,
-                rate,
-            } => cmd::asktell::ask(&cmd::asktell::AskArgs {
-                state,
-                schedule,
-                method: method.map(AskMethod::method),
-                seed,
-                rate,
-            }),
-            Command::Tell {
-                state,
-                costs,
-                measured,
-            } => cmd::asktell::tell(&cmd::asktell::TellArgs {
-                state,
-                costs,
-                measured,
-            }),
+            Command::Ask(flags) => flags.run(),
+            Command::Tell(flags) => flags.run(),
             Command::Demos {
                 command: DemosCommand::Import(import),
             } => import.run(),

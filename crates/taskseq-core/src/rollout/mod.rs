@@ -1,7 +1,7 @@
 //! Rollouts of the null-space IK and what they cost: the basis functions of its null-space
 //! velocity ([`basis`]), the IK itself ([`ik`]), the variational-KL
 //! cost of a step ([`cost`]), the joint-limit term ([`limits`]), the objective `Theta -> J`
-//! ([`objective`]) and its exact gradient ([`gradient`]), written once for the position and the pose task
+//! ([`objective`]) and its exact gradient ([`gradient`]), the recorder of a whole rollout (`record`), written once for the position and the pose task
 //! spaces ([`space`]); and the step under a box of joint bounds ([`saturate`]) built from the
 //! joints' position, velocity and acceleration limits ([`bounds`]), which `ik.joint_limits = "hard"`
 //! applies in every rollout step (`hard`).
@@ -23,5 +23,6 @@ pub(crate) mod hard;
 pub mod ik;
 pub mod limits;
 pub mod objective;
+pub(crate) mod record;
 pub mod saturate;
 pub mod space;
