@@ -1,6 +1,7 @@
 //! Mixture models: full-covariance Gaussian mixtures fitted by EM ([`gmm`], and in several frames at
 //! once, [`gmm::tp`]), Gaussian mixture regression ([`gmr`]), the variational KL of a mixture
-//! against a Gaussian ([`kl`]) and mixtures on R × R³ × S³ ([`pose`]).
+//! against a Gaussian ([`kl`]), mixtures on R × R³ × S³ ([`pose`]) and the hidden semi-Markov
+//! model of a whole task sequence ([`sequence`]).
 //! Built on [`crate::math`] and the crate's vector kernels (`simd/`).
 //!
 //! ```
@@ -21,3 +22,4 @@ pub mod gmm;
 pub mod gmr;
 pub mod kl;
 pub mod pose;
+pub mod sequence;

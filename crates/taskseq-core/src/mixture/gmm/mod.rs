@@ -11,7 +11,7 @@
 mod check;
 mod init;
 mod kernel;
-mod kmeans;
+pub(crate) mod kmeans;
 mod sample;
 pub mod tp;
 
