@@ -26,6 +26,7 @@ mod planning;
 mod poses;
 mod recordings;
 mod robot;
+mod sequence;
 mod sweep;
 
 create_exception!(
@@ -137,6 +138,7 @@ fn _taskseq(m: &Bound<'_, PyModule>) -> PyResult<()> {
     planning::register(m)?;
     execute::register(m)?;
     asktell::register(m)?;
+    sequence::register(m)?;
     sweep::register(m)?;
     Ok(())
 }

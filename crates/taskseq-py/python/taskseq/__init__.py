@@ -16,7 +16,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
   :meth:`PlanResult.resample` turns it into a :class:`Resampled` trajectory at a controller's rate;
 - :class:`Executor` runs a plan on a robot, one control period at a time, from the measured
   posture, following objects that move;
-- :class:`AskTell` runs the plan's optimizer one batch at a time on costs measured on the robot.
+- :class:`AskTell` runs the plan's optimizer one batch at a time on costs measured on the robot;
+- :class:`SequenceModel` learns the sequence of tasks itself from demonstrations of the whole job.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -36,6 +37,7 @@ from ._planning import PlanResult, plan
 from ._pose import PoseMixture, pose_product
 from ._recordings import align_dtw, demos_from_joints, read_joint_states
 from ._robot import Robot
+from ._sequence import SequenceModel
 from ._sweep import sweep
 from ._taskseq import TaskseqError
 from ._validation import _array  # noqa: F401  (the compiled module checks arguments with it)
@@ -48,6 +50,7 @@ __all__ = [
     "Resampled",
     "Executor",
     "AskTell",
+    "SequenceModel",
     "PoseMixture",
     "TaskParameterizedGMM",
     "pose_product",
