@@ -21,21 +21,33 @@ def waypoints(k: int) -> np.ndarray:
 
 
 def demonstration(rng: np.random.Generator, n_tasks: int = 3, warp: float = 0.2, noise: float = 1e-3,
-                  slow: dict = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One demonstration: (t, X, switch times). `slow` maps a task index to an extra factor."""
-    durations = np.array([TASKS[k][0] * rng.uniform(1 - warp, 1 + warp) * (slow or {}).get(k, 1.0)
-                          for k in range(n_tasks)])
+                  slow: dict = None, pause: dict = None, rest: float = 0.0,
+                  revisit: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One demonstration: (t, X, switch times). `slow` maps a task index to an extra duration
+    factor; `pause` maps a task index to seconds the hand rests at the middle of that task;
+    `rest` is the seconds it rests at the end of every task (part of that task); `revisit`
+    sends the last task back through the posture where the first one ended."""
+    moving = np.array([TASKS[k][0] * rng.uniform(1 - warp, 1 + warp) * (slow or {}).get(k, 1.0)
+                       for k in range(n_tasks)])
+    held = np.array([(pause or {}).get(k, 0.0) + rest for k in range(n_tasks)])
+    durations = moving + held
     starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
     n = int(round(durations.sum() / DT))
     t = np.arange(n) * DT
     w = waypoints(n_tasks)
+    if revisit and n_tasks >= 3:
+        w[n_tasks - 1] = w[1] + 0.3 * (w[n_tasks] - w[1])
     X = np.empty((n, DIM))
     for i, ti in enumerate(t):
         k = min(int(np.searchsorted(starts, ti, side="right")) - 1, n_tasks - 1)
-        s = np.clip((ti - starts[k]) / durations[k], 0.0, 1.0)
+        local = ti - starts[k]
+        mid, p = 0.5 * moving[k], (pause or {}).get(k, 0.0)
+        # The motion's own clock: halted during the pause, and after the end.
+        clock = local if local < mid else (mid if local < mid + p else local - p)
+        s = np.clip(clock / moving[k], 0.0, 1.0)
         X[i] = w[k] + s * (w[k + 1] - w[k])
         if TASKS[k][1] == "wipe":
-            X[i, :3] += 0.05 * np.sin(2 * np.pi * 1.5 * (ti - starts[k]))
+            X[i, :3] += 0.05 * np.sin(2 * np.pi * 1.5 * min(clock, moving[k]))
         if TASKS[k][1] == "lift":
             X[i, 2] += 0.08 * np.sin(np.pi * s)
     X += noise * rng.uniform(-1, 1, X.shape)

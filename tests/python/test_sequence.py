@@ -125,3 +125,30 @@ def test_on_clean_data_a_well_started_hmm_segments_about_as_well():
     hmm = switch_error(hmm_switch_times(demos, 3)[0], truth, durations)
     print(f"clean data, switch error: HSMM {100 * hsmm:.3f} %, well-started HMM {100 * hmm:.3f} %")
     assert hsmm <= 0.02 and hmm <= 0.05
+
+
+AMBIGUOUS = {
+    "a task much slower in one demonstration": dict(slow={1: 2.0}),
+    "a pause mid-task, like the rests between tasks": dict(pause={1: 1.0}, rest=0.8),
+    "two tasks through the same posture": dict(revisit=True),
+}
+
+
+@pytest.mark.parametrize("case", list(AMBIGUOUS))
+def test_explicit_durations_earn_their_keep_where_the_features_are_ambiguous(case):
+    """Switch-time error at least 30 % below the well-started HMM's, side by side."""
+    from sequence_data import demonstration, hmm_switch_times
+
+    rng = np.random.default_rng(len(case))
+    kw = AMBIGUOUS[case]
+    if "slow" in kw:  # one demonstration of eight is slow
+        data = [demonstration(rng, 3) for _ in range(7)] + [demonstration(rng, 3, **kw)]
+    else:
+        data = [demonstration(rng, 3, **kw) for _ in range(8)]
+    demos = [(t, X) for t, X, _ in data]
+    truth, durations = [s for _, _, s in data], [len(t) * DT for t, _, _ in data]
+    hsmm = switch_error(taskseq.SequenceModel(3).fit(demos).switch_times_, truth, durations)
+    hmm = switch_error(hmm_switch_times(demos, 3)[0], truth, durations)
+    print(f"{case}: switch error HSMM {100 * hsmm:.3f} %, well-started HMM {100 * hmm:.3f} % "
+          f"({100 * (1 - hsmm / hmm):.0f} % lower)")
+    assert hsmm <= 0.02 and hsmm <= 0.7 * hmm
