@@ -95,5 +95,6 @@ def hmm_switch_times(demos, n_tasks: int, states_per_task: int = 3, seed: int = 
     for t, x in demos:
         states = hmm.predict(x)
         tasks = np.minimum(states // states_per_task, n_tasks - 1)
-        found.append([t[np.argmax(tasks >= k)] - t[0] for k in range(1, n_tasks)])
+        # A task the HMM never reaches switches at the demonstration's end.
+        found.append([(t[np.argmax(tasks >= k)] if (tasks >= k).any() else t[-1]) - t[0] for k in range(1, n_tasks)])
     return found, hmm

@@ -125,6 +125,50 @@ fn switch_times_are_found_within_2_percent() {
     }
 }
 
+/// Activations keep the tasks' order where the switches' spreads grow along the sequence, and a
+/// demonstration cut off as its last task begins neither panics nor breaks the fit.
+#[test]
+fn activations_keep_the_order_and_a_cut_demonstration_is_handled() {
+    use taskseq_core::mixture::sequence::SwitchStats;
+    let stats = SwitchStats {
+        mean: vec![5.0, 5.5],
+        std: vec![0.1, 1.0],
+        duration: 10.0,
+    };
+    let times: Vec<f64> = (0..1000).map(|i| i as f64 * 0.01).collect();
+    let pi = stats.activations(&times, 0.01);
+    for (row, &t) in pi.chunks(3).zip(&times) {
+        assert!(row.iter().all(|&v| v >= 0.0), "t = {t}: {row:?}");
+        assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        if t < 4.6 {
+            assert!(row[0] > 0.99, "t = {t}: before the first switch {row:?}");
+        }
+    }
+    let data = demos(6, 9);
+    let mut fit: Vec<SequenceDemo> = data.iter().map(|d| d.0.clone()).collect();
+    let (first, truth) = &data[0];
+    let keep = (truth[1] / DT) as usize + 2;
+    fit[0] = SequenceDemo::new(
+        first.times()[..keep].to_vec(),
+        first.features()[..keep * DIM].to_vec(),
+        DIM,
+    )
+    .unwrap();
+    let cfg = SequenceConfig {
+        n_tasks: 3,
+        states_per_task: 3,
+        ..Default::default()
+    };
+    // Either a model or an error that names the demonstration; never a panic.
+    if let Err(e) = SequenceModel::fit(&fit, &cfg) {
+        let e = e.to_string();
+        assert!(
+            e.contains("demonstration 0") || e.contains("demos[0]"),
+            "{e}"
+        );
+    }
+}
+
 #[test]
 fn bad_input_is_refused_naming_the_demonstration() {
     let data = demos(3, 5);

@@ -119,9 +119,10 @@ class SequenceModel:
         if isinstance(demos, tuple) or not isinstance(demos, Sequence):
             raise ValueError("demos: expected a list of (t, X) pairs")
         pairs = [_demo(*d, f"demos[{i}]") for i, d in enumerate(demos)]
-        self._inner = _taskseq.SequenceModel.fit(pairs, self.n_tasks, self.states_per_task, self.duration, self.init,
-                                                 self.reg_covar, self.max_iter, self.tol, self.seed)
-        times, mean, std, duration = self._inner.switch_stats(pairs)
+        inner = _taskseq.SequenceModel.fit(pairs, self.n_tasks, self.states_per_task, self.duration, self.init,
+                                           self.reg_covar, self.max_iter, self.tol, self.seed)
+        times, mean, std, duration = inner.switch_stats(pairs)
+        self._inner = inner
         self.switch_times_ = [np.asarray(s, dtype=np.float64) for s in times]
         self.switch_times_mean_ = np.asarray(mean, dtype=np.float64)
         self.switch_times_std_ = np.asarray(std, dtype=np.float64)
@@ -186,6 +187,11 @@ class SequenceModel:
         Returns
         -------
         float
+
+        Raises
+        ------
+        TaskseqError
+            A demonstration no segmentation of which has a finite probability under the model.
         """
         return float(self._fitted().posteriors(*_demo(t, X, "X"))[0])
 

@@ -1,7 +1,7 @@
 //! EM's start and its steps: the hard assignments each initialization makes (docs/METHOD.md
 //! 12.3), and the E-step and M-step the crate's EM loop iterates.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::mixture::em::{EmReport, EmSteps};
 use crate::mixture::sequence::lattice::{Lattice, Passes};
 use crate::mixture::sequence::{
@@ -89,7 +89,10 @@ fn task_split(demos: &[SequenceDemo], config: &SequenceConfig) -> Result<Vec<Vec
         states_per_task: 1,
         ..config.clone()
     };
-    let tasks = SequenceModel::fit(demos, &coarse)?;
+    let tasks = SequenceModel::fit(demos, &coarse).map_err(|e| match e {
+        Error::Data(m) => Error::Data(format!("the one-state-per-task start: {m}")),
+        other => other,
+    })?;
     let p = config.states_per_task;
     let mut starts = Vec::with_capacity(demos.len());
     for d in demos {
@@ -99,8 +102,14 @@ fn task_split(demos: &[SequenceDemo], config: &SequenceConfig) -> Result<Vec<Vec
             let (a, b) = (cut[k], cut.get(k + 1).copied().unwrap_or(d.len()));
             st.extend((0..p).map(|j| a + j * (b - a) / p));
         }
+        // Every state at least one sample, inside the demonstration: forward, then back.
         for s in 1..st.len() {
             st[s] = st[s].max(st[s - 1] + 1);
+        }
+        let last = st.len() - 1;
+        st[last] = st[last].min(d.len() - 1);
+        for s in (1..last).rev() {
+            st[s] = st[s].min(st[s + 1] - 1);
         }
         starts.push(st);
     }
@@ -163,6 +172,8 @@ fn kmeans_start(
 /// EM's state: the model and its demonstrations, with the last E-step's posteriors.
 pub(super) struct Fit<'a> {
     demos: &'a [SequenceDemo],
+    /// The first demonstration the last E-step found impossible under the model, if any.
+    pub(super) impossible: Option<usize>,
     /// The model being fitted.
     pub(super) model: SequenceModel,
     /// Per demonstration, T rows of S occupancies.
@@ -175,6 +186,7 @@ impl<'a> Fit<'a> {
     fn new(demos: &'a [SequenceDemo], model: SequenceModel) -> Fit<'a> {
         Fit {
             demos,
+            impossible: None,
             model,
             occupancy: Vec::new(),
             eta: Vec::new(),
@@ -220,6 +232,7 @@ impl EmSteps<SequenceConfig> for Fit<'_> {
             .collect();
         self.occupancy.clear();
         let (mut total, mut samples) = (0.0, 0usize);
+        self.impossible = each.iter().position(|e| e.0 == f64::NEG_INFINITY);
         for (demo, (ll, occ, eta)) in self.demos.iter().zip(each) {
             total += ll;
             samples += demo.len();

@@ -109,6 +109,19 @@ impl SequenceConfig {
         if self.states_per_task == 0 {
             return Err(Error::invalid("states_per_task", "must be at least 1"));
         }
+        if self
+            .n_tasks
+            .checked_mul(self.states_per_task)
+            .is_none_or(|s| s > 100_000)
+        {
+            return Err(Error::invalid(
+                "states_per_task",
+                format!(
+                    "{} tasks of {} states is more than 100000 states",
+                    self.n_tasks, self.states_per_task
+                ),
+            ));
+        }
         if !(self.reg_covar >= 0.0 && self.reg_covar.is_finite()) {
             return Err(Error::invalid(
                 "reg_covar",
@@ -187,9 +200,12 @@ impl SequenceDemo {
             ));
         }
         let dt = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+        // Relative to the step, plus the rounding of the times themselves (Unix stamps).
+        let scale = t[0].abs().max(t[t.len() - 1].abs());
+        let slack = STEP_TOLERANCE * dt + 8.0 * f64::EPSILON * scale;
         if let Some(i) = t
             .windows(2)
-            .position(|w| !(((w[1] - w[0]) - dt).abs() <= STEP_TOLERANCE * dt) || !(dt > 0.0))
+            .position(|w| !(((w[1] - w[0]) - dt).abs() <= slack) || !(dt > 0.0))
         {
             return Err(Error::invalid(
                 "t",
@@ -221,6 +237,16 @@ impl SequenceDemo {
     /// The times.
     pub fn times(&self) -> &[f64] {
         &self.t
+    }
+
+    /// The features, one row of [`SequenceDemo::dim`] per time (row-major).
+    pub fn features(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// Features per sample.
+    pub fn dim(&self) -> usize {
+        self.dim
     }
 
     fn row(&self, u: usize) -> &[f64] {
@@ -424,7 +450,13 @@ impl SequenceModel {
         let d_max = demos.iter().map(SequenceDemo::len).max().unwrap_or(0);
         let start = |rng: &mut rand::rngs::StdRng| fit::start(demos, config, (dim, dt, d_max), rng);
         let (fit, report) = em::best_of(1, config, start, |f: &mut fit::Fit<'_>| {
-            em::iterate(f, config, "sequence EM")
+            em::iterate(f, config, "sequence EM").map_err(|e| match f.impossible {
+                Some(i) => Error::Data(format!(
+                    "demonstration {i} ({} samples) has no segmentation with a finite probability under the model fitted to the others: one of its tasks lasts far longer or shorter than theirs (more than 9.6 spreads of a state's duration); fit it apart or with more demonstrations of its pace",
+                    demos[i].len()
+                )),
+                None => e,
+            })
         })?;
         let mut model = fit.model;
         model.report = report;
@@ -521,9 +553,10 @@ impl SequenceModel {
         lat.passes(&mut p, &mut g);
         let mut occ = vec![0.0; demo.len() * self.n_states()];
         let mut eta: Vec<Vec<f64>> = tables.iter().map(|t| vec![0.0; t.logp.len()]).collect();
-        if p.log_likelihood.is_finite() {
-            lat.posteriors(&p, &mut g, &mut occ, &mut eta);
+        if !p.log_likelihood.is_finite() {
+            return Err(self.impossible(demo));
         }
+        lat.posteriors(&p, &mut g, &mut occ, &mut eta);
         Ok((p.log_likelihood, occ))
     }
 
@@ -544,13 +577,16 @@ impl SequenceModel {
         };
         lat.viterbi(&mut Vec::new())
             .map(|(starts, _)| starts)
-            .ok_or_else(|| {
-                Error::Data(format!(
-                    "no segmentation of this demonstration ({} samples, {:.3} s) has a finite probability under the model: its tasks' durations are outside the learned ones",
-                    demo.len(),
-                    demo.len() as f64 * self.dt
-                ))
-            })
+            .ok_or_else(|| self.impossible(demo))
+    }
+
+    /// The error of a demonstration no segmentation of which has a finite probability.
+    fn impossible(&self, demo: &SequenceDemo) -> Error {
+        Error::Data(format!(
+            "no segmentation of this demonstration ({} samples, {:.3} s) has a finite probability under the model: its tasks' durations are outside the learned ones",
+            demo.len(),
+            demo.len() as f64 * self.dt
+        ))
     }
 
     /// The task of each sample of a demonstration, by [`SequenceModel::segment_states`].
@@ -615,32 +651,29 @@ impl SwitchStats {
 
     /// Task activations at `times` (rows of K, each summing to 1; docs/METHOD.md 12.4): task k
     /// is active from the (k-1)-th switch to the k-th, each switch a Gaussian CDF
-    /// `Φ((t - m_j) / s_j)` of its mean and spread (at least `min_spread`), so
-    /// `π_k(t) = Φ_{k-1}(t) - Φ_k(t)` with `Φ_{-1} = 1`, `Φ_{K-1} = 0`, clamped at 0 and
-    /// renormalized.
+    /// `Φ((t - m_j) / s_j)` of its mean and spread (at least `min_spread`). With
+    /// `B_j(t) = max(1 - Φ_j(t), B_{j-1}(t))` (still before switch j; `B_{-1} = 0`,
+    /// `B_{K-1} = 1`), `π_k(t) = B_k(t) - B_{k-1}(t)`.
     pub fn activations(&self, times: &[f64], min_spread: f64) -> Vec<f64> {
         let k = self.mean.len() + 1;
         let phi = |j: usize, t: f64| {
-            let s = self.std[j].max(min_spread);
+            let s = self.std[j].max(min_spread).max(1e-12);
             0.5 * libm::erfc(-(t - self.mean[j]) / (s * std::f64::consts::SQRT_2))
         };
         let mut out = Vec::with_capacity(times.len() * k);
         for &t in times {
-            let row: Vec<f64> = (0..k)
-                .map(|i| {
-                    let before = if i == 0 { 1.0 } else { phi(i - 1, t) };
-                    let after = if i + 1 == k { 0.0 } else { phi(i, t) };
-                    (before - after).max(0.0)
-                })
-                .collect();
-            let total: f64 = row.iter().sum();
-            out.extend(row.iter().map(|v| {
-                if total > 0.0 {
-                    v / total
+            // "Still before switch j" is 1 - Φ_j, kept non-decreasing in j (a later switch
+            // cannot come first); its differences are the activations and sum to 1.
+            let mut below = 0.0;
+            for j in 0..k {
+                let b = if j + 1 == k {
+                    1.0
                 } else {
-                    1.0 / k as f64
-                }
-            }));
+                    (1.0 - phi(j, t)).max(below)
+                };
+                out.push(b - below);
+                below = b;
+            }
         }
         out
     }
