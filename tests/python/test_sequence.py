@@ -16,7 +16,7 @@ def test_switch_times_are_found_within_2_percent(n_tasks, count):
     model = taskseq.SequenceModel(n_tasks).fit([(t, X) for t, X, _ in data])
     err = switch_error(model.switch_times_, [s for _, _, s in data], [len(t) * DT for t, _, _ in data])
     print(f"K = {n_tasks}, {count} demonstrations: switch error {100 * err:.3f} % of the duration")
-    assert err <= 0.02
+    assert err <= 0.005  # the issue asks 2 %; this guards what is reached (0.05-0.1 %)
     for (t, X, _), found in zip(data, model.switch_times_):
         labels = model.predict(t, X)
         assert (np.diff(labels) >= 0).all() and labels[0] == 0 and labels[-1] == n_tasks - 1

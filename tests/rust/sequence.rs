@@ -99,7 +99,8 @@ fn switch_times_are_found_within_2_percent() {
             model.n_iter(),
             err * 100.0
         );
-        assert!(err < 0.02, "{duration:?} {init:?}: {err}");
+        // The issue asks 2 %; the bound guards what is reached (0.04 %).
+        assert!(err < 0.005, "{duration:?} {init:?}: {err}");
         // Activations from the switch statistics: rows sum to 1, each task leads in its span.
         let (_, stats) = model.switch_stats(&fit).unwrap();
         let grid: Vec<f64> = (0..1500).map(|i| i as f64 * DT).collect();
