@@ -3,7 +3,6 @@
 
 use crate::error::{Error, Result};
 use crate::mixture::em::{EmReport, EmSteps};
-use crate::mixture::sequence::lattice::{Lattice, Passes};
 use crate::mixture::sequence::{
     Duration, DurationKind, SequenceConfig, SequenceDemo, SequenceInit, SequenceModel, State,
 };
@@ -206,24 +205,10 @@ impl EmSteps<SequenceConfig> for Fit<'_> {
             .par_iter()
             .with_max_len(1)
             .map(|demo| {
-                let mut occ = vec![0.0; demo.len() * model.n_states()];
-                let mut eta: Vec<Vec<f64>> =
-                    tables.iter().map(|t| vec![0.0; t.logp.len()]).collect();
                 if config.cancel.is_cancelled() {
-                    return (f64::NAN, occ, eta);
+                    return (f64::NAN, Vec::new(), Vec::new());
                 }
-                let prefix = model.prefix(demo);
-                let lat = Lattice {
-                    t_len: demo.len(),
-                    prefix: &prefix,
-                    durations: &tables,
-                };
-                let (mut p, mut g) = (Passes::default(), Vec::new());
-                lat.passes(&mut p, &mut g);
-                if p.log_likelihood.is_finite() {
-                    lat.posteriors(&p, &mut g, &mut occ, &mut eta);
-                }
-                (p.log_likelihood, occ, eta)
+                model.expectations(demo, &tables)
             })
             .collect();
         self.eta = tables

@@ -502,7 +502,7 @@ impl SequenceModel {
         prefix
     }
 
-    fn tables(&self) -> Vec<DurationTable> {
+    pub(crate) fn tables(&self) -> Vec<DurationTable> {
         self.durations
             .iter()
             .map(|d| d.table(self.dt, self.d_max))
@@ -542,22 +542,35 @@ impl SequenceModel {
     /// The log-likelihood of a demonstration and its state occupancy posteriors (T rows of S).
     pub fn posteriors(&self, demo: &SequenceDemo) -> Result<(f64, Vec<f64>)> {
         self.check_demo(demo)?;
+        let (ll, occ, _) = self.expectations(demo, &self.tables());
+        if !ll.is_finite() {
+            return Err(self.impossible(demo));
+        }
+        Ok((ll, occ))
+    }
+
+    /// One demonstration's E-step under the duration `tables`: its log-likelihood, state
+    /// occupancies (T rows of S) and duration posteriors (per state, over its table); the
+    /// posteriors are zeros when the log-likelihood is not finite.
+    pub(crate) fn expectations(
+        &self,
+        demo: &SequenceDemo,
+        tables: &[DurationTable],
+    ) -> (f64, Vec<f64>, Vec<Vec<f64>>) {
         let prefix = self.prefix(demo);
-        let tables = self.tables();
         let lat = Lattice {
             t_len: demo.len(),
             prefix: &prefix,
-            durations: &tables,
+            durations: tables,
         };
         let (mut p, mut g) = (Passes::default(), Vec::new());
         lat.passes(&mut p, &mut g);
         let mut occ = vec![0.0; demo.len() * self.n_states()];
         let mut eta: Vec<Vec<f64>> = tables.iter().map(|t| vec![0.0; t.logp.len()]).collect();
-        if !p.log_likelihood.is_finite() {
-            return Err(self.impossible(demo));
+        if p.log_likelihood.is_finite() {
+            lat.posteriors(&p, &mut g, &mut occ, &mut eta);
         }
-        lat.posteriors(&p, &mut g, &mut occ, &mut eta);
-        Ok((p.log_likelihood, occ))
+        (p.log_likelihood, occ, eta)
     }
 
     /// The most probable segmentation of a demonstration: the first sample of each state.
