@@ -218,6 +218,12 @@ Examples:\n  taskseq tell --state runs/rp costs.json\n  taskseq tell --state run
         #[command(subcommand)]
         command: DemosCommand,
     },
+    /// Learn the task sequence from demonstrations of the whole job: a schedule with its tasks,
+    /// their demonstrations and activations.
+    Sequence {
+        #[command(subcommand)]
+        command: SequenceCommand,
+    },
     /// Fit a full-covariance GMM to demonstration CSV files and print or save it as JSON.
     #[command(
         long_about = "Fits p(t, s) with s = x, y, z (--space cartesian) or the joint columns (--space joint) of the \
@@ -315,6 +321,115 @@ taskseq demos import wipe_*.mcap --schedule schedule.json --align dtw --out demo
 taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urdf --base base_link --tip tool0 --out demos/a"
     )]
     Import(ImportFlags),
+}
+
+/// The `sequence` commands.
+#[derive(Subcommand)]
+pub(crate) enum SequenceCommand {
+    /// Cut demonstrations of the whole sequence into their tasks and write a schedule that plans them.
+    #[command(
+        long_about = "Learns a hidden semi-Markov model of K tasks performed in order (docs/METHOD.md 12): each task a \
+left-to-right chain of --states-per-task Gaussian states over the hand position and the joints, each state with an \
+explicit duration, fitted by EM to every demonstration at once. Each demonstration is one recording of the whole job, \
+the tasks in the same order every time, each at its own pace.\n\n\
+--demos are read as a schedule's tasks[].demos are: demonstration CSVs (t plus the chain's joints; x, y, z \
+optional, checked against the forward kinematics), ROS 2 bag folders or .mcap files (the joint states of --topic), \
+or glob patterns of these (quote them). Each is resampled onto the base schedule's time.dt from its first sample. \
+--schedule BASE.json gives the robot, time.dt and the ik, optimizer and executor sections; its tasks and \
+activation, if any, are replaced (a base task named like a learned one lends it its gmm settings).\n\n\
+Writes into OUT, replaced whole (nothing is written when anything fails):\n  \
+schedule.json      a complete schedule: one task per learned task, its start the mean switch time, its \
+demonstrations <name>/demo_*.csv, and activation.keyframes from the switch times and their spread;\n  \
+<name>/demo_<i>.csv each demonstration's part for that task (t, x, y, z, <joints>), re-timed state by state to \
+the mean timing;\n  \
+segmentation.json  {tasks, demos: [{file, switch_times}], switch_times_mean, switch_times_std, durations: {name: \
+{mean, std}}, ...};\n  \
+segmentation.svg   each demonstration's hand path colored by task, with its switch times.\n\n\
+Then: taskseq plan --schedule OUT/schedule.json\n\n\
+Examples:\n  taskseq sequence learn --schedule base.json --demos 'recordings/job_*.csv' --tasks 3 --names reach,wipe,place --out learned\n  \
+taskseq sequence learn --schedule base.json --demos bags/run_1 bags/run_2 bags/run_3 --topic /arm/joint_states --tasks 2 --out learned"
+    )]
+    Learn(SequenceLearnFlags),
+}
+
+/// `sequence learn`'s flags.
+#[derive(clap::Args)]
+pub(crate) struct SequenceLearnFlags {
+    /// Base schedule: robot, time.dt, ik, optimizer.
+    #[arg(long, value_name = "BASE.json")]
+    schedule: PathBuf,
+    /// Demonstrations of the whole sequence: CSVs, bag folders, .mcap files or glob patterns.
+    #[arg(long, value_name = "PATH", num_args = 1.., required = true)]
+    demos: Vec<String>,
+    /// Number of tasks K.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    tasks: u64,
+    /// Output folder (replaced whole).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// The tasks' names, in order (default task_1,...,task_K).
+    #[arg(long, value_name = "A,B,...", value_delimiter = ',')]
+    names: Vec<String>,
+    /// sensor_msgs/msg/JointState topic of bags and MCAP files.
+    #[arg(long, default_value = "/joint_states")]
+    topic: String,
+    /// Gaussian states per task.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    states_per_task: u64,
+    /// The states' duration distribution.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    duration: DurationArg,
+    /// How EM starts: equal-split or seeded k-means.
+    #[arg(long, value_enum, default_value = "equal-split")]
+    init: SequenceInitArg,
+    /// Seed of the k-means start.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// `sequence learn --duration`.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum DurationArg {
+    /// Gaussian over seconds.
+    Gaussian,
+    /// Log-normal over seconds.
+    Lognormal,
+}
+
+/// `sequence learn --init`.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum SequenceInitArg {
+    /// Every demonstration cut into equal parts.
+    EqualSplit,
+    /// k-means clusters ordered by time.
+    Kmeans,
+}
+
+impl SequenceLearnFlags {
+    fn run(self) -> Result<(), Failure> {
+        use taskseq_core::mixture::sequence::{DurationKind, SequenceConfig, SequenceInit};
+        cmd::sequence::learn_sequence(&cmd::sequence::LearnArgs {
+            schedule: self.schedule,
+            demos: self.demos,
+            out: self.out,
+            names: self.names,
+            topic: self.topic,
+            model: SequenceConfig {
+                n_tasks: self.tasks as usize,
+                states_per_task: self.states_per_task as usize,
+                duration: match self.duration {
+                    DurationArg::Gaussian => DurationKind::Gaussian,
+                    DurationArg::Lognormal => DurationKind::Lognormal,
+                },
+                init: match self.init {
+                    SequenceInitArg::EqualSplit => SequenceInit::EqualSplit,
+                    SequenceInitArg::Kmeans => SequenceInit::Kmeans,
+                },
+                seed: self.seed,
+                ..Default::default()
+            },
+        })
+    }
 }
 
 /// `demos import`'s flags.
@@ -583,6 +698,9 @@ impl Command {
             Command::Demos {
                 command: DemosCommand::Import(import),
             } => import.run(),
+            Command::Sequence {
+                command: SequenceCommand::Learn(flags),
+            } => flags.run(),
             Command::Fit {
                 demos,
                 space,

@@ -37,6 +37,45 @@ fn demo(
         .map_err(|e| PyValueError::new_err(format!("{at}: {e}")))
 }
 
+/// The model's settings from their Python values (`duration` and `init` by name).
+fn model_config(
+    (n_tasks, states_per_task): (usize, usize),
+    duration: &str,
+    init: &str,
+    (reg_covar, max_iter, tol): (f64, usize, f64),
+    seed: u64,
+) -> PyResult<SequenceConfig> {
+    let duration = match duration {
+        "gaussian" => DurationKind::Gaussian,
+        "lognormal" => DurationKind::Lognormal,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "duration: {other:?} is not \"gaussian\" or \"lognormal\""
+            )));
+        }
+    };
+    let init = match init {
+        "equal-split" => SequenceInit::EqualSplit,
+        "kmeans" => SequenceInit::Kmeans,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "init: {other:?} is not \"equal-split\" or \"kmeans\""
+            )));
+        }
+    };
+    Ok(SequenceConfig {
+        n_tasks,
+        states_per_task,
+        duration,
+        init,
+        reg_covar,
+        max_iter,
+        tol,
+        seed,
+        ..Default::default()
+    })
+}
+
 /// The compiled sequence model (see `taskseq.SequenceModel`).
 #[pyclass(module = "taskseq._taskseq")]
 struct SequenceModel {
@@ -66,35 +105,13 @@ impl SequenceModel {
             .enumerate()
             .map(|(i, (t, x))| demo(t, x, &format!("demos[{i}]")))
             .collect::<PyResult<Vec<_>>>()?;
-        let duration = match duration {
-            "gaussian" => DurationKind::Gaussian,
-            "lognormal" => DurationKind::Lognormal,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "duration: {other:?} is not \"gaussian\" or \"lognormal\""
-                )));
-            }
-        };
-        let init = match init {
-            "equal-split" => SequenceInit::EqualSplit,
-            "kmeans" => SequenceInit::Kmeans,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "init: {other:?} is not \"equal-split\" or \"kmeans\""
-                )));
-            }
-        };
-        let cfg = SequenceConfig {
-            n_tasks,
-            states_per_task,
+        let cfg = model_config(
+            (n_tasks, states_per_task),
             duration,
             init,
-            reg_covar,
-            max_iter,
-            tol,
+            (reg_covar, max_iter, tol),
             seed,
-            ..Default::default()
-        };
+        )?;
         let inner = py.detach(|| Model::fit(&demos, &cfg)).map_err(refused)?;
         Ok(SequenceModel { inner })
     }
@@ -255,9 +272,89 @@ fn sequence_activations<'py>(
         .into_pyarray(py))
 }
 
+/// One demonstration of `learn_sequence`: a path or pattern, or `(t, q)` arrays.
+#[derive(FromPyObject)]
+enum SequenceInput<'py> {
+    /// A file, bag folder or glob pattern (relative to the current directory).
+    Path(std::path::PathBuf),
+    /// Times and joint rows.
+    Arrays((PyReadonlyArray1<'py, f64>, PyReadonlyArray2<'py, f64>)),
+}
+
+/// Learns a sequence's schedule on a base schedule (`base_json` from `path`, relative paths
+/// against `base_dir`) and returns its JSON text; with `out`, writes the folder as
+/// `taskseq sequence learn` does but for the figure. The GIL is released while learning.
+#[pyfunction]
+#[pyo3(signature = (base_json, path, base_dir, demos, names, topic, model, out))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn learn_sequence(
+    py: Python<'_>,
+    base_json: &str,
+    path: Option<std::path::PathBuf>,
+    base_dir: std::path::PathBuf,
+    demos: Vec<SequenceInput<'_>>,
+    names: Vec<String>,
+    topic: &str,
+    model: ((usize, usize), String, String, (f64, usize, f64), u64),
+    out: Option<std::path::PathBuf>,
+) -> PyResult<String> {
+    use taskseq_core::plan::sequence::{Base, SequenceSettings, learn};
+    let (sizes, duration, init, em, seed) = model;
+    let settings = SequenceSettings {
+        model: model_config(sizes, &duration, &init, em, seed)?,
+        names,
+    };
+    let base = Base::from_json(base_json, path.as_deref(), &base_dir).map_err(core_err)?;
+    let d = base.chain().dof();
+    let mut read = Vec::with_capacity(demos.len());
+    for (i, input) in demos.iter().enumerate() {
+        match input {
+            SequenceInput::Path(p) => {
+                let pattern = vec![p.display().to_string()];
+                let field = format!("demos[{i}]");
+                let (got, warnings) = py
+                    .detach(|| base.read_demos(&pattern, std::path::Path::new("."), topic, &field))
+                    .map_err(core_err)?;
+                let module = py.import("warnings")?;
+                for w in &warnings {
+                    module.call_method1("warn", (w.as_str(),))?;
+                }
+                read.extend(got);
+            }
+            SequenceInput::Arrays((t, q)) => {
+                let q = q.as_array();
+                let at = format!("demos[{i}]");
+                if q.ncols() != d {
+                    return Err(PyValueError::new_err(format!(
+                        "{at}: q has {} columns, but the chain has {d} joints",
+                        q.ncols()
+                    )));
+                }
+                let t = t.as_array().iter().copied().collect();
+                let q = q.iter().copied().collect();
+                read.push(base.demo_from_joints(&at, t, q).map_err(refused)?);
+            }
+        }
+    }
+    py.detach(|| {
+        let learned = learn(&base, &read, &settings)?;
+        if let Some(out) = &out {
+            let staging = taskseq_core::atomic::Staging::new(out)?;
+            for (name, bytes) in learned.files(base.chain())? {
+                staging.file(&name, &bytes)?;
+            }
+            staging.commit()?;
+        }
+        serde_json::to_string(&learned.schedule)
+            .map_err(|e| taskseq_core::Error::Runtime(e.to_string()))
+    })
+    .map_err(refused)
+}
+
 /// Adds this file's class and function to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SequenceModel>()?;
     m.add_function(wrap_pyfunction!(sequence_activations, m)?)?;
+    m.add_function(wrap_pyfunction!(learn_sequence, m)?)?;
     Ok(())
 }

@@ -6,10 +6,9 @@ use std::path::{Path, PathBuf};
 use taskseq_core::demos::cut::{CutNames, CutOptions, check_dtw_memory, cut};
 use taskseq_core::demos::file::Demonstration;
 use taskseq_core::demos::recording::{
-    JointRecording, TimeUnit, align_dtw, demonstration_from_joints, read_joint_csv,
-    read_joint_states,
+    JointRecording, TimeUnit, align_dtw, demonstration_csv, demonstration_from_joints,
+    read_joint_csv, read_joint_states,
 };
-use taskseq_core::math::so3;
 use taskseq_core::plan::schedule::PlanConfig;
 use taskseq_core::robot::{Chain, ChainOptions};
 
@@ -183,7 +182,7 @@ fn write_all(
     let mut written = Vec::new();
     for (i, demo) in demos.iter().enumerate() {
         let tmp = out.join(format!(".demo_{i}.csv.tmp-{}", std::process::id()));
-        if let Err(e) = std::fs::write(&tmp, csv(demo, chain, pose)) {
+        if let Err(e) = std::fs::write(&tmp, demonstration_csv(demo, chain, pose)) {
             let _ = std::fs::remove_file(&tmp);
             for p in &written {
                 let _ = std::fs::remove_file(p);
@@ -197,34 +196,6 @@ fn write_all(
             .map_err(|e| runtime(format!("cannot write {}: {e}", out.display())))?;
     }
     Ok(())
-}
-
-/// The demonstration CSV: `t,x,y,z,<joints>` (with `pose`, `t,x,y,z,qx,qy,qz,qw,<joints>`, the
-/// orientation from FK, `qw >= 0`), shortest round-trip floats.
-fn csv(demo: &Demonstration, chain: &Chain, pose: bool) -> String {
-    let mut s = String::from(if pose {
-        "t,x,y,z,qx,qy,qz,qw,"
-    } else {
-        "t,x,y,z,"
-    });
-    s.push_str(&chain.joint_names().join(","));
-    s.push('\n');
-    let mut ws = chain.workspace();
-    for n in 0..demo.len() {
-        s.push_str(&demo.t[n].to_string());
-        let quat = if pose {
-            chain.fk_unchecked(demo.q_row(n), &mut ws);
-            so3::to_xyzw(&so3::from_rotation_matrix(&ws.rotation)).to_vec()
-        } else {
-            Vec::new()
-        };
-        for v in demo.x[n].iter().chain(&quat).chain(demo.q_row(n)) {
-            s.push(',');
-            s.push_str(&v.to_string());
-        }
-        s.push('\n');
-    }
-    s
 }
 
 /// `--segment t0:t1,t2:t3`.

@@ -8,4 +8,5 @@ pub mod fit;
 pub mod fk;
 pub mod inspect;
 pub mod plan;
+pub mod sequence;
 pub mod sweep;

@@ -24,6 +24,7 @@ use taskseq_core::robot::JointKind;
 
 mod cost;
 mod path3d;
+pub mod segmentation;
 pub mod sweep;
 
 use cost::cost;

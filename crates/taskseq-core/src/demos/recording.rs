@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 
 use crate::demos::file::{Demonstration, parse_table};
 use crate::error::{Error, Result};
+use crate::math::so3;
 use crate::robot::Chain;
 use crate::ros2::decode;
 use crate::ros2::msgs::JointState;
@@ -604,6 +605,34 @@ pub fn demonstration_from_joints(
         dof: d,
         frames: Vec::new(),
     }
+}
+
+/// The demonstration CSV: `t,x,y,z,<joints>` (with `pose`, `t,x,y,z,qx,qy,qz,qw,<joints>`, the
+/// orientation from FK, `qw >= 0`), shortest round-trip floats.
+pub fn demonstration_csv(demo: &Demonstration, chain: &Chain, pose: bool) -> String {
+    let mut s = String::from(if pose {
+        "t,x,y,z,qx,qy,qz,qw,"
+    } else {
+        "t,x,y,z,"
+    });
+    s.push_str(&chain.joint_names().join(","));
+    s.push('\n');
+    let mut ws = chain.workspace();
+    for n in 0..demo.len() {
+        s.push_str(&demo.t[n].to_string());
+        let quat = if pose {
+            chain.fk_unchecked(demo.q_row(n), &mut ws);
+            so3::to_xyzw(&so3::from_rotation_matrix(&ws.rotation)).to_vec()
+        } else {
+            Vec::new()
+        };
+        for v in demo.x[n].iter().chain(&quat).chain(demo.q_row(n)) {
+            s.push(',');
+            s.push_str(&v.to_string());
+        }
+        s.push('\n');
+    }
+    s
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@ use crate::demos::recording::{JointRecording, demonstration_from_joints, read_jo
 use crate::error::{Error, Result};
 use crate::math::so3;
 use crate::plan::memory::{available_memory, check_memory};
-use crate::plan::schedule::{JointValues, PlanConfig, Space, TaskConfig};
+use crate::plan::schedule::{JointValues, PlanConfig, RobotConfig, Space};
 use crate::robot::{Chain, ChainOptions};
 use crate::rollout::bounds::JointBounds;
 
@@ -46,7 +46,16 @@ pub(super) fn load(cfg: &PlanConfig) -> Result<Loaded> {
             cfg.tasks
                 .par_iter()
                 .enumerate()
-                .map(|(k, t)| read_task(&cfg.base_dir, k, t))
+                .map(|(k, t)| {
+                    let files = Files {
+                        field: format!("tasks[{k}].demos"),
+                        patterns: &t.demos,
+                        topic: &t.topic,
+                        frames: &t.frames,
+                        task: &t.name,
+                    };
+                    read_files(&cfg.base_dir, &files)
+                })
                 .collect::<Vec<_>>()
         },
     );
@@ -60,7 +69,7 @@ pub(super) fn load(cfg: &PlanConfig) -> Result<Loaded> {
             .zip(raw)
             .map(|(t, raw)| {
                 let mut w = Vec::new();
-                load_task(cfg.robot.allow_fk_mismatch, t, raw?, &chain, &mut w)
+                load_task(cfg.robot.allow_fk_mismatch, &t.frames, raw?, &chain, &mut w)
                     .map(|loaded| (loaded, w))
             })
             .collect(),
@@ -90,32 +99,45 @@ enum RawDemo {
     Recording(JointRecording),
 }
 
-/// Expands a task's `demos` patterns and reads every file (in parallel); each file's result is
-/// kept apart so that [`load_task`] reports the first failing file in order.
-fn read_task(
+/// Where a set of demonstrations comes from: a task's `demos` (or a shell's list of files).
+pub(crate) struct Files<'a> {
+    /// The field the patterns come from, for errors (`tasks[0].demos`, `--demos`).
+    pub(crate) field: String,
+    /// File names and glob patterns.
+    pub(crate) patterns: &'a [String],
+    /// The joint-state topic of bags and `.mcap` files.
+    pub(crate) topic: &'a str,
+    /// The frames whose poses the CSVs carry (none for recordings).
+    pub(crate) frames: &'a [String],
+    /// The task's name, for errors.
+    pub(crate) task: &'a str,
+}
+
+/// Expands the `patterns` (relative to `base_dir`) and reads every file (in parallel); each
+/// file's result is kept apart so that [`load_task`] reports the first failing file in order.
+fn read_files(
     base_dir: &std::path::Path,
-    k: usize,
-    task: &TaskConfig,
+    src: &Files<'_>,
 ) -> Result<(Vec<PathBuf>, Vec<Result<RawDemo>>)> {
-    let files = expand_patterns(&task.demos, base_dir, &format!("tasks[{k}].demos"))?;
+    let files = expand_patterns(src.patterns, base_dir, &src.field)?;
     let raw = files
         .par_iter()
         .with_max_len(1)
         .map(|f| {
             let is_recording = f.is_dir() || f.extension().is_some_and(|e| e == "mcap");
-            if is_recording && !task.frames.is_empty() {
+            if is_recording && !src.frames.is_empty() {
                 return Err(Error::config(
-                    format!("tasks[{k}].frames"),
+                    src.field.replace(".demos", ".frames"),
                     format!(
                         "task '{}' is learned in frames ({}) but {} is a recording, which carries no frame poses; convert it with `taskseq demos import` and add the columns <frame>.x, <frame>.y, <frame>.z to each CSV",
-                        task.name,
-                        task.frames.join(", "),
+                        src.task,
+                        src.frames.join(", "),
                         f.display()
                     ),
                 ));
             }
             if is_recording {
-                return read_joint_states(f, &task.topic).map(RawDemo::Recording);
+                return read_joint_states(f, src.topic).map(RawDemo::Recording);
             }
             let text = std::fs::read_to_string(f).map_err(|source| Error::Io {
                 path: f.clone(),
@@ -127,12 +149,26 @@ fn read_task(
     Ok((files, raw))
 }
 
-/// A task's demonstrations from its files read by [`read_task`]: columns matched to the chain's
+/// Reads and loads the demonstrations of `src` for `chain` (see [`load_task`]), with the
+/// warnings of FK mismatches `allow_fk_mismatch` lets through.
+pub(crate) fn load_files(
+    base_dir: &std::path::Path,
+    src: &Files<'_>,
+    chain: &Chain,
+    allow_fk_mismatch: bool,
+) -> Result<(Vec<PathBuf>, Vec<Demonstration>, Vec<String>)> {
+    let raw = read_files(base_dir, src)?;
+    let mut warnings = Vec::new();
+    let (files, demos) = load_task(allow_fk_mismatch, src.frames, raw, chain, &mut warnings)?;
+    Ok((files, demos, warnings))
+}
+
+/// A task's demonstrations from its files read by [`read_files`]: columns matched to the chain's
 /// joints and positions checked against (or, for recordings, computed by) its FK, file by file
 /// in parallel; the first failing file in order is the error, and the warnings come in file order.
 fn load_task(
     allow_fk_mismatch: bool,
-    task: &TaskConfig,
+    frames: &[String],
     (files, raw): (Vec<PathBuf>, Vec<Result<RawDemo>>),
     chain: &Chain,
     warnings: &mut Vec<String>,
@@ -150,7 +186,7 @@ fn load_task(
                     demonstration_from_joints(chain, f, rec.t, q)
                 }
                 RawDemo::Table(table) => {
-                    let mut demo = demonstration_from_table(&table, f, names, &task.frames)?;
+                    let mut demo = demonstration_from_table(&table, f, names, frames)?;
                     fk_positions(chain, &mut demo, allow_fk_mismatch, &mut w)?;
                     demo
                 }
@@ -356,35 +392,50 @@ pub fn input_files(cfg: &PlanConfig) -> Result<(PathBuf, Vec<Vec<PathBuf>>)> {
 /// The schedule's URDF text and chain (`robot.urdf`, `base`, `tip`, `joints`, `locked`); errors name the
 /// URDF file or the schedule field.
 pub fn load_robot(cfg: &PlanConfig) -> Result<(String, Chain)> {
-    let urdf_path = cfg.resolve(&cfg.robot.urdf);
+    robot_chain(
+        &cfg.robot,
+        &cfg.resolve(&cfg.robot.urdf),
+        cfg.source.as_deref(),
+    )
+}
+
+/// [`load_robot`] of a `robot` section alone, its URDF at `urdf_path`; `source` is the schedule
+/// file errors name.
+pub(crate) fn robot_chain(
+    robot: &RobotConfig,
+    urdf_path: &std::path::Path,
+    source: Option<&std::path::Path>,
+) -> Result<(String, Chain)> {
+    let urdf_path = urdf_path.to_owned();
     let urdf_text = std::fs::read_to_string(&urdf_path).map_err(|source| Error::Io {
         path: urdf_path.clone(),
         source,
     })?;
     let chain_opts = ChainOptions {
-        joints: cfg.robot.joints.clone(),
-        locked: cfg.robot.locked.clone(),
+        joints: robot.joints.clone(),
+        locked: robot.locked.clone(),
     };
-    let chain = Chain::from_urdf_str(&urdf_text, &cfg.robot.base, &cfg.robot.tip, &chain_opts)
-        .map_err(|e| match e {
+    let chain = Chain::from_urdf_str(&urdf_text, &robot.base, &robot.tip, &chain_opts).map_err(
+        |e| match e {
             Error::Urdf { message, .. } => Error::Urdf {
                 source_name: Some(urdf_path.display().to_string()),
                 message,
             },
             Error::Config { field, message, .. } => Error::Config {
-                path: cfg.source.clone(),
+                path: source.map(ToOwned::to_owned),
                 field,
                 message,
             },
             other => other,
-        })?;
+        },
+    )?;
     let d = chain.dof();
     if d == 0 {
         return Err(Error::config(
             "robot.joints",
             format!(
                 "the chain {} -> {} has no active joint",
-                cfg.robot.base, cfg.robot.tip
+                robot.base, robot.tip
             ),
         ));
     }

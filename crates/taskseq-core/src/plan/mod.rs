@@ -50,6 +50,7 @@ mod reference;
 mod reframe;
 mod result;
 pub mod schedule;
+pub mod sequence;
 mod start;
 mod summary;
 pub mod sweep;

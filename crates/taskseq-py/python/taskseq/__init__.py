@@ -17,7 +17,8 @@ The Python face of the taskseq Rust core. Its names mirror the libraries users a
 - :class:`Executor` runs a plan on a robot, one control period at a time, from the measured
   posture, following objects that move;
 - :class:`AskTell` runs the plan's optimizer one batch at a time on costs measured on the robot;
-- :class:`SequenceModel` learns the sequence of tasks itself from demonstrations of the whole job.
+- :class:`SequenceModel` learns the sequence of tasks itself from demonstrations of the whole job,
+  and :func:`learn_sequence` turns it into a schedule :func:`plan` plans.
 
 Every array argument accepts anything numpy converts to float64; shapes and finiteness are checked
 with a ``ValueError`` naming the argument. Errors from the core raise :class:`TaskseqError`, a
@@ -37,7 +38,7 @@ from ._planning import PlanResult, plan
 from ._pose import PoseMixture, pose_product
 from ._recordings import align_dtw, demos_from_joints, read_joint_states
 from ._robot import Robot
-from ._sequence import SequenceModel
+from ._sequence import SequenceModel, learn_sequence
 from ._sweep import sweep
 from ._taskseq import TaskseqError
 from ._validation import _array  # noqa: F401  (the compiled module checks arguments with it)
@@ -51,6 +52,7 @@ __all__ = [
     "Executor",
     "AskTell",
     "SequenceModel",
+    "learn_sequence",
     "PoseMixture",
     "TaskParameterizedGMM",
     "pose_product",

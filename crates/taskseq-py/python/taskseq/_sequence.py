@@ -1,14 +1,17 @@
-"""The sequence of tasks learned from demonstrations of the whole job: :class:`SequenceModel`."""
+"""The sequence of tasks learned from demonstrations of the whole job: :class:`SequenceModel` and
+:func:`learn_sequence`, which turns it into a schedule."""
 
 from __future__ import annotations
 
+import json
 import numbers
-from typing import Optional, Sequence
+import os
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import _taskseq
+from . import _json, _taskseq
 from ._base import NotFittedError
 from ._validation import _array
 
@@ -233,3 +236,88 @@ class SequenceModel:
     def __repr__(self) -> str:
         return (f"SequenceModel(n_tasks={self.n_tasks}, states_per_task={self.states_per_task}, "
                 f"duration={self.duration!r})")
+
+
+def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
+                   demos: Sequence[Union[str, os.PathLike[str], tuple[ArrayLike, ArrayLike]]], n_tasks: int,
+                   out: Union[None, str, os.PathLike[str]] = None, *, names: Optional[Sequence[str]] = None,
+                   states_per_task: int = 3, duration: str = "gaussian", init: str = "equal-split",
+                   seed: int = 0, topic: str = "/joint_states") -> dict[str, Any]:
+    """Learns the task sequence of demonstrations of the whole job and builds its schedule.
+
+    The Python face of ``taskseq sequence learn`` (docs/METHOD.md 12.5): the demonstrations are
+    resampled onto the base schedule's ``time.dt``, a :class:`SequenceModel` over the hand
+    position (FK) and the joints cuts each into its ``n_tasks`` tasks, each task's parts are
+    re-timed to the mean timing, and the schedule gets one task per learned task (``start`` its
+    mean start, demonstrations ``<name>/demo_*.csv``) and ``activation.keyframes`` from the
+    switch times and their spread.
+
+    Parameters
+    ----------
+    schedule : str, os.PathLike or dict
+        The base schedule: ``robot``, ``time.dt`` and optionally ``ik``, ``optimizer``,
+        ``executor`` (its ``tasks`` and ``activation`` are replaced; a base task named like a
+        learned one lends it its ``gmm``). A file's relative paths resolve against its folder, a
+        dict's against the current directory.
+    demos : list
+        Demonstrations of the whole sequence, the tasks in the same order in each: paths (CSV
+        files with ``t`` and the chain's joints, bag folders, ``.mcap`` files or glob patterns,
+        relative to the current directory) or ``(t, q)`` pairs of arrays (``q`` of shape
+        ``(len(t), n_joints)`` in the chain's joint order).
+    n_tasks : int
+        K, the number of tasks.
+    out : str or os.PathLike, optional
+        Also write the folder ``taskseq sequence learn`` writes (``schedule.json``,
+        ``segmentation.json``, ``<name>/demo_<i>.csv``; the figure is the CLI's), replaced whole;
+        ``taskseq.plan(out / "schedule.json")`` then plans it.
+    names : list of str, optional
+        The tasks' names (default ``task_1`` .. ``task_K``): letters, digits, ``_`` and ``-``.
+    states_per_task, duration, init, seed
+        The :class:`SequenceModel`'s settings.
+    topic : str
+        The joint-state topic of bags and ``.mcap`` files.
+
+    Returns
+    -------
+    dict
+        The schedule. Its tasks' ``demos`` name the files written under ``out`` (relative to it).
+
+    Raises
+    ------
+    ValueError
+        Bad settings or arrays, naming the argument.
+    TaskseqError
+        Bad files (the message names the file), a demonstration too short for the model or with
+        no segmentation under it, EM failures.
+    """
+    settings = SequenceModel(n_tasks, states_per_task=states_per_task, duration=duration, init=init, seed=seed)
+    if isinstance(demos, (str, os.PathLike)) or not isinstance(demos, Sequence) or len(demos) == 0:
+        raise ValueError("demos: expected a non-empty list of paths or (t, q) pairs")
+    inputs: list[Any] = []
+    for i, d in enumerate(demos):
+        if isinstance(d, (str, os.PathLike)):
+            inputs.append(os.fspath(d))
+        elif isinstance(d, tuple) and len(d) == 2:
+            t = _array(d[0], f"demos[{i}] t", 1)
+            q = _array(d[1], f"demos[{i}] q", 2)
+            if q.shape[0] != t.shape[0]:
+                raise ValueError(f"demos[{i}]: {t.shape[0]} times but q has {q.shape[0]} rows")
+            inputs.append((t, q))
+        else:
+            raise ValueError(f"demos[{i}]: expected a path or a (t, q) pair, got {type(d).__name__}")
+    task_names = [] if names is None else [str(n) for n in names]
+    if isinstance(schedule, dict):
+        text, path, base = _json.dumps(schedule, "schedule"), None, os.getcwd()
+    elif isinstance(schedule, (str, os.PathLike)):
+        path = os.fspath(schedule)
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        base = os.path.dirname(os.path.abspath(path))
+    else:
+        raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+    model = ((settings.n_tasks, settings.states_per_task), settings.duration, settings.init,
+             (settings.reg_covar, settings.max_iter, settings.tol), settings.seed)
+    result = _taskseq.learn_sequence(text, path, base, inputs, task_names, str(topic), model,
+                                     None if out is None else os.fspath(out))
+    learned: dict[str, Any] = json.loads(result)
+    return learned

@@ -22,6 +22,7 @@ __all__ = [
     "AskTell",
     "SequenceModel",
     "sequence_activations",
+    "learn_sequence",
     "__version__",
     "gmm_fit",
     "tpgmm_fit",
@@ -206,6 +207,10 @@ class SequenceModel:
     def lower_bound_history(self) -> list[float]: ...
 
 def sequence_activations(mean: list[float], std: list[float], times: _F64, min_spread: float) -> _F64: ...
+def learn_sequence(base_json: str, path: Optional[str], base_dir: str,
+                   demos: list[Union[str, tuple[_F64, _F64]]], names: list[str], topic: str,
+                   model: tuple[tuple[int, int], str, str, tuple[float, int, float], int],
+                   out: Optional[str]) -> str: ...
 
 @final
 class Executor:

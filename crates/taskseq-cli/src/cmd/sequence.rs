@@ -1,0 +1,76 @@
+//! `taskseq sequence learn`: a schedule learned from demonstrations of the whole sequence
+//! (the core's `plan::sequence`), written with its re-timed demonstrations, its segmentation and
+//! the segmentation's figure into one folder that appears whole or not at all.
+
+use std::path::{Path, PathBuf};
+
+use taskseq_core::atomic::Staging;
+use taskseq_core::demos::file::expand_patterns;
+use taskseq_core::mixture::sequence::SequenceConfig;
+use taskseq_core::plan::sequence::{Base, SequenceSettings, learn};
+
+use crate::failure::{Failure, runtime};
+use crate::figures::segmentation::segmentation;
+use crate::guard::{Output, refuse_overwriting};
+
+/// `sequence learn`'s options.
+pub struct LearnArgs {
+    /// The base schedule.
+    pub schedule: PathBuf,
+    /// Demonstrations of the whole sequence: files, folders or glob patterns.
+    pub demos: Vec<String>,
+    /// The output folder.
+    pub out: PathBuf,
+    /// The tasks' names (empty: task_1 .. task_K).
+    pub names: Vec<String>,
+    /// Joint-state topic of bags and MCAP files.
+    pub topic: String,
+    /// The model's settings.
+    pub model: SequenceConfig,
+}
+
+/// Learns the sequence and writes OUT.
+pub fn learn_sequence(args: &LearnArgs) -> Result<(), Failure> {
+    let base = Base::from_file(&args.schedule)?;
+    let mut inputs = expand_patterns(&args.demos, Path::new("."), "--demos")?;
+    inputs.push(args.schedule.clone());
+    refuse_overwriting("--out", Output::Folder(&args.out), &inputs)?;
+    let (demos, warnings) = base.read_demos(&args.demos, Path::new("."), &args.topic, "--demos")?;
+    for w in &warnings {
+        tracing::warn!("{w}");
+    }
+    let settings = SequenceSettings {
+        model: args.model.clone(),
+        names: args.names.clone(),
+    };
+    let learned = learn(&base, &demos, &settings)?;
+    let svg = segmentation(&learned).map_err(|e| runtime(format!("drawing the figure: {e}")))?;
+    let staging = Staging::new(&args.out)?;
+    for (name, bytes) in learned.files(base.chain())? {
+        staging.file(&name, &bytes)?;
+    }
+    staging.file("segmentation.svg", svg.as_bytes())?;
+    staging.commit()?;
+    let s = &learned.segmentation;
+    let switches: Vec<String> = s
+        .switch_times_mean
+        .iter()
+        .zip(&s.switch_times_std)
+        .map(|(m, sd)| format!("{m:.3} ± {sd:.3} s"))
+        .collect();
+    tracing::info!(
+        "learned {} tasks from {} demonstration(s) (EM: {} iterations{}); switch times {}; wrote {}; plan it with: taskseq plan --schedule {}",
+        s.tasks.len(),
+        s.demos.len(),
+        s.n_iter,
+        if s.converged { "" } else { ", not converged" },
+        if switches.is_empty() {
+            "none".to_owned()
+        } else {
+            switches.join(", ")
+        },
+        args.out.display(),
+        args.out.join("schedule.json").display()
+    );
+    Ok(())
+}
