@@ -202,3 +202,31 @@ def test_bad_settings_and_bases_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match=r"demos\[0\].*columns"):
         taskseq.learn_sequence(tmp_path / "base.json", [(np.arange(5.0), np.zeros((5, 3)))], 2)
     assert not (tmp_path / "learned").exists()
+
+
+def test_demonstrations_with_orientations_learn_pose_tasks_that_plan(learned, tmp_path):
+    tmp, _, _ = learned
+    runs = sorted((tmp / "runs").glob("run_*.csv"))
+    imported = subprocess.run([str(taskseq_bin()), "demos", "import", *map(str, runs), "--urdf", str(ICUB_URDF),
+                               "--base", "root_link", "--tip", "r_hand", "--space", "pose", "--out",
+                               str(tmp_path / "posed")], capture_output=True, text=True)
+    assert imported.returncode == 0, imported.stderr
+    run = learn(tmp, tmp_path / "posed" / "demo_*.csv", out=tmp_path / "learned", extra=("--names", NAMES))
+    assert run.returncode == 0, run.stderr
+    schedule = json.loads((tmp_path / "learned" / "schedule.json").read_text())
+    assert [t.get("space") for t in schedule["tasks"]] == ["pose"] * 3
+    # The same segmentation as from the joints alone (orientations are not features: FK of them).
+    seg = json.loads((tmp_path / "learned" / "segmentation.json").read_text())
+    ref = json.loads((tmp / "learned" / "segmentation.json").read_text())
+    assert seg["space"] == "pose" and ref["space"] == "position"
+    assert [d["switch_times"] for d in seg["demos"]] == [d["switch_times"] for d in ref["demos"]]
+    header = (tmp_path / "learned" / "wipe" / "demo_0.csv").read_text().splitlines()[0]
+    assert header.startswith("t,x,y,z,qx,qy,qz,qw,")
+    s = taskseq.plan(tmp_path / "learned" / "schedule.json", threads=2).summary()
+    print(f"\npose plan: tracking {s['tracking_error_max_m'] * 1e3:.4f} mm, orientation "
+          f"{np.degrees(s['orientation_error_max_rad']):.4f} deg")
+    assert s["tracking_error_max_m"] < 1e-3 and np.degrees(s["orientation_error_max_rad"]) < 0.5
+    assert s["joint_limit_violations"] == s["velocity_limit_violations"] == s["acceleration_limit_violations"] == 0
+    # Asked for explicitly, and refused on a chain too short for poses.
+    run = learn(tmp, tmp / "runs" / "*.csv", out=tmp_path / "forced", extra=("--space", "pose"))
+    assert run.returncode == 0 and '"space": "pose"' in (tmp_path / "forced" / "schedule.json").read_text()

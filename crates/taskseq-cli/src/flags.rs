@@ -340,8 +340,8 @@ activation, if any, are replaced (a base task named like a learned one lends it 
 Writes into OUT, replaced whole (nothing is written when anything fails):\n  \
 schedule.json      a complete schedule: one task per learned task, its start the mean switch time, its \
 demonstrations <name>/demo_*.csv, and activation.keyframes from the switch times and their spread;\n  \
-<name>/demo_<i>.csv each demonstration's part for that task (t, x, y, z, <joints>), re-timed state by state to \
-the mean timing;\n  \
+<name>/demo_<i>.csv each demonstration's part for that task (t, x, y, z, <joints>; with --space pose also \
+qx, qy, qz, qw from FK), re-timed state by state to the mean timing;\n  \
 segmentation.json  {tasks, demos: [{file, switch_times}], switch_times_mean, switch_times_std, durations: {name: \
 {mean, std}}, ...};\n  \
 segmentation.svg   each demonstration's hand path colored by task, with its switch times.\n\n\
@@ -373,6 +373,11 @@ pub(crate) struct SequenceLearnFlags {
     /// sensor_msgs/msg/JointState topic of bags and MCAP files.
     #[arg(long, default_value = "/joint_states")]
     topic: String,
+    /// What the learned tasks imitate: position, or pose (their demonstrations get the hand's
+    /// FK orientation qx, qy, qz, qw and the plan tracks it). Default: pose when every
+    /// demonstration has quaternion columns, else position.
+    #[arg(long, value_enum)]
+    space: Option<SpaceArg>,
     /// Gaussian states per task.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     states_per_task: u64,
@@ -414,6 +419,10 @@ impl SequenceLearnFlags {
             out: self.out,
             names: self.names,
             topic: self.topic,
+            space: self.space.map(|s| match s {
+                SpaceArg::Position => taskseq_core::plan::schedule::Space::Position,
+                SpaceArg::Pose => taskseq_core::plan::schedule::Space::Pose,
+            }),
             model: SequenceConfig {
                 n_tasks: self.tasks as usize,
                 states_per_task: self.states_per_task as usize,

@@ -285,7 +285,7 @@ enum SequenceInput<'py> {
 /// against `base_dir`) and returns its JSON text; with `out`, writes the folder as
 /// `taskseq sequence learn` does but for the figure. The GIL is released while learning.
 #[pyfunction]
-#[pyo3(signature = (base_json, path, base_dir, demos, names, topic, model, out))]
+#[pyo3(signature = (base_json, path, base_dir, demos, names, topic, space, model, out))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn learn_sequence(
     py: Python<'_>,
@@ -295,14 +295,27 @@ fn learn_sequence(
     demos: Vec<SequenceInput<'_>>,
     names: Vec<String>,
     topic: &str,
+    space: Option<&str>,
     model: ((usize, usize), String, String, (f64, usize, f64), u64),
     out: Option<std::path::PathBuf>,
 ) -> PyResult<String> {
     use taskseq_core::plan::sequence::{Base, SequenceSettings, learn};
     let (sizes, duration, init, em, seed) = model;
+    use taskseq_core::plan::schedule::Space;
+    let space = match space {
+        None => None,
+        Some("position") => Some(Space::Position),
+        Some("pose") => Some(Space::Pose),
+        Some(other) => {
+            return Err(PyValueError::new_err(format!(
+                "space: {other:?} is not None, \"position\" or \"pose\""
+            )));
+        }
+    };
     let settings = SequenceSettings {
         model: model_config(sizes, &duration, &init, em, seed)?,
         names,
+        space,
     };
     let base = Base::from_json(base_json, path.as_deref(), &base_dir).map_err(core_err)?;
     let d = base.chain().dof();

@@ -25,6 +25,8 @@ pub struct LearnArgs {
     pub names: Vec<String>,
     /// Joint-state topic of bags and MCAP files.
     pub topic: String,
+    /// The learned tasks' space (default: from the demonstrations).
+    pub space: Option<taskseq_core::plan::schedule::Space>,
     /// The model's settings.
     pub model: SequenceConfig,
 }
@@ -42,6 +44,7 @@ pub fn learn_sequence(args: &LearnArgs) -> Result<(), Failure> {
     let settings = SequenceSettings {
         model: args.model.clone(),
         names: args.names.clone(),
+        space: args.space,
     };
     let learned = learn(&base, &demos, &settings)?;
     let svg = segmentation(&learned).map_err(|e| runtime(format!("drawing the figure: {e}")))?;

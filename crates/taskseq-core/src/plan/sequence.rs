@@ -20,7 +20,7 @@ use crate::demos::recording::{demonstration_csv, demonstration_from_joints, resa
 use crate::error::{Error, Result};
 use crate::mixture::sequence::{SequenceConfig, SequenceDemo, SequenceModel};
 use crate::plan::load::{Files, load_files, robot_chain};
-use crate::plan::schedule::{PlanConfig, RobotConfig};
+use crate::plan::schedule::{PlanConfig, RobotConfig, Space};
 use crate::robot::Chain;
 
 /// The largest error (in activation) of the learned keyframes' linear interpolation against the
@@ -185,7 +185,8 @@ impl Base {
     }
 }
 
-/// What [`learn`] is asked: the model's settings (`n_tasks` tasks) and the tasks' names.
+/// What [`learn`] is asked: the model's settings (`n_tasks` tasks), the tasks' names and what
+/// the learned tasks imitate.
 #[derive(Debug, Clone, Default)]
 pub struct SequenceSettings {
     /// The sequence model.
@@ -193,6 +194,10 @@ pub struct SequenceSettings {
     /// The tasks' names, in order (empty: `task_1 .. task_K`); each a folder name of letters,
     /// digits, `_` and `-`.
     pub names: Vec<String>,
+    /// The learned tasks' space: `Pose` writes each task's demonstrations with the hand's FK
+    /// orientation (`qx, qy, qz, qw`) and plans pose tasks (at least 6 joints). Default
+    /// (`None`): `Pose` when every demonstration has quaternion columns, else `Position`.
+    pub space: Option<Space>,
 }
 
 /// `segmentation.json`: how each demonstration was cut and the timing learned.
@@ -210,6 +215,8 @@ pub struct Segmentation {
     pub durations: BTreeMap<String, TaskDuration>,
     /// The time step the demonstrations were resampled to (s).
     pub dt: f64,
+    /// What the learned tasks imitate.
+    pub space: Space,
     /// Gaussian states per task.
     pub states_per_task: usize,
     /// EM iterations run, and whether EM converged.
@@ -271,6 +278,7 @@ impl LearnedSequence {
     /// The files of the learned sequence, by their path in its folder: `schedule.json`,
     /// `segmentation.json` and `<name>/demo_<i>.csv` (`t, x, y, z, <joints>`).
     pub fn files(&self, chain: &Chain) -> Result<Vec<(String, Vec<u8>)>> {
+        let pose = self.segmentation.space == Space::Pose;
         let mut out = vec![
             ("schedule.json".to_owned(), pretty(&self.schedule)?),
             ("segmentation.json".to_owned(), pretty(&self.segmentation)?),
@@ -279,7 +287,7 @@ impl LearnedSequence {
             for (i, demo) in demos.iter().enumerate() {
                 out.push((
                     format!("{name}/demo_{i}.csv"),
-                    demonstration_csv(demo, chain, false).into_bytes(),
+                    demonstration_csv(demo, chain, pose).into_bytes(),
                 ));
             }
         }
@@ -366,6 +374,7 @@ pub fn learn(
     if demos.is_empty() {
         return Err(Error::invalid("demos", "no demonstration of the sequence"));
     }
+    let space = space_of(settings.space, demos, base.chain.dof())?;
     let (resampled, features) = resample_all(base, demos)?;
     let model = SequenceModel::fit(&features, &settings.model).map_err(|e| by_file(e, demos))?;
     let mut starts = Vec::with_capacity(demos.len());
@@ -410,12 +419,13 @@ pub fn learn(
         switch_times_std: stats.std.clone(),
         durations: task_durations(&names, &switches, &resampled, dt),
         dt,
+        space,
         states_per_task: p,
         n_iter: model.n_iter(),
         converged: model.converged(),
         log_likelihood: model.lower_bound(),
     };
-    let schedule = schedule(base, &names, &timing, p, &grid, &activations)?;
+    let schedule = schedule(base, (&names, space), &timing, p, (&grid, &activations))?;
     Ok(LearnedSequence {
         schedule,
         segmentation,
@@ -426,6 +436,23 @@ pub fn learn(
         activations,
         model,
     })
+}
+
+/// The learned tasks' space: the given one, or pose when every demonstration has quaternions;
+/// pose needs 6 joints.
+fn space_of(given: Option<Space>, demos: &[Demonstration], d: usize) -> Result<Space> {
+    let space = given.unwrap_or(if demos.iter().all(|d| !d.quat.is_empty()) {
+        Space::Pose
+    } else {
+        Space::Position
+    });
+    if space == Space::Pose && d < 6 {
+        return Err(Error::invalid(
+            "space",
+            format!("pose tasks need a chain of at least 6 active joints; this one has {d}"),
+        ));
+    }
+    Ok(space)
 }
 
 /// The tasks' names: the given ones checked (K of them, unique folder names), or `task_<k>`.
@@ -690,11 +717,10 @@ pub(crate) fn keyframe_indices(grid: &[f64], activations: &[f64], k: usize) -> V
 /// The learned schedule on the base's sections.
 fn schedule(
     base: &Base,
-    names: &[String],
+    (names, space): (&[String], Space),
     timing: &Timing,
     p: usize,
-    grid: &[f64],
-    activations: &[f64],
+    (grid, activations): (&[f64], &[f64]),
 ) -> Result<Value> {
     let k = names.len();
     let mut s = base.sections.clone();
@@ -715,6 +741,9 @@ fn schedule(
             task.insert("name".into(), json!(name));
             task.insert("demos".into(), json!([format!("{name}/demo_*.csv")]));
             task.insert("start".into(), json!(round9(timing.at(kk * p))));
+            if space == Space::Pose {
+                task.insert("space".into(), json!("pose"));
+            }
             if let Some(gmm) = base.task_gmm.get(name) {
                 task.insert("gmm".into(), gmm.clone());
             }

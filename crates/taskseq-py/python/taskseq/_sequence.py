@@ -242,7 +242,7 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
                    demos: Sequence[Union[str, os.PathLike[str], tuple[ArrayLike, ArrayLike]]], n_tasks: int,
                    out: Union[None, str, os.PathLike[str]] = None, *, names: Optional[Sequence[str]] = None,
                    states_per_task: int = 3, duration: str = "gaussian", init: str = "equal-split",
-                   seed: int = 0, topic: str = "/joint_states") -> dict[str, Any]:
+                   seed: int = 0, topic: str = "/joint_states", space: Optional[str] = None) -> dict[str, Any]:
     """Learns the task sequence of demonstrations of the whole job and builds its schedule.
 
     The Python face of ``taskseq sequence learn`` (docs/METHOD.md 12.5): the demonstrations are
@@ -276,6 +276,10 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
         The :class:`SequenceModel`'s settings.
     topic : str
         The joint-state topic of bags and ``.mcap`` files.
+    space : {None, "position", "pose"}
+        What the learned tasks imitate: ``"pose"`` writes their demonstrations with the hand's FK
+        orientation and plans pose tasks. Default: ``"pose"`` when every demonstration file has
+        quaternion columns ``qx, qy, qz, qw``, else ``"position"``.
 
     Returns
     -------
@@ -317,7 +321,9 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
         raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
     model = ((settings.n_tasks, settings.states_per_task), settings.duration, settings.init,
              (settings.reg_covar, settings.max_iter, settings.tol), settings.seed)
-    result = _taskseq.learn_sequence(text, path, base, inputs, task_names, str(topic), model,
+    if space not in (None, "position", "pose"):
+        raise ValueError(f"space: expected None, 'position' or 'pose', got {space!r}")
+    result = _taskseq.learn_sequence(text, path, base, inputs, task_names, str(topic), space, model,
                                      None if out is None else os.fspath(out))
     learned: dict[str, Any] = json.loads(result)
     return learned

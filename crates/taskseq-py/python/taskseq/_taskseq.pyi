@@ -208,7 +208,7 @@ class SequenceModel:
 
 def sequence_activations(mean: list[float], std: list[float], times: _F64, min_spread: float) -> _F64: ...
 def learn_sequence(base_json: str, path: Optional[str], base_dir: str,
-                   demos: list[Union[str, tuple[_F64, _F64]]], names: list[str], topic: str,
+                   demos: list[Union[str, tuple[_F64, _F64]]], names: list[str], topic: str, space: Optional[str],
                    model: tuple[tuple[int, int], str, str, tuple[float, int, float], int],
                    out: Optional[str]) -> str: ...
 
