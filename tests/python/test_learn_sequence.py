@@ -59,7 +59,7 @@ def test_the_learned_switch_times_and_activations_are_the_true_ones(learned):
     got = np.array([d["switch_times"] for d in seg["demos"]])
     error = np.abs(got - switches).mean() / durations.mean()
     print(f"\nmean |switch error| {np.abs(got - switches).mean() * 1e3:.1f} ms = {100 * error:.3f} % of the sequence")
-    assert error <= 0.02
+    assert error <= 0.005  # the issue asks 2 %; 0.07 % is reached
     assert np.allclose(seg["switch_times_mean"], got.mean(axis=0), atol=1e-12)
     assert np.allclose(seg["switch_times_std"], got.std(axis=0), atol=1e-12)
     # Task durations: switch to switch, the last to one step past the last sample.
@@ -73,8 +73,28 @@ def test_the_learned_switch_times_and_activations_are_the_true_ones(learned):
     grid = np.arange(0, schedule["time"]["duration"] + 1e-9, gen.DT)
     rms = np.sqrt(np.mean((keyframe_activations(schedule, grid) - gen.true_activations(switches, grid)) ** 2))
     print(f"activations: {rms:.4f} RMS from the true ones")
-    assert rms <= 0.05
+    assert rms <= 0.01  # the issue asks 0.05
+    # The keyframes stand for the switch-time activations of the learned switches (METHOD 12.4)
+    # to their tolerance, as the planner interpolates them.
+    learned_activations = taskseq._taskseq.sequence_activations(seg["switch_times_mean"], seg["switch_times_std"],
+                                                                grid, gen.DT)
+    assert np.abs(keyframe_activations(schedule, grid) - learned_activations).max() <= 1e-3 + 1e-8
+    assert schedule["activation"]["interpolation"] == "linear"
     assert (tmp / "learned" / "segmentation.svg").read_text().startswith("<svg")
+
+
+def retimed(run, state_starts, mean_starts, states, end, dt):
+    """docs/METHOD.md 12.5's re-timing of one task, from the equations: the states `states` of a
+    demonstration (`run`: t and joint rows on the step `dt`) warped piecewise linearly so that
+    each starts at its mean start, sampled every `dt` from 0, the joints interpolated linearly."""
+    last = len(run) - 1
+    src = [state_starts[s] if s < len(state_starts) else run[last, 0] for s in states] + \
+          [state_starts[states[-1] + 1] if states[-1] + 1 < len(state_starts) else run[last, 0]]
+    dst = [mean_starts[s] for s in states] + [end]
+    dst = np.array(dst) - dst[0]
+    u = np.arange(int(np.floor(dst[-1] / dt + 1e-9)) + 1) * dt
+    source = np.interp(u, dst, src)
+    return u, np.column_stack([np.interp(source, run[:, 0], run[:, 1 + j]) for j in range(run.shape[1] - 1)])
 
 
 def test_each_tasks_demonstrations_are_retimed_to_the_mean_timing(learned):
@@ -82,18 +102,17 @@ def test_each_tasks_demonstrations_are_retimed_to_the_mean_timing(learned):
     seg = json.loads((tmp / "learned" / "segmentation.json").read_text())
     schedule = json.loads((tmp / "learned" / "schedule.json").read_text())
     robot = taskseq.Robot.from_urdf(str(ICUB_URDF), "root_link", "r_hand")
-    starts = [t["start"] for t in schedule["tasks"]] + [schedule["time"]["duration"]]
+    p, means = seg["states_per_task"], seg["state_starts_mean"]
+    assert [t["start"] for t in schedule["tasks"]] == pytest.approx([means[k * p] for k in range(3)], abs=1e-9)
     for k, name in enumerate(gen.NAMES):
-        parts = [np.loadtxt(tmp / "learned" / name / f"demo_{i}.csv", delimiter=",", skiprows=1) for i in range(6)]
-        # One length for all: the mean duration of the task on the step.
-        assert {len(p) for p in parts} == {int(np.floor((starts[k + 1] - starts[k]) / gen.DT + 1e-9)) + 1}
-        for i, p in enumerate(parts):
-            assert np.allclose(p[:, 0], np.arange(len(p)) * gen.DT, atol=1e-9)
-            assert np.allclose(p[:, 1:4], robot.fk_batch(p[:, 4:]), atol=1e-12)
-            # Each part starts at its demonstration's sample where the task starts.
+        end = means[(k + 1) * p] if k < 2 else schedule["time"]["duration"]
+        for i in range(6):
+            part = np.loadtxt(tmp / "learned" / name / f"demo_{i}.csv", delimiter=",", skiprows=1)
             run = np.loadtxt(tmp / "runs" / f"run_{i}.csv", delimiter=",", skiprows=1)
-            first = 0 if k == 0 else int(round(seg["demos"][i]["switch_times"][k - 1] / gen.DT))
-            assert np.allclose(p[0, 4:], run[first, 1:], atol=1e-12)
+            u, q = retimed(run, seg["demos"][i]["state_starts"], means, list(range(k * p, (k + 1) * p)), end, gen.DT)
+            assert np.allclose(part[:, 0], u, rtol=0, atol=1e-9)
+            assert np.abs(part[:, 4:] - q).max() < 1e-9
+            assert np.allclose(part[:, 1:4], robot.fk_batch(part[:, 4:]), rtol=0, atol=1e-12)
 
 
 def test_a_plan_of_the_learned_schedule_tracks_its_reference_within_limits(learned):
@@ -144,7 +163,7 @@ def write_rows(path, t, q):
 
 
 @pytest.mark.parametrize("case", ["fewer samples than states", "more tasks than the data hold", "nan",
-                                  "too short for the tasks"])
+                                  "too short for the tasks", "header only", "t in nanoseconds"])
 def test_bad_demonstrations_are_errors_naming_the_file_and_write_nothing(tmp_path, case):
     base(tmp_path)
     rng = np.random.default_rng(1)
@@ -159,6 +178,10 @@ def test_bad_demonstrations_are_errors_naming_the_file_and_write_nothing(tmp_pat
         write_rows(bad, t[:5], q[:5])
     elif case == "too short for the tasks":
         write_rows(bad, t[:17], q[:17])  # 17 samples, 9 states of at least 2
+    elif case == "header only":
+        bad.write_text("t," + ",".join(gen.JOINTS) + "\n")
+    elif case == "t in nanoseconds":
+        write_rows(bad, t * 1e9, q)
     elif case == "nan":
         text = bad.read_text().splitlines()
         text[40] = text[40].replace(text[40].split(",")[3], "nan", 1)
@@ -178,12 +201,15 @@ def test_bad_settings_and_bases_are_clear_errors(tmp_path):
     gen.write(tmp_path / "runs", count=2, seed=3)
     demos = tmp_path / "runs" / "*.csv"
     base(tmp_path)
-    run = learn(tmp_path, demos, extra=("--names", "a,b"))
-    assert run.returncode == 65 and "names: 2 names for 3 tasks" in run.stderr, run.stderr
+    # Flags are usage errors, refused before anything is read.
+    run = learn(tmp_path, tmp_path / "nothing_*.csv", extra=("--names", "a,b"))
+    assert run.returncode == 2 and "--names: 2 names for 3 tasks" in run.stderr, run.stderr
     run = learn(tmp_path, demos, extra=("--names", "a,b/c,d"))
-    assert run.returncode == 65 and "'b/c'" in run.stderr, run.stderr
+    assert run.returncode == 2 and "'b/c'" in run.stderr, run.stderr
     run = learn(tmp_path, demos, extra=("--names", "a,b,a"))
-    assert run.returncode == 65 and "'a' is given twice" in run.stderr, run.stderr
+    assert run.returncode == 2 and "'a' is given twice" in run.stderr, run.stderr
+    run = learn(tmp_path, demos, tasks=1000, extra=("--states-per-task", "1000"))
+    assert run.returncode == 2 and "--states-per-task" in run.stderr, run.stderr
     run = learn(tmp_path, tmp_path / "missing_*.csv")
     assert run.returncode == 66 and "--demos[0]" in run.stderr, run.stderr
     (tmp_path / "base.json").write_text(json.dumps({"time": {"dt": 0.01}}))
@@ -192,6 +218,10 @@ def test_bad_settings_and_bases_are_clear_errors(tmp_path):
     base(tmp_path, ik={"damping": -1})
     run = learn(tmp_path, demos)
     assert run.returncode == 65 and "ik.damping" in run.stderr, run.stderr
+    base(tmp_path, iks={})
+    run = learn(tmp_path, demos)
+    assert run.returncode == 65 and "iks" in run.stderr, run.stderr
+    base(tmp_path)
     # OUT holding an input is refused before anything is read.
     run = learn(tmp_path, demos, out="runs")
     assert run.returncode == 2 and "would replace the folder holding the input" in run.stderr, run.stderr
@@ -201,7 +231,36 @@ def test_bad_settings_and_bases_are_clear_errors(tmp_path):
         taskseq.learn_sequence(tmp_path / "base.json", [(np.arange(5.0), np.zeros((4, 10)))], 2)
     with pytest.raises(ValueError, match=r"demos\[0\].*columns"):
         taskseq.learn_sequence(tmp_path / "base.json", [(np.arange(5.0), np.zeros((5, 3)))], 2)
+    # Python's out never replaces a folder holding an input either.
+    for out in (tmp_path, tmp_path / "runs"):
+        with pytest.raises(ValueError, match="would replace the folder holding the input"):
+            taskseq.learn_sequence(tmp_path / "base.json", [str(demos)], 2, out)
+    assert (tmp_path / "base.json").exists() and len(list((tmp_path / "runs").glob("*.csv"))) == 2
     assert not (tmp_path / "learned").exists()
+
+
+def test_one_task_and_the_base_s_tasks(learned, tmp_path):
+    tmp, _, _ = learned
+    # K = 1: one task, active throughout.
+    run = learn(tmp, tmp / "runs" / "*.csv", tasks=1, out=tmp_path / "one")
+    assert run.returncode == 0, run.stderr
+    schedule = json.loads((tmp_path / "one" / "schedule.json").read_text())
+    assert [t["name"] for t in schedule["tasks"]] == ["task_1"] and schedule["tasks"][0]["start"] == 0.0
+    keys = np.array(schedule["activation"]["keyframes"]["task_1"])
+    assert keys[0, 0] == 0.0 and keys[-1, 0] == schedule["time"]["duration"] and np.all(keys[:, 1] == 1.0)
+    assert json.loads((tmp_path / "one" / "segmentation.json").read_text())["switch_times_mean"] == []
+    # A base task named like a learned one lends it its gmm; its other fields and other tasks
+    # are reported unused.
+    gmm = {"components": 4, "init": "kmeans", "seed": 3}
+    base(tmp_path, tasks=[{"name": "wipe", "demos": ["x/*.csv"], "gmm": gmm}, {"name": "lift", "demos": []}],
+         activation={"keyframes": {"wipe": [[0, 1]]}})
+    run = subprocess.run([str(taskseq_bin()), "sequence", "learn", "--schedule", str(tmp_path / "base.json"),
+                          "--demos", str(tmp / "runs" / "*.csv"), "--tasks", "3", "--names", NAMES,
+                          "--out", str(tmp_path / "lent")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    tasks = json.loads((tmp_path / "lent" / "schedule.json").read_text())["tasks"]
+    assert tasks[1]["gmm"] == gmm and "gmm" not in tasks[0] and "gmm" not in tasks[2]
+    assert "task 'wipe': demos not used" in run.stderr and "task 'lift' is not a learned task" in run.stderr
 
 
 def test_demonstrations_with_orientations_learn_pose_tasks_that_plan(learned, tmp_path):

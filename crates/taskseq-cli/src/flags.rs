@@ -344,7 +344,7 @@ demonstrations <name>/demo_*.csv, and activation.keyframes from the switch times
 qx, qy, qz, qw from FK), re-timed state by state to the mean timing;\n  \
 segmentation.json  {tasks, demos: [{file, switch_times}], switch_times_mean, switch_times_std, durations: {name: \
 {mean, std}}, ...};\n  \
-segmentation.svg   each demonstration's hand path colored by task, with its switch times.\n\n\
+segmentation.svg   the hand's x, y, z against time for each demonstration (the first 12), colored by task, with its switch times.\n\n\
 Then: taskseq plan --schedule OUT/schedule.json\n\n\
 Examples:\n  taskseq sequence learn --schedule base.json --demos 'recordings/job_*.csv' --tasks 3 --names reach,wipe,place --out learned\n  \
 taskseq sequence learn --schedule base.json --demos bags/run_1 bags/run_2 bags/run_3 --topic /arm/joint_states --tasks 2 --out learned"
@@ -390,6 +390,15 @@ pub(crate) struct SequenceLearnFlags {
     /// Seed of the k-means start.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Added to every state covariance's diagonal (raise it for degenerate data).
+    #[arg(long, default_value_t = 1e-6)]
+    reg_covar: f64,
+    /// EM iterations at most.
+    #[arg(long, default_value_t = 100)]
+    max_iter: usize,
+    /// EM stops when the mean log-likelihood per sample changes by less.
+    #[arg(long, default_value_t = 1e-4)]
+    tol: f64,
 }
 
 /// `sequence learn --duration`.
@@ -435,6 +444,9 @@ impl SequenceLearnFlags {
                     SequenceInitArg::Kmeans => SequenceInit::Kmeans,
                 },
                 seed: self.seed,
+                reg_covar: self.reg_covar,
+                max_iter: self.max_iter,
+                tol: self.tol,
                 ..Default::default()
             },
         })

@@ -14,39 +14,6 @@ pub enum Output<'a> {
     Folder(&'a Path),
 }
 
-/// The canonical form of `p`, also for a path that does not exist yet: the part that exists is
-/// made canonical by the file system (symbolic links resolved), and the rest, which will be
-/// created as real folders, is appended with `.` and `..` resolved lexically, which is exact for
-/// folders without links.
-fn canonical(p: &Path) -> PathBuf {
-    use std::path::Component;
-    let absolute = if p.is_absolute() {
-        p.to_owned()
-    } else {
-        std::env::current_dir().unwrap_or_default().join(p)
-    };
-    let mut here = PathBuf::new();
-    let mut exists = true;
-    for part in absolute.components() {
-        match part {
-            Component::CurDir => {}
-            Component::ParentDir => {
-                here.pop();
-            }
-            other => {
-                here.push(other);
-                if exists {
-                    match here.canonicalize() {
-                        Ok(c) => here = c,
-                        Err(_) => exists = false,
-                    }
-                }
-            }
-        }
-    }
-    here
-}
-
 /// Refuses (exit code 2, naming the flag and both paths) when an output is an input or, for a
 /// folder output, holds one.
 pub fn refuse_overwriting(
@@ -58,9 +25,9 @@ pub fn refuse_overwriting(
         Output::File(p) => (p, false),
         Output::Folder(p) => (p, true),
     };
-    let out = canonical(path);
+    let out = taskseq_core::atomic::canonical(path);
     for input in inputs {
-        let inp = canonical(input);
+        let inp = taskseq_core::atomic::canonical(input);
         let hit = if folder {
             inp.starts_with(&out)
         } else {

@@ -27,6 +27,45 @@ fn io_error(what: &str, path: &Path, e: std::io::Error) -> Error {
     Error::Runtime(format!("{what} {}: {e}", path.display()))
 }
 
+/// The canonical form of `p`, also for a path that does not exist yet: the part that exists is
+/// made canonical by the file system (symbolic links resolved), and the rest, which will be
+/// created as real folders, is appended with `.` and `..` resolved lexically, which is exact for
+/// folders without links.
+pub fn canonical(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let absolute = if p.is_absolute() {
+        p.to_owned()
+    } else {
+        std::env::current_dir().unwrap_or_default().join(p)
+    };
+    let mut here = PathBuf::new();
+    let mut exists = true;
+    for part in absolute.components() {
+        match part {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                here.pop();
+            }
+            other => {
+                here.push(other);
+                if exists {
+                    match here.canonicalize() {
+                        Ok(c) => here = c,
+                        Err(_) => exists = false,
+                    }
+                }
+            }
+        }
+    }
+    here
+}
+
+/// Whether `path` is `folder` or lies inside it, both made [`canonical`]: a folder output that
+/// would replace an input.
+pub fn holds(folder: &Path, path: &Path) -> bool {
+    canonical(path).starts_with(canonical(folder))
+}
+
 /// A hidden sibling of `target` unique to this process and call: `.<name>.<tag>-<pid>-<n>`.
 fn sibling(target: &Path, tag: &str) -> PathBuf {
     static NEXT: AtomicU64 = AtomicU64::new(0);

@@ -4,7 +4,7 @@ use numpy::{IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2}
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-use crate::core_err;
+use crate::{core_err, interruptible};
 use taskseq_core::mixture::sequence::{
     DurationKind, SequenceConfig, SequenceDemo, SequenceInit, SequenceModel as Model, SwitchStats,
 };
@@ -317,26 +317,77 @@ fn learn_sequence(
         names,
         space,
     };
+    settings.check().map_err(refused)?;
     let base = Base::from_json(base_json, path.as_deref(), &base_dir).map_err(core_err)?;
+    let read = read_inputs(py, &base, &demos, topic)?;
+    if let Some(out) = &out {
+        refuse_holding(out, &base, path.as_deref(), &read)?;
+    }
+    let cancel = settings.model.cancel.clone();
+    let learned = interruptible(py, &cancel, || {
+        let learned = learn(&base, &read, &settings)?;
+        if let Some(out) = &out {
+            let staging = taskseq_core::atomic::Staging::new(out)?;
+            for (name, bytes) in learned.files(base.chain())? {
+                staging.file(&name, &bytes)?;
+            }
+            staging.commit()?;
+        }
+        Ok::<_, taskseq_core::Error>(learned)
+    })?
+    .map_err(refused)?;
+    warn(py, &learned.warnings)?;
+    serde_json::to_string(&learned.schedule).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// Python's `warnings.warn` of each message.
+fn warn(py: Python<'_>, messages: &[String]) -> PyResult<()> {
+    let module = py.import("warnings")?;
+    for w in messages {
+        module.call_method1("warn", (w.as_str(),))?;
+    }
+    Ok(())
+}
+
+/// The demonstrations of `demos`: paths and patterns (all of them at once, as the CLI's
+/// `--demos`, when every item is one: sorted and without repeats; otherwise item by item, in
+/// order) and `(t, q)` arrays.
+fn read_inputs(
+    py: Python<'_>,
+    base: &taskseq_core::plan::sequence::Base,
+    demos: &[SequenceInput<'_>],
+    topic: &str,
+) -> PyResult<Vec<taskseq_core::demos::file::Demonstration>> {
+    let here = std::path::Path::new(".");
+    let pattern = |p: &std::path::PathBuf| p.display().to_string();
+    let all_paths: Option<Vec<String>> = demos
+        .iter()
+        .map(|d| match d {
+            SequenceInput::Path(p) => Some(pattern(p)),
+            SequenceInput::Arrays(_) => None,
+        })
+        .collect();
+    if let Some(patterns) = all_paths {
+        let (got, warnings) = py
+            .detach(|| base.read_demos(&patterns, here, topic, "demos"))
+            .map_err(core_err)?;
+        warn(py, &warnings)?;
+        return Ok(got);
+    }
     let d = base.chain().dof();
     let mut read = Vec::with_capacity(demos.len());
     for (i, input) in demos.iter().enumerate() {
+        let at = format!("demos[{i}]");
         match input {
             SequenceInput::Path(p) => {
-                let pattern = vec![p.display().to_string()];
-                let field = format!("demos[{i}]");
                 let (got, warnings) = py
-                    .detach(|| base.read_demos(&pattern, std::path::Path::new("."), topic, &field))
+                    .detach(|| base.read_demos(&[pattern(p)], here, topic, &at))
                     .map_err(core_err)?;
-                let module = py.import("warnings")?;
-                for w in &warnings {
-                    module.call_method1("warn", (w.as_str(),))?;
-                }
+                warn(py, &warnings)?;
                 read.extend(got);
             }
             SequenceInput::Arrays((t, q)) => {
                 let q = q.as_array();
-                let at = format!("demos[{i}]");
                 if q.ncols() != d {
                     return Err(PyValueError::new_err(format!(
                         "{at}: q has {} columns, but the chain has {d} joints",
@@ -349,19 +400,31 @@ fn learn_sequence(
             }
         }
     }
-    py.detach(|| {
-        let learned = learn(&base, &read, &settings)?;
-        if let Some(out) = &out {
-            let staging = taskseq_core::atomic::Staging::new(out)?;
-            for (name, bytes) in learned.files(base.chain())? {
-                staging.file(&name, &bytes)?;
-            }
-            staging.commit()?;
+    Ok(read)
+}
+
+/// Refuses an `out` folder that holds an input: the base schedule, its URDF or a demonstration
+/// file (the folder is replaced whole).
+fn refuse_holding(
+    out: &std::path::Path,
+    base: &taskseq_core::plan::sequence::Base,
+    path: Option<&std::path::Path>,
+    read: &[taskseq_core::demos::file::Demonstration],
+) -> PyResult<()> {
+    let files = path
+        .into_iter()
+        .chain([base.urdf()])
+        .chain(read.iter().map(|d| d.path.as_path()).filter(|p| p.exists()));
+    for f in files {
+        if taskseq_core::atomic::holds(out, f) {
+            return Err(PyValueError::new_err(format!(
+                "out: {} would replace the folder holding the input {}; nothing was written (choose another out)",
+                out.display(),
+                f.display()
+            )));
         }
-        serde_json::to_string(&learned.schedule)
-            .map_err(|e| taskseq_core::Error::Runtime(e.to_string()))
-    })
-    .map_err(refused)
+    }
+    Ok(())
 }
 
 /// Adds this file's class and function to the module.

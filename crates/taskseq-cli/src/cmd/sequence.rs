@@ -9,7 +9,7 @@ use taskseq_core::demos::file::expand_patterns;
 use taskseq_core::mixture::sequence::SequenceConfig;
 use taskseq_core::plan::sequence::{Base, SequenceSettings, learn};
 
-use crate::failure::{Failure, runtime};
+use crate::failure::{Failure, runtime, usage};
 use crate::figures::segmentation::segmentation;
 use crate::guard::{Output, refuse_overwriting};
 
@@ -33,27 +33,62 @@ pub struct LearnArgs {
 
 /// Learns the sequence and writes OUT.
 pub fn learn_sequence(args: &LearnArgs) -> Result<(), Failure> {
-    let base = Base::from_file(&args.schedule)?;
-    let mut inputs = expand_patterns(&args.demos, Path::new("."), "--demos")?;
-    inputs.push(args.schedule.clone());
-    refuse_overwriting("--out", Output::Folder(&args.out), &inputs)?;
-    let (demos, warnings) = base.read_demos(&args.demos, Path::new("."), &args.topic, "--demos")?;
-    for w in &warnings {
-        tracing::warn!("{w}");
-    }
     let settings = SequenceSettings {
         model: args.model.clone(),
         names: args.names.clone(),
         space: args.space,
     };
-    let learned = learn(&base, &demos, &settings)?;
-    let svg = segmentation(&learned).map_err(|e| runtime(format!("drawing the figure: {e}")))?;
+    // The flags alone are a usage error, before anything is read.
+    settings
+        .check()
+        .map_err(|e| usage(flag_error(&e.to_string())))?;
+    let base = Base::from_file(&args.schedule)?;
+    let files = expand_patterns(&args.demos, Path::new("."), "--demos")?;
+    let mut inputs = files.clone();
+    inputs.extend([args.schedule.clone(), base.urdf().to_owned()]);
+    refuse_overwriting("--out", Output::Folder(&args.out), &inputs)?;
+    // Fail on an unwritable OUT before the work.
     let staging = Staging::new(&args.out)?;
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    let (demos, warnings) = base.read_demos(&names, Path::new("."), &args.topic, "--demos")?;
+    for w in &warnings {
+        tracing::warn!("{w}");
+    }
+    let learned = learn(&base, &demos, &settings)?;
+    for w in &learned.warnings {
+        tracing::warn!("{w}");
+    }
+    let svg = segmentation(&learned).map_err(|e| runtime(format!("drawing the figure: {e}")))?;
     for (name, bytes) in learned.files(base.chain())? {
         staging.file(&name, &bytes)?;
     }
     staging.file("segmentation.svg", svg.as_bytes())?;
     staging.commit()?;
+    report(&learned, &args.out);
+    Ok(())
+}
+
+/// A settings error in the flags' names (`names` is `--names`, `n_tasks` `--tasks`, ...).
+fn flag_error(message: &str) -> String {
+    fn flag(field: &str) -> &str {
+        match field {
+            "names" => "--names",
+            "n_tasks" => "--tasks",
+            "states_per_task" => "--states-per-task",
+            "reg_covar" => "--reg-covar",
+            "max_iter" => "--max-iter",
+            "tol" => "--tol",
+            other => other,
+        }
+    }
+    match message.split_once(": ") {
+        Some((field, rest)) => format!("{}: {rest}", flag(field)),
+        None => message.to_owned(),
+    }
+}
+
+/// The one-line summary: the switch times learned and where the schedule is.
+fn report(learned: &taskseq_core::plan::sequence::LearnedSequence, out: &Path) {
     let s = &learned.segmentation;
     let switches: Vec<String> = s
         .switch_times_mean
@@ -72,8 +107,7 @@ pub fn learn_sequence(args: &LearnArgs) -> Result<(), Failure> {
         } else {
             switches.join(", ")
         },
-        args.out.display(),
-        args.out.join("schedule.json").display()
+        out.display(),
+        out.join("schedule.json").display()
     );
-    Ok(())
 }

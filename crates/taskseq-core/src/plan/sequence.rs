@@ -15,12 +15,14 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
 
+use crate::blend::activation::{Interpolation, Keyframes, activations as interpolate};
 use crate::demos::file::Demonstration;
 use crate::demos::recording::{demonstration_csv, demonstration_from_joints, resample};
 use crate::error::{Error, Result};
+use crate::mixture::sequence::SwitchStats;
 use crate::mixture::sequence::{SequenceConfig, SequenceDemo, SequenceModel};
 use crate::plan::load::{Files, load_files, robot_chain};
-use crate::plan::schedule::{PlanConfig, RobotConfig, Space};
+use crate::plan::schedule::{PlanConfig, RobotConfig, Space, TimeConfig};
 use crate::robot::Chain;
 
 /// The largest error (in activation) of the learned keyframes' linear interpolation against the
@@ -38,6 +40,8 @@ pub struct Base {
     allow_fk_mismatch: bool,
     /// The base's `tasks[].gmm` by task name: a learned task of that name keeps them.
     task_gmm: BTreeMap<String, Value>,
+    /// The base's tasks: their names and their fields but `name` and `gmm` (not used).
+    base_tasks: Vec<(String, Vec<String>)>,
     source: Option<PathBuf>,
     base_dir: PathBuf,
 }
@@ -95,14 +99,29 @@ impl Base {
         let (_, chain) = robot_chain(&robot, &urdf, source)?;
         // The learned schedule lives in another folder: its URDF by an absolute path.
         let urdf = urdf.canonicalize().unwrap_or(urdf);
-        let task_gmm = match sections.remove("tasks") {
-            Some(Value::Array(tasks)) => tasks
-                .iter()
-                .filter_map(|t| Some((t.get("name")?.as_str()?.to_owned(), t.get("gmm")?.clone())))
-                .collect(),
-            _ => BTreeMap::new(),
+        let tasks = match sections.remove("tasks") {
+            Some(Value::Array(tasks)) => tasks,
+            _ => Vec::new(),
         };
+        let task_gmm = tasks
+            .iter()
+            .filter_map(|t| Some((t.get("name")?.as_str()?.to_owned(), t.get("gmm")?.clone())))
+            .collect();
+        let base_tasks = tasks
+            .iter()
+            .filter_map(|t| {
+                let fields = t.as_object()?;
+                let name = fields.get("name")?.as_str()?.to_owned();
+                let rest = fields
+                    .keys()
+                    .filter(|f| *f != "name" && *f != "gmm")
+                    .cloned()
+                    .collect();
+                Some((name, rest))
+            })
+            .collect();
         sections.remove("activation");
+        check_sections(&sections, dt, source, base_dir)?;
         Ok(Base {
             sections,
             chain,
@@ -110,6 +129,7 @@ impl Base {
             dt,
             allow_fk_mismatch: robot.allow_fk_mismatch,
             task_gmm,
+            base_tasks,
             source: source.map(Path::to_owned),
             base_dir: base_dir.to_owned(),
         })
@@ -118,6 +138,30 @@ impl Base {
     /// The robot's chain.
     pub fn chain(&self) -> &Chain {
         &self.chain
+    }
+
+    /// The robot's URDF file (absolute).
+    pub fn urdf(&self) -> &Path {
+        &self.urdf
+    }
+
+    /// What of the base's tasks a sequence with tasks `names` does not use.
+    fn ignored(&self, names: &[String]) -> Vec<String> {
+        let mut out = Vec::new();
+        for (name, fields) in &self.base_tasks {
+            if !names.contains(name) {
+                out.push(format!(
+                    "the base schedule's task '{name}' is not a learned task ({}): its settings are not used",
+                    names.join(", ")
+                ));
+            } else if !fields.is_empty() {
+                out.push(format!(
+                    "the base schedule's task '{name}': {} not used (a learned task keeps only the base's gmm settings)",
+                    fields.join(", ")
+                ));
+            }
+        }
+        out
     }
 
     /// The time step (s).
@@ -185,6 +229,30 @@ impl Base {
     }
 }
 
+/// Checks the base's sections as a schedule's (`ik`, `optimizer`, `executor`, the robot's
+/// limits, unknown fields) with a placeholder task, so that a bad base fails before any
+/// demonstration is read.
+fn check_sections(
+    sections: &Map<String, Value>,
+    dt: f64,
+    source: Option<&Path>,
+    base_dir: &Path,
+) -> Result<()> {
+    let mut probe = sections.clone();
+    probe.insert("time".into(), json!({"duration": dt, "dt": dt}));
+    probe.insert(
+        "tasks".into(),
+        json!([{"name": "sequence", "demos": ["*"]}]),
+    );
+    probe.insert(
+        "activation".into(),
+        json!({"keyframes": {"sequence": [[0.0, 1.0]]}}),
+    );
+    let text = serde_json::to_string(&probe).map_err(|e| Error::Runtime(e.to_string()))?;
+    PlanConfig::from_json(&text, source, base_dir)?.check()?;
+    Ok(())
+}
+
 /// What [`learn`] is asked: the model's settings (`n_tasks` tasks), the tasks' names and what
 /// the learned tasks imitate.
 #[derive(Debug, Clone, Default)]
@@ -200,6 +268,16 @@ pub struct SequenceSettings {
     pub space: Option<Space>,
 }
 
+impl SequenceSettings {
+    /// Checks the model's settings and the names (K of them, unique folder names); returns the
+    /// tasks' names (`task_1 .. task_K` when none are given). A shell checks its flags with it
+    /// before reading anything.
+    pub fn check(&self) -> Result<Vec<String>> {
+        self.model.check()?;
+        task_names(&self.names, self.model.n_tasks)
+    }
+}
+
 /// `segmentation.json`: how each demonstration was cut and the timing learned.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Segmentation {
@@ -213,13 +291,15 @@ pub struct Segmentation {
     pub switch_times_std: Vec<f64>,
     /// Per task, the mean and standard deviation of its duration (s).
     pub durations: BTreeMap<String, TaskDuration>,
+    /// Each state's mean start (s): the re-timed demonstrations' state boundaries.
+    pub state_starts_mean: Vec<f64>,
     /// The time step the demonstrations were resampled to (s).
     pub dt: f64,
     /// What the learned tasks imitate.
     pub space: Space,
     /// Gaussian states per task.
     pub states_per_task: usize,
-    /// EM iterations run, and whether EM converged.
+    /// EM iterations run.
     pub n_iter: usize,
     /// Whether EM converged before its `max_iter`.
     pub converged: bool,
@@ -234,6 +314,8 @@ pub struct SegmentedDemo {
     pub file: String,
     /// Its switch times (s from its first sample).
     pub switch_times: Vec<f64>,
+    /// When each of its states starts in its Viterbi segmentation (s from its first sample).
+    pub state_starts: Vec<f64>,
 }
 
 /// A task's duration over the demonstrations.
@@ -267,6 +349,9 @@ pub struct LearnedSequence {
     pub activations: Vec<f64>,
     /// The fitted model.
     pub model: SequenceModel,
+    /// What of the base schedule was not used (its tasks' fields but `gmm`, tasks of other
+    /// names), for the shells to show.
+    pub warnings: Vec<String>,
 }
 
 impl LearnedSequence {
@@ -368,56 +453,54 @@ pub fn learn(
     demos: &[Demonstration],
     settings: &SequenceSettings,
 ) -> Result<LearnedSequence> {
-    let k = settings.model.n_tasks;
-    settings.model.check()?;
-    let names = task_names(&settings.names, k)?;
+    let names = settings.check()?;
     if demos.is_empty() {
         return Err(Error::invalid("demos", "no demonstration of the sequence"));
     }
     let space = space_of(settings.space, demos, base.chain.dof())?;
     let (resampled, features) = resample_all(base, demos)?;
     let model = SequenceModel::fit(&features, &settings.model).map_err(|e| by_file(e, demos))?;
-    let mut starts = Vec::with_capacity(demos.len());
-    for (i, f) in features.iter().enumerate() {
-        starts.push(
-            model
-                .segment_states(f)
-                .map_err(|e| on_file(e, &demos[i].path))?,
-        );
-    }
-    let (switches, stats) = model
-        .switch_stats(&features)
-        .map_err(|e| by_file(e, demos))?;
-    let dt = base.dt;
+    // One Viterbi segmentation per demonstration gives the switches, the labels and the timing.
+    let starts = features
+        .iter()
+        .zip(demos)
+        .map(|(f, d)| model.segment_states(f).map_err(|e| on_file(e, &d.path)))
+        .collect::<Result<Vec<_>>>()?;
+    let (k, p, dt) = (names.len(), settings.model.states_per_task, base.dt);
+    let switches: Vec<Vec<f64>> = starts
+        .iter()
+        .zip(&resampled)
+        .map(|(st, r)| (1..k).map(|j| r.t[st[j * p]]).collect())
+        .collect();
+    let lengths: Vec<f64> = resampled.iter().map(|r| r.len() as f64 * dt).collect();
+    let stats = SwitchStats::of(&switches, &lengths);
     let timing = Timing::of(&starts, &resampled, dt);
-    let p = settings.model.states_per_task;
     let mut task_demos = vec![Vec::with_capacity(demos.len()); k];
     for (i, demo) in resampled.iter().enumerate() {
         for (kk, parts) in task_demos.iter_mut().enumerate() {
-            parts.push(timing.retime(base, demo, &starts[i], kk * p..(kk + 1) * p)?);
+            let states = kk * p..(kk + 1) * p;
+            parts.push(timing.retime(base, demo, &starts[i], states, &names[kk])?);
         }
     }
-    let grid: Vec<f64> = (0..=(timing.duration / dt + 1e-9).floor() as usize)
-        .map(|n| n as f64 * dt)
-        .collect();
+    let grid = TimeConfig {
+        duration: round9(timing.duration),
+        dt,
+    }
+    .grid();
     let activations = stats.activations(&grid, dt);
-    let labels = features
-        .iter()
-        .map(|f| model.segment(f))
-        .collect::<Result<Vec<_>>>()?;
     let segmentation = Segmentation {
         tasks: names.clone(),
-        demos: demos
-            .iter()
-            .zip(&switches)
-            .map(|(d, s)| SegmentedDemo {
-                file: d.path.display().to_string(),
-                switch_times: s.clone(),
+        demos: (0..demos.len())
+            .map(|i| SegmentedDemo {
+                file: demos[i].path.display().to_string(),
+                switch_times: switches[i].clone(),
+                state_starts: starts[i].iter().map(|&n| resampled[i].t[n]).collect(),
             })
             .collect(),
         switch_times_mean: stats.mean.clone(),
         switch_times_std: stats.std.clone(),
-        durations: task_durations(&names, &switches, &resampled, dt),
+        durations: task_durations(&names, &switches, &lengths),
+        state_starts_mean: timing.starts.clone(),
         dt,
         space,
         states_per_task: p,
@@ -426,9 +509,15 @@ pub fn learn(
         log_likelihood: model.lower_bound(),
     };
     let schedule = schedule(base, (&names, space), &timing, p, (&grid, &activations))?;
+    let labels = starts
+        .iter()
+        .zip(&resampled)
+        .map(|(st, r)| labels(st, r.len(), p))
+        .collect();
     Ok(LearnedSequence {
         schedule,
         segmentation,
+        warnings: base.ignored(&names),
         demos: resampled,
         labels,
         task_demos,
@@ -436,6 +525,16 @@ pub fn learn(
         activations,
         model,
     })
+}
+
+/// The task of each of `len` samples of a demonstration whose states start at `starts`.
+fn labels(starts: &[usize], len: usize, p: usize) -> Vec<usize> {
+    let mut task = vec![0; len];
+    for (s, &first) in starts.iter().enumerate() {
+        let end = starts.get(s + 1).copied().unwrap_or(len);
+        task[first..end].fill(s / p);
+    }
+    task
 }
 
 /// The learned tasks' space: the given one, or pose when every demonstration has quaternions;
@@ -500,6 +599,8 @@ fn resample_all(
             ));
         }
         let t0 = demo.t[0];
+        let span = demo.t[demo.len() - 1] - t0;
+        check_span(&demo.path, span, base.dt, d)?;
         let t: Vec<f64> = demo.t.iter().map(|v| v - t0).collect();
         let (t, q) = resample(&t, &demo.q, d, 1.0 / base.dt);
         let r = demonstration_from_joints(&base.chain, &demo.path, t, q);
@@ -511,6 +612,27 @@ fn resample_all(
         features.push(f);
     }
     Ok((resampled, features))
+}
+
+/// Refuses a demonstration whose span resampled onto `dt` would not fit in memory (a time
+/// column in milliseconds or nanoseconds, say), before anything is allocated.
+fn check_span(path: &Path, span: f64, dt: f64, d: usize) -> Result<()> {
+    let count = (span / dt + 1e-9).floor() + 1.0;
+    // Joints, positions, times and features, a few copies of each.
+    let need = count * 8.0 * 3.0 * (2.0 * d as f64 + 7.0);
+    let available =
+        crate::plan::available_memory().unwrap_or(crate::demos::cut::MEMORY_WITHOUT_MEMINFO);
+    if !(need <= available) {
+        return Err(on_file(
+            Error::Data(format!(
+                "{span} s from its first sample to its last makes {count:.3e} samples at time.dt = {dt} s, about {:.1} GB, more than the {:.1} GB available; is its t column in seconds?",
+                need / 1e9,
+                available / 1e9
+            )),
+            path,
+        ));
+    }
+    Ok(())
 }
 
 /// An error about one demonstration, named by its file.
@@ -566,12 +688,17 @@ impl Timing {
     fn of(starts: &[Vec<usize>], demos: &[Demonstration], dt: f64) -> Timing {
         let n = starts.len() as f64;
         let s = starts[0].len();
-        let mean = (0..s)
-            .map(|j| starts.iter().map(|st| st[j] as f64 * dt).sum::<f64>() / n)
+        let mean: Vec<f64> = (0..s)
+            .map(|j| {
+                let sum: f64 = starts.iter().zip(demos).map(|(st, d)| d.t[st[j]]).sum();
+                sum / n
+            })
             .collect();
-        let last = demos.iter().map(|d| (d.len() - 1) as f64 * dt).sum::<f64>() / n;
-        // The plan's grid ends on a sample.
-        let duration = ((last / dt).round() * dt).max(dt);
+        let last = demos.iter().map(|d| d.t[d.len() - 1]).sum::<f64>() / n;
+        // The plan's grid ends on a sample, at least one step after the last state's mean start
+        // (which a last state of one or two samples could otherwise outlast).
+        let after_last = (mean[s - 1] / dt - 1e-9).ceil() + 1.0;
+        let duration = (last / dt).round().max(after_last) * dt;
         Timing {
             starts: mean,
             duration,
@@ -592,13 +719,14 @@ impl Timing {
         demo: &Demonstration,
         starts: &[usize],
         states: std::ops::Range<usize>,
+        name: &str,
     ) -> Result<Demonstration> {
         let dt = base.dt;
         let last = demo.len() - 1;
         let src: Vec<f64> = states
             .clone()
             .chain([states.end])
-            .map(|s| starts.get(s).copied().unwrap_or(last).min(last) as f64 * dt)
+            .map(|s| demo.t[starts.get(s).copied().unwrap_or(last).min(last)])
             .collect();
         let dst: Vec<f64> = states
             .clone()
@@ -608,8 +736,8 @@ impl Timing {
         if src[src.len() - 1] <= src[0] || dst[dst.len() - 1] <= 0.0 {
             return Err(on_file(
                 Error::Data(format!(
-                    "states {}..{} of its segmentation hold a single sample, too few to learn a task from",
-                    states.start, states.end
+                    "task '{name}' is a single sample at t = {} s in its segmentation, too little to learn a task from (fewer states per task, or more samples: a smaller time.dt)",
+                    src[0]
                 )),
                 &demo.path,
             ));
@@ -649,28 +777,23 @@ impl Timing {
 }
 
 /// Per task, the mean and spread of its duration: from its switch in (0 for the first) to its
-/// switch out (one step past the last sample for the last).
+/// switch out (`lengths`, one step past the last sample, for the last).
 fn task_durations(
     names: &[String],
     switches: &[Vec<f64>],
-    demos: &[Demonstration],
-    dt: f64,
+    lengths: &[f64],
 ) -> BTreeMap<String, TaskDuration> {
-    let n = demos.len() as f64;
+    let n = lengths.len() as f64;
     names
         .iter()
         .enumerate()
         .map(|(k, name)| {
             let of = |i: usize| {
                 let from = if k == 0 { 0.0 } else { switches[i][k - 1] };
-                let to = switches[i]
-                    .get(k)
-                    .copied()
-                    .unwrap_or(demos[i].len() as f64 * dt);
-                to - from
+                switches[i].get(k).copied().unwrap_or(lengths[i]) - from
             };
-            let mean = (0..demos.len()).map(of).sum::<f64>() / n;
-            let var = (0..demos.len())
+            let mean = (0..lengths.len()).map(of).sum::<f64>() / n;
+            let var = (0..lengths.len())
                 .map(|i| (of(i) - mean).powi(2))
                 .sum::<f64>()
                 / n;
@@ -686,32 +809,64 @@ fn task_durations(
 }
 
 /// The keyframe times: a subset of the grid whose linear interpolation stays within
-/// [`KEYFRAME_TOLERANCE`] of every task's activation (rows of `k` per grid time) at every grid
-/// time, one set for all tasks so that the interpolated activations still sum to 1.
+/// [`KEYFRAME_TOLERANCE`] (less the 1e-9 the written values are rounded by) of every task's
+/// activation (rows of `k` per grid time) at every grid time, one set for all tasks so that the
+/// interpolated activations still sum to 1. Greedy: from each knot, the farthest grid time all
+/// of whose chords so far fit, found in one pass by narrowing, per task, the interval of slopes
+/// that keep every grid time passed within the tolerance.
 pub(crate) fn keyframe_indices(grid: &[f64], activations: &[f64], k: usize) -> Vec<usize> {
+    let tol = KEYFRAME_TOLERANCE - 1e-9;
     let value = |n: usize, j: usize| activations[n * k + j];
-    let fits = |a: usize, b: usize| {
-        (a + 1..b).all(|m| {
-            let w = (grid[m] - grid[a]) / (grid[b] - grid[a]);
-            (0..k).all(|j| {
-                let lin = value(a, j) + w * (value(b, j) - value(a, j));
-                (lin - value(m, j)).abs() <= KEYFRAME_TOLERANCE
-            })
-        })
-    };
     let last = grid.len() - 1;
     let mut out = vec![0];
     let mut a = 0;
-    while a < last {
-        // The farthest b from a whose chord fits (extended one sample at a time).
-        let mut b = a + 1;
-        while b < last && fits(a, b + 1) {
-            b += 1;
+    let mut slopes = vec![(f64::NEG_INFINITY, f64::INFINITY); k];
+    let mut b = 1;
+    while b <= last {
+        let fits = (0..k).all(|j| {
+            let s = (value(b, j) - value(a, j)) / (grid[b] - grid[a]);
+            s >= slopes[j].0 && s <= slopes[j].1
+        });
+        if !fits {
+            // b - 1 is the farthest knot from a: start again from there.
+            a = b - 1;
+            out.push(a);
+            slopes.fill((f64::NEG_INFINITY, f64::INFINITY));
+            continue;
         }
-        out.push(b);
-        a = b;
+        // b is passed: every later chord from a must stay within tol of it.
+        let h = grid[b] - grid[a];
+        for (j, sl) in slopes.iter_mut().enumerate() {
+            let d = value(b, j) - value(a, j);
+            sl.0 = sl.0.max((d - tol) / h);
+            sl.1 = sl.1.min((d + tol) / h);
+        }
+        b += 1;
+    }
+    if out.last() != Some(&last) {
+        out.push(last);
     }
     out
+}
+
+/// The written keyframes, as the planner reads them (checked, interpolated linearly on the grid
+/// and renormalized), against the activations they stand for.
+fn check_keyframes(written: &[Keyframes], grid: &[f64], activations: &[f64]) -> Result<()> {
+    let k = written.len();
+    let planned = interpolate(written, Interpolation::Linear, grid)?;
+    for n in 0..grid.len() {
+        for j in 0..k {
+            let e = (planned[(n, j)] - activations[n * k + j]).abs();
+            // The rounding of the written values to 1e-9, renormalized, adds a few 1e-9.
+            if !(e <= KEYFRAME_TOLERANCE + 1e-8) {
+                return Err(Error::Runtime(format!(
+                    "the learned keyframes of task '{}' are {e:.3e} from its activation at t = {} s (tolerance {KEYFRAME_TOLERANCE})",
+                    written[j].task, grid[n]
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The learned schedule on the base's sections.
@@ -752,15 +907,23 @@ fn schedule(
         .collect();
     s.insert("tasks".into(), Value::Array(tasks));
     let knots = keyframe_indices(grid, activations, k);
-    let keyframes: Map<String, Value> = names
+    let written: Vec<Keyframes> = names
         .iter()
         .enumerate()
-        .map(|(j, name)| {
-            let frames: Vec<Value> = knots
+        .map(|(j, name)| Keyframes {
+            task: name.clone(),
+            points: knots
                 .iter()
-                .map(|&n| json!([round9(grid[n]), round9(activations[n * k + j])]))
-                .collect();
-            (name.clone(), Value::Array(frames))
+                .map(|&n| (round9(grid[n]), round9(activations[n * k + j])))
+                .collect(),
+        })
+        .collect();
+    check_keyframes(&written, grid, activations)?;
+    let keyframes: Map<String, Value> = written
+        .iter()
+        .map(|kf| {
+            let frames = kf.points.iter().map(|&(t, v)| json!([t, v])).collect();
+            (kf.task.clone(), Value::Array(frames))
         })
         .collect();
     s.insert(
@@ -798,6 +961,48 @@ mod tests {
                     assert!((lin - a[m * 3 + j]).abs() <= KEYFRAME_TOLERANCE);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_one_pass_keyframes_are_the_greedy_chords_of_every_sample() {
+        // The greedy search written plainly: from each knot, extend while every grid time
+        // between lies within the tolerance of the chord.
+        let plain = |grid: &[f64], a: &[f64], k: usize| {
+            let tol = KEYFRAME_TOLERANCE - 1e-9;
+            let fits = |x: usize, y: usize| {
+                (x + 1..y).all(|m| {
+                    let w = (grid[m] - grid[x]) / (grid[y] - grid[x]);
+                    (0..k).all(|j| {
+                        let lin = a[x * k + j] + w * (a[y * k + j] - a[x * k + j]);
+                        (lin - a[m * k + j]).abs() <= tol
+                    })
+                })
+            };
+            let (mut out, mut x) = (vec![0], 0);
+            while x < grid.len() - 1 {
+                let mut y = x + 1;
+                while y < grid.len() - 1 && fits(x, y + 1) {
+                    y += 1;
+                }
+                out.push(y);
+                x = y;
+            }
+            out
+        };
+        for (mean, std) in [
+            (vec![1.0, 1.2, 4.0], vec![0.05, 0.4, 0.01]),
+            (vec![], vec![]),
+        ] {
+            let stats = crate::mixture::sequence::SwitchStats {
+                mean,
+                std,
+                duration: 6.0,
+            };
+            let grid: Vec<f64> = (0..=600).map(|n| n as f64 * 0.01).collect();
+            let k = stats.mean.len() + 1;
+            let a = stats.activations(&grid, 0.01);
+            assert_eq!(keyframe_indices(&grid, &a, k), plain(&grid, &a, k));
         }
     }
 

@@ -242,7 +242,8 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
                    demos: Sequence[Union[str, os.PathLike[str], tuple[ArrayLike, ArrayLike]]], n_tasks: int,
                    out: Union[None, str, os.PathLike[str]] = None, *, names: Optional[Sequence[str]] = None,
                    states_per_task: int = 3, duration: str = "gaussian", init: str = "equal-split",
-                   seed: int = 0, topic: str = "/joint_states", space: Optional[str] = None) -> dict[str, Any]:
+                   reg_covar: float = 1e-6, max_iter: int = 100, tol: float = 1e-4, seed: int = 0,
+                   topic: str = "/joint_states", space: Optional[str] = None) -> dict[str, Any]:
     """Learns the task sequence of demonstrations of the whole job and builds its schedule.
 
     The Python face of ``taskseq sequence learn`` (docs/METHOD.md 12.5): the demonstrations are
@@ -263,7 +264,9 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
         Demonstrations of the whole sequence, the tasks in the same order in each: paths (CSV
         files with ``t`` and the chain's joints, bag folders, ``.mcap`` files or glob patterns,
         relative to the current directory) or ``(t, q)`` pairs of arrays (``q`` of shape
-        ``(len(t), n_joints)`` in the chain's joint order).
+        ``(len(t), n_joints)`` in the chain's joint order). When every item is a path they are
+        expanded together as the CLI's ``--demos`` are (sorted, without repeats); otherwise
+        item by item, in order (``demo_<i>`` follows that order).
     n_tasks : int
         K, the number of tasks.
     out : str or os.PathLike, optional
@@ -272,7 +275,7 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
         ``taskseq.plan(out / "schedule.json")`` then plans it.
     names : list of str, optional
         The tasks' names (default ``task_1`` .. ``task_K``): letters, digits, ``_`` and ``-``.
-    states_per_task, duration, init, seed
+    states_per_task, duration, init, reg_covar, max_iter, tol, seed
         The :class:`SequenceModel`'s settings.
     topic : str
         The joint-state topic of bags and ``.mcap`` files.
@@ -284,17 +287,29 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
     Returns
     -------
     dict
-        The schedule. Its tasks' ``demos`` name the files written under ``out`` (relative to it).
+        The schedule. Its tasks' ``demos`` name the files written under ``out`` (relative to
+        it), so it plans once ``out`` is written. The segmentation (each demonstration's switch
+        times, the tasks' durations) is ``out / "segmentation.json"``; :class:`SequenceModel`
+        gives it in memory.
+
+    Warns
+    -----
+    UserWarning
+        For what of the base's tasks is not used, and demonstrations whose positions disagree
+        with FK under ``robot.allow_fk_mismatch``.
 
     Raises
     ------
     ValueError
-        Bad settings or arrays, naming the argument.
+        Bad settings or arrays, naming the argument; an ``out`` that holds an input.
     TaskseqError
         Bad files (the message names the file), a demonstration too short for the model or with
         no segmentation under it, EM failures.
+    KeyboardInterrupt
+        On Ctrl-C, which stops EM.
     """
-    settings = SequenceModel(n_tasks, states_per_task=states_per_task, duration=duration, init=init, seed=seed)
+    settings = SequenceModel(n_tasks, states_per_task=states_per_task, duration=duration, init=init,
+                             reg_covar=reg_covar, max_iter=max_iter, tol=tol, seed=seed)
     if isinstance(demos, (str, os.PathLike)) or not isinstance(demos, Sequence) or len(demos) == 0:
         raise ValueError("demos: expected a non-empty list of paths or (t, q) pairs")
     inputs: list[Any] = []
