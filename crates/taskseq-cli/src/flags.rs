@@ -229,29 +229,7 @@ Examples:\n  taskseq tell --state runs/rp costs.json\n  taskseq tell --state run
         long_about = "Fits p(t, s) with s = x, y, z (--space cartesian) or the joint columns (--space joint) of the \
 demonstration files, by EM.\n\nExample:\n  taskseq fit --demos 'assets/icub/demos/cleaning/*.csv' --space joint --components 5"
     )]
-    Fit {
-        /// Demonstration files or glob patterns (quote them).
-        #[arg(long, value_name = "GLOB", num_args = 1.., required = true)]
-        demos: Vec<String>,
-        /// Which columns to model next to t.
-        #[arg(long, value_enum)]
-        space: Space,
-        /// Number of components H.
-        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
-        components: u64,
-        /// Initialization: time, kmeans, k-means++, random or random_from_data.
-        #[arg(long, default_value = "time")]
-        init: String,
-        /// Covariance regularization.
-        #[arg(long, default_value_t = 1e-6)]
-        reg_covar: f64,
-        /// Seed of the random initializations.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Write the model here instead of printing it.
-        #[arg(long, value_name = "FILE")]
-        out: Option<PathBuf>,
-    },
+    Fit(FitFlags),
     /// Forward kinematics and Jacobians of a URDF chain at one configuration, as JSON.
     #[command(
         long_about = "Prints joint_names, position (3), rotation (3 x 3), jacobian (3 x d) and jacobian_full \
@@ -321,6 +299,46 @@ taskseq demos import wipe_*.mcap --schedule schedule.json --align dtw --out demo
 taskseq demos import log.csv --time-column stamp --time-unit ns --urdf robot.urdf --base base_link --tip tool0 --out demos/a"
     )]
     Import(ImportFlags),
+}
+
+/// `fit`'s flags.
+#[derive(clap::Args)]
+pub(crate) struct FitFlags {
+    /// Demonstration files or glob patterns (quote them).
+    #[arg(long, value_name = "GLOB", num_args = 1.., required = true)]
+    demos: Vec<String>,
+    /// Which columns to model next to t.
+    #[arg(long, value_enum)]
+    space: Space,
+    /// Number of components H.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    components: u64,
+    /// Initialization: time, kmeans, k-means++, random or random_from_data.
+    #[arg(long, default_value = "time")]
+    init: String,
+    /// Covariance regularization.
+    #[arg(long, default_value_t = 1e-6)]
+    reg_covar: f64,
+    /// Seed of the random initializations.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write the model here instead of printing it.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+impl FitFlags {
+    fn run(self) -> Result<(), Failure> {
+        cmd::fit::run(&cmd::fit::FitArgs {
+            patterns: self.demos,
+            joint_space: matches!(self.space, Space::Joint),
+            components: self.components as usize,
+            init: self.init,
+            reg_covar: self.reg_covar,
+            seed: self.seed,
+            out: self.out,
+        })
+    }
 }
 
 /// The `sequence` commands.
@@ -722,23 +740,7 @@ impl Command {
             Command::Sequence {
                 command: SequenceCommand::Learn(flags),
             } => flags.run(),
-            Command::Fit {
-                demos,
-                space,
-                components,
-                init,
-                reg_covar,
-                seed,
-                out,
-            } => cmd::fit::run(&cmd::fit::FitArgs {
-                patterns: demos,
-                joint_space: matches!(space, Space::Joint),
-                components: components as usize,
-                init,
-                reg_covar,
-                seed,
-                out,
-            }),
+            Command::Fit(flags) => flags.run(),
             Command::Fk { urdf, base, tip, q } => cmd::fk::run(&urdf, &base, &tip, &q),
             Command::Inspect { file, json } => cmd::inspect::run(&file, json),
         }
