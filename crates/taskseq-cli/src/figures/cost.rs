@@ -86,13 +86,7 @@ pub(super) fn cost(plan: &PlanResult) -> Res<String> {
             .draw()
             .map_err(err)?;
         draw_cost_series(&mut chart, plan, x_max, &shared, runs)?;
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        super::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         root.present().map_err(err)?;
     }
     Ok(svg)

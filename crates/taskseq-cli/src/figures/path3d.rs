@@ -54,13 +54,7 @@ pub(super) fn path3d(plan: &PlanResult) -> Res<String> {
                 .map_err(err)?;
         }
         draw_paths3d(&mut chart, plan, stride)?;
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)?;
+        super::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(err)?;
     }
     Ok(svg)

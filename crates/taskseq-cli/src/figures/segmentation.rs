@@ -101,13 +101,7 @@ fn panel(
         chart.draw_series(dashes).map_err(err)?;
     }
     if legend {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        super::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     }
     Ok(())
 }

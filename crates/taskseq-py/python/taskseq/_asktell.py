@@ -68,15 +68,7 @@ class AskTell:
             raise ValueError(f"method: expected one of {list(_METHODS)} or None, got {method!r}")
         if seed is not None and (not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0):
             raise ValueError(f"seed: must be an integer >= 0 or None, got {seed!r}")
-        if isinstance(schedule, dict):
-            text, path, base = _json.dumps(schedule, "schedule"), None, os.getcwd()
-        elif isinstance(schedule, (str, os.PathLike)):
-            path = os.fspath(schedule)
-            with open(path, encoding="utf-8") as f:
-                text = f.read()
-            base = os.path.dirname(os.path.abspath(path))
-        else:
-            raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+        text, path, base = _json.schedule_source(schedule)
         self._inner = _taskseq.AskTell(text, path, base, method, None if seed is None else int(seed))
 
     @classmethod

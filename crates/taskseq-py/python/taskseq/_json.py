@@ -11,11 +11,14 @@ from __future__ import annotations
 import json
 import math
 import numbers
-from typing import Any, Union
+import os
+from typing import Any, Optional, Union
 
 import numpy as np
 
-__all__ = ["to_json", "dumps"]
+from ._taskseq import TaskseqError
+
+__all__ = ["to_json", "dumps", "schedule_source"]
 
 
 def _where(path: str, step: Union[int, str]) -> str:
@@ -61,3 +64,21 @@ def to_json(value: object, name: str, path: str = "") -> Any:
 def dumps(value: object, name: str) -> str:
     """``json.dumps`` of :func:`to_json`."""
     return json.dumps(to_json(value, name), allow_nan=False)
+
+
+def schedule_source(schedule: Union[str, os.PathLike[str], dict[str, Any]]) -> tuple[str, Optional[str], str]:
+    """(schedule JSON text, source path or None, base folder) of a schedule given as a path (its
+    relative paths resolve against its folder; bad JSON raises TaskseqError naming the line) or
+    a dict (against the current directory)."""
+    if isinstance(schedule, dict):
+        return dumps(schedule, "schedule"), None, os.getcwd()
+    if isinstance(schedule, (str, os.PathLike)):
+        path = os.fspath(schedule)
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        try:
+            json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
+        return text, path, os.path.dirname(os.path.abspath(path))
+    raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")

@@ -325,15 +325,7 @@ def learn_sequence(schedule: Union[str, os.PathLike[str], dict[str, Any]],
         else:
             raise ValueError(f"demos[{i}]: expected a path or a (t, q) pair, got {type(d).__name__}")
     task_names = [] if names is None else [str(n) for n in names]
-    if isinstance(schedule, dict):
-        text, path, base = _json.dumps(schedule, "schedule"), None, os.getcwd()
-    elif isinstance(schedule, (str, os.PathLike)):
-        path = os.fspath(schedule)
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-        base = os.path.dirname(os.path.abspath(path))
-    else:
-        raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
+    text, path, base = _json.schedule_source(schedule)
     model = ((settings.n_tasks, settings.states_per_task), settings.duration, settings.init,
              (settings.reg_covar, settings.max_iter, settings.tol), settings.seed)
     if space not in (None, "position", "pose"):

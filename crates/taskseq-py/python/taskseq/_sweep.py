@@ -162,22 +162,6 @@ def _relative_name(path: str, base_dir: str) -> str:
     return rel.replace(os.sep, "/")
 
 
-def _load(schedule: Union[str, os.PathLike[str], dict[str, Any]]) -> tuple[str, Optional[str], str]:
-    """(schedule JSON text, source path or None, base folder) of a path or a dict."""
-    if isinstance(schedule, dict):
-        return _json.dumps(schedule, "schedule"), None, os.getcwd()
-    if isinstance(schedule, (str, os.PathLike)):
-        path = os.fspath(schedule)
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-        try:
-            json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise TaskseqError(f"{path}:{exc.lineno}:{exc.colno}: {exc.msg}") from None
-        return text, path, os.path.dirname(os.path.abspath(path))
-    raise ValueError(f"schedule: expected a path or a dict, got {type(schedule).__name__}")
-
-
 def _prepare(text: str, source: Optional[str], base_dir: str, pairs: list[tuple[str, Any]], files: dict[str, bytes],
              seen: set[str]) -> str:
     """The variant's schedule JSON with its input paths pointing into the bundle (adding the
@@ -384,7 +368,7 @@ def sweep(schedule: Union[str, os.PathLike[str], dict[str, Any]],
     finished before are in ``out`` for ``resume=True``.
     """
     _check_arguments(threads_per_plan, chunk_size, retries, resume, out)
-    text, source, base_dir = _load(schedule)
+    text, source, base_dir = _json.schedule_source(schedule)
     # Every key and value checked against the schedule before the first plan.
     vs = _taskseq.sweep_variants(_variant_spec(variants), text)
     variants_dir: Optional[str] = None
