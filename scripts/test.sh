@@ -20,6 +20,15 @@ fi
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
 "$VENV/bin/python" -m pip install --quiet -r tests/requirements.txt
 
+step "system tools (rsvg-convert renders the figures)"
+if ! command -v rsvg-convert > /dev/null; then
+  SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get install -y -q librsvg2-bin > /dev/null 2>&1 \
+    || { $SUDO apt-get update -q > /dev/null && $SUDO apt-get install -y -q librsvg2-bin > /dev/null; }
+fi
+rsvg-convert --version
+
 step "cargo fmt --check"
 cargo fmt --all -- --check
 

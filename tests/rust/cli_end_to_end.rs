@@ -93,6 +93,7 @@ fn plan_writes_every_output_and_json_stdout_is_the_summary_alone() {
         "figures/joints.svg",
         "figures/cost.svg",
         "figures/path3d.svg",
+        "figures/velocity.svg",
     ] {
         let p = out.join(f);
         assert!(
@@ -100,7 +101,14 @@ fn plan_writes_every_output_and_json_stdout_is_the_summary_alone() {
             "{f} is missing or empty"
         );
     }
-    for f in ["cartesian", "activation", "joints", "cost", "path3d"] {
+    for f in [
+        "cartesian",
+        "activation",
+        "joints",
+        "cost",
+        "path3d",
+        "velocity",
+    ] {
         let svg = std::fs::read_to_string(out.join(format!("figures/{f}.svg"))).unwrap();
         assert!(
             svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
@@ -121,6 +129,11 @@ fn plan_writes_every_output_and_json_stdout_is_the_summary_alone() {
             );
         }
     }
+    // The run the plan comes from is marked; limits are drawn where the data come near them.
+    let cost = std::fs::read_to_string(out.join("figures/cost.svg")).unwrap();
+    assert!(cost.contains("chosen: repetition") && cost.contains("<circle"));
+    let velocity = std::fs::read_to_string(out.join("figures/velocity.svg")).unwrap();
+    assert!(velocity.contains("optimized q*") && velocity.contains("rad/s"));
     // The paper's figures: demonstrations and bands behind the references.
     for f in ["cartesian", "joints"] {
         let svg = std::fs::read_to_string(out.join(format!("figures/{f}.svg"))).unwrap();

@@ -50,7 +50,7 @@ activation schedule, and optimizes the null-space motion with the schedule's opt
 pi2 (the paper's), pi2-cma, cmaes or lbfgs (exact gradient; usually the lowest cost for the fewest evaluations).\n\n\
 Writes into DIR (default taskseq-out/<schedule stem>/): plan.mcap (a ROS 2 log that Foxglove, Rerun, rosbags and \
 `ros2 bag play` open; --log-format foxglove-json for the JSON log), trajectory.csv \
-(t, joints, x, y, z, ref_x, ref_y, ref_z; pose plans add qx, qy, qz, qw, ref_qx, ref_qy, ref_qz, ref_qw), summary.json and figures/{cartesian,activation,joints,cost,path3d}.svg (the paper's Fig. 5-7 and the 3-D hand path). \
+(t, joints, x, y, z, ref_x, ref_y, ref_z; pose plans add qx, qy, qz, qw, ref_qx, ref_qy, ref_qz, ref_qw), summary.json and figures/{cartesian,activation,joints,cost,path3d,velocity}.svg (the paper's Fig. 5-7 with the joints' limits, the 3-D hand path, and the joint velocities against their limits; cost.svg turns logarithmic when the costs span more than 20x). \
 Nothing is left in DIR when the run fails.\n\n\
 Examples:\n  taskseq plan --schedule assets/icub/pick_and_clean.json --threads 2 --json\n  \
 taskseq plan --schedule assets/icub/pick_and_clean_paper.json --out taskseq-out/paper   (the paper's PI² settings)\n  \

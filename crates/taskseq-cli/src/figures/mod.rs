@@ -4,11 +4,12 @@
 //!   band, and the blended path the IK tracks, for x, y and z over time;
 //! - `activation.svg` (Fig. 5, bottom): the activations pi_k(t);
 //! - `joints.svg` (Fig. 6): per joint the demonstrations' trajectories behind each task's GMR mean
-//!   and ±2σ band, plain IK and the optimized plan;
+//!   and ±2σ band, plain IK and the optimized plan, what lies beyond its position limits shaded;
 //! - `cost.svg` (Fig. 7): the noise-free cost against cost evaluations for the method that ran,
 //!   one line per repetition (or start), the mean ± std where repetitions share an evaluation
 //!   count, and the plain-IK cost for reference;
 //! - `path3d.svg`: the hand path in 3-D with the demonstrations;
+//! - `velocity.svg`: each joint's velocity, plain IK and the plan, against its velocity limits;
 //! - a sweep's `best_cost.svg` ([`sweep`]).
 //!
 //! Demonstrations are drawn on the plan's clock (shifted by the task's `start`). Long series are
@@ -26,9 +27,11 @@ mod cost;
 mod path3d;
 pub mod segmentation;
 pub mod sweep;
+mod velocity;
 
 use cost::cost;
 use path3d::path3d;
+use velocity::velocity;
 
 type Res<T> = Result<T, String>;
 
@@ -132,6 +135,7 @@ pub fn all(plan: &PlanResult) -> Res<Vec<(&'static str, String)>> {
         ("joints.svg", joints(plan)?),
         ("cost.svg", cost(plan)?),
         ("path3d.svg", path3d(plan)?),
+        ("velocity.svg", velocity(plan)?),
     ];
     if plan.reference.pose.is_some() {
         out.push(("orientation.svg", orientation(plan)?));
@@ -149,7 +153,66 @@ struct Panel<'a> {
     sds: Vec<Vec<f64>>,
     /// (label, colour, width, values on the grid)
     lines: Vec<(&'static str, RGBColor, u32, Vec<f64>)>,
+    /// The values' limits `(lower, upper)`: what lies beyond them is shaded.
+    limits: Option<(f64, f64)>,
     legend: bool,
+}
+
+/// Shading of what lies beyond a panel's limits.
+const BEYOND: RGBColor = RGBColor(110, 80, 50);
+
+/// A panel's value range, widened to show a limit within half the range's span of it (a limit
+/// far away is left off the axis rather than squash the data).
+fn limits_in_range((lo, hi): (f64, f64), limits: Option<(f64, f64)>) -> (f64, f64) {
+    let Some((lower, upper)) = limits else {
+        return (lo, hi);
+    };
+    let span = hi - lo;
+    let pad = 0.08 * span;
+    let lo = if lower.is_finite() && lower < lo && lower > lo - 0.5 * span {
+        lower - pad
+    } else {
+        lo
+    };
+    let hi = if upper.is_finite() && upper > hi && upper < hi + 0.5 * span {
+        upper + pad
+    } else {
+        hi
+    };
+    (lo, hi)
+}
+
+/// The part of a panel beyond its limits, shaded, with the limit as a line; `legend` labels it.
+fn draw_beyond(
+    chart: &mut PanelChart<'_, '_>,
+    (t_end, lo, hi): (f64, f64, f64),
+    (lower, upper): (f64, f64),
+    legend: bool,
+) -> Res<()> {
+    let mut labelled = !legend;
+    for (from, to, at) in [(upper, hi, upper), (lo, lower, lower)] {
+        if !(at.is_finite() && from < to && at >= lo && at <= hi) {
+            continue;
+        }
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, from), (t_end, to)],
+                BEYOND.mix(0.12).filled(),
+            )))
+            .map_err(err)?;
+        let line = chart
+            .draw_series(LineSeries::new(
+                [(0.0, at), (t_end, at)],
+                BEYOND.mix(0.7).stroke_width(1),
+            ))
+            .map_err(err)?;
+        if !labelled {
+            line.label("limit (beyond: shaded)")
+                .legend(swatch(BEYOND.mix(0.7).stroke_width(2)));
+            labelled = true;
+        }
+    }
+    Ok(())
 }
 
 /// Task k's GMR mean shifted by `sign` two standard deviations, per grid point.
@@ -173,7 +236,7 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
         .flat_map(|k| band(p, k, 1.0).chain(band(p, k, -1.0)))
         .chain(p.demos.iter().flatten().flatten().map(|pt| pt.1))
         .chain(p.lines.iter().flat_map(|l| l.3.iter().copied()));
-    let (lo, hi) = range(values);
+    let (lo, hi) = limits_in_range(range(values), p.limits);
     let mut builder = ChartBuilder::on(area);
     if let Some(c) = p.caption {
         builder.caption(c, ("sans-serif", 15));
@@ -193,6 +256,9 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
         .light_line_style(WHITE.mix(0.0))
         .draw()
         .map_err(err)?;
+    if let Some(limits) = p.limits {
+        draw_beyond(&mut chart, (t_end, lo, hi), limits, p.legend)?;
+    }
     draw_panel_demos(&mut chart, p)?;
     draw_panel_bands(&mut chart, plan, p, stride)?;
     for (label, c, w, v) in &p.lines {
@@ -347,6 +413,7 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                         plan.optimized.x.iter().map(|m| m[axis]).collect(),
                     ),
                 ],
+                limits: None,
                 legend: axis == 0,
             };
             draw_panel(plan, area, &panel)?;
@@ -430,6 +497,7 @@ fn orientation(plan: &PlanResult) -> Res<String> {
                         achieved.iter().map(|q| rv(q)[axis]).collect(),
                     ),
                 ],
+                limits: None,
                 legend: axis == 0,
             };
             draw_panel(plan, area, &panel)?;
@@ -501,7 +569,7 @@ fn joints(plan: &PlanResult) -> Res<String> {
         let (title, body) = root.split_vertically(50);
         title
             .titled(
-                "Joints: demonstrations and each task's GMR (mean ± 2σ), plain IK (grey), optimized plan (black)",
+                "Joints: demonstrations and each task's GMR (mean ± 2σ), plain IK (grey), optimized plan (black); beyond the position limits shaded",
                 ("sans-serif", 17),
             )
             .map_err(err)?;
@@ -547,6 +615,7 @@ fn joints(plan: &PlanResult) -> Res<String> {
                             .collect(),
                     ),
                 ],
+                limits: Some((plan.limits.lower[j], plan.limits.upper[j])),
                 legend: j == 0,
             };
             draw_panel(plan, area, &panel)?;

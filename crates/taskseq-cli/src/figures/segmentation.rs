@@ -16,7 +16,7 @@ pub fn segmentation(learned: &LearnedSequence) -> Res<String> {
     let mut svg = String::new();
     {
         let root =
-            SVGBackend::with_string(&mut svg, (900, 60 + 170 * n as u32)).into_drawing_area();
+            SVGBackend::with_string(&mut svg, (900, 60 + 180 * n as u32)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let (title, body) = root.split_vertically(40);
         let more = learned.demos.len() - n;
@@ -53,7 +53,7 @@ fn panel(
     let mut chart = ChartBuilder::on(area)
         .caption(file.as_str(), ("sans-serif", 13))
         .margin(8)
-        .x_label_area_size(26)
+        .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(t0..t1, y0..y1)
         .map_err(err)?;

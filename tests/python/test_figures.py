@@ -1,0 +1,75 @@
+"""Every figure of every shipped schedule's plan renders (rsvg-convert, Debian's librsvg2-bin,
+installed by scripts/test.sh) and reads at a glance: cost.svg turns logarithmic when the costs
+span more than 20x and marks the run the plan comes from, joints.svg shades what lies beyond the
+position limits, velocity.svg draws the velocities against their limits."""
+
+import json
+import shutil
+import struct
+import subprocess
+
+import pytest
+
+from conftest import ROOT, taskseq_bin
+
+SCHEDULES = sorted((ROOT / "assets" / "icub").glob("*.json"))
+
+
+def png_size(path):
+    """(width, height) from a PNG's IHDR chunk."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return struct.unpack(">II", data[16:24])
+
+
+@pytest.fixture(scope="module")
+def plans(tmp_path_factory):
+    out = tmp_path_factory.mktemp("figures")
+    done = {}
+    for schedule in SCHEDULES:
+        run = subprocess.run([str(taskseq_bin()), "plan", "--schedule", str(schedule), "--out",
+                              str(out / schedule.stem), "--threads", "2", "-q"], capture_output=True, text=True)
+        assert run.returncode == 0, f"{schedule.name}: {run.stderr}"
+        done[schedule.stem] = out / schedule.stem
+    return done
+
+
+def test_every_figure_of_every_shipped_schedule_renders(plans, tmp_path):
+    rsvg = shutil.which("rsvg-convert")
+    assert rsvg, "rsvg-convert is missing: scripts/test.sh installs librsvg2-bin"
+    count = 0
+    for name, folder in plans.items():
+        figures = sorted((folder / "figures").glob("*.svg"))
+        expected = {"cartesian", "activation", "joints", "cost", "path3d", "velocity"}
+        assert expected <= {f.stem for f in figures}, name
+        for svg in figures:
+            png = tmp_path / f"{name}-{svg.stem}.png"
+            run = subprocess.run([rsvg, svg, "-o", png], capture_output=True, text=True)
+            assert run.returncode == 0 and not run.stderr, f"{name}/{svg.name}: {run.stderr}"
+            w, h = png_size(png)
+            assert w >= 600 and h >= 300, (name, svg.name, w, h)
+            assert png.stat().st_size > 5000, f"{name}/{svg.name} renders nearly empty"
+            count += 1
+    print(f"\n{count} figures of {len(plans)} plans rendered")
+
+
+def test_the_cost_figure_shows_the_descent_and_the_chosen_run(plans):
+    for name, folder in plans.items():
+        summary = json.loads((folder / "summary.json").read_text())
+        costs = [c for run in summary["cost_history"] for c in run if c is not None] + [summary["cost_initial"]]
+        svg = (folder / "figures" / "cost.svg").read_text()
+        spans = max(costs) / min(costs) >= 20
+        assert ("log scale" in svg) == spans, name
+        assert "chosen: " in svg and "best: J = " in svg, name
+    # The default plan's random starts begin near 1e11: its axis is logarithmic.
+    assert "log scale" in (plans["pick_and_clean"] / "figures" / "cost.svg").read_text()
+
+
+def test_limits_are_drawn_where_the_joints_come_near_them(plans):
+    shaded = [name for name, folder in plans.items()
+              if 'opacity="0.12" fill="#6E5032"' in (folder / "figures" / "joints.svg").read_text()]
+    print(f"\nposition limits in view: {shaded}")
+    assert shaded, "no shipped plan comes within half a panel of a joint limit"
+    for folder in plans.values():
+        svg = (folder / "figures" / "velocity.svg").read_text()
+        assert "optimized q*" in svg and "plain IK" in svg
