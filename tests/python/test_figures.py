@@ -73,3 +73,27 @@ def test_limits_are_drawn_where_the_joints_come_near_them(plans):
     for folder in plans.values():
         svg = (folder / "figures" / "velocity.svg").read_text()
         assert "optimized q*" in svg and "plain IK" in svg
+
+
+def test_frames_and_via_points_are_drawn_where_the_plan_and_the_demonstrations_have_them(plans, tmp_path):
+    cartesian = (plans["reach_and_place"] / "figures" / "cartesian.svg").read_text()
+    path3d = (plans["reach_and_place"] / "figures" / "path3d.svg").read_text()
+    for frame in ("object", "target"):
+        assert f"frame {frame} at plan time" in cartesian and f"frame {frame} in the demonstrations" in cartesian
+        assert f"{frame} (plan)" in path3d
+    assert "via-points (±2σ)" not in cartesian
+    # The same plan pulled through a via-point: a triangle with its ±2σ bar in each panel.
+    cfg = json.loads((ROOT / "assets" / "icub" / "reach_and_place.json").read_text())
+    cfg["robot"]["urdf"] = str(ROOT / "assets" / "icub" / cfg["robot"]["urdf"])
+    cfg["tasks"][0]["demos"] = [str(ROOT / "assets" / "icub" / d) for d in cfg["tasks"][0]["demos"]]
+    cfg["tasks"][0]["via"] = [{"t": 4.0, "position": [-0.26, 0.1, 0.1], "std": 0.005}]
+    (tmp_path / "via.json").write_text(json.dumps(cfg))
+    run = subprocess.run([str(taskseq_bin()), "plan", "--schedule", str(tmp_path / "via.json"), "--out",
+                          str(tmp_path / "via"), "-q"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert "via-points (±2σ)" in (tmp_path / "via" / "figures" / "cartesian.svg").read_text()
+    # The title names them; the legend has them once drawn.
+    assert path3d.count("via-points") == 1
+    assert (tmp_path / "via" / "figures" / "path3d.svg").read_text().count("via-points") == 2
+    summary = json.loads((tmp_path / "via" / "summary.json").read_text())
+    assert summary["via_points"][0]["position"] == [-0.26, 0.1, 0.1]

@@ -24,6 +24,7 @@ use taskseq_core::plan::PlanResult;
 use taskseq_core::robot::JointKind;
 
 mod cost;
+mod marks;
 mod path3d;
 pub mod segmentation;
 pub mod sweep;
@@ -155,6 +156,8 @@ struct Panel<'a> {
     lines: Vec<(&'static str, RGBColor, u32, Vec<f64>)>,
     /// The values' limits `(lower, upper)`: what lies beyond them is shaded.
     limits: Option<(f64, f64)>,
+    /// The Cartesian axis whose frames and via-points are marked (cartesian.svg).
+    marks: Option<usize>,
     legend: bool,
 }
 
@@ -223,7 +226,7 @@ fn band<'p>(p: &'p Panel<'_>, k: usize, sign: f64) -> impl Iterator<Item = f64> 
         .map(move |(m, s)| m + sign * 2.0 * s)
 }
 
-type PanelChart<'a, 'b> = ChartContext<
+pub(super) type PanelChart<'a, 'b> = ChartContext<
     'a,
     SVGBackend<'b>,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
@@ -261,6 +264,9 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
     }
     draw_panel_demos(&mut chart, p)?;
     draw_panel_bands(&mut chart, plan, p, stride)?;
+    if let Some(axis) = p.marks {
+        marks::draw_axis_marks(&mut chart, plan, axis, p.legend)?;
+    }
     for (label, c, w, v) in &p.lines {
         let (c, w) = (*c, *w);
         chart
@@ -376,7 +382,7 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
         let (title, body) = root.split_vertically(40);
         title
             .titled(
-                "Hand position: demonstrations, each task's GMR (mean ± 2σ) and the blended path",
+                "Hand position: demonstrations, each task's GMR (mean ± 2σ) and the blended path; frames and via-points marked",
                 ("sans-serif", 19),
             )
             .map_err(err)?;
@@ -414,6 +420,7 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                     ),
                 ],
                 limits: None,
+                marks: Some(axis),
                 legend: axis == 0,
             };
             draw_panel(plan, area, &panel)?;
@@ -498,6 +505,7 @@ fn orientation(plan: &PlanResult) -> Res<String> {
                     ),
                 ],
                 limits: None,
+                marks: None,
                 legend: axis == 0,
             };
             draw_panel(plan, area, &panel)?;
@@ -616,6 +624,7 @@ fn joints(plan: &PlanResult) -> Res<String> {
                     ),
                 ],
                 limits: Some((plan.limits.lower[j], plan.limits.upper[j])),
+                marks: None,
                 legend: j == 0,
             };
             draw_panel(plan, area, &panel)?;

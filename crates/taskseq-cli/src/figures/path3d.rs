@@ -1,5 +1,5 @@
 //! `path3d.svg`: the hand path in the base frame, z up: demonstrations, the blended reference
-//! and FK(q*).
+//! and FK(q*), with the frames of task-parameterized tasks and the via-points (`marks`).
 
 use super::*;
 
@@ -21,7 +21,7 @@ pub(super) fn path3d(plan: &PlanResult) -> Res<String> {
         root.fill(&WHITE).map_err(err)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                "Hand path in the base frame [m]: demonstrations (thin), blended reference, optimized plan",
+                "Hand path in the base frame [m]: demonstrations (thin), blended reference, optimized plan; frames and via-points",
                 ("sans-serif", 17),
             )
             .margin(20)
@@ -54,13 +54,14 @@ pub(super) fn path3d(plan: &PlanResult) -> Res<String> {
                 .map_err(err)?;
         }
         draw_paths3d(&mut chart, plan, stride)?;
+        super::marks::draw_3d_marks(&mut chart, plan)?;
         super::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
 }
 
-type Path3dChart<'a, 'b> = ChartContext<
+pub(super) type Path3dChart<'a, 'b> = ChartContext<
     'a,
     SVGBackend<'b>,
     plotters::coord::cartesian::Cartesian3d<

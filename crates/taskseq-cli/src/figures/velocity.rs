@@ -74,6 +74,7 @@ pub(super) fn velocity(plan: &PlanResult) -> Res<String> {
                     ),
                 ],
                 limits: Some((-v, v)),
+                marks: None,
                 legend: j == 0,
             };
             draw_panel(plan, area, &panel)?;

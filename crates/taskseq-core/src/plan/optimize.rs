@@ -506,6 +506,7 @@ fn via_reports(
                 task: v.task.clone(),
                 t: v.t,
                 std_m: v.std,
+                position: [v.position[0], v.position[1], v.position[2]],
                 distance_m: (optimized.x[n] - v.position).norm(),
                 distance_ik_m: (plain_ik.x[n] - v.position).norm(),
                 angle_rad: v

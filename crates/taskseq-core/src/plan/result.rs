@@ -96,6 +96,9 @@ pub struct ViaReport {
     pub t: f64,
     /// Its position standard deviation, metres.
     pub std_m: f64,
+    /// Its position in the base frame, metres.
+    #[serde(default)]
+    pub position: [f64; 3],
     /// Distance of FK(q*) from its position at the grid point nearest t, metres.
     pub distance_m: f64,
     /// Same for plain IK.
