@@ -37,7 +37,7 @@
 //!
 //! ## Example
 //!
-//! The README's example (run as a doc-test):
+//! The example of docs/rust.md (run as a doc-test):
 #![doc = include_str!("../../../docs/README-example.md")]
 #![warn(missing_docs)]
 // `!(x > 0.0)` is used on purpose: unlike `x <= 0.0` it also rejects NaN.
@@ -69,12 +69,12 @@ pub use simd::SIMD_ENV;
 #[cfg(test)]
 mod readme {
     #[test]
-    fn the_readme_shows_the_example_the_doc_test_runs() {
-        let readme = include_str!("../../../README.md");
+    fn the_rust_page_shows_the_example_the_doc_test_runs() {
+        let page = include_str!("../../../docs/rust.md");
         let example = include_str!("../../../docs/README-example.md");
         assert!(
-            readme.contains(example),
-            "README.md's Rust example drifted from docs/README-example.md"
+            page.contains(example),
+            "docs/rust.md's example drifted from docs/README-example.md"
         );
     }
 }
