@@ -1,5 +1,5 @@
 """Whole-sequence demonstrations of the iCub's right arm made from known switch times: the
-README's `taskseq sequence learn` example and the learned schedule's end-to-end test
+`taskseq sequence learn` example of docs/recordings.md and the learned schedule's end-to-end test
 (tests/python/test_learn_sequence.py).
 
     python scripts/sequence_demos.py OUT    # OUT/runs/run_<i>.csv, OUT/base.json, OUT/truth.json
