@@ -564,74 +564,72 @@ fn activation(plan: &PlanResult) -> Res<String> {
     Ok(svg)
 }
 
-fn joints(plan: &PlanResult) -> Res<String> {
+/// A figure of one panel per joint (two columns past four joints) under `title`, each panel
+/// `row_height` pixels high and built by `panel(j, unit)` (`unit` "m" or "rad").
+fn per_joint<'a>(
+    plan: &'a PlanResult,
+    title: &str,
+    row_height: usize,
+    panel: impl Fn(usize, &'static str) -> Panel<'a>,
+) -> Res<String> {
     let d = plan.dof();
     let cols = if d > 4 { 2 } else { 1 };
     let rows = d.div_ceil(cols);
     let kinds = plan.chain.kinds();
     let mut svg = String::new();
     {
-        let root =
-            SVGBackend::with_string(&mut svg, (1100, (60 + 240 * rows) as u32)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (1100, (60 + row_height * rows) as u32))
+            .into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let (title, body) = root.split_vertically(50);
-        title
-            .titled(
-                "Joints: demonstrations and each task's GMR (mean ± 2σ), plain IK (grey), optimized plan (black); beyond the position limits shaded",
-                ("sans-serif", 17),
-            )
-            .map_err(err)?;
+        let (top, body) = root.split_vertically(50);
+        top.titled(title, ("sans-serif", 17)).map_err(err)?;
         let panels = body.split_evenly((rows, cols));
-        let names = plan.chain.joint_names();
         for (j, area) in panels.iter().enumerate().take(d) {
             let unit = match kinds[j] {
                 JointKind::Prismatic => "m",
                 JointKind::Revolute => "rad",
             };
-            let demos = demo_lines(plan, |k, m, i| plan.reference.tasks[k].demos[m].q_row(i)[j]);
-            let panel = Panel {
-                y_desc: format!("q [{unit}]"),
-                caption: Some(names[j].as_str()),
-                demos,
-                means: plan
-                    .reference
-                    .tasks
-                    .iter()
-                    .map(|t| t.q_mean.iter().map(|m| m[j]).collect())
-                    .collect(),
-                sds: plan
-                    .reference
-                    .tasks
-                    .iter()
-                    .map(|t| t.q_cov.iter().map(|c| c[(j, j)].sqrt()).collect())
-                    .collect(),
-                lines: vec![
-                    (
-                        "plain IK",
-                        IK,
-                        2,
-                        (0..plan.n_steps())
-                            .map(|n| plan.plain_ik.q[n * d + j])
-                            .collect(),
-                    ),
-                    (
-                        "optimized q*",
-                        OPT,
-                        2,
-                        (0..plan.n_steps())
-                            .map(|n| plan.optimized.q[n * d + j])
-                            .collect(),
-                    ),
-                ],
-                limits: Some((plan.limits.lower[j], plan.limits.upper[j])),
-                marks: None,
-                legend: j == 0,
-            };
-            draw_panel(plan, area, &panel)?;
+            draw_panel(plan, area, &panel(j, unit))?;
         }
         root.present().map_err(err)?;
     }
     Ok(svg)
+}
+
+fn joints(plan: &PlanResult) -> Res<String> {
+    let d = plan.dof();
+    let names = plan.chain.joint_names();
+    let grid =
+        |q: &[f64], j: usize| -> Vec<f64> { (0..plan.n_steps()).map(|n| q[n * d + j]).collect() };
+    per_joint(
+        plan,
+        "Joints: demonstrations and each task's GMR (mean ± 2σ), plain IK (grey), optimized plan (black); beyond the position limits shaded",
+        240,
+        |j, unit| Panel {
+            y_desc: format!("q [{unit}]"),
+            caption: Some(names[j].as_str()),
+            demos: demo_lines(plan, |k, m, i| plan.reference.tasks[k].demos[m].q_row(i)[j]),
+            means: plan
+                .reference
+                .tasks
+                .iter()
+                .map(|t| t.q_mean.iter().map(|m| m[j]).collect())
+                .collect(),
+            sds: plan
+                .reference
+                .tasks
+                .iter()
+                .map(|t| t.q_cov.iter().map(|c| c[(j, j)].sqrt()).collect())
+                .collect(),
+            lines: vec![
+                ("plain IK", IK, 2, grid(&plan.plain_ik.q, j)),
+                ("optimized q*", OPT, 2, grid(&plan.optimized.q, j)),
+            ],
+            limits: Some((plan.limits.lower[j], plan.limits.upper[j])),
+            marks: None,
+            legend: j == 0,
+        },
+    )
 }
 
 #[cfg(test)]

@@ -20,46 +20,31 @@ fn velocity_of(q: &[f64], d: usize, j: usize, dt: f64) -> Vec<f64> {
 
 pub(super) fn velocity(plan: &PlanResult) -> Res<String> {
     let d = plan.dof();
-    let cols = if d > 4 { 2 } else { 1 };
-    let rows = d.div_ceil(cols);
-    let kinds = plan.chain.kinds();
     let t = &plan.reference.t;
     let dt = if t.len() > 1 { t[1] - t[0] } else { 1.0 };
-    let mut svg = String::new();
-    {
-        let root =
-            SVGBackend::with_string(&mut svg, (1100, (60 + 200 * rows) as u32)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let (title, body) = root.split_vertically(50);
-        title
-            .titled(
-                "Joint velocities: plain IK (grey) and the optimized plan (black) against the velocity limits (beyond: shaded)",
-                ("sans-serif", 17),
-            )
-            .map_err(err)?;
-        let panels = body.split_evenly((rows, cols));
-        // The limit in each caption: a limit far off the velocities is left off the axis.
-        let captions: Vec<String> = plan
-            .chain
-            .joint_names()
-            .iter()
-            .zip(&plan.limits.velocity)
-            .map(|(name, v)| {
-                if v.is_finite() {
-                    format!("{name} (limit ±{})", tick(*v))
-                } else {
-                    format!("{name} (no velocity limit)")
-                }
-            })
-            .collect();
-        for (j, area) in panels.iter().enumerate().take(d) {
-            let unit = match kinds[j] {
-                JointKind::Prismatic => "m/s",
-                JointKind::Revolute => "rad/s",
-            };
+    // The limit in each caption: a limit far off the velocities is left off the axis.
+    let captions: Vec<String> = plan
+        .chain
+        .joint_names()
+        .iter()
+        .zip(&plan.limits.velocity)
+        .map(|(name, v)| {
+            if v.is_finite() {
+                format!("{name} (limit ±{})", tick(*v))
+            } else {
+                format!("{name} (no velocity limit)")
+            }
+        })
+        .collect();
+    let captions = &captions;
+    per_joint(
+        plan,
+        "Joint velocities: plain IK (grey) and the optimized plan (black) against the velocity limits (beyond: shaded)",
+        200,
+        |j, unit| {
             let v = plan.limits.velocity[j];
-            let panel = Panel {
-                y_desc: format!("q̇ [{unit}]"),
+            Panel {
+                y_desc: format!("q̇ [{unit}/s]"),
                 caption: Some(captions[j].as_str()),
                 demos: Vec::new(),
                 means: Vec::new(),
@@ -76,12 +61,9 @@ pub(super) fn velocity(plan: &PlanResult) -> Res<String> {
                 limits: Some((-v, v)),
                 marks: None,
                 legend: j == 0,
-            };
-            draw_panel(plan, area, &panel)?;
-        }
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
+            }
+        },
+    )
 }
 
 #[cfg(test)]
