@@ -95,6 +95,9 @@ fn demos_from_joints<'py>(
     let t = t.as_slice()?.to_vec();
     let qv = q.as_array();
     check_samples(&t, qv.shape(), d)?;
+    let flat: Vec<f64> = qv.iter().copied().collect();
+    taskseq_core::demos::recording::check_joint_samples("demos_from_joints", &t, &flat, d)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     if segments.as_ref().is_some_and(Vec::is_empty) {
         return Err(PyValueError::new_err(
             "segments: an empty list keeps nothing; pass None for the whole recording",
@@ -144,18 +147,13 @@ fn demos_from_joints<'py>(
         .collect()
 }
 
-/// `t` finite and strictly increasing with at least two samples, `q` of shape (len(t), d).
+/// `q` of shape (len(t), d) with len(t) >= 2 (the values: the core's `check_joint_samples`).
 fn check_samples(t: &[f64], q_shape: &[usize], d: usize) -> PyResult<()> {
     if q_shape[1] != d || q_shape[0] != t.len() || t.len() < 2 {
         return Err(PyValueError::new_err(format!(
             "q must be (len(t), {d}) with len(t) >= 2, got {q_shape:?} for {} times",
             t.len()
         )));
-    }
-    if t.windows(2).any(|w| w[1] <= w[0] || w[1].is_nan()) || t.iter().any(|v| !v.is_finite()) {
-        return Err(PyValueError::new_err(
-            "t must be finite and strictly increasing",
-        ));
     }
     Ok(())
 }

@@ -42,8 +42,14 @@ fn frame_color(i: usize) -> RGBColor {
     FRAME_COLORS[i % FRAME_COLORS.len()]
 }
 
+/// What a plan's Cartesian figures mark.
+pub(super) struct Marks {
+    frames: Vec<FrameMark>,
+    vias: Vec<ViaMark>,
+}
+
 /// The frames of every task-parameterized task and every via-point of `plan`.
-pub(super) fn marks(plan: &PlanResult) -> (Vec<FrameMark>, Vec<ViaMark>) {
+pub(super) fn marks(plan: &PlanResult) -> Marks {
     let schedule: serde_json::Value = serde_json::from_str(&plan.schedule_json).unwrap_or_default();
     let mut frames = Vec::new();
     for (k, task) in plan.reference.tasks.iter().enumerate() {
@@ -97,7 +103,7 @@ pub(super) fn marks(plan: &PlanResult) -> (Vec<FrameMark>, Vec<ViaMark>) {
             std: v.std_m,
         })
         .collect();
-    (frames, vias)
+    Marks { frames, vias }
 }
 
 /// The marks on one axis panel of `cartesian.svg`: each frame's plan-time coordinate as a dashed
@@ -106,10 +112,9 @@ pub(super) fn marks(plan: &PlanResult) -> (Vec<FrameMark>, Vec<ViaMark>) {
 pub(super) fn draw_axis_marks(
     chart: &mut PanelChart<'_, '_>,
     plan: &PlanResult,
-    axis: usize,
+    (axis, Marks { frames, vias }): (usize, &Marks),
     legend: bool,
 ) -> Res<()> {
-    let (frames, vias) = marks(plan);
     let t_end = *plan.reference.t.last().unwrap_or(&1.0);
     for (i, f) in frames.iter().enumerate() {
         let task = &plan.reference.tasks[f.task];
@@ -172,7 +177,7 @@ pub(super) fn draw_3d_marks(
     plan: &PlanResult,
 ) -> Res<()> {
     let lift = |p: Vector3<f64>| (p[0], p[2], p[1]);
-    let (frames, vias) = marks(plan);
+    let Marks { frames, vias } = marks(plan);
     let axes = [
         RGBColor(214, 39, 40),
         RGBColor(44, 160, 44),

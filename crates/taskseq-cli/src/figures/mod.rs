@@ -156,8 +156,8 @@ struct Panel<'a> {
     lines: Vec<(&'static str, RGBColor, u32, Vec<f64>)>,
     /// The values' limits `(lower, upper)`: what lies beyond them is shaded.
     limits: Option<(f64, f64)>,
-    /// The Cartesian axis whose frames and via-points are marked (cartesian.svg).
-    marks: Option<usize>,
+    /// The Cartesian axis whose frames and via-points are marked, and the marks (cartesian.svg).
+    marks: Option<(usize, &'a marks::Marks)>,
     legend: bool,
 }
 
@@ -264,8 +264,8 @@ fn draw_panel(plan: &PlanResult, area: &DrawingArea<SVGBackend<'_>, Shift>, p: &
     }
     draw_panel_demos(&mut chart, p)?;
     draw_panel_bands(&mut chart, plan, p, stride)?;
-    if let Some(axis) = p.marks {
-        marks::draw_axis_marks(&mut chart, plan, axis, p.legend)?;
+    if let Some(m) = p.marks {
+        marks::draw_axis_marks(&mut chart, plan, m, p.legend)?;
     }
     for (label, c, w, v) in &p.lines {
         let (c, w) = (*c, *w);
@@ -375,6 +375,7 @@ fn demo_lines(
 }
 
 fn cartesian(plan: &PlanResult) -> Res<String> {
+    let marks = marks::marks(plan);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (1000, 900)).into_drawing_area();
@@ -420,7 +421,7 @@ fn cartesian(plan: &PlanResult) -> Res<String> {
                     ),
                 ],
                 limits: None,
-                marks: Some(axis),
+                marks: Some((axis, &marks)),
                 legend: axis == 0,
             };
             draw_panel(plan, area, &panel)?;

@@ -575,6 +575,40 @@ pub fn trim_rests(t: &[f64], q: &[f64], d: usize, speed: f64) -> Range<usize> {
     first.saturating_sub(1)..(last + 2).min(t.len())
 }
 
+/// Checks joint samples given as arrays (by a shell, not read from a file): `t` at least 2
+/// finite, strictly increasing times and `q` `t.len()` rows of `d` finite values. Errors are
+/// [`Error::InvalidInput`] naming `what` and the sample.
+pub fn check_joint_samples(what: &str, t: &[f64], q: &[f64], d: usize) -> Result<()> {
+    let bad = |message: String| Err(Error::invalid(what, message));
+    if q.len() != t.len() * d {
+        return bad(format!(
+            "{} joint values for {} times of {d} joints",
+            q.len(),
+            t.len()
+        ));
+    }
+    if t.len() < 2 {
+        return bad(format!("{} sample(s); at least 2 are needed", t.len()));
+    }
+    if let Some(i) = t.iter().chain(q).position(|v| !v.is_finite()) {
+        return bad(if i < t.len() {
+            format!("t[{i}] is not finite")
+        } else {
+            let j = i - t.len();
+            format!("q[{}, {}] is not finite", j / d, j % d)
+        });
+    }
+    if let Some(i) = t.windows(2).position(|w| w[1] <= w[0]) {
+        return bad(format!(
+            "t[{}] = {} does not increase after {}",
+            i + 1,
+            t[i + 1],
+            t[i]
+        ));
+    }
+    Ok(())
+}
+
 /// A demonstration from joint samples (times from 0, rows of the chain's active joints), with
 /// hand positions from the chain's forward kinematics.
 ///

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Map, Value, json};
 
 use super::Demonstration;
-use crate::demos::recording::demonstration_from_joints;
+use crate::demos::recording::{check_joint_samples, demonstration_from_joints};
 use crate::error::{Error, Result};
 use crate::plan::load::{Files, load_files, robot_chain};
 use crate::plan::schedule::{PlanConfig, RobotConfig};
@@ -179,31 +179,7 @@ impl Base {
     /// A demonstration from joint samples (`t` strictly increasing, `q` rows of the chain's
     /// joints), named `name` in errors; hand positions from FK.
     pub fn demo_from_joints(&self, name: &str, t: Vec<f64>, q: Vec<f64>) -> Result<Demonstration> {
-        let d = self.chain.dof();
-        let bad = |message: String| Error::invalid(name, message);
-        if q.len() != t.len() * d {
-            return Err(bad(format!(
-                "{} joint values for {} times of {d} joints",
-                q.len(),
-                t.len()
-            )));
-        }
-        if let Some(i) = t.windows(2).position(|w| !(w[1] > w[0])) {
-            return Err(bad(format!(
-                "t[{}] = {} does not increase after {}",
-                i + 1,
-                t[i + 1],
-                t[i]
-            )));
-        }
-        if let Some(i) = t.iter().chain(&q).position(|v| !v.is_finite()) {
-            return Err(bad(if i < t.len() {
-                format!("t[{i}] is not finite")
-            } else {
-                let j = i - t.len();
-                format!("q[{}, {}] is not finite", j / d, j % d)
-            }));
-        }
+        check_joint_samples(name, &t, &q, self.chain.dof())?;
         Ok(demonstration_from_joints(
             &self.chain,
             Path::new(name),
