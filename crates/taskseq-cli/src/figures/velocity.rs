@@ -1,10 +1,12 @@
-//! `velocity.svg`: each joint's velocity along the plan and along plain IK (central differences
-//! on the plan's grid, one-sided at the ends), against the joint's velocity limit, what lies
-//! beyond it shaded.
+//! `velocity.svg`: each joint's velocity along the plan and along plain IK, against the joint's
+//! velocity limit, what lies beyond it shaded. The velocities are the differences the plan's
+//! limits hold on and `summary.json` counts (`(q_n - q_{n-1}) / dt`, the first sample's the
+//! second's), so a violation the summary reports is one the figure shows.
 
 use super::*;
 
-/// The velocity of joint `j` of a trajectory `q` (rows of `d`) on a uniform grid of step `dt`.
+/// The velocity of joint `j` of a trajectory `q` (rows of `d`) on a uniform grid of step `dt`:
+/// backward differences, the first sample taking the second's.
 fn velocity_of(q: &[f64], d: usize, j: usize, dt: f64) -> Vec<f64> {
     let n = q.len() / d;
     (0..n)
@@ -12,8 +14,8 @@ fn velocity_of(q: &[f64], d: usize, j: usize, dt: f64) -> Vec<f64> {
             if n < 2 {
                 return 0.0;
             }
-            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
-            (q[b * d + j] - q[a * d + j]) / ((b - a) as f64 * dt)
+            let b = i.max(1);
+            (q[b * d + j] - q[(b - 1) * d + j]) / dt
         })
         .collect()
 }
@@ -71,11 +73,10 @@ mod tests {
     use super::velocity_of;
 
     #[test]
-    fn central_differences_of_a_parabola_are_exact_inside() {
+    fn velocities_are_the_backward_differences_the_limits_hold_on() {
         let q: Vec<f64> = (0..6).flat_map(|i| [i as f64, (i * i) as f64]).collect();
         assert_eq!(velocity_of(&q, 2, 0, 0.5), vec![2.0; 6]);
-        let v = velocity_of(&q, 2, 1, 1.0);
-        assert_eq!(&v[1..5], &[2.0, 4.0, 6.0, 8.0]);
-        assert_eq!((v[0], v[5]), (1.0, 9.0));
+        // i² - (i - 1)² = 2i - 1; the first sample takes the second's.
+        assert_eq!(velocity_of(&q, 2, 1, 1.0), vec![1.0, 1.0, 3.0, 5.0, 7.0, 9.0]);
     }
 }
