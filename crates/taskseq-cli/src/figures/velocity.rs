@@ -77,6 +77,9 @@ mod tests {
         let q: Vec<f64> = (0..6).flat_map(|i| [i as f64, (i * i) as f64]).collect();
         assert_eq!(velocity_of(&q, 2, 0, 0.5), vec![2.0; 6]);
         // i² - (i - 1)² = 2i - 1; the first sample takes the second's.
-        assert_eq!(velocity_of(&q, 2, 1, 1.0), vec![1.0, 1.0, 3.0, 5.0, 7.0, 9.0]);
+        assert_eq!(
+            velocity_of(&q, 2, 1, 1.0),
+            vec![1.0, 1.0, 3.0, 5.0, 7.0, 9.0]
+        );
     }
 }
