@@ -18,7 +18,7 @@ use crate::{
 use taskseq_core::blend::product as blend;
 use taskseq_core::math::frame::FramePose;
 use taskseq_core::math::gaussian;
-use taskseq_core::mixture::gmm::tp::{TpData, TpGmm};
+use taskseq_core::mixture::gmm::tp::{FramesProduct, TpData, TpGmm};
 use taskseq_core::mixture::gmm::{Gmm, GmmConfig, InitMethod};
 use taskseq_core::mixture::gmr::Regressor;
 use taskseq_core::mixture::kl;
@@ -105,6 +105,17 @@ impl EmSettings {
     }
 }
 
+/// `product=` of `TaskParameterizedGMM.reproduce`: `"joint"` or `"conditional"`.
+pub(crate) fn frames_product(product: &str) -> PyResult<FramesProduct> {
+    match product {
+        "joint" => Ok(FramesProduct::Joint),
+        "conditional" => Ok(FramesProduct::Conditional),
+        other => Err(PyValueError::new_err(format!(
+            "product must be 'joint' or 'conditional', got {other:?}"
+        ))),
+    }
+}
+
 /// Frame poses from numpy: positions (J, n, 3) and quaternions (J, n, 4), `(qx, qy, qz, qw)`;
 /// an error names the frame and sample of a non-unit quaternion.
 pub(crate) fn frame_poses(
@@ -183,6 +194,7 @@ fn tpgmm_reproduce<'py>(
     covariances: numpy::PyReadonlyArray4<'py, f64>,
     frame_positions: PyReadonlyArray3<'py, f64>,
     frame_quaternions: PyReadonlyArray3<'py, f64>,
+    product: &str,
 ) -> MixtureArrays<'py> {
     let (m, c) = (means.as_array(), covariances.as_array());
     let (j, h, _) = m.dim();
@@ -200,7 +212,9 @@ fn tpgmm_reproduce<'py>(
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(core_err)?;
-    let model = TpGmm::from_frames(frames).map_err(core_err)?;
+    let model = TpGmm::from_frames(frames)
+        .map_err(core_err)?
+        .with_product(frames_product(product)?);
     let poses: Vec<FramePose> =
         frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?
             .into_iter()

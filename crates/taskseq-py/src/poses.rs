@@ -163,12 +163,15 @@ fn tp_pose_reproduce<'py>(
     frames: Vec<PoseParams<'py>>,
     frame_positions: PyReadonlyArray3<'py, f64>,
     frame_quaternions: PyReadonlyArray3<'py, f64>,
+    product: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let models = frames
         .into_iter()
         .map(pose_gmm_from)
         .collect::<PyResult<Vec<_>>>()?;
-    let model = TpPoseGmm::from_frames(models).map_err(core_err)?;
+    let model = TpPoseGmm::from_frames(models)
+        .map_err(core_err)?
+        .with_product(crate::mixture::frames_product(product)?);
     let poses: Vec<FramePose> =
         frame_poses(frame_positions.as_array(), frame_quaternions.as_array())?
             .into_iter()

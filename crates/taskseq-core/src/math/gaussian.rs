@@ -139,8 +139,6 @@ impl Gaussian {
     }
 }
 
-/// Lower Cholesky factor of a symmetric positive definite matrix; `context` names the matrix in the
-/// error. Only the lower triangle is read.
 /// The weighted product of Gaussians in precision form over the entries with weight > 0:
 /// `Lambda = sum w_j inv(S_j)`, `S = inv(Lambda)`, `mu = S sum w_j inv(S_j) mu_j` (both
 /// symmetrized); `what(j)` names entry j in a not-positive-definite error. The caller handles the
@@ -171,6 +169,38 @@ pub(crate) fn precision_product(
     Ok((mu, (&sigma + sigma.transpose()) * 0.5))
 }
 
+/// A joint Gaussian's covariance on `[t; y]` seen as `y | t` (docs/METHOD.md 8.7): the slope
+/// `b = S_yt / S_tt` and the conditional covariance `C = S_yy - b b' S_tt`, so that
+/// `y | t ~ N(mu_y + b (t - mu_t), C)`.
+pub(crate) fn time_conditional(s: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let n = s.nrows() - 1;
+    let s_tt = s[(0, 0)];
+    let b = s.view((1, 0), (n, 1)).column(0) / s_tt;
+    let c = s.view((1, 1), (n, n)) - &b * b.transpose() * s_tt;
+    (b, (&c + c.transpose()) * 0.5)
+}
+
+/// The joint covariance on `[t; y]` of a time marginal with variance `s_tt` and the linear
+/// conditional `y | t` of slope `b` and covariance `c`, the inverse of [`time_conditional`]:
+/// `[[s_tt, s_tt b'], [s_tt b, c + s_tt b b']]`.
+pub(crate) fn joint_from_conditional(
+    s_tt: f64,
+    b: &DVector<f64>,
+    c: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let n = b.len();
+    let mut s = DMatrix::zeros(n + 1, n + 1);
+    s[(0, 0)] = s_tt;
+    for i in 0..n {
+        s[(0, i + 1)] = s_tt * b[i];
+        s[(i + 1, 0)] = s_tt * b[i];
+        for j in 0..n {
+            s[(i + 1, j + 1)] = c[(i, j)] + s_tt * b[i] * b[j];
+        }
+    }
+    s
+}
+
 /// The error of a triangular solve that met a zero diagonal of the Cholesky factor `l`: an
 /// [`Error::Numerical`] naming the first such row.
 pub(crate) fn singular_factor(l: &DMatrix<f64>) -> Error {
@@ -184,6 +214,8 @@ pub(crate) fn singular_factor(l: &DMatrix<f64>) -> Error {
     }
 }
 
+/// Lower Cholesky factor of a symmetric positive definite matrix; `context` names the matrix in the
+/// error. Only the lower triangle is read.
 pub(crate) fn cholesky_lower(a: &DMatrix<f64>, context: &str) -> Result<DMatrix<f64>> {
     let n = a.nrows();
     let mut l = DMatrix::zeros(n, n);

@@ -85,7 +85,8 @@ pub(super) fn fit_task_parameterized(
     }
     let data = TpData::new(t, x, frames)?;
     let tp = TpGmm::fit(&data, config)
-        .map_err(|e| e.context(format!("task '{}': task-parameterized GMM", task.name)))?;
+        .map_err(|e| e.context(format!("task '{}': task-parameterized GMM", task.name)))?
+        .with_product(task.gmm.frames_product);
     let cart = tp.reproduce(&plan_frame_poses(task)?).map_err(|e| {
         e.context(format!(
             "task '{}': the task-parameterized GMM for the plan's frame poses",
@@ -147,7 +148,8 @@ pub(super) fn fit_pose_model(
         (g, None)
     } else {
         let tp = TpPoseGmm::fit(&data, &frames, config)
-            .map_err(|e| e.context(format!("task '{name}': task-parameterized pose GMM")))?;
+            .map_err(|e| e.context(format!("task '{name}': task-parameterized pose GMM")))?
+            .with_product(task.gmm.frames_product);
         let g = tp.reproduce(&plan_frame_poses(task)?).map_err(|e| {
             e.context(format!(
                 "task '{name}': the task-parameterized pose GMM for the plan's frame poses"

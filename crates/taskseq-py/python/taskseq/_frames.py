@@ -147,7 +147,7 @@ class TaskParameterizedGMM(_EmSettings):
         self.lower_bounds_ = list(out["lower_bounds"])
         return self
 
-    def reproduce(self, frames: Any) -> Union[GaussianMixture, PoseMixture]:
+    def reproduce(self, frames: Any, product: str = "joint") -> Union[GaussianMixture, PoseMixture]:
         """The mixture in the base frame for new frame poses.
 
         Parameters
@@ -155,6 +155,11 @@ class TaskParameterizedGMM(_EmSettings):
         frames : dict or list
             One pose per frame, as in :meth:`fit` but with a single position (3,) and orientation
             (4,) or None each; a dict must name the fitted frames (``frame_names_``).
+        product : {"joint", "conditional"}, default "joint"
+            How a component's frame Gaussians are multiplied (docs/METHOD.md 8.7): the product of
+            the joint Gaussians on time and space, or of the frames' time conditionals under their
+            shared time marginal (a schedule's ``gmm.frames_product``), which keeps GMR from
+            switching components abruptly where the frames disagree.
 
         Returns
         -------
@@ -164,6 +169,8 @@ class TaskParameterizedGMM(_EmSettings):
         """
         if not hasattr(self, "space_"):
             raise NotFittedError("this TaskParameterizedGMM is not fitted yet; call fit(t, X, frames) first")
+        if product not in ("joint", "conditional"):
+            raise ValueError(f"product must be 'joint' or 'conditional', got {product!r}")
         if isinstance(frames, dict):
             unknown = [k for k in frames if k not in self.frame_names_]
             missing = [k for k in self.frame_names_ if k not in frames]
@@ -175,9 +182,10 @@ class TaskParameterizedGMM(_EmSettings):
         if positions.shape[0] != len(self.frame_names_):
             raise ValueError(f"frames: {positions.shape[0]} poses for a model of {len(self.frame_names_)} frames")
         if self.space_ == "pose":
-            out = _taskseq.tp_pose_reproduce([f._params() for f in self.frames_], positions, quats)
+            out = _taskseq.tp_pose_reproduce([f._params() for f in self.frames_], positions, quats, product)
             pm = PoseMixture(int(self.n_components))
             pm._set(out)
             return pm
-        w, m, c = _taskseq.tpgmm_reproduce(self.weights_, self.means_, self.covariances_, positions, quats)
+        w, m, c = _taskseq.tpgmm_reproduce(self.weights_, self.means_, self.covariances_, positions, quats,
+                                           product)
         return GaussianMixture.from_params(w, m, c)

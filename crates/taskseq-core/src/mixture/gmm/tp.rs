@@ -45,7 +45,7 @@ use super::{
 };
 use crate::error::{Error, Result};
 use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
-use crate::math::gaussian::precision_product;
+use crate::math::gaussian::{joint_from_conditional, precision_product, time_conditional};
 use crate::mixture::em::{self, EmReport, EmSteps};
 
 /// The data of a task-parameterized fit: times, hand positions in the base frame, and per frame
@@ -109,12 +109,37 @@ impl TpData {
     }
 }
 
+/// How a task-parameterized model's reproduction combines a component's J frame Gaussians
+/// (docs/METHOD.md 8.7); `tasks[].gmm.frames_product` in a schedule.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FramesProduct {
+    /// The product of the joint Gaussians on time and space (Calinon's; the default). Its time
+    /// marginal is narrower than the frames' and leans to where the frames agree, so where they
+    /// disagree GMR can switch between components within a fraction of their time span.
+    #[default]
+    Joint,
+    /// The product of the frames' time conditionals, under the time marginal the frames share:
+    /// the same reproduction at each component's mean time, with GMR's time weights untouched.
+    Conditional,
+}
+
+impl FramesProduct {
+    /// Whether this is the default, [`FramesProduct::Joint`] (which is not serialized).
+    pub fn is_joint(&self) -> bool {
+        *self == FramesProduct::Joint
+    }
+}
+
 /// A task-parameterized mixture: H components shared by J frames, each frame holding one
 /// Gaussian per component over `[t, p^(j)]` (time, position in the frame's coordinates).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TpGmm {
     /// Per frame, its mixture (all with the same weights).
     frames: Vec<Gmm>,
+    /// How [`TpGmm::reproduce`] multiplies the frames.
+    #[serde(default, skip_serializing_if = "FramesProduct::is_joint")]
+    product: FramesProduct,
     #[serde(flatten)]
     fit: EmReport,
 }
@@ -147,6 +172,7 @@ impl TpGmm {
         }
         Ok(TpGmm {
             frames,
+            product: FramesProduct::Joint,
             fit: EmReport::unfitted(),
         })
     }
@@ -192,7 +218,11 @@ impl TpGmm {
                 em::iterate(&mut steps, config, "task-parameterized EM")
             },
         )?;
-        Ok(TpGmm { frames, fit })
+        Ok(TpGmm {
+            frames,
+            product: FramesProduct::Joint,
+            fit,
+        })
     }
 
     /// Shared responsibilities into `resp` (n x H, row-major) from
@@ -235,10 +265,23 @@ impl TpGmm {
         sum_ll / n as f64
     }
 
+    /// The model with its frames multiplied by `product` in [`TpGmm::reproduce`].
+    pub fn with_product(mut self, product: FramesProduct) -> Self {
+        self.product = product;
+        self
+    }
+
+    /// How [`TpGmm::reproduce`] multiplies the frames.
+    pub fn product(&self) -> FramesProduct {
+        self.product
+    }
+
     /// The mixture in the base frame for new frame poses (one per frame, in the model's frame
     /// order): per component, each frame's Gaussian mapped to the base frame and the J Gaussians
-    /// multiplied, `S = inv(sum_j inv(S_j))`, `mu = S sum_j inv(S_j) mu_j`. With one frame the
-    /// mapped Gaussian is returned as is (for the identity pose: the frame's mixture unchanged).
+    /// multiplied. [`FramesProduct::Joint`]: `S = inv(sum_j inv(S_j))`,
+    /// `mu = S sum_j inv(S_j) mu_j`; [`FramesProduct::Conditional`]: docs/METHOD.md 8.7. With one
+    /// frame the mapped Gaussian is returned as is (for the identity pose: the frame's mixture
+    /// unchanged).
     pub fn reproduce(&self, poses: &[FramePose]) -> Result<Gmm> {
         check_frame_count(poses.len(), self.frames.len())?;
         let h = self.n_components();
@@ -255,13 +298,16 @@ impl TpGmm {
                 mapped.into_iter().next().expect("one frame")
             } else {
                 let (m, c): (Vec<_>, Vec<_>) = mapped.into_iter().unzip();
-                precision_product(
-                    &m,
-                    &c,
-                    &vec![1.0; m.len()],
-                    &|j| format!("component {k} in frame {j}"),
-                    &format!("product of component {k}"),
-                )?
+                let what = |j: usize| format!("component {k} in frame {j}");
+                let what_product = format!("product of component {k}");
+                match self.product {
+                    FramesProduct::Joint => {
+                        precision_product(&m, &c, &vec![1.0; m.len()], &what, &what_product)?
+                    }
+                    FramesProduct::Conditional => {
+                        conditional_product(&m, &c, &what, &what_product)?
+                    }
+                }
             };
             means.set_row(k, &mu.transpose());
             covs.push(sigma);
@@ -359,6 +405,34 @@ fn map_to_base(g: &Gmm, k: usize, pose: &FramePose) -> (DVector<f64>, DMatrix<f6
     (m, (&c + c.transpose()) * 0.5)
 }
 
+/// The product of the frames' time conditionals (docs/METHOD.md 8.7) of one component mapped to
+/// the base frame: each frame's `y | t` at the first frame's mean time `mu_t`, multiplied in
+/// precision form (mean and covariance), their slopes by the same precisions, and the joint
+/// Gaussian rebuilt with the first frame's time variance.
+fn conditional_product(
+    means: &[DVector<f64>],
+    covs: &[DMatrix<f64>],
+    what: &dyn Fn(usize) -> String,
+    what_product: &str,
+) -> Result<(DVector<f64>, DMatrix<f64>)> {
+    let (mu_t, s_tt) = (means[0][0], covs[0][(0, 0)]);
+    let n = means[0].len() - 1;
+    let (mut at, mut slopes, mut conds) = (vec![], vec![], vec![]);
+    for (m, c) in means.iter().zip(covs) {
+        let (b, cond) = time_conditional(c);
+        at.push(m.rows(1, n) + &b * (mu_t - m[0]));
+        slopes.push(b);
+        conds.push(cond);
+    }
+    let ones = vec![1.0; means.len()];
+    let (y, cond) = precision_product(&at, &conds, &ones, what, what_product)?;
+    let (b, _) = precision_product(&slopes, &conds, &ones, what, what_product)?;
+    let mut mu = DVector::zeros(n + 1);
+    mu[0] = mu_t;
+    mu.rows_mut(1, n).copy_from(&y);
+    Ok((mu, joint_from_conditional(s_tt, &b, &cond)))
+}
+
 /// A frame's mixture from the initial M-step (scikit-learn's `_initialize`: weights `nk / n`).
 fn initial_frame(
     weights: DVector<f64>,
@@ -450,6 +524,58 @@ mod tests {
             assert!((&g.covariances()[k] - &plain.covariances()[k]).amax() < 1e-9);
         }
         assert!((tp.lower_bound() - plain.lower_bound()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_conditional_product_keeps_the_time_marginal_and_multiplies_the_conditionals() {
+        let (data, _) = reaches();
+        let tp = TpGmm::fit(&data, &config())
+            .unwrap()
+            .with_product(FramesProduct::Conditional);
+        let new_obj = FramePose::new(
+            Vector3::new(0.36, 0.05, 0.1),
+            so3::exp(&Vector3::new(0.0, 0.0, 0.3)),
+        );
+        let poses = [FramePose::identity(), new_obj];
+        let g = tp.reproduce(&poses).unwrap();
+        let joint = tp
+            .clone()
+            .with_product(FramesProduct::Joint)
+            .reproduce(&poses)
+            .unwrap();
+        for k in 0..4 {
+            let mapped: Vec<_> = (0..2)
+                .map(|j| map_to_base(tp.frame(j), k, &poses[j]))
+                .collect();
+            let s = &g.covariances()[k];
+            assert_eq!(g.means()[(k, 0)], mapped[0].0[0]);
+            assert_eq!(s[(0, 0)], mapped[0].1[(0, 0)]);
+            // y | t of the product at a time away from the mean: the frames' conditionals multiplied.
+            let t = mapped[0].0[0] + 0.1;
+            let cond = |m: &DVector<f64>, c: &DMatrix<f64>| {
+                let (b, cc) = time_conditional(c);
+                (m.rows(1, 3) + b * (t - m[0]), cc)
+            };
+            let (mine, mine_c) = cond(&g.means().row(k).transpose(), s);
+            let (ms, cs): (Vec<_>, Vec<_>) = mapped.iter().map(|(m, c)| cond(m, c)).unzip();
+            let (want, want_c) =
+                precision_product(&ms, &cs, &[1.0, 1.0], &|_| "".into(), "").unwrap();
+            assert!((mine - want).amax() < 1e-12);
+            assert!((mine_c - want_c).amax() < 1e-15);
+        }
+        // The joint product's time variance is smaller: it is the one the flag replaces.
+        assert!((0..4).all(|k| joint.covariances()[k][(0, 0)] < g.covariances()[k][(0, 0)]));
+        // Serialized only when it is not the default, so saved models keep their bytes.
+        assert!(
+            !serde_json::to_string(&tp.clone().with_product(FramesProduct::Joint))
+                .unwrap()
+                .contains("product")
+        );
+        assert!(
+            serde_json::to_string(&tp)
+                .unwrap()
+                .contains(r#""product":"conditional""#)
+        );
     }
 
     #[test]

@@ -10,20 +10,22 @@
 //! `B = blockdiag(1, A, A)` (base-frame rotation vectors rotate with the frame), and multiplies
 //! the frames' Gaussians by Gauss-Newton on R × R³ × S³ (7.4's product with the time coordinate).
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix6, UnitQuaternion, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 use super::{
     FLUSH_NATS, Matrix7, PoseData, PoseGmm, Vector7, init_embedding_matrix, mahalanobis_rot,
     mahalanobis_tp,
 };
+use crate::blend::pose::pose_product_precisions;
 use crate::cancel::CancelToken;
 use crate::error::{Error, Result};
 use crate::math::frame::{FramePose, check_frame_count, check_frame_tracks};
-use crate::math::gaussian::LN_2PI;
+use crate::math::gaussian::{LN_2PI, joint_from_conditional, time_conditional};
 use crate::math::log_sum_exp;
 use crate::math::so3;
 use crate::mixture::em::{self, EmReport, EmSteps};
+use crate::mixture::gmm::tp::FramesProduct;
 use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
 /// Iteration cap of the frames' Gauss-Newton product in [`TpPoseGmm::reproduce`].
@@ -33,6 +35,9 @@ pub const PRODUCT_MAX_ITER: usize = 50;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TpPoseGmm {
     frames: Vec<PoseGmm>,
+    /// How [`TpPoseGmm::reproduce`] multiplies the frames.
+    #[serde(default, skip_serializing_if = "FramesProduct::is_joint")]
+    product: FramesProduct,
     #[serde(flatten)]
     fit: EmReport,
 }
@@ -97,6 +102,7 @@ impl TpPoseGmm {
         }
         Ok(TpPoseGmm {
             frames,
+            product: FramesProduct::Joint,
             fit: EmReport::unfitted(),
         })
     }
@@ -147,7 +153,11 @@ impl TpPoseGmm {
                 em::iterate(&mut steps, config, "task-parameterized pose EM")
             },
         )?;
-        let mut model = TpPoseGmm { frames, fit };
+        let mut model = TpPoseGmm {
+            frames,
+            product: FramesProduct::Joint,
+            fit,
+        };
         for g in &mut model.frames {
             g.canonicalize();
         }
@@ -206,10 +216,23 @@ impl TpPoseGmm {
         total / n as f64
     }
 
+    /// The model with its frames multiplied by `product` in [`TpPoseGmm::reproduce`].
+    pub fn with_product(mut self, product: FramesProduct) -> Self {
+        self.product = product;
+        self
+    }
+
+    /// How [`TpPoseGmm::reproduce`] multiplies the frames.
+    pub fn product(&self) -> FramesProduct {
+        self.product
+    }
+
     /// The pose mixture in the base frame for one pose per frame (in the model's frame order):
-    /// each component's frame Gaussians mapped to the base frame and multiplied by Gauss-Newton
-    /// from the first frame's mean (steps below 1e-12, or [`PRODUCT_MAX_ITER`]), the product's
-    /// covariance `inv(sum_j inv(S_j))`. With one frame the mapped Gaussian is returned as is.
+    /// each component's frame Gaussians mapped to the base frame and multiplied by Gauss-Newton.
+    /// [`FramesProduct::Joint`]: from the first frame's mean (steps below 1e-12, or
+    /// [`PRODUCT_MAX_ITER`]), the product's covariance `inv(sum_j inv(S_j))`;
+    /// [`FramesProduct::Conditional`]: the frames' time conditionals multiplied (docs/METHOD.md
+    /// 8.5). With one frame the mapped Gaussian is returned as is.
     pub fn reproduce(&self, poses: &[FramePose]) -> Result<PoseGmm> {
         check_frame_count(poses.len(), self.frames.len())?;
         let h = self.n_components();
@@ -224,7 +247,11 @@ impl TpPoseGmm {
             let (t, p, q, c) = if mapped.len() == 1 {
                 mapped[0]
             } else {
-                product7(&mapped).map_err(|e| e.context(format!("component {k}")))?
+                match self.product {
+                    FramesProduct::Joint => product7(&mapped),
+                    FramesProduct::Conditional => conditional_product7(&mapped),
+                }
+                .map_err(|e| e.context(format!("component {k}")))?
             };
             mt.push(t);
             mp.push([p[0], p[1], p[2]]);
@@ -331,6 +358,47 @@ fn product7(
         }
     }
     Ok((t, p, q, sigma))
+}
+
+/// The product of the frames' time conditionals on R × R³ × S³ (docs/METHOD.md 8.7): each
+/// frame's `(p, q) | t` at the first frame's mean time `mu_t` (its mean moved along its slope,
+/// the rotation by `Exp_q`), multiplied by 7.4's Gauss-Newton product, the slopes by the
+/// product's precisions, and the joint Gaussian rebuilt with the first frame's time variance.
+fn conditional_product7(
+    parts: &[(f64, Vector3<f64>, UnitQuaternion<f64>, Matrix7)],
+) -> Result<(f64, Vector3<f64>, UnitQuaternion<f64>, Matrix7)> {
+    let (mu_t, s_tt) = (parts[0].0, parts[0].3[(0, 0)]);
+    let (mut ps, mut qs, mut precs, mut slopes) = (vec![], vec![], vec![], vec![]);
+    for (j, (t, p, q, c)) in parts.iter().enumerate() {
+        let (b, cond) = time_conditional(&DMatrix::from_column_slice(7, 7, c.as_slice()));
+        let b = Vector6::from_column_slice(b.as_slice());
+        let dt = mu_t - t;
+        ps.push(p + b.fixed_rows::<3>(0) * dt);
+        qs.push(so3::exp_at(q, &(b.fixed_rows::<3>(3) * dt).into_owned()));
+        let cond = Matrix6::from_column_slice(cond.as_slice());
+        precs.push(cond.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
+            Error::not_positive_definite(
+                format!("conditional covariance in frame {j}"),
+                "increase reg_covar",
+            )
+        })?);
+        slopes.push(b);
+    }
+    let ones = vec![1.0; parts.len()];
+    let g = pose_product_precisions(&ps, &qs, &precs, &ones)?;
+    let eta: Vector6<f64> = precs.iter().zip(&slopes).map(|(l, b)| l * b).sum();
+    let b = g.covariance * eta;
+    let joint = joint_from_conditional(
+        s_tt,
+        &DVector::from_column_slice(b.as_slice()),
+        &DMatrix::from_column_slice(6, 6, g.covariance.as_slice()),
+    );
+    Ok((
+        mu_t,
+        g.position,
+        g.orientation,
+        Matrix7::from_column_slice(joint.as_slice()),
+    ))
 }
 
 /// One EM run of a [`TpPoseGmm`]: its frames' mixtures, each frame's data, the shared

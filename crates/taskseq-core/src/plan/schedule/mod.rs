@@ -16,6 +16,7 @@ use crate::demos::file::BASE_FRAME;
 use crate::error::{Error, Result, num};
 use crate::math::so3;
 use crate::mixture::gmm::InitMethod;
+pub use crate::mixture::gmm::tp::FramesProduct;
 use crate::optim::cmaes::BlackBoxSettings;
 use crate::optim::lbfgs::LbfgsSettings;
 use crate::optim::{Pi2Settings, Weighting};
@@ -294,6 +295,12 @@ pub struct GmmSettings {
     pub n_init: usize,
     /// Seed of the random initializations (default 0).
     pub seed: u64,
+    /// Tasks with two or more `frames`: how the reproduction multiplies a component's frames,
+    /// `joint` (default, the product of the joint Gaussians) or `conditional` (of the frames'
+    /// time conditionals, docs/METHOD.md 8.7: no sudden switch between components where the
+    /// frames disagree).
+    #[serde(skip_serializing_if = "FramesProduct::is_joint")]
+    pub frames_product: FramesProduct,
 }
 
 impl Default for GmmSettings {
@@ -306,6 +313,7 @@ impl Default for GmmSettings {
             max_iter: 100,
             n_init: 1,
             seed: 0,
+            frames_product: FramesProduct::Joint,
         }
     }
 }
