@@ -458,3 +458,46 @@ def test_plan_rate_refuses_bad_input_before_planning(tmp_path, flags, schedule_e
     assert run.returncode == 2, run.stderr
     assert message in run.stderr
     assert not out.exists()
+
+
+def test_a_schedule_s_controller_rate_writes_what_the_rate_flag_writes(plans, tmp_path):
+    _, folder = plans[False]
+    cfg = json.loads((folder / "schedule.json").read_text())
+    cfg["time"]["controller_rate"] = 1000
+    schedule = folder / "schedule_1khz.json"
+    schedule.write_text(json.dumps(cfg))
+    outputs = {}
+    for name, path, flags in [("flag", folder / "schedule.json", ["--rate", "1000"]), ("schedule", schedule, []),
+                              ("override", schedule, ["--rate", "500"])]:
+        out = tmp_path / name
+        run = subprocess.run([str(taskseq_bin()), "-q", "plan", "--schedule", str(path), "--out", str(out), *flags],
+                             capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        outputs[name] = out
+    assert (outputs["schedule"] / "trajectory_1000hz.csv").read_bytes() == \
+        (outputs["flag"] / "trajectory_1000hz.csv").read_bytes()
+    # --rate overrides the schedule's rate: one controller file, at the flag's rate.
+    assert sorted(p.name for p in outputs["override"].glob("trajectory_*hz.csv")) == ["trajectory_500hz.csv"]
+
+
+@pytest.mark.parametrize("rate, drop_acceleration, message", [
+    (0, False, "time.controller_rate: must be a number of Hz in (0, 20000], got 0"),
+    (-5, False, "time.controller_rate: must be a number of Hz in (0, 20000], got -5"),
+    (1e6, False, "time.controller_rate: must be a number of Hz in (0, 20000], got 1000000"),
+    (1000, True, "time.controller_rate: needs the joints' acceleration limits"),
+])
+def test_a_bad_controller_rate_is_refused_naming_the_field(tmp_path, rate, drop_acceleration, message):
+    schedule = panda_schedule(tmp_path, False)
+    cfg = json.loads(schedule.read_text())
+    cfg["time"]["controller_rate"] = rate
+    if drop_acceleration:
+        del cfg["robot"]["acceleration_limits"]
+    schedule.write_text(json.dumps(cfg))
+    out = tmp_path / "out"
+    run = subprocess.run([str(taskseq_bin()), "-q", "plan", "--schedule", str(schedule), "--out", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode != 0
+    assert message in run.stderr, run.stderr
+    assert not out.exists()
+    with pytest.raises(taskseq.TaskseqError, match=r"time\.controller_rate"):
+        taskseq.plan(schedule)

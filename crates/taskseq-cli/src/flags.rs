@@ -90,6 +90,7 @@ taskseq plan --schedule assets/icub/pick_and_clean.json --start-time 60   (a log
         /// joints' velocity, acceleration and jerk limits, from rest at its first posture to
         /// rest at its last (as `taskseq export --rate HZ`); /joint_trajectory then carries the
         /// velocities and accelerations of the same spline. Needs robot.acceleration_limits.
+        /// [default: the schedule's time.controller_rate, if any]
         #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
         rate: Option<f64>,
     },

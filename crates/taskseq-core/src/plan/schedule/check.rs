@@ -87,6 +87,21 @@ impl PlanConfig {
                 format!("{} grid steps is too many; raise time.dt", t.n_steps()),
             ));
         }
+        if let Some(r) = t.controller_rate {
+            let max = crate::motion::MAX_RATE;
+            if !(r > 0.0 && r <= max) {
+                return Err(self.err(
+                    "time.controller_rate",
+                    format!("must be a number of Hz in (0, {max}], got {r}"),
+                ));
+            }
+            if self.robot.acceleration_limits.is_none() {
+                return Err(self.err(
+                    "time.controller_rate",
+                    "needs the joints' acceleration limits: set robot.acceleration_limits",
+                ));
+            }
+        }
         Ok(())
     }
 

@@ -149,6 +149,11 @@ pub struct TimeConfig {
     pub duration: f64,
     /// Time step in seconds (> 0).
     pub dt: f64,
+    /// Hz (> 0, at most [`crate::motion::MAX_RATE`]; default `null`): `taskseq plan` also
+    /// writes the plan at this controller rate, as `--rate` does (which overrides it). Needs
+    /// `robot.acceleration_limits`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_rate: Option<f64>,
 }
 
 impl TimeConfig {

@@ -206,6 +206,7 @@ pub fn learn(
     let grid = TimeConfig {
         duration: round9(timing.duration),
         dt,
+        controller_rate: None,
     }
     .grid();
     let activations = stats.activations(&grid, dt);
