@@ -1,18 +1,21 @@
 """Run a plan on a simulated arm with taskseq.Executor, and move the object mid-reach.
 
-The shipped iCub reach-and-place task learns where to grasp relative to an object and where to
-put it relative to a target. This script plans it once, then runs it at 1 kHz on a simulated
-arm that measures with one period of delay and 1e-4 rad of encoder noise, and moves the object
-5 cm halfway through the reach: the executor reproduces the task for the new object pose in
-the background and blends it in, while every command stays inside the joints' position,
-velocity, acceleration and jerk limits.
+Two shipped examples learn where to grasp relative to an object: the iCub's reach-and-place
+(`--example icub`, the default: grasp an object, put it at a target) and the Franka Panda's
+pour-and-wipe (`--example panda`: grasp a cup, pour into a glass, wipe the table). This script
+plans one once, then runs it at 1 kHz on a simulated arm that measures with one period of delay
+and 1e-4 rad of encoder noise, and moves the object (the object, the cup) 5 cm halfway through
+the reach: the executor reproduces every task that uses it for the new pose in the background
+and blends it in, while every command stays inside the joints' position, velocity, acceleration
+and jerk limits.
 
 It writes into --out (default ./execute_sim):
 - ``plan.mcap``: the plan's ROS 2 log; ``executed.mcap``: what the arm executed (both open in
-  Rerun: ``rerun executed.mcap``, with ROS_PACKAGE_PATH pointing at icub-models' share folder);
+  Rerun: ``rerun executed.mcap``, with ROS_PACKAGE_PATH pointing at the robot's description);
 - ``hand_paths.png``: planned vs executed hand paths, with the old and new object.
 
     python examples/execute_sim.py --out /tmp/execute_sim
+    python examples/execute_sim.py --example panda --out /tmp/execute_sim_panda
 """
 
 from __future__ import annotations
@@ -27,45 +30,63 @@ import numpy as np
 import taskseq
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-ICUB = ROOT / "assets" / "icub"
-TASK = "reach_and_place"
+#: Per example: its folder, schedule, the frame that moves (the first task's) and when, as a
+#: fraction of the time the hand takes to the grasp (the Panda's hand is above the cup at 4.4 s of
+#: its 6.8 s reach, then goes down onto it).
+EXAMPLES = {
+    "icub": (ROOT / "assets" / "icub", "reach_and_place.json", "object", 0.5),
+    "panda": (ROOT / "assets" / "panda", "pour_and_wipe.json", "cup", 0.3),
+}
 
 
-def schedule() -> dict:
-    """The shipped schedule with absolute paths and a robot's rate limits."""
-    cfg = json.loads((ICUB / "reach_and_place.json").read_text())
-    cfg["robot"]["urdf"] = str(ICUB / "model.urdf")
+def schedule(example: str) -> dict:
+    """The shipped schedule with absolute paths (and, for the iCub, whose schedule sets none, a
+    robot's rate limits)."""
+    folder, name, _, _ = EXAMPLES[example]
+    cfg = json.loads((folder / name).read_text())
+    cfg["robot"]["urdf"] = str(folder / cfg["robot"]["urdf"])
     for task in cfg["tasks"]:
-        task["demos"] = [str(ICUB / d) for d in task["demos"]]
-    cfg["robot"].update(velocity_limits=2.0, acceleration_limits=10.0, jerk_limits=2000.0)
+        task["demos"] = [str(folder / d) for d in task["demos"]]
+    if "acceleration_limits" not in cfg["robot"]:
+        cfg["robot"].update(velocity_limits=2.0, acceleration_limits=10.0, jerk_limits=2000.0)
     return cfg
 
 
-def simulate(result: taskseq.PlanResult, rate: float, moved: np.ndarray, seed: int = 0):
+def moving_object(example: str) -> tuple[np.ndarray, list[str]]:
+    """The moving frame's position at plan time and the tasks that use it."""
+    frame = EXAMPLES[example][2]
+    tasks = [t for t in schedule(example)["tasks"] if frame in t.get("frames", [])]
+    return np.array(tasks[0]["frames_at_plan"][frame]["position"]), [t["name"] for t in tasks]
+
+
+def simulate(result: taskseq.PlanResult, rate: float, example: str, moved: np.ndarray, seed: int = 0):
     """Runs the executor against an arm that follows its commands one period late, measured
     with uniform noise of 1e-4 rad; moves the object halfway to the grasp."""
     rng = np.random.default_rng(seed)
-    obj = np.array(schedule()["tasks"][0]["frames_at_plan"]["object"]["position"])
+    obj, tasks = moving_object(example)
+    frame = EXAMPLES[example][2]
     t_grasp = result.t[int(np.argmin(np.linalg.norm(result.x_ref - obj, axis=1)))]
     exe = taskseq.Executor(result, rate=rate)
     arm = [result.q[0].copy()]
     exe.start(arm[0])
     moved_at = None
     while not exe.done:
-        if moved_at is None and exe.stage == "track" and exe.phase >= 0.5 * t_grasp:
-            exe.set_frame(TASK, "object", moved)
+        if moved_at is None and exe.stage == "track" and exe.phase >= EXAMPLES[example][3] * t_grasp:
             moved_at = exe.phase
-            # The simulation runs faster than real time; a 1 kHz loop would go on stepping
-            # while the new reference is computed (a few ms), so wait that long here.
-            while exe.frame_change_computing:
-                time.sleep(1e-4)
+            for task in tasks:
+                exe.set_frame(task, frame, moved)
+                # The simulation runs faster than real time; a 1 kHz loop would go on stepping
+                # while the new reference is computed (a few ms), so wait that long here.
+                while exe.frame_change_computing:
+                    time.sleep(1e-4)
         measured = arm[max(0, len(arm) - 2)] + rng.uniform(-1e-4, 1e-4, len(arm[0]))
         arm.append(exe.step(measured))
     print(f"ran {len(arm) - 1} steps at {rate:g} Hz; the object moved at plan time {moved_at:.2f} s; {exe.stats()}")
     return np.arange(len(arm)) / rate, np.array(arm), t_grasp
 
 
-def figure(result: taskseq.PlanResult, executed_hand: np.ndarray, obj: np.ndarray, moved: np.ndarray, path: pathlib.Path) -> None:
+def figure(result: taskseq.PlanResult, executed_hand: np.ndarray, obj: np.ndarray, moved: np.ndarray,
+           path: pathlib.Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,13 +111,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("execute_sim"))
     parser.add_argument("--rate", type=float, default=1000.0)
+    parser.add_argument("--example", choices=sorted(EXAMPLES), default="icub")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    result = taskseq.plan(schedule())
-    obj = np.array(schedule()["tasks"][0]["frames_at_plan"]["object"]["position"])
+    cfg = schedule(args.example)
+    result = taskseq.plan(cfg)
+    obj, _ = moving_object(args.example)
     moved = obj + np.array([0.0, 0.05, 0.0])
-    t, q, t_grasp = simulate(result, args.rate, moved)
-    robot = taskseq.Robot.from_urdf(ICUB / "model.urdf", "root_link", "r_hand", joints=result.joint_names)
+    t, q, t_grasp = simulate(result, args.rate, args.example, moved)
+    robot = taskseq.Robot.from_urdf(cfg["robot"]["urdf"], cfg["robot"]["base"], cfg["robot"]["tip"],
+                                    joints=result.joint_names)
     hand = robot.fk_batch(q)
     result.write_mcap(args.out / "plan.mcap")
     result.write_executed_mcap(args.out / "executed.mcap", t, q)

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import ROOT, taskseq_bin
 
-SCHEDULES = sorted((ROOT / "assets" / "icub").glob("*.json"))
+SCHEDULES = sorted((ROOT / "assets").glob("*/*.json"))
 
 
 def png_size(path):
@@ -28,9 +28,10 @@ def plans(tmp_path_factory):
     done = {}
     for schedule in SCHEDULES:
         run = subprocess.run([str(taskseq_bin()), "plan", "--schedule", str(schedule), "--out",
-                              str(out / schedule.stem), "--threads", "2", "-q"], capture_output=True, text=True)
-        assert run.returncode == 0, f"{schedule.name}: {run.stderr}"
-        done[schedule.stem] = out / schedule.stem
+                              str(out / schedule.parent.name / schedule.stem), "--threads", "2", "-q"],
+                             capture_output=True, text=True)
+        assert run.returncode == 0, f"{schedule}: {run.stderr}"
+        done[f"{schedule.parent.name}/{schedule.stem}"] = out / schedule.parent.name / schedule.stem
     return done
 
 
@@ -43,7 +44,7 @@ def test_every_figure_of_every_shipped_schedule_renders(plans, tmp_path):
         expected = {"cartesian", "activation", "joints", "cost", "path3d", "velocity"}
         assert expected <= {f.stem for f in figures}, name
         for svg in figures:
-            png = tmp_path / f"{name}-{svg.stem}.png"
+            png = tmp_path / f"{name.replace('/', '-')}-{svg.stem}.png"
             run = subprocess.run([rsvg, svg, "-o", png], capture_output=True, text=True)
             assert run.returncode == 0 and not run.stderr, f"{name}/{svg.name}: {run.stderr}"
             w, h = png_size(png)
@@ -62,7 +63,7 @@ def test_the_cost_figure_shows_the_descent_and_the_chosen_run(plans):
         assert ("log scale" in svg) == spans, name
         assert "chosen: " in svg and "best: J = " in svg, name
     # The default plan's random starts begin near 1e11: its axis is logarithmic.
-    assert "log scale" in (plans["pick_and_clean"] / "figures" / "cost.svg").read_text()
+    assert "log scale" in (plans["icub/pick_and_clean"] / "figures" / "cost.svg").read_text()
 
 
 def test_limits_are_drawn_where_the_joints_come_near_them(plans):
@@ -76,8 +77,8 @@ def test_limits_are_drawn_where_the_joints_come_near_them(plans):
 
 
 def test_frames_and_via_points_are_drawn_where_the_plan_and_the_demonstrations_have_them(plans, tmp_path):
-    cartesian = (plans["reach_and_place"] / "figures" / "cartesian.svg").read_text()
-    path3d = (plans["reach_and_place"] / "figures" / "path3d.svg").read_text()
+    cartesian = (plans["icub/reach_and_place"] / "figures" / "cartesian.svg").read_text()
+    path3d = (plans["icub/reach_and_place"] / "figures" / "path3d.svg").read_text()
     for frame in ("object", "target"):
         assert f"frame {frame} at plan time" in cartesian and f"frame {frame} in the demonstrations" in cartesian
         assert f"{frame} (plan)" in path3d
@@ -97,3 +98,18 @@ def test_frames_and_via_points_are_drawn_where_the_plan_and_the_demonstrations_h
     assert (tmp_path / "via" / "figures" / "path3d.svg").read_text().count("via-points") == 2
     summary = json.loads((tmp_path / "via" / "summary.json").read_text())
     assert summary["via_points"][0]["position"] == [-0.26, 0.1, 0.1]
+
+
+def test_the_panda_showcase_draws_both_objects_and_its_via_point(plans):
+    folder = plans["panda/pour_and_wipe"]
+    cartesian = (folder / "figures" / "cartesian.svg").read_text()
+    path3d = (folder / "figures" / "path3d.svg").read_text()
+    for task, frame in (("grasp", "cup"), ("pour", "cup"), ("pour", "glass"), ("wipe", "glass")):
+        assert f"{task}: frame {frame} at plan time" in cartesian, (task, frame)
+    for frame in ("cup", "glass"):
+        assert f"{frame} (plan)" in path3d
+    assert "via-points (±2σ)" in cartesian and path3d.count("via-points") == 2
+    # Limits: velocity.svg names each joint's velocity limit, the schedule's.
+    velocity = (folder / "figures" / "velocity.svg").read_text()
+    for j, v in enumerate([2.174] * 4 + [2.609] * 3):
+        assert f"panda_joint{j + 1} (limit ±{v})" in velocity

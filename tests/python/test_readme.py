@@ -46,7 +46,7 @@ def test_the_readme_and_the_docs_have_shell_blocks_and_say_why_they_skip_any():
 
 #: What the blocks write under taskseq-out/ (gitignored), cleared first so that a second run of
 #: the suite starts as a reader's first does.
-OUTPUTS = ["bags", "imported", "sequence", "sweep", "tutorial"]
+OUTPUTS = ["bags", "execute_sim_panda", "imported", "sequence", "sweep", "tutorial"]
 
 
 @pytest.fixture(scope="module", autouse=True)
