@@ -443,8 +443,27 @@ def test_a_bad_controller_rate_is_refused_naming_the_field(tmp_path, rate, drop_
     out = tmp_path / "out"
     run = subprocess.run([str(taskseq_bin()), "-q", "plan", "--schedule", str(schedule), "--out", str(out)],
                          capture_output=True, text=True)
-    assert run.returncode != 0
+    assert run.returncode == 65, run.stderr  # a data error: the schedule's, like every other field's
     assert message in run.stderr, run.stderr
     assert not out.exists()
     with pytest.raises(taskseq.TaskseqError, match=r"time\.controller_rate"):
         taskseq.plan(schedule)
+
+
+def test_a_sweep_s_full_outputs_follow_the_schedule_s_controller_rate(plans, tmp_path):
+    _, folder = plans[False]
+    cfg = json.loads((folder / "schedule.json").read_text())
+    cfg["time"]["controller_rate"] = 500
+    schedule = folder / "schedule_500hz.json"
+    schedule.write_text(json.dumps(cfg))
+    (tmp_path / "grid.json").write_text(json.dumps({"optimizer.seed": [0, 1]}))
+    out = tmp_path / "sweep"
+    run = subprocess.run([str(taskseq_bin()), "-q", "sweep", "--schedule", str(schedule), "--grid",
+                          str(tmp_path / "grid.json"), "--out", str(out), "--jobs", "2", "--full-outputs"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    variants = sorted((out / "variants").iterdir())
+    assert len(variants) == 2
+    for v in variants:
+        table = np.loadtxt(v / "trajectory_500hz.csv", delimiter=",", skiprows=1)
+        assert np.allclose(np.diff(table[:, 0]), 2e-3, rtol=0, atol=1e-12)

@@ -9,8 +9,14 @@ use crate::failure::{Failure, runtime};
 use crate::figures;
 
 /// Writes plan.mcap (in `log`'s format), trajectory.csv and the figures into `staging` (the
-/// summary is the caller's: `taskseq plan` writes it, a sweep's store writes it per variant).
+/// summary is the caller's: `taskseq plan` writes it, a sweep's store writes it per variant, `tell`
+/// its finished plan), and the controller-rate trajectory at `log.rate`, or else at the schedule's
+/// `time.controller_rate`.
 pub fn write_plan(staging: &Staging, result: &PlanResult, log: LogChoice) -> Result<(), Failure> {
+    let log = LogChoice {
+        rate: log.rate.or_else(|| schedule_rate(result)),
+        ..log
+    };
     let mcap_path = staging.path().join("plan.mcap");
     let cannot =
         |what: &str, e: std::io::Error| runtime(format!("{what} {}: {e}", mcap_path.display()));
@@ -48,6 +54,13 @@ pub fn write_plan(staging: &Staging, result: &PlanResult, log: LogChoice) -> Res
         staging.file(&format!("figures/{name}"), svg.as_bytes())?;
     }
     Ok(())
+}
+
+/// The planned schedule's `time.controller_rate` (checked with the schedule).
+fn schedule_rate(result: &PlanResult) -> Option<f64> {
+    serde_json::from_str::<taskseq_core::plan::schedule::PlanConfig>(&result.schedule_json)
+        .ok()
+        .and_then(|cfg| cfg.time.controller_rate)
 }
 
 /// `plan --rate`: `trajectory_<rate>hz.csv`, the plan at the controller's rate (speed 1, from

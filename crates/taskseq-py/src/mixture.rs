@@ -187,6 +187,7 @@ fn tpgmm_fit<'py>(
 /// A task-parameterized GMM's mixture in the base frame for one pose per frame (positions
 /// (J, 3), quaternions (J, 4)); returns (weights (H,), means (H, 4), covariances (H, 4, 4)).
 #[pyfunction]
+#[pyo3(signature = (weights, means, covariances, frame_positions, frame_quaternions, product = "joint"))]
 fn tpgmm_reproduce<'py>(
     py: Python<'py>,
     weights: PyReadonlyArray1<'py, f64>,

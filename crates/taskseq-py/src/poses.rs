@@ -158,6 +158,7 @@ fn tp_pose_fit<'py>(
 /// A task-parameterized pose GMM (per frame its parameters) in the base frame for one pose per
 /// frame (positions (J, 1, 3), quaternions (J, 1, 4)); returns the pose GMM's dict.
 #[pyfunction]
+#[pyo3(signature = (frames, frame_positions, frame_quaternions, product = "joint"))]
 fn tp_pose_reproduce<'py>(
     py: Python<'py>,
     frames: Vec<PoseParams<'py>>,

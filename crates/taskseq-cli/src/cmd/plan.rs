@@ -47,8 +47,6 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     let mut cfg = PlanConfig::from_file(schedule)?;
     cfg.robot.allow_fk_mismatch |= args.allow_fk_mismatch;
     let cfg = cfg.check()?;
-    let mut log = args.log;
-    log.rate = log.rate.or(cfg.time.controller_rate);
     if args.log.rate.is_some() && cfg.robot.acceleration_limits.is_none() {
         return Err(usage(format!(
             "--rate needs the joints' acceleration limits: {} sets no robot.acceleration_limits",
@@ -94,7 +92,7 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
     }
     let text = summary_text(&result)?;
     staging.file("summary.json", text.as_bytes())?;
-    write_plan(&staging, &result, log)?;
+    write_plan(&staging, &result, args.log)?;
     staging.commit()?;
     report(&result, &out);
     if args.json {

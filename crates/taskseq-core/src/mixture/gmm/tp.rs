@@ -304,9 +304,12 @@ impl TpGmm {
                     FramesProduct::Joint => {
                         precision_product(&m, &c, &vec![1.0; m.len()], &what, &what_product)?
                     }
-                    FramesProduct::Conditional => {
-                        conditional_product(&m, &c, &what, &what_product)?
-                    }
+                    FramesProduct::Conditional => conditional_product(
+                        &m,
+                        &c,
+                        &|j| format!("the conditional y | t of component {k} in frame {j}"),
+                        &what_product,
+                    )?,
                 }
             };
             means.set_row(k, &mu.transpose());
@@ -416,6 +419,10 @@ fn conditional_product(
     what_product: &str,
 ) -> Result<(DVector<f64>, DMatrix<f64>)> {
     let (mu_t, s_tt) = (means[0][0], covs[0][(0, 0)]);
+    shared_time_marginal(
+        &means.iter().map(|m| m[0]).collect::<Vec<_>>(),
+        &covs.iter().map(|c| c[(0, 0)]).collect::<Vec<_>>(),
+    )?;
     let n = means[0].len() - 1;
     let (mut at, mut slopes, mut conds) = (vec![], vec![], vec![]);
     for (m, c) in means.iter().zip(covs) {
@@ -431,6 +438,26 @@ fn conditional_product(
     mu[0] = mu_t;
     mu.rows_mut(1, n).copy_from(&y);
     Ok((mu, joint_from_conditional(s_tt, &b, &cond)))
+}
+
+/// The conditional product's premise (docs/METHOD.md 8.7): every frame's component has the
+/// first frame's time mean and variance (to 1e-9 relative), as EM gives them (time is not
+/// transformed). Frames put together otherwise (`from_frames`) are refused.
+pub(crate) fn shared_time_marginal(means_t: &[f64], vars_t: &[f64]) -> Result<()> {
+    let (m0, v0) = (means_t[0], vars_t[0]);
+    for (j, (&m, &v)) in means_t.iter().zip(vars_t).enumerate().skip(1) {
+        if (m - m0).abs() > 1e-9 * m0.abs().max(1.0) || (v - v0).abs() > 1e-9 * v0.abs() {
+            return Err(Error::invalid(
+                format!("frames[{j}]"),
+                format!(
+                    "its time mean {m} and variance {v} differ from frames[0]'s ({m0}, {v0}); the \
+                     conditional product multiplies frames that share their time marginal, as a \
+                     task-parameterized fit gives them"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A frame's mixture from the initial M-step (scikit-learn's `_initialize`: weights `nk / n`).
@@ -576,6 +603,38 @@ mod tests {
                 .unwrap()
                 .contains(r#""product":"conditional""#)
         );
+    }
+
+    #[test]
+    fn the_conditional_product_refuses_frames_with_other_time_marginals() {
+        let (data, _) = reaches();
+        let tp = TpGmm::fit(&data, &config()).unwrap();
+        let shifted = |dt: f64| {
+            let g = tp.frame(1);
+            let mut means = g.means().clone();
+            means.column_mut(0).add_scalar_mut(dt);
+            Gmm::from_params(g.weights().clone(), means, g.covariances().to_vec()).unwrap()
+        };
+        let poses = [FramePose::identity(), FramePose::identity()];
+        let ok = TpGmm::from_frames(vec![tp.frame(0).clone(), shifted(0.0)]).unwrap();
+        assert!(
+            ok.with_product(FramesProduct::Conditional)
+                .reproduce(&poses)
+                .is_ok()
+        );
+        let bad = TpGmm::from_frames(vec![tp.frame(0).clone(), shifted(0.2)]).unwrap();
+        let err = bad
+            .clone()
+            .with_product(FramesProduct::Conditional)
+            .reproduce(&poses)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("frames[1]") && err.contains("time mean"),
+            "{err}"
+        );
+        // The joint product has no such premise.
+        assert!(bad.reproduce(&poses).is_ok());
     }
 
     #[test]

@@ -25,7 +25,7 @@ use crate::math::gaussian::{LN_2PI, joint_from_conditional, time_conditional};
 use crate::math::log_sum_exp;
 use crate::math::so3;
 use crate::mixture::em::{self, EmReport, EmSteps};
-use crate::mixture::gmm::tp::FramesProduct;
+use crate::mixture::gmm::tp::{FramesProduct, shared_time_marginal};
 use crate::mixture::gmm::{Data, GmmConfig, check_settings, initial_resp, refuse_euclidean_inits};
 
 /// Iteration cap of the frames' Gauss-Newton product in [`TpPoseGmm::reproduce`].
@@ -232,7 +232,7 @@ impl TpPoseGmm {
     /// [`FramesProduct::Joint`]: from the first frame's mean (steps below 1e-12, or
     /// [`PRODUCT_MAX_ITER`]), the product's covariance `inv(sum_j inv(S_j))`;
     /// [`FramesProduct::Conditional`]: the frames' time conditionals multiplied (docs/METHOD.md
-    /// 8.5). With one frame the mapped Gaussian is returned as is.
+    /// 8.7). With one frame the mapped Gaussian is returned as is.
     pub fn reproduce(&self, poses: &[FramePose]) -> Result<PoseGmm> {
         check_frame_count(poses.len(), self.frames.len())?;
         let h = self.n_components();
@@ -368,6 +368,10 @@ fn conditional_product7(
     parts: &[(f64, Vector3<f64>, UnitQuaternion<f64>, Matrix7)],
 ) -> Result<(f64, Vector3<f64>, UnitQuaternion<f64>, Matrix7)> {
     let (mu_t, s_tt) = (parts[0].0, parts[0].3[(0, 0)]);
+    shared_time_marginal(
+        &parts.iter().map(|p| p.0).collect::<Vec<_>>(),
+        &parts.iter().map(|p| p.3[(0, 0)]).collect::<Vec<_>>(),
+    )?;
     let (mut ps, mut qs, mut precs, mut slopes) = (vec![], vec![], vec![], vec![]);
     for (j, (t, p, q, c)) in parts.iter().enumerate() {
         let (b, cond) = time_conditional(&DMatrix::from_column_slice(7, 7, c.as_slice()));
@@ -378,7 +382,7 @@ fn conditional_product7(
         let cond = Matrix6::from_column_slice(cond.as_slice());
         precs.push(cond.cholesky().map(|ch| ch.inverse()).ok_or_else(|| {
             Error::not_positive_definite(
-                format!("conditional covariance in frame {j}"),
+                format!("the conditional (p, q) | t in frame {j}"),
                 "increase reg_covar",
             )
         })?);
