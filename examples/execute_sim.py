@@ -32,7 +32,7 @@ import taskseq
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Per example: its folder, schedule, the frame that moves (the first task's) and when, as a
 #: fraction of the time the hand takes to the grasp (the Panda's hand is above the cup at 4.4 s of
-#: its 6.8 s reach, then goes down onto it).
+#: its 6.8 s reach, then goes down onto it: the cup moves at 2 s).
 EXAMPLES = {
     "icub": (ROOT / "assets" / "icub", "reach_and_place.json", "object", 0.5),
     "panda": (ROOT / "assets" / "panda", "pour_and_wipe.json", "cup", 0.3),
@@ -61,11 +61,13 @@ def moving_object(example: str) -> tuple[np.ndarray, list[str]]:
 
 def simulate(result: taskseq.PlanResult, rate: float, example: str, moved: np.ndarray, seed: int = 0):
     """Runs the executor against an arm that follows its commands one period late, measured
-    with uniform noise of 1e-4 rad; moves the object halfway to the grasp."""
+    with uniform noise of 1e-4 rad; moves the object on the way to the grasp (at the example's
+    fraction of the time the reference takes to come within 5 mm of its closest approach)."""
     rng = np.random.default_rng(seed)
     obj, tasks = moving_object(example)
     frame = EXAMPLES[example][2]
-    t_grasp = result.t[int(np.argmin(np.linalg.norm(result.x_ref - obj, axis=1)))]
+    distance = np.linalg.norm(result.x_ref - obj, axis=1)
+    t_grasp = result.t[int(np.argmax(distance <= distance.min() + 0.005))]
     exe = taskseq.Executor(result, rate=rate)
     arm = [result.q[0].copy()]
     exe.start(arm[0])

@@ -129,13 +129,21 @@ def plan_at(cup: dict, glass: dict, frames_product: str | None = None) -> taskse
     return taskseq.plan(schedule(frames_product), frames_at_plan=frames_at_plan(cup, glass))
 
 
+def plan_unlimited(cup: dict, glass: dict, frames_product: str) -> taskseq.PlanResult:
+    """The plan with `ik.joint_limits = "ignore"`: its references, whatever the arm can follow."""
+    cfg = schedule(frames_product)
+    cfg["ik"] = {"joint_limits": "ignore"}
+    return taskseq.plan(cfg, frames_at_plan=frames_at_plan(cup, glass))
+
+
 def held_out_poses() -> list[tuple[dict, dict]]:
     return [(frame(*c), frame(*g)) for c, g in HELD_OUT]
 
 
 def reference_turn_rate(result: taskseq.PlanResult) -> float:
-    """The blended orientation reference's fastest turn (rad/s)."""
-    r = Rotation.from_quat(result.x_ref_quat)
+    """The pour's own orientation reference (its model reproduced for the plan's frames and
+    regressed on its clock, before blending): its fastest turn (rad/s)."""
+    r = Rotation.from_quat(result.task_references()["pour"]["quat_mean"])
     return float(np.max((r[1:] * r[:-1].inv()).magnitude()) / (result.t[1] - result.t[0]))
 
 
@@ -153,24 +161,24 @@ def demonstrated_turn_rate() -> float:
 def main() -> None:
     rows = [("schedule's poses", *nominal_poses())]
     rows += [(f"held-out {i + 1}", c, g) for i, (c, g) in enumerate(held_out_poses())]
-    print("| cup, glass | grasp miss [mm] | grasp orientation [°] | above the glass [mm] | tilt [°] | tracking [mm] "
-          "| orientation [°] | plain IK cost → plan | violations | limitRate change [rad] |")
+    print("| cup, glass | grasp miss [mm] | grasp orientation [°] | above the glass, tilted / upright [mm] | tilt [°] "
+          "| tracking [mm] | orientation [°] | plain IK cost → plan (optimizer) | violations, scaled steps "
+          "| limitRate change [rad] |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, cup, glass in rows:
         m = measure(plan_at(cup, glass), cup, glass)
-        print(f"| {label} | {m['grasp_miss_m'] * 1e3:.2f} | {m['grasp_orientation_deg']:.3f} | {m['pour_miss_m'] * 1e3:.2f} "
+        print(f"| {label} | {m['grasp_miss_m'] * 1e3:.2f} | {m['grasp_orientation_deg']:.3f} "
+              f"| {m['tilted_miss_m'] * 1e3:.2f} / {m['pour_miss_m'] * 1e3:.2f} "
               f"| {m['tilt_orientation_deg']:.1f} | {m['tracking_m'] * 1e3:.3f} | {m['orientation_deg']:.4f} "
-              f"| {m['cost_plain_ik']:.4g} → {m['cost']:.4g} ({m['cost'] / m['cost_plain_ik']:.3f}) "
-              f"| {m['violations']} | {m['limit_rate_change']:.1e} |")
-    print("\nThe same poses with `gmm.frames_product = \"joint\"` (pour and wipe); the demonstrations' hand turns"
-          f" at most {demonstrated_turn_rate():.2f} rad/s:\n")
-    print("| cup, glass | reference turn rate, conditional [rad/s] | joint [rad/s] | joint, planned under the limits |")
+              f"| {m['cost_plain_ik']:.4g} → {m['cost']:.4g} ({m['cost'] / m['cost_plain_ik']:.3f}, {m['optimizer']}) "
+              f"| {m['violations']}, {m['task_scaled_steps']} | {m['limit_rate_change']:.1e} |")
+    print("\nThe pour's own orientation reference with `gmm.frames_product = \"joint\"` (pour and wipe); its"
+          f" demonstrations' hand turns at most {demonstrated_turn_rate():.2f} rad/s:\n")
+    print("| cup, glass | fastest turn, conditional [rad/s] | joint [rad/s] | joint, planned under the limits |")
     print("| --- | --- | --- | --- |")
     for label, cup, glass in rows:
         good = reference_turn_rate(plan_at(cup, glass))
-        free = schedule("joint")
-        free["ik"] = {"joint_limits": "ignore"}
-        bad = reference_turn_rate(taskseq.plan(free, frames_at_plan=frames_at_plan(cup, glass)))
+        bad = reference_turn_rate(plan_unlimited(cup, glass, "joint"))
         try:
             plan_at(cup, glass, "joint")
             limited = "planned"

@@ -12,6 +12,9 @@ import sys
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
+
+import taskseq
 
 from conftest import ROOT, taskseq_bin
 from libfranka import A, J, LOWER, UPPER, V, assert_within_limits, franka_stream
@@ -72,11 +75,13 @@ def test_the_1khz_output_passes_libfranka_s_rate_limiter_unchanged(cli_plan):
 
 
 def test_the_job_is_done_at_cup_and_glass_poses_no_demonstration_used(held_out):
+    # The issue asks for a grasp within 1 cm; the bounds are tighter, near what is measured
+    # (EXPERIMENTS.md), so that a regression shows.
     for m in held_out:
-        assert m["grasp_miss_m"] <= 0.01
-        assert m["grasp_orientation_deg"] < 2.0
-        assert m["pour_miss_m"] <= 0.01
-        assert m["tilt_orientation_deg"] < 10.0  # the demonstrations' tilts vary by 4 degrees
+        assert m["grasp_miss_m"] <= 1e-3
+        assert m["grasp_orientation_deg"] < 0.1
+        assert m["pour_miss_m"] <= 8e-3 and m["tilted_miss_m"] <= 1e-2
+        assert m["tilt_orientation_deg"] < 5.0  # the demonstrations' tilts vary by 4 degrees
         assert m["tracking_m"] < 1e-3 and m["orientation_deg"] < 0.5
         assert m["violations"] == 0 and m["task_scaled_steps"] == 0
         assert m["cost"] < m["cost_plain_ik"]
@@ -84,29 +89,29 @@ def test_the_job_is_done_at_cup_and_glass_poses_no_demonstration_used(held_out):
 
 
 def test_the_held_out_poses_are_no_demonstration_s():
-    for task in ("grasp", "pour"):
-        for path in sorted((PANDA / "demos" / task).glob("*.csv")):
-            header = path.read_text().splitlines()[0].split(",")
-            row = np.loadtxt(path, delimiter=",", skiprows=1, max_rows=1)
-            cup = row[[header.index(f"cup.{a}") for a in "xyz"]]
-            for (c, _), _ in showcase.HELD_OUT:
-                assert np.linalg.norm(cup - c) > 0.01, path
+    held = list(showcase.HELD_OUT) + [((showcase.nominal_poses()[0]["position"], None),
+                                       (showcase.nominal_poses()[1]["position"], None))]
+    for path in sorted((PANDA / "demos" / "pour").glob("*.csv")):
+        header = path.read_text().splitlines()[0].split(",")
+        row = np.loadtxt(path, delimiter=",", skiprows=1, max_rows=1)
+        cup = row[[header.index(f"cup.{a}") for a in "xyz"]]
+        glass = row[[header.index(f"glass.{a}") for a in "xyz"]]
+        for (c, _), (g, _) in held:
+            # Neither object where a demonstration had it, and the pair far from every demonstration's.
+            assert np.linalg.norm(cup - c) > 0.005 and np.linalg.norm(glass - g) > 0.005, path
+            assert np.linalg.norm(cup - c) + np.linalg.norm(glass - g) > 0.03, path
 
 
 def test_multiplying_the_joint_gaussians_is_what_the_schedule_avoids():
-    """With `frames_product = "joint"` the pour's reference turns several times faster than any
-    demonstration (docs/METHOD.md 8.7); the shipped "conditional" stays near the demonstrations'."""
+    """With `frames_product = "joint"` the pour's own reference turns several times faster than
+    any demonstration (docs/METHOD.md 8.7) and the plan under the limits is refused; the shipped
+    "conditional" stays near the demonstrations' pace."""
     cup, glass = showcase.nominal_poses()
-    good = showcase.reference_turn_rate(showcase.plan_at(cup, glass))
     demos = showcase.demonstrated_turn_rate()
-    assert good < 1.6 * demos
-    import taskseq
-    try:
-        bad = showcase.reference_turn_rate(showcase.plan_at(cup, glass, "joint"))
-    except taskseq.TaskseqError as e:
-        assert "joint limits" in str(e)
-    else:
-        assert bad > 3 * demos
+    assert showcase.reference_turn_rate(showcase.plan_at(cup, glass)) < 1.2 * demos
+    assert showcase.reference_turn_rate(showcase.plan_unlimited(cup, glass, "joint")) > 3 * demos
+    with pytest.raises(taskseq.TaskseqError, match="cannot follow the blended Cartesian path"):
+        showcase.plan_at(cup, glass, "joint")
 
 
 def test_the_demonstrations_are_the_fk_of_their_joints_by_pinocchio():
