@@ -470,6 +470,23 @@ fn via_points_and_frames_that_cannot_be_met_are_named() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!err.contains("apart"), "{via}: {err}");
     }
+    // The conditional product of frames on a task without frames: planned, with a warning.
+    std::fs::write(
+        &schedule,
+        text.replacen(
+            r#""gmm": {"components": 4}"#,
+            r#""gmm": {"components": 4, "frames_product": "conditional"}"#,
+            1,
+        ),
+    )
+    .unwrap();
+    let o = plan(&schedule, &dir.join("out3"), &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("tasks[0].gmm.frames_product") && err.contains("changes nothing"),
+        "{err}"
+    );
     // A task-parameterized task whose object frame moved out of the arm's reach.
     let icub = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/icub");
     let shipped = std::fs::read_to_string(icub.join("reach_and_place.json")).unwrap();

@@ -49,6 +49,7 @@ pub fn prepare_cancellable(cfg: &CheckedPlan, cancel: &CancelToken) -> Result<Pr
     // 4. The blend.
     let vias = via_points(&cfg.tasks, space)?;
     warnings.extend(cfg.via_conflicts());
+    warnings.extend(cfg.frames_product_unused());
     let blend = blend_references(&cfg.ik, &tasks, &vias, &pi, &times, space, &mut warnings)?;
     reach::check_frames_reach(cfg, &chain, &tasks, &pi, &times)?;
 

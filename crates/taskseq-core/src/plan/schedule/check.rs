@@ -274,6 +274,23 @@ impl PlanConfig {
         Ok(())
     }
 
+    /// Warnings for `gmm.frames_product = "conditional"` on a task with fewer than two frames,
+    /// where it changes nothing (one frame's Gaussian is reproduced as is).
+    pub fn frames_product_unused(&self) -> Vec<String> {
+        self.tasks
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.gmm.frames_product.is_joint() && t.frames.len() < 2)
+            .map(|(k, t)| {
+                format!(
+                    "tasks[{k}].gmm.frames_product ('{}'): \"conditional\" changes nothing for a task with {} frame(s); it multiplies two or more",
+                    t.name,
+                    t.frames.len()
+                )
+            })
+            .collect()
+    }
+
     /// Warnings for via-points that ask for two places at once: pairs (of any tasks) whose
     /// activation bumps overlap (`|t_a - t_b|` below the sum of their widths) and whose positions
     /// are more than [`VIA_CONFLICT_SIGMAS`] combined deviations `sqrt(std_a² + std_b²)` apart.
