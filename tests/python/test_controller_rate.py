@@ -407,12 +407,18 @@ def test_plan_rate_refuses_bad_input_before_planning(tmp_path, flags, schedule_e
     assert not out.exists()
 
 
+def with_controller_rate(folder, rate):
+    """The gentle plan's schedule with `time.controller_rate = rate`, beside it."""
+    cfg = json.loads((folder / "schedule.json").read_text())
+    cfg["time"]["controller_rate"] = rate
+    schedule = folder / f"schedule_{rate}hz.json"
+    schedule.write_text(json.dumps(cfg))
+    return schedule
+
+
 def test_a_schedule_s_controller_rate_writes_what_the_rate_flag_writes(plans, tmp_path):
     _, folder = plans[False]
-    cfg = json.loads((folder / "schedule.json").read_text())
-    cfg["time"]["controller_rate"] = 1000
-    schedule = folder / "schedule_1khz.json"
-    schedule.write_text(json.dumps(cfg))
+    schedule = with_controller_rate(folder, 1000)
     outputs = {}
     for name, path, flags in [("flag", folder / "schedule.json", ["--rate", "1000"]), ("schedule", schedule, []),
                               ("override", schedule, ["--rate", "500"])]:
@@ -452,10 +458,7 @@ def test_a_bad_controller_rate_is_refused_naming_the_field(tmp_path, rate, drop_
 
 def test_a_sweep_s_full_outputs_follow_the_schedule_s_controller_rate(plans, tmp_path):
     _, folder = plans[False]
-    cfg = json.loads((folder / "schedule.json").read_text())
-    cfg["time"]["controller_rate"] = 500
-    schedule = folder / "schedule_500hz.json"
-    schedule.write_text(json.dumps(cfg))
+    schedule = with_controller_rate(folder, 500)
     (tmp_path / "grid.json").write_text(json.dumps({"optimizer.seed": [0, 1]}))
     out = tmp_path / "sweep"
     run = subprocess.run([str(taskseq_bin()), "-q", "sweep", "--schedule", str(schedule), "--grid",
